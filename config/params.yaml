@@ -1,0 +1,26 @@
+# Parameters of the control law (furniture_dsm.params.Params). Values of the paper, Sec VII, and
+# ../shared/spec-notes.md. Every field is validated on load; units in brackets.
+algorithm: safe-hdsm            # hdsm | drag-hdsm | safe-hdsm
+modulation:                     # Eq 2-5, 7
+  linear_gain: 1.0              # [1/s] f(x) = -k (x - x_a) (Eq 1, 9)
+  gamma_floor: 0.001            # [-] smallest Gamma in (1/Gamma)^p inside an obstacle (bounds the repulsion)
+  weight_epsilon: 1.0e-06       # [-] floor of (Gamma - 1) in closeness weights
+  priority_exponent_max: 50.0   # [-] cap on p_self / p_other in Eq 7
+  tail_effect: false            # keep modulating a velocity that already leaves the obstacle
+drag:                           # Eq 9-12
+  angular_gain: 3.0             # [1/s] K in omega = K (phi_target - phi)
+  alpha: 1.5                    # [m] goal distance where turning to the goal heading takes over
+  k: 0.01                       # [m] d / (d + k) makes a1 vanish at the goal
+  min_speed_for_heading: 0.001  # [m/s] below it the motion has no direction: phi_d = phi
+safety:                         # Eq 13-16, Sec VII
+  gamma_stop: 1.1               # [-] emergency stop at a control point with Gamma <= this
+  gamma_min: 1.2                # [-] critical Gamma at the goal (> gamma_stop)
+  gamma_max: 2.0                # [-] critical Gamma far from the goal (> gamma_min)
+  d_c: 1.0                      # [m] goal distance below which Gamma_c shrinks linearly
+limits:
+  max_linear_speed: 1.0         # [m/s]
+  max_angular_speed: 1.0        # [rad/s]
+convergence:
+  position_tolerance: 0.1       # [m]
+  yaw_tolerance: 0.1            # [rad]
+  symmetric_rectangle_heading: true  # a rectangle may arrive at goal yaw or goal yaw + pi

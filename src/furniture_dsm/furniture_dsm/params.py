@@ -1,0 +1,258 @@
+"""Control-law parameters: frozen, validated dataclasses loaded from ``config/params.yaml``.
+
+The defaults below are the values of the paper (Sec VII) and of ``spec-notes.md``; the
+shipped ``config/params.yaml`` repeats them (a test keeps the two identical), so a user
+edits the YAML, never the code. Every field carries its unit, meaning and precondition in
+its metadata; :func:`load_params` checks every precondition and raises
+:class:`~furniture_dsm.errors.ConfigError` naming the file, the field and the problem.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from .errors import ConfigError
+
+__all__ = [
+    "ALGORITHMS",
+    "ModulationParams",
+    "DragParams",
+    "SafetyParams",
+    "LimitParams",
+    "ConvergenceParams",
+    "Params",
+    "load_params",
+    "params_from_dict",
+    "params_to_dict",
+    "config_dir",
+    "default_params_path",
+]
+
+#: Algorithm names, the same in config, CLI, plots and docs, with a one-line description.
+ALGORITHMS: dict[str, str] = {
+    "hdsm": "baseline HDSM (Sec II-C): each control point follows its own attractor, modulated, fused by Eq 6",
+    "drag-hdsm": "soft decoupling (Eq 9-10) and virtual-drag minimisation (Eq 11-12)",
+    "safe-hdsm": "drag-hdsm plus the safety module (Eq 13-16) and the emergency stop",
+}
+
+
+def _p(default, unit: str, doc: str, *, gt=None, ge=None, lt=None, le=None):
+    """A float/int dataclass field with its unit, meaning and bounds (checked on load)."""
+    return field(default=default, metadata=dict(unit=unit, doc=doc, gt=gt, ge=ge, lt=lt, le=le))
+
+
+@dataclass(frozen=True)
+class ModulationParams:
+    """Dynamical-system modulation (Eq 2-5, 7)."""
+
+    linear_gain: float = _p(1.0, "1/s", "gain of the linear attractor f(x) = -k (x - x_a) (Eq 1, 9)", gt=0.0)
+    gamma_floor: float = _p(
+        1e-3, "-", "smallest Gamma used in (1/Gamma)^p inside an obstacle; bounds the repulsion", gt=0.0, lt=1.0
+    )
+    weight_epsilon: float = _p(
+        1e-6, "-", "floor of (Gamma - 1) in the closeness weights of obstacles and control points", gt=0.0, lt=0.1
+    )
+    priority_exponent_max: float = _p(
+        50.0, "-", "cap on p_self/p_other in Eq 7; beyond it D is the identity to double precision anyway", gt=1.0
+    )
+    tail_effect: bool = field(
+        default=False,
+        metadata=dict(unit="-", doc="keep modulating when the relative velocity points away from the obstacle"),
+    )
+
+
+@dataclass(frozen=True)
+class DragParams:
+    """Soft decoupling and virtual drag (Eq 9-12)."""
+
+    angular_gain: float = _p(3.0, "1/s", "K in omega = K (phi_target - phi) (Eq 9; the authors used 3)", gt=0.0)
+    alpha: float = _p(1.5, "m", "goal distance at which the agent starts turning to its goal heading (Eq 12)", gt=0.0)
+    k: float = _p(0.01, "m", "k in d/(d+k): makes a1 vanish at the goal (Eq 12)", gt=0.0)
+    min_speed_for_heading: float = _p(
+        1e-3, "m/s", "below this speed the direction of motion is undefined and phi_d = phi", gt=0.0
+    )
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """Safety module and emergency stop (Eq 13-16), Sec VII values."""
+
+    gamma_stop: float = _p(1.1, "-", "emergency stop when a control point has Gamma <= gamma_stop", gt=1.0)
+    gamma_min: float = _p(1.2, "-", "critical Gamma at the goal (Eq 13); must exceed gamma_stop", gt=1.0)
+    gamma_max: float = _p(2.0, "-", "critical Gamma far from the goal (Eq 13); must exceed gamma_min", gt=1.0)
+    d_c: float = _p(1.0, "m", "goal distance below which Gamma_c shrinks linearly (Eq 13)", gt=0.0)
+
+
+@dataclass(frozen=True)
+class LimitParams:
+    """Speed limits; every command is bounded by them (Sec VI: 'stretched ... within bounds')."""
+
+    max_linear_speed: float = _p(1.0, "m/s", "bound on |v|", gt=0.0)
+    max_angular_speed: float = _p(1.0, "rad/s", "bound on |omega|", gt=0.0)
+
+
+@dataclass(frozen=True)
+class ConvergenceParams:
+    """When an agent counts as arrived (rectangles are pi-symmetric)."""
+
+    position_tolerance: float = _p(0.1, "m", "centre within this distance of its goal", gt=0.0)
+    yaw_tolerance: float = _p(0.1, "rad", "heading within this angle of the goal heading", gt=0.0)
+    symmetric_rectangle_heading: bool = field(
+        default=True,
+        metadata=dict(unit="-", doc="a rectangle may arrive at goal yaw or goal yaw + pi (and steers to the nearer)"),
+    )
+
+
+@dataclass(frozen=True)
+class Params:
+    """All parameters of the control law.
+
+    Derived values are properties; the preconditions that tie fields together
+    (``gamma_stop < gamma_min < gamma_max``) are checked by :func:`params_from_dict`.
+    """
+
+    algorithm: str = "safe-hdsm"
+    modulation: ModulationParams = field(default_factory=ModulationParams)
+    drag: DragParams = field(default_factory=DragParams)
+    safety: SafetyParams = field(default_factory=SafetyParams)
+    limits: LimitParams = field(default_factory=LimitParams)
+    convergence: ConvergenceParams = field(default_factory=ConvergenceParams)
+
+    def with_algorithm(self, algorithm: str) -> "Params":
+        """A copy with another algorithm (validated)."""
+        check_algorithm(algorithm, "parameter", "algorithm")
+        return dataclasses.replace(self, algorithm=algorithm)
+
+
+def check_algorithm(name: Any, source: str, fieldname: str) -> str:
+    """Return ``name`` if it is a known algorithm, else raise :class:`ConfigError`."""
+    if not isinstance(name, str) or name not in ALGORITHMS:
+        raise ConfigError(source, fieldname, f"unknown algorithm {name!r} (expected one of {', '.join(ALGORITHMS)})")
+    return name
+
+
+def _number(value: Any, source: str, path: str, meta: Mapping[str, Any], want_int: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(source, path, f"must be a number, got {value!r}")
+    if want_int and not float(value).is_integer():
+        raise ConfigError(source, path, f"must be an integer, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(source, path, f"must be finite, got {value!r}")
+    for key, op, text in (("gt", float.__gt__, ">"), ("ge", float.__ge__, ">="), ("lt", float.__lt__, "<"),
+                          ("le", float.__le__, "<=")):
+        bound = meta.get(key)
+        if bound is not None and not op(v, float(bound)):
+            raise ConfigError(source, path, f"must be {text} {bound:g}, got {value!r}")
+    return int(v) if want_int else v
+
+
+def _build(cls, data: Any, source: str, prefix: str):
+    """Recursively build dataclass ``cls`` from a mapping, validating every field."""
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(source, prefix or "(top level)", f"must be a mapping, got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(map(str, data)) - set(fields))
+    if unknown:
+        where = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
+        raise ConfigError(source, where, f"unknown field (expected one of {', '.join(fields)})")
+    kwargs = {}
+    for name, f in fields.items():
+        if name not in data:
+            continue
+        path = f"{prefix}.{name}" if prefix else name
+        value = data[name]
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        if dataclasses.is_dataclass(default):
+            kwargs[name] = _build(type(default), value, source, path)
+        elif isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ConfigError(source, path, f"must be true or false, got {value!r}")
+            kwargs[name] = value
+        elif isinstance(default, str):
+            if not isinstance(value, str):
+                raise ConfigError(source, path, f"must be a string, got {value!r}")
+            kwargs[name] = value
+        else:
+            kwargs[name] = _number(value, source, path, f.metadata, want_int=isinstance(default, int))
+    return cls(**kwargs)
+
+
+def params_from_dict(data: Any, source: str = "params") -> Params:
+    """Build and validate :class:`Params` from a (YAML-loaded) mapping.
+
+    Missing fields take their defaults; unknown fields, wrong types, NaN/inf and out-of-range
+    values raise :class:`ConfigError` (``source: field: problem``).
+    """
+    params = _build(Params, data, source, "")
+    check_algorithm(params.algorithm, source, "algorithm")
+    s = params.safety
+    if not s.gamma_stop < s.gamma_min:
+        raise ConfigError(source, "safety.gamma_min", f"must be > safety.gamma_stop ({s.gamma_stop:g})")
+    if not s.gamma_min < s.gamma_max:
+        raise ConfigError(source, "safety.gamma_max", f"must be > safety.gamma_min ({s.gamma_min:g})")
+    return params
+
+
+def params_to_dict(params: Params) -> dict:
+    """The plain-dict form of ``params`` (what ``config/params.yaml`` holds)."""
+    return dataclasses.asdict(params)
+
+
+def config_dir() -> Path:
+    """The directory holding ``params.yaml`` and ``scenarios/``.
+
+    ``$FURNITURE_DSM_CONFIG_DIR`` if set; else the repository's ``config/`` (source checkout or
+    editable install); else ``share/furniture_dsm/config`` of a colcon install.
+    """
+    env = os.environ.get("FURNITURE_DSM_CONFIG_DIR")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        candidate = parent / "config" / "params.yaml"
+        if candidate.is_file():
+            return candidate.parent
+    try:  # a colcon/ament install: share/<pkg>/config
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory("furniture_dsm")) / "config"
+    except Exception:  # noqa: BLE001 - no ament index: fall through to the default location
+        return here.parents[3] / "config"
+
+
+def default_params_path() -> Path:
+    """Path of the shipped ``params.yaml``."""
+    return config_dir() / "params.yaml"
+
+
+def load_params(path: str | os.PathLike | None = None) -> Params:
+    """Load :class:`Params` from a YAML file (``None``: the shipped ``config/params.yaml``).
+
+    Raises
+    ------
+    ConfigError
+        Unreadable file, invalid YAML, or any invalid field.
+    """
+    p = Path(path) if path is not None else default_params_path()
+    name = p.name if path is None else str(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ConfigError(name, "", f"cannot read file ({exc.strerror or exc})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(name, where, "invalid YAML") from None
+    return params_from_dict(data, name)

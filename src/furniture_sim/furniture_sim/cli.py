@@ -1,0 +1,85 @@
+"""``furniture-simulate SCENARIO.yaml``: run a scenario in-process (no ROS) and summarise it.
+
+Exit status: 0 on a completed run (converged or not), 2 on bad input (one line
+``error: FILE: FIELD: PROBLEM``, no traceback, no output file left behind).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Optional, Sequence
+
+from furniture_dsm.errors import ConfigError
+from furniture_dsm.params import ALGORITHMS, check_algorithm, load_params
+
+from .metrics import compute_metrics
+from .scenario import load_scenario
+from .simulator import simulate
+
+__all__ = ["main", "summary_line"]
+
+
+def summary_line(name: str, result, metrics) -> str:
+    """The one-line summary printed after a run."""
+    return (
+        f"{name}: steps={result.steps} converged={'yes' if metrics.converged else 'no'} "
+        f"({int(metrics.agent_converged.sum())}/{len(metrics.agent_converged)} agents) "
+        f"min_clearance={metrics.min_clearance:.3f} m virtual_collisions={metrics.virtual_collision_steps} "
+        f"overlap={'yes' if metrics.overlap else 'no'} ended_by={result.stopped_by}"
+    )
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="furniture-simulate", description=__doc__.splitlines()[0])
+    p.add_argument("scenario", help="scenario YAML file (schema in README)")
+    p.add_argument("--algorithm", help=f"one of {', '.join(ALGORITHMS)} (default: the scenario's)")
+    p.add_argument("--params", help="parameter YAML (default: config/params.yaml)")
+    p.add_argument("--out", help="write the trajectory here (.npz)")
+    p.add_argument("--plot", help="draw the trajectories here (.png)")
+    p.add_argument("--max-steps", type=int, help="override the scenario's max_steps")
+    return p
+
+
+def _check_output(path: Optional[str], suffix: str, option: str) -> Optional[Path]:
+    if path is None:
+        return None
+    p = Path(path)
+    if p.suffix != suffix:
+        raise ConfigError(option, "", f"{path}: must end in {suffix}")
+    if not p.parent.exists():
+        raise ConfigError(option, "", f"{path}: directory {p.parent} does not exist")
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        params = load_params(args.params)
+        scenario = load_scenario(args.scenario)
+        algorithm = check_algorithm(args.algorithm, "--algorithm", "") if args.algorithm else scenario.algorithm
+        if args.max_steps is not None and args.max_steps < 1:
+            raise ConfigError("--max-steps", "", "must be >= 1")
+        out = _check_output(args.out, ".npz", "--out")
+        plot = _check_output(args.plot, ".png", "--plot")
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    start = time.perf_counter()
+    result = simulate(scenario, params, algorithm, max_steps=args.max_steps)
+    wall = time.perf_counter() - start
+    metrics = compute_metrics(result.trajectory, params)
+    if out is not None:
+        result.trajectory.save(out)
+    if plot is not None:
+        from .plotting import plot_trajectory
+
+        plot_trajectory(result.trajectory, plot, title=f"{Path(args.scenario).name} - {algorithm}")
+    print(summary_line(f"{Path(args.scenario).name} [{algorithm}]", result, metrics) + f" wall={wall:.2f} s")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

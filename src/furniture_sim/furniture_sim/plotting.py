@@ -1,0 +1,80 @@
+"""Pictures of runs: trajectories with footprints, margins and goals (matplotlib, no display needed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from furniture_dsm.geometry import Footprint
+
+from .simulator import Trajectory
+
+__all__ = ["trajectory_footprints", "plot_trajectory", "save_atomically"]
+
+
+def trajectory_footprints(traj: Trajectory) -> list[Footprint]:
+    """The footprints stored in a trajectory file."""
+    out = []
+    for i in range(traj.n_agents):
+        cps = traj.control_points[i]
+        cps = cps[~np.isnan(cps[:, 0])]
+        out.append(Footprint(str(traj.kind[i]), float(traj.length[i]), float(traj.width[i]),
+                             float(traj.margin[i]), tuple(map(tuple, cps))))
+    return out
+
+
+def _figure(figsize=(8, 6.5)):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=figsize)
+    return fig, ax, plt
+
+
+def save_atomically(fig, path, **kwargs) -> Path:
+    """Save a figure through a temporary file, so a crash never leaves a half-written image."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
+    fig.savefig(tmp, **kwargs)
+    tmp.replace(path)
+    return path
+
+
+def plot_trajectory(traj: Trajectory, path, title: Optional[str] = None, snapshots: int = 5) -> Path:
+    """Draw every agent's path, footprints at a few instants, its margin at the end, and its goal.
+
+    Footprints fade from light (start) to dark (end); the dashed outline is the margin at the
+    last step; a cross marks each goal. Saved as PNG at ``path``.
+    """
+    fig, ax, plt = _figure()
+    cmap = plt.get_cmap("tab10")
+    fps = trajectory_footprints(traj)
+    t_idx = np.unique(np.linspace(0, len(traj.t) - 1, max(snapshots, 2)).round().astype(int))
+    for i, fp in enumerate(fps):
+        col = cmap(i % 10)
+        xy = traj.pose[:, i, :2]
+        ax.plot(xy[:, 0], xy[:, 1], "-", color=col, lw=1.2)
+        for k, ti in enumerate(t_idx):
+            poly = fp.polygon(traj.pose[ti, i])
+            alpha = 0.15 + 0.6 * k / max(len(t_idx) - 1, 1)
+            ax.fill(poly[:, 0], poly[:, 1], color=col, alpha=alpha, lw=0)
+        m = fp.margin_polygon(traj.pose[-1, i])
+        ax.plot(np.r_[m[:, 0], m[0, 0]], np.r_[m[:, 1], m[0, 1]], "--", color=col, lw=0.7)
+        if traj.controlled[i]:
+            g = fp.polygon(traj.goal[i])
+            ax.plot(np.r_[g[:, 0], g[0, 0]], np.r_[g[:, 1], g[0, 1]], ":", color=col, lw=1.0)
+            ax.plot(traj.goal[i, 0], traj.goal[i, 1], "x", color=col)
+        ax.annotate(str(traj.names[i]), traj.pose[-1, i, :2], fontsize=8, ha="center", va="center")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m] (map)")
+    ax.set_ylabel("y [m] (map)")
+    ax.grid(alpha=0.3)
+    if title:
+        ax.set_title(title, fontsize=10)
+    out = save_atomically(fig, path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return out

@@ -1,0 +1,274 @@
+"""In-process kinematic simulator (no ROS): every agent decides from one frozen snapshot, then all move.
+
+Like RVO2's step, a step has two phases: (1) every controlled agent computes its command from
+the same snapshot of the swarm, seeing only its neighbours' pose, velocity, footprint and
+priority (decentralised: no agent reads another's goal); (2) every body is integrated with
+explicit Euler at ``dt``, holonomically. The result does not depend on agent order. The ROS
+simulator node calls the same :func:`integrate`, the agent node the same
+:func:`furniture_dsm.controller.compute_twists`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from furniture_dsm.controller import Bodies, Command, compute_twists
+from furniture_dsm.geometry import heading_error, wrap_angle
+from furniture_dsm.params import Params
+
+from .scenario import Scenario
+
+__all__ = [
+    "Trajectory",
+    "SimResult",
+    "Simulation",
+    "integrate",
+    "converged_mask",
+    "simulate",
+    "scenario_bodies",
+]
+
+
+def integrate(pose, twist, dt: float):
+    """Explicit Euler, holonomic: pose (N, 3) + twist (N, 3, map frame) * dt; yaw wrapped to (-pi, pi]."""
+    out = np.asarray(pose, float) + np.asarray(twist, float) * dt
+    out[..., 2] = wrap_angle(out[..., 2])
+    return out
+
+
+def converged_mask(pose, goal, symmetric, params: Params):
+    """(N,) bool: centre within ``position_tolerance`` and heading within ``yaw_tolerance`` of the goal.
+
+    ``symmetric`` (N,) marks pi-symmetric rectangles (goal yaw or goal yaw + pi both count).
+    """
+    c = params.convergence
+    pose = np.asarray(pose, float)
+    goal = np.asarray(goal, float)
+    dist = np.hypot(*(pose[..., :2] - goal[..., :2]).T).T if pose.ndim == 2 else np.hypot(
+        pose[..., 0] - goal[..., 0], pose[..., 1] - goal[..., 1])
+    yaw_err = np.abs(heading_error(pose[..., 2], goal[..., 2], symmetric))
+    return (dist <= c.position_tolerance) & (yaw_err <= c.yaw_tolerance)
+
+
+def scenario_bodies(scenario: Scenario, params: Params) -> Bodies:
+    """The scenario's agents as :class:`Bodies` at their start poses, at rest."""
+    return Bodies.from_footprints(
+        [a.footprint for a in scenario.agents],
+        [a.start for a in scenario.agents],
+        priority=[a.priority for a in scenario.agents],
+        symmetric_rectangles=params.convergence.symmetric_rectangle_heading,
+    )
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Every step of a run; the ``.npz`` trajectory format.
+
+    Row k is the state at ``t[k]`` and the command computed from it (applied over the next dt).
+
+    Attributes
+    ----------
+    t : (T,) s. pose : (T, N, 3) [x, y, yaw] (m, m, rad), map frame. twist : (T, N, 3)
+    [vx, vy, omega] map frame (m/s, rad/s). goal : (N, 3). names : (N,) str. kind : (N,)
+    "rectangle" | "circle". length, width : (N,) m (circles: both the diameter). margin : (N,) m.
+    priority : (N,). controlled : (N,) bool. control_points : (N, K, 2) body frame, NaN-padded.
+    """
+
+    t: np.ndarray
+    pose: np.ndarray
+    twist: np.ndarray
+    goal: np.ndarray
+    names: np.ndarray
+    kind: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
+    margin: np.ndarray
+    priority: np.ndarray
+    controlled: np.ndarray
+    control_points: np.ndarray
+
+    FIELDS = ("t", "pose", "twist", "goal", "names", "kind", "length", "width", "margin", "priority",
+              "controlled", "control_points")
+
+    @property
+    def n_agents(self) -> int:
+        return int(self.pose.shape[1])
+
+    @property
+    def dt(self) -> float:
+        return float(self.t[1] - self.t[0]) if len(self.t) > 1 else 0.0
+
+    def save(self, path) -> Path:
+        """Write the ``.npz`` atomically (a temporary file renamed into place: never half-written)."""
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.tmp.npz")
+        np.savez_compressed(tmp, **{k: getattr(self, k) for k in self.FIELDS})
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load(cls, path) -> "Trajectory":
+        """Read a trajectory ``.npz``; raises ``ValueError`` naming a missing field."""
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in cls.FIELDS if k not in data]
+            if missing:
+                raise ValueError(f"{path}: {missing[0]}: missing from trajectory file")
+            return cls(**{k: data[k] for k in cls.FIELDS})
+
+    @classmethod
+    def from_arrays(cls, scenario: Scenario, t, pose, twist) -> "Trajectory":
+        """A trajectory of ``scenario``'s agents from recorded arrays."""
+        agents = scenario.agents
+        k = max(len(a.footprint.control_points) for a in agents)
+        cps = np.full((len(agents), k, 2), np.nan)
+        for i, a in enumerate(agents):
+            cps[i, : len(a.footprint.control_points)] = a.footprint.control_points_array
+        return cls(
+            t=np.asarray(t, float),
+            pose=np.asarray(pose, float),
+            twist=np.asarray(twist, float),
+            goal=np.array([a.goal for a in agents], float),
+            names=np.array([a.name for a in agents]),
+            kind=np.array([a.kind for a in agents]),
+            length=np.array([a.footprint.length for a in agents], float),
+            width=np.array([a.footprint.width for a in agents], float),
+            margin=np.array([a.footprint.margin for a in agents], float),
+            priority=np.array([a.priority for a in agents], float),
+            controlled=np.array([a.controlled for a in agents], bool),
+            control_points=cps,
+        )
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Outcome of :func:`simulate`.
+
+    ``steps`` integration steps were taken; ``converged`` is True when every controlled agent
+    reached its goal; ``stopped_by`` names why the run ended (``converged``, ``max_steps``,
+    ``collision`` or ``standstill``); ``emergency_stops`` counts agent-steps with the stop active.
+    """
+
+    trajectory: Trajectory
+    steps: int
+    converged: bool
+    stopped_by: str
+    emergency_stops: int
+    first_virtual_collision_step: Optional[int]
+
+
+class Simulation:
+    """The state of a running scenario and its two-phase :meth:`step`.
+
+    Parameters
+    ----------
+    scenario : Scenario. params : Params. algorithm : overrides ``scenario.algorithm``.
+    """
+
+    def __init__(self, scenario: Scenario, params: Params, algorithm: Optional[str] = None):
+        self.scenario = scenario
+        self.params = params
+        self.algorithm = algorithm or scenario.algorithm
+        self.bodies = scenario_bodies(scenario, params)
+        self.goals = np.array([a.goal for a in scenario.agents], float)
+        self.controlled = np.array([a.controlled for a in scenario.agents], bool)
+        self.scripted = [i for i, a in enumerate(scenario.agents) if not a.controlled and a.path is not None]
+        self._ctrl_idx = np.flatnonzero(self.controlled)
+        n = len(scenario.agents)
+        # decentralised: agent i sees every other agent as an obstacle, never itself
+        self._visible = ~np.eye(n, dtype=bool)[self._ctrl_idx]
+        self.t = 0.0
+        self.pose = self.bodies.pose.copy()
+        self.twist = np.zeros((n, 3))
+        self._apply_scripts()
+
+    def _apply_scripts(self):
+        for i in self.scripted:
+            a = self.scenario.agents[i]
+            self.pose[i] = a.scripted_pose(self.t)
+            self.twist[i] = a.scripted_velocity(self.t)
+
+    def commands(self) -> Command:
+        """Phase 1: every controlled agent's command from the current snapshot (pose + last twists)."""
+        snapshot = self.bodies.replace_state(pose=self.pose, twist=self.twist)
+        return compute_twists(snapshot.take(self._ctrl_idx), self.goals[self._ctrl_idx], snapshot, self._visible,
+                              self.params, self.algorithm)
+
+    def full_twist(self, command: Command) -> np.ndarray:
+        """(N, 3) twists of all bodies: the commands, scripted velocities, zero for static bodies."""
+        twist = np.zeros_like(self.twist)
+        twist[self._ctrl_idx] = command.twist
+        for i in self.scripted:
+            twist[i] = self.scenario.agents[i].scripted_velocity(self.t)
+        return twist
+
+    def advance(self, twist) -> None:
+        """Phase 2: integrate every body at once over dt."""
+        self.pose = integrate(self.pose, twist, self.scenario.dt)
+        self.twist = np.asarray(twist, float).copy()
+        self.t += self.scenario.dt
+        self._apply_scripts()
+
+    def converged(self) -> bool:
+        c = self._ctrl_idx
+        return bool(np.all(converged_mask(self.pose[c], self.goals[c], self.bodies.symmetric[c], self.params)))
+
+
+def simulate(
+    scenario: Scenario,
+    params: Params,
+    algorithm: Optional[str] = None,
+    *,
+    max_steps: Optional[int] = None,
+    stop_on_collision: bool = False,
+    stop_when_still: bool = True,
+    progress: Optional[Callable[[int, int], None]] = None,
+) -> SimResult:
+    """Run a scenario to convergence or ``max_steps`` and record every step.
+
+    Parameters
+    ----------
+    stop_on_collision : end the run at the first virtual collision (a control point inside
+        another agent's margin), as the paper's evaluation does ("agents are stopped").
+    stop_when_still : end the run when every body is exactly at rest and nothing is scripted:
+        the state can then never change again (a fixed point), so the outcome is final.
+    progress : called as ``progress(step, max_steps)`` every step.
+    """
+    sim = Simulation(scenario, params, algorithm)
+    max_steps = scenario.max_steps if max_steps is None else int(max_steps)
+    times, poses, twists = [], [], []
+    stopped_by = "max_steps"
+    first_collision = None
+    stops = 0
+    step = 0
+    scripted_end = max((a.path[-1][2] for a in scenario.agents if a.path), default=0.0)
+    while True:
+        cmd = sim.commands()
+        twist = sim.full_twist(cmd)
+        times.append(sim.t)
+        poses.append(sim.pose.copy())
+        twists.append(twist)
+        stops += int(cmd.emergency_stop.sum())
+        if first_collision is None and np.any(cmd.min_gamma < 1.0):
+            first_collision = step
+        if sim.converged():
+            stopped_by = "converged"
+            break
+        if step >= max_steps:
+            break
+        if stop_on_collision and first_collision is not None:
+            stopped_by = "collision"
+            break
+        if stop_when_still and sim.t >= scripted_end and not np.any(twist):
+            stopped_by = "standstill"
+            break
+        sim.advance(twist)
+        step += 1
+        if progress is not None:
+            progress(step, max_steps)
+    traj = Trajectory.from_arrays(scenario, times, poses, twists)
+    return SimResult(trajectory=traj, steps=step, converged=stopped_by == "converged", stopped_by=stopped_by,
+                     emergency_stops=stops, first_virtual_collision_step=first_collision)
