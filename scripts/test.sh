@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# Run the test suite in the project's venv (created or refreshed by _env.sh).
+# Arguments go to pytest, e.g. `bash scripts/test.sh tests/test_packaging.py -k colcon`.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+# shellcheck source=scripts/_env.sh
+source scripts/_env.sh
+# No top-level pytest.ini is allowed, so the config lives in tests/ and the
+# rootdir is pinned to the repo root (testpaths = tests, .pytest_cache here).
+exec python -m pytest -c tests/pytest.ini --rootdir . -q -rs "$@"
