@@ -1,0 +1,468 @@
+"""Tests for furniture_sim.bag: rosbag2/MCAP recording, read-back by three readers, crash recovery.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import queue
+import signal
+import struct
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+try:
+    import furniture_sim.bag  # noqa: F401  (installed or already on the path)
+except ImportError:  # running from a source checkout
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "furniture_sim"))
+
+from geometry_msgs.msg import Point
+from mcap.exceptions import EndOfFile, McapError
+from mcap.reader import NonSeekingReader, make_reader
+from mcap_ros2.decoder import DecoderFactory
+from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.highlevel import AnyReader
+from rosbags.interfaces import QosDurability
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
+from std_msgs.msg import String
+from visualization_msgs.msg import Marker, MarkerArray
+
+import furniture_sim.bag as bag_module
+from furniture_sim.bag import BagWriter, deserialize, read_bag, tf_message_cdr
+
+NS_PER_S = 1_000_000_000
+T0_NS = 1_700_000_000 * NS_PER_S
+ODOM_PERIOD_NS = 50_000_000  # 20 Hz
+N_ODOM = 25
+N_MARKERS = 5
+MAP_TEXT = "warehouse map v1"
+TF_YAW_RAD = 0.3
+# Wall time the crash-test writer runs before SIGKILL, and the loss the module promises.
+CRASH_RUN_S = 2.5
+MAX_LOSS_NS = 1 * NS_PER_S
+CRASH_FLUSH_PERIOD_S = 0.5
+STARTUP_DEADLINE_S = 60.0
+POLL_S = 0.02
+
+TOPICS = {
+    "/robot_1/odom": "nav_msgs/msg/Odometry",
+    "/tf": "tf2_msgs/msg/TFMessage",
+    "/markers": "visualization_msgs/msg/MarkerArray",
+    "/map_meta": "std_msgs/msg/String",
+}
+EXPECTED_COUNTS = {"/robot_1/odom": N_ODOM, "/tf": N_ODOM, "/markers": N_MARKERS, "/map_meta": 1}
+
+
+def _odom(i: int) -> Odometry:
+    msg = Odometry()
+    msg.header.frame_id = "map"
+    msg.child_frame_id = "robot_1/base_link"
+    msg.pose.pose.position.x = 0.1 * i
+    msg.pose.pose.position.y = -0.2 * i
+    msg.twist.twist.linear.x = 0.5
+    msg.twist.twist.angular.z = 0.01 * i
+    return msg
+
+
+def _markers(i: int) -> MarkerArray:
+    array = MarkerArray()
+    for k in range(2):
+        marker = Marker()
+        marker.header.frame_id = "map"
+        marker.ns = "footprints"
+        marker.id = 10 * i + k
+        marker.type = Marker.LINE_STRIP
+        marker.scale.x = 0.02
+        marker.color.g = 1.0
+        marker.color.a = 1.0
+        marker.points = [Point(x=float(i), y=float(k)), Point(x=float(i) + 1.0, y=float(k))]
+        array.markers.append(marker)
+    return array
+
+
+def _tf(i: int) -> bytes:
+    stamp_ns = T0_NS + i * ODOM_PERIOD_NS
+    return tf_message_cdr(
+        stamp_ns,
+        [
+            ("map", "robot_1/base_link", 0.1 * i, 2.0, TF_YAW_RAD),
+            ("map", "robot_2", -1.0, 0.0, 0.0),
+        ],
+    )
+
+
+@pytest.fixture
+def recorded_bag(tmp_path: Path) -> Path:
+    """A closed bag with every topic of TOPICS, values derived from the message index."""
+    directory = tmp_path / "run_1"
+    with BagWriter(directory) as writer:
+        writer.add_topic("/map_meta", TOPICS["/map_meta"], latched=True)
+        for name in ("/robot_1/odom", "/tf", "/markers"):
+            writer.add_topic(name, TOPICS[name])
+        writer.write("/map_meta", T0_NS, serialize_message(String(data=MAP_TEXT)))
+        for i in range(N_ODOM):
+            t_ns = T0_NS + i * ODOM_PERIOD_NS
+            writer.write("/robot_1/odom", t_ns, serialize_message(_odom(i)))
+            writer.write("/tf", t_ns, _tf(i))
+            if i < N_MARKERS:
+                writer.write("/markers", t_ns, serialize_message(_markers(i)))
+        assert writer.message_counts() == EXPECTED_COUNTS
+    return directory
+
+
+def _bag_info(directory: Path) -> dict:
+    text = (directory / "metadata.yaml").read_text()
+    return yaml.safe_load(text)["rosbag2_bagfile_information"]
+
+
+def _check_message(topic: str, t_ns: int, msg: object) -> None:
+    """Field values of a decoded message (rosbags or mcap_ros2 object, same attribute names)."""
+    i = (t_ns - T0_NS) // ODOM_PERIOD_NS
+    if topic == "/robot_1/odom":
+        assert msg.child_frame_id == "robot_1/base_link"
+        assert msg.pose.pose.position.x == pytest.approx(0.1 * i)
+        assert msg.pose.pose.position.y == pytest.approx(-0.2 * i)
+        assert msg.twist.twist.angular.z == pytest.approx(0.01 * i)
+    elif topic == "/tf":
+        first, second = msg.transforms
+        assert (first.header.frame_id, first.child_frame_id, second.child_frame_id) == (
+            "map", "robot_1/base_link", "robot_2"
+        )
+        assert first.header.stamp.sec * NS_PER_S + first.header.stamp.nanosec == t_ns
+        assert first.transform.translation.x == pytest.approx(0.1 * i)
+        assert first.transform.rotation.z == pytest.approx(math.sin(TF_YAW_RAD / 2))
+        assert first.transform.rotation.w == pytest.approx(math.cos(TF_YAW_RAD / 2))
+    elif topic == "/markers":
+        assert [m.id for m in msg.markers] == [10 * i, 10 * i + 1]
+        assert msg.markers[1].points[1].x == pytest.approx(i + 1.0)
+        assert msg.markers[0].ns == "footprints"
+    else:
+        assert msg.data == MAP_TEXT
+
+
+def test_metadata_yaml_counts_match(recorded_bag: Path) -> None:
+    assert sorted(p.name for p in recorded_bag.iterdir()) == ["metadata.yaml", "run_1_0.mcap"]
+    info = _bag_info(recorded_bag)
+    assert info["version"] == 9 and info["storage_identifier"] == "mcap"
+    assert info["relative_file_paths"] == ["run_1_0.mcap"]
+    assert info["message_count"] == sum(EXPECTED_COUNTS.values())
+    assert info["starting_time"]["nanoseconds_since_epoch"] == T0_NS
+    assert info["duration"]["nanoseconds"] == (N_ODOM - 1) * ODOM_PERIOD_NS
+    topics = info["topics_with_message_count"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in topics}
+    assert counts == EXPECTED_COUNTS
+    for entry in info["topics_with_message_count"]:
+        meta = entry["topic_metadata"]
+        assert meta["type"] == TOPICS[meta["name"]] and meta["serialization_format"] == "cdr"
+        assert meta["type_description_hash"] == ""
+        durability = meta["offered_qos_profiles"][0]["durability"]
+        assert durability == ("transient_local" if meta["name"] == "/map_meta" else "volatile")
+
+
+def test_rosbags_reader_decodes_every_message(recorded_bag: Path) -> None:
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    counts: dict[str, int] = {}
+    with Reader(recorded_bag) as reader:
+        durability = {
+            c.topic: c.ext.offered_qos_profiles[0].durability for c in reader.connections
+        }
+        assert durability["/map_meta"] == QosDurability.TRANSIENT_LOCAL
+        assert durability["/robot_1/odom"] == QosDurability.VOLATILE
+        for connection, t_ns, raw in reader.messages():
+            msg = typestore.deserialize_cdr(raw, connection.msgtype)
+            _check_message(connection.topic, t_ns, msg)
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+    assert counts == EXPECTED_COUNTS
+
+
+def test_rosbags_anyreader_decodes_every_message(recorded_bag: Path) -> None:
+    counts: dict[str, int] = {}
+    with AnyReader([recorded_bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        assert {c.topic: c.msgcount for c in reader.connections} == EXPECTED_COUNTS
+        for connection, t_ns, raw in reader.messages():
+            _check_message(connection.topic, t_ns, reader.deserialize(raw, connection.msgtype))
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+    assert counts == EXPECTED_COUNTS
+
+
+def test_mcap_reader_decodes_every_message(recorded_bag: Path) -> None:
+    counts: dict[str, int] = {}
+    with (recorded_bag / "run_1_0.mcap").open("rb") as stream:
+        reader = make_reader(stream, validate_crcs=True, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None
+        assert summary.statistics.message_count == sum(EXPECTED_COUNTS.values())
+        assert reader.get_header().profile == "ros2"
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            assert (schema.name, schema.encoding, channel.message_encoding) == (
+                TOPICS[channel.topic], "ros2msg", "cdr"
+            )
+            _check_message(channel.topic, message.log_time, decoded)
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    assert counts == EXPECTED_COUNTS
+
+
+def test_read_bag_finalized(recorded_bag: Path) -> None:
+    messages = read_bag(recorded_bag)
+    assert messages.report.finalized
+    listed = list(messages)
+    assert messages.report.exhausted and messages.report.message_count == len(listed)
+    assert messages.report.truncated_bytes == 0 and messages.report.stop_reason is None
+    assert [m.log_time_ns for m in listed] == sorted(m.log_time_ns for m in listed)
+    counts: dict[str, int] = {}
+    for message in listed:
+        assert message.msgtype == TOPICS[message.topic]
+        msg = deserialize(message.msgtype, message.cdr)
+        _check_message(message.topic, message.log_time_ns, msg)
+        counts[message.topic] = counts.get(message.topic, 0) + 1
+    assert counts == EXPECTED_COUNTS
+    # The same file read directly, and rclpy reads the bytes back identically.
+    single = list(read_bag(recorded_bag / "run_1_0.mcap"))
+    assert single == listed
+    odom = next(m for m in listed if m.topic == "/robot_1/odom")
+    assert deserialize_message(odom.cdr, Odometry).child_frame_id == "robot_1/base_link"
+
+
+CRASH_WRITER = textwrap.dedent(
+    """
+    import sys, time
+    from pathlib import Path
+    from rclpy.serialization import serialize_message
+    from nav_msgs.msg import Odometry
+    from furniture_sim.bag import BagWriter, tf_message_cdr
+
+    writer = BagWriter(Path(sys.argv[1]), flush_period_s=float(sys.argv[2]))
+    writer.add_topic("/odom", "nav_msgs/msg/Odometry")
+    writer.add_topic("/tf", "tf2_msgs/msg/TFMessage")
+    odom = Odometry()
+    i = 0
+    while True:
+        t_ns = time.time_ns()
+        odom.pose.pose.position.x = float(i)
+        writer.write("/odom", t_ns, serialize_message(odom))
+        writer.write("/tf", t_ns, tf_message_cdr(t_ns, [("map", "r1", float(i), 0.0, 0.0)]))
+        print(t_ns, flush=True)  # after write() returned: this message was handed over
+        i += 1
+        time.sleep(0.002)
+    """
+)
+
+
+def _pump_lines(stream, lines: queue.Queue) -> None:
+    for line in stream:
+        lines.put(line)
+    lines.put(None)
+
+
+def test_sigkill_loses_at_most_one_second(tmp_path: Path) -> None:
+    directory = tmp_path / "crashed"
+    env = dict(os.environ, PYTHONPATH=str(Path(bag_module.__file__).resolve().parents[1]))
+    proc = subprocess.Popen(
+        [sys.executable, "-c", CRASH_WRITER, str(directory), str(CRASH_FLUSH_PERIOD_S)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )
+    lines: queue.Queue = queue.Queue()
+    pump = threading.Thread(target=_pump_lines, args=(proc.stdout, lines), daemon=True)
+    pump.start()
+    printed: list[int] = []
+    try:
+        printed.append(int(lines.get(timeout=STARTUP_DEADLINE_S)))
+        kill_at = time.monotonic() + CRASH_RUN_S
+        while time.monotonic() < kill_at:
+            try:
+                line = lines.get(timeout=POLL_S)
+            except queue.Empty:
+                continue
+            assert line is not None, f"writer exited early: {proc.stderr.read()}"
+            printed.append(int(line))
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=STARTUP_DEADLINE_S)
+    pump.join(timeout=STARTUP_DEADLINE_S)
+    while (line := lines.get_nowait()) is not None:  # lines still in the pipe at the kill
+        printed.append(int(line))
+    assert proc.returncode == -signal.SIGKILL
+
+    # metadata.yaml was written at open and lists the topics even though close() never ran.
+    topics = _bag_info(directory)["topics_with_message_count"]
+    assert [t["topic_metadata"]["name"] for t in topics] == ["/odom", "/tf"]
+
+    messages = read_bag(directory)
+    assert not messages.report.finalized
+    recovered = list(messages)
+    assert messages.report.exhausted and messages.report.stop_reason is None
+    odom = [m for m in recovered if m.topic == "/odom"]
+    # A gap-free prefix of what the writer reported, reaching to within MAX_LOSS_NS of the end.
+    assert [m.log_time_ns for m in odom] == printed[: len(odom)]
+    assert odom[-1].log_time_ns >= printed[-1] - MAX_LOSS_NS
+    for k, message in enumerate(odom):
+        assert deserialize_message(message.cdr, Odometry).pose.pose.position.x == float(k)
+    tf_times = [m.log_time_ns for m in recovered if m.topic == "/tf"]
+    assert tf_times == printed[: len(tf_times)] and len(tf_times) >= len(odom) - 1
+    for message in recovered[:: max(1, len(recovered) // 50)]:
+        assert deserialize(message.msgtype, message.cdr) is not None
+
+    # The mcap library reads the same prefix when streaming (log_time_order=False: the default
+    # would sort, i.e. read to the end, and the truncated tail would raise before any yield).
+    decoded = 0
+    with (directory / "crashed_0.mcap").open("rb") as stream:
+        reader = NonSeekingReader(stream, decoder_factories=[DecoderFactory()])
+        try:
+            for _, channel, _, msg in reader.iter_decoded_messages(log_time_order=False):
+                if channel.topic == "/odom":
+                    assert msg.pose.pose.position.x == float(decoded // 2)
+                decoded += 1
+        except (EndOfFile, McapError, struct.error):
+            pass  # the tail record was cut by the kill
+    assert decoded == len(recovered)
+
+
+TRUNCATION_STRIDE_BYTES = 61  # odd stride: cuts land in every kind of record field
+
+
+def test_recovers_prefix_at_every_truncation_point(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A cut anywhere (a kill mid-write) yields a prefix of the messages and never raises."""
+    monkeypatch.setattr(bag_module, "CHUNK_SIZE_BYTES", 512)  # about one chunk per message
+    with BagWriter(tmp_path / "full") as writer:
+        writer.add_topic("/robot_1/odom", TOPICS["/robot_1/odom"])
+        writer.add_topic("/tf", TOPICS["/tf"])
+        for i in range(N_ODOM):
+            writer.write("/robot_1/odom", T0_NS + i * ODOM_PERIOD_NS, serialize_message(_odom(i)))
+            writer.write("/tf", T0_NS + i * ODOM_PERIOD_NS, _tf(i))
+    data = writer.mcap_path.read_bytes()
+    cut_file = tmp_path / "cut.mcap"
+    cut_file.write_bytes(data[:-1])  # footer cut: the recovery path reads everything in file order
+    in_file_order = list(read_bag(cut_file))
+    assert len(in_file_order) == 2 * N_ODOM
+
+    previous_count = 0
+    for cut in [*range(0, len(data), TRUNCATION_STRIDE_BYTES), len(data) - 1]:
+        cut_file.write_bytes(data[:cut])
+        messages = read_bag(cut_file)
+        recovered = list(messages)
+        assert not messages.report.finalized and messages.report.stop_reason is None
+        assert recovered == in_file_order[: len(recovered)]
+        assert len(recovered) >= previous_count
+        previous_count = len(recovered)
+    assert previous_count == 2 * N_ODOM
+
+
+def test_idle_message_becomes_readable_without_close(tmp_path: Path) -> None:
+    flush_period_s = 0.1
+    with BagWriter(tmp_path / "idle", flush_period_s=flush_period_s) as writer:
+        writer.add_topic("/map_meta", "std_msgs/msg/String", latched=True)
+        writer.write("/map_meta", T0_NS, serialize_message(String(data=MAP_TEXT)))
+        deadline = time.monotonic() + 50 * flush_period_s
+        while not (found := list(read_bag(writer.mcap_path))) and time.monotonic() < deadline:
+            time.sleep(POLL_S)
+        assert [deserialize(m.msgtype, m.cdr).data for m in found] == [MAP_TEXT]
+        assert not read_bag(writer.mcap_path).report.finalized
+    assert read_bag(writer.mcap_path).report.finalized
+
+
+def test_refuses_non_empty_directory(tmp_path: Path) -> None:
+    (tmp_path / "old.txt").write_text("keep me")
+    with pytest.raises(ValueError, match="non-empty"):
+        BagWriter(tmp_path)
+    assert (tmp_path / "old.txt").read_text() == "keep me"
+
+
+def test_accepts_existing_empty_directory(tmp_path: Path) -> None:
+    (tmp_path / "empty").mkdir()
+    with BagWriter(tmp_path / "empty") as writer:
+        assert writer.mcap_path == tmp_path / "empty" / "empty_0.mcap"
+    assert read_bag(tmp_path / "empty").report.finalized
+
+
+def test_close_is_idempotent_and_final(tmp_path: Path) -> None:
+    writer = BagWriter(tmp_path / "b")
+    writer.add_topic("/chatter", "std_msgs/msg/String")
+    writer.write("/chatter", T0_NS, serialize_message(String(data="hi")))
+    writer.close()
+    size = writer.mcap_path.stat().st_size
+    writer.close()
+    assert writer.mcap_path.stat().st_size == size
+    with pytest.raises(ValueError, match="closed"):
+        writer.write("/chatter", T0_NS, serialize_message(String(data="late")))
+    with pytest.raises(ValueError, match="closed"):
+        writer.add_topic("/other", "std_msgs/msg/String")
+    assert writer.message_counts() == {"/chatter": 1}
+
+
+def test_context_manager_finalizes_on_error(tmp_path: Path) -> None:
+    with pytest.raises(RuntimeError, match="boom"), BagWriter(tmp_path / "b") as writer:
+        writer.add_topic("/chatter", "std_msgs/msg/String")
+        writer.write("/chatter", T0_NS, serialize_message(String(data="hi")))
+        raise RuntimeError("boom")
+    messages = read_bag(tmp_path / "b")
+    assert messages.report.finalized and len(list(messages)) == 1
+
+
+@pytest.mark.parametrize(
+    ("action", "match"),
+    [
+        (lambda w: w.add_topic("chatter", "std_msgs/msg/String"), "absolute"),
+        (lambda w: w.add_topic("/x", "std_msgs/String"), "unknown message type"),
+        (lambda w: w.add_topic("/known", "std_msgs/msg/String"), "already registered"),
+        (lambda w: w.write("/nope", T0_NS, serialize_message(String())), "not registered"),
+        (lambda w: w.write("/known", -1, serialize_message(String())), "non-negative"),
+        (lambda w: w.write("/known", 1.5, serialize_message(String())), "non-negative"),
+        (lambda w: w.write("/known", T0_NS, b"\x07\x07\x00\x00abc"), "encapsulation"),
+    ],
+)
+def test_rejects_invalid_use(tmp_path: Path, action, match: str) -> None:
+    with BagWriter(tmp_path / "b") as writer:
+        writer.add_topic("/known", "std_msgs/msg/String")
+        with pytest.raises(ValueError, match=match):
+            action(writer)
+
+
+@pytest.mark.parametrize("flush_period_s", [0.0, -1.0, math.nan, math.inf])
+def test_rejects_invalid_flush_period(tmp_path: Path, flush_period_s: float) -> None:
+    with pytest.raises(ValueError, match="flush_period_s"):
+        BagWriter(tmp_path / "b", flush_period_s=flush_period_s)
+    assert not (tmp_path / "b").exists()
+
+
+@pytest.mark.parametrize(
+    ("yaw_rad", "expected_zw"),
+    [
+        (0.0, (0.0, 1.0)),
+        (math.pi / 2, (math.sqrt(0.5), math.sqrt(0.5))),
+        (-math.pi / 2, (-math.sqrt(0.5), math.sqrt(0.5))),
+        (math.pi, (1.0, 0.0)),
+    ],
+)
+def test_tf_message_cdr_yaw_to_quaternion(
+    yaw_rad: float, expected_zw: tuple[float, float]
+) -> None:
+    stamp_ns = T0_NS + 123
+    cdr = tf_message_cdr(stamp_ns, [("map", "r1", 1.5, -2.0, yaw_rad)])
+    msg = deserialize("tf2_msgs/msg/TFMessage", cdr)
+    (transform,) = msg.transforms
+    assert (transform.header.stamp.sec, transform.header.stamp.nanosec) == (T0_NS // NS_PER_S, 123)
+    assert (transform.transform.translation.x, transform.transform.translation.y) == (1.5, -2.0)
+    rotation = transform.transform.rotation
+    assert (rotation.x, rotation.y) == (0.0, 0.0)
+    assert (rotation.z, rotation.w) == pytest.approx(expected_zw, abs=1e-12)
+
+
+def test_tf_message_cdr_edge_cases() -> None:
+    assert deserialize("tf2_msgs/msg/TFMessage", tf_message_cdr(0, [])).transforms == []
+    with pytest.raises(ValueError, match="stamp_ns"):
+        tf_message_cdr(-1, [])
+    with pytest.raises(ValueError, match="finite"):
+        tf_message_cdr(0, [("map", "r1", math.nan, 0.0, 0.0)])
+    with pytest.raises(ValueError, match="non-empty"):
+        tf_message_cdr(0, [("", "r1", 0.0, 0.0, 0.0)])
