@@ -333,9 +333,12 @@ def _safety(v, omega, distance, gamma, normal, arm, weights, params: Params):
     Eq 14: n_tot is the (1/Gamma)-weighted mean of the normals of the obstacles with
     Gamma < Gamma_c, at the centre for the linear push and at each control point (with that
     point's own critical obstacles) for the rotation. Eq 15-16 with the strength
-    ``b = 1 / ((Gamma_c - 1)(min Gamma - 1))``, which grows without bound near contact as the
-    text says (the printed product vanishes there; docs/interpretation.md). Eq 16 uses the
-    signed cross product arm_i x n_i. The result is bounded by the speed limits afterwards.
+    ``b = (Gamma_c - Gamma) / ((Gamma_c - 1)(Gamma - 1))``, Gamma the smallest critical Gamma:
+    it grows without bound near contact as the text says (the printed product vanishes there)
+    and, unlike the authors' ``1 / ((Gamma_c - 1)(Gamma - 1))``, starts from zero at the edge of
+    the critical region, so the push has no jump that makes agents chatter
+    (docs/interpretation.md). Eq 16 uses the signed cross product arm_i x n_i. The result is
+    bounded by the speed limits afterwards.
     """
     gamma_c = critical_gamma(distance, params)  # (n,)
     crit = gamma < gamma_c[:, None, None]  # (n, P, m)
@@ -345,11 +348,9 @@ def _safety(v, omega, distance, gamma, normal, arm, weights, params: Params):
     n_tot = np.einsum("npm,npmi->npi", w, normal)  # (n, P, 2)
     active = crit.any(axis=(1, 2))
     g_min = np.where(crit, gamma, np.inf).min(axis=(1, 2))
-    b = np.where(
-        active,
-        1.0 / ((gamma_c - 1.0) * np.maximum(np.where(active, g_min, 2.0) - 1.0, params.modulation.weight_epsilon)),
-        0.0,
-    )
+    # b = (Gamma_c - Gamma)/((Gamma_c - 1)(Gamma - 1)): 0 on entering the critical region, unbounded at contact
+    gm1 = np.maximum(np.where(active, g_min, gamma_c) - 1.0, params.modulation.weight_epsilon)
+    b = np.where(active, 1.0 / gm1 - 1.0 / (gamma_c - 1.0), 0.0)
     v = v + b[:, None] * n_tot[:, 0]
     cross = arm[..., 0] * n_tot[:, 1:, 1] - arm[..., 1] * n_tot[:, 1:, 0]  # (n, K)
     omega = omega + b * np.einsum("nk,nk->n", weights, cross)

@@ -30,14 +30,13 @@ def eigenvalue_delta(gamma, priority_ratio, params: ModulationParams):
 
 
 def obstacle_point_velocity(field: ObstacleField, centre, twist):
-    """Velocity (m/s, map frame) of each obstacle at its nearest boundary point, ``(..., M, 2)``.
+    """Velocity (m/s, map frame) of each obstacle as seen from each point, ``(..., M, 2)``.
 
-    Linear velocity plus the rotation's contribution omega x (surface - centre): a turning bed
-    sweeps its ends, which a neighbour must avoid as well (the moving frame of Eq 2).
+    The obstacle's linear velocity (the moving frame of Eq 2). Its rotation is left out on
+    purpose: adding omega x (surface - centre) couples neighbours' rotations through a one-step
+    delay and made pairs of beds oscillate at the speed limits (docs/interpretation.md).
     """
-    arm = field.surface - centre
-    w = twist[:, 2]
-    return np.stack((twist[:, 0] - w * arm[..., 1], twist[:, 1] + w * arm[..., 0]), axis=-1)
+    return np.broadcast_to(twist[:, :2], field.gamma.shape + (2,))
 
 
 def modulate_each(velocity, field: ObstacleField, obstacle_velocity, priority_ratio, params: ModulationParams):
