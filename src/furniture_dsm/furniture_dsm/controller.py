@@ -342,12 +342,12 @@ def _safety(v, omega, distance, gamma, normal, arm, weights, params: Params):
     """
     gamma_c = critical_gamma(distance, params)  # (n,)
     crit = gamma < gamma_c[:, None, None]  # (n, P, m)
-    w = np.where(crit, 1.0 / gamma, 0.0)
+    w = np.where(crit, 1.0 / np.maximum(gamma, params.modulation.gamma_floor), 0.0)
     total = w.sum(axis=-1, keepdims=True)
     w = w / np.where(total > 0.0, total, 1.0)
     n_tot = np.einsum("npm,npmi->npi", w, normal)  # (n, P, 2)
     active = crit.any(axis=(1, 2))
-    g_min = np.where(crit, gamma, np.inf).min(axis=(1, 2))
+    g_min = np.where(crit, gamma, np.inf).min(axis=(1, 2), initial=np.inf)  # m = 0: no obstacle
     # b = (Gamma_c - Gamma)/((Gamma_c - 1)(Gamma - 1)): 0 on entering the critical region, unbounded at contact
     gm1 = np.maximum(np.where(active, g_min, gamma_c) - 1.0, params.modulation.weight_epsilon)
     b = np.where(active, 1.0 / gm1 - 1.0 / (gamma_c - 1.0), 0.0)

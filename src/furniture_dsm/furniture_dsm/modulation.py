@@ -15,6 +15,11 @@ from .params import ModulationParams
 
 __all__ = ["eigenvalue_delta", "modulate_each", "combine", "modulate", "obstacle_point_velocity"]
 
+#: Floor of det E = r . n. On and outside the inflated footprints it is >= 0.5 for any footprint
+#: we accept (a 3:1 rectangle has ~0.6 at its flattest corner); it only falls below deep inside a
+#: rectangle's core, on its long axis, where the basis degenerates and the repulsion would overflow.
+_MIN_BASIS_DETERMINANT = 0.05
+
 
 def eigenvalue_delta(gamma, priority_ratio, params: ModulationParams):
     """delta = (1 / Gamma) ^ (p_self / p_other) (Eq 7); lambda_r = 1 - delta, lambda_e = 1 + delta.
@@ -67,7 +72,7 @@ def modulate_each(velocity, field: ObstacleField, obstacle_velocity, priority_ra
     delta = eigenvalue_delta(field.gamma, priority_ratio, params)
     vn = v_rel[..., 0] * n[..., 0] + v_rel[..., 1] * n[..., 1]
     det = r[..., 0] * n[..., 0] + r[..., 1] * n[..., 1]
-    det = np.where(det > 1e-12, det, 1e-12)  # convex footprints: r . n > 0 (guard the degenerate centre)
+    det = np.maximum(det, _MIN_BASIS_DETERMINANT)
     a_r = vn / det
     a_e = (r[..., 0] * v_rel[..., 1] - r[..., 1] * v_rel[..., 0]) / det
     lam_r = 1.0 - delta

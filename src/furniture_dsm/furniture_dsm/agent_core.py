@@ -1,0 +1,413 @@
+"""The agent's logic without ROS: its configuration, its view of the neighbours, when it answers.
+
+The ROS node (:mod:`furniture_dsm.agent_node`) only wires topics to these pieces:
+
+- :data:`AGENT_PARAMETERS` and :func:`agent_config`: the node's parameters, their meaning, unit
+  and range, validated into a frozen :class:`AgentConfig` (a bad value raises
+  :class:`~furniture_dsm.errors.ConfigError` ``parameter: FIELD: PROBLEM``).
+- :class:`PeerTable`: what the agent knows of every other agent (footprint and priority from its
+  description, pose and map-frame twist from its odometry), as a :class:`Bodies` snapshot.
+- :class:`Responder`: when the agent answers its own odometry, so that it decides from one
+  consistent snapshot (every neighbour's state of the same stamp) and answers each state once.
+- :func:`decide`: the command, from :func:`furniture_dsm.controller.compute_twists`, the same
+  call the in-process simulator makes, converted to the body frame and guaranteed finite and
+  within the limits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Optional
+
+import numpy as np
+
+from .controller import Bodies, Command, clip_twist, compute_twists, map_to_body_twist
+from .errors import ConfigError
+from .geometry import SHAPES, Footprint
+from .params import ALGORITHMS, Params, check_algorithm, load_params
+
+__all__ = [
+    "ParamSpec",
+    "AGENT_PARAMETERS",
+    "AgentConfig",
+    "agent_config",
+    "Peer",
+    "PeerTable",
+    "Responder",
+    "Decision",
+    "decide",
+    "NAME_PATTERN_TEXT",
+]
+
+SOURCE = "parameter"
+NAME_PATTERN_TEXT = "[A-Za-z][A-Za-z0-9_]*"
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One node parameter: its default (None: unset), meaning with unit and range, mutability."""
+
+    name: str
+    default: Any
+    description: str
+    read_only: bool = False
+
+
+#: The agent node's parameters, in declaration order. Ranges are checked by :func:`agent_config`.
+AGENT_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec("name", "", f"agent name, {NAME_PATTERN_TEXT}; its topics are /<name>/...; "
+              "empty: the last component of the node namespace", read_only=True),
+    ParamSpec("shape", "rectangle", f"footprint shape: {' | '.join(SHAPES)}"),
+    ParamSpec("length", 2.0, "[m] rectangle length along body x, > 0 (ignored for circles)"),
+    ParamSpec("width", 1.0, "[m] rectangle width along body y, > 0 (ignored for circles)"),
+    ParamSpec("radius", 0.3, "[m] circle radius, > 0 (ignored for rectangles)"),
+    ParamSpec("margin", 0.9, "[m] clearance other agents' control points keep from this footprint, >= 0"),
+    ParamSpec("control_points", None, "[m] body-frame control points as a flat list [x0, y0, x1, y1, ...]; "
+              "unset: a rectangle has two at +-0.2 length on its long axis, a circle one at its centre"),
+    ParamSpec("priority", 1.0, "[-] priority gamma^s of Eq 7, > 0; higher keeps its course, others yield"),
+    ParamSpec("algorithm", "", f"control law: {' | '.join(ALGORITHMS)}; empty: the params file's"),
+    ParamSpec("goal", None, "[m, m, rad] goal pose [x, y, yaw] in map; unset: hold the first pose "
+              "received; also set at run time on /<name>/goal"),
+    ParamSpec("rate", 20.0, "[Hz] control rate, in (0, 1000]: odometry arriving over twice as fast is decimated "
+              "(realtime), and the watchdog runs at this rate"),
+    ParamSpec("params_file", "", "control-law parameter YAML; empty: the shipped config/params.yaml"),
+    ParamSpec("lockstep", False, "answer every odometry stamp exactly once, after every neighbour's "
+              "odometry of that stamp arrived (deterministic runs with sim_node mode:=lockstep)"),
+    ParamSpec("odom_timeout_s", 0.5, "[s] realtime: without own odometry for this long the agent "
+              "commands zero, > 0"),
+    ParamSpec("discovery_period_s", 0.5, "[s] how often the ROS graph is scanned for agents that "
+              "appear or leave, > 0"),
+)
+_SPECS = {p.name: p for p in AGENT_PARAMETERS}
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Validated agent parameters (see :data:`AGENT_PARAMETERS`)."""
+
+    name: str
+    footprint: Footprint
+    priority: float
+    goal: Optional[tuple]
+    algorithm: str
+    params: Params
+    rate_hz: float
+    lockstep: bool
+    odom_timeout_s: float
+    discovery_period_s: float
+    params_file: str = ""
+
+    @property
+    def period_s(self) -> float:
+        """1 / rate (s)."""
+        return 1.0 / self.rate_hz
+
+
+def _number(values: Mapping, key: str, *, gt=None, ge=None, le=None) -> float:
+    v = values.get(key, _SPECS[key].default)
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ConfigError(SOURCE, key, f"must be a number, got {v!r}")
+    v = float(v)
+    if not math.isfinite(v):
+        raise ConfigError(SOURCE, key, f"must be finite, got {v!r}")
+    if gt is not None and not v > gt:
+        raise ConfigError(SOURCE, key, f"must be > {gt:g}, got {v:g}")
+    if ge is not None and not v >= ge:
+        raise ConfigError(SOURCE, key, f"must be >= {ge:g}, got {v:g}")
+    if le is not None and not v <= le:
+        raise ConfigError(SOURCE, key, f"must be <= {le:g}, got {v:g}")
+    return v
+
+
+def _floats(values: Mapping, key: str) -> Optional[list]:
+    v = values.get(key, _SPECS[key].default)
+    if v is None:
+        return None
+    if isinstance(v, (str, bytes)) or not hasattr(v, "__len__"):
+        raise ConfigError(SOURCE, key, f"must be a list of numbers, got {v!r}")
+    out = []
+    for x in v:
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            raise ConfigError(SOURCE, key, f"must be a list of finite numbers, got {list(v)!r}")
+        out.append(float(x))
+    return out
+
+
+def _string(values: Mapping, key: str) -> str:
+    v = values.get(key, _SPECS[key].default)
+    if not isinstance(v, str):
+        raise ConfigError(SOURCE, key, f"must be a string, got {v!r}")
+    return v
+
+
+def agent_config(values: Mapping[str, Any], params: Optional[Params] = None) -> AgentConfig:
+    """Validate parameter values (missing ones take their defaults) into an :class:`AgentConfig`.
+
+    ``params``: already loaded control-law parameters; None loads ``params_file``.
+
+    Raises
+    ------
+    ConfigError
+        ``parameter: FIELD: PROBLEM`` for the first invalid value (unknown names are rejected too).
+    """
+    import re
+
+    unknown = sorted(set(values) - set(_SPECS))
+    if unknown:
+        raise ConfigError(SOURCE, unknown[0], f"unknown parameter (expected one of {', '.join(_SPECS)})")
+    name = _string(values, "name")
+    if not re.fullmatch(NAME_PATTERN_TEXT, name):
+        raise ConfigError(SOURCE, "name", f"must match {NAME_PATTERN_TEXT} (a ROS name), got {name!r}")
+    shape = _string(values, "shape")
+    if shape not in SHAPES:
+        raise ConfigError(SOURCE, "shape", f"unknown shape {shape!r} (expected one of {', '.join(SHAPES)})")
+    if shape == "rectangle":
+        length = _number(values, "length", gt=0.0)
+        width = _number(values, "width", gt=0.0)
+    else:
+        length = width = 2.0 * _number(values, "radius", gt=0.0)
+    margin = _number(values, "margin", ge=0.0)
+    flat = _floats(values, "control_points")
+    cps: tuple = ()
+    if flat is not None and len(flat) > 0:
+        if len(flat) % 2:
+            raise ConfigError(SOURCE, "control_points", f"must hold pairs [x0, y0, x1, y1, ...], got {len(flat)} numbers")
+        cps = tuple((flat[i], flat[i + 1]) for i in range(0, len(flat), 2))
+    footprint = Footprint(shape, length, width, margin, cps)
+    priority = _number(values, "priority", gt=0.0)
+    goal_list = _floats(values, "goal")
+    goal = None
+    if goal_list is not None and len(goal_list) > 0:
+        if len(goal_list) != 3:
+            raise ConfigError(SOURCE, "goal", f"must be [x, y, yaw], got {goal_list!r}")
+        goal = tuple(goal_list)
+    rate = _number(values, "rate", gt=0.0, le=1000.0)
+    params_file = _string(values, "params_file")
+    lockstep = values.get("lockstep", _SPECS["lockstep"].default)
+    if not isinstance(lockstep, bool):
+        raise ConfigError(SOURCE, "lockstep", f"must be true or false, got {lockstep!r}")
+    odom_timeout = _number(values, "odom_timeout_s", gt=0.0)
+    discovery = _number(values, "discovery_period_s", gt=0.0)
+    if params is None:
+        try:
+            params = load_params(params_file or None)
+        except ConfigError as exc:
+            raise ConfigError(SOURCE, "params_file", str(exc)) from None
+    algorithm = _string(values, "algorithm") or params.algorithm
+    check_algorithm(algorithm, SOURCE, "algorithm")
+    return AgentConfig(name=name, footprint=footprint, priority=priority, goal=goal, algorithm=algorithm,
+                       params=params, rate_hz=rate, lockstep=lockstep, odom_timeout_s=odom_timeout,
+                       discovery_period_s=discovery, params_file=params_file)
+
+
+@dataclass
+class Peer:
+    """What one agent knows of another: description (footprint, priority) and latest odometry."""
+
+    footprint: Optional[Footprint] = None
+    priority: float = 1.0
+    stamp_ns: Optional[int] = None
+    pose: Optional[np.ndarray] = None
+    twist: Optional[np.ndarray] = None
+
+    @property
+    def complete(self) -> bool:
+        """Both a description and a state: usable as an obstacle."""
+        return self.footprint is not None and self.pose is not None
+
+
+class PeerTable:
+    """The other agents, keyed by name; a snapshot lists them in name order (deterministic).
+
+    An agent counts as an obstacle once both its description and its odometry arrived.
+    """
+
+    def __init__(self, symmetric_rectangles: bool = True):
+        self._peers: dict[str, Peer] = {}
+        self._symmetric = symmetric_rectangles
+        self._static: Optional[tuple[tuple, Bodies]] = None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._peers
+
+    def __len__(self) -> int:
+        return len(self._peers)
+
+    def names(self) -> list[str]:
+        """Every known peer (described or not), sorted."""
+        return sorted(self._peers)
+
+    def get(self, name: str) -> Optional[Peer]:
+        return self._peers.get(name)
+
+    def describe(self, name: str, footprint: Footprint, priority: float) -> bool:
+        """Set a peer's description; True if it changed."""
+        peer = self._peers.setdefault(name, Peer())
+        changed = peer.footprint != footprint or peer.priority != priority
+        peer.footprint, peer.priority = footprint, float(priority)
+        if changed:
+            self._static = None
+        return changed
+
+    def observe(self, name: str, stamp_ns: int, pose, twist_map) -> None:
+        """Record a peer's odometry: pose [x, y, yaw] and map-frame twist [vx, vy, omega]."""
+        peer = self._peers.setdefault(name, Peer())
+        if peer.pose is None:
+            self._static = None
+        peer.stamp_ns, peer.pose, peer.twist = int(stamp_ns), np.asarray(pose, float), np.asarray(twist_map, float)
+
+    def forget(self, name: str) -> bool:
+        """Drop a peer that left; True if it was known."""
+        self._static = None
+        return self._peers.pop(name, None) is not None
+
+    def lagging(self, stamp_ns: int, since_ns: Optional[int] = None) -> list[str]:
+        """Described peers whose state is older than ``stamp_ns``.
+
+        With ``since_ns`` (realtime), only those that were current at ``since_ns``
+        (stamp >= since_ns): a peer that already lags or never sent a state is not waited for.
+        """
+        out = []
+        for name, p in self._peers.items():
+            if p.footprint is None:
+                continue
+            if p.stamp_ns is not None and p.stamp_ns >= stamp_ns:
+                continue
+            if since_ns is not None and (p.stamp_ns is None or p.stamp_ns < since_ns):
+                continue
+            out.append(name)
+        return out
+
+    def bodies(self) -> tuple[list[str], Bodies]:
+        """``(names, Bodies)`` of the complete peers, in name order."""
+        names = sorted(n for n, p in self._peers.items() if p.complete)
+        key = tuple(names)
+        if self._static is None or self._static[0] != key:
+            peers = [self._peers[n] for n in names]
+            static = Bodies.from_footprints([p.footprint for p in peers], np.zeros((len(peers), 3)),
+                                            priority=[p.priority for p in peers],
+                                            symmetric_rectangles=self._symmetric)
+            self._static = (key, static)
+        static = self._static[1]
+        if not names:
+            return names, static
+        pose = np.array([self._peers[n].pose for n in names])
+        twist = np.array([self._peers[n].twist for n in names])
+        return names, static.replace_state(pose=pose, twist=twist)
+
+
+class Responder:
+    """Decides when the agent answers its own odometry (pure bookkeeping, times passed in).
+
+    Each own state (its stamp) becomes *pending*; it is answered once every neighbour it waits
+    for has a state of at least that stamp, so the agent decides from one snapshot.
+
+    - ``lockstep``: waits for every described neighbour; every stamp is answered exactly once.
+    - realtime: waits only for neighbours that were current at the previous answer; a new own
+      state while one is pending, or the watchdog (:meth:`overdue`), forces the answer; own states
+      arriving less than ``0.5 / rate`` after the previous answer are skipped (decimation).
+    """
+
+    #: Decimation slack: a state is skipped only if it comes this fraction of a period early.
+    DECIMATION_FRACTION = 0.5
+
+    def __init__(self, lockstep: bool, period_s: float):
+        self.lockstep = bool(lockstep)
+        self.period_s = float(period_s)
+        self.pending_ns: Optional[int] = None
+        self.pending_since_s: Optional[float] = None
+        self.last_answered_ns: Optional[int] = None
+        self.last_answer_s: Optional[float] = None
+        self.last_own_s: Optional[float] = None
+        self._force = False
+
+    def own_state(self, stamp_ns: int, now_s: float) -> bool:
+        """A new own odometry; returns True if it became the pending state."""
+        self.last_own_s = now_s
+        if self.last_answered_ns is not None and stamp_ns <= self.last_answered_ns:
+            return False  # already answered (a duplicate or an old state)
+        if not self.lockstep:
+            if self.pending_ns is not None:
+                self._force = True  # the previous one waited a whole period: do not wait again
+            elif (self.last_answer_s is not None
+                  and now_s - self.last_answer_s < self.DECIMATION_FRACTION * self.period_s):
+                return False
+        self.pending_ns = int(stamp_ns)
+        self.pending_since_s = now_s
+        return True
+
+    def ready(self, peers: PeerTable) -> bool:
+        """The pending state can be answered now."""
+        if self.pending_ns is None:
+            return False
+        if self._force:
+            return True
+        if self.lockstep:
+            return not peers.lagging(self.pending_ns)
+        since = self.last_answered_ns
+        return since is None or not peers.lagging(self.pending_ns, since)
+
+    def overdue(self, now_s: float) -> bool:
+        """Realtime watchdog: a state pending for a whole period is answered with what is known."""
+        if self.lockstep or self.pending_since_s is None:
+            return False
+        if now_s - self.pending_since_s >= self.period_s:
+            self._force = True
+            return True
+        return False
+
+    def answered(self, now_s: float) -> int:
+        """Mark the pending state answered; returns its stamp."""
+        stamp = self.pending_ns
+        assert stamp is not None, "answered() without a pending state"
+        self.last_answered_ns = stamp
+        self.last_answer_s = now_s
+        self.pending_ns = None
+        self.pending_since_s = None
+        self._force = False
+        return stamp
+
+    def odometry_stale(self, now_s: float, timeout_s: float) -> bool:
+        """Realtime: no own odometry for ``timeout_s`` (never in lockstep, where the simulator waits)."""
+        if self.lockstep or self.last_own_s is None:
+            return False
+        return now_s - self.last_own_s > timeout_s
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A command: ``twist_body`` [vx, vy, omega] (body frame, finite, within limits) and the core's output."""
+
+    twist_body: np.ndarray
+    command: Command
+    neighbours: tuple = field(default=())
+
+
+def own_bodies(config: AgentConfig, pose) -> Bodies:
+    """The agent itself as a one-body snapshot at ``pose``."""
+    return Bodies.from_footprints([config.footprint], np.asarray(pose, float).reshape(1, 3),
+                                  priority=[config.priority],
+                                  symmetric_rectangles=config.params.convergence.symmetric_rectangle_heading)
+
+
+def decide(config: AgentConfig, pose, goal, peers: PeerTable, own: Optional[Bodies] = None) -> Decision:
+    """The agent's command from its pose, goal and neighbours: one call of ``compute_twists``.
+
+    Parameters
+    ----------
+    pose, goal : (3,) [x, y, yaw], map frame. peers : the neighbours (complete ones are obstacles).
+    own : the agent's one-body snapshot at ``pose`` (built if None).
+    """
+    pose = np.asarray(pose, float)
+    agent = own_bodies(config, pose) if own is None else own.replace_state(pose=pose.reshape(1, 3))
+    names, obstacles = peers.bodies()
+    visible = np.ones((1, len(names)), bool)
+    cmd = compute_twists(agent, np.asarray(goal, float).reshape(1, 3), obstacles, visible, config.params,
+                         config.algorithm)
+    lim = config.params.limits
+    body = map_to_body_twist(cmd.twist[0], pose[2])
+    body = clip_twist(body, lim.max_linear_speed, lim.max_angular_speed)
+    if not np.all(np.isfinite(body)):
+        body = np.zeros(3)
+    return Decision(twist_body=body, command=cmd, neighbours=tuple(names))

@@ -1,0 +1,361 @@
+"""ROS 2 messages <-> the numpy conventions of the core: the edge between ROS and the maths.
+
+This module builds and reads messages; it holds no node, no publisher and no state, so
+it is tested without a ROS graph. The core (:mod:`~furniture_dsm.geometry`,
+:mod:`~furniture_dsm.controller`) never sees a message.
+
+Conventions
+-----------
+- Topics of agent ``<name>``: ``/<name>/description`` (std_msgs/String, JSON, latched),
+  ``/<name>/footprint`` (geometry_msgs/PolygonStamped, latched, body frame),
+  ``/<name>/odom`` (nav_msgs/Odometry), ``/<name>/goal`` (geometry_msgs/PoseStamped),
+  ``/<name>/cmd_vel`` (geometry_msgs/Twist, body frame).
+- Frames: the world frame is ``map``; agent ``<name>``'s body frame is ``<name>/base_link``
+  (x forward along the footprint's ``length``, y left, z up: REP 103).
+- ``nav_msgs/Odometry``: pose in ``header.frame_id`` (``map``), twist in ``child_frame_id``
+  (the body frame, REP 105). The core wants map-frame twists, so :func:`odometry_msg` rotates
+  map -> body and :func:`odometry_state` body -> map.
+- Times are integer nanoseconds (``stamp_ns``); a pose is ``(x, y, yaw)`` in m, m, rad with yaw in
+  ``(-pi, pi]``; a twist ``(vx, vy, omega)`` in m/s, m/s, rad/s.
+
+Single messages are converted with :mod:`math` on Python floats (numpy's per-call overhead
+dominates at this size); arrays come back as ``(3,)`` float64.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Point32, PolygonStamped, PoseStamped, Quaternion, Twist
+from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import ColorRGBA, String
+from visualization_msgs.msg import Marker, MarkerArray
+
+from .errors import ConfigError
+from .geometry import SHAPES, Footprint
+
+__all__ = [
+    "MAP_FRAME",
+    "DESCRIPTION_FORMAT",
+    "body_frame",
+    "agent_topic",
+    "agent_of_topic",
+    "ns_to_stamp",
+    "stamp_to_ns",
+    "yaw_to_quaternion",
+    "quaternion_to_yaw",
+    "odometry_msg",
+    "odometry_state",
+    "twist_msg",
+    "twist_body",
+    "goal_from_pose_stamped",
+    "pose_stamped_msg",
+    "description_json",
+    "description_from_json",
+    "description_msg",
+    "footprint_polygon_msg",
+    "clock_msg",
+    "scene_markers",
+]
+
+#: The world frame of every pose and marker.
+MAP_FRAME = "map"
+#: ``format`` key of the description JSON; bumped when its fields change.
+DESCRIPTION_FORMAT = "furniture_dsm/description/v1"
+#: The per-agent topics, relative to ``/<name>/``.
+AGENT_TOPICS = ("description", "footprint", "odom", "goal", "cmd_vel")
+NS_PER_S = 1_000_000_000
+
+
+def body_frame(name: str) -> str:
+    """The body frame of agent ``name``: ``<name>/base_link``."""
+    return f"{name}/base_link"
+
+
+def agent_topic(name: str, topic: str) -> str:
+    """Absolute topic ``/<name>/<topic>`` (``topic`` one of :data:`AGENT_TOPICS`)."""
+    if topic not in AGENT_TOPICS:
+        raise ValueError(f"unknown agent topic {topic!r} (expected one of {', '.join(AGENT_TOPICS)})")
+    return f"/{name}/{topic}"
+
+
+def agent_of_topic(topic: str, suffix: str) -> str | None:
+    """The agent name of ``/<name>/<suffix>``, or None if ``topic`` is not of that form."""
+    parts = topic.split("/")
+    if len(parts) == 3 and parts[0] == "" and parts[1] and parts[2] == suffix:
+        return parts[1]
+    return None
+
+
+def ns_to_stamp(stamp_ns: int) -> Time:
+    """builtin_interfaces/Time from integer nanoseconds (>= 0)."""
+    stamp_ns = int(stamp_ns)
+    if stamp_ns < 0:
+        raise ValueError(f"stamp must be >= 0 ns, got {stamp_ns}")
+    return Time(sec=stamp_ns // NS_PER_S, nanosec=stamp_ns % NS_PER_S)
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    """Integer nanoseconds of a builtin_interfaces/Time."""
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def yaw_to_quaternion(yaw_rad: float) -> Quaternion:
+    """Unit quaternion of a rotation by ``yaw_rad`` about +z."""
+    half = 0.5 * float(yaw_rad)
+    return Quaternion(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half))
+
+
+def quaternion_to_yaw(q: Quaternion) -> float:
+    """Yaw (rad, ``(-pi, pi]``) of a quaternion, assumed planar (a rotation about z).
+
+    Exact inverse of :func:`yaw_to_quaternion` up to one rounding; a non-unit quaternion is
+    accepted (the angle does not depend on the norm). Roll and pitch, if any, are ignored.
+    """
+    if q.x == 0.0 and q.y == 0.0:  # planar: the half-angle form rounds once, not twice
+        yaw = 2.0 * math.atan2(q.z, q.w)
+    else:
+        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    if yaw > math.pi:
+        yaw -= 2.0 * math.pi
+    elif yaw <= -math.pi:
+        yaw += 2.0 * math.pi
+    return yaw
+
+
+def odometry_msg(name: str, stamp_ns: int, pose, twist_map) -> Odometry:
+    """nav_msgs/Odometry of agent ``name`` at ``stamp_ns``.
+
+    Parameters
+    ----------
+    pose : (3,) [x, y, yaw] (m, m, rad), map frame.
+    twist_map : (3,) [vx, vy, omega] in the map frame; written rotated into the body frame
+        ``<name>/base_link`` as REP 105 requires.
+    """
+    x, y, yaw = (float(v) for v in pose)
+    vx, vy, w = (float(v) for v in twist_map)
+    c, s = math.cos(yaw), math.sin(yaw)
+    msg = Odometry()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = MAP_FRAME
+    msg.child_frame_id = body_frame(name)
+    msg.pose.pose.position.x = x
+    msg.pose.pose.position.y = y
+    msg.pose.pose.orientation = yaw_to_quaternion(yaw)
+    msg.twist.twist.linear.x = c * vx + s * vy
+    msg.twist.twist.linear.y = -s * vx + c * vy
+    msg.twist.twist.angular.z = w
+    return msg
+
+
+def odometry_state(msg: Odometry) -> tuple[int, np.ndarray, np.ndarray]:
+    """``(stamp_ns, pose (3,), twist_map (3,))`` of an Odometry (twist rotated body -> map)."""
+    p = msg.pose.pose
+    yaw = quaternion_to_yaw(p.orientation)
+    t = msg.twist.twist
+    c, s = math.cos(yaw), math.sin(yaw)
+    bx, by = t.linear.x, t.linear.y
+    pose = np.array([p.position.x, p.position.y, yaw])
+    twist = np.array([c * bx - s * by, s * bx + c * by, t.angular.z])
+    return stamp_to_ns(msg.header.stamp), pose, twist
+
+
+def twist_msg(twist_body) -> Twist:
+    """geometry_msgs/Twist from ``[vx, vy, omega]`` in the body frame (REP 103)."""
+    vx, vy, w = (float(v) for v in twist_body)
+    msg = Twist()
+    msg.linear.x = vx
+    msg.linear.y = vy
+    msg.angular.z = w
+    return msg
+
+
+def twist_body(msg: Twist) -> np.ndarray:
+    """``[vx, vy, omega]`` (body frame) of a Twist; the other components are ignored (planar)."""
+    return np.array([msg.linear.x, msg.linear.y, msg.angular.z])
+
+
+def goal_from_pose_stamped(msg: PoseStamped, source: str = "goal") -> np.ndarray:
+    """Goal ``[x, y, yaw]`` from a PoseStamped in the ``map`` frame.
+
+    An empty ``frame_id`` counts as ``map``; any other frame, or a non-finite value, raises
+    :class:`ConfigError` (there is no tf here to transform it).
+    """
+    frame = msg.header.frame_id
+    if frame not in ("", MAP_FRAME):
+        raise ConfigError(source, "header.frame_id", f"must be {MAP_FRAME!r}, got {frame!r}")
+    p = msg.pose
+    goal = np.array([p.position.x, p.position.y, quaternion_to_yaw(p.orientation)])
+    if not np.all(np.isfinite(goal)):
+        raise ConfigError(source, "pose", "must be finite")
+    return goal
+
+
+def pose_stamped_msg(pose, stamp_ns: int = 0) -> PoseStamped:
+    """PoseStamped in ``map`` of ``[x, y, yaw]`` (e.g. a goal)."""
+    msg = PoseStamped()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = MAP_FRAME
+    msg.pose.position.x = float(pose[0])
+    msg.pose.position.y = float(pose[1])
+    msg.pose.orientation = yaw_to_quaternion(float(pose[2]))
+    return msg
+
+
+def description_json(footprint: Footprint, priority: float) -> str:
+    """The description JSON of an agent: footprint, margin, control points, priority.
+
+    Uses the scenario file's field names (``shape``, ``length``/``width`` or ``radius``, ``margin``,
+    ``control_points``, ``priority``); lengths in m, control points in the body frame. Keys sorted,
+    so equal descriptions are equal strings.
+    """
+    d: dict[str, Any] = {"format": DESCRIPTION_FORMAT, "shape": footprint.kind}
+    if footprint.kind == "circle":
+        d["radius"] = footprint.radius
+    else:
+        d["length"] = footprint.length
+        d["width"] = footprint.width
+    d["margin"] = footprint.margin
+    d["control_points"] = [list(p) for p in footprint.control_points]
+    d["priority"] = float(priority)
+    return json.dumps(d, sort_keys=True)
+
+
+def _positive(data: Mapping, key: str, source: str, *, allow_zero: bool = False) -> float:
+    v = data.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ConfigError(source, key, f"must be a finite number, got {v!r}")
+    if v < 0 or (v == 0 and not allow_zero):
+        raise ConfigError(source, key, f"must be {'>=' if allow_zero else '>'} 0, got {v!r}")
+    return float(v)
+
+
+def description_from_json(text: str, source: str = "description") -> tuple[Footprint, float]:
+    """Parse and validate a description JSON into ``(Footprint, priority)``.
+
+    Raises
+    ------
+    ConfigError
+        Not JSON, another ``format``, or a missing or invalid field (``source: field: problem``).
+    """
+    try:
+        data = json.loads(text)
+    except (TypeError, ValueError):
+        raise ConfigError(source, "", "not valid JSON") from None
+    if not isinstance(data, dict):
+        raise ConfigError(source, "", "must be a JSON object")
+    if data.get("format") != DESCRIPTION_FORMAT:
+        raise ConfigError(source, "format", f"must be {DESCRIPTION_FORMAT!r}, got {data.get('format')!r}")
+    shape = data.get("shape")
+    if shape not in SHAPES:
+        raise ConfigError(source, "shape", f"unknown shape {shape!r} (expected one of {', '.join(SHAPES)})")
+    margin = _positive(data, "margin", source, allow_zero=True)
+    if shape == "circle":
+        length = width = 2.0 * _positive(data, "radius", source)
+    else:
+        length = _positive(data, "length", source)
+        width = _positive(data, "width", source)
+    raw = data.get("control_points", [])
+    try:
+        cps = np.asarray(raw, float).reshape(-1, 2)
+    except (TypeError, ValueError):
+        raise ConfigError(source, "control_points", "must be a list of [x, y]") from None
+    if not np.all(np.isfinite(cps)):
+        raise ConfigError(source, "control_points", "must be finite")
+    priority = _positive(data, "priority", source)
+    return Footprint(shape, length, width, margin, tuple(map(tuple, cps.tolist()))), priority
+
+
+def description_msg(footprint: Footprint, priority: float) -> String:
+    """std_msgs/String holding :func:`description_json`."""
+    return String(data=description_json(footprint, priority))
+
+
+def footprint_polygon_msg(name: str, footprint: Footprint, stamp_ns: int = 0) -> PolygonStamped:
+    """The true footprint outline as a PolygonStamped in the body frame ``<name>/base_link``."""
+    msg = PolygonStamped()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = body_frame(name)
+    msg.polygon.points = [Point32(x=float(x), y=float(y), z=0.0) for x, y in footprint.polygon()]
+    return msg
+
+
+def clock_msg(stamp_ns: int) -> Clock:
+    """rosgraph_msgs/Clock at ``stamp_ns``."""
+    return Clock(clock=ns_to_stamp(stamp_ns))
+
+
+#: Matplotlib's tab10, so that markers and the PNG plots agree on colours.
+_TAB10 = ((0.122, 0.467, 0.706), (1.0, 0.498, 0.055), (0.173, 0.627, 0.173), (0.839, 0.153, 0.157),
+          (0.58, 0.404, 0.741), (0.549, 0.337, 0.294), (0.89, 0.467, 0.761), (0.498, 0.498, 0.498),
+          (0.737, 0.741, 0.133), (0.09, 0.745, 0.812))
+#: Markers per agent, in id order: footprint, margin, goal, label.
+MARKERS_PER_AGENT = 4
+
+
+def _line_strip(ns: str, marker_id: int, stamp, outline, colour, width_m: float) -> Marker:
+    m = Marker()
+    m.header.frame_id = MAP_FRAME
+    m.header.stamp = stamp
+    m.ns = ns
+    m.id = marker_id
+    m.type = Marker.LINE_STRIP
+    m.action = Marker.ADD
+    m.pose.orientation.w = 1.0
+    m.scale.x = width_m
+    m.color = colour
+    pts = [Point(x=float(x), y=float(y), z=0.0) for x, y in outline]
+    m.points = pts + pts[:1]  # closed
+    return m
+
+
+def scene_markers(names: Sequence[str], footprints: Sequence[Footprint], poses, goals, stamp_ns: int,
+                  controlled: Sequence[bool] | None = None) -> MarkerArray:
+    """MarkerArray of the scene in ``map`` for RViz and Foxglove.
+
+    Per agent ``i`` (namespace = its name), ids ``4 i + 0..3``: the footprint (LINE_STRIP, solid),
+    its margin (LINE_STRIP, thin: Gamma = 1), the footprint at its goal (LINE_STRIP, faint; only
+    for controlled agents) and a TEXT label above the centre.
+
+    Parameters
+    ----------
+    poses, goals : (N, 3) [x, y, yaw], map frame.
+    """
+    stamp = ns_to_stamp(stamp_ns)
+    poses = np.asarray(poses, float)
+    goals = np.asarray(goals, float)
+    controlled = [True] * len(names) if controlled is None else list(controlled)
+    out = MarkerArray()
+    for i, (name, fp) in enumerate(zip(names, footprints)):
+        r, g, b = _TAB10[i % len(_TAB10)]
+        base = MARKERS_PER_AGENT * i
+        pose = tuple(poses[i])
+        out.markers.append(_line_strip(name, base, stamp, fp.polygon(pose), ColorRGBA(r=r, g=g, b=b, a=1.0), 0.05))
+        out.markers.append(_line_strip(name, base + 1, stamp, fp.margin_polygon(pose),
+                                       ColorRGBA(r=r, g=g, b=b, a=0.5), 0.02))
+        goal = _line_strip(name, base + 2, stamp, fp.polygon(tuple(goals[i])), ColorRGBA(r=r, g=g, b=b, a=0.35), 0.03)
+        if not controlled[i]:
+            goal.action = Marker.DELETE
+            goal.points = []
+        out.markers.append(goal)
+        label = Marker()
+        label.header.frame_id = MAP_FRAME
+        label.header.stamp = stamp
+        label.ns = name
+        label.id = base + 3
+        label.type = Marker.TEXT_VIEW_FACING
+        label.action = Marker.ADD
+        label.pose.position.x = float(pose[0])
+        label.pose.position.y = float(pose[1])
+        label.pose.position.z = 0.5
+        label.pose.orientation.w = 1.0
+        label.scale.z = 0.35
+        label.color = ColorRGBA(r=0.0, g=0.0, b=0.0, a=1.0)
+        label.text = name
+        out.markers.append(label)
+    return out

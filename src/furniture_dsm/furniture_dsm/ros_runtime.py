@@ -1,0 +1,79 @@
+"""Process plumbing shared by the ``main()`` of every node: init, signals, the spin loop, shutdown.
+
+SIGINT and SIGTERM only set a flag (:class:`StopSignals`); the spin loop checks it between
+callbacks, so a callback (e.g. one writing a bag) is never cut in the middle by a
+``KeyboardInterrupt``, and the ``finally`` of ``main()`` always runs: that is what leaves a bag
+complete after Ctrl-C or ``kill``. rclpy's own signal handlers are therefore not installed.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from typing import Callable, Optional, Sequence
+
+import rclpy
+from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
+
+__all__ = ["StopSignals", "init", "spin_until"]
+
+#: How often the spin loop looks at the stop flag (s): the worst-case reaction to a signal.
+SPIN_PERIOD_S = 0.1
+
+
+class StopSignals:
+    """Turn SIGINT/SIGTERM into a flag while active (context manager; main thread only).
+
+    ``received`` holds the name of the first signal, or None. The previous handlers are restored
+    on exit. Outside the main thread (e.g. in tests) it does nothing.
+    """
+
+    def __init__(self, signals: Sequence[int] = (signal.SIGINT, signal.SIGTERM)):
+        self.signals = tuple(signals)
+        self.received: Optional[str] = None
+        self._event = threading.Event()
+        self._previous: dict = {}
+
+    def _handle(self, signum, frame) -> None:  # noqa: ARG002 - signal handler signature
+        if self.received is None:
+            self.received = signal.Signals(signum).name
+        self._event.set()
+
+    @property
+    def stop(self) -> bool:
+        return self._event.is_set()
+
+    def __enter__(self) -> "StopSignals":
+        if threading.current_thread() is threading.main_thread():
+            for s in self.signals:
+                self._previous[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+        self._previous.clear()
+
+
+def init(argv: Optional[Sequence[str]]) -> None:
+    """``rclpy.init`` without rclpy's signal handlers (see the module docstring)."""
+    rclpy.init(args=list(argv) if argv is not None else None, signal_handler_options=SignalHandlerOptions.NO)
+
+
+def spin_until(executor: Executor, done: Callable[[], bool], stop: StopSignals) -> str:
+    """Spin until ``done()``, a stop signal, or the context shutting down.
+
+    Returns why it stopped: ``done``, the signal's name (``SIGINT``/``SIGTERM``) or ``shutdown``.
+    """
+    context = executor.context
+    try:
+        while context.ok():
+            if stop.stop:
+                return stop.received or "signal"
+            if done():
+                return "done"
+            executor.spin_once(timeout_sec=SPIN_PERIOD_S)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return stop.received or "shutdown"
+    return stop.received or "shutdown"

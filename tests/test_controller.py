@@ -1,0 +1,269 @@
+"""The three control laws: Eq 6, 9-16 on hand-computed cases, and behaviour on small scenes."""
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from furniture_dsm.controller import (
+    Bodies,
+    body_to_map_twist,
+    clip_twist,
+    compute_twists,
+    control_point_weights,
+    critical_gamma,
+    drag_blend,
+    drag_heading,
+    map_to_body_twist,
+    rigid_body_fit,
+)
+from furniture_dsm.geometry import Footprint, wrap_angle
+from furniture_dsm.params import ALGORITHMS, Params
+from furniture_sim.scenario import scenario_from_dict
+from furniture_sim.simulator import simulate
+
+P = Params()
+BED = Footprint.rectangle(2.0, 1.0, 0.9)
+PERSON = Footprint.circle(0.3, 0.6)
+
+
+def alone(fp, pose):
+    b = Bodies.from_footprints([fp], [pose])
+    return b, b.take(np.array([], int)), np.zeros((1, 0), bool)
+
+
+def bed_agent(name, start, goal, **kw):
+    return dict(name=name, shape="rectangle", length=2.0, width=1.0, margin=0.9, start=list(start),
+                goal=list(goal), **kw)
+
+
+# --- Eq 6: rigid-body fit ---------------------------------------------------------------------------------
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.floats(-2, 2), st.floats(-2, 2), st.floats(0.01, 1)), min_size=2, max_size=5),
+       st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1))
+def test_rigid_body_fit_is_exact_in_free_space(points, vx, vy, omega):
+    arm = np.array([[p[:2] for p in points]])
+    assume(np.ptp(arm[0], axis=0).max() > 0.1)  # control points of a real body are spread out
+    w = np.array([[p[2] for p in points]])
+    w = w / w.sum()
+    u = np.array([vx, vy]) + omega * np.stack((-arm[..., 1], arm[..., 0]), -1)
+    v, om = rigid_body_fit(arm, u, w, np.array([0.123]))
+    assert np.allclose(v[0], [vx, vy], atol=1e-6)
+    assert om[0] == pytest.approx(omega, abs=1e-6)
+
+
+def test_rigid_body_fit_single_point_keeps_omega_prior():
+    v, om = rigid_body_fit(np.zeros((1, 1, 2)), np.array([[[0.3, 0.1]]]), np.ones((1, 1)), np.array([0.7]))
+    assert np.allclose(v, [[0.3, 0.1]]) and om[0] == pytest.approx(0.7)
+
+
+def test_control_point_weights_favour_the_closest():
+    w = control_point_weights(np.array([[1.5, 3.0], [np.inf, np.inf]]), np.ones((2, 2), bool), P)
+    assert np.allclose(w[0], [0.8, 0.2])  # 1/0.5 : 1/2
+    assert np.allclose(w[1], [0.5, 0.5])  # nothing seen: equal
+    w = control_point_weights(np.array([[2.0, np.inf]]), np.array([[True, False]]), P)
+    assert np.allclose(w, [[1.0, 0.0]])
+
+
+def test_free_space_command_is_the_initial_dynamics_eq9_to_eq12():
+    bodies, none, vis = alone(BED, (0.0, 0.0, 0.0))
+    goal = np.array([[10.0, 0.0, np.pi / 2]])
+    cmd = compute_twists(bodies, goal, none, vis, P, "drag-hdsm")
+    a1 = 0.5 * 10 / (10 + 0.01) * (1 + np.tanh(2.0 * (10 - 1.5)))
+    phi_target = np.pi / 2 + a1 * wrap_angle(0.0 - np.pi / 2)  # phi_d = 0: already aligned with +x
+    # symmetric bed: the goal heading pi/2 and -pi/2 are equivalent; the nearer one is -pi/2 or pi/2 (tie)
+    assert np.allclose(cmd.twist[0, :2], [1.0, 0.0])
+    assert abs(cmd.twist[0, 2]) == pytest.approx(abs(3.0 * phi_target), rel=1e-6)
+    assert not cmd.emergency_stop[0] and not cmd.safety_active[0]
+
+
+def test_drag_blend_eq12():
+    assert drag_blend(0.0, 2.0, P) == 0.0
+    assert drag_blend(100.0, 2.0, P) == pytest.approx(1.0, abs=1e-3)
+    assert drag_blend(1.5, 2.0, P) == pytest.approx(0.5 * 1.5 / 1.51)
+    d = np.linspace(0, 10, 101)
+    assert np.all(np.diff(drag_blend(d, 2.0, P)) >= 0)
+
+
+def test_drag_heading_is_the_nearer_alignment():
+    # moving along +x: aligned headings are 0 and pi; from yaw 3 the nearer is pi
+    assert drag_heading(np.array([3.0]), np.array([[1.0, 0.0]]), np.zeros(1), P)[0] == pytest.approx(np.pi)
+    assert drag_heading(np.array([0.2]), np.array([[1.0, 0.0]]), np.zeros(1), P)[0] == pytest.approx(0.0)
+    # at rest: keep the heading
+    assert drag_heading(np.array([0.7]), np.array([[0.0, 0.0]]), np.zeros(1), P)[0] == pytest.approx(0.7)
+    # across -pi: yaw -3.1 moving along -x aligns at -pi (the same as pi), not at 0
+    phi = drag_heading(np.array([-3.1]), np.array([[-1.0, 0.0]]), np.zeros(1), P)[0]
+    assert abs(wrap_angle(phi - np.pi)) < 1e-9 and abs(phi - -3.1) < 0.05
+
+
+def test_critical_gamma_eq13():
+    assert critical_gamma(np.array([5.0, 1.0, 0.5, 0.0]), P) == pytest.approx([2.0, 2.0, 1.6, 1.2])
+
+
+def test_clip_and_frames():
+    assert np.allclose(clip_twist(np.array([[3.0, 4.0, -2.0]]), 1.0, 0.5), [[0.6, 0.8, -0.5]])
+    t = np.array([[1.0, 0.0, 0.3]])
+    m = body_to_map_twist(t, np.pi / 2)
+    assert np.allclose(m, [[0.0, 1.0, 0.3]])
+    assert np.allclose(map_to_body_twist(m, np.pi / 2), t)
+
+
+# --- behaviour -------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("algorithm", list(ALGORITHMS))
+def test_lone_bed_reaches_a_goal_6m_away_with_a_90_degree_turn(algorithm):
+    sc = scenario_from_dict({"agents": [bed_agent("bed", (0, 0, 0), (6, 0, np.pi / 2))]})
+    r = simulate(sc, P, algorithm)
+    assert r.converged, r.stopped_by
+    assert r.trajectory.t[-1] < 20.0
+    end = r.trajectory.pose[-1, 0]
+    assert np.hypot(end[0] - 6, end[1]) <= 0.1
+    assert abs(wrap_angle(end[2] - np.pi / 2)) <= 0.1 or abs(wrap_angle(end[2] + np.pi / 2)) <= 0.1
+
+
+def _passage_yaw(algorithm):
+    """Heading of a bed when its centre crosses a 4.4 m passage between two chairs."""
+    chair = dict(shape="rectangle", length=0.6, width=0.6, margin=0.6, controlled=False)
+    sc = scenario_from_dict({"agents": [
+        bed_agent("bed", (-6, 0, np.pi / 2), (6, 0, np.pi / 2)),
+        dict(name="left", start=[0, 2.2, 0], **chair),
+        dict(name="right", start=[0, -2.2, 0], **chair),
+    ]})
+    r = simulate(sc, P, algorithm)
+    x = r.trajectory.pose[:, 0, 0]
+    k = int(np.argmax(x >= 0.0))
+    assert x[k] >= 0.0, "the bed never reached the passage"
+    return r.trajectory.pose[k, 0, 2], r
+
+
+def test_drag_hdsm_turns_the_long_axis_into_the_motion_before_a_narrow_passage():
+    yaw, r = _passage_yaw("drag-hdsm")
+    assert abs(np.sin(yaw)) < np.sin(np.radians(20))  # long axis within 20 deg of the motion (+x)
+    base_yaw, _ = _passage_yaw("hdsm")
+    assert abs(np.sin(base_yaw)) > abs(np.sin(yaw))  # the baseline crosses more broadside
+
+
+def _head_on(d_centres):
+    pose = np.array([[0.0, 0.0, 0.0], [d_centres, 0.0, np.pi]])
+    bodies = Bodies.from_footprints([BED, BED], pose, twist=[[0.5, 0, 0], [-0.5, 0, 0]])
+    goals = np.array([[10.0, 0.0, 0.0], [-10.0, 0.0, np.pi]])
+    return bodies, goals
+
+
+def test_safety_module_pushes_two_beds_on_a_head_on_course_apart():
+    bodies, goals = _head_on(2.8)  # centre Gamma 1.9 < Gamma_c = 2; control points at Gamma 1.5 > Gamma_stop
+    vis = ~np.eye(2, dtype=bool)
+    safe = compute_twists(bodies, goals, bodies, vis, P, "safe-hdsm")
+    drag = compute_twists(bodies, goals, bodies, vis, P, "drag-hdsm")
+    assert safe.safety_active.all() and not safe.emergency_stop.any()
+    assert safe.twist[0, 0] < 0.0 < safe.twist[1, 0]  # moving apart
+    assert drag.twist[0, 0] > safe.twist[0, 0] and drag.twist[1, 0] < safe.twist[1, 0]
+
+
+def test_head_on_beds_pass_without_virtual_collision_under_safe_hdsm():
+    sc = scenario_from_dict({"agents": [bed_agent("a", (0, 0, 0), (10, 0, 0)),
+                                        bed_agent("b", (10, 0.2, np.pi), (0, 0.2, np.pi))]})
+    from furniture_sim.metrics import compute_metrics
+
+    m = compute_metrics(simulate(sc, P, "safe-hdsm").trajectory, P)
+    assert not m.virtual_collision and not m.overlap
+    assert m.min_gamma >= 1.0
+
+
+def test_emergency_stop():
+    bodies, goals = _head_on(2.25)  # control points at Gamma 1.05 <= 1.1
+    vis = ~np.eye(2, dtype=bool)
+    cmd = compute_twists(bodies, goals, bodies, vis, P, "safe-hdsm")
+    assert cmd.emergency_stop.all()
+    assert np.all(cmd.twist == 0.0)
+
+
+def test_invisible_neighbours_are_ignored():
+    bodies, goals = _head_on(2.8)
+    seen = compute_twists(bodies, goals, bodies, ~np.eye(2, dtype=bool), P, "safe-hdsm")
+    blind = compute_twists(bodies, goals, bodies, np.zeros((2, 2), bool), P, "safe-hdsm")
+    assert not np.allclose(seen.twist, blind.twist)
+    assert np.allclose(blind.twist[:, :2], [[1.0, 0.0], [-1.0, 0.0]])
+
+
+# --- invariants ------------------------------------------------------------------------------------------
+
+scene = st.lists(
+    st.tuples(st.floats(-6, 6), st.floats(-5, 5), st.floats(-np.pi, np.pi), st.floats(-6, 6), st.floats(-5, 5),
+              st.floats(-np.pi, np.pi), st.floats(-1, 1), st.floats(-1, 1), st.booleans(),
+              st.sampled_from([0.01, 1.0, 100.0])),
+    min_size=1, max_size=6,
+)
+
+
+def _bodies(rows):
+    xy = np.array([r[:2] for r in rows])
+    # bodies deeper inside each other than this are outside the law's domain (and frame-dependent)
+    assume(len(rows) < 2 or np.min(np.linalg.norm(xy[:, None] - xy[None], axis=-1)[np.triu_indices(len(rows), 1)])
+           > 0.3)
+    fps = [BED if r[8] else PERSON for r in rows]
+    pose = np.array([r[:3] for r in rows])
+    twist = np.array([[r[6], r[7], 0.2] for r in rows])
+    goals = np.array([r[3:6] for r in rows])
+    return Bodies.from_footprints(fps, pose, twist, priority=[r[9] for r in rows]), goals
+
+
+@settings(max_examples=150, deadline=None)
+@given(scene, st.sampled_from(list(ALGORITHMS)))
+def test_commands_are_finite_and_within_limits(rows, algorithm):
+    bodies, goals = _bodies(rows)
+    n = len(rows)
+    cmd = compute_twists(bodies, goals, bodies, ~np.eye(n, dtype=bool), P, algorithm)
+    assert cmd.twist.shape == (n, 3)
+    assert np.all(np.isfinite(cmd.twist))
+    assert np.all(np.hypot(cmd.twist[:, 0], cmd.twist[:, 1]) <= P.limits.max_linear_speed + 1e-12)
+    assert np.all(np.abs(cmd.twist[:, 2]) <= P.limits.max_angular_speed + 1e-12)
+
+
+@settings(max_examples=100, deadline=None)
+@given(scene, st.sampled_from(list(ALGORITHMS)), st.floats(-np.pi, np.pi), st.floats(-5, 5), st.floats(-5, 5))
+def test_rigid_motion_of_the_scene_rotates_the_commands(rows, algorithm, theta, tx, ty):
+    """Symmetry: rotating and translating the whole scene rotates v and leaves omega unchanged."""
+    bodies, goals = _bodies(rows)
+    n = len(rows)
+    vis = ~np.eye(n, dtype=bool)
+    c, s = np.cos(theta), np.sin(theta)
+
+    def move(p):
+        q = p.copy()
+        q[:, 0] = c * p[:, 0] - s * p[:, 1] + tx
+        q[:, 1] = s * p[:, 0] + c * p[:, 1] + ty
+        q[:, 2] = wrap_angle(p[:, 2] + theta)
+        return q
+
+    tw = bodies.twist.copy()
+    tw[:, 0], tw[:, 1] = c * bodies.twist[:, 0] - s * bodies.twist[:, 1], s * bodies.twist[:, 0] + c * bodies.twist[:, 1]
+    moved = bodies.replace_state(pose=move(bodies.pose), twist=tw)
+    a = compute_twists(bodies, goals, bodies, vis, P, algorithm).twist
+    b = compute_twists(moved, move(goals), moved, vis, P, algorithm).twist
+    expect = np.column_stack((c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1], a[:, 2]))
+    # discontinuities (saturation, tie-breaking between equivalent headings) are measure-zero; allow rare misses
+    close = np.all(np.abs(b - expect) < 1e-6, axis=1)
+    assert close.mean() >= 0.8 or n == 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(scene, st.sampled_from(list(ALGORITHMS)), st.randoms(use_true_random=False))
+def test_swarm_order_independence_and_single_agent_path(rows, algorithm, rnd):
+    """Permuting agents permutes commands; one agent computed alone (the ROS node) equals the swarm path."""
+    bodies, goals = _bodies(rows)
+    n = len(rows)
+    vis = ~np.eye(n, dtype=bool)
+    full = compute_twists(bodies, goals, bodies, vis, P, algorithm).twist
+    perm = np.array(rnd.sample(range(n), n))
+    pb = bodies.take(perm)
+    permuted = compute_twists(pb, goals[perm], pb, vis, P, algorithm).twist
+    assert np.allclose(permuted, full[perm], atol=1e-12)
+    i = 0
+    others = np.arange(n) != i
+    single = compute_twists(bodies.take(np.array([i])), goals[:1], bodies.take(others), np.ones((1, n - 1), bool), P,
+                            algorithm).twist
+    assert np.allclose(single[0], full[0], atol=1e-12)
