@@ -1,0 +1,141 @@
+"""Scenario and parameter files: the schema, defaults, and one-line errors for every kind of bad input."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from furniture_dsm.errors import ConfigError
+from furniture_dsm.params import Params, load_params, params_from_dict, params_to_dict
+from furniture_sim.scenario import load_scenario, scenario_from_dict, scenario_to_dict
+
+BED = dict(name="bed1", shape="rectangle", length=2.0, width=1.0, margin=0.9, start=[0, 0, 0], goal=[5, 0, 1.0])
+PERSON = dict(name="person", shape="circle", radius=0.3, margin=0.6, start=[0, 3, 0])
+
+
+def test_shipped_params_equal_the_dataclass_defaults(repo_root):
+    assert load_params(repo_root / "config" / "params.yaml") == Params()
+    assert load_params() == Params()
+
+
+def test_params_roundtrip():
+    assert params_from_dict(params_to_dict(Params())) == Params()
+
+
+@pytest.mark.parametrize("data, field, problem", [
+    ({"safety": {"gamma_stop": -1}}, "safety.gamma_stop", "must be > 1"),
+    ({"safety": {"gamma_min": 1.05}}, "safety.gamma_min", "must be > safety.gamma_stop"),
+    ({"safety": {"gamma_max": 1.15}}, "safety.gamma_max", "must be > safety.gamma_min"),
+    ({"limits": {"max_linear_speed": float("nan")}}, "limits.max_linear_speed", "must be finite"),
+    ({"limits": {"max_linear_speed": "fast"}}, "limits.max_linear_speed", "must be a number"),
+    ({"drag": {"alpha": 0}}, "drag.alpha", "must be > 0"),
+    ({"drag": {"beta": 1}}, "drag.beta", "unknown field"),
+    ({"algorithm": "rrt"}, "algorithm", "unknown algorithm"),
+    ({"modulation": {"tail_effect": "no"}}, "modulation.tail_effect", "must be true or false"),
+    ({"modulation": 3}, "modulation", "must be a mapping"),
+])
+def test_bad_params(data, field, problem):
+    with pytest.raises(ConfigError) as e:
+        params_from_dict(data, "p.yaml")
+    assert str(e.value).startswith(f"p.yaml: {field}: ")
+    assert problem in str(e.value)
+    assert "\n" not in str(e.value)
+
+
+def test_bad_params_file(tmp_path):
+    f = tmp_path / "p.yaml"
+    f.write_text("limits: [1, 2\n")
+    with pytest.raises(ConfigError, match="p.yaml: line 1: invalid YAML|p.yaml: line 2: invalid YAML"):
+        load_params(f)
+    with pytest.raises(ConfigError, match="cannot read file"):
+        load_params(tmp_path / "missing.yaml")
+
+
+def test_scenario_defaults():
+    sc = scenario_from_dict({"agents": [BED, PERSON]})
+    assert sc.dt == 0.05 and sc.max_steps == 1000 and sc.algorithm == "safe-hdsm"
+    person = sc.agent("person")
+    assert person.goal == person.start  # passive: holds its place
+    assert person.priority == 1.0 and person.controlled
+    assert person.footprint.length == person.footprint.width == pytest.approx(0.6)
+    assert np.allclose(sc.agent("bed1").footprint.control_points_array, [[0.4, 0], [-0.4, 0]])
+
+
+def test_scenario_roundtrip():
+    sc = scenario_from_dict({"agents": [BED, dict(PERSON, controlled=False, path=[[0, 3, 0], [2, 3, 4]])]})
+    again = scenario_from_dict(scenario_to_dict(sc))
+    assert again == sc
+
+
+def test_scripted_path():
+    sc = scenario_from_dict({"agents": [dict(PERSON, controlled=False, path=[[0, 3, 0], [2, 3, 4], [2, 5, 6]])]})
+    a = sc.agents[0]
+    assert np.allclose(a.scripted_pose(2.0), [1.0, 3.0, 0.0])
+    assert np.allclose(a.scripted_pose(10.0), [2.0, 5.0, 0.0])
+    assert np.allclose(a.scripted_velocity(1.0), [0.5, 0.0, 0.0])
+    assert np.allclose(a.scripted_velocity(5.0), [0.0, 1.0, 0.0])
+    assert np.allclose(a.scripted_velocity(7.0), [0.0, 0.0, 0.0])
+
+
+def _with(i, **changes):
+    agents = [dict(BED), dict(PERSON)]
+    for k, v in changes.items():
+        if v is None:
+            agents[i].pop(k, None)
+        else:
+            agents[i][k] = v
+    return {"agents": agents}
+
+
+@pytest.mark.parametrize("data, field, problem", [
+    (_with(0, length=-2.0), "agents[0].length", "must be > 0"),
+    (_with(0, length=None), "agents[0].length", "missing"),
+    (_with(1, radius=float("nan")), "agents[1].radius", "must be finite"),
+    (_with(1, radius=0), "agents[1].radius", "must be > 0"),
+    (_with(0, shape="hexagon"), "agents[0].shape", "unknown shape"),
+    (_with(0, margin=-0.1), "agents[0].margin", "must be >= 0"),
+    (_with(0, priority=0), "agents[0].priority", "must be > 0"),
+    (_with(0, start=[0, 0]), "agents[0].start", "list of 3 numbers"),
+    (_with(0, goal=[0, "x", 0]), "agents[0].goal[1]", "must be a number"),
+    (_with(0, name="bed 1"), "agents[0].name", "ROS name"),
+    (_with(1, name="bed1"), "agents[1].name", "duplicate name"),
+    (_with(0, colour="red"), "agents[0].colour", "unknown field"),
+    (_with(0, controlled="yes"), "agents[0].controlled", "must be true or false"),
+    (_with(0, control_points=[]), "agents[0].control_points", "non-empty"),
+    (_with(0, control_points=[[0, 0, 0]]), "agents[0].control_points[0]", "list of 2 numbers"),
+    (_with(1, path=[[0, 3, 0], [1, 3, 1]]), "agents[1].path", "only allowed with controlled: false"),
+    (_with(1, controlled=False, path=[[0, 3, 0], [1, 3, 0]]), "agents[1].path[1]", "increase strictly"),
+    (_with(1, controlled=False, path=[[1, 3, 0], [1, 4, 1]]), "agents[1].path[0]", "must start at"),
+    (_with(1, start=[0.5, 0.4, 0]), "agents[1].start", "overlaps agents[0]"),
+    ({"agents": []}, "agents", "non-empty list"),
+    ({"agents": [BED], "dt": 0}, "dt", "must be > 0"),
+    ({"agents": [BED], "max_steps": 2.5}, "max_steps", "integer"),
+    ({"agents": [BED], "algorithm": "orca2"}, "algorithm", "unknown algorithm"),
+    ({"agents": [BED], "walls": []}, "walls", "unknown field"),
+    ([1, 2], "(top level)", "must be a mapping"),
+])
+def test_bad_scenarios(data, field, problem):
+    with pytest.raises(ConfigError) as e:
+        scenario_from_dict(data, "ward.yaml")
+    msg = str(e.value)
+    assert msg.startswith(f"ward.yaml: {field}: "), msg
+    assert problem in msg and "\n" not in msg
+
+
+def test_shipped_scenarios_are_valid(repo_root):
+    files = sorted((repo_root / "config" / "scenarios").glob("*.yaml"))
+    assert files, "no scenarios shipped"
+    for f in files:
+        sc = load_scenario(f)
+        assert sc.agents
+
+
+def test_load_scenario_errors(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read file"):
+        load_scenario(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("agents: [\n")
+    with pytest.raises(ConfigError, match="invalid YAML"):
+        load_scenario(bad)

@@ -1,0 +1,118 @@
+"""furniture-simulate end to end: the trajectory format, the summary, the plot and bad input."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from furniture_dsm.params import Params
+from furniture_sim.cli import main
+from furniture_sim.metrics import compute_metrics
+from furniture_sim.scenario import scenario_from_dict
+from furniture_sim.simulator import Simulation, Trajectory, simulate
+
+THREE = {
+    "dt": 0.05,
+    "max_steps": 600,
+    "agents": [
+        dict(name="a", shape="rectangle", length=2, width=1, margin=0.9, start=[-4, 0, 0], goal=[4, 0.5, 0]),
+        dict(name="b", shape="rectangle", length=2, width=1, margin=0.9, start=[4, -0.5, 0], goal=[-4, 0, 0]),
+        dict(name="person", shape="circle", radius=0.3, margin=0.6, start=[0, 4, 0], controlled=False),
+    ],
+}
+
+
+@pytest.fixture
+def scenario_file(tmp_path):
+    f = tmp_path / "three.yaml"
+    f.write_text(yaml.safe_dump(THREE))
+    return f
+
+
+def test_runs_and_writes_the_trajectory_format(scenario_file, tmp_path, capsys):
+    out, png = tmp_path / "t.npz", tmp_path / "t.png"
+    assert main([str(scenario_file), "--out", str(out), "--plot", str(png)]) == 0
+    line = capsys.readouterr().out.strip()
+    assert line.startswith("three.yaml [safe-hdsm]: steps=") and "converged=yes" in line and "min_clearance=" in line
+    traj = Trajectory.load(out)
+    t, n = len(traj.t), 3
+    assert traj.pose.shape == (t, n, 3) and traj.twist.shape == (t, n, 3)
+    assert traj.goal.shape == (n, 3) and traj.control_points.shape == (n, 2, 2)
+    assert list(traj.names) == ["a", "b", "person"]
+    assert list(traj.kind) == ["rectangle", "rectangle", "circle"]
+    assert traj.length[2] == traj.width[2] == pytest.approx(0.6)
+    assert np.isnan(traj.control_points[2, 1]).all()
+    assert list(traj.controlled) == [True, True, False]
+    assert np.allclose(np.diff(traj.t), 0.05)
+    # the uncontrolled person never moves
+    assert np.allclose(traj.pose[:, 2], traj.pose[0, 2]) and not traj.twist[:, 2].any()
+    # the pose integrates the twist (explicit Euler)
+    assert np.allclose(traj.pose[1:, :, :2], traj.pose[:-1, :, :2] + 0.05 * traj.twist[:-1, :, :2])
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda d: d["agents"][1].update(length=-1), "three.yaml: agents[1].length: must be > 0"),
+    (lambda d: d["agents"][2].update(shape="blob"), "three.yaml: agents[2].shape: unknown shape 'blob'"),
+    (lambda d: d["agents"][0].update(start=[4, -0.4, 0]), "three.yaml: agents[1].start: footprint overlaps agents[0]"),
+    (lambda d: d.update(algorithm="magic"), "three.yaml: algorithm: unknown algorithm 'magic'"),
+    (lambda d: d["agents"][0].update(margin=float("nan")), "three.yaml: agents[0].margin: must be finite"),
+])
+def test_bad_input_exits_2_with_one_line_and_no_output(tmp_path, edit, message):
+    data = yaml.safe_load(yaml.safe_dump(THREE))
+    edit(data)
+    f = tmp_path / "three.yaml"
+    f.write_text(yaml.safe_dump(data))
+    out = tmp_path / "t.npz"
+    r = subprocess.run([sys.executable, "-m", "furniture_sim.cli", f.name, "--out", out.name], capture_output=True,
+                       text=True, cwd=tmp_path)
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert r.stderr.startswith(f"error: {message}")
+    assert "Traceback" not in r.stderr and r.stdout == ""
+    assert not out.exists() and list(tmp_path.iterdir()) == [f]
+
+
+def test_bad_algorithm_option(scenario_file, capsys):
+    assert main([str(scenario_file), "--algorithm", "nope"]) == 2
+    assert capsys.readouterr().err.strip().startswith("error: --algorithm: unknown algorithm 'nope'")
+
+
+def test_missing_file_and_bad_output_dir(tmp_path, scenario_file, capsys):
+    assert main([str(tmp_path / "missing.yaml")]) == 2
+    assert "missing.yaml: cannot read file" in capsys.readouterr().err
+    assert main([str(scenario_file), "--out", str(tmp_path / "no" / "t.npz")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_two_phase_step_is_order_independent():
+    """Reordering the agents of a scenario reorders the trajectory and nothing else (RVO2-style step)."""
+    p = Params()
+    sc = scenario_from_dict(THREE)
+    rev = dict(THREE, agents=THREE["agents"][::-1])
+    a = simulate(scenario_from_dict(THREE), p).trajectory
+    b = simulate(scenario_from_dict(rev), p).trajectory
+    assert np.allclose(a.pose, b.pose[:, ::-1], atol=1e-12)
+
+
+def test_passive_agent_yields_and_returns():
+    """A controlled agent whose goal is its start holds its place, yields when a bed passes, and comes back."""
+    data = {"agents": [
+        dict(name="bed", shape="rectangle", length=2, width=1, margin=0.9, start=[-5, 0, 0], goal=[5, 0, 0]),
+        dict(name="chair", shape="rectangle", length=0.6, width=0.6, margin=0.6, start=[0, 1.2, 0]),
+    ]}
+    p = Params()
+    r = simulate(scenario_from_dict(data), p, "drag-hdsm", max_steps=800)
+    chair = r.trajectory.pose[:, 1, :2]
+    pushed = np.max(np.hypot(chair[:, 0], chair[:, 1] - 1.2))
+    assert pushed > 0.05  # it yielded
+    assert np.hypot(chair[-1, 0], chair[-1, 1] - 1.2) < 0.1  # and went back to its place
+    assert r.converged
+
+
+def test_stop_when_still_is_a_true_fixed_point():
+    data = {"agents": [dict(name="a", shape="circle", radius=0.3, margin=0.6, start=[0, 0, 0])]}
+    r = simulate(scenario_from_dict(data), Params())
+    assert r.converged and r.steps == 0
