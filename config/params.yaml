@@ -1,6 +1,6 @@
 # Parameters of the control law (furniture_dsm.params.Params). Values of the paper, Sec VII, and
 # ../shared/spec-notes.md. Every field is validated on load; units in brackets.
-algorithm: safe-hdsm            # hdsm | drag-hdsm | safe-hdsm
+algorithm: safe-hdsm            # hdsm | drag-hdsm | safe-hdsm | yield-hdsm (recommended)
 modulation:                     # Eq 2-5, 7
   linear_gain: 1.0              # [1/s] f(x) = -k (x - x_a) (Eq 1, 9)
   gamma_floor: 0.001            # [-] smallest Gamma in (1/Gamma)^p inside an obstacle (bounds the repulsion)
@@ -17,6 +17,14 @@ safety:                         # Eq 13-16, Sec VII
   gamma_min: 1.2                # [-] critical Gamma at the goal (> gamma_stop)
   gamma_max: 2.0                # [-] critical Gamma far from the goal (> gamma_min)
   d_c: 1.0                      # [m] goal distance below which Gamma_c shrinks linearly
+  priority_gain_max: 2.0        # [-] a higher-priority neighbour widens Gamma_c - 1 and the push by up to this (1: the paper)
+  priority_gain_exponent: 0.5   # [-] factor = clip((p_other / p_self) ** exponent, 1/max, max)
+urgency:                        # yield-hdsm only: a stalled agent raises its published priority
+  progress_epsilon: 0.05        # [m] a new best goal distance must beat the old one by this
+  stall_delay_s: 2.0            # [s] time without progress before the priority rises
+  ramp_s: 3.0                   # [s] time over which it rises to the maximum
+  max_priority_factor: 100.0    # [-] largest multiple of the base priority
+  stop_projection_iterations: 4 # [-] passes removing the approaching velocity in the one-sided stop
 limits:
   max_linear_speed: 1.0         # [m/s]
   max_angular_speed: 1.0        # [rad/s]

@@ -22,6 +22,8 @@ from .errors import ConfigError
 
 __all__ = [
     "ALGORITHMS",
+    "RECOMMENDED_ALGORITHM",
+    "UrgencyParams",
     "ModulationParams",
     "DragParams",
     "SafetyParams",
@@ -40,7 +42,11 @@ ALGORITHMS: dict[str, str] = {
     "hdsm": "baseline HDSM (Sec II-C): each control point follows its own attractor, modulated, fused by Eq 6",
     "drag-hdsm": "soft decoupling (Eq 9-10) and virtual-drag minimisation (Eq 11-12)",
     "safe-hdsm": "drag-hdsm plus the safety module (Eq 13-16) and the emergency stop",
+    "yield-hdsm": "recommended: safe-hdsm whose blocked agents gain priority and whose stop only blocks approach",
 }
+
+#: The algorithm ``recommended`` resolves to (README, furniture-eval --algorithms recommended).
+RECOMMENDED_ALGORITHM = "yield-hdsm"
 
 
 def _p(default, unit: str, doc: str, *, gt=None, ge=None, lt=None, le=None):
@@ -88,6 +94,23 @@ class SafetyParams:
     gamma_min: float = _p(1.2, "-", "critical Gamma at the goal (Eq 13); must exceed gamma_stop", gt=1.0)
     gamma_max: float = _p(2.0, "-", "critical Gamma far from the goal (Eq 13); must exceed gamma_min", gt=1.0)
     d_c: float = _p(1.0, "m", "goal distance below which Gamma_c shrinks linearly (Eq 13)", gt=0.0)
+    priority_gain_max: float = _p(
+        2.0, "-", "largest factor by which a higher-priority neighbour widens Gamma_c - 1 and the push "
+        "(1: the paper's priority-blind safety module)", ge=1.0)
+    priority_gain_exponent: float = _p(
+        0.5, "-", "factor = clip((p_other / p_self) ** exponent, 1/max, max)", gt=0.0)
+
+
+@dataclass(frozen=True)
+class UrgencyParams:
+    """yield-hdsm: an agent that makes no progress raises the priority it publishes."""
+
+    progress_epsilon: float = _p(0.05, "m", "a new best goal distance must beat the old by this to count", gt=0.0)
+    stall_delay_s: float = _p(2.0, "s", "time without progress before the priority starts rising", ge=0.0)
+    ramp_s: float = _p(3.0, "s", "time over which the priority rises to its maximum", gt=0.0)
+    max_priority_factor: float = _p(100.0, "-", "largest multiple of the base priority", ge=1.0)
+    stop_projection_iterations: int = _p(
+        4, "-", "passes that remove the approaching part of the velocity in the one-sided stop", ge=1)
 
 
 @dataclass(frozen=True)
@@ -122,6 +145,7 @@ class Params:
     modulation: ModulationParams = field(default_factory=ModulationParams)
     drag: DragParams = field(default_factory=DragParams)
     safety: SafetyParams = field(default_factory=SafetyParams)
+    urgency: UrgencyParams = field(default_factory=UrgencyParams)
     limits: LimitParams = field(default_factory=LimitParams)
     convergence: ConvergenceParams = field(default_factory=ConvergenceParams)
 
@@ -132,7 +156,9 @@ class Params:
 
 
 def check_algorithm(name: Any, source: str, fieldname: str) -> str:
-    """Return ``name`` if it is a known algorithm, else raise :class:`ConfigError`."""
+    """Return ``name`` if it is a known algorithm (``recommended`` resolves), else raise :class:`ConfigError`."""
+    if name == "recommended":
+        return RECOMMENDED_ALGORITHM
     if not isinstance(name, str) or name not in ALGORITHMS:
         raise ConfigError(source, fieldname, f"unknown algorithm {name!r} (expected one of {', '.join(ALGORITHMS)})")
     return name

@@ -1,0 +1,71 @@
+"""Urgency: an agent's priority rises while it makes no progress (the ``yield-hdsm`` algorithm).
+
+The paper's failure (Sec VIII): an agent far from its goal is blocked by neighbours that sit at
+their goals and no longer react to it. Under ``yield-hdsm`` each agent watches its own progress
+and, when it has not come closer to its goal for a while, raises the priority it publishes. Its
+neighbours then treat it as more important, exactly as they treat a person (Sec III, Eq 7 and the
+priority-aware safety module): they widen their critical region around it and are pushed out of
+its way, then return to their goals. The blocked agent, in turn, modulates less around
+lower-priority neighbours. Everything stays decentralised: each agent decides from its own
+progress and from the priorities its neighbours publish.
+
+The state is two numbers per agent, updated once per control step; these functions are pure,
+so the in-process simulator and the ROS agent node share them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import UrgencyParams
+
+__all__ = ["Progress", "initial_progress", "update_progress", "urgency_level", "effective_priority"]
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Per-agent progress state.
+
+    Attributes
+    ----------
+    best_distance : (n,) m, the closest the agent has come to its (current) goal.
+    stalled_s : (n,) s, time since ``best_distance`` last improved by ``progress_epsilon``.
+    """
+
+    best_distance: np.ndarray
+    stalled_s: np.ndarray
+
+
+def initial_progress(n: int) -> Progress:
+    """State of ``n`` agents that have just received their goals."""
+    return Progress(np.full(n, np.inf), np.zeros(n))
+
+
+def update_progress(state: Progress, distance, converged, dt: float, params: UrgencyParams) -> Progress:
+    """Advance the state by one control step of ``dt`` seconds.
+
+    Parameters
+    ----------
+    distance : (n,) m, current centre-to-goal distance. converged : (n,) bool, at the goal.
+
+    Progress is a new best distance at least ``progress_epsilon`` below the previous best; an
+    agent at its goal is never stalled. A new goal should restart with :func:`initial_progress`.
+    """
+    distance = np.asarray(distance, float)
+    converged = np.asarray(converged, bool)
+    improved = (distance < state.best_distance - params.progress_epsilon) | converged
+    best = np.where(improved, distance, state.best_distance)
+    stalled = np.where(improved, 0.0, state.stalled_s + dt)
+    return Progress(best, stalled)
+
+
+def urgency_level(state: Progress, params: UrgencyParams) -> np.ndarray:
+    """(n,) urgency in [0, 1]: 0 until ``stall_delay_s`` without progress, then a linear ramp over ``ramp_s``."""
+    return np.clip((state.stalled_s - params.stall_delay_s) / params.ramp_s, 0.0, 1.0)
+
+
+def effective_priority(base_priority, state: Progress, params: UrgencyParams) -> np.ndarray:
+    """(n,) priority an agent publishes: ``base * max_priority_factor ** urgency`` (geometric ramp)."""
+    return np.asarray(base_priority, float) * params.max_priority_factor ** urgency_level(state, params)

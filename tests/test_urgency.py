@@ -1,0 +1,57 @@
+"""Urgency (yield-hdsm): a stalled agent's published priority rises; progress or arrival resets it."""
+
+import numpy as np
+import pytest
+
+from furniture_dsm.params import UrgencyParams
+from furniture_dsm.urgency import effective_priority, initial_progress, update_progress, urgency_level
+
+U = UrgencyParams()
+
+
+def run(distances, converged=None, dt=0.05):
+    s = initial_progress(1)
+    out = []
+    for k, d in enumerate(distances):
+        c = False if converged is None else converged[k]
+        s = update_progress(s, np.array([d]), np.array([c]), dt, U)
+        out.append(effective_priority(np.array([1.0]), s, U)[0])
+    return s, np.array(out)
+
+
+def test_progressing_agent_keeps_its_priority():
+    _, p = run(np.linspace(8.0, 0.0, 400))
+    assert np.all(p == 1.0)
+
+
+def test_stalled_agent_ramps_to_the_maximum():
+    dt = 0.05
+    n = int((U.stall_delay_s + U.ramp_s + 1.0) / dt)
+    s, p = run(np.full(n, 5.0), dt=dt)
+    k_delay = int(U.stall_delay_s / dt)
+    assert np.all(p[:k_delay] == 1.0)
+    assert np.all(np.diff(p) >= 0)
+    assert p[-1] == pytest.approx(U.max_priority_factor)
+    assert urgency_level(s, U)[0] == 1.0
+
+
+def test_small_wiggles_are_not_progress_and_progress_resets():
+    wiggle = 5.0 + 0.02 * np.sin(np.arange(200))
+    s, p = run(wiggle)
+    assert p[-1] > 1.0
+    s2 = update_progress(s, np.array([4.0]), np.array([False]), 0.05, U)
+    assert effective_priority(np.array([2.0]), s2, U)[0] == 2.0
+
+
+def test_arrival_resets():
+    s, p = run(np.full(200, 0.05), converged=[True] * 200)
+    assert np.all(p == 1.0)
+
+
+def test_vectorised_over_agents():
+    s = initial_progress(3)
+    for _ in range(200):
+        s = update_progress(s, np.array([1.0, 2.0, 3.0]), np.array([False, True, False]), 0.05, U)
+    p = effective_priority(np.array([1.0, 1.0, 0.5]), s, U)
+    assert p.shape == (3,)
+    assert p[1] == 1.0 and p[0] == pytest.approx(U.max_priority_factor) and p[2] == pytest.approx(50.0)
