@@ -1,0 +1,180 @@
+"""``furniture-eval``: the quantitative comparison of Fig 9 (and, with ``--experiments``, Fig 6 and 7).
+
+Runs every (algorithm, N, scenario) simulation on all cores and writes into ``--out``:
+``results.csv`` (a row per simulation, appended as each finishes), ``campaign.json`` (the
+settings and code that decide the results, and the wall time of each session), ``fig9.png``
+and ``summary.md``; with ``--save-trajectories`` also ``trajectories/*.npz``.
+
+Exit status: 0 done; 1 a simulation failed; 2 bad input (one line ``error: ...``, nothing
+written); 130 interrupted (the rows written so far are kept: continue with ``--resume``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+import tempfile
+from pathlib import Path
+from typing import Optional, Sequence
+
+from furniture_dsm.errors import ConfigError
+from furniture_dsm.params import load_params
+
+from .campaign import (ALIASES, DEFAULT_ALGORITHMS, REGISTRY, Campaign, CampaignSettings, default_workers,
+                       make_jobs, parse_agents, read_rows, resolve_algorithms)
+
+__all__ = ["main", "DEFAULT_OUT"]
+
+#: Where results go without ``--out`` (git-ignored).
+DEFAULT_OUT = "out/eval"
+#: Exit status of an interrupted campaign (128 + SIGINT, as shells report it).
+EXIT_INTERRUPTED = 130
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports bad usage as one line ``error: ...`` with status 2."""
+
+    def error(self, message):  # noqa: D401 - argparse API
+        self.exit(2, f"error: {message}\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="furniture-eval", description="The quantitative comparison of Fig 9 (random scenarios, "
+                "every algorithm, all cores, resumable); with --experiments, Fig 6 and 7.")
+    p.add_argument("--agents", default="3-10", help="numbers of beds: LO-HI, a list (3,6,10) or both (default 3-10)")
+    p.add_argument("--scenarios", default="100", help="random scenarios per number of beds (default 100)")
+    p.add_argument("--algorithms", default=DEFAULT_ALGORITHMS,
+                   help=f"comma-separated names or aliases ({', '.join(ALIASES)}); default {DEFAULT_ALGORITHMS}")
+    p.add_argument("--seed", default="0", help="campaign seed, integer >= 0 (default 0)")
+    p.add_argument("--workers", default="auto", help="worker processes, or auto (every core; default)")
+    p.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
+    p.add_argument("--save-trajectories", action="store_true", help="also write trajectories/*.npz")
+    p.add_argument("--resume", action="store_true", help="continue the campaign in --out, skipping finished rows")
+    p.add_argument("--overwrite", action="store_true", help="discard the campaign in --out and start again")
+    p.add_argument("--max-steps", help="step budget per run (default: the scenario's, 1000)")
+    p.add_argument("--params", help="parameter YAML (default: config/params.yaml)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--report-only", action="store_true",
+                   help="only redraw fig9.png and summary.md from the results.csv in --out (simulates nothing)")
+    p.add_argument("--list-algorithms", action="store_true", help="print each algorithm with a description and exit")
+    p.add_argument("--experiments", action="store_true",
+                   help="run the qualitative experiments (Fig 6, Fig 7) into --out instead of the campaign")
+    return p
+
+
+def _int(text: str, option: str, minimum: int) -> int:
+    try:
+        value = int(text)
+    except (TypeError, ValueError):
+        raise ConfigError(option, "", f"must be an integer, got {text!r}") from None
+    if value < minimum:
+        raise ConfigError(option, "", f"must be >= {minimum}, got {value}")
+    return value
+
+
+def _check_out_dir(path: Path) -> None:
+    """Raise :class:`ConfigError` unless ``path`` is, or can become, a writable directory (nothing is created)."""
+    if path.exists() and not path.is_dir():
+        raise ConfigError("--out", "", f"{path}: not a directory")
+    probe = path
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise ConfigError("--out", "", f"{path}: not writable ({probe} is not a writable directory)")
+
+
+def _make_out_dir(path: Path) -> None:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        raise ConfigError("--out", "", f"{path}: cannot write ({exc.strerror or exc})") from None
+
+
+def _list_algorithms() -> str:
+    width = max(map(len, [*REGISTRY, *ALIASES]))
+    lines = [f"{name:<{width}}  {alg.description}" for name, alg in REGISTRY.items()]
+    lines += [f"{name:<{width}}  alias: {','.join(names)}" for name, names in ALIASES.items()]
+    return "\n".join(lines)
+
+
+def _report(campaign: Campaign, command: str) -> None:
+    from .fig9 import plot_fig9, summary_markdown
+
+    rows = read_rows(campaign.results_path)
+    if not rows:
+        return
+    meta = campaign.load_meta()
+    plot_fig9(rows, campaign.out / "fig9.png")
+    text = summary_markdown(rows, command=command, sessions=meta.get("sessions", []),
+                            fingerprint=meta.get("fingerprint", {}))
+    tmp = campaign.out / ".summary.md.tmp"
+    tmp.write_text(text)
+    tmp.replace(campaign.out / "summary.md")
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exc:  # usage errors (already printed as one line) and --help
+        return int(exc.code or 0)
+    command = shlex.join(["furniture-eval", *argv])
+    if args.list_algorithms:
+        print(_list_algorithms())
+        return 0
+    try:
+        out = Path(args.out)
+        _check_out_dir(out)
+        params = load_params(args.params)
+        if args.experiments:
+            from .experiments import run_experiments
+
+            _make_out_dir(out)
+            print(run_experiments(params, out))
+            return 0
+        if args.report_only:
+            campaign = Campaign(out, CampaignSettings(params=params))
+            if not read_rows(campaign.results_path):
+                raise ConfigError("--report-only", "", f"no results in {campaign.results_path}")
+            _report(campaign, campaign.last_command() or command)
+            print(f"wrote {out / 'fig9.png'}, {out / 'summary.md'}")
+            return 0
+        agents = parse_agents(args.agents)
+        algorithms = resolve_algorithms(args.algorithms)
+        scenarios = _int(args.scenarios, "--scenarios", 1)
+        seed = _int(args.seed, "--seed", 0)
+        workers = default_workers() if args.workers == "auto" else _int(args.workers, "--workers", 1)
+        max_steps = None if args.max_steps is None else _int(args.max_steps, "--max-steps", 1)
+        if args.resume and args.overwrite:
+            raise ConfigError("--resume", "", "cannot be combined with --overwrite")
+        campaign = Campaign(out, CampaignSettings(seed=seed, params=params, max_steps=max_steps))
+        campaign.check(resume=args.resume, overwrite=args.overwrite)
+        _make_out_dir(out)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    campaign.prepare(overwrite=args.overwrite)
+    jobs = make_jobs(algorithms, agents, scenarios, seed)
+    try:
+        outcome = campaign.run(jobs, workers=workers, save_trajectories=args.save_trajectories,
+                               progress=not args.no_progress, command=command)
+    except KeyboardInterrupt:
+        n = len(read_rows(campaign.results_path))
+        print(f"\ninterrupted: {n} rows kept in {campaign.results_path}; continue with --resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as exc:  # noqa: BLE001 - a failed simulation: one line, rows so far kept
+        print(f"error: simulation failed: {type(exc).__name__}: {exc} (rows so far kept in "
+              f"{campaign.results_path})", file=sys.stderr)
+        return 1
+    _report(campaign, command)
+    print(f"{outcome['ran']} simulations run, {outcome['skipped']} already done, {outcome['wall_s']:.1f} s; "
+          f"wrote {campaign.results_path}, {out / 'fig9.png'}, {out / 'summary.md'}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,225 @@
+"""The peer baseline ``orca``: ORCA (RVO2, through the PyPI package pyrvo) on the same scenarios.
+
+ORCA [26] plans velocities for discs. Each agent is its footprint's enclosing circle (a bed
+2 m x 1 m: radius sqrt(1 + 0.25) = 1.118 m), plus an optional padding; ORCA picks the
+velocity nearest to the preferred one that stays collision-free for ``time_horizon_s``.
+The preferred velocity is the same linear attractor as the DSM laws, ``k (x_a - x)`` clipped
+to the speed limit (Eq 1, 9), so the comparison changes only the avoidance.
+
+ORCA controls no heading. Each bed turns in place toward its goal heading (the nearer of
+goal and goal + pi, as for DSM) at the angular speed limit, without overshoot. A turning bed
+stays inside its enclosing circle, so ORCA's guarantee covers the true footprint.
+
+Deadlocks: perfectly symmetric encounters are equilibria of ORCA. As RVO2's own examples do
+("perturb a little to avoid deadlocks due to perfect symmetry"), each preferred velocity gets
+a small random perturbation every step, drawn from a stream keyed by the scenario's
+``(seed, n_agents, index)``, hence deterministic and independent of the worker count.
+
+The run is recorded in the simulator's :class:`~furniture_sim.simulator.Trajectory` format, so
+:func:`~furniture_sim.metrics.compute_metrics` measures ORCA exactly as it measures DSM.
+RVO2 computes in single precision; poses are stored as float64.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from furniture_dsm.geometry import Footprint, heading_error, obstacle_field, points_to_map, wrap_angle
+from furniture_dsm.params import Params
+
+from .scenario import Scenario
+from .simulator import SimResult, Trajectory, converged_mask, scenario_bodies
+
+__all__ = [
+    "ORCA_DESCRIPTION",
+    "ORCA_MARGIN_DESCRIPTION",
+    "OrcaParams",
+    "enclosing_radius",
+    "margin_padding",
+    "heading_rate",
+    "simulate_orca",
+]
+
+ORCA_DESCRIPTION = ("peer baseline: ORCA (RVO2/pyrvo) on each bed's enclosing circle; heading turned "
+                    "to the goal at the angular limit")
+ORCA_MARGIN_DESCRIPTION = ("ORCA with circles padded so that no control point can enter another bed's "
+                           "margin (the paper's collision metric)")
+
+#: Integer key of ORCA's perturbation stream, appended to (seed, n_agents, index).
+PERTURBATION_STREAM = 1
+
+
+@dataclass(frozen=True)
+class OrcaParams:
+    """ORCA settings (RVO2's agent parameters; speed limits come from :class:`Params`).
+
+    Attributes
+    ----------
+    time_horizon_s : float, s, > 0. ORCA avoids collisions within this time. Longer: agents
+        react earlier and more cautiously (more detours, more deadlocks); shorter: later,
+        sharper avoidance.
+    neighbor_dist_m : float, m, > 0. Only agents whose centres are closer are considered.
+        It must exceed the distance covered within the horizon plus two radii to be safe.
+    max_neighbors : int, >= 1. At most this many nearest neighbours are considered.
+    radius_padding_m : float, m, >= 0. Added to the enclosing-circle radius.
+    perturbation_mps : float, m/s, >= 0. Largest magnitude of the per-step random perturbation
+        of the preferred velocity (deadlock breaking); 0 disables it.
+    """
+
+    time_horizon_s: float = 2.0
+    neighbor_dist_m: float = 15.0
+    max_neighbors: int = 16
+    radius_padding_m: float = 0.0
+    perturbation_mps: float = 0.01
+
+    def __post_init__(self):
+        for name in ("time_horizon_s", "neighbor_dist_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: must be > 0, got {v!r}")
+        for name in ("radius_padding_m", "perturbation_mps"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: must be >= 0, got {v!r}")
+        if int(self.max_neighbors) < 1:
+            raise ValueError("max_neighbors: must be >= 1")
+
+
+def enclosing_radius(footprint: Footprint) -> float:
+    """Radius (m) of the smallest circle about the centre enclosing the true footprint."""
+    if footprint.kind == "circle":
+        return footprint.radius
+    return 0.5 * math.hypot(footprint.length, footprint.width)
+
+
+def margin_padding(footprint: Footprint) -> float:
+    """Padding (m) after which ORCA discs keep every control point out of an identical neighbour's margin.
+
+    A control point is within ``rho = max |cp|`` of its centre and the neighbour's footprint
+    within ``R = enclosing_radius`` of its centre, so the point keeps
+    ``|c_a - c_b| - rho - R`` from it. Discs of radius ``(rho + R + margin) / 2`` kept apart
+    make that at least the margin. Bed 2 x 1, margin 0.9, rho 0.4: 1.209 m, padding 0.091 m.
+    """
+    rho = float(np.max(np.hypot(*footprint.control_points_array.T)))
+    r = enclosing_radius(footprint)
+    return max(0.0, 0.5 * (rho + r + footprint.margin) - r)
+
+
+def heading_rate(yaw, goal_yaw, symmetric, max_angular: float, dt: float):
+    """Turn toward the goal heading at the angular limit without overshooting, (N,) rad/s.
+
+    ``omega = clip(err / dt, -max_angular, max_angular)`` with ``err`` the heading error to the
+    nearer equivalent goal heading (``symmetric``: pi-symmetric rectangles).
+    """
+    err = heading_error(yaw, goal_yaw, symmetric)
+    return np.clip(np.asarray(err) / dt, -max_angular, max_angular)
+
+
+def _control_point_gamma_min(pose, bodies) -> float:
+    """Smallest Gamma of any agent's margin at any other agent's control point (one snapshot)."""
+    valid = bodies.point_valid
+    cps = points_to_map(pose, np.where(valid[..., None], bodies.control_points, 0.0))  # (N, K, 2)
+    f = obstacle_field(cps, pose[:, :2], pose[:, 2], bodies.half_extents, bodies.rounding)  # gamma (N, K, N)
+    n = len(pose)
+    g = np.where(valid[..., None] & ~np.eye(n, dtype=bool)[:, None, :], f.gamma, np.inf)
+    return float(g.min()) if n > 1 else float("inf")
+
+
+def simulate_orca(
+    scenario: Scenario,
+    params: Params,
+    orca: OrcaParams = OrcaParams(),
+    *,
+    rng: Optional[np.random.Generator] = None,
+    max_steps: Optional[int] = None,
+    stop_on_collision: bool = False,
+) -> SimResult:
+    """Run ``scenario`` with ORCA and record it like :func:`~furniture_sim.simulator.simulate`.
+
+    Parameters
+    ----------
+    scenario : Scenario whose agents are all controlled (ORCA assumes every agent reciprocates).
+    params : Params: speed limits, linear gain of the preferred velocity, convergence tolerances.
+    orca : OrcaParams.
+    rng : stream of the deadlock perturbation (default: a fixed seed); pass
+        ``generator.scenario_rng(seed, n, index, PERTURBATION_STREAM)`` in campaigns.
+    max_steps : step budget (default ``scenario.max_steps``).
+    stop_on_collision : end at the first virtual collision (a control point inside another
+        agent's margin), as the DSM evaluation does.
+
+    Returns
+    -------
+    SimResult. ``stopped_by`` is ``converged`` (full pose), ``max_steps`` or ``collision``;
+    ``emergency_stops`` is 0 (ORCA has none).
+
+    Raises
+    ------
+    ValueError
+        An agent is not controlled.
+    """
+    import pyrvo  # installed with --no-deps; imported here so the DSM tools never need it
+
+    if not all(a.controlled for a in scenario.agents):
+        raise ValueError(f"{scenario.source}: the orca baseline needs every agent controlled")
+    rng = np.random.default_rng(0) if rng is None else rng
+    max_steps = scenario.max_steps if max_steps is None else int(max_steps)
+    dt = scenario.dt
+    lim = params.limits
+    gain = params.modulation.linear_gain
+    bodies = scenario_bodies(scenario, params)
+    goal = np.array([a.goal for a in scenario.agents], float)
+    n = len(scenario.agents)
+
+    sim = pyrvo.RVOSimulator()
+    sim.set_time_step(dt)
+    for a in scenario.agents:
+        radius = enclosing_radius(a.footprint) + orca.radius_padding_m
+        sim.add_agent((a.start[0], a.start[1]), orca.neighbor_dist_m, int(orca.max_neighbors),
+                      orca.time_horizon_s, orca.time_horizon_s, radius, lim.max_linear_speed)
+
+    pose = bodies.pose.copy()
+    times, poses, twists = [], [], []
+    stopped_by = "max_steps"
+    first_collision = None
+    step = 0
+    while True:
+        times.append(step * dt)
+        poses.append(pose.copy())
+        if first_collision is None and _control_point_gamma_min(pose, bodies) < 1.0:
+            first_collision = step
+        if bool(np.all(converged_mask(pose, goal, bodies.symmetric, params))):
+            stopped_by = "converged"
+            twists.append(np.zeros((n, 3)))
+            break
+        if stop_on_collision and first_collision is not None:
+            stopped_by = "collision"
+        if step >= max_steps or stopped_by == "collision":
+            twists.append(np.zeros((n, 3)))
+            break
+        to_goal = goal[:, :2] - pose[:, :2]
+        pref = gain * to_goal
+        speed = np.hypot(pref[:, 0], pref[:, 1])
+        pref *= np.minimum(1.0, lim.max_linear_speed / np.where(speed > 0, speed, 1.0))[:, None]
+        if orca.perturbation_mps > 0:
+            angle = rng.uniform(0.0, 2.0 * np.pi, n)
+            mag = rng.uniform(0.0, orca.perturbation_mps, n)
+            pref += mag[:, None] * np.stack((np.cos(angle), np.sin(angle)), axis=-1)
+        for i in range(n):
+            sim.set_agent_pref_velocity(i, (float(pref[i, 0]), float(pref[i, 1])))
+        sim.do_step()
+        omega = heading_rate(pose[:, 2], goal[:, 2], bodies.symmetric, lim.max_angular_speed, dt)
+        twist = np.empty((n, 3))
+        for i in range(n):
+            twist[i, :2] = sim.get_agent_velocity(i).to_tuple()
+            pose[i, :2] = sim.get_agent_position(i).to_tuple()
+        twist[:, 2] = omega
+        pose[:, 2] = wrap_angle(pose[:, 2] + omega * dt)
+        twists.append(twist)
+        step += 1
+    traj = Trajectory.from_arrays(scenario, times, poses, twists)
+    return SimResult(trajectory=traj, steps=step, converged=stopped_by == "converged", stopped_by=stopped_by,
+                     emergency_stops=0, first_virtual_collision_step=first_collision)

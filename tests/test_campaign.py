@@ -1,0 +1,213 @@
+"""The evaluation campaign (furniture_sim.campaign, furniture-eval): rows, resume, workers, CLI errors, report."""
+
+import csv
+import json
+
+import pytest
+
+from furniture_dsm.errors import ConfigError
+from furniture_dsm.params import ALGORITHMS as DSM_ALGORITHMS
+from furniture_dsm.params import Params
+from furniture_sim import evaluation_cli
+from furniture_sim.campaign import (ALIASES, COLUMNS, REGISTRY, Campaign, CampaignSettings, Job, make_jobs,
+                                    parse_agents, read_rows, resolve_algorithms, row_key, run_job)
+from furniture_sim.fig9 import aggregate
+
+pytest.importorskip("pyrvo")
+
+# A small campaign: 2 scenarios x N = 3, short runs (seconds in all).
+ALGS = ("hdsm", "safe-hdsm", "orca")
+MAX_STEPS = 60
+SETTINGS = CampaignSettings(seed=0, params=Params(), max_steps=MAX_STEPS)
+JOBS = make_jobs(ALGS, (3,), 2, 0)
+
+
+def _results(rows):
+    """Rows without their wall times (the only field that may differ between equal runs)."""
+    return sorted((tuple(v for k, v in r.items() if k != "wall_time_s") for r in rows), key=str)
+
+
+def _run(tmp_path, name, jobs=JOBS, workers=1, **kw):
+    c = Campaign(tmp_path / name, SETTINGS)
+    c.prepare(overwrite=False)
+    c.run(jobs, workers=workers, progress=False, **kw)
+    return c
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The small campaign run once in-process: its typed rows."""
+    c = _run(tmp_path_factory.mktemp("ref"), "ref")
+    return read_rows(c.results_path)
+
+
+def test_a_row_per_job_with_every_column(reference):
+    assert {row_key(r) for r in reference} == {tuple(j) for j in JOBS}
+    for r in reference:
+        assert set(r) == set(COLUMNS)
+        assert r["steps"] <= MAX_STEPS and r["wall_time_s"] > 0
+        if r["converged"]:
+            assert r["converged_position"]
+
+
+def test_worker_count_does_not_change_results(tmp_path, reference):
+    c = _run(tmp_path, "two", workers=2)
+    assert _results(read_rows(c.results_path)) == _results(reference)
+
+
+def test_resume_runs_only_what_is_missing_and_loses_nothing(tmp_path, reference):
+    c = _run(tmp_path, "part", jobs=JOBS[:2])
+    with c.results_path.open("a") as fh:  # an interruption in the middle of a line
+        fh.write("safe-hdsm,3,1,0,1,0")
+    outcome = c.run(JOBS, workers=2, progress=False)
+    assert outcome == {"ran": len(JOBS) - 2, "skipped": 2, "wall_s": outcome["wall_s"]}
+    assert _results(read_rows(c.results_path)) == _results(reference)
+    again = c.run(JOBS, workers=1, progress=False)
+    assert again["ran"] == 0
+    meta = json.loads(c.meta_path.read_text())
+    assert len(meta["sessions"]) == 2 and meta["sessions"][-1]["complete"]
+
+
+def test_results_file_is_sorted_and_complete_lines(tmp_path):
+    c = _run(tmp_path, "sorted", workers=2)
+    text = c.results_path.read_text()
+    assert text.endswith("\n")
+    rows = list(csv.DictReader(text.splitlines()))
+    order = list(REGISTRY)
+    keys = [(order.index(r["algorithm"]), int(r["n_agents"]), int(r["scenario"])) for r in rows]
+    assert keys == sorted(keys)
+
+
+def test_resume_refuses_another_campaign(tmp_path):
+    c = _run(tmp_path, "fp", jobs=JOBS[:1])
+    other = Campaign(c.out, CampaignSettings(seed=0, params=Params(), max_steps=MAX_STEPS + 1))
+    with pytest.raises(ConfigError, match="max_steps"):
+        other.check(resume=True, overwrite=False)
+    with pytest.raises(ConfigError, match="--resume"):
+        Campaign(c.out, SETTINGS).check(resume=False, overwrite=False)
+    Campaign(c.out, SETTINGS).check(resume=True, overwrite=False)  # the same campaign: fine
+
+
+def test_saved_trajectory_is_the_measured_run(tmp_path):
+    from furniture_sim.metrics import compute_metrics
+    from furniture_sim.simulator import Trajectory
+
+    job = Job("safe-hdsm", 3, 0, 0)
+    row = run_job(job, SETTINGS, tmp_path)
+    traj = Trajectory.load(tmp_path / "safe-hdsm-3-0.npz")
+    m = compute_metrics(traj, SETTINGS.params)
+    assert row["converged"] == ("1" if m.converged else "0")
+    assert len(traj.t) == int(row["steps"]) + 1
+
+
+def test_aggregate_rates_follow_the_protocol():
+    base = dict(n_agents=3, seed=0, steps=10, wall_time_s=0.1, stopped_by="x", min_clearance_m=1.0, min_gamma=2.0)
+    rows = [
+        dict(base, algorithm="hdsm", scenario=0, converged=True, converged_position=True, virtual_collision=False,
+             overlap=False, relative_distance=1.2),
+        dict(base, algorithm="hdsm", scenario=1, converged=True, converged_position=True, virtual_collision=True,
+             overlap=False, relative_distance=3.0),
+        dict(base, algorithm="orca", scenario=0, converged=True, converged_position=True, virtual_collision=True,
+             overlap=False, relative_distance=1.1),
+        dict(base, algorithm="orca", scenario=1, converged=False, converged_position=True, virtual_collision=True,
+             overlap=True, relative_distance=1.5),
+    ]
+    cells = aggregate(rows)
+    h, o = cells[("hdsm", 3)], cells[("orca", 3)]
+    # a virtual collision disqualifies a DSM run; it is left out of D-bar
+    assert (h.convergence, h.virtual_collisions, list(h.dbar)) == (50.0, 50.0, [1.2])
+    # orca is disqualified by overlaps only
+    assert (o.convergence, o.virtual_collisions, o.overlaps, list(o.dbar)) == (50.0, 100.0, 50.0, [1.1])
+    assert o.position_convergence == 50.0
+
+
+@pytest.mark.parametrize("spec, expected", [
+    ("3-10", tuple(range(3, 11))), ("3,6,10", (3, 6, 10)), ("5", (5,)), ("3-4,8,4", (3, 4, 8)),
+])
+def test_parse_agents(spec, expected):
+    assert parse_agents(spec) == expected
+
+
+@pytest.mark.parametrize("spec", ["10-3", "0-5", "abc", "3-", "", "3,,4", "2-99"])
+def test_parse_agents_rejects(spec):
+    with pytest.raises(ConfigError, match="--agents"):
+        parse_agents(spec)
+
+
+def test_algorithm_registry_and_aliases():
+    assert set(DSM_ALGORITHMS) <= set(REGISTRY) and "orca" in REGISTRY
+    assert all(a.description and a.failure in COLUMNS for a in REGISTRY.values())
+    assert resolve_algorithms("all") == tuple(REGISTRY)
+    assert resolve_algorithms("orca,dsm,hdsm") == ("orca", *DSM_ALGORITHMS)
+    assert all(set(v) <= set(REGISTRY) for v in ALIASES.values())
+    with pytest.raises(ConfigError, match="unknown algorithm 'nope'"):
+        resolve_algorithms("hdsm,nope")
+
+
+# --- the command line --------------------------------------------------------------------------
+
+def _cli(capsys, *argv):
+    code = evaluation_cli.main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--algorithms", "hdsm,magic"], "unknown algorithm"),
+    (["--agents", "10-3"], "--agents"),
+    (["--agents", "x"], "--agents"),
+    (["--scenarios", "0"], "--scenarios"),
+    (["--workers", "none"], "--workers"),
+    (["--max-steps", "-1"], "--max-steps"),
+    (["--bogus"], "unrecognized arguments"),
+])
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, argv, message):
+    out = tmp_path / "new"
+    code, _, err = _cli(capsys, "--out", str(out), *argv)
+    assert code == 2
+    assert err.startswith("error: ") and message in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_unwritable_out_exits_2(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    code, _, err = _cli(capsys, "--out", str(blocker / "sub"), "--scenarios", "1")
+    assert code == 2 and err.startswith("error: --out") and err.count("\n") == 1
+    code, _, err = _cli(capsys, "--out", str(blocker), "--scenarios", "1")
+    assert code == 2 and "not a directory" in err
+
+
+def test_list_algorithms(capsys):
+    code, out, _ = _cli(capsys, "--list-algorithms")
+    assert code == 0
+    lines = out.splitlines()
+    for name, alg in REGISTRY.items():
+        assert any(line.split()[0] == name and alg.description in line for line in lines)
+
+
+def test_cli_campaign_report_and_resume(tmp_path, capsys):
+    out = tmp_path / "camp"
+    argv = ["--agents", "3", "--scenarios", "1", "--algorithms", "hdsm,orca", "--max-steps", "30",
+            "--workers", "2", "--out", str(out), "--save-trajectories", "--no-progress"]
+    code, stdout, err = _cli(capsys, *argv)
+    assert code == 0, err
+    assert {p.name for p in out.iterdir()} >= {"results.csv", "campaign.json", "fig9.png", "summary.md",
+                                               "trajectories"}
+    assert sorted(p.name for p in (out / "trajectories").iterdir()) == ["hdsm-3-0.npz", "orca-3-0.npz"]
+    summary = (out / "summary.md").read_text()
+    for needle in ("furniture-eval --agents 3", "Wall time", "Machine", "furniture_sim 0.", "(67)"):
+        assert needle in summary
+    assert len(read_rows(out / "results.csv")) == 2
+    code, _, err = _cli(capsys, *argv)  # again without --resume: refused, nothing touched
+    assert code == 2 and "--resume" in err
+    code, stdout, _ = _cli(capsys, *argv, "--resume")
+    assert code == 0 and stdout.startswith("0 simulations run, 2 already done")
+    code, _, err = _cli(capsys, *argv, "--resume", "--overwrite")
+    assert code == 2
+    (out / "fig9.png").unlink()
+    code, stdout, _ = _cli(capsys, "--out", str(out), "--report-only")
+    assert code == 0 and (out / "fig9.png").exists()
+    assert "furniture-eval --agents 3" in (out / "summary.md").read_text()  # the command that ran them
+    code, _, err = _cli(capsys, "--out", str(tmp_path / "empty"), "--report-only")
+    assert code == 2 and "no results" in err
