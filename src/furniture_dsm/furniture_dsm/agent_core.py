@@ -17,6 +17,7 @@ The ROS node (:mod:`furniture_dsm.agent_node`) only wires topics to these pieces
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Optional
 
@@ -69,11 +70,11 @@ AGENT_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("algorithm", "", f"control law: {' | '.join(ALGORITHMS)}; empty: the params file's"),
     ParamSpec("goal", None, "[m, m, rad] goal pose [x, y, yaw] in map; unset: hold the first pose "
               "received; also set at run time on /<name>/goal"),
-    ParamSpec("rate", 20.0, "[Hz] control rate, in (0, 1000]: odometry arriving over twice as fast is decimated "
-              "(realtime), and the watchdog runs at this rate"),
+    ParamSpec("rate", 20.0, "[Hz] control rate, in (0, 1000]: realtime, the agent answers at most about twice "
+              "per period (faster odometry is decimated) and its watchdog runs at this rate"),
     ParamSpec("params_file", "", "control-law parameter YAML; empty: the shipped config/params.yaml"),
     ParamSpec("lockstep", False, "answer every odometry stamp exactly once, after every neighbour's "
-              "odometry of that stamp arrived (deterministic runs with sim_node mode:=lockstep)"),
+              "odometry of that stamp arrived (deterministic runs with sim_node mode:=lockstep)", read_only=True),
     ParamSpec("odom_timeout_s", 0.5, "[s] realtime: without own odometry for this long the agent "
               "commands zero, > 0"),
     ParamSpec("discovery_period_s", 0.5, "[s] how often the ROS graph is scanned for agents that "
@@ -151,8 +152,6 @@ def agent_config(values: Mapping[str, Any], params: Optional[Params] = None) -> 
     ConfigError
         ``parameter: FIELD: PROBLEM`` for the first invalid value (unknown names are rejected too).
     """
-    import re
-
     unknown = sorted(set(values) - set(_SPECS))
     if unknown:
         raise ConfigError(SOURCE, unknown[0], f"unknown parameter (expected one of {', '.join(_SPECS)})")
@@ -172,7 +171,8 @@ def agent_config(values: Mapping[str, Any], params: Optional[Params] = None) -> 
     cps: tuple = ()
     if flat is not None and len(flat) > 0:
         if len(flat) % 2:
-            raise ConfigError(SOURCE, "control_points", f"must hold pairs [x0, y0, x1, y1, ...], got {len(flat)} numbers")
+            raise ConfigError(SOURCE, "control_points",
+                              f"must hold pairs [x0, y0, x1, y1, ...], got {len(flat)} numbers")
         cps = tuple((flat[i], flat[i + 1]) for i in range(0, len(flat), 2))
     footprint = Footprint(shape, length, width, margin, cps)
     priority = _number(values, "priority", gt=0.0)
@@ -304,12 +304,16 @@ class Responder:
     for has a state of at least that stamp, so the agent decides from one snapshot.
 
     - ``lockstep``: waits for every described neighbour; every stamp is answered exactly once.
-    - realtime: waits only for neighbours that were current at the previous answer; a new own
-      state while one is pending, or the watchdog (:meth:`overdue`), forces the answer; own states
-      arriving less than ``0.5 / rate`` after the previous answer are skipped (decimation).
+    - realtime: waits only for neighbours that were current at the previous answer (the first
+      answer waits for every described one). A new own state while one is pending, or the
+      watchdog (:meth:`overdue`, a state pending for a whole period), forces the answer with what
+      is known. Decimation: a state arriving less than ``0.5 / rate`` after the previously answered
+      one is *deferred*, not dropped: it is answered from ``0.5 / rate`` on (by the next callback or
+      the watchdog), and a newer own state replaces it. So the agent answers at most about twice
+      per period, and never leaves its latest state unanswered (a lockstep simulator would stall).
     """
 
-    #: Decimation slack: a state is skipped only if it comes this fraction of a period early.
+    #: Decimation slack: a state is deferred only if it comes more than this fraction of a period early.
     DECIMATION_FRACTION = 0.5
 
     def __init__(self, lockstep: bool, period_s: float):
@@ -319,34 +323,49 @@ class Responder:
         self.pending_since_s: Optional[float] = None
         self.last_answered_ns: Optional[int] = None
         self.last_answer_s: Optional[float] = None
+        self.last_answered_arrival_s: Optional[float] = None
         self.last_own_s: Optional[float] = None
         self._force = False
+        self._deferred = False
+
+    def _too_early(self, now_s: float) -> bool:
+        return (self.last_answered_arrival_s is not None
+                and now_s - self.last_answered_arrival_s < self.DECIMATION_FRACTION * self.period_s)
 
     def own_state(self, stamp_ns: int, now_s: float) -> bool:
-        """A new own odometry; returns True if it became the pending state."""
+        """A new own odometry; returns True if it became the pending state (False: already answered)."""
         self.last_own_s = now_s
         if self.last_answered_ns is not None and stamp_ns <= self.last_answered_ns:
             return False  # already answered (a duplicate or an old state)
-        if not self.lockstep:
-            if self.pending_ns is not None:
-                self._force = True  # the previous one waited a whole period: do not wait again
-            elif (self.last_answer_s is not None
-                  and now_s - self.last_answer_s < self.DECIMATION_FRACTION * self.period_s):
-                return False
+        if self.lockstep:
+            self.pending_since_s = now_s
+        elif self.pending_ns is None:
+            self.pending_since_s = now_s
+            self._deferred = self._too_early(now_s)
+        elif not self._deferred:
+            self._force = True  # the previous one waited for its neighbours: do not wait again
         self.pending_ns = int(stamp_ns)
-        self.pending_since_s = now_s
         return True
 
-    def ready(self, peers: PeerTable) -> bool:
-        """The pending state can be answered now."""
+    def ready(self, peers: PeerTable, now_s: Optional[float] = None) -> bool:
+        """The pending state can be answered now (``now_s``: the time, for a deferred state)."""
         if self.pending_ns is None:
             return False
+        if self._deferred:
+            if now_s is None or self._too_early(now_s):
+                return False
+            self._deferred = False
         if self._force:
             return True
         if self.lockstep:
             return not peers.lagging(self.pending_ns)
-        since = self.last_answered_ns
-        return since is None or not peers.lagging(self.pending_ns, since)
+        # the first answer waits for every described neighbour (bounded by the watchdog)
+        return not peers.lagging(self.pending_ns, self.last_answered_ns)
+
+    @property
+    def deferred(self) -> bool:
+        """The pending state came too early (decimation) and waits for its time."""
+        return self._deferred
 
     def overdue(self, now_s: float) -> bool:
         """Realtime watchdog: a state pending for a whole period is answered with what is known."""
@@ -363,9 +382,11 @@ class Responder:
         assert stamp is not None, "answered() without a pending state"
         self.last_answered_ns = stamp
         self.last_answer_s = now_s
+        self.last_answered_arrival_s = self.pending_since_s
         self.pending_ns = None
         self.pending_since_s = None
         self._force = False
+        self._deferred = False
         return stamp
 
     def odometry_stale(self, now_s: float, timeout_s: float) -> bool:

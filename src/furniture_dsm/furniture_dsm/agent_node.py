@@ -13,7 +13,7 @@ Topics of agent ``<name>``:
 - subscribes ``/<name>/odom`` (nav_msgs/Odometry), ``/<name>/goal`` (geometry_msgs/PoseStamped in
   ``map``) and, for every other agent found in the ROS graph (a ``/<other>/description`` with a
   publisher), its description and then its odometry. No central list: agents that appear are
-  subscribed, agents whose description publisher is gone are dropped.
+  subscribed; an agent is dropped once neither its description nor its odometry has a publisher.
 
 The node only wires; the logic is in :mod:`furniture_dsm.agent_core` and the message conversion
 in :mod:`furniture_dsm.ros_convert`. It never spins itself: ``main()`` does.
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import sys
 import time
+import traceback
 from typing import Optional, Sequence
 
 import numpy as np
@@ -30,7 +31,6 @@ import rclpy
 from geometry_msgs.msg import PolygonStamped, PoseStamped, Twist
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -122,17 +122,19 @@ class AgentNode(Node):
         self._stopped = False
         self._peer_subs: dict[str, list] = {}
         #: Counters for tests and diagnostics.
-        self.stats = {"answers": 0, "odom": 0, "peer_odom": 0, "skipped": 0, "forced": 0}
+        self.stats = {"answers": 0, "odom": 0, "peer_odom": 0, "duplicates": 0, "deferred": 0, "forced": 0,
+                      "errors": 0}
         self.last_decision = None
 
         n = self.agent_name
         self._desc_pub = self.create_publisher(String, rc.agent_topic(n, "description"), LATCHED_QOS)
         self._footprint_pub = self.create_publisher(PolygonStamped, rc.agent_topic(n, "footprint"), LATCHED_QOS)
         self._cmd_pub = self.create_publisher(Twist, rc.agent_topic(n, "cmd_vel"), COMMAND_QOS)
-        self.create_subscription(Odometry, rc.agent_topic(n, "odom"), self._on_own_odom, STATE_QOS)
+        # odometry arrives raw and is read by ros_convert.odometry_state_cdr (N x N messages per step)
+        self.create_subscription(Odometry, rc.agent_topic(n, "odom"), self._on_own_odom, STATE_QOS, raw=True)
         self.create_subscription(PoseStamped, rc.agent_topic(n, "goal"), self._on_goal, STATE_QOS)
         self._watchdog = self.create_timer(self.config.period_s, self._on_watchdog)
-        self.create_timer(self.config.discovery_period_s, self._discover)
+        self._discovery = self.create_timer(self.config.discovery_period_s, self._discover)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._publish_description()
@@ -179,14 +181,17 @@ class AgentNode(Node):
             self.responder.period_s = new.period_s
             self.destroy_timer(self._watchdog)
             self._watchdog = self.create_timer(new.period_s, self._on_watchdog)
+        if new.discovery_period_s != old.discovery_period_s:
+            self.destroy_timer(self._discovery)
+            self._discovery = self.create_timer(new.discovery_period_s, self._discover)
 
     # -- callbacks ------------------------------------------------------------------------------
 
     def _now_s(self) -> float:
         return time.monotonic()
 
-    def _on_own_odom(self, msg: Odometry) -> None:
-        stamp, pose, _ = rc.odometry_state(msg)
+    def _on_own_odom(self, data: bytes) -> None:
+        stamp, pose, _ = rc.odometry_state_cdr(data)
         self.stats["odom"] += 1
         self._pose = pose
         self._stopped = False
@@ -194,11 +199,13 @@ class AgentNode(Node):
             self._goal = pose.copy()  # no goal given: hold this place (and yield)
         if self.responder.own_state(stamp, self._now_s()):
             self._try_answer()
+            if self.responder.deferred:
+                self.stats["deferred"] += 1
         else:
-            self.stats["skipped"] += 1
+            self.stats["duplicates"] += 1
 
-    def _on_peer_odom(self, name: str, msg: Odometry) -> None:
-        stamp, pose, twist = rc.odometry_state(msg)
+    def _on_peer_odom(self, name: str, data: bytes) -> None:
+        stamp, pose, twist = rc.odometry_state_cdr(data)
         self.stats["peer_odom"] += 1
         self.peers.observe(name, stamp, pose, twist)
         if self.responder.pending_ns is not None:
@@ -216,7 +223,8 @@ class AgentNode(Node):
         subs = self._peer_subs.get(name)
         if subs is not None and len(subs) == 1:  # description known: now follow its odometry
             subs.append(self.create_subscription(
-                Odometry, rc.agent_topic(name, "odom"), lambda m, n=name: self._on_peer_odom(n, m), STATE_QOS))
+                Odometry, rc.agent_topic(name, "odom"), lambda m, n=name: self._on_peer_odom(n, m), STATE_QOS,
+                raw=True))
         if self.responder.pending_ns is not None:
             self._try_answer()
 
@@ -233,19 +241,29 @@ class AgentNode(Node):
         if self.responder.overdue(now):
             self.stats["forced"] += 1
             self._try_answer()
+        elif self.responder.deferred:
+            self._try_answer()
         elif not self._stopped and self.responder.odometry_stale(now, self.config.odom_timeout_s):
             self._cmd_pub.publish(rc.twist_msg((0.0, 0.0, 0.0)))
             self._stopped = True
             self.get_logger().warning(f"no odometry for {self.config.odom_timeout_s:g} s: stopping")
 
     def _discover(self) -> None:
-        """Follow the agents of the ROS graph: a ``/<x>/description`` topic with a publisher."""
+        """Follow the agents of the ROS graph.
+
+        An agent appears with a ``/<x>/description`` topic that has a publisher. It leaves when
+        neither its description nor its odometry has a publisher any more: a body whose agent
+        process died but whose odometry is still reported is still there, and still avoided.
+        """
         alive = set()
         for topic, types in self.get_topic_names_and_types():
             other = rc.agent_of_topic(topic, "description")
             if other is None or other == self.agent_name or _DESCRIPTION_TYPE not in types:
                 continue
             if self.count_publishers(topic) > 0:
+                alive.add(other)
+        for other in set(self._peer_subs) - alive:
+            if self.count_publishers(rc.agent_topic(other, "odom")) > 0:
                 alive.add(other)
         for other in sorted(alive - set(self._peer_subs)):
             self._peer_subs[other] = [self.create_subscription(
@@ -262,10 +280,17 @@ class AgentNode(Node):
     # -- the decision ------------------------------------------------------------------------------
 
     def _try_answer(self) -> None:
-        if self._pose is None or self._goal is None or not self.responder.ready(self.peers):
+        if self._pose is None or self._goal is None or not self.responder.ready(self.peers, self._now_s()):
             return
-        decision = decide(self.config, self._pose, self._goal, self.peers, self._own)
-        self._cmd_pub.publish(rc.twist_msg(decision.twist_body))
+        try:
+            decision = decide(self.config, self._pose, self._goal, self.peers, self._own)
+            twist = decision.twist_body
+        except Exception:  # noqa: BLE001 - a robot that cannot decide stops, and says why
+            self.stats["errors"] += 1
+            self.get_logger().error(f"cannot compute a command, stopping:\n{traceback.format_exc()}",
+                                    throttle_duration_sec=5.0)
+            decision, twist = None, np.zeros(3)
+        self._cmd_pub.publish(rc.twist_msg(twist))
         self.responder.answered(self._now_s())
         self.stats["answers"] += 1
         self.last_decision = decision
@@ -291,7 +316,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             except ConfigError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 return 2
-            executor = SingleThreadedExecutor()
+            executor = ros_runtime.make_executor()
             executor.add_node(node)
             try:
                 spin_until(executor, lambda: False, stop)

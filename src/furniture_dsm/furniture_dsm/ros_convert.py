@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -51,6 +52,7 @@ __all__ = [
     "quaternion_to_yaw",
     "odometry_msg",
     "odometry_state",
+    "odometry_state_cdr",
     "twist_msg",
     "twist_body",
     "goal_from_pose_stamped",
@@ -60,6 +62,7 @@ __all__ = [
     "description_msg",
     "footprint_polygon_msg",
     "clock_msg",
+    "SceneMarkers",
     "scene_markers",
 ]
 
@@ -163,6 +166,50 @@ def odometry_state(msg: Odometry) -> tuple[int, np.ndarray, np.ndarray]:
     pose = np.array([p.position.x, p.position.y, yaw])
     twist = np.array([c * bx - s * by, s * bx + c * by, t.angular.z])
     return stamp_to_ns(msg.header.stamp), pose, twist
+
+
+_CDR_LE = b"\x00\x01"  # encapsulation of little-endian plain CDR (what rmw_fastrtps writes)
+_STAMP_AND_LEN = struct.Struct("<iII")
+_U32 = struct.Struct("<I")
+_POSE = struct.Struct("<7d")
+_TWIST = struct.Struct("<6d")
+_COVARIANCE_BYTES = 36 * 8
+
+
+def odometry_state_cdr(data: bytes) -> tuple[int, np.ndarray, np.ndarray]:
+    """:func:`odometry_state` straight from a serialized nav_msgs/Odometry (a raw subscription).
+
+    Reads the few fields needed at their CDR offsets instead of building the whole message (a
+    tenth of the cost of ``deserialize_message``, which matters at N agents x N odometries x rate).
+    Data in another encapsulation than little-endian CDR is deserialized the ordinary way.
+    """
+    if data[:2] != _CDR_LE:
+        from rclpy.serialization import deserialize_message
+
+        return odometry_state(deserialize_message(data, Odometry))
+    body = memoryview(data)[4:]  # CDR alignment counts from after the encapsulation header
+    sec, nanosec, frame_len = _STAMP_AND_LEN.unpack_from(body, 0)
+    p = 12 + frame_len
+    p = (p + 3) & ~3
+    (child_len,) = _U32.unpack_from(body, p)
+    p += 4 + child_len
+    p = (p + 7) & ~7
+    x, y, _z, qx, qy, qz, qw = _POSE.unpack_from(body, p)
+    p += _POSE.size + _COVARIANCE_BYTES
+    bx, by, _bz, _wx, _wy, wz = _TWIST.unpack_from(body, p)
+    yaw = quaternion_to_yaw(Quaternion(x=qx, y=qy, z=qz, w=qw)) if (qx or qy) else _planar_yaw(qz, qw)
+    c, s = math.cos(yaw), math.sin(yaw)
+    return (sec * NS_PER_S + nanosec, np.array([x, y, yaw]),
+            np.array([c * bx - s * by, s * bx + c * by, wz]))
+
+
+def _planar_yaw(qz: float, qw: float) -> float:
+    yaw = 2.0 * math.atan2(qz, qw)
+    if yaw > math.pi:
+        yaw -= 2.0 * math.pi
+    elif yaw <= -math.pi:
+        yaw += 2.0 * math.pi
+    return yaw
 
 
 def twist_msg(twist_body) -> Twist:
@@ -298,64 +345,90 @@ _TAB10 = ((0.122, 0.467, 0.706), (1.0, 0.498, 0.055), (0.173, 0.627, 0.173), (0.
 MARKERS_PER_AGENT = 4
 
 
-def _line_strip(ns: str, marker_id: int, stamp, outline, colour, width_m: float) -> Marker:
+def _marker(ns: str, marker_id: int, kind: int, colour: ColorRGBA) -> Marker:
     m = Marker()
     m.header.frame_id = MAP_FRAME
-    m.header.stamp = stamp
     m.ns = ns
     m.id = marker_id
-    m.type = Marker.LINE_STRIP
+    m.type = kind
     m.action = Marker.ADD
     m.pose.orientation.w = 1.0
-    m.scale.x = width_m
     m.color = colour
-    pts = [Point(x=float(x), y=float(y), z=0.0) for x, y in outline]
-    m.points = pts + pts[:1]  # closed
     return m
+
+
+def _closed(outline) -> np.ndarray:
+    outline = np.asarray(outline, float)
+    return np.concatenate((outline, outline[:1]))
+
+
+def _points(outline_body: np.ndarray, pose) -> list:
+    """Closed body-frame outline (V, 2) placed at ``pose``, as geometry_msgs/Point."""
+    x, y, yaw = (float(v) for v in pose)
+    c, s = math.cos(yaw), math.sin(yaw)
+    px = (c * outline_body[:, 0] - s * outline_body[:, 1] + x).tolist()
+    py = (s * outline_body[:, 0] + c * outline_body[:, 1] + y).tolist()
+    return [Point(x=a, y=b) for a, b in zip(px, py)]
+
+
+class SceneMarkers:
+    """The /markers MarkerArray of a scene, rebuilt cheaply every step.
+
+    Per agent ``i`` (namespace = its name), ids ``4 i + 0..3``: the footprint (LINE_STRIP, solid),
+    its margin (LINE_STRIP, thin: Gamma = 1), the footprint at its goal (LINE_STRIP, faint; DELETE
+    for uncontrolled bodies) and a TEXT label above the centre; all in ``map``. The outlines are
+    computed once in the body frame and only placed at each call; a goal marker is rebuilt only
+    when the goal changes. The returned array is reused (serialize or copy it before the next call).
+    """
+
+    def __init__(self, names: Sequence[str], footprints: Sequence[Footprint],
+                 controlled: Sequence[bool] | None = None):
+        self.names = list(names)
+        self._controlled = [True] * len(self.names) if controlled is None else [bool(c) for c in controlled]
+        self._body = [_closed(fp.polygon()) for fp in footprints]
+        self._margin = [_closed(fp.margin_polygon()) for fp in footprints]
+        self._goal_of: list = [None] * len(self.names)
+        self.array = MarkerArray()
+        for i, name in enumerate(self.names):
+            r, g, b = _TAB10[i % len(_TAB10)]
+            base = MARKERS_PER_AGENT * i
+            body = _marker(name, base, Marker.LINE_STRIP, ColorRGBA(r=r, g=g, b=b, a=1.0))
+            body.scale.x = 0.05
+            margin = _marker(name, base + 1, Marker.LINE_STRIP, ColorRGBA(r=r, g=g, b=b, a=0.5))
+            margin.scale.x = 0.02
+            goal = _marker(name, base + 2, Marker.LINE_STRIP, ColorRGBA(r=r, g=g, b=b, a=0.35))
+            goal.scale.x = 0.03
+            if not self._controlled[i]:
+                goal.action = Marker.DELETE
+            label = _marker(name, base + 3, Marker.TEXT_VIEW_FACING, ColorRGBA(r=0.0, g=0.0, b=0.0, a=1.0))
+            label.pose.position.z = 0.5
+            label.scale.z = 0.35
+            label.text = name
+            self.array.markers.extend((body, margin, goal, label))
+
+    def update(self, poses, goals, stamp_ns: int) -> MarkerArray:
+        """The markers at ``poses`` and ``goals`` ((N, 3) [x, y, yaw], map) stamped ``stamp_ns``."""
+        stamp = ns_to_stamp(stamp_ns)
+        poses = np.asarray(poses, float)
+        goals = np.asarray(goals, float)
+        markers = self.array.markers
+        for i in range(len(self.names)):
+            body, margin, goal, label = markers[MARKERS_PER_AGENT * i: MARKERS_PER_AGENT * (i + 1)]
+            pose = poses[i]
+            body.points = _points(self._body[i], pose)
+            margin.points = _points(self._margin[i], pose)
+            key = tuple(goals[i].tolist())
+            if self._controlled[i] and key != self._goal_of[i]:
+                goal.points = _points(self._body[i], key)
+                self._goal_of[i] = key
+            label.pose.position.x = float(pose[0])
+            label.pose.position.y = float(pose[1])
+            for m in (body, margin, goal, label):
+                m.header.stamp = stamp
+        return self.array
 
 
 def scene_markers(names: Sequence[str], footprints: Sequence[Footprint], poses, goals, stamp_ns: int,
                   controlled: Sequence[bool] | None = None) -> MarkerArray:
-    """MarkerArray of the scene in ``map`` for RViz and Foxglove.
-
-    Per agent ``i`` (namespace = its name), ids ``4 i + 0..3``: the footprint (LINE_STRIP, solid),
-    its margin (LINE_STRIP, thin: Gamma = 1), the footprint at its goal (LINE_STRIP, faint; only
-    for controlled agents) and a TEXT label above the centre.
-
-    Parameters
-    ----------
-    poses, goals : (N, 3) [x, y, yaw], map frame.
-    """
-    stamp = ns_to_stamp(stamp_ns)
-    poses = np.asarray(poses, float)
-    goals = np.asarray(goals, float)
-    controlled = [True] * len(names) if controlled is None else list(controlled)
-    out = MarkerArray()
-    for i, (name, fp) in enumerate(zip(names, footprints)):
-        r, g, b = _TAB10[i % len(_TAB10)]
-        base = MARKERS_PER_AGENT * i
-        pose = tuple(poses[i])
-        out.markers.append(_line_strip(name, base, stamp, fp.polygon(pose), ColorRGBA(r=r, g=g, b=b, a=1.0), 0.05))
-        out.markers.append(_line_strip(name, base + 1, stamp, fp.margin_polygon(pose),
-                                       ColorRGBA(r=r, g=g, b=b, a=0.5), 0.02))
-        goal = _line_strip(name, base + 2, stamp, fp.polygon(tuple(goals[i])), ColorRGBA(r=r, g=g, b=b, a=0.35), 0.03)
-        if not controlled[i]:
-            goal.action = Marker.DELETE
-            goal.points = []
-        out.markers.append(goal)
-        label = Marker()
-        label.header.frame_id = MAP_FRAME
-        label.header.stamp = stamp
-        label.ns = name
-        label.id = base + 3
-        label.type = Marker.TEXT_VIEW_FACING
-        label.action = Marker.ADD
-        label.pose.position.x = float(pose[0])
-        label.pose.position.y = float(pose[1])
-        label.pose.position.z = 0.5
-        label.pose.orientation.w = 1.0
-        label.scale.z = 0.35
-        label.color = ColorRGBA(r=0.0, g=0.0, b=0.0, a=1.0)
-        label.text = name
-        out.markers.append(label)
-    return out
+    """The MarkerArray of :class:`SceneMarkers` for one scene, built from scratch."""
+    return SceneMarkers(names, footprints, controlled).update(poses, goals, stamp_ns)

@@ -8,6 +8,8 @@ complete after Ctrl-C or ``kill``. rclpy's own signal handlers are therefore not
 
 from __future__ import annotations
 
+import gc
+import os
 import signal
 import threading
 from typing import Callable, Optional, Sequence
@@ -16,7 +18,11 @@ import rclpy
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
-__all__ = ["StopSignals", "init", "spin_until"]
+__all__ = ["StopSignals", "init", "make_executor", "spin_until", "EXECUTOR_ENV"]
+
+#: Environment variable choosing the executor of the node processes: ``events`` (default: rclpy's
+#: C++ EventsExecutor, several times cheaper per message) or ``single`` (SingleThreadedExecutor).
+EXECUTOR_ENV = "FURNITURE_EXECUTOR"
 
 #: How often the spin loop looks at the stop flag (s): the worst-case reaction to a signal.
 SPIN_PERIOD_S = 0.1
@@ -61,12 +67,32 @@ def init(argv: Optional[Sequence[str]]) -> None:
     rclpy.init(args=list(argv) if argv is not None else None, signal_handler_options=SignalHandlerOptions.NO)
 
 
-def spin_until(executor: Executor, done: Callable[[], bool], stop: StopSignals) -> str:
+def make_executor(context=None) -> Executor:
+    """The executor of a node process (see :data:`EXECUTOR_ENV`); falls back to SingleThreadedExecutor."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    if os.environ.get(EXECUTOR_ENV, "events") == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:  # an rclpy without it (before Jazzy)
+            pass
+        else:
+            return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def spin_until(executor: Executor, done: Callable[[], bool], stop: StopSignals, context=None) -> str:
     """Spin until ``done()``, a stop signal, or the context shutting down.
 
     Returns why it stopped: ``done``, the signal's name (``SIGINT``/``SIGTERM``) or ``shutdown``.
+
+    First ``gc.freeze()``: everything allocated during start-up (modules, message classes, the
+    scenario) leaves the cyclic collector's generations, so its full collections stay short
+    instead of pausing a 20 Hz loop for milliseconds.
     """
-    context = executor.context
+    gc.collect()
+    gc.freeze()
+    context = context or rclpy.get_default_context()
     try:
         while context.ok():
             if stop.stop:

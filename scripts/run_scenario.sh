@@ -1,0 +1,166 @@
+#!/usr/bin/env bash
+# Run a scenario over ROS 2: the simulator and one OS process per agent, recorded to a bag.
+#
+#   scripts/run_scenario.sh [SCENARIO] [--bag DIR] [--mode realtime|lockstep] [--timeout S] [--params FILE]
+#                           [--domain-id N]
+#
+# SCENARIO     scenario YAML (default: config/scenarios/ward.yaml, else three_beds.yaml)
+# --bag DIR    new rosbag2/MCAP directory (default: out/runs/<scenario>_<date>-<time>); the PNG of
+#              the trajectories is written beside it as DIR.png, the logs into DIR.logs/
+# --mode       realtime (default; 1/dt Hz of wall time) or lockstep (deterministic)
+# --timeout S  wall seconds after the start at which the run is ended (default 300; 0: none)
+# --params F   control-law parameter YAML for the simulator and every agent (default: config/params.yaml)
+# --domain-id N  use this ROS_DOMAIN_ID (0..232; e.g. to watch with RViz or Foxglove) instead of a fresh one
+#
+# Starts sim_node and one agent_node per controlled agent with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+# and a ROS_DOMAIN_ID of its own (102..230, held by a lock file for the run, so concurrent runs never
+# share one), waits until the simulator ends the run (every agent converged, max_steps, standstill or
+# the timeout), stops every process (SIGTERM, then SIGKILL after 10 s; also on Ctrl-C or SIGTERM),
+# prints a summary per agent read back from the bag and draws the trajectories.
+#
+# Exit status: 0 when the run ended (converged or not), 2 with one line for a bad argument or
+# scenario, 1 when a process failed, 130/143 when interrupted.
+set -euo pipefail
+
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd -P)"
+repo="$(dirname "$here")"
+if [ -f "$here/_env.sh" ]; then
+    # shellcheck source=scripts/_env.sh
+    source "$here/_env.sh"
+fi
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+PY="${PYTHON:-python}"
+
+usage() { sed -n '2,15s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"; }
+die() { echo "error: $*" >&2; exit 2; }
+
+scenario="" bag="" mode="realtime" timeout_s="300" params="" domain=""
+while [ $# -gt 0 ]; do
+    case "$1" in
+        -h|--help) usage; exit 0 ;;
+        --bag) [ $# -ge 2 ] || die "--bag: missing DIR"; bag="$2"; shift 2 ;;
+        --mode) [ $# -ge 2 ] || die "--mode: missing realtime|lockstep"; mode="$2"; shift 2 ;;
+        --timeout) [ $# -ge 2 ] || die "--timeout: missing S"; timeout_s="$2"; shift 2 ;;
+        --params) [ $# -ge 2 ] || die "--params: missing FILE"; params="$2"; shift 2 ;;
+        --domain-id) [ $# -ge 2 ] || die "--domain-id: missing N"; domain="$2"; shift 2 ;;
+        --*) die "$1: unknown option (see --help)" ;;
+        *) [ -z "$scenario" ] || die "$1: only one SCENARIO"; scenario="$1"; shift ;;
+    esac
+done
+case "$mode" in realtime|lockstep) ;; *) die "--mode: must be realtime or lockstep, got '$mode'" ;; esac
+[[ "$timeout_s" =~ ^[0-9]+([.][0-9]+)?$ ]] || die "--timeout: must be a number of seconds >= 0, got '$timeout_s'"
+if [ -n "$domain" ]; then
+    [[ "$domain" =~ ^[0-9]+$ ]] && [ "$domain" -le 232 ] || die "--domain-id: must be an integer in 0..232, got '$domain'"
+fi
+if [ -z "$scenario" ]; then
+    scenario="$repo/config/scenarios/ward.yaml"
+    [ -f "$scenario" ] || scenario="$repo/config/scenarios/three_beds.yaml"
+fi
+[ -n "$params" ] && { [ -f "$params" ] || die "--params: $params: no such file"; params="$(cd "$(dirname "$params")" && pwd -P)/$(basename "$params")"; }
+if [ -z "$bag" ]; then
+    stem="$(basename "${scenario%.*}")"
+    bag="$repo/out/runs/${stem}_$(date +%Y%m%d-%H%M%S)"
+fi
+bag="${bag%/}"
+[ ! -e "$bag" ] || [ -z "$(ls -A "$bag" 2>/dev/null)" ] || die "--bag: $bag: exists and is not empty"
+logs="$bag.logs"
+
+# Validate the scenario and plan the agents (exit 2 with its one-line error, leaving nothing behind).
+plan_file="$(mktemp "${TMPDIR:-/tmp}/furniture_plan.XXXXXX")"
+plan_args=(plan "$scenario" --params-out "$plan_file" --mode "$mode")
+[ -n "$params" ] && plan_args+=(--params "$params")
+names_text="$("$PY" -m furniture_sim.run_support "${plan_args[@]}")" || { rc=$?; rm -f "$plan_file"; exit "$rc"; }
+mapfile -t names <<<"$names_text"
+mkdir -p "$(dirname "$bag")" "$logs"
+mv "$plan_file" "$logs/agents.yaml"
+
+# A domain of our own: the first free lock in 102..230, starting from our pid. The lock lives as
+# long as this shell (and the children that inherit the descriptor).
+lockdir="${TMPDIR:-/tmp}/furniture_dsm_domains"
+mkdir -p "$lockdir"
+ROS_DOMAIN_ID="$domain"
+for ((i = 0; i < 129 && ${#domain} == 0; i++)); do
+    id=$(( 102 + ($$ + i) % 129 ))
+    exec {domain_lock}>"$lockdir/$id.lock"
+    if flock -n "$domain_lock"; then ROS_DOMAIN_ID="$id"; break; fi
+    exec {domain_lock}>&-
+done
+[ -n "$ROS_DOMAIN_ID" ] || { echo "error: no free ROS_DOMAIN_ID in 102..230" >&2; exit 1; }
+export ROS_DOMAIN_ID
+
+pids=()
+stopping=0
+stop_all() {
+    # SIGTERM every child, wait up to 10 s, then SIGKILL what is left.
+    local pid t
+    for pid in "${pids[@]}"; do kill -TERM "$pid" 2>/dev/null || true; done
+    for ((t = 0; t < 100; t++)); do
+        local alive=0
+        for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && alive=1; done
+        [ "$alive" = 0 ] && break
+        sleep 0.1
+    done
+    for pid in "${pids[@]}"; do
+        if kill -0 "$pid" 2>/dev/null; then
+            echo "run_scenario: process $pid did not stop: SIGKILL" >&2
+            kill -KILL "$pid" 2>/dev/null || true
+        fi
+    done
+    wait 2>/dev/null || true
+}
+on_exit() { trap - EXIT INT TERM; stop_all; }
+on_signal() {
+    local code="$1"
+    trap - INT TERM
+    [ "$stopping" = 1 ] && exit "$code"
+    stopping=1
+    echo "run_scenario: interrupted, stopping every process" >&2
+    stop_all
+    pids=()
+    summarise || true
+    exit "$code"
+}
+trap on_exit EXIT
+trap 'on_signal 130' INT
+trap 'on_signal 143' TERM
+
+summarise() {
+    [ -f "$bag/metadata.yaml" ] || return 0
+    "$PY" -m furniture_sim.run_support summary "$bag" --png "$bag.png" --stats "$logs/stats.json"
+}
+
+echo "run_scenario: $(basename "$scenario"), ${#names[@]} agents (${names[*]}), $mode," \
+     "ROS_DOMAIN_ID=$ROS_DOMAIN_ID, bag $bag" >&2
+sim_args=(--ros-args -p "scenario:=$scenario" -p "mode:=$mode" -p "bag:=$bag" -p "timeout_s:=$timeout_s"
+          -p "stats_file:=$logs/stats.json" -p "trajectory_file:=$logs/trajectory.npz")
+[ -n "$params" ] && sim_args+=(-p "params_file:=$params")
+"$PY" -m furniture_sim.sim_node "${sim_args[@]}" > >(tee "$logs/sim.log" >&2) 2>&1 &
+sim_pid=$!
+pids+=("$sim_pid")
+for name in "${names[@]}"; do
+    "$PY" -m furniture_dsm.agent_node --ros-args -p "name:=$name" --params-file "$logs/agents.yaml" \
+        >"$logs/$name.log" 2>&1 &
+    pids+=("$!")
+done
+
+status=0
+wait "$sim_pid" || status=$?
+stop_all
+pids=()
+failed=0
+for name in "${names[@]}"; do
+    if grep -q -E "^error:|Traceback" "$logs/$name.log"; then
+        echo "run_scenario: agent $name failed, see $logs/$name.log:" >&2
+        grep -m 3 -E "^error:|Error" "$logs/$name.log" >&2 || true
+        failed=1
+    fi
+done
+if [ "$status" != 0 ]; then
+    echo "run_scenario: sim_node exited with status $status (log: $logs/sim.log)" >&2
+    [ "$status" = 2 ] && exit 2
+    summarise || true
+    exit 1
+fi
+summarise
+[ "$failed" = 0 ] || exit 1
+exit 0

@@ -1,0 +1,433 @@
+"""``furniture-replay BAG``: draw a recorded run, convert it to a trajectory ``.npz``, or republish it.
+
+    furniture-replay out/runs/ward --png ward.png --gif ward.gif --npz ward.npz
+    furniture-replay out/runs/ward --republish --rate 2      # like `ros2 bag play -r 2`
+    furniture-replay out/runs/ward --republish --delay 1     # give subscribers a second to match
+
+The bag is read without rclpy (:func:`furniture_sim.bag.read_bag`, rosbags' deserializer); only
+``--republish`` needs a ROS 2 middleware. A bag written by ``sim_node`` holds ``/scenario`` and every
+body's odometry, from which :func:`trajectory_from_bag` rebuilds the exact trajectory of the run
+(the ``.npz`` format of :class:`~furniture_sim.simulator.Trajectory`). A bag without ``/scenario`` is
+read from the agents' descriptions, odometry and goals instead.
+
+Exit status: 0 on success, 2 with one line ``error: ...`` on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import math
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+import yaml
+
+from furniture_dsm.controller import body_to_map_twist
+from furniture_dsm.errors import ConfigError
+
+from .simulator import Trajectory
+
+__all__ = ["trajectory_from_bag", "params_from_bag", "animate_trajectory", "bag_messages", "republish", "main"]
+
+NS_PER_S = 1_000_000_000
+
+
+def _yaw(q) -> float:
+    """Yaw (rad, (-pi, pi]) of a planar quaternion (same as ros_convert.quaternion_to_yaw)."""
+    if q.x == 0.0 and q.y == 0.0:
+        yaw = 2.0 * math.atan2(q.z, q.w)
+    else:
+        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    if yaw > math.pi:
+        yaw -= 2.0 * math.pi
+    elif yaw <= -math.pi:
+        yaw += 2.0 * math.pi
+    return yaw
+
+
+def _stamp_ns(stamp) -> int:
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def bag_messages(path) -> list:
+    """Every message of the bag (:class:`furniture_sim.bag.BagMessage`), in log-time order."""
+    from .bag import read_bag
+
+    messages = list(read_bag(path))
+    messages.sort(key=lambda m: m.log_time_ns)
+    return messages
+
+
+def _split(topic: str) -> tuple[Optional[str], str]:
+    parts = topic.split("/")
+    if len(parts) == 3 and parts[0] == "" and parts[1]:
+        return parts[1], parts[2]
+    return None, topic
+
+
+def trajectory_from_bag(path) -> Trajectory:
+    """Rebuild the run's :class:`Trajectory` from a bag.
+
+    Row k is the state of stamp k (every body's odometry of that stamp) and the twists applied from
+    it: for a controlled body the twist its odometry carries at stamp k + 1 (the simulator publishes
+    the twist applied during the previous step) and, for the last row, its last command of stamp k;
+    for an uncontrolled body the twist of its own odometry at k. Goals: the last ``/<name>/goal``,
+    else the scenario's. Exact (to the conversions' rounding) for lockstep runs.
+
+    Raises
+    ------
+    ValueError
+        The bag holds no odometry.
+    """
+    from furniture_dsm.ros_convert import description_from_json
+
+    from .bag import deserialize
+    from .scenario import scenario_from_dict
+
+    odom: dict[str, dict[int, tuple]] = defaultdict(dict)
+    last_cmd: dict[str, tuple[int, np.ndarray]] = {}
+    goals: dict[str, np.ndarray] = {}
+    descriptions: dict[str, str] = {}
+    scenario = None
+    for m in bag_messages(path):
+        name, leaf = _split(m.topic)
+        if m.topic == "/scenario":
+            scenario = scenario_from_dict(yaml.safe_load(deserialize(m.msgtype, m.cdr).data), f"{path}:/scenario")
+        elif name is None:
+            continue
+        elif leaf == "odom":
+            msg = deserialize(m.msgtype, m.cdr)
+            p = msg.pose.pose
+            yaw = _yaw(p.orientation)
+            t = msg.twist.twist
+            twist = body_to_map_twist(np.array([t.linear.x, t.linear.y, t.angular.z]), yaw)
+            odom[name][_stamp_ns(msg.header.stamp)] = (np.array([p.position.x, p.position.y, yaw]), twist)
+        elif leaf == "cmd_vel":
+            t = deserialize(m.msgtype, m.cdr)
+            last_cmd[name] = (m.log_time_ns, np.array([t.linear.x, t.linear.y, t.angular.z]))
+        elif leaf == "goal":
+            g = deserialize(m.msgtype, m.cdr).pose
+            goals[name] = np.array([g.position.x, g.position.y, _yaw(g.orientation)])
+        elif leaf == "description":
+            descriptions[name] = deserialize(m.msgtype, m.cdr).data
+    if not odom:
+        raise ValueError(f"{path}: no /<name>/odom messages in the bag")
+
+    if scenario is not None:
+        names = scenario.names
+        specs = {a.name: a for a in scenario.agents}
+        footprints = [specs[n].footprint for n in names]
+        priority = [specs[n].priority for n in names]
+        controlled = [specs[n].controlled for n in names]
+        default_goal = {n: np.asarray(specs[n].goal, float) for n in names}
+    else:
+        names = sorted(n for n in odom if n in descriptions)
+        parsed = [description_from_json(descriptions[n], f"/{n}/description") for n in names]
+        footprints = [f for f, _ in parsed]
+        priority = [p for _, p in parsed]
+        controlled = [n in last_cmd for n in names]
+        default_goal = {n: odom[n][max(odom[n])][0] for n in names}
+    if not names or any(n not in odom for n in names):
+        missing = [n for n in names if n not in odom] or ["every body"]
+        raise ValueError(f"{path}: no odometry for {', '.join(missing)}")
+
+    stamps = sorted(set.intersection(*(set(odom[n]) for n in names)))
+    n_rows, n_bodies = len(stamps), len(names)
+    pose = np.zeros((n_rows, n_bodies, 3))
+    twist = np.zeros((n_rows, n_bodies, 3))
+    for j, n in enumerate(names):
+        states = odom[n]
+        for k, s in enumerate(stamps):
+            pose[k, j] = states[s][0]
+            if not controlled[j]:
+                twist[k, j] = states[s][1]
+            elif k + 1 < n_rows:
+                twist[k, j] = states[stamps[k + 1]][1]
+            elif n in last_cmd and last_cmd[n][0] == s:
+                twist[k, j] = body_to_map_twist(last_cmd[n][1], pose[k, j, 2])
+    k_max = max(len(f.control_points) for f in footprints)
+    cps = np.full((n_bodies, k_max, 2), np.nan)
+    for j, f in enumerate(footprints):
+        cps[j, : len(f.control_points)] = f.control_points_array
+    return Trajectory(
+        t=np.asarray(stamps, float) / NS_PER_S,
+        pose=pose,
+        twist=twist,
+        goal=np.array([goals.get(n, default_goal[n]) for n in names], float).reshape(n_bodies, 3),
+        names=np.array(names),
+        kind=np.array([f.kind for f in footprints]),
+        length=np.array([f.length for f in footprints], float),
+        width=np.array([f.width for f in footprints], float),
+        margin=np.array([f.margin for f in footprints], float),
+        priority=np.array(priority, float),
+        controlled=np.array(controlled, bool),
+        control_points=cps,
+    )
+
+
+def params_from_bag(path):
+    """The control-law :class:`~furniture_dsm.params.Params` recorded on ``/params``, or None."""
+    from furniture_dsm.params import params_from_dict
+
+    from .bag import deserialize, read_bag
+
+    for m in read_bag(path):
+        if m.topic == "/params":
+            return params_from_dict(yaml.safe_load(deserialize(m.msgtype, m.cdr).data), f"{path}:/params")
+    return None
+
+
+def animate_trajectory(traj: Trajectory, path, fps: int = 10, max_frames: int = 100,
+                       title: Optional[str] = None) -> Path:
+    """An animated GIF of the run: footprints, margins, trails and goals, at most ``max_frames`` frames.
+
+    One frame every ``len(t) / max_frames`` steps (at least one step); the caption gives the
+    simulated time. Written through a temporary file, like the PNG plots.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    from .plotting import trajectory_footprints
+
+    path = Path(path)
+    fps_list = trajectory_footprints(traj)
+    every = max(1, math.ceil(len(traj.t) / max_frames))
+    frames = list(range(0, len(traj.t), every))
+    if frames[-1] != len(traj.t) - 1:
+        frames.append(len(traj.t) - 1)
+    fig, ax = plt.subplots(figsize=(6.5, 5.5))
+    cmap = plt.get_cmap("tab10")
+    xy = traj.pose[..., :2]
+    pad = 1.5 + float(np.max(np.maximum(traj.length, traj.width)))
+    ax.set_xlim(xy[..., 0].min() - pad, xy[..., 0].max() + pad)
+    ax.set_ylim(xy[..., 1].min() - pad, xy[..., 1].max() + pad)
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("x [m] (map)")
+    ax.set_ylabel("y [m] (map)")
+    artists = []
+    for i, fp in enumerate(fps_list):
+        col = cmap(i % 10)
+        if traj.controlled[i]:
+            g = fp.polygon(traj.goal[i])
+            ax.plot(np.r_[g[:, 0], g[0, 0]], np.r_[g[:, 1], g[0, 1]], ":", color=col, lw=1.0)
+        body, = ax.fill([], [], color=col, alpha=0.7, lw=0)
+        margin, = ax.plot([], [], "--", color=col, lw=0.7)
+        trail, = ax.plot([], [], "-", color=col, lw=1.0)
+        label = ax.text(0, 0, str(traj.names[i]), fontsize=7, ha="center", va="center")
+        artists.append((fp, body, margin, trail, label))
+    caption = ax.set_title("")
+
+    def draw(k):
+        for i, (fp, body, margin, trail, label) in enumerate(artists):
+            p = traj.pose[k, i]
+            body.set_xy(fp.polygon(p))
+            m = fp.margin_polygon(p)
+            margin.set_data(np.r_[m[:, 0], m[0, 0]], np.r_[m[:, 1], m[0, 1]])
+            trail.set_data(xy[: k + 1, i, 0], xy[: k + 1, i, 1])
+            label.set_position((p[0], p[1]))
+        caption.set_text(f"{title + ' - ' if title else ''}t = {traj.t[k]:.2f} s")
+        return []
+
+    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
+    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
+    anim.save(tmp, writer=PillowWriter(fps=fps), dpi=72)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+# -- republishing ------------------------------------------------------------------------------------
+
+
+def _message_class(msgtype: str):
+    """The rclpy message class of ``pkg/msg/Name``, or None if its package is not installed."""
+    try:
+        pkg, kind, name = msgtype.split("/")
+        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    except (ValueError, ImportError, AttributeError):
+        return None
+
+
+def _latched_topics(bag_dir: Path) -> set[str]:
+    """Topics recorded with transient-local durability (from ``metadata.yaml``)."""
+    meta = bag_dir / "metadata.yaml"
+    if not meta.is_file():
+        return set()
+    info = (yaml.safe_load(meta.read_text()) or {}).get("rosbag2_bagfile_information", {})
+    out = set()
+    for entry in info.get("topics_with_message_count", []):
+        tm = entry.get("topic_metadata", {})
+        profiles = tm.get("offered_qos_profiles") or []
+        if isinstance(profiles, str):
+            profiles = yaml.safe_load(profiles) or []
+        if any(isinstance(p, dict) and p.get("durability") == "transient_local" for p in profiles):
+            out.add(tm.get("name"))
+    return out
+
+
+def _republisher_class():
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    latched_qos = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    volatile_qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE)
+
+    class Republisher(Node):
+        """Publishes recorded messages at their recorded timing (scaled by ``rate``); ``done`` at the end."""
+
+        TICK_S = 0.005
+
+        def __init__(self, messages, latched: set, rate: float, delay_s: float = 0.0, *, context=None):
+            super().__init__("furniture_replay", context=context)
+            self.skipped: dict[str, str] = {}
+            self._pubs = {}
+            for m in messages:
+                if m.topic in self._pubs or m.topic in self.skipped:
+                    continue
+                cls = _message_class(m.msgtype)
+                if cls is None:
+                    self.skipped[m.topic] = m.msgtype
+                    self.get_logger().warning(f"not republishing {m.topic}: no Python package for {m.msgtype}")
+                    continue
+                qos = latched_qos if m.topic in latched else volatile_qos
+                self._pubs[m.topic] = self.create_publisher(cls, m.topic, qos)
+            self._messages = [m for m in messages if m.topic in self._pubs]
+            self._rate = float(rate)
+            self._next = 0
+            self._t0_log = self._messages[0].log_time_ns if self._messages else 0
+            self._t0_wall: Optional[float] = None
+            self._start_s = time.monotonic() + float(delay_s)
+            self.published = 0
+            self.done = not self._messages
+            self.create_timer(self.TICK_S, self._on_tick)
+
+        def _on_tick(self) -> None:
+            now = time.monotonic()
+            if now < self._start_s:
+                return
+            if self._t0_wall is None:
+                self._t0_wall = now
+            elapsed_ns = (now - self._t0_wall) * self._rate * NS_PER_S
+            while self._next < len(self._messages):
+                m = self._messages[self._next]
+                if m.log_time_ns - self._t0_log > elapsed_ns:
+                    break
+                self._pubs[m.topic].publish(m.cdr)
+                self.published += 1
+                self._next += 1
+            if self._next >= len(self._messages):
+                self.done = True
+
+    return Republisher
+
+
+def republish(bag: Path, rate: float, delay_s: float = 0.0, *, context=None, done=None) -> int:
+    """Publish the bag's messages on their topics at the recorded timing; returns the count published.
+
+    ``rate`` scales the speed (2: twice as fast); ``delay_s`` waits before the first message, so that
+    subscribers can be discovered (volatile messages sent before a subscriber matched are lost to
+    it, as with ``ros2 bag play``). Runs its own executor (a command-line action, not a composable
+    node). ``done``: an optional callable that ends the replay early.
+    """
+    from rclpy.executors import SingleThreadedExecutor
+
+    from furniture_dsm.ros_runtime import StopSignals, spin_until
+
+    messages = bag_messages(bag)
+    node = _republisher_class()(messages, _latched_topics(bag), rate, delay_s, context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        with StopSignals() as stop:
+            spin_until(executor, lambda: node.done or (done is not None and done()), stop)
+    finally:
+        executor.shutdown()
+        count = node.published
+        node.destroy_node()
+    return count
+
+
+# -- command line ---------------------------------------------------------------------------------------
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="furniture-replay", description=__doc__.splitlines()[0])
+    p.add_argument("bag", help="a rosbag2 directory (or .mcap file) written by sim_node")
+    p.add_argument("--png", help="draw the trajectories here (.png)")
+    p.add_argument("--gif", help="animate the run here (.gif)")
+    p.add_argument("--npz", help="write the trajectory here (.npz, the furniture-simulate format)")
+    p.add_argument("--republish", action="store_true",
+                   help="publish the bag on its topics at its timing (not /tf: no tf2_msgs Python package)")
+    p.add_argument("--rate", type=float, default=1.0, help="republish speed factor, > 0 (default 1)")
+    p.add_argument("--delay", type=float, default=0.0, help="seconds to wait before republishing (default 0)")
+    return p
+
+
+def _output(path: Optional[str], suffix: str, option: str) -> Optional[Path]:
+    if path is None:
+        return None
+    p = Path(path)
+    if p.suffix != suffix:
+        raise ConfigError(option, "", f"{path}: must end in {suffix}")
+    if not p.parent.exists():
+        raise ConfigError(option, "", f"{path}: directory {p.parent} does not exist")
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        bag = Path(args.bag)
+        if not bag.exists():
+            raise ConfigError(args.bag, "", "no such bag")
+        png = _output(args.png, ".png", "--png")
+        gif = _output(args.gif, ".gif", "--gif")
+        npz = _output(args.npz, ".npz", "--npz")
+        if not (args.rate > 0 and math.isfinite(args.rate)):
+            raise ConfigError("--rate", "", f"must be > 0, got {args.rate:g}")
+        if not (args.delay >= 0 and math.isfinite(args.delay)):
+            raise ConfigError("--delay", "", f"must be >= 0, got {args.delay:g}")
+        if not (png or gif or npz or args.republish):
+            raise ConfigError("furniture-replay", "", "nothing to do: give --png, --gif, --npz or --republish")
+        traj = trajectory_from_bag(bag) if (png or gif or npz) else None
+    except (ConfigError, ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if npz:
+        traj.save(npz)
+        print(f"{npz}: {len(traj.t)} steps, {traj.n_agents} bodies")
+    if png:
+        from .plotting import plot_trajectory
+
+        plot_trajectory(traj, png, title=bag.name)
+        print(f"{png}")
+    if gif:
+        animate_trajectory(traj, gif, title=bag.name)
+        print(f"{gif}")
+    if args.republish:
+        import rclpy
+
+        from furniture_dsm import ros_runtime
+
+        ros_runtime.init(None)
+        try:
+            count = republish(bag, args.rate, args.delay)
+        finally:
+            rclpy.try_shutdown()
+        print(f"republished {count} messages")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

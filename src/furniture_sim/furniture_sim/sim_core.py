@@ -1,0 +1,369 @@
+"""The ROS simulator's logic without ROS: a scenario run driven by commands arriving one at a time.
+
+:class:`SimRun` wraps the in-process :class:`~furniture_sim.simulator.Simulation` (the same
+integration, the same scripted bodies, the same stop rules as :func:`~furniture_sim.simulator.simulate`)
+and adds what a distributed run needs: body-frame commands that arrive by topic, two ways to
+decide when a step is taken, and the timing statistics of the replies.
+
+- ``lockstep``: step k is taken when every controlled agent has answered state k (exactly one
+  command each); runs are deterministic and equal the in-process simulator's.
+- ``realtime``: a step is taken every dt of wall time with each agent's latest command; a command
+  older than ``cmd_timeout_s`` counts as zero.
+
+State k as published: pose_k and the twists applied during step k-1 (what the in-process
+simulator feeds to the controllers as the obstacles' velocity). Row k of the trajectory: state k
+and the twists applied from it.
+
+:data:`SIM_PARAMETERS` and :func:`sim_config` define and validate the node's parameters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Optional
+
+import numpy as np
+
+from furniture_dsm.agent_core import ParamSpec
+from furniture_dsm.controller import Command, body_to_map_twist
+from furniture_dsm.errors import ConfigError
+from furniture_dsm.params import Params, config_dir, load_params
+
+from .scenario import Scenario, load_scenario
+from .simulator import Simulation, Trajectory
+
+__all__ = ["MODES", "SIM_PARAMETERS", "SimConfig", "sim_config", "default_scenario_path", "SimRun", "ReplyStats"]
+
+MODES = ("realtime", "lockstep")
+SOURCE = "parameter"
+NS_PER_S = 1_000_000_000
+
+SIM_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec("scenario", "", "scenario YAML file; empty: config/scenarios/ward.yaml (else three_beds.yaml)",
+              read_only=True),
+    ParamSpec("mode", "realtime", f"{' | '.join(MODES)}: a fixed-rate clock, or a step once every agent "
+              "answered (deterministic)", read_only=True),
+    ParamSpec("params_file", "", "control-law parameter YAML (convergence tolerances); empty: the shipped one",
+              read_only=True),
+    ParamSpec("bag", "", "record a rosbag2/MCAP bag into this new directory; empty: no recording",
+              read_only=True),
+    ParamSpec("trajectory_file", "", "write the trajectory .npz here at the end; empty: none", read_only=True),
+    ParamSpec("stats_file", "", "write reply latency and deadline statistics (JSON) here at the end; empty: none",
+              read_only=True),
+    ParamSpec("timeout_s", 0.0, "[s] wall time after the start at which the run ends; 0: none, >= 0"),
+    ParamSpec("max_steps", 0, "steps before the run ends unconverged, >= 0; 0: the scenario's max_steps",
+              read_only=True),
+    ParamSpec("exit_on_done", True, "the node ends (main returns) when the run ends: converged, max_steps, "
+              "standstill or timeout"),
+    ParamSpec("cmd_timeout_s", 0.25, "[s] realtime: a command older than this counts as zero, > 0"),
+    ParamSpec("startup_timeout_s", 60.0, "[s] wait at most this long for every agent to appear; 0: forever, >= 0"),
+    ParamSpec("stop_when_still", True, "lockstep: end when every body is exactly at rest (a fixed point), "
+              "as furniture-simulate does", read_only=True),
+    ParamSpec("marker_every", 1, "publish /markers every this many steps, >= 1"),
+)
+_SPECS = {p.name: p for p in SIM_PARAMETERS}
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Validated simulator parameters (see :data:`SIM_PARAMETERS`)."""
+
+    scenario: Scenario
+    scenario_path: str
+    mode: str
+    params: Params
+    params_file: str
+    bag: str
+    trajectory_file: str
+    stats_file: str
+    timeout_s: float
+    max_steps: int
+    exit_on_done: bool
+    cmd_timeout_s: float
+    startup_timeout_s: float
+    stop_when_still: bool
+    marker_every: int
+
+    @property
+    def lockstep(self) -> bool:
+        return self.mode == "lockstep"
+
+
+def default_scenario_path() -> Path:
+    """``config/scenarios/ward.yaml`` if it exists, else ``three_beds.yaml``."""
+    d = config_dir() / "scenarios"
+    ward = d / "ward.yaml"
+    return ward if ward.is_file() else d / "three_beds.yaml"
+
+
+def _get(values, key):
+    return values.get(key, _SPECS[key].default)
+
+
+def _num(values, key, *, ge=None, gt=None, integer=False) -> float:
+    v = _get(values, key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ConfigError(SOURCE, key, f"must be a finite number, got {v!r}")
+    if integer and not float(v).is_integer():
+        raise ConfigError(SOURCE, key, f"must be an integer, got {v!r}")
+    if ge is not None and not v >= ge:
+        raise ConfigError(SOURCE, key, f"must be >= {ge:g}, got {v!r}")
+    if gt is not None and not v > gt:
+        raise ConfigError(SOURCE, key, f"must be > {gt:g}, got {v!r}")
+    return int(v) if integer else float(v)
+
+
+def _str(values, key) -> str:
+    v = _get(values, key)
+    if not isinstance(v, str):
+        raise ConfigError(SOURCE, key, f"must be a string, got {v!r}")
+    return v
+
+
+def _bool(values, key) -> bool:
+    v = _get(values, key)
+    if not isinstance(v, bool):
+        raise ConfigError(SOURCE, key, f"must be true or false, got {v!r}")
+    return v
+
+
+def _output(values, key, *, directory=False) -> str:
+    path = _str(values, key)
+    if not path:
+        return ""
+    p = Path(path)
+    if directory:
+        if p.exists() and (not p.is_dir() or any(p.iterdir())):
+            raise ConfigError(SOURCE, key, f"{path}: exists and is not an empty directory")
+        if not p.parent.exists():
+            raise ConfigError(SOURCE, key, f"{path}: directory {p.parent} does not exist")
+    elif not p.parent.exists():
+        raise ConfigError(SOURCE, key, f"{path}: directory {p.parent} does not exist")
+    return path
+
+
+def sim_config(values: Mapping[str, Any]) -> SimConfig:
+    """Validate the simulator's parameter values (and load its scenario and params files).
+
+    Raises
+    ------
+    ConfigError
+        ``parameter: FIELD: PROBLEM``, or the scenario's own ``FILE: FIELD: PROBLEM``.
+    """
+    unknown = sorted(set(values) - set(_SPECS))
+    if unknown:
+        raise ConfigError(SOURCE, unknown[0], f"unknown parameter (expected one of {', '.join(_SPECS)})")
+    mode = _str(values, "mode")
+    if mode not in MODES:
+        raise ConfigError(SOURCE, "mode", f"must be one of {', '.join(MODES)}, got {mode!r}")
+    params_file = _str(values, "params_file")
+    params = load_params(params_file or None)
+    scenario_path = _str(values, "scenario") or str(default_scenario_path())
+    scenario = load_scenario(scenario_path)
+    if not any(a.controlled for a in scenario.agents):
+        raise ConfigError(scenario_path, "agents", "no controlled agent to simulate")
+    trajectory_file = _output(values, "trajectory_file")
+    if trajectory_file and not trajectory_file.endswith(".npz"):
+        raise ConfigError(SOURCE, "trajectory_file", f"{trajectory_file}: must end in .npz")
+    return SimConfig(
+        scenario=scenario, scenario_path=scenario_path, mode=mode, params=params, params_file=params_file,
+        bag=_output(values, "bag", directory=True), trajectory_file=trajectory_file,
+        stats_file=_output(values, "stats_file"), timeout_s=_num(values, "timeout_s", ge=0.0),
+        max_steps=_num(values, "max_steps", ge=0, integer=True) or scenario.max_steps,
+        exit_on_done=_bool(values, "exit_on_done"), cmd_timeout_s=_num(values, "cmd_timeout_s", gt=0.0),
+        startup_timeout_s=_num(values, "startup_timeout_s", ge=0.0),
+        stop_when_still=_bool(values, "stop_when_still"),
+        marker_every=_num(values, "marker_every", ge=1, integer=True),
+    )
+
+
+@dataclass
+class ReplyStats:
+    """Timing of one agent's replies (wall clock, s).
+
+    ``latency_s``: for each state, from the publication of the agent's own odometry of it to the
+    first command received after it.
+    ``missed``: steps taken (realtime) without a command received since the state was published.
+    ``duplicates``: lockstep commands beyond the one expected per state.
+    """
+
+    latency_s: list = dataclasses.field(default_factory=list)
+    missed: int = 0
+    duplicates: int = 0
+
+    def summary(self) -> dict:
+        lat = np.asarray(self.latency_s, float) * 1e3
+        pct = (lambda q: float(np.percentile(lat, q))) if lat.size else (lambda q: float("nan"))
+        return {"replies": int(lat.size), "latency_ms_mean": float(lat.mean()) if lat.size else float("nan"),
+                "latency_ms_p50": pct(50), "latency_ms_p95": pct(95), "latency_ms_p99": pct(99),
+                "latency_ms_max": float(lat.max()) if lat.size else float("nan"),
+                "missed_deadlines": self.missed, "duplicates": self.duplicates}
+
+
+class SimRun:
+    """A scenario run fed with commands (see the module docstring).
+
+    Parameters
+    ----------
+    scenario, params : as for :class:`~furniture_sim.simulator.Simulation`.
+    lockstep : the stepping rule. cmd_timeout_s : realtime command timeout (s).
+    max_steps : step budget (None: the scenario's). stop_when_still : lockstep fixed-point stop.
+    """
+
+    def __init__(self, scenario: Scenario, params: Params, *, lockstep: bool, cmd_timeout_s: float = 0.25,
+                 max_steps: Optional[int] = None, stop_when_still: bool = True):
+        self.scenario = scenario
+        self.sim = Simulation(scenario, params)
+        self.names = scenario.names
+        self.index = {n: i for i, n in enumerate(self.names)}
+        self.controlled = [a.name for a in scenario.agents if a.controlled]
+        self.lockstep = lockstep
+        self.cmd_timeout_s = float(cmd_timeout_s)
+        self.max_steps = scenario.max_steps if max_steps is None else int(max_steps)
+        self.stop_when_still = stop_when_still and lockstep
+        self.scripted_end = max((a.path[-1][2] for a in scenario.agents if a.path), default=0.0)
+        self.step_index = 0
+        self.stopped_by: Optional[str] = None
+        self.stats = {n: ReplyStats() for n in self.controlled}
+        self._cmd: dict[str, tuple[np.ndarray, float]] = {}
+        self._answered: set[str] = set()
+        self._published_s: Optional[float] = None
+        self._odom_s: dict[str, float] = {}
+        self._rows_t: list[float] = []
+        self._rows_pose: list[np.ndarray] = []
+        self._rows_twist: list[np.ndarray] = []
+
+    # -- state ------------------------------------------------------------------------------
+
+    @property
+    def stamp_ns(self) -> int:
+        """Stamp of the current state: sim time t_k in ns (k dt, rounded)."""
+        return int(round(self.sim.t * NS_PER_S))
+
+    @property
+    def goals(self) -> np.ndarray:
+        return self.sim.goals
+
+    def state(self) -> tuple[int, np.ndarray, np.ndarray]:
+        """``(stamp_ns, pose (N, 3), twist (N, 3) map frame)`` of the current state k."""
+        return self.stamp_ns, self.sim.pose.copy(), self.sim.twist.copy()
+
+    def published(self, now_s: float, odom_s: Optional[Mapping[str, float]] = None) -> None:
+        """State k went out at wall time ``now_s``: replies are counted from here.
+
+        ``odom_s``: when each agent's own odometry of state k was published (its reply latency is
+        measured from there); default ``now_s``.
+        """
+        self._published_s = now_s
+        self._odom_s = dict(odom_s or {})
+        self._answered.clear()
+
+    def set_goal(self, name: str, goal) -> None:
+        """A new goal for agent ``name`` (counts for convergence from the next step)."""
+        self.sim.goals[self.index[name]] = np.asarray(goal, float)
+
+    # -- commands ----------------------------------------------------------------------------
+
+    def receive(self, name: str, twist_body, now_s: float) -> bool:
+        """A command from agent ``name`` (body frame [vx, vy, omega]).
+
+        Returns True when (lockstep) every controlled agent has answered the current state.
+        Unknown names are ignored.
+        """
+        st = self.stats.get(name)
+        if st is None:
+            return False
+        twist = np.asarray(twist_body, float)
+        if not np.all(np.isfinite(twist)):
+            twist = np.zeros(3)
+        if self._published_s is not None and name not in self._answered:
+            st.latency_s.append(now_s - self._odom_s.get(name, self._published_s))
+            self._answered.add(name)
+        elif self.lockstep:
+            st.duplicates += 1
+            return False
+        self._cmd[name] = (twist, now_s)
+        return self.all_answered()
+
+    def all_answered(self) -> bool:
+        return self._published_s is not None and len(self._answered) == len(self.controlled)
+
+    def waiting_for(self) -> list[str]:
+        """Controlled agents that have not answered the current state."""
+        return [n for n in self.controlled if n not in self._answered]
+
+    def _command_twists(self, now_s: float) -> np.ndarray:
+        """(n_controlled, 3) map-frame twists of the controlled agents for this step."""
+        out = np.zeros((len(self.controlled), 3))
+        for k, name in enumerate(self.controlled):
+            if not self.lockstep and name not in self._answered:
+                self.stats[name].missed += 1
+            entry = self._cmd.get(name)
+            if entry is None:
+                continue
+            twist_body, received_s = entry
+            if not self.lockstep and now_s - received_s > self.cmd_timeout_s:
+                continue
+            out[k] = body_to_map_twist(twist_body, self.sim.pose[self.index[name], 2])
+        return out
+
+    # -- stepping ----------------------------------------------------------------------------
+
+    def step(self, now_s: float) -> Optional[str]:
+        """Apply the commands to state k, record row k, stop or advance to k + 1.
+
+        Returns the stop reason (``converged``, ``max_steps``, ``standstill``) or None. In lockstep
+        every agent must have answered (:meth:`all_answered`).
+        """
+        if self.stopped_by is not None:
+            return self.stopped_by
+        if self.lockstep and not self.all_answered():
+            raise RuntimeError(f"lockstep step {self.step_index} before every agent answered "
+                               f"(waiting for {', '.join(self.waiting_for())})")
+        ctrl = self._command_twists(now_s)
+        n = len(self.controlled)
+        cmd = Command(twist=ctrl, emergency_stop=np.zeros(n, bool), safety_active=np.zeros(n, bool),
+                      min_gamma=np.full(n, np.inf))
+        twist = self.sim.full_twist(cmd)
+        self._rows_t.append(self.sim.t)
+        self._rows_pose.append(self.sim.pose.copy())
+        self._rows_twist.append(twist)
+        if self.sim.converged():
+            self.stopped_by = "converged"
+        elif self.step_index >= self.max_steps:
+            self.stopped_by = "max_steps"
+        elif self.stop_when_still and self.sim.t >= self.scripted_end and not np.any(twist):
+            self.stopped_by = "standstill"
+        if self.stopped_by is not None:
+            return self.stopped_by
+        self.sim.advance(twist)
+        self.step_index += 1
+        self._published_s = None
+        return None
+
+    def stop(self, reason: str) -> None:
+        """End the run from outside (timeout, shutdown); the first reason sticks."""
+        if self.stopped_by is None:
+            self.stopped_by = reason
+
+    @property
+    def rows(self) -> int:
+        return len(self._rows_t)
+
+    def trajectory(self) -> Trajectory:
+        """Every recorded row (the goals are the current ones)."""
+        n = len(self.names)
+        t = np.asarray(self._rows_t, float)
+        pose = np.asarray(self._rows_pose, float).reshape(-1, n, 3)
+        twist = np.asarray(self._rows_twist, float).reshape(-1, n, 3)
+        traj = Trajectory.from_arrays(self.scenario, t, pose, twist)
+        return dataclasses.replace(traj, goal=self.sim.goals.copy())
+
+    def converged_names(self) -> list[str]:
+        from .simulator import converged_mask
+
+        ok = converged_mask(self.sim.pose, self.sim.goals, self.sim.bodies.symmetric, self.sim.params)
+        return [n for n, c in zip(self.names, ok) if c and n in self.controlled]

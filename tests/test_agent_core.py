@@ -1,0 +1,215 @@
+"""furniture_dsm.agent_core: the agent's parameters, neighbour table, answering rule and decision."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from furniture_dsm.agent_core import (AGENT_PARAMETERS, PeerTable, Responder, agent_config, decide,
+                                      own_bodies)
+from furniture_dsm.controller import map_to_body_twist
+from furniture_dsm.errors import ConfigError
+from furniture_dsm.geometry import Footprint
+from furniture_dsm.params import load_params
+
+BED = Footprint.rectangle(2.0, 1.0, 0.9)
+
+
+def test_defaults_are_a_bed_holding_its_place():
+    cfg = agent_config({"name": "bed1"})
+    assert cfg.footprint == BED
+    assert cfg.goal is None and cfg.priority == 1.0 and cfg.rate_hz == 20.0 and not cfg.lockstep
+    assert cfg.algorithm == load_params().algorithm
+    assert [p.name for p in AGENT_PARAMETERS][0] == "name"
+    assert all(p.description for p in AGENT_PARAMETERS)
+
+
+def test_circle_and_control_points():
+    cfg = agent_config({"name": "p", "shape": "circle", "radius": 0.25, "margin": 0.3,
+                        "control_points": [0.0, 0.0]})
+    assert cfg.footprint == Footprint.circle(0.25, 0.3, [(0.0, 0.0)])
+    assert agent_config({"name": "b", "control_points": [0.5, 0, -0.5, 0]}).footprint.control_points == (
+        (0.5, 0.0), (-0.5, 0.0))
+
+
+@pytest.mark.parametrize("values, field, problem", [
+    ({"name": ""}, "name", "must match"),
+    ({"name": "1bed"}, "name", "must match"),
+    ({"shape": "square"}, "shape", "unknown shape 'square'"),
+    ({"length": 0}, "length", "must be > 0, got 0"),
+    ({"width": float("nan")}, "width", "must be finite"),
+    ({"length": True}, "length", "must be a number"),
+    ({"shape": "circle", "radius": -1.0}, "radius", "must be > 0"),
+    ({"margin": -0.1}, "margin", "must be >= 0"),
+    ({"control_points": [1.0]}, "control_points", "must hold pairs"),
+    ({"control_points": "0,0"}, "control_points", "must be a list of numbers"),
+    ({"priority": -2}, "priority", "must be > 0"),
+    ({"goal": [1.0, 2.0, 3.0, 4.0]}, "goal", "must be [x, y, yaw]"),
+    ({"goal": [1.0, float("inf"), 0.0]}, "goal", "must be a list of finite numbers"),
+    ({"rate": 2000.0}, "rate", "must be <= 1000"),
+    ({"lockstep": "yes"}, "lockstep", "must be true or false"),
+    ({"odom_timeout_s": 0.0}, "odom_timeout_s", "must be > 0"),
+    ({"discovery_period_s": -1}, "discovery_period_s", "must be > 0"),
+    ({"algorithm": "orca"}, "algorithm", "unknown algorithm 'orca'"),
+    ({"params_file": "/nonexistent.yaml"}, "params_file", "cannot read file"),
+    ({"speed": 1.0}, "speed", "unknown parameter"),
+])
+def test_invalid_parameters(values, field, problem):
+    with pytest.raises(ConfigError) as err:
+        agent_config({"name": "bed1", **values})
+    assert err.value.source == "parameter" and err.value.field == field
+    assert problem in err.value.problem
+    assert str(err.value).startswith(f"parameter: {field}: ")
+
+
+def test_peer_table_snapshot_is_in_name_order_and_complete_peers_only():
+    t = PeerTable()
+    t.describe("zeta", BED, 1.0)
+    t.describe("alpha", Footprint.circle(0.3, 0.2), 2.0)
+    t.observe("zeta", 5, [1.0, 2.0, 0.0], [0.1, 0.0, 0.0])
+    t.observe("beta", 5, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])  # odometry but no description yet
+    names, bodies = t.bodies()
+    assert names == ["zeta"] and len(bodies) == 1
+    t.observe("alpha", 4, [3.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    names, bodies = t.bodies()
+    assert names == ["alpha", "zeta"]
+    np.testing.assert_array_equal(bodies.pose[:, 0], [3.0, 1.0])
+    np.testing.assert_array_equal(bodies.priority, [2.0, 1.0])
+    assert t.lagging(5) == ["alpha"]
+    assert t.lagging(5, since_ns=5) == []  # alpha already lagged at 4: not waited for
+    assert t.forget("alpha") and not t.forget("alpha")
+    assert t.bodies()[0] == ["zeta"]
+
+
+def test_empty_peer_table_gives_an_empty_snapshot():
+    names, bodies = PeerTable().bodies()
+    assert names == [] and len(bodies) == 0
+
+
+def _table(stamps: dict) -> PeerTable:
+    t = PeerTable()
+    for name, stamp in stamps.items():
+        t.describe(name, BED, 1.0)
+        if stamp is not None:
+            t.observe(name, stamp, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    return t
+
+
+def test_lockstep_answers_each_state_once_after_every_neighbour():
+    r = Responder(lockstep=True, period_s=0.05)
+    peers = _table({"b": None, "c": 0})
+    assert r.own_state(0, now_s=0.0)
+    assert not r.ready(peers, 0.0)  # b has no state of stamp 0
+    peers.observe("b", 0, [0, 0, 0], [0, 0, 0])
+    assert r.ready(peers)
+    assert r.answered(0.001) == 0
+    assert not r.own_state(0, now_s=0.002)  # the same state again: ignored
+    assert r.own_state(50, now_s=0.003)  # lockstep never decimates
+    assert not r.ready(peers)
+    assert not r.overdue(100.0) and not r.odometry_stale(100.0, 0.5)
+
+
+def test_realtime_waits_only_for_current_neighbours_and_is_forced_by_the_next_state():
+    r = Responder(lockstep=False, period_s=0.05)
+    peers = _table({"b": 0, "c": 0})
+    r.own_state(0, 0.0)
+    assert r.ready(peers)
+    r.answered(0.001)
+    peers.observe("b", 50, [0, 0, 0], [0, 0, 0])
+    assert r.own_state(50, 0.05)
+    assert not r.ready(peers)  # c was current at stamp 0: wait for its stamp 50
+    assert r.own_state(100, 0.10)  # a newer own state while one is pending: answer now
+    assert r.pending_ns == 100 and r.ready(peers)
+    r.answered(0.101)
+    # c lags (its state is older than the last answer): not waited for any more
+    peers.observe("b", 150, [0, 0, 0], [0, 0, 0])
+    assert r.own_state(150, 0.15) and r.ready(peers)
+
+
+def test_realtime_defers_states_arriving_more_than_twice_per_period():
+    r = Responder(lockstep=False, period_s=0.1)
+    peers = PeerTable()
+    assert r.own_state(0, 0.0) and r.ready(peers, 0.0)
+    r.answered(0.03)  # a slow answer does not shift the schedule
+    assert r.own_state(1, 0.04) and r.deferred
+    assert not r.ready(peers, 0.045)
+    assert r.own_state(2, 0.048) and r.deferred and r.pending_ns == 2  # replaced, still deferred
+    assert r.ready(peers, 0.05)  # half a period after the last answered state
+    assert r.answered(0.05) == 2
+    assert r.own_state(3, 0.11) and not r.deferred and r.ready(peers, 0.11)
+
+
+def test_realtime_deferred_state_is_never_dropped():
+    """A lockstep simulator stepping fast waits for this answer: the watchdog must give it."""
+    r = Responder(lockstep=False, period_s=0.1)
+    peers = PeerTable()
+    r.own_state(0, 0.0)
+    r.answered(0.0)
+    r.own_state(1, 0.01)
+    assert not r.ready(peers, 0.02)
+    assert r.ready(peers, 0.06)  # the watchdog's next call answers it
+
+
+def test_realtime_watchdog():
+    r = Responder(lockstep=False, period_s=0.05)
+    peers = _table({"b": 0})
+    r.own_state(0, 0.0)
+    r.answered(0.0)
+    r.own_state(50, 0.05)
+    assert not r.ready(peers)
+    assert not r.overdue(0.07)
+    assert r.overdue(0.11) and r.ready(peers)
+    assert not r.odometry_stale(0.5, 0.5) and r.odometry_stale(0.6, 0.5)
+
+
+def _snapshot_case():
+    from furniture_sim.scenario import scenario_from_dict
+    from furniture_sim.simulator import Simulation
+
+    agents = [dict(name=f"b{i}", shape="rectangle", length=2.0, width=1.0, margin=0.9, priority=1.0 + i,
+                   start=[3.0 * i, 0.3 * i, 0.4 * i], goal=[6.0 - 3.0 * i, 4.0, 0.0]) for i in range(3)]
+    agents.append(dict(name="c", shape="circle", radius=0.3, margin=0.4, start=[4.0, 3.0, 0.0],
+                       goal=[0.0, 3.0, 0.0]))
+    sim = Simulation(scenario_from_dict(dict(agents=agents)), load_params())
+    sim.twist = np.array([[0.2, 0.1, 0.05], [-0.3, 0.0, 0.0], [0.0, 0.4, -0.2], [0.5, 0.0, 0.0]])
+    return sim
+
+
+@pytest.mark.parametrize("index", range(4))
+def test_decide_is_the_in_process_controller(index):
+    """One agent with its neighbours as a table gives the swarm-wide call's command for it."""
+    sim = _snapshot_case()
+    expected = sim.commands().twist[index]
+    spec = sim.scenario.agents[index]
+    f = spec.footprint
+    values = {"name": spec.name, "shape": f.kind, "margin": f.margin, "priority": spec.priority,
+              "goal": list(spec.goal), "control_points": [v for p in f.control_points for v in p]}
+    values.update({"radius": f.radius} if f.kind == "circle" else {"length": f.length, "width": f.width})
+    cfg = agent_config(values, sim.params)
+    peers = PeerTable()
+    for j, other in enumerate(sim.scenario.agents):
+        if j != index:
+            peers.describe(other.name, other.footprint, other.priority)
+            peers.observe(other.name, 0, sim.pose[j], sim.twist[j])
+    d = decide(cfg, sim.pose[index], spec.goal, peers, own_bodies(cfg, sim.pose[index]))
+    np.testing.assert_allclose(d.twist_body, map_to_body_twist(expected, sim.pose[index, 2]), rtol=0, atol=1e-12)
+    assert d.neighbours == tuple(sorted(a.name for j, a in enumerate(sim.scenario.agents) if j != index))
+
+
+def test_decide_is_finite_and_bounded_anywhere():
+    cfg = agent_config({"name": "bed1", "goal": [5.0, 0.0, 0.0]})
+    lim = cfg.params.limits
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        peers = PeerTable()
+        for j in range(int(rng.integers(0, 4))):
+            peers.describe(f"p{j}", BED if j % 2 else Footprint.circle(0.3, 0.5), float(rng.uniform(0.1, 10)))
+            peers.observe(f"p{j}", 0, rng.uniform(-2, 2, 3), rng.uniform(-3, 3, 3))
+        pose = rng.uniform(-2, 2, 3)
+        goal = pose + rng.normal(0, 1e-9, 3) if rng.random() < 0.1 else rng.uniform(-5, 5, 3)
+        v = decide(cfg, pose, goal, peers).twist_body
+        assert np.all(np.isfinite(v))
+        assert math.hypot(v[0], v[1]) <= lim.max_linear_speed * (1 + 1e-12)
+        assert abs(v[2]) <= lim.max_angular_speed

@@ -1,0 +1,144 @@
+"""furniture-replay: a bag back to a trajectory, a PNG, a GIF, and republished on its topics."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from nav_msgs.msg import Odometry
+from rclpy.serialization import serialize_message
+from std_msgs.msg import String
+
+from furniture_dsm import ros_convert as rc
+from furniture_dsm.agent_node import LATCHED_QOS, STATE_QOS
+from furniture_dsm.geometry import Footprint
+from furniture_sim.bag import BagWriter
+from furniture_sim.replay import main, trajectory_from_bag
+from furniture_sim.simulator import Trajectory
+
+from ros_helpers import RosHarness, start_run
+
+NS = 1_000_000_000
+
+
+@pytest.fixture(scope="module")
+def recorded(repo_root, tmp_path_factory):
+    """A lockstep run of three_beds over ROS: (bag, the simulator's own trajectory)."""
+    import os
+
+    from conftest import next_domain_id
+
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    d = tmp_path_factory.mktemp("replay")
+    bag, npz = d / "bag", d / "sim.npz"
+    with RosHarness(next_domain_id()) as ros:
+        sim, _ = start_run(ros, repo_root / "config/scenarios/three_beds.yaml", bag=bag, trajectory_file=npz)
+        assert ros.spin_until(lambda: sim.done is not None, 90.0), sim.not_ready()
+        sim.close()
+    return bag, Trajectory.load(npz)
+
+
+@pytest.mark.ros
+def test_npz_png_and_gif(recorded, tmp_path, capsys):
+    bag, sim_traj = recorded
+    out = {k: tmp_path / f"run.{k}" for k in ("npz", "png", "gif")}
+    assert main([str(bag), "--npz", str(out["npz"]), "--png", str(out["png"]), "--gif", str(out["gif"])]) == 0
+    traj = Trajectory.load(out["npz"])
+    for field in Trajectory.FIELDS:
+        a, b = getattr(traj, field), getattr(sim_traj, field)
+        if a.dtype.kind == "f":
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9, err_msg=field)
+        else:
+            assert (a == b).all(), field
+    assert out["png"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    gif = out["gif"].read_bytes()
+    assert gif[:6] == b"GIF89a" and gif.count(b"\x21\xf9\x04") > 50  # an animation: many frames
+    assert not list(tmp_path.glob(".*tmp*"))  # written atomically
+
+
+@pytest.mark.ros
+def test_republish_at_recorded_timing(recorded, ros_domain):
+    bag, sim_traj = recorded
+    got = {"odom": [], "scenario": []}
+    arrival = []
+    with RosHarness(ros_domain) as ros:
+        probe = ros.node("probe")
+        probe.create_subscription(Odometry, "/bed1/odom", lambda m: (got["odom"].append(rc.odometry_state(m)),
+                                                                     arrival.append(time.monotonic())), STATE_QOS)
+        probe.create_subscription(String, "/scenario", lambda m: got["scenario"].append(m.data), LATCHED_QOS)
+        proc = subprocess.Popen([sys.executable, "-m", "furniture_sim.replay", str(bag), "--republish", "--rate",
+                                 "5", "--delay", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert ros.spin_until(lambda: proc.poll() is not None, 60.0)
+            ros.spin_until(lambda: False, 0.3)  # drain what is still in flight
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        out, err = proc.communicate()
+    assert proc.returncode == 0, err
+    assert "not republishing /tf" in err  # no tf2_msgs wheel: /tf stays in the bag only
+    assert len(got["scenario"]) == 1 and "bed1" in got["scenario"][0], (len(got["odom"]), err)
+    # volatile messages sent before the probe matched are lost to it (as with ros2 bag play)
+    stamps = [s for s, _, _ in got["odom"]]
+    assert stamps == sorted(stamps) and len(stamps) >= 20
+    spacing = np.median(np.diff(arrival))
+    assert spacing == pytest.approx(sim_traj.dt / 5, rel=0.5)  # the recorded timing, 5 times faster
+    k = int(round(stamps[-1] / NS / sim_traj.dt))
+    assert np.allclose(got["odom"][-1][1], sim_traj.pose[k, 0], atol=1e-12)
+
+
+def test_bag_without_scenario_is_read_from_descriptions(tmp_path):
+    """Agents' descriptions, odometry, commands and goals are enough (e.g. a bag of real robots)."""
+    bag = tmp_path / "bag"
+    bed = Footprint.rectangle(2.0, 1.0, 0.9)
+    chair = Footprint.circle(0.3, 0.2)
+    with BagWriter(bag) as w:
+        for name, fp, prio in (("bed", bed, 1.0), ("chair", chair, 2.0)):
+            w.add_topic(f"/{name}/description", "std_msgs/msg/String", latched=True)
+            w.add_topic(f"/{name}/odom", "nav_msgs/msg/Odometry")
+            w.write(f"/{name}/description", 0, serialize_message(rc.description_msg(fp, prio)))
+        w.add_topic("/bed/cmd_vel", "geometry_msgs/msg/Twist")
+        w.add_topic("/bed/goal", "geometry_msgs/msg/PoseStamped")
+        w.write("/bed/goal", 0, serialize_message(rc.pose_stamped_msg([5.0, 1.0, 0.5])))
+        for k in range(5):
+            stamp = k * NS // 10
+            w.write("/bed/odom", stamp, serialize_message(rc.odometry_msg("bed", stamp, [0.1 * k, 0.0, 0.0],
+                                                                         [1.0, 0.0, 0.0])))
+            w.write("/chair/odom", stamp, serialize_message(rc.odometry_msg("chair", stamp, [0.0, 3.0, 0.0],
+                                                                           [0.0, 0.0, 0.0])))
+            w.write("/bed/cmd_vel", stamp, serialize_message(rc.twist_msg([1.0, 0.0, 0.0])))
+    traj = trajectory_from_bag(bag)
+    assert list(traj.names) == ["bed", "chair"]
+    assert list(traj.kind) == ["rectangle", "circle"]
+    assert list(traj.controlled) == [True, False]
+    assert traj.priority.tolist() == [1.0, 2.0]
+    np.testing.assert_allclose(traj.t, [0.0, 0.1, 0.2, 0.3, 0.4])
+    np.testing.assert_allclose(traj.goal[0], [5.0, 1.0, 0.5])
+    np.testing.assert_allclose(traj.goal[1], [0.0, 3.0, 0.0])  # uncontrolled: where it was last
+    np.testing.assert_allclose(traj.twist[:, 0], np.tile([1.0, 0.0, 0.0], (5, 1)))
+    np.testing.assert_allclose(traj.pose[:, 0, 0], [0.0, 0.1, 0.2, 0.3, 0.4])
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["/no/such/bag", "--png", "x.png"], "error: /no/such/bag: no such bag"),
+    (["{bag}", "--png", "x.jpg"], "error: --png: x.jpg: must end in .png"),
+    (["{bag}", "--npz", "/no/dir/x.npz"], "error: --npz: /no/dir/x.npz: directory /no/dir does not exist"),
+    (["{bag}", "--republish", "--rate", "0"], "error: --rate: must be > 0, got 0"),
+    (["{bag}", "--republish", "--delay", "-1"], "error: --delay: must be >= 0, got -1"),
+    (["{bag}"], "error: furniture-replay: nothing to do: give --png, --gif, --npz or --republish"),
+])
+def test_bad_arguments_exit_2_with_one_line(tmp_path, capsys, argv, message):
+    bag = tmp_path / "empty_bag"
+    bag.mkdir()
+    assert main([a.format(bag=bag) for a in argv]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [message]
+
+
+def test_empty_bag_directory_is_an_error(tmp_path, capsys):
+    bag = tmp_path / "b"
+    bag.mkdir()
+    assert main([str(bag), "--npz", str(tmp_path / "x.npz")]) == 2
+    assert capsys.readouterr().err.startswith("error: no .mcap file in bag directory")

@@ -1,0 +1,158 @@
+"""furniture_dsm.ros_convert: messages <-> numpy at the edge (no ROS graph needed)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from rclpy.serialization import serialize_message
+from visualization_msgs.msg import Marker
+
+from furniture_dsm import ros_convert as rc
+from furniture_dsm.errors import ConfigError
+from furniture_dsm.geometry import Footprint
+
+YAWS = [0.0, 0.3, -0.3, math.pi / 2, -math.pi / 2, 3.0, -3.0, math.pi, -math.pi + 1e-12, 1e-300]
+
+
+@pytest.mark.parametrize("yaw", YAWS)
+def test_quaternion_round_trip(yaw):
+    back = rc.quaternion_to_yaw(rc.yaw_to_quaternion(yaw))
+    expected = math.pi if yaw == -math.pi else yaw
+    assert -math.pi < back <= math.pi
+    assert back == pytest.approx(expected, abs=1e-15)
+
+
+def test_quaternion_to_yaw_accepts_a_non_unit_quaternion():
+    q = rc.yaw_to_quaternion(1.0)
+    q.z, q.w = 3 * q.z, 3 * q.w
+    assert rc.quaternion_to_yaw(q) == pytest.approx(1.0, abs=1e-15)
+
+
+@pytest.mark.parametrize("stamp_ns", [0, 1, 999_999_999, 1_000_000_000, 15_150_000_000])
+def test_stamp_round_trip(stamp_ns):
+    t = rc.ns_to_stamp(stamp_ns)
+    assert 0 <= t.nanosec < 1_000_000_000
+    assert rc.stamp_to_ns(t) == stamp_ns
+
+
+def test_odometry_carries_the_twist_in_the_child_frame():
+    """REP 105: heading +y and moving along +y in map is +x in the body frame."""
+    msg = rc.odometry_msg("bed1", 5, [1.0, 2.0, math.pi / 2], [0.0, 0.5, 0.1])
+    assert (msg.header.frame_id, msg.child_frame_id) == ("map", "bed1/base_link")
+    assert msg.twist.twist.linear.x == pytest.approx(0.5)
+    assert msg.twist.twist.linear.y == pytest.approx(0.0, abs=1e-16)
+    assert msg.twist.twist.angular.z == 0.1
+    stamp, pose, twist = rc.odometry_state(msg)
+    assert stamp == 5
+    np.testing.assert_allclose(pose, [1.0, 2.0, math.pi / 2], atol=1e-15)
+    np.testing.assert_allclose(twist, [0.0, 0.5, 0.1], atol=1e-15)
+
+
+@pytest.mark.parametrize("name", ["a", "ab", "abc", "bed1", "bed10", "a_very_long_agent_name_17"])
+@pytest.mark.parametrize("yaw", [0.0, 2.5, -math.pi / 3, math.pi])
+def test_odometry_state_cdr_equals_deserialization(name, yaw):
+    msg = rc.odometry_msg(name, 123_456_789_012, [1.5, -2.25, yaw], [0.1, -0.2, 0.3])
+    for frame in ("map", "", "w"):
+        msg.header.frame_id = frame
+        a = rc.odometry_state(msg)
+        b = rc.odometry_state_cdr(serialize_message(msg))
+        assert a[0] == b[0]
+        assert np.array_equal(a[1], b[1]) and np.array_equal(a[2], b[2])
+
+
+def test_twist_message_is_planar_body_frame():
+    msg = rc.twist_msg([0.5, -0.25, 0.75])
+    assert (msg.linear.x, msg.linear.y, msg.linear.z) == (0.5, -0.25, 0.0)
+    assert (msg.angular.x, msg.angular.y, msg.angular.z) == (0.0, 0.0, 0.75)
+    np.testing.assert_array_equal(rc.twist_body(msg), [0.5, -0.25, 0.75])
+
+
+def test_goal_from_pose_stamped():
+    np.testing.assert_allclose(rc.goal_from_pose_stamped(rc.pose_stamped_msg([1.0, 2.0, -0.5])), [1.0, 2.0, -0.5])
+    unframed = rc.pose_stamped_msg([1.0, 2.0, 0.0])
+    unframed.header.frame_id = ""
+    np.testing.assert_allclose(rc.goal_from_pose_stamped(unframed), [1.0, 2.0, 0.0])
+    other = PoseStamped()
+    other.header.frame_id = "odom"
+    with pytest.raises(ConfigError, match="header.frame_id: must be 'map', got 'odom'"):
+        rc.goal_from_pose_stamped(other)
+    nan = rc.pose_stamped_msg([float("nan"), 0.0, 0.0])
+    with pytest.raises(ConfigError, match="pose: must be finite"):
+        rc.goal_from_pose_stamped(nan)
+
+
+@pytest.mark.parametrize("footprint, priority", [
+    (Footprint.rectangle(2.0, 1.0, 0.9), 1.0),
+    (Footprint.rectangle(1.0, 0.6, 0.0, [(0.3, 0.1)]), 2.5),
+    (Footprint.circle(0.3, 0.4), 0.5),
+])
+def test_description_round_trip(footprint, priority):
+    text = rc.description_json(footprint, priority)
+    data = json.loads(text)
+    assert data["format"] == rc.DESCRIPTION_FORMAT and data["shape"] == footprint.kind
+    assert rc.description_from_json(text) == (footprint, priority)
+
+
+@pytest.mark.parametrize("change, field", [
+    (None, ""),  # not JSON
+    ({"format": "v0"}, "format"),
+    ({"shape": "hexagon"}, "shape"),
+    ({"length": -1.0}, "length"),
+    ({"width": "wide"}, "width"),
+    ({"margin": -0.1}, "margin"),
+    ({"priority": 0}, "priority"),
+    ({"control_points": [[0.1, 0.2, 0.3]]}, "control_points"),
+    ({"control_points": [[float("nan"), 0.0]]}, "control_points"),
+])
+def test_bad_description_names_its_field(change, field):
+    if change is None:
+        text = "{not json"
+    else:
+        data = json.loads(rc.description_json(Footprint.rectangle(2.0, 1.0, 0.9), 1.0))
+        data.update(change)
+        text = json.dumps(data)
+    with pytest.raises(ConfigError) as err:
+        rc.description_from_json(text, "/bed1/description")
+    assert err.value.source == "/bed1/description" and err.value.field == field
+
+
+def test_footprint_polygon_is_in_the_body_frame():
+    poly = rc.footprint_polygon_msg("bed2", Footprint.rectangle(2.0, 1.0, 0.9))
+    assert poly.header.frame_id == "bed2/base_link"
+    pts = {(p.x, p.y) for p in poly.polygon.points}
+    assert pts == {(1.0, 0.5), (-1.0, 0.5), (-1.0, -0.5), (1.0, -0.5)}
+
+
+def test_scene_markers_shapes_and_frames():
+    fps = [Footprint.rectangle(2.0, 1.0, 0.9), Footprint.circle(0.3, 0.4)]
+    poses = np.array([[0.0, 0.0, 0.3], [3.0, 1.0, 0.0]])
+    goals = np.array([[5.0, 5.0, 0.0], [3.0, 1.0, 0.0]])
+    arr = rc.scene_markers(["bed1", "nurse"], fps, poses, goals, 2_500_000_000, controlled=[True, False])
+    m = arr.markers
+    assert len(m) == rc.MARKERS_PER_AGENT * 2
+    assert [x.id for x in m] == list(range(8))
+    assert [x.ns for x in m] == ["bed1"] * 4 + ["nurse"] * 4
+    assert {x.header.frame_id for x in m} == {"map"}
+    assert {rc.stamp_to_ns(x.header.stamp) for x in m} == {2_500_000_000}
+    for strip in (m[0], m[1], m[2], m[4], m[5]):
+        assert strip.type == Marker.LINE_STRIP and strip.points[0] == strip.points[-1]  # closed
+    assert m[3].type == Marker.TEXT_VIEW_FACING and m[3].text == "bed1"
+    assert (m[3].pose.position.x, m[3].pose.position.y) == (0.0, 0.0)
+    assert m[6].action == Marker.DELETE  # no goal for an uncontrolled body
+    goal_xy = np.array([[p.x, p.y] for p in m[2].points])
+    np.testing.assert_allclose(goal_xy.mean(axis=0), [5.0, 5.0], atol=0.6)
+
+
+@pytest.mark.parametrize("topic, suffix, name", [
+    ("/bed1/odom", "odom", "bed1"),
+    ("/bed1/odom", "description", None),
+    ("/a/b/odom", "odom", None),
+    ("bed1/odom", "odom", None),
+    ("//odom", "odom", None),
+])
+def test_agent_of_topic(topic, suffix, name):
+    assert rc.agent_of_topic(topic, suffix) == name

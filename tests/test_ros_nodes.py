@@ -1,0 +1,299 @@
+"""The agent and simulator nodes in one process: rclpy executors, a Context and ROS_DOMAIN_ID per test."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+from geometry_msgs.msg import PolygonStamped, PoseStamped, Twist
+from nav_msgs.msg import Odometry
+from rclpy.parameter import Parameter
+from std_msgs.msg import String
+from visualization_msgs.msg import Marker, MarkerArray
+
+from furniture_dsm import ros_convert as rc
+from furniture_dsm.agent_node import COMMAND_QOS, LATCHED_QOS, STATE_QOS, AgentNode
+from furniture_dsm.errors import ConfigError
+from furniture_dsm.geometry import Footprint
+from furniture_sim.bag import read_bag
+from furniture_sim.sim_node import SimNode
+
+from ros_helpers import RosHarness, start_run
+
+pytestmark = pytest.mark.ros
+
+BED = dict(shape="rectangle", length=2.0, width=1.0, margin=0.9)
+
+
+@pytest.fixture
+def ros(ros_domain):
+    with RosHarness(ros_domain) as harness:
+        yield harness
+
+
+def _agent(ros, name, **params):
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    return ros.add(AgentNode(name, context=ros.context, parameter_overrides=overrides))
+
+
+def _write_scenario(path, agents, **top):
+    path.write_text(yaml.safe_dump(dict(dt=0.05, max_steps=400, **top, agents=agents), sort_keys=False))
+    return path
+
+
+def test_lockstep_run_converges_records_and_stops(ros, repo_root, tmp_path):
+    bag = tmp_path / "bag"
+    sim, agents = start_run(ros, repo_root / "config/scenarios/three_beds.yaml", bag=bag)
+    assert ros.spin_until(lambda: sim.done is not None, 60.0), sim.not_ready()
+    assert sim.done == "converged"
+    for name, agent in agents.items():
+        assert agent.stats["answers"] == sim.run.rows, name  # each state answered exactly once
+        assert agent.stats["errors"] == 0
+        assert sim.run.stats[name].duplicates == 0
+    sim.close()
+    it = read_bag(bag)
+    counts = {}
+    for m in it:
+        counts[m.topic] = counts.get(m.topic, 0) + 1
+    assert it.report.finalized
+    rows = sim.run.rows
+    for name in agents:
+        assert counts[f"/{name}/odom"] == rows
+        assert counts[f"/{name}/cmd_vel"] == rows
+        assert counts[f"/{name}/description"] == counts[f"/{name}/footprint"] == 1
+    for topic in ("/clock", "/markers", "/tf"):
+        assert counts[topic] == rows
+    assert counts["/scenario"] == counts["/params"] == 1
+
+
+def test_lockstep_agent_restarted_mid_run_rejoins(ros, repo_root):
+    """The simulator sends a state again when an agent has not answered it; the run stays exact."""
+    from furniture_dsm.params import load_params
+    from furniture_sim.scenario import load_scenario
+    from furniture_sim.simulator import simulate
+
+    from ros_helpers import agent_overrides
+
+    path = repo_root / "config/scenarios/three_beds.yaml"
+    scenario = load_scenario(path)
+    sim, agents = start_run(ros, path)
+    assert ros.spin_until(lambda: sim.run.step_index >= 20, 60.0), sim.not_ready()
+    ros.remove(agents["bed2"])
+    assert not ros.spin_until(lambda: sim.done is not None, 0.5)
+    ros.add(AgentNode("bed2", context=ros.context, parameter_overrides=agent_overrides(scenario, "bed2", True)))
+    assert ros.spin_until(lambda: sim.done is not None, 60.0)
+    assert sim.done == "converged"
+    reference = simulate(scenario, load_params()).trajectory
+    assert np.max(np.abs(sim.run.trajectory().pose - reference.pose)) <= 1e-9
+
+
+def test_description_and_footprint_are_latched(ros):
+    agent = _agent(ros, "bed1", **BED, priority=2.5, control_points=[0.5, 0.0, -0.5, 0.0])
+    got = {}
+    probe = ros.node("probe")  # subscribes after the agent published: transient local delivers
+    probe.create_subscription(String, "/bed1/description", lambda m: got.__setitem__("d", m), LATCHED_QOS)
+    probe.create_subscription(PolygonStamped, "/bed1/footprint", lambda m: got.__setitem__("f", m), LATCHED_QOS)
+    assert ros.spin_until(lambda: len(got) == 2, 10.0)
+    footprint, priority = rc.description_from_json(got["d"].data)
+    assert footprint == agent.config.footprint and priority == 2.5
+    assert footprint.control_points == ((0.5, 0.0), (-0.5, 0.0))
+    poly = got["f"]
+    assert poly.header.frame_id == "bed1/base_link"
+    xs = [p.x for p in poly.polygon.points]
+    ys = [p.y for p in poly.polygon.points]
+    assert (min(xs), max(xs), min(ys), max(ys)) == (-1.0, 1.0, -0.5, 0.5)
+
+
+def test_agents_discover_each_other_and_notice_one_leaving(ros):
+    a = _agent(ros, "alpha", **BED, discovery_period_s=0.1)
+    b = _agent(ros, "beta", shape="circle", radius=0.3, margin=0.5, priority=3.0, discovery_period_s=0.1)
+    assert ros.spin_until(lambda: "beta" in a.peers and a.peers.get("beta").footprint is not None, 10.0)
+    assert ros.spin_until(lambda: "alpha" in b.peers and b.peers.get("alpha").footprint is not None, 10.0)
+    assert a.peers.get("beta").priority == 3.0
+    assert a.peers.get("beta").footprint.kind == "circle"
+    c = _agent(ros, "gamma", **BED, discovery_period_s=0.1)  # appears at run time
+    assert ros.spin_until(lambda: "gamma" in a.peers and "gamma" in b.peers, 10.0)
+    ros.remove(b)
+    assert ros.spin_until(lambda: "beta" not in a.peers and "beta" not in c.peers, 10.0)
+    assert "gamma" in a.peers
+
+
+def test_a_body_is_avoided_while_its_odometry_is_published(ros):
+    """Its agent process died, its odometry still comes: it stays a neighbour."""
+    a = _agent(ros, "alpha", **BED, discovery_period_s=0.1)
+    desc_node, odom_node = ros.node("beta_agent"), ros.node("beta_driver")
+    desc = desc_node.create_publisher(String, "/beta/description", LATCHED_QOS)
+    desc.publish(rc.description_msg(Footprint.circle(0.3, 0.5), 1.0))
+    odom = odom_node.create_publisher(Odometry, "/beta/odom", STATE_QOS)
+    assert ros.spin_until(lambda: a.peers.get("beta") is not None and a.peers.get("beta").footprint is not None
+                          and odom.get_subscription_count() > 0, 10.0)
+    ros.remove(desc_node)
+    assert not ros.spin_until(lambda: "beta" not in a.peers, 1.0)
+    ros.remove(odom_node)
+    assert ros.spin_until(lambda: "beta" not in a.peers, 10.0)
+
+
+def test_goal_topic_sets_the_goal_and_rejects_other_frames(ros):
+    agent = _agent(ros, "bed1", **BED, goal=[1.0, 2.0, 0.0])
+    probe = ros.node("probe")
+    pub = probe.create_publisher(PoseStamped, "/bed1/goal", STATE_QOS)
+    assert ros.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)
+    pub.publish(rc.pose_stamped_msg([4.0, -1.0, 0.5]))
+    assert ros.spin_until(lambda: np.allclose(agent.goal, [4.0, -1.0, 0.5]), 10.0)
+    wrong = rc.pose_stamped_msg([9.0, 9.0, 0.0])
+    wrong.header.frame_id = "odom"
+    pub.publish(wrong)
+    pub.publish(rc.pose_stamped_msg([5.0, 5.0, -1.0]))  # delivered in order, after the ignored one
+    assert ros.spin_until(lambda: np.allclose(agent.goal, [5.0, 5.0, -1.0]), 10.0)
+
+
+def test_cmd_vel_is_body_frame_finite_and_bounded(ros):
+    """An agent deep inside a neighbour still commands finite speeds within the limits (REP 103)."""
+    agent = _agent(ros, "bed1", **BED, goal=[0.0, 10.0, math.pi / 2], lockstep=True)
+    _agent(ros, "bed2", **BED, goal=[50.0, 50.0, 0.0], lockstep=True)
+    cmds = []
+    probe = ros.node("probe")
+    probe.create_subscription(Twist, "/bed1/cmd_vel", cmds.append, COMMAND_QOS)
+    odom1 = probe.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
+    odom2 = probe.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
+    assert ros.spin_until(lambda: agent.peers.get("bed2") is not None and agent.peers.get("bed2").footprint
+                          is not None and odom2.get_subscription_count() >= 2, 10.0)
+    # heading +y (yaw pi/2), goal straight ahead, the neighbour far behind (moving away from it is
+    # never modulated): full speed along body +x
+    odom2.publish(rc.odometry_msg("bed2", 0, [0.0, -40.0, 0.0], [0.0, 0.0, 0.0]))
+    odom1.publish(rc.odometry_msg("bed1", 0, [0.0, 0.0, math.pi / 2], [0.0, 0.0, 0.0]))
+    assert ros.spin_until(lambda: len(cmds) == 1, 10.0)
+    assert cmds[0].linear.x == pytest.approx(1.0)
+    assert cmds[0].linear.y == pytest.approx(0.0, abs=1e-12)
+    rng = np.random.default_rng(3)
+    for k in range(1, 30):
+        p2 = rng.uniform(-1.0, 1.0, 3)
+        v2 = rng.uniform(-5.0, 5.0, 3)
+        odom2.publish(rc.odometry_msg("bed2", k, p2, v2))
+        odom1.publish(rc.odometry_msg("bed1", k, rng.uniform(-1.0, 1.0, 3), [0.0, 0.0, 0.0]))
+        assert ros.spin_until(lambda: len(cmds) == k + 1, 10.0)
+    lim = agent.config.params.limits
+    for c in cmds:
+        v = np.array([c.linear.x, c.linear.y, c.angular.z])
+        assert np.all(np.isfinite(v))
+        assert math.hypot(v[0], v[1]) <= lim.max_linear_speed + 1e-12
+        assert abs(v[2]) <= lim.max_angular_speed + 1e-12
+
+
+def test_lockstep_agent_waits_for_every_neighbour_state(ros):
+    agent = _agent(ros, "bed1", **BED, goal=[5.0, 0.0, 0.0], lockstep=True)
+    _agent(ros, "bed2", **BED, lockstep=True)
+    cmds = []
+    probe = ros.node("probe")
+    probe.create_subscription(Twist, "/bed1/cmd_vel", cmds.append, COMMAND_QOS)
+    odom1 = probe.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
+    odom2 = probe.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
+    assert ros.spin_until(lambda: agent.peers.get("bed2") is not None and agent.peers.get("bed2").footprint
+                          is not None and odom2.get_subscription_count() >= 2, 10.0)
+    odom1.publish(rc.odometry_msg("bed1", 7, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]))
+    assert not ros.spin_until(lambda: len(cmds) > 0, 0.5)  # bed2's state of stamp 7 is missing
+    odom2.publish(rc.odometry_msg("bed2", 7, [0.0, 5.0, 0.0], [0.0, 0.0, 0.0]))
+    assert ros.spin_until(lambda: len(cmds) == 1, 10.0)
+    odom1.publish(rc.odometry_msg("bed1", 7, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]))  # the same state again
+    assert not ros.spin_until(lambda: len(cmds) > 1, 0.3)
+    assert agent.stats["answers"] == 1
+
+
+@pytest.mark.parametrize("params, field", [
+    (dict(length=-1.0), "length"),
+    (dict(shape="triangle"), "shape"),
+    (dict(goal=[1.0, 2.0]), "goal"),
+    (dict(control_points=[0.4, 0.0, -0.4]), "control_points"),
+    (dict(priority=0.0), "priority"),
+    (dict(rate=0.0), "rate"),
+    (dict(algorithm="rvo"), "algorithm"),
+    (dict(params_file="/no/such/params.yaml"), "params_file"),
+])
+def test_bad_parameter_is_rejected_with_its_field(ros, params, field):
+    with pytest.raises(ConfigError) as err:
+        _agent(ros, "bed1", **params)
+    assert err.value.source == "parameter" and err.value.field == field
+
+
+def test_parameter_updates_are_validated(ros):
+    agent = _agent(ros, "bed1", **BED, goal=[1.0, 1.0, 0.0])
+    bad = agent.set_parameters([Parameter("margin", value=-0.5)])[0]
+    assert not bad.successful and bad.reason.startswith("parameter: margin: must be >= 0")
+    assert agent.config.footprint.margin == 0.9
+    ok = agent.set_parameters([Parameter("goal", value=[3.0, 2.0, 1.0]), Parameter("margin", value=0.5)])
+    assert all(r.successful for r in ok)
+    assert agent.config.footprint.margin == 0.5
+    assert np.allclose(agent.goal, [3.0, 2.0, 1.0])
+    for read_only in (Parameter("name", value="other"), Parameter("lockstep", value=True)):
+        assert not agent.set_parameters([read_only])[0].successful
+    assert agent.set_parameters([Parameter("rate", value=50), Parameter("discovery_period_s", value=0.2)])[0].successful
+    assert agent.config.rate_hz == 50.0 and agent.responder.period_s == 0.02
+
+
+def test_name_defaults_to_the_node_namespace(ros):
+    agent = ros.add(AgentNode(context=ros.context, cli_args=["--ros-args", "-r", "__ns:=/bed7"]))
+    assert agent.agent_name == "bed7" and agent.get_fully_qualified_name() == "/bed7/agent"
+    assert ros.spin_until(lambda: agent.count_subscribers("/bed7/description") >= 0
+                          and agent.count_publishers("/bed7/cmd_vel") == 1, 5.0)
+
+
+def test_agent_node_exits_2_with_one_line_for_a_bad_parameter(ros_domain):
+    res = subprocess.run([sys.executable, "-m", "furniture_dsm.agent_node", "--ros-args", "-p", "name:=bed1",
+                          "-p", "width:=0"], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == ["error: parameter: width: must be > 0, got 0"]
+
+
+def test_sim_node_exits_2_with_one_line_for_a_bad_scenario(ros_domain, tmp_path):
+    bad = _write_scenario(tmp_path / "bad.yaml", [dict(name="b1", **{**BED, "length": -2.0}, start=[0, 0, 0])])
+    res = subprocess.run([sys.executable, "-m", "furniture_sim.sim_node", "--ros-args", "-p", f"scenario:={bad}"],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == [f"error: {bad}: agents[0].length: must be > 0"]
+
+
+def test_sim_publishes_uncontrolled_bodies_and_markers(ros, tmp_path):
+    scenario = _write_scenario(tmp_path / "s.yaml", [
+        dict(name="bed1", **BED, start=[0.0, 0.0, 0.0], goal=[0.05, 0.0, 0.0]),
+        dict(name="nurse", shape="circle", radius=0.3, margin=0.4, start=[0.0, 4.0, 0.0], controlled=False,
+             path=[[0.0, 4.0, 0.0], [2.0, 4.0, 2.0]]),
+    ])
+    markers = []
+    probe = ros.node("probe")
+    probe.create_subscription(MarkerArray, "/markers", markers.append, STATE_QOS)
+    sim, agents = start_run(ros, scenario, extra=[Parameter("exit_on_done", value=False)])
+    assert ros.spin_until(lambda: agents["bed1"].peers.get("nurse") is not None
+                          and agents["bed1"].peers.get("nurse").pose is not None, 20.0)
+    nurse = agents["bed1"].peers.get("nurse")
+    assert nurse.footprint.kind == "circle" and nurse.footprint.margin == 0.4
+    assert ros.spin_until(lambda: len(markers) > 0 and sim.done is not None, 20.0)
+    m = markers[-1].markers
+    assert [x.type for x in m] == [Marker.LINE_STRIP, Marker.LINE_STRIP, Marker.LINE_STRIP, Marker.TEXT_VIEW_FACING] * 2
+    assert {x.header.frame_id for x in m} == {"map"}
+    assert [x.text for x in m if x.type == Marker.TEXT_VIEW_FACING] == ["bed1", "nurse"]
+    assert m[6].action == Marker.DELETE  # no goal drawn for an uncontrolled body
+
+
+def test_realtime_command_older_than_timeout_counts_as_zero(ros, tmp_path):
+    scenario = _write_scenario(tmp_path / "s.yaml", [dict(name="bed1", **BED, start=[0.0, 0.0, 0.0],
+                                                          goal=[10.0, 0.0, 0.0])])
+    sim = ros.add(SimNode(context=ros.context, parameter_overrides=[
+        Parameter("scenario", value=str(scenario)), Parameter("mode", value="realtime"),
+        Parameter("cmd_timeout_s", value=0.2), Parameter("startup_timeout_s", value=20.0)]))
+    probe = ros.node("bed1_fake")  # stands in for the agent: one command, then silence
+    desc = probe.create_publisher(String, "/bed1/description", LATCHED_QOS)
+    desc.publish(rc.description_msg(sim.config.scenario.agent("bed1").footprint, 1.0))
+    cmd = probe.create_publisher(Twist, "/bed1/cmd_vel", COMMAND_QOS)
+    odoms = []
+    probe.create_subscription(Odometry, "/bed1/odom", lambda m: odoms.append(rc.odometry_state(m)), STATE_QOS)
+    assert ros.spin_until(lambda: sim.started_s is not None, 20.0), sim.not_ready()
+    cmd.publish(rc.twist_msg([0.5, 0.0, 0.0]))
+    assert ros.spin_until(lambda: any(o[2][0] == pytest.approx(0.5) for o in odoms), 5.0)
+    t_moving = next(o[0] for o in odoms if o[2][0] == pytest.approx(0.5))
+    assert ros.spin_until(lambda: odoms[-1][0] > t_moving + 0.6e9, 5.0)
+    assert np.all(odoms[-1][2] == 0.0)  # the stale command was dropped
+    assert sim.run.stats["bed1"].missed > 0

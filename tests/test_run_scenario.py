@@ -1,0 +1,169 @@
+"""scripts/run_scenario.sh end to end: 3 agent processes + the simulator, the bag read back by two readers."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+
+from furniture_sim.bag import read_bag
+from furniture_sim.replay import trajectory_from_bag
+from furniture_sim.simulator import Trajectory
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+RUN_TIMEOUT_S = 120
+AGENTS = ("bed1", "bed2", "bed3")
+EXPECTED_TOPICS = {"/clock", "/markers", "/tf", "/scenario", "/params"} | {
+    f"/{a}/{t}" for a in AGENTS for t in ("odom", "cmd_vel", "description", "footprint")}
+
+
+def _script(repo_root: Path) -> list[str]:
+    return ["bash", str(repo_root / "scripts" / "run_scenario.sh")]
+
+
+def _processes_mentioning(text: str) -> list[str]:
+    """Command lines of running processes that contain ``text`` (leftovers of a run)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in cmd and "pytest" not in cmd:
+            out.append(cmd)
+    return out
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(repo_root, tmp_path_factory):
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    bag = tmp_path_factory.mktemp("run") / "three_beds"
+    res = subprocess.run([*_script(repo_root), str(repo_root / "config/scenarios/three_beds.yaml"), "--mode",
+                          "lockstep", "--bag", str(bag), "--timeout", "100"], capture_output=True, text=True,
+                         timeout=RUN_TIMEOUT_S)
+    return res, bag
+
+
+def test_run_converges_and_prints_a_summary(lockstep_run):
+    res, bag = lockstep_run
+    assert res.returncode == 0, res.stderr[-3000:]
+    lines = res.stdout.splitlines()
+    rows = {line.split()[0]: line.split() for line in lines if line.split() and line.split()[0] in AGENTS}
+    assert set(rows) == set(AGENTS)
+    assert all(r[1] == "yes" for r in rows.values())  # converged
+    assert any(line.startswith("all: converged 3/3, collisions: overlap no") for line in lines)
+    assert Path(f"{bag}.png").stat().st_size > 10_000
+    assert "ROS_DOMAIN_ID=" in res.stderr
+
+
+def test_no_process_is_left_behind(lockstep_run):
+    _, bag = lockstep_run
+    assert _processes_mentioning(str(bag)) == []
+
+
+def test_bag_reads_back_with_rosbags(lockstep_run):
+    _, bag = lockstep_run
+    counts = {}
+    with AnyReader([bag]) as reader:
+        for conn, _t, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if conn.topic == "/tf":
+                assert {t.child_frame_id for t in msg.transforms} == {f"{a}/base_link" for a in AGENTS}
+                assert {t.header.frame_id for t in msg.transforms} == {"map"}
+            elif conn.topic == "/bed1/odom":
+                assert (msg.header.frame_id, msg.child_frame_id) == ("map", "bed1/base_link")
+    assert set(counts) == EXPECTED_TOPICS
+    assert counts["/bed1/odom"] == counts["/tf"] == counts["/clock"] == counts["/bed1/cmd_vel"]
+
+
+def test_bag_reads_back_with_mcap(lockstep_run):
+    _, bag = lockstep_run
+    (mcap_file,) = bag.glob("*.mcap")
+    topics = set()
+    with mcap_file.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        for _schema, channel, _message, decoded in reader.iter_decoded_messages():
+            topics.add(channel.topic)
+            if channel.topic == "/markers":
+                assert {m.header.frame_id for m in decoded.markers} == {"map"}
+    assert topics == EXPECTED_TOPICS
+
+
+def test_bag_trajectory_matches_the_simulator_record(lockstep_run):
+    _, bag = lockstep_run
+    recorded = Trajectory.load(Path(f"{bag}.logs") / "trajectory.npz")
+    replayed = trajectory_from_bag(bag)
+    assert np.max(np.abs(replayed.pose - recorded.pose)) <= 1e-12
+    assert np.max(np.abs(replayed.twist - recorded.twist)) <= 1e-12
+
+
+def test_bad_scenario_exits_2_with_one_line(repo_root, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("agents:\n  - name: b1\n    shape: hexagon\n    margin: 0.5\n    start: [0, 0, 0]\n")
+    res = subprocess.run([*_script(repo_root), str(bad), "--bag", str(tmp_path / "bag")], capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == [
+        f"error: {bad}: agents[0].shape: unknown shape 'hexagon' (expected one of rectangle, circle)"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml"]  # nothing left behind
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--mode", "fast"], "error: --mode: must be realtime or lockstep, got 'fast'"),
+    (["--timeout", "soon"], "error: --timeout: must be a number of seconds >= 0, got 'soon'"),
+    (["--frobnicate"], "error: --frobnicate: unknown option (see --help)"),
+    (["--domain-id", "300"], "error: --domain-id: must be an integer in 0..232, got '300'"),
+])
+def test_bad_option_exits_2_with_one_line(repo_root, args, message):
+    res = subprocess.run([*_script(repo_root), *args], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == [message]
+
+
+def test_sigint_stops_every_process_and_leaves_a_complete_bag(repo_root, tmp_path):
+    bag = tmp_path / "interrupted"
+    proc = subprocess.Popen([*_script(repo_root), str(repo_root / "config/scenarios/three_beds.yaml"),
+                             "--bag", str(bag)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    started = threading.Event()
+    err: list[str] = []
+
+    def read() -> None:
+        for line in proc.stderr:
+            err.append(line)
+            if "run starts" in line:
+                started.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        assert started.wait(60), "".join(err[-20:])
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not list(bag.glob("*.mcap")):
+            time.sleep(0.05)
+        time.sleep(1.0)  # a second of realtime run: some steps recorded
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    reader.join(5)
+    assert proc.returncode == 130, "".join(err[-20:])
+    assert _processes_mentioning(str(bag)) == []
+    it = read_bag(bag)
+    n = sum(1 for _ in it)
+    assert it.report.finalized and n > 0
+    assert "all: converged" in out  # the summary of what was recorded

@@ -1,0 +1,141 @@
+"""furniture_sim.sim_core: the ROS simulator's stepping rules and parameters, without ROS."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+
+from furniture_dsm.controller import map_to_body_twist
+from furniture_dsm.errors import ConfigError
+from furniture_dsm.params import load_params
+from furniture_sim.scenario import load_scenario, scenario_from_dict
+from furniture_sim.sim_core import SIM_PARAMETERS, SimRun, sim_config
+from furniture_sim.simulator import simulate
+
+ONE_BED = dict(dt=0.05, max_steps=50, agents=[dict(name="bed1", shape="rectangle", length=2.0, width=1.0,
+                                                    margin=0.9, start=[0.0, 0.0, 0.0], goal=[4.0, 0.0, 0.0])])
+
+
+def test_lockstep_fed_by_the_controller_reproduces_simulate(repo_root):
+    """Commands computed from each published state and sent in the body frame: simulate()'s run."""
+    scenario = load_scenario(repo_root / "config/scenarios/three_beds.yaml")
+    params = load_params()
+    reference = simulate(scenario, params).trajectory
+    run = SimRun(scenario, params, lockstep=True)
+    now = 0.0
+    while run.stopped_by is None:
+        run.published(now)
+        stamp, pose, twist = run.state()
+        assert stamp == round(run.sim.t * 1e9)
+        cmd = run.sim.commands().twist  # what the agents compute from this state
+        for k, name in enumerate(run.controlled):
+            done = run.receive(name, map_to_body_twist(cmd[k], pose[run.index[name], 2]), now)
+            assert done == (k == len(run.controlled) - 1)
+        run.step(now)
+        now += 0.001
+    traj = run.trajectory()
+    assert run.stopped_by == "converged"
+    np.testing.assert_allclose(traj.pose, reference.pose, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(traj.twist, reference.twist, rtol=0, atol=1e-12)
+
+
+def test_lockstep_refuses_to_step_early_and_counts_duplicates():
+    run = SimRun(scenario_from_dict(ONE_BED), load_params(), lockstep=True)
+    run.published(0.0)
+    with pytest.raises(RuntimeError, match="waiting for bed1"):
+        run.step(0.0)
+    assert run.receive("bed1", [1.0, 0.0, 0.0], 0.01)
+    assert not run.receive("bed1", [1.0, 0.0, 0.0], 0.02)
+    assert run.stats["bed1"].duplicates == 1
+    assert run.stats["bed1"].latency_s == [0.01]
+    assert run.step(0.02) is None
+    _, pose, twist = run.state()
+    np.testing.assert_allclose(pose[0], [0.05, 0.0, 0.0])
+    np.testing.assert_allclose(twist[0], [1.0, 0.0, 0.0])  # the twist applied during the last step
+
+
+def test_realtime_uses_the_latest_command_until_it_times_out():
+    run = SimRun(scenario_from_dict(ONE_BED), load_params(), lockstep=False, cmd_timeout_s=0.1)
+    run.published(0.0, {"bed1": 0.0})
+    run.receive("bed1", [1.0, 0.0, 0.0], 0.004)
+    run.step(0.05)
+    run.published(0.05)
+    run.step(0.10)  # no new command, the old one is 0.096 s old: still applied, a deadline missed
+    run.published(0.10)
+    run.step(0.15)  # now 0.146 s old: zero
+    traj = run.trajectory()
+    np.testing.assert_allclose(traj.twist[:, 0, 0], [1.0, 1.0, 0.0])
+    assert run.stats["bed1"].missed == 2
+    assert run.stats["bed1"].latency_s == [0.004]
+
+
+def test_body_frame_command_is_rotated_with_the_current_heading():
+    data = yaml.safe_load(yaml.safe_dump(ONE_BED))
+    data["agents"][0]["start"] = [0.0, 0.0, np.pi / 2]
+    run = SimRun(scenario_from_dict(data), load_params(), lockstep=True)
+    run.published(0.0)
+    run.receive("bed1", [1.0, 0.0, 0.0], 0.0)
+    run.step(0.0)
+    np.testing.assert_allclose(run.state()[1][0], [0.0, 0.05, np.pi / 2], atol=1e-15)
+
+
+def test_stop_rules_mirror_simulate():
+    run = SimRun(scenario_from_dict(ONE_BED), load_params(), lockstep=True, max_steps=2)
+    for _ in range(3):
+        run.published(0.0)
+        run.receive("bed1", [0.5, 0.0, 0.0], 0.0)
+        reason = run.step(0.0)
+    assert reason == "max_steps" and run.rows == 3
+    still = SimRun(scenario_from_dict(ONE_BED), load_params(), lockstep=True)
+    still.published(0.0)
+    still.receive("bed1", [0.0, 0.0, 0.0], 0.0)
+    assert still.step(0.0) == "standstill"
+    still.stop("timeout")
+    assert still.stopped_by == "standstill"  # the first reason sticks
+
+
+def test_set_goal_counts_for_convergence():
+    run = SimRun(scenario_from_dict(ONE_BED), load_params(), lockstep=True)
+    run.set_goal("bed1", [0.0, 0.0, 0.0])
+    run.published(0.0)
+    run.receive("bed1", [0.0, 0.0, 0.0], 0.0)
+    assert run.step(0.0) == "converged"
+    np.testing.assert_array_equal(run.trajectory().goal, [[0.0, 0.0, 0.0]])
+
+
+def test_sim_config_defaults(repo_root):
+    cfg = sim_config({"scenario": str(repo_root / "config/scenarios/three_beds.yaml")})
+    assert cfg.mode == "realtime" and not cfg.lockstep and cfg.max_steps == cfg.scenario.max_steps
+    assert [p.name for p in SIM_PARAMETERS][:2] == ["scenario", "mode"]
+
+
+@pytest.mark.parametrize("values, field", [
+    ({"mode": "fast"}, "mode"),
+    ({"timeout_s": -1.0}, "timeout_s"),
+    ({"max_steps": 2.5}, "max_steps"),
+    ({"cmd_timeout_s": 0}, "cmd_timeout_s"),
+    ({"marker_every": 0}, "marker_every"),
+    ({"exit_on_done": 1}, "exit_on_done"),
+    ({"trajectory_file": "/tmp/x.csv"}, "trajectory_file"),
+    ({"trajectory_file": "/no/such/dir/x.npz"}, "trajectory_file"),
+    ({"frequency": 3}, "frequency"),
+])
+def test_sim_config_rejects(repo_root, values, field):
+    with pytest.raises(ConfigError) as err:
+        sim_config({"scenario": str(repo_root / "config/scenarios/three_beds.yaml"), **values})
+    assert (err.value.source, err.value.field) == ("parameter", field)
+
+
+def test_sim_config_bag_must_be_new(repo_root, tmp_path):
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "x").write_text("")
+    with pytest.raises(ConfigError, match="bag: .*exists and is not an empty directory"):
+        sim_config({"scenario": str(repo_root / "config/scenarios/three_beds.yaml"), "bag": str(tmp_path / "full")})
+
+
+def test_sim_config_reports_the_scenario_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("agents: []\n")
+    with pytest.raises(ConfigError, match=f"^{bad}: agents: must be a non-empty list$"):
+        sim_config({"scenario": str(bad)})
