@@ -40,27 +40,34 @@ def _swarm(n: int, rng: np.random.Generator) -> tuple[Bodies, np.ndarray]:
     return bodies, goals
 
 
+#: Timing batches. The best batch is reported: on a shared machine a few long batches are all hit
+#: by other processes, many short ones (about 5 ms each here) leave some untouched.
+BATCHES = 30
+
+
 def _time(fn, repeat: int) -> float:
+    """Seconds per call of ``fn``: the best of ``BATCHES`` batches, ``3 repeat`` calls in all."""
     fn()  # warm-up
+    calls = max(1, 3 * repeat // BATCHES)
     best = np.inf
-    for _ in range(3):
+    for _ in range(BATCHES):
         t0 = time.perf_counter()
-        for _ in range(repeat):
+        for _ in range(calls):
             fn()
-        best = min(best, (time.perf_counter() - t0) / repeat)
+        best = min(best, (time.perf_counter() - t0) / calls)
     return best
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--algorithm", default="safe-hdsm", choices=list(ALGORITHMS))
-    ap.add_argument("--repeat", type=int, default=0, help="calls per timing (default: adaptive)")
+    ap.add_argument("--repeat", type=int, default=0, help="3 R calls per timing, in batches (default: adaptive)")
     ap.add_argument("--json", action="store_true", help="print the JSON line last")
     args = ap.parse_args(argv)
     params = load_params()
     rng = np.random.default_rng(0)
     out = {"swarm": {}, "single": {}}
-    print(f"control law {args.algorithm}: microseconds per agent-step (best of 3), "
+    print(f"control law {args.algorithm}: microseconds per agent-step (best of {BATCHES} batches), "
           f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}")
     print(f"{'N':>5} {'swarm':>12} {'single':>12}")
     for n in SIZES:

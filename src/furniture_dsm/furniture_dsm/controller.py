@@ -17,8 +17,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .geometry import Footprint, ObstacleField, heading_error, obstacle_field, points_to_map, wrap_angle
-from .modulation import modulate, obstacle_point_velocity
+from .geometry import Footprint, _field, _wrap, heading_error
+from .modulation import _combine, _combine_weights, _det, _modulate_each
 from .params import ALGORITHMS, Params
 
 __all__ = [
@@ -155,11 +155,6 @@ def clip_twist(twist, max_linear: float, max_angular: float):
     )
 
 
-def _clip_speed(v, vmax):
-    speed = np.hypot(v[..., 0], v[..., 1])
-    return v * np.minimum(1.0, vmax / np.where(speed > 0.0, speed, 1.0))[..., None]
-
-
 def body_to_map_twist(twist_body, yaw):
     """[vx, vy, omega] in the body frame (geometry_msgs/Twist, REP 103) to the map frame."""
     t = np.asarray(twist_body, float)
@@ -260,74 +255,212 @@ def compute_twists(
     Returns
     -------
     Command, with ``twist`` (n, 3) in the map frame, bounded by ``params.limits``.
+
+    Notes
+    -----
+    The hot path of every caller. The public helpers of this module (and of ``geometry`` and
+    ``modulation``) are inlined, with the x/y components of vectors on a leading axis; what
+    depends on the geometry only (Gamma, n, r, the fusion weights) is evaluated once for the
+    centre and all control points. Element by element the arithmetic (and the order of every
+    sum) is that of the helpers, so the result is the same to the last bit
+    (tests/test_controller_regression.py).
     """
     algorithm = params.algorithm if algorithm is None else algorithm
     if algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algorithm!r} (expected one of {', '.join(ALGORITHMS)})")
-    goals = np.asarray(goals, float).reshape(len(agents), 3)
-    visible = np.asarray(visible, bool).reshape(len(agents), len(obstacles))
+    pose = agents.pose
+    n = pose.shape[0]
+    opose = obstacles.pose
+    m = opose.shape[0]
+    goals = np.asarray(goals, float).reshape(n, 3)
+    visible = np.asarray(visible, bool).reshape(n, m)
     lim = params.limits
     mod = params.modulation
+    vmax = lim.max_linear_speed
+    # Layout: vectors have their x/y components on a leading axis, then come the points (centre
+    # first, then the K control points, P = 1 + K), then the agents, then the obstacles: e.g.
+    # (2, P, n, m). The centre's and the control points' parts are then contiguous (cheap to use).
+    # Quantities of one value per agent are taken with the index `one`: numpy scalars for a single
+    # agent (the ROS node's call; scalar arithmetic costs a tenth of that on 1-element arrays and
+    # gives the same bits), (n,) arrays otherwise; the code is the same.
+    one = 0 if n == 1 else slice(None)
 
-    pose = agents.pose
-    centre = pose[:, :2]
-    valid = agents.point_valid  # (n, K)
-    body_cp = np.where(valid[..., None], agents.control_points, 0.0)
-    cp = points_to_map(pose, body_cp)  # (n, K, 2)
-    points = np.concatenate((centre[:, None, :], cp), axis=1)  # (n, 1+K, 2): centre first
+    # Points in the map frame, (2, P, n).
+    cps = agents.control_points  # (n, K, 2), NaN padding
+    k = cps.shape[1]
+    valid = ~np.isnan(cps[..., 0])  # (n, K)
+    body = (cps if valid.all() else np.where(valid[..., None], cps, 0.0)).transpose(2, 1, 0)  # (2, K, n)
+    c = np.cos(pose[:, 2])
+    s = np.sin(pose[:, 2])
+    centre = pose[:, :2].T[:, None, :]  # (2, 1, n)
+    pts = np.empty((2, k + 1, n))
+    pts[:, :1] = centre
+    cb = c * body
+    sb = s * body
+    cp = pts[:, 1:]
+    np.add(cb[0] - sb[1], centre[0], out=cp[0])
+    np.add(sb[0] + cb[1], centre[1], out=cp[1])
+    arm = cp - centre  # x_i - x_c, (2, K, n)
 
-    field = obstacle_field(points, obstacles.pose[:, :2], obstacles.pose[:, 2], obstacles.half_extents,
-                           obstacles.rounding)
-    seen = visible[:, None, :]
-    gamma = np.where(seen, field.gamma, np.inf)
-    field = ObstacleField(gamma, field.normal, field.reference, field.surface)
-    v_obs = obstacle_point_velocity(field, obstacles.pose[:, :2], obstacles.twist)  # (n, P, m, 2)
-    ratio = (agents.priority[:, None] / obstacles.priority[None, :])[:, None, :]  # (n, 1, m)
+    # Sec II-B: Gamma, n, r of every obstacle at every point, (P, n, m); the normal is stored in a
+    # (P, n, m, 2) buffer, the layout the safety module reads.
+    he = obstacles.half_extents
+    rounding = obstacles.rounding
+    normal_buf = np.empty((k + 1, n, m, 2))
+    gamma, _, nrm, ref = _field(pts[..., None], opose[:, :2].T[:, None, None, :], np.cos(opose[:, 2]),
+                                np.sin(opose[:, 2]), he.T[:, None, None, :], rounding,
+                                rounding + np.min(he, axis=-1), normal_buf.transpose(3, 0, 1, 2), (2, k + 1, n, m))
+    np.copyto(gamma, np.inf, where=~visible)
+    # Geometry-only factors of the modulation (Eq 4, 5, 7) and of the fusion of the obstacles.
+    exponent = -np.minimum(agents.priority[:, None] / obstacles.priority[None, :], mod.priority_exponent_max)
+    # eigenvalue_delta() for the control points (and below for the centre). np.power() takes fast
+    # paths (1/x, x*x, sqrt x) that depend on the operands' shapes and strides, so these are exactly
+    # those of modulate(): base (n, K, m) C-contiguous, exponent (n, 1, m).
+    delta = np.power(np.maximum(gamma[1:].transpose(1, 0, 2), mod.gamma_floor, order="C"), exponent[:, None, :])
+    delta = delta.transpose(1, 0, 2)  # (K, n, m)
+    cp_lam = (np.subtract(1.0, delta, order="C"), np.add(1.0, delta, order="C"))
+    det = _det(nrm, ref)
+    w_obs, seen = _combine_weights(gamma, mod.weight_epsilon)
+    vo = obstacles.twist[:, :2].T  # (2, m): each obstacle's linear velocity (the moving frame of Eq 2)
+    buf = np.empty((k + 1, n, m, 2))  # the modulated velocities, one per obstacle
+    buf_t = buf.transpose(3, 0, 1, 2)
+    tail = mod.tail_effect
 
-    gamma_cp = np.where(valid, gamma[:, 1:].min(axis=-1) if gamma.shape[-1] else np.inf, np.inf)  # (n, K)
-    weights = control_point_weights(gamma_cp, valid, params)
-    arm = cp - centre[:, None, :]
-    cp_field = ObstacleField(gamma[:, 1:], field.normal[:, 1:], field.reference[:, 1:], field.surface[:, 1:])
+    # Eq 6 weights of the control points, (n, K) (padding has Gamma = inf, hence weight 0).
+    g_pts = gamma.min(axis=-1, initial=np.inf)  # (P, n)
+    gamma_cp = np.where(valid, g_pts[1:].T.copy(), np.inf)
+    w = 1.0 / np.maximum(gamma_cp - 1.0, mod.weight_epsilon)
+    total = w.sum(axis=-1, keepdims=True)
+    some = total > 0.0
+    weights = w / np.where(some, total, 1.0)
+    if not some.all():  # no obstacle seen: equal weights
+        weights = np.where(some, weights, valid / np.maximum(valid.sum(axis=-1, keepdims=True), 1))
 
+    u = np.empty((k, n, 2))  # the control points' velocities
+    ut = u.transpose(2, 0, 1)
     if algorithm == "hdsm":
         # Sec II-C: each control point follows its own attractor (Eq 1), modulated, fused (Eq 6).
-        goal_cp = points_to_map(goals, body_cp)
-        u = _clip_speed(-mod.linear_gain * (cp - goal_cp), lim.max_linear_speed)
-        u_mod = modulate(u, cp_field, v_obs[:, 1:], ratio, mod)
-        v, omega = rigid_body_fit(arm, u_mod, weights, np.zeros(len(agents)))
+        cg = np.cos(goals[:, 2])
+        sg = np.sin(goals[:, 2])
+        goal = goals[:, :2].T[:, None, :]
+        np.multiply(-mod.linear_gain, cp[0] - ((cg * body[0] - sg * body[1]) + goal[0]), out=ut[0])
+        np.multiply(-mod.linear_gain, cp[1] - ((sg * body[0] + cg * body[1]) + goal[1]), out=ut[1])
+        u *= _speed_scale(np.hypot(ut[0], ut[1]), vmax)[..., None]
+        omega0 = np.zeros(n)
     else:
         # Eq 9: initial kinematics at the centre, modulated there (Eq 2).
-        to_goal = goals[:, :2] - centre
-        distance = np.hypot(to_goal[:, 0], to_goal[:, 1])
-        v0 = _clip_speed(mod.linear_gain * to_goal, lim.max_linear_speed)
-        centre_field = ObstacleField(gamma[:, 0], field.normal[:, 0], field.reference[:, 0], field.surface[:, 0])
-        v0 = modulate(v0, centre_field, v_obs[:, 0], ratio[:, 0], mod)
-        # Eq 11-12: blend the drag heading and the goal heading.
-        yaw = pose[:, 2]
-        goal_yaw = yaw + heading_error(yaw, goals[:, 2], agents.symmetric)
-        phi_d = drag_heading(yaw, v0, agents.long_axis_yaw, params)
-        a1 = drag_blend(distance, agents.drag_factor, params)
-        phi_target = goal_yaw + a1 * wrap_angle(phi_d - goal_yaw)
-        omega0 = params.drag.angular_gain * wrap_angle(phi_target - yaw)
-        # Eq 10: rigid-body velocities of the control points, each modulated (Eq 3), fused (Eq 6).
-        u = v0[:, None, :] + omega0[:, None, None] * np.stack((-arm[..., 1], arm[..., 0]), axis=-1)
-        u_mod = modulate(u, cp_field, v_obs[:, 1:], ratio, mod)
-        v, omega = rigid_body_fit(arm, u_mod, weights, omega0)
+        tgx = goals[one, 0] - pose[one, 0]
+        tgy = goals[one, 1] - pose[one, 1]
+        distance = np.hypot(tgx, tgy)
+        v0x = mod.linear_gain * tgx
+        v0y = mod.linear_gain * tgy
+        scale = _speed_scale(np.hypot(v0x, v0y), vmax)
+        v0 = np.empty((n, 2))
+        v0[:, 0] = v0x * scale
+        v0[:, 1] = v0y * scale
+        delta = np.power(np.maximum(gamma[0], mod.gamma_floor), exponent)  # base and exponent (n, m)
+        each = _modulate_each(v0.T[..., None], vo[:, None, :], nrm[:, 0], ref[:, 0], det[0], 1.0 - delta,
+                              1.0 + delta, tail, buf_t[:, 0])
+        v0 = _combine(v0, buf[0], np.hypot(each[0], each[1]), w_obs[0], seen[0])
+        # Eq 11-12: the heading, Eq 9: the angular velocity toward it.
+        omega0 = _turn_rate(pose[one, 2], goals[one, 2], v0[one, 0], v0[one, 1], agents.long_axis_yaw[one],
+                            agents.symmetric[one], distance, agents.drag_factor[one], params)
+        # Eq 10: rigid-body velocities of the control points.
+        np.add(v0[:, 0], omega0 * -arm[1], out=ut[0])
+        np.add(v0[:, 1], omega0 * arm[0], out=ut[1])
+    # Each control point's velocity modulated (Eq 3), fused over the obstacles, then over the
+    # points by the rigid-body fit (Eq 6).
+    each = _modulate_each(ut[..., None], vo[:, None, None, :], nrm[:, 1:], ref[:, 1:], det[1:], *cp_lam, tail,
+                          buf_t[:, 1:])
+    u = _combine(u, buf[1:], np.hypot(each[0], each[1]), w_obs[1:], seen[1:])
+    v, omega = _fit(arm, u, weights, omega0)
+    vx, vy, omega = v[0, one], v[1, one], omega[one]
 
-    n = len(agents)
-    safety_active = np.zeros(n, bool)
-    stop = np.zeros(n, bool)
+    min_gamma = gamma_cp.min(axis=-1) if k else np.full(n, np.inf)
     if algorithm == "safe-hdsm":
-        v, omega, safety_active = _safety(v, omega, distance, gamma, field.normal, arm, weights, params)
-        stop = np.any(gamma_cp <= params.safety.gamma_stop, axis=-1)
+        vx, vy, omega, safety_active = _safety(vx, vy, omega, distance, gamma, g_pts, normal_buf, arm, weights,
+                                               one, params)
+        stop = min_gamma <= params.safety.gamma_stop  # any control point
+    else:
+        safety_active = np.zeros(n, bool)
+        stop = np.zeros(n, bool)
 
-    twist = clip_twist(np.concatenate((v, omega[:, None]), axis=1), lim.max_linear_speed, lim.max_angular_speed)
-    bad = ~np.all(np.isfinite(twist), axis=1)
-    twist[stop | bad] = 0.0
-    return Command(twist=twist, emergency_stop=stop, safety_active=safety_active, min_gamma=gamma_cp.min(axis=-1))
+    # clip_twist()
+    scale = _speed_scale(np.hypot(vx, vy), vmax)
+    omega = np.minimum(np.maximum(omega, -lim.max_angular_speed), lim.max_angular_speed)
+    if n == 1:
+        twist = np.array([[vx * scale, vy * scale, omega]])
+    else:
+        twist = np.empty((n, 3))
+        twist[:, 0] = vx * scale
+        twist[:, 1] = vy * scale
+        twist[:, 2] = omega
+    if stop.any() or not np.isfinite(twist).all():
+        twist[stop | ~np.isfinite(twist).all(axis=1)] = 0.0
+    return Command(twist=twist, emergency_stop=stop, safety_active=safety_active, min_gamma=min_gamma)
 
 
-def _safety(v, omega, distance, gamma, normal, arm, weights, params: Params):
+def _speed_scale(speed, vmax):
+    """The factor of :func:`clip_twist` that bounds a speed by ``vmax``: ``min(1, vmax / speed)``.
+
+    Flooring the speed at ``vmax 2^-1000`` changes nothing (the factor is 1 below ``vmax``), and
+    at ``speed = 0`` the scaled vector is 0 whatever the factor.
+    """
+    return np.minimum(1.0, vmax / np.maximum(speed, vmax * 2.0 ** -1000))
+
+
+def _select(cond, a, b):
+    """``np.where`` for arrays, a conditional expression for scalars (the one-agent path)."""
+    return np.where(cond, a, b) if isinstance(cond, np.ndarray) else (a if cond else b)
+
+
+def _turn_rate(yaw, goal_yaw, vx, vy, long_axis_yaw, symmetric, distance, drag_factor, params: Params):
+    """omega0 = K wrap(phi_target - phi) of Eq 9, with phi_target of Eq 11-12 from the modulated v0.
+
+    :func:`heading_error`, :func:`drag_heading`, :func:`drag_blend` inlined, on (n,) arrays or
+    scalars alike.
+    """
+    drag = params.drag
+    half_pi = np.pi / 2.0
+    err = _wrap(goal_yaw - yaw)
+    goal_yaw = yaw + _select(symmetric, half_pi - (half_pi - err) % np.pi, err)  # the nearer goal heading
+    err = _wrap(np.arctan2(vy, vx) - long_axis_yaw - yaw)  # phi_d: long axis along the motion, the nearer way
+    phi_d = _select(np.hypot(vx, vy) > drag.min_speed_for_heading, yaw + (half_pi - (half_pi - err) % np.pi), yaw)
+    a1 = drag_blend(distance, drag_factor, params)
+    phi_target = goal_yaw + a1 * _wrap(phi_d - goal_yaw)
+    return drag.angular_gain * _wrap(phi_target - yaw)
+
+
+def _fit(arm, u, weights, omega_prior):
+    """:func:`rigid_body_fit` (Eq 6): ``arm`` (2, K, n), ``u`` (K, n, 2), ``weights`` (n, K).
+
+    Returns v (2, n) and omega (n,). Up to two points the weighted sums over them (of six
+    quantities at once) are written out, which gives the bits of :func:`rigid_body_fit`'s einsums;
+    with more, :func:`rigid_body_fit` itself.
+    """
+    k, n = arm.shape[1:]
+    if k > 2:
+        v, omega = rigid_body_fit(np.ascontiguousarray(arm.transpose(2, 1, 0)),
+                                  np.ascontiguousarray(u.transpose(1, 0, 2)), weights, omega_prior)
+        return v.T, omega
+    q = np.empty((6, k, n))  # J arm (2), u (2), |arm|^2, (J arm) . u
+    np.negative(arm[1], out=q[0])
+    q[1] = arm[0]
+    q[2:4] = u.transpose(2, 0, 1)
+    a2 = arm * arm
+    np.add(a2[0], a2[1], out=q[4])
+    ju = q[0:2] * q[2:4]
+    np.add(ju[0], ju[1], out=q[5])
+    sums = (weights.T * q).sum(axis=1)  # (6, n)
+    c, u_mean, s, t = sums[0:2], sums[2:4], sums[4], sums[5]
+    cu = c * u_mean
+    cc = c * c
+    eps = _FIT_REGULARISATION
+    omega = (t + eps * omega_prior - (cu[0] + cu[1])) / (s - (cc[0] + cc[1]) + eps)
+    return u_mean - omega * c, omega
+
+
+def _safety(vx, vy, omega, distance, gamma, g_pts, normal, arm, weights, one, params: Params):
     """Safety module (Eq 13-16): push away from obstacles inside the critical region.
 
     Eq 14: n_tot is the (1/Gamma)-weighted mean of the normals of the obstacles with
@@ -339,19 +472,34 @@ def _safety(v, omega, distance, gamma, normal, arm, weights, params: Params):
     the critical region, so the push has no jump that makes agents chatter
     (docs/interpretation.md). Eq 16 uses the signed cross product arm_i x n_i. The result is
     bounded by the speed limits afterwards.
+
+    ``vx, vy, omega, distance`` one value per agent (see ``one`` in :func:`compute_twists`);
+    ``gamma`` (P, n, m) masked by visibility and ``g_pts`` = gamma.min(axis=-1, initial=inf); ``normal``
+    (P, n, m, 2), P = 1 + K (centre first); ``arm`` (2, K, n). Returns ``vx, vy, omega`` and
+    ``active`` (n,).
     """
-    gamma_c = critical_gamma(distance, params)  # (n,)
-    crit = gamma < gamma_c[:, None, None]  # (n, P, m)
+    s = params.safety
+    # critical_gamma(), Eq 13
+    gamma_c = _select(distance > s.d_c, s.gamma_max, s.gamma_min + distance / s.d_c * (s.gamma_max - s.gamma_min))
+    crit = gamma < np.reshape(gamma_c, (-1, 1))  # (P, n, m)
     w = np.where(crit, 1.0 / np.maximum(gamma, params.modulation.gamma_floor), 0.0)
     total = w.sum(axis=-1, keepdims=True)
     w = w / np.where(total > 0.0, total, 1.0)
-    n_tot = np.einsum("npm,npmi->npi", w, normal)  # (n, P, 2)
-    active = crit.any(axis=(1, 2))
-    g_min = np.where(crit, gamma, np.inf).min(axis=(1, 2), initial=np.inf)  # m = 0: no obstacle
+    n_tot = np.einsum("pnm,pnmi->pni", w, normal)  # (P, n, 2)
+    # Gamma, the smallest critical Gamma: the smallest Gamma if that is critical (g_pts: (P, n) minima)
+    g_min = g_pts.min(axis=0)
+    active = g_min < gamma_c
+    if np.isnan(g_min).any():  # NaN input: NaN Gammas are not critical
+        active = crit.any(axis=(0, 2))
+        g_min = np.where(crit, gamma, np.inf).min(axis=(0, 2), initial=np.inf)
     # b = (Gamma_c - Gamma)/((Gamma_c - 1)(Gamma - 1)): 0 on entering the critical region, unbounded at contact
-    gm1 = np.maximum(np.where(active, g_min, gamma_c) - 1.0, params.modulation.weight_epsilon)
-    b = np.where(active, 1.0 / gm1 - 1.0 / (gamma_c - 1.0), 0.0)
-    v = v + b[:, None] * n_tot[:, 0]
-    cross = arm[..., 0] * n_tot[:, 1:, 1] - arm[..., 1] * n_tot[:, 1:, 0]  # (n, K)
-    omega = omega + b * np.einsum("nk,nk->n", weights, cross)
-    return v, omega, active
+    act = active[one]
+    gm1 = np.maximum(_select(act, g_min[one], gamma_c) - 1.0, params.modulation.weight_epsilon)
+    b = _select(act, 1.0 / gm1 - 1.0 / (gamma_c - 1.0), 0.0)
+    cross = arm * n_tot[1:, :, ::-1].transpose(2, 0, 1)  # arm_i x n_i, (K, n)
+    cross = cross[0] - cross[1]
+    if weights.shape[1] > 2:
+        turn = np.einsum("nk,nk->n", weights, np.ascontiguousarray(cross.T))
+    else:
+        turn = (weights.T * cross).sum(axis=0)
+    return vx + b * n_tot[0, one, 0], vy + b * n_tot[0, one, 1], omega + b * turn[one], active

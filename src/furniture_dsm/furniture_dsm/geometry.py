@@ -245,31 +245,76 @@ def obstacle_field(points, centre, yaw, half_extents, rounding) -> ObstacleField
     normal.
     """
     x = np.asarray(points, float)[..., None, :]
-    d = x - centre  # (..., M, 2)
-    c, s = np.cos(yaw), np.sin(yaw)
-    lx = c * d[..., 0] + s * d[..., 1]
-    ly = c * d[..., 1] - s * d[..., 0]
-    sx = np.where(lx >= 0.0, 1.0, -1.0)
-    sy = np.where(ly >= 0.0, 1.0, -1.0)
-    qx = np.abs(lx) - half_extents[..., 0]
-    qy = np.abs(ly) - half_extents[..., 1]
-    px = np.maximum(qx, 0.0)
-    py = np.maximum(qy, 0.0)
-    out_len = np.hypot(px, py)
-    outside = out_len > 0.0
-    safe_len = np.where(outside, out_len, 1.0)
-    x_axis = qx >= qy
-    nlx = sx * np.where(outside, px / safe_len, x_axis)
-    nly = sy * np.where(outside, py / safe_len, ~x_axis)
-    sd = out_len + np.minimum(np.maximum(qx, qy), 0.0) - rounding
-    inside_scale = rounding + np.min(half_extents, axis=-1)
-    gamma = np.where(sd >= 0.0, 1.0 + sd, 1.0 + sd / inside_scale)
-    normal = np.stack((c * nlx - s * nly, s * nlx + c * nly), axis=-1)
-    dist = np.hypot(d[..., 0], d[..., 1])
-    at_centre = dist <= 0.0
-    reference = np.where(at_centre[..., None], normal, d / np.where(at_centre, 1.0, dist)[..., None])
+    p, o, h = _components_first((x, centre, half_extents))
+    rounding = np.asarray(rounding, float)
+    gamma, sd, normal, reference = _field(p, o, np.cos(yaw), np.sin(yaw), h, rounding,
+                                          rounding + np.min(half_extents, axis=-1))
+    normal = np.moveaxis(normal, 0, -1)
     surface = x - sd[..., None] * normal
-    return ObstacleField(gamma, normal, reference, surface)
+    return ObstacleField(gamma, normal, np.moveaxis(reference, 0, -1), surface)
+
+
+def _components_first(arrays):
+    """(..., 2) arrays as (2, ...) arrays that broadcast against each other as the originals do."""
+    arrays = [np.asarray(a, float) for a in arrays]
+    ndim = max(a.ndim for a in arrays)
+    return [np.moveaxis(a, -1, 0).reshape((2,) + (1,) * (ndim - a.ndim) + a.shape[:-1]) for a in arrays]
+
+
+#: Smallest positive double: ``max(len, _TINY)`` is ``len`` for any ``len > 0`` and a harmless
+#: non-zero divisor for ``len == 0`` (whose quotient is then discarded).
+_TINY = 5e-324
+
+
+def _field(p, o, c, s, h, rounding, inside_scale, normal=None, shape=None):
+    """Kernel of :func:`obstacle_field` with the x/y components on a leading axis (the hot path).
+
+    ``p`` (2, ..., 1) points; ``o`` (2, ..., M) obstacle centres, ``h`` (2, ..., M) half extents;
+    ``c = cos(yaw), s = sin(yaw), rounding`` and ``inside_scale = rounding + min(hx, hy)``
+    (..., M). The normal is written into ``normal`` ((2, ..., M), e.g. a view of the (..., M, 2)
+    buffer the safety module reads) if given; ``shape``, (2, ..., M), the broadcast shape of all
+    the inputs, if known. Returns ``gamma`` (..., M), Gamma not masked by visibility, ``sd``
+    (..., M), the signed distance to the inflated boundary (m), and ``normal``, ``reference``
+    (2, ..., M), the outward unit normal and the unit reference direction (Eq 4). The arithmetic
+    is, element by element, the one documented in :func:`obstacle_field`.
+    """
+    if shape is None:
+        shape = np.broadcast_shapes(p.shape, o.shape, h.shape, np.shape(c), np.shape(s))
+    # (a few buffers are reused in place: fewer and smaller allocations)
+    ed = np.empty((2,) + shape)  # e (below) and d, for one hypot of both
+    d = np.subtract(p, o, out=ed[1])
+    cd = c * d
+    sdd = s * d
+    ll = np.empty(shape)  # the point in the obstacle's body frame
+    np.add(cd[0], sdd[1], out=ll[0])
+    np.subtract(cd[1], sdd[0], out=ll[1])
+    del sdd
+    q = np.abs(ll, out=cd)
+    q -= h
+    e = np.maximum(q, 0.0, out=ed[0])
+    out_len, dist = np.hypot(ed[:, 0], ed[:, 1])
+    outside = out_len > 0.0  # outside the core box: the normal is along the excess e
+    axis = np.empty(shape, bool)  # inside it: along the axis of the nearer face
+    np.greater_equal(q[0], q[1], out=axis[0])
+    np.logical_not(axis[0], out=axis[1])
+    # sign(l) * magnitude, sign(+-0) = +1: the magnitudes are >= +0 and l + 0.0 turns -0.0 into +0.0
+    nl = np.where(outside, e / np.maximum(out_len, _TINY), axis)
+    np.copysign(nl, np.add(ll, 0.0, out=ll), out=nl)
+    sd = out_len + np.minimum(np.maximum(q[0], q[1]), 0.0) - rounding
+    gamma = 1.0 + sd / np.where(sd >= 0.0, 1.0, inside_scale)  # 1 + sd outside, 1 + sd / scale inside
+    if normal is None:
+        normal = np.empty(shape)
+    cn = np.multiply(c, nl, out=q)
+    sn = np.multiply(s, nl, out=ll)
+    np.subtract(cn[0], sn[1], out=normal[0])
+    np.add(sn[0], cn[1], out=normal[1])
+    reference = np.where(dist <= 0.0, normal, np.divide(d, np.maximum(dist, _TINY), out=d))  # the normal at the centre
+    return gamma, sd, normal, reference
+
+
+def _wrap(a):
+    """:func:`wrap_angle` without its conversions, for arrays and scalars alike (hot path)."""
+    return np.pi - (np.pi - a) % (2.0 * np.pi)
 
 
 def box_vertices(pose, half_extents) -> np.ndarray:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import ObstacleField
+from .geometry import ObstacleField, _components_first
 from .params import ModulationParams
 
 __all__ = ["eigenvalue_delta", "modulate_each", "combine", "modulate", "obstacle_point_velocity"]
@@ -66,26 +66,14 @@ def modulate_each(velocity, field: ObstacleField, obstacle_velocity, priority_ra
     rectangle's corner, where r and n differ, a velocity entering the obstacle is always
     modulated (Eq 8 holds everywhere; docs/interpretation.md).
     """
-    v_rel = velocity[..., None, :] - obstacle_velocity
-    r = field.reference
-    n = field.normal
+    v, vo, n, r = _components_first((np.asarray(velocity, float)[..., None, :], obstacle_velocity, field.normal,
+                                     field.reference))
     delta = eigenvalue_delta(field.gamma, priority_ratio, params)
-    vn = v_rel[..., 0] * n[..., 0] + v_rel[..., 1] * n[..., 1]
-    det = r[..., 0] * n[..., 0] + r[..., 1] * n[..., 1]
-    det = np.maximum(det, _MIN_BASIS_DETERMINANT)
-    a_r = vn / det
-    a_e = (r[..., 0] * v_rel[..., 1] - r[..., 1] * v_rel[..., 0]) / det
-    lam_r = 1.0 - delta
-    if not params.tail_effect:
-        lam_r = np.where(vn > 0.0, 1.0, lam_r)
-    ar = lam_r * a_r
-    ae = (1.0 + delta) * a_e
-    # t = J n = (-n_y, n_x)
-    return np.stack(
-        (ar * r[..., 0] - ae * n[..., 1] + obstacle_velocity[..., 0],
-         ar * r[..., 1] + ae * n[..., 0] + obstacle_velocity[..., 1]),
-        axis=-1,
-    )
+    lam_r, lam_e = 1.0 - delta, 1.0 + delta
+    # a C-contiguous (..., M, 2) result, as combine()'s einsum sums in an order that depends on it
+    out = np.empty(np.broadcast_shapes(lam_r.shape, v.shape[1:], vo.shape[1:], n.shape[1:], r.shape[1:]) + (2,))
+    _modulate_each(v, vo, n, r, _det(n, r), lam_r, lam_e, params.tail_effect, np.moveaxis(out, -1, 0))
+    return out
 
 
 def combine(velocity, modulated, gamma, params: ModulationParams):
@@ -101,18 +89,75 @@ def combine(velocity, modulated, gamma, params: ModulationParams):
     ----------
     velocity : (..., 2) initial velocity. modulated : (..., M, 2). gamma : (..., M).
     """
-    w = 1.0 / np.square(np.maximum(gamma - 1.0, params.weight_epsilon))
-    total = w.sum(axis=-1)
-    seen = total > 0.0
-    w = w / np.where(seen, total, 1.0)[..., None]
-    mean = np.einsum("...m,...mi->...i", w, modulated)
-    speed = np.einsum("...m,...m->...", w, np.hypot(modulated[..., 0], modulated[..., 1]))
-    norm = np.hypot(mean[..., 0], mean[..., 1])
-    fused = mean * (speed / np.where(norm > 0.0, norm, 1.0))[..., None]
-    return np.where(seen[..., None], fused, velocity)
+    w, seen = _combine_weights(gamma, params.weight_epsilon)
+    modulated = np.asarray(modulated, float)
+    return _combine(velocity, modulated, np.hypot(modulated[..., 0], modulated[..., 1]), w, seen)
 
 
 def modulate(velocity, field: ObstacleField, obstacle_velocity, priority_ratio, params: ModulationParams):
     """Modulated velocity at each point against all obstacles (Eq 2-5, 7), ``(..., 2)`` m/s."""
     each = modulate_each(velocity, field, obstacle_velocity, priority_ratio, params)
     return combine(velocity, each, field.gamma, params)
+
+
+# --- Kernels shared with the controller's hot path -------------------------------------------------
+# Vectors have their x/y components on a LEADING axis here, (2, ..., M), so that one numpy call
+# serves both. The controller evaluates the geometry-only factors (delta, det, the fusion
+# weights) once for the centre and all control points, then modulates twice (centre, then
+# control points, Eq 9-10). Element by element the arithmetic is the one of the public
+# functions above, so the results are the same to the last bit.
+
+
+def _det(n, r):
+    """det E = r . n (Eq 4), floored at ``_MIN_BASIS_DETERMINANT``; n, r (2, ..., M)."""
+    rn = r * n
+    return np.maximum(rn[0] + rn[1], _MIN_BASIS_DETERMINANT)
+
+
+def _combine_weights(gamma, weight_epsilon):
+    """Normalised fusion weights ``w_o ~ (Gamma_o - 1)^-2`` (..., M) and ``seen`` (...,): any obstacle."""
+    w = 1.0 / np.square(np.maximum(gamma - 1.0, weight_epsilon))
+    total = w.sum(axis=-1)
+    seen = total > 0.0
+    return w / np.where(seen, total, 1.0)[..., None], seen
+
+
+def _modulate_each(v, vo, n, r, det, lam_r, lam_e, tail_effect, out=None):
+    """:func:`modulate_each` on components: ``v`` (2, ..., 1), ``vo, n, r`` (2, ..., M) or broadcasting.
+
+    ``det`` from :func:`_det`, ``lam_r = 1 - delta``, ``lam_e = 1 + delta`` (Eq 5, 7). Returns the
+    (2, ..., M) modulated velocities, written into ``out`` if given (e.g. a (2, ...)-view of the
+    (..., M, 2) buffer that :func:`_combine` reads).
+    """
+    v_rel = v - vo  # the obstacle's moving frame (Eq 2)
+    vn = v_rel * n
+    vn = vn[0] + vn[1]
+    a_r = vn / det  # coordinates in E = [r, t] (closed-form inverse)
+    a_e = r * v_rel[::-1]
+    a_e = (a_e[0] - a_e[1]) / det
+    a_r_mod = lam_r * a_r
+    if not tail_effect:
+        # lambda_r = 1 where v_rel . n > 0, i.e. a_r > 0 (det > 0). As lambda_r <= 1 this is
+        # max(a_r, lambda_r a_r) whatever the sign of a_r (rounding is monotone).
+        a_r_mod = np.maximum(a_r, a_r_mod)
+    a_e = lam_e * a_e
+    if out is None:
+        out = np.empty((2,) + np.broadcast_shapes(a_e.shape, r.shape[1:], n.shape[1:], vo.shape[1:]))
+    # a_r r + a_e t + v_o with t = J n = (-n_y, n_x), component by component (cheaper than
+    # broadcasting a_r, a_e across the component axis)
+    np.add(a_r_mod * r[0] - a_e * n[1], vo[0], out=out[0])
+    np.add(a_r_mod * r[1] + a_e * n[0], vo[1], out=out[1])
+    return out
+
+
+def _combine(velocity, modulated, speed_each, w, seen):
+    """:func:`combine` from the normalised weights: ``velocity`` (..., 2), ``modulated`` (..., M, 2),
+    ``speed_each`` = |modulated| (..., M) contiguous, ``w`` and ``seen`` from :func:`_combine_weights`."""
+    mean = np.einsum("...m,...mi->...i", w, modulated)
+    speed = np.einsum("...m,...m->...", w, speed_each)
+    norm = np.hypot(mean[..., 0], mean[..., 1])
+    nonzero = norm > 0.0
+    fused = mean * (speed / (norm if nonzero.all() else np.where(nonzero, norm, 1.0)))[..., None]
+    if seen.all() and fused.shape == np.shape(velocity):
+        return fused
+    return np.where(seen[..., None], fused, velocity)
