@@ -96,3 +96,76 @@ def start_run(harness: RosHarness, scenario_path, *, mode: str = "lockstep", bag
                                             parameter_overrides=agent_overrides(scenario, a.name, mode == "lockstep")))
               for a in scenario.agents if a.controlled}
     return sim, agents
+
+
+class NodeProcess:
+    """A node in an OS process of its own (``python -m MODULE --ros-args ...``), stderr collected.
+
+    ``params``: ``-p name:=value`` pairs (values as ROS writes them); ``extra``: more ROS arguments
+    (e.g. ``--params-file F``). The environment (ROS_DOMAIN_ID, localhost discovery) is inherited:
+    use it under the ``ros_domain`` fixture. A context manager; leaving it kills what is left.
+    """
+
+    def __init__(self, module: str, params: Optional[dict] = None, extra: Sequence[str] = ()):
+        import subprocess
+        import sys
+        import threading
+
+        args = [sys.executable, "-m", module, "--ros-args"]
+        for k, v in (params or {}).items():
+            args += ["-p", f"{k}:={v}"]
+        args += list(extra)
+        self.proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stderr:
+            self.lines.append(line.rstrip("\n"))
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def has_line(self, text: str) -> bool:
+        return any(text in line for line in list(self.lines))
+
+    def log(self, n: int = 30) -> str:
+        return "\n".join(self.lines[-n:])
+
+    def wait(self, timeout_s: float = DEFAULT_TIMEOUT_S) -> int:
+        rc = self.proc.wait(timeout=timeout_s)
+        self._reader.join(5.0)
+        return rc
+
+    def stop(self) -> None:
+        import signal
+        import subprocess
+
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=10.0)
+        self._reader.join(5.0)
+
+    def __enter__(self) -> "NodeProcess":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def agent_process(name: str, params_file: Path) -> NodeProcess:
+    """An agent_node process with the parameters file of ``run_support plan``."""
+    return NodeProcess("furniture_dsm.agent_node", {"name": name}, ["--params-file", str(params_file)])
+
+
+def plan_agents(scenario_path, params_out: Path, mode: str = "realtime") -> list[str]:
+    """``run_support plan``: write the agents' parameters file, return the controlled names."""
+    from furniture_sim.run_support import plan
+
+    return plan(str(scenario_path), str(params_out), mode)

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from furniture_dsm.agent_core import (AGENT_PARAMETERS, PeerTable, Responder, agent_config, decide,
-                                      own_bodies)
+from furniture_dsm.agent_core import (AGENT_PARAMETERS, PeerTable, Responder, UrgencyTracker, WarningThrottle,
+                                      agent_config, decide, own_bodies)
 from furniture_dsm.controller import map_to_body_twist
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.geometry import Footprint
@@ -213,3 +213,114 @@ def test_decide_is_finite_and_bounded_anywhere():
         assert np.all(np.isfinite(v))
         assert math.hypot(v[0], v[1]) <= lim.max_linear_speed * (1 + 1e-12)
         assert abs(v[2]) <= lim.max_angular_speed
+
+
+# -- bad input, stale neighbours, urgency (docs/reliability.md) ---------------------------------------
+
+
+def test_peer_priority_may_change_but_its_footprint_may_not():
+    t = PeerTable()
+    assert t.describe("b", BED, 1.0)
+    assert not t.describe("b", BED, 1.0)
+    assert t.describe("b", BED, 5.0)  # yield-hdsm raises it: accepted
+    t.observe("b", 0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(t.bodies()[1].priority, [5.0])
+    with pytest.raises(ConfigError, match=r"^/b/description: footprint: changed from rectangle 2 x 1 m"):
+        t.describe("b", Footprint.rectangle(2.0, 1.0, 0.1), 5.0, "/b/description")
+    assert t.get("b").footprint == BED and t.get("b").priority == 5.0  # the known description is kept
+    assert t.forget("b") and t.describe("b", Footprint.circle(0.3, 0.2), 1.0)  # a new body after it left
+
+
+def test_peer_older_state_is_ignored():
+    t = PeerTable()
+    t.describe("b", BED, 1.0)
+    assert t.observe("b", 100, [1.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    assert not t.observe("b", 50, [9.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    assert t.get("b").stamp_ns == 100 and t.get("b").pose[0] == 1.0
+
+
+@pytest.mark.parametrize("age_s, speed, growth", [
+    (0.1, 0.0, 0.0),      # within stale_after_s: current, as received
+    (0.5, 0.0, 0.5),      # stale: assumed speed 1 m/s
+    (0.5, 1.5, 0.75),     # it was faster than that: its own speed
+    (3.0, 0.0, 1.0),      # bounded by stale_margin_max_m
+])
+def test_stale_neighbour_margin_grows_with_its_age(age_s, speed, growth):
+    t = PeerTable(stale_after_s=0.2, stale_speed_m_s=1.0, stale_margin_max_m=1.0)
+    t.describe("b", BED, 1.0)
+    t.describe("c", Footprint.circle(0.3, 0.4), 1.0)
+    now = 10_000_000_000
+    t.observe("b", now - int(age_s * 1e9), [2.0, 1.0, 0.3], [speed, 0.0, 0.2])
+    t.observe("c", now, [5.0, 0.0, 0.0], [0.1, 0.0, 0.0])
+    names, bodies = t.bodies(now)
+    assert names == ["b", "c"]
+    assert bodies.margin[0] == pytest.approx(0.9 + growth)
+    assert bodies.margin[1] == 0.4
+    np.testing.assert_array_equal(bodies.pose[0], [2.0, 1.0, 0.3])  # at its last known pose
+    if growth:
+        assert t.stale == {"b": pytest.approx(growth)}
+        np.testing.assert_array_equal(bodies.twist[0], 0.0)  # and no longer extrapolated
+    else:
+        assert t.stale == {}
+        assert bodies.twist[0, 0] == speed
+    assert t.bodies()[1].margin[0] == 0.9  # without a time: no staleness
+
+
+def test_warning_throttle_one_per_key_per_period():
+    w = WarningThrottle(5.0)
+    assert w("odom: pose", 0.0) == 0
+    assert w("odom: pose", 1.0) is None and w("odom: pose", 4.9) is None
+    assert w("description: format", 2.0) == 0  # another kind is not held back
+    assert w("odom: pose", 5.0) == 2  # the two held back are counted
+
+
+def _urgency(enabled=True, base=2.0):
+    params = load_params()
+    return UrgencyTracker(base, params, True, enabled), params.urgency
+
+
+def test_urgency_rises_while_stalled_and_resets_on_a_new_goal():
+    from furniture_dsm.urgency import effective_priority, initial_progress, update_progress
+
+    tracker, up = _urgency()
+    goal = [10.0, 0.0, 0.0]
+    reference = initial_progress(1)
+    dt = 0.05
+    for k in range(200):  # 10 s without moving
+        assert tracker.priority == pytest.approx(float(effective_priority([2.0], reference, up)[0]))
+        tracker.update(int(round(k * dt * 1e9)), [0.0, 0.0, 0.0], goal)
+        reference = update_progress(reference, [10.0], [False], 0.0 if k == 0 else dt, up)
+    assert tracker.priority == pytest.approx(2.0 * up.max_priority_factor)
+    tracker.reset()
+    assert tracker.priority == 2.0
+
+
+def test_urgency_counts_skipped_states_with_their_time_and_never_rises_at_the_goal():
+    tracker, up = _urgency()
+    tracker.update(0, [0.0, 0.0, 0.0], [10.0, 0.0, 0.0])
+    tracker.update(int((up.stall_delay_s + up.ramp_s) * 1e9), [0.0, 0.0, 0.0], [10.0, 0.0, 0.0])
+    assert tracker.priority == pytest.approx(2.0 * up.max_priority_factor)
+    at_goal, _ = _urgency()
+    for k in range(200):
+        at_goal.update(k * 50_000_000, [1.0, 2.0, math.pi + 0.05], [1.0, 2.0, 0.0])  # pi-symmetric: arrived
+    assert at_goal.converged([1.0, 2.0, math.pi + 0.05], [1.0, 2.0, 0.0])
+    assert at_goal.priority == 2.0
+    off, _ = _urgency(enabled=False)
+    for k in range(200):
+        off.update(k * 50_000_000, [0.0, 0.0, 0.0], [10.0, 0.0, 0.0])
+    assert off.priority == 2.0
+
+
+def test_yield_hdsm_agents_track_urgency_others_do_not():
+    assert agent_config({"name": "b", "algorithm": "yield-hdsm"}).urgency
+    assert not agent_config({"name": "b", "algorithm": "safe-hdsm"}).urgency
+
+
+@pytest.mark.parametrize("values, field", [
+    ({"stale_after_s": 0.0}, "stale_after_s"),
+    ({"stale_margin_max_m": -0.1}, "stale_margin_max_m"),
+])
+def test_invalid_stale_parameters(values, field):
+    with pytest.raises(ConfigError) as err:
+        agent_config({"name": "bed1", **values})
+    assert err.value.field == field

@@ -466,3 +466,62 @@ def test_tf_message_cdr_edge_cases() -> None:
         tf_message_cdr(0, [("map", "r1", math.nan, 0.0, 0.0)])
     with pytest.raises(ValueError, match="non-empty"):
         tf_message_cdr(0, [("", "r1", 0.0, 0.0, 0.0)])
+
+
+# -- many topics: metadata.yaml written lazily, once ------------------------------------------------
+
+
+def _metadata_writes(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    calls: list[int] = []
+    original = BagWriter._write_metadata
+
+    def counting(self: BagWriter) -> None:
+        calls.append(1)
+        original(self)
+
+    monkeypatch.setattr(BagWriter, "_write_metadata", counting)
+    return calls
+
+
+def test_add_topics_writes_metadata_once_and_lists_every_topic(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    calls = _metadata_writes(monkeypatch)
+    names = [f"/bed{i}/odom" for i in range(55)]
+    start = time.monotonic()
+    writer = BagWriter(tmp_path / "many")
+    assert len(calls) == 1  # at open: an empty but valid metadata.yaml
+    ids = writer.add_topics([(n, "nav_msgs/msg/Odometry") for n in names] + [("/map", "std_msgs/msg/String", True)])
+    assert len(set(ids)) == 56 and len(calls) == 1  # nothing rewritten yet
+    writer.write(names[0], T0_NS, serialize_message(_odom(0)))  # the first write flushes it
+    assert len(calls) == 2
+    listed = [t["topic_metadata"]["name"] for t in _bag_info(tmp_path / "many")["topics_with_message_count"]]
+    assert listed == [*names, "/map"]
+    writer.close()
+    assert len(calls) == 3 and time.monotonic() - start < 1.0
+
+
+def test_add_topic_metadata_reaches_disk_without_a_write(tmp_path: Path) -> None:
+    """A recording killed before its first message still lists its topics (the flusher writes them)."""
+    with BagWriter(tmp_path / "idle", flush_period_s=0.05) as writer:
+        writer.add_topic("/a", "std_msgs/msg/String")
+        writer.add_topic("/b", "std_msgs/msg/String", latched=True)
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            topics = _bag_info(tmp_path / "idle")["topics_with_message_count"]
+            if len(topics) == 2:
+                break
+            time.sleep(POLL_S)
+        assert [t["topic_metadata"]["name"] for t in topics] == ["/a", "/b"]
+
+
+def test_add_topics_is_all_or_nothing(tmp_path: Path) -> None:
+    with BagWriter(tmp_path / "bad") as writer:
+        writer.add_topic("/a", "std_msgs/msg/String")
+        for entries in ([("/b", "std_msgs/msg/String"), ("relative", "std_msgs/msg/String")],
+                        [("/b", "std_msgs/msg/String"), ("/c", "no_such/msg/Type")],
+                        [("/b", "std_msgs/msg/String"), ("/a", "std_msgs/msg/String")],
+                        [("/b", "std_msgs/msg/String"), ("/b", "std_msgs/msg/String")]):
+            with pytest.raises(ValueError):
+                writer.add_topics(entries)
+        assert writer.message_counts() == {"/a": 0}

@@ -45,9 +45,10 @@ def bed_agent(name, start, goal, **kw):
        st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1))
 def test_rigid_body_fit_is_exact_in_free_space(points, vx, vy, omega):
     arm = np.array([[p[:2] for p in points]])
-    assume(np.ptp(arm[0], axis=0).max() > 0.1)  # control points of a real body are spread out
     w = np.array([[p[2] for p in points]])
     w = w / w.sum()
+    spread = (w[0, :, None] * (arm[0] - (w[0, :, None] * arm[0]).sum(0)) ** 2).sum()
+    assume(spread > 1e-2)  # control points of a real body are spread out (a bed's: 0.16 m^2)
     u = np.array([vx, vy]) + omega * np.stack((-arm[..., 1], arm[..., 0]), -1)
     v, om = rigid_body_fit(arm, u, w, np.array([0.123]))
     assert np.allclose(v[0], [vx, vy], atol=1e-6)

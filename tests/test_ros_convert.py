@@ -156,3 +156,61 @@ def test_scene_markers_shapes_and_frames():
 ])
 def test_agent_of_topic(topic, suffix, name):
     assert rc.agent_of_topic(topic, suffix) == name
+
+
+# -- bad odometry is dropped, never obeyed (docs/reliability.md) --------------------------------------
+
+
+def _odom_bytes(**change):
+    msg = rc.odometry_msg("bed1", 5, [1.0, 2.0, 0.3], [0.2, 0.0, 0.1])
+    for path, value in change.items():
+        obj = msg
+        *parents, leaf = path.split("__")
+        for p in parents:
+            obj = getattr(obj, p)
+        setattr(obj, leaf, value)
+    return serialize_message(msg)
+
+
+def test_checked_odometry_accepts_a_good_message():
+    stamp, pose, twist = rc.odometry_checked_cdr(_odom_bytes(), "bed1")
+    assert stamp == 5
+    np.testing.assert_allclose(pose, [1.0, 2.0, 0.3])
+    np.testing.assert_allclose(twist, [0.2, 0.0, 0.1], atol=1e-15)  # back in the map frame
+
+
+@pytest.mark.parametrize("change, field", [
+    (dict(header__frame_id="odom"), "header.frame_id"),
+    (dict(child_frame_id="bed2/base_link"), "child_frame_id"),
+    (dict(pose__pose__position__x=float("nan")), "pose"),
+    (dict(pose__pose__orientation__w=float("inf")), "pose"),
+    (dict(twist__twist__linear__y=float("-inf")), "twist"),
+    (dict(pose__pose__position__y=1e9), "pose.position"),
+    (dict(pose__pose__orientation__z=0.0, pose__pose__orientation__w=0.0), "pose.orientation"),
+    (dict(twist__twist__linear__x=1e3), "twist.linear"),
+    (dict(twist__twist__angular__z=-1e3), "twist.angular.z"),
+])
+def test_checked_odometry_rejects(change, field):
+    with pytest.raises(ConfigError) as err:
+        rc.odometry_checked_cdr(_odom_bytes(**change), "bed1", "/bed1/odom")
+    assert (err.value.source, err.value.field) == ("/bed1/odom", field)
+
+
+@pytest.mark.parametrize("cut", [0, 3, 10, 40, 100, 300])
+def test_checked_odometry_rejects_truncated_bytes(cut):
+    with pytest.raises(ConfigError, match="malformed"):
+        rc.odometry_checked_cdr(_odom_bytes()[:cut], "bed1")
+
+
+@pytest.mark.parametrize("x, qz, qw, field", [
+    (1e6, 0.0, 1.0, "pose.position"),
+    (0.0, 0.0, 0.0, "pose.orientation"),
+    (float("nan"), 0.0, 1.0, "pose"),
+])
+def test_absurd_goal_is_rejected(x, qz, qw, field):
+    msg = rc.pose_stamped_msg([0.0, 0.0, 0.0])
+    msg.pose.position.x = x
+    msg.pose.orientation.z, msg.pose.orientation.w = qz, qw
+    with pytest.raises(ConfigError) as err:
+        rc.goal_from_pose_stamped(msg)
+    assert err.value.field == field

@@ -283,7 +283,8 @@ def test_realtime_command_older_than_timeout_counts_as_zero(ros, tmp_path):
                                                           goal=[10.0, 0.0, 0.0])])
     sim = ros.add(SimNode(context=ros.context, parameter_overrides=[
         Parameter("scenario", value=str(scenario)), Parameter("mode", value="realtime"),
-        Parameter("cmd_timeout_s", value=0.2), Parameter("startup_timeout_s", value=20.0)]))
+        Parameter("cmd_timeout_s", value=0.2), Parameter("startup_timeout_s", value=20.0),
+        Parameter("max_linear_acceleration", value=0.0)]))  # the command applies at once
     probe = ros.node("bed1_fake")  # stands in for the agent: one command, then silence
     desc = probe.create_publisher(String, "/bed1/description", LATCHED_QOS)
     desc.publish(rc.description_msg(sim.config.scenario.agent("bed1").footprint, 1.0))

@@ -41,7 +41,9 @@ def _processes_mentioning(text: str) -> list[str]:
             cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
         except OSError:
             continue
-        if text in cmd and "pytest" not in cmd:
+        # not `"pytest" not in cmd`: the tmp paths of the runs contain "pytest-of-<user>" (that check
+        # made this helper always return [])
+        if text in cmd:
             out.append(cmd)
     return out
 

@@ -10,7 +10,7 @@ from furniture_dsm.controller import map_to_body_twist
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.params import load_params
 from furniture_sim.scenario import load_scenario, scenario_from_dict
-from furniture_sim.sim_core import SIM_PARAMETERS, SimRun, sim_config
+from furniture_sim.sim_core import SIM_PARAMETERS, CommandLimits, SimRun, limit_command, sim_config
 from furniture_sim.simulator import simulate
 
 ONE_BED = dict(dt=0.05, max_steps=50, agents=[dict(name="bed1", shape="rectangle", length=2.0, width=1.0,
@@ -120,6 +120,12 @@ def test_sim_config_defaults(repo_root):
     ({"trajectory_file": "/tmp/x.csv"}, "trajectory_file"),
     ({"trajectory_file": "/no/such/dir/x.npz"}, "trajectory_file"),
     ({"frequency": 3}, "frequency"),
+    ({"max_linear_acceleration": -2.0}, "max_linear_acceleration"),
+    ({"max_angular_acceleration": float("nan")}, "max_angular_acceleration"),
+    ({"max_angular_acceleration": "fast"}, "max_angular_acceleration"),
+    ({"startup_timeout_s": -1.0}, "startup_timeout_s"),
+    ({"stop_when_still": "no"}, "stop_when_still"),
+    ({"bag": 3}, "bag"),
 ])
 def test_sim_config_rejects(repo_root, values, field):
     with pytest.raises(ConfigError) as err:
@@ -139,3 +145,62 @@ def test_sim_config_reports_the_scenario_file(tmp_path):
     bad.write_text("agents: []\n")
     with pytest.raises(ConfigError, match=f"^{bad}: agents: must be a non-empty list$"):
         sim_config({"scenario": str(bad)})
+
+
+# -- command policing (docs/reliability.md, docs/security.md) ---------------------------------------
+
+LIMITS = CommandLimits(1.0, 1.0, 2.0, 2.0)
+
+
+@pytest.mark.parametrize("twist, previous, expected, flags", [
+    ([0.5, 0.0, 0.2], [0.5, 0.0, 0.2], [0.5, 0.0, 0.2], (False, False, False)),   # within every limit
+    ([30.0, 40.0, 0.0], [1.0, 0.0, 0.0], [0.6, 0.8, 0.0], (False, True, False)),  # speed scaled, direction kept
+    ([0.0, 0.0, -9.0], [0.0, 0.0, -1.0], [0.0, 0.0, -1.0], (False, True, False)),
+    ([1.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.1, 0.0, 0.0], (False, False, True)),    # from rest: 2 m/s^2 x 0.05 s
+    ([0.0, 0.0, 1.0], [0.0, 0.0, 0.5], [0.0, 0.0, 0.6], (False, False, True)),
+    ([0.0, 0.0, 0.0], [1.0, 0.0, 1.0], [0.0, 0.0, 0.0], (False, False, False)),   # braking is never limited
+    ([-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], (False, False, False)),  # nor a turn of direction
+    ([float("nan"), 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0], (True, False, False)),
+    ([0.0, float("inf"), 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], (True, False, False)),
+])
+def test_limit_command(twist, previous, expected, flags):
+    out, *got = limit_command(twist, np.asarray(previous, float), LIMITS, 0.05)
+    np.testing.assert_allclose(out, expected, rtol=0, atol=1e-12)
+    assert tuple(got) == flags
+
+
+def test_limit_command_leaves_commands_within_the_limits_bit_for_bit():
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        t = rng.uniform(-1, 1, 3)
+        t[:2] *= 0.999 / max(1.0, np.hypot(t[0], t[1]))
+        out, *flags = limit_command(t, t, CommandLimits(1.0, 1.0), 0.05)
+        assert not any(flags) and np.array_equal(out, t)
+
+
+def test_sim_run_counts_what_it_clips():
+    run = SimRun(scenario_from_dict(ONE_BED), load_params(), lockstep=False, cmd_timeout_s=1.0,
+                 limits=LIMITS)
+    run.published(0.0)
+    run.receive("bed1", [5.0, 0.0, 0.0], 0.0)
+    run.step(0.0)
+    _, _, twist = run.state()
+    np.testing.assert_allclose(twist[0], [0.1, 0.0, 0.0])  # speed clipped to 1, then ramped from rest
+    run.published(0.05)
+    run.receive("bed1", [float("nan"), 0.0, 0.0], 0.05)
+    run.step(0.05)
+    st = run.stats["bed1"]
+    assert (st.commands, st.clipped_speed, st.non_finite, st.clipped_acceleration) == (2, 1, 1, 1)
+    assert run.state()[2][0].tolist() == [0.0, 0.0, 0.0]
+    summary = st.summary()
+    assert summary["clipped_speed"] == 1 and summary["non_finite"] == 1
+
+
+def test_acceleration_limits_default_to_the_mode(repo_root):
+    path = str(repo_root / "config/scenarios/three_beds.yaml")
+    realtime = sim_config({"scenario": path})
+    assert (realtime.max_linear_acceleration, realtime.max_angular_acceleration) == (2.0, 2.0)
+    lockstep = sim_config({"scenario": path, "mode": "lockstep"})
+    assert (lockstep.max_linear_acceleration, lockstep.max_angular_acceleration) == (0.0, 0.0)
+    pinned = sim_config({"scenario": path, "mode": "lockstep", "max_linear_acceleration": 0.5})
+    assert pinned.limits == CommandLimits(1.0, 1.0, 0.5, 0.0)

@@ -33,7 +33,7 @@ from furniture_dsm.geometry import Footprint
 from furniture_dsm.params import Params, params_to_dict
 
 OUT = Path(__file__).resolve().with_name("controller_regression.npz")
-ALGORITHMS = ("hdsm", "drag-hdsm", "safe-hdsm")
+ALGORITHMS = ("hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm")
 
 BED = Footprint.rectangle(2.0, 1.0, 0.9)
 TABLE = Footprint.circle(0.3, 0.6)

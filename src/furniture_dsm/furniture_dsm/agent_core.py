@@ -9,6 +9,9 @@ The ROS node (:mod:`furniture_dsm.agent_node`) only wires topics to these pieces
   description, pose and map-frame twist from its odometry), as a :class:`Bodies` snapshot.
 - :class:`Responder`: when the agent answers its own odometry, so that it decides from one
   consistent snapshot (every neighbour's state of the same stamp) and answers each state once.
+- :class:`UrgencyTracker`: ``yield-hdsm``'s progress watch of the agent itself, giving the
+  priority it uses and publishes (:mod:`furniture_dsm.urgency`).
+- :class:`WarningThrottle`: at most one warning per kind of bad input per period.
 - :func:`decide`: the command, from :func:`furniture_dsm.controller.compute_twists`, the same
   call the in-process simulator makes, converted to the body frame and guaranteed finite and
   within the limits.
@@ -16,6 +19,7 @@ The ROS node (:mod:`furniture_dsm.agent_node`) only wires topics to these pieces
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from dataclasses import dataclass, field
@@ -25,8 +29,9 @@ import numpy as np
 
 from .controller import Bodies, Command, clip_twist, compute_twists, map_to_body_twist
 from .errors import ConfigError
-from .geometry import SHAPES, Footprint
+from .geometry import SHAPES, Footprint, heading_error
 from .params import ALGORITHMS, Params, check_algorithm, load_params
+from .urgency import effective_priority, initial_progress, update_progress
 
 __all__ = [
     "ParamSpec",
@@ -36,6 +41,10 @@ __all__ = [
     "Peer",
     "PeerTable",
     "Responder",
+    "UrgencyTracker",
+    "WarningThrottle",
+    "URGENCY_ALGORITHM",
+    "DESCRIPTION_MIN_PERIOD_S",
     "Decision",
     "decide",
     "NAME_PATTERN_TEXT",
@@ -43,6 +52,12 @@ __all__ = [
 
 SOURCE = "parameter"
 NAME_PATTERN_TEXT = "[A-Za-z][A-Za-z0-9_]*"
+#: The algorithm whose agents raise their published priority when they make no progress.
+URGENCY_ALGORITHM = "yield-hdsm"
+#: yield-hdsm: the description is republished at most this often (s of simulated time) when the
+#: effective priority changes (it changes every step while it ramps).
+DESCRIPTION_MIN_PERIOD_S = 0.2
+NS_PER_S = 1_000_000_000
 
 
 @dataclass(frozen=True)
@@ -79,6 +94,10 @@ AGENT_PARAMETERS: tuple[ParamSpec, ...] = (
               "commands zero, > 0"),
     ParamSpec("discovery_period_s", 0.5, "[s] how often the ROS graph is scanned for agents that "
               "appear or leave, > 0"),
+    ParamSpec("stale_after_s", 0.2, "[s] a neighbour whose latest odometry is older than this (in stamp "
+              "time, against the agent's own) is stale: avoided at its last pose, at rest, its margin grown "
+              "by the distance it could have travelled since, > 0"),
+    ParamSpec("stale_margin_max_m", 1.0, "[m] bound on that growth of a stale neighbour's margin, >= 0"),
 )
 _SPECS = {p.name: p for p in AGENT_PARAMETERS}
 
@@ -98,6 +117,13 @@ class AgentConfig:
     odom_timeout_s: float
     discovery_period_s: float
     params_file: str = ""
+    stale_after_s: float = 0.2
+    stale_margin_max_m: float = 1.0
+
+    @property
+    def urgency(self) -> bool:
+        """The agent raises its published priority when it makes no progress (yield-hdsm)."""
+        return self.algorithm == URGENCY_ALGORITHM
 
     @property
     def period_s(self) -> float:
@@ -189,6 +215,8 @@ def agent_config(values: Mapping[str, Any], params: Optional[Params] = None) -> 
         raise ConfigError(SOURCE, "lockstep", f"must be true or false, got {lockstep!r}")
     odom_timeout = _number(values, "odom_timeout_s", gt=0.0)
     discovery = _number(values, "discovery_period_s", gt=0.0)
+    stale_after = _number(values, "stale_after_s", gt=0.0)
+    stale_margin = _number(values, "stale_margin_max_m", ge=0.0)
     if params is None:
         try:
             params = load_params(params_file or None)
@@ -198,7 +226,8 @@ def agent_config(values: Mapping[str, Any], params: Optional[Params] = None) -> 
     check_algorithm(algorithm, SOURCE, "algorithm")
     return AgentConfig(name=name, footprint=footprint, priority=priority, goal=goal, algorithm=algorithm,
                        params=params, rate_hz=rate, lockstep=lockstep, odom_timeout_s=odom_timeout,
-                       discovery_period_s=discovery, params_file=params_file)
+                       discovery_period_s=discovery, params_file=params_file, stale_after_s=stale_after,
+                       stale_margin_max_m=stale_margin)
 
 
 @dataclass
@@ -221,12 +250,26 @@ class PeerTable:
     """The other agents, keyed by name; a snapshot lists them in name order (deterministic).
 
     An agent counts as an obstacle once both its description and its odometry arrived.
+
+    Parameters
+    ----------
+    symmetric_rectangles : rectangles are pi-symmetric (see ConvergenceParams).
+    stale_after_s : a peer whose state is older than this (stamp time) is *stale* in a snapshot:
+        it is placed at its last pose, at rest, and its margin grows by ``age * speed``, bounded
+        by ``stale_margin_max_m``, where ``speed`` is the larger of ``stale_speed_m_s`` and the
+        peer's last observed speed: the region it can have reached since, to first order.
     """
 
-    def __init__(self, symmetric_rectangles: bool = True):
+    def __init__(self, symmetric_rectangles: bool = True, *, stale_after_s: float = math.inf,
+                 stale_speed_m_s: float = 1.0, stale_margin_max_m: float = 1.0):
         self._peers: dict[str, Peer] = {}
         self._symmetric = symmetric_rectangles
         self._static: Optional[tuple[tuple, Bodies]] = None
+        self.stale_after_s = float(stale_after_s)
+        self.stale_speed_m_s = float(stale_speed_m_s)
+        self.stale_margin_max_m = float(stale_margin_max_m)
+        #: Peers that were stale in the last snapshot, with their margin growth (m).
+        self.stale: dict[str, float] = {}
 
     def __contains__(self, name: str) -> bool:
         return name in self._peers
@@ -241,25 +284,45 @@ class PeerTable:
     def get(self, name: str) -> Optional[Peer]:
         return self._peers.get(name)
 
-    def describe(self, name: str, footprint: Footprint, priority: float) -> bool:
-        """Set a peer's description; True if it changed."""
+    def describe(self, name: str, footprint: Footprint, priority: float, source: str = "description") -> bool:
+        """Set a peer's description; True if it changed.
+
+        The priority may change at any time (yield-hdsm raises it while an agent is stalled). The
+        footprint may not: a body does not change shape, so a description with another footprint
+        than the one known is bad input.
+
+        Raises
+        ------
+        ConfigError
+            ``source: footprint: changed ...``; the known description is kept.
+        """
         peer = self._peers.setdefault(name, Peer())
+        if peer.footprint is not None and peer.footprint != footprint:
+            raise ConfigError(source, "footprint", f"changed from {_footprint_text(peer.footprint)} to "
+                              f"{_footprint_text(footprint)}: dropped (a body keeps its shape)")
         changed = peer.footprint != footprint or peer.priority != priority
         peer.footprint, peer.priority = footprint, float(priority)
         if changed:
             self._static = None
         return changed
 
-    def observe(self, name: str, stamp_ns: int, pose, twist_map) -> None:
-        """Record a peer's odometry: pose [x, y, yaw] and map-frame twist [vx, vy, omega]."""
+    def observe(self, name: str, stamp_ns: int, pose, twist_map) -> bool:
+        """Record a peer's odometry: pose [x, y, yaw] and map-frame twist [vx, vy, omega].
+
+        Returns False (and keeps the newer state) for a state older than the one known.
+        """
         peer = self._peers.setdefault(name, Peer())
+        if peer.stamp_ns is not None and stamp_ns < peer.stamp_ns:
+            return False
         if peer.pose is None:
             self._static = None
         peer.stamp_ns, peer.pose, peer.twist = int(stamp_ns), np.asarray(pose, float), np.asarray(twist_map, float)
+        return True
 
     def forget(self, name: str) -> bool:
         """Drop a peer that left; True if it was known."""
         self._static = None
+        self.stale.pop(name, None)
         return self._peers.pop(name, None) is not None
 
     def lagging(self, stamp_ns: int, since_ns: Optional[int] = None) -> list[str]:
@@ -279,8 +342,12 @@ class PeerTable:
             out.append(name)
         return out
 
-    def bodies(self) -> tuple[list[str], Bodies]:
-        """``(names, Bodies)`` of the complete peers, in name order."""
+    def bodies(self, stamp_ns: Optional[int] = None) -> tuple[list[str], Bodies]:
+        """``(names, Bodies)`` of the complete peers, in name order.
+
+        ``stamp_ns``: the time of the snapshot (the agent's own state); peers older than
+        ``stale_after_s`` at that time are stale (see the class docstring). None: no staleness.
+        """
         names = sorted(n for n, p in self._peers.items() if p.complete)
         key = tuple(names)
         if self._static is None or self._static[0] != key:
@@ -290,11 +357,102 @@ class PeerTable:
                                             symmetric_rectangles=self._symmetric)
             self._static = (key, static)
         static = self._static[1]
+        self.stale = {}
         if not names:
             return names, static
-        pose = np.array([self._peers[n].pose for n in names])
-        twist = np.array([self._peers[n].twist for n in names])
-        return names, static.replace_state(pose=pose, twist=twist)
+        peers = [self._peers[n] for n in names]
+        pose = np.array([p.pose for p in peers])
+        twist = np.array([p.twist for p in peers])
+        if stamp_ns is None:
+            return names, static.replace_state(pose=pose, twist=twist)
+        margin = None
+        for i, (n, p) in enumerate(zip(names, peers)):
+            age_s = (stamp_ns - p.stamp_ns) / NS_PER_S
+            if age_s <= self.stale_after_s:
+                continue
+            speed = max(self.stale_speed_m_s, math.hypot(p.twist[0], p.twist[1]))
+            growth = min(age_s * speed, self.stale_margin_max_m)
+            if margin is None:
+                margin = static.margin.copy()
+            margin[i] += growth
+            twist[i] = 0.0
+            self.stale[n] = growth
+        if margin is None:
+            return names, static.replace_state(pose=pose, twist=twist)
+        return names, dataclasses.replace(static, pose=pose, twist=twist, margin=margin)
+
+
+def _footprint_text(f: Footprint) -> str:
+    size = f"r {f.radius:g}" if f.kind == "circle" else f"{f.length:g} x {f.width:g}"
+    return f"{f.kind} {size} m, margin {f.margin:g} m, {len(f.control_points)} control points"
+
+
+class WarningThrottle:
+    """At most one warning per key (e.g. topic and field) per ``period_s``; counts the rest.
+
+    ``throttle(key, now_s)`` returns None when the warning is to be held back, else the number
+    of warnings of that key held back since the last one (0 the first time).
+    """
+
+    def __init__(self, period_s: float = 5.0):
+        self.period_s = float(period_s)
+        self._last: dict = {}
+        self._held: dict = {}
+
+    def __call__(self, key, now_s: float) -> Optional[int]:
+        last = self._last.get(key)
+        if last is not None and now_s - last < self.period_s:
+            self._held[key] = self._held.get(key, 0) + 1
+            return None
+        self._last[key] = now_s
+        return self._held.pop(key, 0)
+
+
+class UrgencyTracker:
+    """yield-hdsm's watch of the agent's own progress (:mod:`furniture_dsm.urgency`), for one agent.
+
+    The priority used (and published) when answering state k is ``effective_priority(base, P_k)``,
+    where ``P_k`` is the progress state after updating with the goal distances of the states
+    answered before k (the in-process simulator's rule); :meth:`update` is called with state k
+    after answering it. ``dt`` of an update is the stamp difference to the previous one (0 for the
+    first), so skipped states (realtime) count with their time. A new goal resets the state.
+    Disabled (another algorithm): the priority stays ``base``.
+    """
+
+    def __init__(self, base_priority: float, params: Params, symmetric: bool, enabled: bool):
+        self.base = float(base_priority)
+        self.params = params
+        self.symmetric = bool(symmetric)
+        self.enabled = bool(enabled)
+        self.reset()
+
+    def reset(self) -> None:
+        """A new goal: no progress measured yet."""
+        self.state = initial_progress(1)
+        self._last_stamp_ns: Optional[int] = None
+
+    @property
+    def priority(self) -> float:
+        """The effective priority from the current state."""
+        if not self.enabled:
+            return self.base
+        return float(effective_priority([self.base], self.state, self.params.urgency)[0])
+
+    def converged(self, pose, goal) -> bool:
+        """At the goal, as :func:`furniture_sim.simulator.converged_mask` decides."""
+        c = self.params.convergence
+        dist = math.hypot(pose[0] - goal[0], pose[1] - goal[1])
+        return bool(dist <= c.position_tolerance
+                    and abs(heading_error(pose[2], goal[2], self.symmetric)) <= c.yaw_tolerance)
+
+    def update(self, stamp_ns: int, pose, goal) -> None:
+        """Count state ``stamp_ns`` (pose, goal: (3,) map) into the progress."""
+        if not self.enabled:
+            return
+        dt = 0.0 if self._last_stamp_ns is None else max(0.0, (stamp_ns - self._last_stamp_ns) / NS_PER_S)
+        self._last_stamp_ns = int(stamp_ns)
+        dist = math.hypot(pose[0] - goal[0], pose[1] - goal[1])
+        self.state = update_progress(self.state, [dist], [self.converged(pose, goal)], dt, self.params.urgency)
 
 
 class Responder:
@@ -405,24 +563,27 @@ class Decision:
     neighbours: tuple = field(default=())
 
 
-def own_bodies(config: AgentConfig, pose) -> Bodies:
-    """The agent itself as a one-body snapshot at ``pose``."""
+def own_bodies(config: AgentConfig, pose, priority: Optional[float] = None) -> Bodies:
+    """The agent itself as a one-body snapshot at ``pose`` (``priority``: default the configured one)."""
     return Bodies.from_footprints([config.footprint], np.asarray(pose, float).reshape(1, 3),
-                                  priority=[config.priority],
+                                  priority=[config.priority if priority is None else priority],
                                   symmetric_rectangles=config.params.convergence.symmetric_rectangle_heading)
 
 
-def decide(config: AgentConfig, pose, goal, peers: PeerTable, own: Optional[Bodies] = None) -> Decision:
+def decide(config: AgentConfig, pose, goal, peers: PeerTable, own: Optional[Bodies] = None,
+           stamp_ns: Optional[int] = None) -> Decision:
     """The agent's command from its pose, goal and neighbours: one call of ``compute_twists``.
 
     Parameters
     ----------
     pose, goal : (3,) [x, y, yaw], map frame. peers : the neighbours (complete ones are obstacles).
     own : the agent's one-body snapshot at ``pose`` (built if None).
+    stamp_ns : the stamp of the own state answered: neighbours older than the table's
+        ``stale_after_s`` are stale (see :class:`PeerTable`); None: none is.
     """
     pose = np.asarray(pose, float)
     agent = own_bodies(config, pose) if own is None else own.replace_state(pose=pose.reshape(1, 3))
-    names, obstacles = peers.bodies()
+    names, obstacles = peers.bodies(stamp_ns)
     visible = np.ones((1, len(names)), bool)
     cmd = compute_twists(agent, np.asarray(goal, float).reshape(1, 3), obstacles, visible, config.params,
                          config.algorithm)

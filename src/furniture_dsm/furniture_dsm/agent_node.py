@@ -28,6 +28,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 import rclpy
+import rclpy.duration
 from geometry_msgs.msg import PolygonStamped, PoseStamped, Twist
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -39,7 +40,8 @@ from std_msgs.msg import String
 from . import ros_convert as rc
 from . import ros_runtime
 from .ros_runtime import StopSignals, spin_until
-from .agent_core import AGENT_PARAMETERS, AgentConfig, PeerTable, Responder, agent_config, decide, own_bodies
+from .agent_core import (AGENT_PARAMETERS, DESCRIPTION_MIN_PERIOD_S, AgentConfig, PeerTable, Responder,
+                         UrgencyTracker, WarningThrottle, agent_config, decide, own_bodies)
 from .errors import ConfigError
 
 __all__ = ["AgentNode", "LATCHED_QOS", "STATE_QOS", "COMMAND_QOS", "main", "name_from_args"]
@@ -55,6 +57,8 @@ STATE_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=Re
 COMMAND_QOS = LATCHED_QOS
 
 _DESCRIPTION_TYPE = "std_msgs/msg/String"
+#: At most one warning per kind of bad input (topic and field) per this period (s).
+WARNING_PERIOD_S = 5.0
 
 
 def name_from_args(argv: Sequence[str]) -> Optional[str]:
@@ -114,16 +118,25 @@ class AgentNode(Node):
         self.agent_name = self.config.name
         self._pending_config: Optional[AgentConfig] = None
 
-        self.peers = PeerTable(self.config.params.convergence.symmetric_rectangle_heading)
-        self.responder = Responder(self.config.lockstep, self.config.period_s)
-        self._own = own_bodies(self.config, np.zeros(3))
+        cfg = self.config
+        self.peers = PeerTable(cfg.params.convergence.symmetric_rectangle_heading, stale_after_s=cfg.stale_after_s,
+                               stale_speed_m_s=cfg.params.limits.max_linear_speed,
+                               stale_margin_max_m=cfg.stale_margin_max_m)
+        self.responder = Responder(cfg.lockstep, cfg.period_s)
+        self.urgency = UrgencyTracker(cfg.priority, cfg.params, self._symmetric(cfg), cfg.urgency)
+        self._own = own_bodies(cfg, np.zeros(3))
         self._pose: Optional[np.ndarray] = None
-        self._goal: Optional[np.ndarray] = None if self.config.goal is None else np.asarray(self.config.goal)
+        self._goal: Optional[np.ndarray] = None if cfg.goal is None else np.asarray(cfg.goal)
         self._stopped = False
         self._peer_subs: dict[str, list] = {}
-        #: Counters for tests and diagnostics.
+        self._throttle = WarningThrottle(WARNING_PERIOD_S)
+        self._published_priority = cfg.priority
+        self._description_stamp_ns: Optional[int] = None
+        #: Counters for tests and diagnostics: ``rejected`` counts dropped bad messages by
+        #: ``topic: field``; ``published`` every cmd_vel sent (answers and watchdog stops).
         self.stats = {"answers": 0, "odom": 0, "peer_odom": 0, "duplicates": 0, "deferred": 0, "forced": 0,
-                      "errors": 0}
+                      "errors": 0, "published": 0, "watchdog_stops": 0, "out_of_order": 0, "stale_answers": 0,
+                      "descriptions": 0, "rejected": {}, "cmd_vel_publishers_max": 0, "odom_publishers_max": 0}
         self.last_decision = None
 
         n = self.agent_name
@@ -148,9 +161,27 @@ class AgentNode(Node):
     def _parameter_values(self) -> dict:
         return {spec.name: _parameter_value(self.get_parameter(spec.name)) for spec in AGENT_PARAMETERS}
 
-    def _publish_description(self) -> None:
-        self._desc_pub.publish(rc.description_msg(self.config.footprint, self.config.priority))
-        self._footprint_pub.publish(rc.footprint_polygon_msg(self.agent_name, self.config.footprint))
+    @staticmethod
+    def _symmetric(cfg: AgentConfig) -> bool:
+        return cfg.params.convergence.symmetric_rectangle_heading and cfg.footprint.kind == "rectangle"
+
+    def _publish_description(self, priority: Optional[float] = None, footprint: bool = True) -> None:
+        """The latched description (with ``priority``: default the current effective one)."""
+        priority = self.urgency.priority if priority is None else float(priority)
+        self._desc_pub.publish(rc.description_msg(self.config.footprint, priority))
+        self._published_priority = priority
+        self.stats["descriptions"] += 1
+        if footprint:
+            self._footprint_pub.publish(rc.footprint_polygon_msg(self.agent_name, self.config.footprint))
+
+    def _warn(self, key: str, text: str) -> None:
+        """A throttled warning about bad input (one per ``key`` per WARNING_PERIOD_S), counted."""
+        rejected = self.stats["rejected"]
+        rejected[key] = rejected.get(key, 0) + 1
+        held = self._throttle(key, self._now_s())
+        if held is not None:
+            self.get_logger().warning(text + (f" ({held} more like it in the last {WARNING_PERIOD_S:g} s)"
+                                              if held else ""))
 
     # -- parameters ----------------------------------------------------------------------------
 
@@ -172,11 +203,15 @@ class AgentNode(Node):
         if new is None:
             return
         old, self.config = self.config, new
-        if (old.footprint, old.priority) != (new.footprint, new.priority):
+        if (old.footprint, old.priority, old.algorithm) != (new.footprint, new.priority, new.algorithm):
+            self.urgency = UrgencyTracker(new.priority, new.params, self._symmetric(new), new.urgency)
             self._own = own_bodies(new, np.zeros(3))
             self._publish_description()
         if new.goal != old.goal and new.goal is not None:
-            self._goal = np.asarray(new.goal, float)
+            self._set_goal(np.asarray(new.goal, float))
+        self.peers.stale_after_s = new.stale_after_s
+        self.peers.stale_margin_max_m = new.stale_margin_max_m
+        self.peers.stale_speed_m_s = new.params.limits.max_linear_speed
         if new.rate_hz != old.rate_hz:
             self.responder.period_s = new.period_s
             self.destroy_timer(self._watchdog)
@@ -191,12 +226,22 @@ class AgentNode(Node):
         return time.monotonic()
 
     def _on_own_odom(self, data: bytes) -> None:
-        stamp, pose, _ = rc.odometry_state_cdr(data)
+        topic = rc.agent_topic(self.agent_name, "odom")
+        try:
+            stamp, pose, _ = rc.odometry_checked_cdr(data, self.agent_name, topic)
+        except ConfigError as exc:
+            self._warn(f"{topic}: {exc.field}", f"dropping odometry: {exc}")
+            return
         self.stats["odom"] += 1
+        if self.responder.last_answered_ns is not None and stamp <= self.responder.last_answered_ns:
+            self.stats["duplicates"] += 1  # already answered (a duplicate or an old state): keep the pose
+            return
         self._pose = pose
+        if self._stopped:
+            self.get_logger().info("odometry is back: resuming")
         self._stopped = False
         if self._goal is None:
-            self._goal = pose.copy()  # no goal given: hold this place (and yield)
+            self._set_goal(pose.copy())  # no goal given: hold this place (and yield)
         if self.responder.own_state(stamp, self._now_s()):
             self._try_answer()
             if self.responder.deferred:
@@ -205,21 +250,30 @@ class AgentNode(Node):
             self.stats["duplicates"] += 1
 
     def _on_peer_odom(self, name: str, data: bytes) -> None:
-        stamp, pose, twist = rc.odometry_state_cdr(data)
+        topic = rc.agent_topic(name, "odom")
+        try:
+            stamp, pose, twist = rc.odometry_checked_cdr(data, name, topic)
+        except ConfigError as exc:
+            self._warn(f"{topic}: {exc.field}", f"dropping odometry: {exc}")
+            return
         self.stats["peer_odom"] += 1
-        self.peers.observe(name, stamp, pose, twist)
+        if not self.peers.observe(name, stamp, pose, twist):
+            self.stats["out_of_order"] += 1
+            return
         if self.responder.pending_ns is not None:
             self._try_answer()
 
     def _on_peer_description(self, name: str, msg: String) -> None:
+        topic = rc.agent_topic(name, "description")
         try:
-            footprint, priority = rc.description_from_json(msg.data, rc.agent_topic(name, "description"))
+            footprint, priority = rc.description_from_json(msg.data, topic)
+            changed = self.peers.describe(name, footprint, priority, topic)
         except ConfigError as exc:
-            self.get_logger().warning(f"ignoring description: {exc}")
+            self._warn(f"{topic}: {exc.field}", f"ignoring description: {exc}")
             return
-        if self.peers.describe(name, footprint, priority):
+        if changed:
             self.get_logger().info(f"neighbour {name}: {footprint.kind}, margin {footprint.margin:g} m, "
-                                   f"priority {priority:g}")
+                                   f"priority {priority:g}", throttle_duration_sec=1.0)
         subs = self._peer_subs.get(name)
         if subs is not None and len(subs) == 1:  # description known: now follow its odometry
             subs.append(self.create_subscription(
@@ -228,12 +282,18 @@ class AgentNode(Node):
         if self.responder.pending_ns is not None:
             self._try_answer()
 
+    def _set_goal(self, goal: np.ndarray) -> None:
+        self._goal = goal
+        self.urgency.reset()
+
     def _on_goal(self, msg: PoseStamped) -> None:
+        topic = rc.agent_topic(self.agent_name, "goal")
         try:
-            self._goal = rc.goal_from_pose_stamped(msg, rc.agent_topic(self.agent_name, "goal"))
+            goal = rc.goal_from_pose_stamped(msg, topic)
         except ConfigError as exc:
-            self.get_logger().warning(f"ignoring goal: {exc}")
+            self._warn(f"{topic}: {exc.field}", f"ignoring goal: {exc}")
             return
+        self._set_goal(goal)
         self.get_logger().info(f"new goal {np.round(self._goal, 3).tolist()}")
 
     def _on_watchdog(self) -> None:
@@ -245,6 +305,8 @@ class AgentNode(Node):
             self._try_answer()
         elif not self._stopped and self.responder.odometry_stale(now, self.config.odom_timeout_s):
             self._cmd_pub.publish(rc.twist_msg((0.0, 0.0, 0.0)))
+            self.stats["published"] += 1
+            self.stats["watchdog_stops"] += 1
             self._stopped = True
             self.get_logger().warning(f"no odometry for {self.config.odom_timeout_s:g} s: stopping")
 
@@ -274,16 +336,35 @@ class AgentNode(Node):
                 self.destroy_subscription(sub)
             if self.peers.forget(other):
                 self.get_logger().info(f"neighbour {other} left")
+        self._check_publishers()
         if self.responder.pending_ns is not None:
             self._try_answer()
+
+    def _check_publishers(self) -> None:
+        """Report more than one publisher on the own cmd_vel (another node drives this body) or odom."""
+        n = self.agent_name
+        for topic, key, expected in ((rc.agent_topic(n, "cmd_vel"), "cmd_vel_publishers_max", self.get_name()),
+                                     (rc.agent_topic(n, "odom"), "odom_publishers_max", None)):
+            infos = self.get_publishers_info_by_topic(topic)
+            self.stats[key] = max(self.stats[key], len(infos))
+            if len(infos) > 1:
+                who = ", ".join(sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos))
+                self._warn(f"{topic}: publishers", f"{topic} has {len(infos)} publishers ({who}): another node "
+                           "publishes on this agent's topic (an intruder, or a restarted process whose old "
+                           "instance the middleware has not timed out yet)")
 
     # -- the decision ------------------------------------------------------------------------------
 
     def _try_answer(self) -> None:
         if self._pose is None or self._goal is None or not self.responder.ready(self.peers, self._now_s()):
             return
+        stamp = self.responder.pending_ns
+        priority = self.urgency.priority
+        if priority != float(self._own.priority[0]):
+            self._own = own_bodies(self.config, np.zeros(3), priority)
+        self._maybe_publish_priority(priority, stamp)
         try:
-            decision = decide(self.config, self._pose, self._goal, self.peers, self._own)
+            decision = decide(self.config, self._pose, self._goal, self.peers, self._own, stamp)
             twist = decision.twist_body
         except Exception:  # noqa: BLE001 - a robot that cannot decide stops, and says why
             self.stats["errors"] += 1
@@ -291,9 +372,43 @@ class AgentNode(Node):
                                     throttle_duration_sec=5.0)
             decision, twist = None, np.zeros(3)
         self._cmd_pub.publish(rc.twist_msg(twist))
+        self.stats["published"] += 1
         self.responder.answered(self._now_s())
         self.stats["answers"] += 1
+        if self.peers.stale:
+            self.stats["stale_answers"] += 1
+        self.urgency.update(stamp, self._pose, self._goal)
         self.last_decision = decision
+
+    def _maybe_publish_priority(self, priority: float, stamp_ns: int) -> None:
+        """yield-hdsm: republish the description when the effective priority changed, at most every
+        DESCRIPTION_MIN_PERIOD_S of stamp time (a return to the base priority goes out at once)."""
+        if priority == self._published_priority:
+            return
+        last = self._description_stamp_ns
+        if (last is not None and priority != self.config.priority
+                and stamp_ns - last < DESCRIPTION_MIN_PERIOD_S * 1e9):
+            return
+        self._description_stamp_ns = stamp_ns
+        self._publish_description(priority, footprint=False)
+
+    def stop_command(self, timeout_s: float = 0.5) -> None:
+        """Command zero (the node is shutting down: a bed without its controller stands still) and
+        wait up to ``timeout_s`` for the simulator to acknowledge it."""
+        try:
+            self._cmd_pub.publish(rc.twist_msg((0.0, 0.0, 0.0)))
+            self.stats["published"] += 1
+            self._cmd_pub.wait_for_all_acked(rclpy.duration.Duration(seconds=timeout_s))
+        except Exception as exc:  # noqa: BLE001 - shutting down: the simulator's timeout covers the rest
+            self.get_logger().warning(f"zero command at shutdown failed: {exc}")
+
+    def stats_line(self) -> str:
+        """One line of counters (``key=value``), logged at exit; scripts/load_test.py parses it."""
+        st = self.stats
+        rejected = sum(st["rejected"].values())
+        return (f"stats: published={st['published']} answers={st['answers']} odom={st['odom']} "
+                f"peer_odom={st['peer_odom']} rejected={rejected} watchdog_stops={st['watchdog_stops']} "
+                f"errors={st['errors']} descriptions={st['descriptions']}")
 
     @property
     def goal(self) -> Optional[np.ndarray]:
@@ -319,9 +434,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             executor = ros_runtime.make_executor()
             executor.add_node(node)
             try:
-                spin_until(executor, lambda: False, stop)
+                why = spin_until(executor, lambda: False, stop)
             finally:
                 executor.shutdown()
+            node.stop_command()
+            node.get_logger().info(f"{why}: stopping; {node.stats_line()}")
         finally:
             if node is not None:
                 node.destroy_node()

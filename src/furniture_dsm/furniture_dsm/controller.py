@@ -17,7 +17,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .geometry import Footprint, _field, _wrap, heading_error
+from .geometry import Footprint, _field, _wrap, heading_error, points_to_map
 from .modulation import _combine, _combine_weights, _det, _modulate_each
 from .params import ALGORITHMS, Params
 
@@ -359,9 +359,9 @@ def compute_twists(
         v0[:, 0] = v0x * scale
         v0[:, 1] = v0y * scale
         delta = np.power(np.maximum(gamma[0], mod.gamma_floor), exponent)  # base and exponent (n, m)
-        each = _modulate_each(v0.T[..., None], vo[:, None, :], nrm[:, 0], ref[:, 0], det[0], 1.0 - delta,
+        _modulate_each(v0.T[..., None], vo[:, None, :], nrm[:, 0], ref[:, 0], det[0], 1.0 - delta,
                               1.0 + delta, tail, buf_t[:, 0])
-        v0 = _combine(v0, buf[0], np.hypot(each[0], each[1]), w_obs[0], seen[0])
+        v0 = _combine(v0, buf[0], w_obs[0], seen[0])
         # Eq 11-12: the heading, Eq 9: the angular velocity toward it.
         omega0 = _turn_rate(pose[one, 2], goals[one, 2], v0[one, 0], v0[one, 1], agents.long_axis_yaw[one],
                             agents.symmetric[one], distance, agents.drag_factor[one], params)
@@ -370,17 +370,27 @@ def compute_twists(
         np.add(v0[:, 1], omega0 * arm[0], out=ut[1])
     # Each control point's velocity modulated (Eq 3), fused over the obstacles, then over the
     # points by the rigid-body fit (Eq 6).
-    each = _modulate_each(ut[..., None], vo[:, None, None, :], nrm[:, 1:], ref[:, 1:], det[1:], *cp_lam, tail,
+    _modulate_each(ut[..., None], vo[:, None, None, :], nrm[:, 1:], ref[:, 1:], det[1:], *cp_lam, tail,
                           buf_t[:, 1:])
-    u = _combine(u, buf[1:], np.hypot(each[0], each[1]), w_obs[1:], seen[1:])
+    u = _combine(u, buf[1:], w_obs[1:], seen[1:])
     v, omega = _fit(arm, u, weights, omega0)
     vx, vy, omega = v[0, one], v[1, one], omega[one]
 
     min_gamma = gamma_cp.min(axis=-1) if k else np.full(n, np.inf)
-    if algorithm == "safe-hdsm":
+    if algorithm in ("safe-hdsm", "yield-hdsm"):
+        factor = _priority_factor(agents.priority, obstacles.priority, params)
         vx, vy, omega, safety_active = _safety(vx, vy, omega, distance, gamma, g_pts, normal_buf, arm, weights,
-                                               one, params)
-        stop = min_gamma <= params.safety.gamma_stop  # any control point
+                                               one, params, factor)
+        gs = params.safety.gamma_stop
+        rev_gamma, rev_normal = _reverse_field(agents, obstacles, visible, gamma, normal_buf)
+        if algorithm == "safe-hdsm":
+            # emergency stop (Sec VI): a control point in a neighbour's margin, or a neighbour's in ours
+            stop = (min_gamma <= gs) | (rev_gamma.min(axis=(1, 2), initial=np.inf) <= gs)
+        else:
+            vx, vy, omega, stop = _one_sided_stop(vx, vy, omega, n, gamma[1:], normal_buf[1:], valid, rev_gamma,
+                                                  rev_normal, params)
+            if n == 1:
+                vx, vy, omega = vx[0], vy[0], omega[0]
     else:
         safety_active = np.zeros(n, bool)
         stop = np.zeros(n, bool)
@@ -460,7 +470,96 @@ def _fit(arm, u, weights, omega_prior):
     return u_mean - omega * c, omega
 
 
-def _safety(vx, vy, omega, distance, gamma, g_pts, normal, arm, weights, one, params: Params):
+def _priority_factor(p_self, p_other, params: Params):
+    """Priority-aware safety (departure, docs/interpretation.md #23): (n, m) factors, or None if all 1.
+
+    ``clip((p_other / p_self) ** priority_gain_exponent, 1 / priority_gain_max, priority_gain_max)``:
+    a neighbour more important than oneself (a person, an urgent bed) widens one's critical region
+    ``Gamma_c - 1`` and strengthens the push by up to ``priority_gain_max``; a less important one
+    narrows them by as much. Equal priorities give 1: the paper's Eq 13-16 exactly.
+    """
+    s = params.safety
+    if s.priority_gain_max == 1.0 or np.all(p_other == p_self[0]) and np.all(p_self == p_self[0]):
+        return None
+    ratio = p_other[None, :] / p_self[:, None]
+    return np.clip(ratio ** s.priority_gain_exponent, 1.0 / s.priority_gain_max, s.priority_gain_max)
+
+
+def _reverse_field(agents: Bodies, obstacles: Bodies, visible, gamma, normal):
+    """Gamma of each agent's own inflated footprint at its neighbours' control points.
+
+    A virtual collision is symmetric in effect: agent i's body may sweep its margin over a
+    neighbour's control point while none of i's own points is near that neighbour's margin. The
+    stop therefore also watches the neighbours' control points (their footprints and control
+    points are published in their descriptions).
+
+    Returns ``gamma`` (n, m, K') (inf for unseen neighbours and padding) and the agent's outward
+    normal there, (n, m, K', 2). In the swarm case (``obstacles is agents`` with symmetric
+    visibility) this is the forward field transposed, at no cost.
+    """
+    if obstacles is agents and np.array_equal(visible, visible.T):
+        g = gamma[1:].transpose(2, 1, 0)  # [i, j, k] = Gamma of i at j's k-th control point
+        ok = agents.point_valid[None, :, :]
+        return np.where(ok, g, np.inf), normal[1:].transpose(2, 1, 0, 3)
+    ovalid = obstacles.point_valid  # (m, K')
+    # conservative prefilter: a neighbour whose control points cannot reach our margin + 1 is skipped
+    reach = np.max(np.where(ovalid, np.hypot(obstacles.control_points[..., 0], obstacles.control_points[..., 1]),
+                            0.0), axis=1, initial=0.0)  # (m,)
+    radius = np.hypot(agents.half_extents[:, 0], agents.half_extents[:, 1]) + agents.rounding  # (n,)
+    dc = agents.pose[:, None, :2] - obstacles.pose[None, :, :2]
+    near = visible & (np.hypot(dc[..., 0], dc[..., 1]) < radius[:, None] + reach[None, :] + 1.0)
+    if not near.any():
+        k = obstacles.control_points.shape[1]
+        return np.full((len(agents), len(obstacles), k), np.inf), np.zeros((len(agents), len(obstacles), k, 2))
+    ocp = points_to_map(obstacles.pose, np.where(ovalid[..., None], obstacles.control_points, 0.0))  # (m, K', 2)
+    he = agents.half_extents
+    rounding = agents.rounding
+    yaw = agents.pose[:, 2]
+    g, _, nrm, _ = _field(ocp.transpose(2, 0, 1)[..., None], agents.pose[:, :2].T[:, None, None, :], np.cos(yaw),
+                          np.sin(yaw), he.T[:, None, None, :], rounding, rounding + np.min(he, axis=-1))
+    g = g.transpose(2, 0, 1)  # (n, m, K')
+    g = np.where(ovalid[None] & visible[..., None], g, np.inf)
+    return g, nrm.transpose(3, 1, 2, 0)
+
+
+def _one_sided_stop(vx, vy, omega, n, gamma_cp, normal_cp, valid, rev_gamma, rev_normal, params: Params):
+    """yield-hdsm's emergency stop: remove only the motion that takes a stop-zone pair deeper.
+
+    Constraints ``a . v >= 0`` for every pair with Gamma <= Gamma_stop: ``a = n`` (the neighbour's
+    outward normal at an own control point) or ``a = -n'`` (the own outward normal at a
+    neighbour's control point). The worst violation is projected out
+    ``stop_projection_iterations`` times; an agent with active constraints does not rotate; one
+    whose constraints still conflict stops completely, as in safe-hdsm (docs/recommended.md).
+
+    ``gamma_cp`` (K, n, m) and ``normal_cp`` (K, n, m, 2) at the own control points (``valid``
+    (n, K)); ``rev_*`` from :func:`_reverse_field`. Returns ``vx, vy, omega`` as (n,) arrays and
+    ``stop`` (n,).
+    """
+    gs = params.safety.gamma_stop
+    own = (gamma_cp <= gs) & valid.T[:, :, None]  # (K, n, m)
+    rev = rev_gamma <= gs  # (n, m, K')
+    v = np.empty((n, 2))
+    v[:, 0] = vx
+    v[:, 1] = vy
+    omega = np.broadcast_to(np.asarray(omega, float), (n,)).copy()
+    if not own.any() and not rev.any():
+        return v[:, 0], v[:, 1], omega, np.zeros(n, bool)
+    a_own = np.where(own[..., None], normal_cp, 0.0).transpose(1, 0, 2, 3).reshape(n, -1, 2)
+    a_rev = np.where(rev[..., None], -rev_normal, 0.0).reshape(n, -1, 2)
+    a = np.concatenate((a_own, a_rev), axis=1)  # (n, C, 2); inactive constraints are zero rows
+    rows = np.arange(n)
+    for _ in range(params.urgency.stop_projection_iterations):
+        av = np.einsum("nci,ni->nc", a, v)
+        worst = np.argmin(av, axis=1)
+        v -= np.minimum(av[rows, worst], 0.0)[:, None] * a[rows, worst]
+    constrained = own.any(axis=(0, 2)) | rev.any(axis=(1, 2))
+    stop = constrained & np.any(np.einsum("nci,ni->nc", a, v) < -1e-9, axis=1)
+    v[stop] = 0.0
+    omega[constrained] = 0.0
+    return v[:, 0], v[:, 1], omega, stop
+
+
+def _safety(vx, vy, omega, distance, gamma, g_pts, normal, arm, weights, one, params: Params, factor=None):
     """Safety module (Eq 13-16): push away from obstacles inside the critical region.
 
     Eq 14: n_tot is the (1/Gamma)-weighted mean of the normals of the obstacles with
@@ -481,6 +580,8 @@ def _safety(vx, vy, omega, distance, gamma, g_pts, normal, arm, weights, one, pa
     s = params.safety
     # critical_gamma(), Eq 13
     gamma_c = _select(distance > s.d_c, s.gamma_max, s.gamma_min + distance / s.d_c * (s.gamma_max - s.gamma_min))
+    if factor is not None:
+        return _safety_prioritised(vx, vy, omega, gamma_c, gamma, normal, arm, weights, one, params, factor)
     crit = gamma < np.reshape(gamma_c, (-1, 1))  # (P, n, m)
     w = np.where(crit, 1.0 / np.maximum(gamma, params.modulation.gamma_floor), 0.0)
     total = w.sum(axis=-1, keepdims=True)
@@ -503,3 +604,28 @@ def _safety(vx, vy, omega, distance, gamma, g_pts, normal, arm, weights, one, pa
     else:
         turn = (weights.T * cross).sum(axis=0)
     return vx + b * n_tot[0, one, 0], vy + b * n_tot[0, one, 1], omega + b * turn[one], active
+
+
+def _safety_prioritised(vx, vy, omega, gamma_c, gamma, normal, arm, weights, one, params: Params, factor):
+    """:func:`_safety` with a priority factor f_o per neighbour (n, m) (docs/interpretation.md #23).
+
+    Each neighbour has its own critical Gamma ``1 + f_o (Gamma_c - 1)``, weight ``f_o / Gamma_o`` in
+    n_tot (Eq 14) and strength ``f_o (1/(Gamma_o - 1) - 1/(Gamma_c,o - 1))``; b is the largest
+    strength (Eq 15). With every f_o = 1 this is :func:`_safety` exactly.
+    """
+    gc = 1.0 + factor * (np.reshape(gamma_c, (-1, 1)) - 1.0)  # (n, m)
+    crit = gamma < gc  # (P, n, m)
+    w = np.where(crit, factor / np.maximum(gamma, params.modulation.gamma_floor), 0.0)
+    total = w.sum(axis=-1, keepdims=True)
+    w = w / np.where(total > 0.0, total, 1.0)
+    n_tot = np.einsum("pnm,pnmi->pni", w, normal)  # (P, n, 2)
+    gm1 = np.maximum(gamma - 1.0, params.modulation.weight_epsilon)
+    strength = np.where(crit, factor * (1.0 / gm1 - 1.0 / (gc - 1.0)), 0.0)
+    b = strength.max(axis=(0, 2), initial=0.0)  # (n,)
+    active = crit.any(axis=(0, 2))
+    cross = arm * n_tot[1:, :, ::-1].transpose(2, 0, 1)
+    cross = cross[0] - cross[1]
+    turn = (weights.T * cross).sum(axis=0) if weights.shape[1] <= 2 else np.einsum(
+        "nk,nk->n", weights, np.ascontiguousarray(cross.T))
+    b1 = b[one]
+    return vx + b1 * n_tot[0, one, 0], vy + b1 * n_tot[0, one, 1], omega + b1 * turn[one], active

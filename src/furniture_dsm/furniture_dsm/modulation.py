@@ -79,19 +79,20 @@ def modulate_each(velocity, field: ObstacleField, obstacle_velocity, priority_ra
 def combine(velocity, modulated, gamma, params: ModulationParams):
     """Fuse per-obstacle modulated velocities into one (spec-notes, 'Several obstacles').
 
-    Weights ``w_o ~ (Gamma_o - 1)^-2``, normalised, favour the closest obstacle; the direction
-    is that of the weighted mean vector and the magnitude the weighted mean magnitude (a
-    weighted average of directions that does not shrink the speed where directions differ).
-    At contact with one obstacle (Gamma_o -> 1) its weight tends to 1, so Eq 8 survives the
-    fusion. With no obstacle seen (all Gamma infinite) ``velocity`` is returned unchanged.
+    Weights ``w_o ~ (Gamma_o - 1)^-2``, normalised, favour the closest obstacle; the result is
+    the weighted mean of the per-obstacle velocities. (We first restored the weighted mean
+    *magnitude* along the mean's direction, a stand-in for the authors' averaging of angles; it
+    amplified small asymmetries between opposite neighbours into jitter at the goals, see
+    docs/interpretation.md #8.) At contact with one obstacle (Gamma_o -> 1) its weight tends to
+    1, so Eq 8 survives the fusion. With no obstacle seen (all Gamma infinite) ``velocity`` is
+    returned unchanged.
 
     Parameters
     ----------
     velocity : (..., 2) initial velocity. modulated : (..., M, 2). gamma : (..., M).
     """
     w, seen = _combine_weights(gamma, params.weight_epsilon)
-    modulated = np.asarray(modulated, float)
-    return _combine(velocity, modulated, np.hypot(modulated[..., 0], modulated[..., 1]), w, seen)
+    return _combine(velocity, np.asarray(modulated, float), w, seen)
 
 
 def modulate(velocity, field: ObstacleField, obstacle_velocity, priority_ratio, params: ModulationParams):
@@ -150,14 +151,10 @@ def _modulate_each(v, vo, n, r, det, lam_r, lam_e, tail_effect, out=None):
     return out
 
 
-def _combine(velocity, modulated, speed_each, w, seen):
+def _combine(velocity, modulated, w, seen):
     """:func:`combine` from the normalised weights: ``velocity`` (..., 2), ``modulated`` (..., M, 2),
-    ``speed_each`` = |modulated| (..., M) contiguous, ``w`` and ``seen`` from :func:`_combine_weights`."""
+    ``w`` and ``seen`` from :func:`_combine_weights`."""
     mean = np.einsum("...m,...mi->...i", w, modulated)
-    speed = np.einsum("...m,...m->...", w, speed_each)
-    norm = np.hypot(mean[..., 0], mean[..., 1])
-    nonzero = norm > 0.0
-    fused = mean * (speed / (norm if nonzero.all() else np.where(nonzero, norm, 1.0)))[..., None]
-    if seen.all() and fused.shape == np.shape(velocity):
-        return fused
-    return np.where(seen[..., None], fused, velocity)
+    if seen.all() and mean.shape == np.shape(velocity):
+        return mean
+    return np.where(seen[..., None], mean, velocity)

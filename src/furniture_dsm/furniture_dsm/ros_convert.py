@@ -53,6 +53,10 @@ __all__ = [
     "odometry_msg",
     "odometry_state",
     "odometry_state_cdr",
+    "odometry_checked_cdr",
+    "MAX_ABS_POSITION_M",
+    "MAX_LINEAR_SPEED_M_S",
+    "MAX_ANGULAR_SPEED_RAD_S",
     "twist_msg",
     "twist_body",
     "goal_from_pose_stamped",
@@ -176,31 +180,103 @@ _TWIST = struct.Struct("<6d")
 _COVARIANCE_BYTES = 36 * 8
 
 
+#: Odometry beyond these bounds is absurd for furniture in a building: it is dropped, not obeyed.
+MAX_ABS_POSITION_M = 1.0e4
+MAX_LINEAR_SPEED_M_S = 50.0
+MAX_ANGULAR_SPEED_RAD_S = 50.0
+#: A quaternion whose norm is outside these bounds is not a rotation (e.g. all zeros).
+_QUATERNION_NORM_RANGE = (0.9, 1.1)
+
+
+def _cdr_fields(data: bytes):
+    """``(stamp_ns, frame_id, child_frame_id, (x, y, qx, qy, qz, qw), (bx, by, wz))`` of a CDR Odometry."""
+    body = memoryview(data)[4:]  # CDR alignment counts from after the encapsulation header
+    sec, nanosec, frame_len = _STAMP_AND_LEN.unpack_from(body, 0)
+    frame = bytes(body[12:12 + max(frame_len - 1, 0)])
+    p = 12 + frame_len
+    p = (p + 3) & ~3
+    (child_len,) = _U32.unpack_from(body, p)
+    child = bytes(body[p + 4:p + 4 + max(child_len - 1, 0)])
+    p += 4 + child_len
+    p = (p + 7) & ~7
+    x, y, _z, qx, qy, qz, qw = _POSE.unpack_from(body, p)
+    p += _POSE.size + _COVARIANCE_BYTES
+    bx, by, _bz, _wx, _wy, wz = _TWIST.unpack_from(body, p)
+    return sec * NS_PER_S + nanosec, frame, child, (x, y, qx, qy, qz, qw), (bx, by, wz)
+
+
+def _state(x, y, qx, qy, qz, qw, bx, by, wz):
+    yaw = quaternion_to_yaw(Quaternion(x=qx, y=qy, z=qz, w=qw)) if (qx or qy) else _planar_yaw(qz, qw)
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([x, y, yaw]), np.array([c * bx - s * by, s * bx + c * by, wz])
+
+
 def odometry_state_cdr(data: bytes) -> tuple[int, np.ndarray, np.ndarray]:
     """:func:`odometry_state` straight from a serialized nav_msgs/Odometry (a raw subscription).
 
     Reads the few fields needed at their CDR offsets instead of building the whole message (a
     tenth of the cost of ``deserialize_message``, which matters at N agents x N odometries x rate).
     Data in another encapsulation than little-endian CDR is deserialized the ordinary way.
+    Nothing is checked: see :func:`odometry_checked_cdr`.
     """
     if data[:2] != _CDR_LE:
         from rclpy.serialization import deserialize_message
 
         return odometry_state(deserialize_message(data, Odometry))
-    body = memoryview(data)[4:]  # CDR alignment counts from after the encapsulation header
-    sec, nanosec, frame_len = _STAMP_AND_LEN.unpack_from(body, 0)
-    p = 12 + frame_len
-    p = (p + 3) & ~3
-    (child_len,) = _U32.unpack_from(body, p)
-    p += 4 + child_len
-    p = (p + 7) & ~7
-    x, y, _z, qx, qy, qz, qw = _POSE.unpack_from(body, p)
-    p += _POSE.size + _COVARIANCE_BYTES
-    bx, by, _bz, _wx, _wy, wz = _TWIST.unpack_from(body, p)
-    yaw = quaternion_to_yaw(Quaternion(x=qx, y=qy, z=qz, w=qw)) if (qx or qy) else _planar_yaw(qz, qw)
-    c, s = math.cos(yaw), math.sin(yaw)
-    return (sec * NS_PER_S + nanosec, np.array([x, y, yaw]),
-            np.array([c * bx - s * by, s * bx + c * by, wz]))
+    stamp, _frame, _child, (x, y, qx, qy, qz, qw), (bx, by, wz) = _cdr_fields(data)
+    pose, twist = _state(x, y, qx, qy, qz, qw, bx, by, wz)
+    return stamp, pose, twist
+
+
+def odometry_checked_cdr(data: bytes, name: str, source: str = "odom") -> tuple[int, np.ndarray, np.ndarray]:
+    """:func:`odometry_state_cdr` of agent ``name``'s odometry, validated.
+
+    Raises
+    ------
+    ConfigError
+        ``source: FIELD: PROBLEM`` when the message cannot be read, ``header.frame_id`` is not
+        ``map``, ``child_frame_id`` is not ``<name>/base_link``, a value is NaN or infinite, the
+        orientation is not a unit quaternion, or a value is absurd (``|x|, |y| >``
+        :data:`MAX_ABS_POSITION_M`, speed > :data:`MAX_LINEAR_SPEED_M_S`, ``|omega| >``
+        :data:`MAX_ANGULAR_SPEED_RAD_S`). Such a message must be dropped, never obeyed.
+    """
+    try:
+        if data[:2] != _CDR_LE:
+            from rclpy.serialization import deserialize_message
+
+            msg = deserialize_message(data, Odometry)
+            stamp = stamp_to_ns(msg.header.stamp)
+            frame, child = msg.header.frame_id, msg.child_frame_id
+            p, q, t = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
+            fields = (p.x, p.y, q.x, q.y, q.z, q.w), (t.linear.x, t.linear.y, t.angular.z)
+        else:
+            stamp, frame_b, child_b, *fields = _cdr_fields(data)
+            frame, child = frame_b.decode("utf-8", "replace"), child_b.decode("utf-8", "replace")
+    except Exception as exc:  # noqa: BLE001 - any malformed payload is the sender's fault
+        raise ConfigError(source, "", f"malformed message ({type(exc).__name__})") from None
+    (x, y, qx, qy, qz, qw), (bx, by, wz) = fields
+    if frame != MAP_FRAME:
+        raise ConfigError(source, "header.frame_id", f"must be {MAP_FRAME!r}, got {frame!r}")
+    if child != body_frame(name):
+        raise ConfigError(source, "child_frame_id", f"must be {body_frame(name)!r}, got {child!r}")
+    values = (x, y, qx, qy, qz, qw, bx, by, wz)
+    if not all(math.isfinite(v) for v in values):
+        raise ConfigError(source, "pose" if not all(math.isfinite(v) for v in values[:6]) else "twist",
+                          "must be finite")
+    if max(abs(x), abs(y)) > MAX_ABS_POSITION_M:
+        raise ConfigError(source, "pose.position", f"absurd: |x|, |y| must be <= {MAX_ABS_POSITION_M:g} m, "
+                          f"got ({x:g}, {y:g})")
+    norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    if not _QUATERNION_NORM_RANGE[0] <= norm <= _QUATERNION_NORM_RANGE[1]:
+        raise ConfigError(source, "pose.orientation", f"must be a unit quaternion, got norm {norm:g}")
+    if math.hypot(bx, by) > MAX_LINEAR_SPEED_M_S:
+        raise ConfigError(source, "twist.linear", f"absurd: speed must be <= {MAX_LINEAR_SPEED_M_S:g} m/s, "
+                          f"got {math.hypot(bx, by):g}")
+    if abs(wz) > MAX_ANGULAR_SPEED_RAD_S:
+        raise ConfigError(source, "twist.angular.z", f"absurd: must be <= {MAX_ANGULAR_SPEED_RAD_S:g} rad/s, "
+                          f"got {wz:g}")
+    pose, twist = _state(x, y, qx, qy, qz, qw, bx, by, wz)
+    return stamp, pose, twist
 
 
 def _planar_yaw(qz: float, qw: float) -> float:
@@ -230,17 +306,24 @@ def twist_body(msg: Twist) -> np.ndarray:
 def goal_from_pose_stamped(msg: PoseStamped, source: str = "goal") -> np.ndarray:
     """Goal ``[x, y, yaw]`` from a PoseStamped in the ``map`` frame.
 
-    An empty ``frame_id`` counts as ``map``; any other frame, or a non-finite value, raises
-    :class:`ConfigError` (there is no tf here to transform it).
+    An empty ``frame_id`` counts as ``map``; any other frame (there is no tf here to transform
+    it), a non-finite or absurd value or a non-unit quaternion raises :class:`ConfigError`.
     """
     frame = msg.header.frame_id
     if frame not in ("", MAP_FRAME):
         raise ConfigError(source, "header.frame_id", f"must be {MAP_FRAME!r}, got {frame!r}")
     p = msg.pose
-    goal = np.array([p.position.x, p.position.y, quaternion_to_yaw(p.orientation)])
-    if not np.all(np.isfinite(goal)):
+    q = p.orientation
+    values = (p.position.x, p.position.y, q.x, q.y, q.z, q.w)
+    if not all(math.isfinite(v) for v in values):
         raise ConfigError(source, "pose", "must be finite")
-    return goal
+    if max(abs(p.position.x), abs(p.position.y)) > MAX_ABS_POSITION_M:
+        raise ConfigError(source, "pose.position", f"absurd: |x|, |y| must be <= {MAX_ABS_POSITION_M:g} m, "
+                          f"got ({p.position.x:g}, {p.position.y:g})")
+    norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
+    if not _QUATERNION_NORM_RANGE[0] <= norm <= _QUATERNION_NORM_RANGE[1]:
+        raise ConfigError(source, "pose.orientation", f"must be a unit quaternion, got norm {norm:g}")
+    return np.array([p.position.x, p.position.y, quaternion_to_yaw(q)])
 
 
 def pose_stamped_msg(pose, stamp_ns: int = 0) -> PoseStamped:

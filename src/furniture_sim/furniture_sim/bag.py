@@ -256,6 +256,7 @@ class BagWriter:
         self._last_flush_s = time.monotonic()
         self._closed = False
         self._flush_error: OSError | None = None
+        self._metadata_dirty = False
         self._lock = threading.Lock()
 
         self._file: IO[bytes] = self._mcap_path.open("xb")
@@ -302,32 +303,61 @@ class BagWriter:
         -------
         int
             The MCAP channel id.
+
+        Notes
+        -----
+        ``metadata.yaml`` is rewritten lazily: at the next flush (the first :meth:`write` after
+        ``flush_period_s``, the background flusher, at the latest ``flush_period_s`` later) and at
+        :meth:`close`, so that registering many topics costs one file write, not one each. A
+        recording killed after that flush still has a ``metadata.yaml`` listing its topics.
         """
-        if not name.startswith("/"):
-            raise ValueError(f"topic name must be absolute (start with '/'), got {name!r}")
-        _check_msgtype(msgtype)
+        return self.add_topics([(name, msgtype, latched)])[0]
+
+    def add_topics(self, topics: Sequence[tuple]) -> list[int]:
+        """Register several topics at once: ``(name, msgtype)`` or ``(name, msgtype, latched)`` each.
+
+        Validates every entry before registering any (a bad one registers none); returns the
+        channel ids in order. ``metadata.yaml`` is written once, at once (see :meth:`add_topic`).
+        """
+        entries = []
+        seen = set()
+        for entry in topics:
+            name, msgtype, *rest = entry
+            latched = bool(rest[0]) if rest else False
+            if not name.startswith("/"):
+                raise ValueError(f"topic name must be absolute (start with '/'), got {name!r}")
+            _check_msgtype(msgtype)
+            if name in seen:
+                raise ValueError(f"topic {name!r} is already registered")
+            seen.add(name)
+            entries.append((name, msgtype, latched))
         with self._lock:
             self._check_open()
-            if name in self._topics:
-                raise ValueError(f"topic {name!r} is already registered")
-            msgdef, _md5 = _typestore().generate_msgdef(msgtype, ros_version=2)
-            schema_id = self._schema_id(msgtype, msgdef)
-            qos_profiles = [_qos_profile(latched)]
-            channel_id = self._writer.register_channel(
-                topic=name,
-                message_encoding=MessageEncoding.CDR,
-                schema_id=schema_id,
-                # The keys rosbag2's MCAP plugin writes; rosbags compares this QoS with the one in
-                # metadata.yaml and silently skips the topic if they differ.
-                metadata={
-                    "offered_qos_profiles": yaml.safe_dump(qos_profiles, sort_keys=False),
-                    "topic_type_hash": "",
-                },
-            )
-            self._topics[name] = _Topic(channel_id, msgtype, qos_profiles)
-            # Rewritten now so that a killed recording's metadata.yaml still lists its topics.
-            self._write_metadata()
-            return channel_id
+            for name, _, _ in entries:
+                if name in self._topics:
+                    raise ValueError(f"topic {name!r} is already registered")
+            ids = []
+            for name, msgtype, latched in entries:
+                msgdef, _md5 = _typestore().generate_msgdef(msgtype, ros_version=2)
+                schema_id = self._schema_id(msgtype, msgdef)
+                qos_profiles = [_qos_profile(latched)]
+                channel_id = self._writer.register_channel(
+                    topic=name,
+                    message_encoding=MessageEncoding.CDR,
+                    schema_id=schema_id,
+                    # The keys rosbag2's MCAP plugin writes; rosbags compares this QoS with the one
+                    # in metadata.yaml and silently skips the topic if they differ.
+                    metadata={
+                        "offered_qos_profiles": yaml.safe_dump(qos_profiles, sort_keys=False),
+                        "topic_type_hash": "",
+                    },
+                )
+                self._topics[name] = _Topic(channel_id, msgtype, qos_profiles)
+                ids.append(channel_id)
+            # written by the next flush (and close), so that a killed recording's metadata.yaml
+            # still lists its topics
+            self._metadata_dirty = True
+            return ids
 
     def write(self, topic: str, log_time_ns: int, cdr: bytes) -> None:
         """Append one serialized message.
@@ -365,7 +395,7 @@ class BagWriter:
             else:
                 self._start_ns = min(self._start_ns, log_time_ns)
                 self._end_ns = max(self._end_ns, log_time_ns)
-            if time.monotonic() - self._last_flush_s >= self._flush_period_s:
+            if self._metadata_dirty or time.monotonic() - self._last_flush_s >= self._flush_period_s:
                 self._flush_locked()
 
     def message_counts(self) -> dict[str, int]:
@@ -432,6 +462,9 @@ class BagWriter:
             os.fsync(self._file.fileno())
         self._last_flush_s = time.monotonic()
         self._unflushed = 0
+        if self._metadata_dirty:
+            self._metadata_dirty = False
+            self._write_metadata()
 
     def _flush_loop(self) -> None:
         # Covers idle periods: write() only flushes when another message arrives.
@@ -439,7 +472,7 @@ class BagWriter:
             with self._lock:
                 if self._closed:
                     return
-                if self._unflushed == 0:
+                if self._unflushed == 0 and not self._metadata_dirty:
                     continue
                 try:
                     self._flush_locked()

@@ -32,7 +32,8 @@ from furniture_dsm.errors import ConfigError
 
 from .simulator import Trajectory
 
-__all__ = ["trajectory_from_bag", "params_from_bag", "animate_trajectory", "bag_messages", "republish", "main"]
+__all__ = ["trajectory_from_bag", "trajectory_and_report", "params_from_bag", "animate_trajectory", "bag_messages",
+           "republish", "main"]
 
 NS_PER_S = 1_000_000_000
 
@@ -54,13 +55,21 @@ def _stamp_ns(stamp) -> int:
     return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 
-def bag_messages(path) -> list:
-    """Every message of the bag (:class:`furniture_sim.bag.BagMessage`), in log-time order."""
+def _read_messages(path):
     from .bag import read_bag
 
-    messages = list(read_bag(path))
+    it = read_bag(path)
+    messages = list(it)
     messages.sort(key=lambda m: m.log_time_ns)
-    return messages
+    return messages, it.report
+
+
+def bag_messages(path) -> list:
+    """Every message of the bag (:class:`furniture_sim.bag.BagMessage`), in log-time order.
+
+    A bag whose recorder was killed (not finalized) yields what it recovers: every complete chunk.
+    """
+    return _read_messages(path)[0]
 
 
 def _split(topic: str) -> tuple[Optional[str], str]:
@@ -71,7 +80,15 @@ def _split(topic: str) -> tuple[Optional[str], str]:
 
 
 def trajectory_from_bag(path) -> Trajectory:
-    """Rebuild the run's :class:`Trajectory` from a bag.
+    """Rebuild the run's :class:`Trajectory` from a bag (see :func:`trajectory_and_report`)."""
+    return trajectory_and_report(path)[0]
+
+
+def trajectory_and_report(path):
+    """``(Trajectory, BagReadReport)``: the run rebuilt from a bag, and how the bag was read.
+
+    A killed recording (``report.finalized`` False) gives the trajectory up to the last stamp
+    whose every odometry was recovered.
 
     Row k is the state of stamp k (every body's odometry of that stamp) and the twists applied from
     it: for a controlled body the twist its odometry carries at stamp k + 1 (the simulator publishes
@@ -94,7 +111,8 @@ def trajectory_from_bag(path) -> Trajectory:
     goals: dict[str, np.ndarray] = {}
     descriptions: dict[str, str] = {}
     scenario = None
-    for m in bag_messages(path):
+    messages, report = _read_messages(path)
+    for m in messages:
         name, leaf = _split(m.topic)
         if m.topic == "/scenario":
             scenario = scenario_from_dict(yaml.safe_load(deserialize(m.msgtype, m.cdr).data), f"{path}:/scenario")
@@ -167,7 +185,7 @@ def trajectory_from_bag(path) -> Trajectory:
         priority=np.array(priority, float),
         controlled=np.array(controlled, bool),
         control_points=cps,
-    )
+    ), report
 
 
 def params_from_bag(path):
@@ -400,10 +418,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             raise ConfigError("--delay", "", f"must be >= 0, got {args.delay:g}")
         if not (png or gif or npz or args.republish):
             raise ConfigError("furniture-replay", "", "nothing to do: give --png, --gif, --npz or --republish")
-        traj = trajectory_from_bag(bag) if (png or gif or npz) else None
+        traj, report = trajectory_and_report(bag) if (png or gif or npz) else (None, None)
     except (ConfigError, ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if report is not None and not report.finalized:
+        print(f"furniture-replay: {bag}: not finalized (the recorder was killed): recovered {report.message_count} "
+              f"messages, {len(traj.t)} complete steps up to t = {traj.t[-1]:.2f} s; {report.truncated_bytes} bytes "
+              f"of an unfinished chunk dropped" + (f"; stopped at {report.stop_reason}" if report.stop_reason else ""),
+              file=sys.stderr)
     if npz:
         traj.save(npz)
         print(f"{npz}: {len(traj.t)} steps, {traj.n_agents} bodies")

@@ -113,6 +113,15 @@ def summary(bag: str, png: Optional[str] = None, stats: Optional[str] = None) ->
     lines.append(f"all: converged {n_conv}/{n_ctrl}, collisions: overlap {'yes' if m.overlap else 'no'}, "
                  f"virtual (control point inside a margin) {m.virtual_collision_steps} steps, "
                  f"min clearance {m.min_clearance:.3f} m, relative distance {_fmt(m.relative_distance, 2)}")
+    if per_agent:
+        tot = {k: sum(int(st.get(k, 0)) for st in per_agent.values())
+               for k in ("commands", "clipped_speed", "clipped_acceleration", "non_finite", "timed_out")}
+        foreign = sorted({n for v in timing.get("foreign_publishers", {}).values() for n in v})
+        lines.append(f"commands: {tot['commands']} received, {tot['clipped_speed']} beyond the speed limits "
+                     f"(clipped), {tot['non_finite']} non-finite (zero); {tot['clipped_acceleration']} steps "
+                     f"reduced by the acceleration limits, {tot['timed_out']} steps held still (command timed "
+                     f"out); bad input dropped {sum(timing.get('rejected', {}).values())}; foreign publishers: "
+                     f"{', '.join(foreign) if foreign else 'none'}")
     if png:
         from .plotting import plot_trajectory
 

@@ -8,7 +8,12 @@ decide when a step is taken, and the timing statistics of the replies.
 - ``lockstep``: step k is taken when every controlled agent has answered state k (exactly one
   command each); runs are deterministic and equal the in-process simulator's.
 - ``realtime``: a step is taken every dt of wall time with each agent's latest command; a command
-  older than ``cmd_timeout_s`` counts as zero.
+  older than ``cmd_timeout_s`` counts as zero (the body of a dead agent is held still).
+
+Every command is policed before it is applied (:func:`limit_command`): a non-finite one counts as
+zero, one beyond the speed limits (``params.limits``) is scaled down, and the speed may rise by at
+most the acceleration limit times dt per step (braking is never limited: a stop stops at once).
+Each intervention is counted per agent (:class:`ReplyStats`) and reported.
 
 State k as published: pose_k and the twists applied during step k-1 (what the in-process
 simulator feeds to the controllers as the obstacles' velocity). Row k of the trajectory: state k
@@ -35,11 +40,21 @@ from furniture_dsm.params import Params, config_dir, load_params
 from .scenario import Scenario, load_scenario
 from .simulator import Simulation, Trajectory
 
-__all__ = ["MODES", "SIM_PARAMETERS", "SimConfig", "sim_config", "default_scenario_path", "SimRun", "ReplyStats"]
+__all__ = ["MODES", "SIM_PARAMETERS", "SimConfig", "sim_config", "default_scenario_path", "SimRun", "ReplyStats",
+           "CommandLimits", "limit_command", "AUTO_ACCELERATION", "DEFAULT_LINEAR_ACCELERATION",
+           "DEFAULT_ANGULAR_ACCELERATION"]
 
 MODES = ("realtime", "lockstep")
 SOURCE = "parameter"
 NS_PER_S = 1_000_000_000
+#: ``max_*_acceleration`` value meaning: the default of the mode (realtime: the DEFAULT_* below;
+#: lockstep: none, so that a lockstep run reproduces furniture-simulate, which has no such limit).
+AUTO_ACCELERATION = -1.0
+DEFAULT_LINEAR_ACCELERATION = 2.0
+DEFAULT_ANGULAR_ACCELERATION = 2.0
+#: Relative slack before a command counts as beyond a speed limit (rounding of the controller's own
+#: clipping and of the body-frame rotation must not count, nor change a bit of the command).
+_LIMIT_SLACK = 1e-9
 
 SIM_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("scenario", "", "scenario YAML file; empty: config/scenarios/ward.yaml (else three_beds.yaml)",
@@ -63,6 +78,13 @@ SIM_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("stop_when_still", True, "lockstep: end when every body is exactly at rest (a fixed point), "
               "as furniture-simulate does", read_only=True),
     ParamSpec("marker_every", 1, "publish /markers every this many steps, >= 1"),
+    ParamSpec("max_linear_acceleration", AUTO_ACCELERATION,
+              f"[m/s^2] the speed of a body may rise by at most this per second (braking is never limited); "
+              f"0: no limit; -1: {DEFAULT_LINEAR_ACCELERATION:g} in realtime, none in lockstep (which then "
+              "reproduces furniture-simulate); >= 0 or -1"),
+    ParamSpec("max_angular_acceleration", AUTO_ACCELERATION,
+              f"[rad/s^2] the same for |omega|; 0: no limit; -1: {DEFAULT_ANGULAR_ACCELERATION:g} in realtime, "
+              "none in lockstep; >= 0 or -1"),
 )
 _SPECS = {p.name: p for p in SIM_PARAMETERS}
 
@@ -86,10 +108,19 @@ class SimConfig:
     startup_timeout_s: float
     stop_when_still: bool
     marker_every: int
+    max_linear_acceleration: float = 0.0
+    max_angular_acceleration: float = 0.0
 
     @property
     def lockstep(self) -> bool:
         return self.mode == "lockstep"
+
+    @property
+    def limits(self) -> "CommandLimits":
+        """What :func:`limit_command` enforces: params.limits and the acceleration limits."""
+        lim = self.params.limits
+        return CommandLimits(lim.max_linear_speed, lim.max_angular_speed, self.max_linear_acceleration,
+                             self.max_angular_acceleration)
 
 
 def default_scenario_path() -> Path:
@@ -145,6 +176,15 @@ def _output(values, key, *, directory=False) -> str:
     return path
 
 
+def _acceleration(values, key, mode: str, default: float) -> float:
+    v = _num(values, key)
+    if v == AUTO_ACCELERATION:
+        return default if mode == "realtime" else 0.0
+    if v < 0.0:
+        raise ConfigError(SOURCE, key, f"must be >= 0 (0: no limit) or -1 (the mode's default), got {v!r}")
+    return v
+
+
 def sim_config(values: Mapping[str, Any]) -> SimConfig:
     """Validate the simulator's parameter values (and load its scenario and params files).
 
@@ -177,7 +217,64 @@ def sim_config(values: Mapping[str, Any]) -> SimConfig:
         startup_timeout_s=_num(values, "startup_timeout_s", ge=0.0),
         stop_when_still=_bool(values, "stop_when_still"),
         marker_every=_num(values, "marker_every", ge=1, integer=True),
+        max_linear_acceleration=_acceleration(values, "max_linear_acceleration", mode, DEFAULT_LINEAR_ACCELERATION),
+        max_angular_acceleration=_acceleration(values, "max_angular_acceleration", mode,
+                                               DEFAULT_ANGULAR_ACCELERATION),
     )
+
+
+@dataclass(frozen=True)
+class CommandLimits:
+    """What the simulator lets a command do: speed bounds (m/s, rad/s) and acceleration bounds
+    (m/s^2, rad/s^2; 0: none) on the rise of the speed and of |omega|."""
+
+    max_linear_speed: float
+    max_angular_speed: float
+    max_linear_acceleration: float = 0.0
+    max_angular_acceleration: float = 0.0
+
+
+def limit_command(twist, previous, limits: CommandLimits, dt: float) -> tuple[np.ndarray, bool, bool, bool]:
+    """Police one command: ``(twist, non_finite, clipped_speed, clipped_acceleration)``.
+
+    Parameters
+    ----------
+    twist : (3,) [vx, vy, omega] (any frame: only magnitudes are bounded).
+    previous : (3,) the twist the body moved with during the previous step (same frame or rotated:
+        only its magnitudes are used).
+
+    A non-finite command becomes zero. Beyond ``max_linear_speed`` the linear part is scaled down
+    (direction kept), ``omega`` clipped to ``max_angular_speed``. With an acceleration limit, the
+    speed may exceed the previous speed by at most ``max_linear_acceleration * dt`` (scaled, the
+    direction kept) and ``|omega|`` the previous ``|omega|`` by ``max_angular_acceleration * dt``;
+    slowing down is never limited. Commands within the limits come back unchanged, bit for bit.
+    """
+    t = np.asarray(twist, float)
+    if not np.all(np.isfinite(t)):
+        return np.zeros(3), True, False, False
+    vx, vy, w = float(t[0]), float(t[1]), float(t[2])
+    speed = math.hypot(vx, vy)
+    clipped_speed = clipped_acc = False
+    vmax, wmax = limits.max_linear_speed, limits.max_angular_speed
+    if speed > vmax * (1.0 + _LIMIT_SLACK):
+        vx, vy, speed = vx * vmax / speed, vy * vmax / speed, vmax
+        clipped_speed = True
+    if abs(w) > wmax * (1.0 + _LIMIT_SLACK):
+        w = math.copysign(wmax, w)
+        clipped_speed = True
+    if limits.max_linear_acceleration > 0.0:
+        allowed = math.hypot(float(previous[0]), float(previous[1])) + limits.max_linear_acceleration * dt
+        if speed > allowed * (1.0 + _LIMIT_SLACK):
+            vx, vy = vx * allowed / speed, vy * allowed / speed
+            clipped_acc = True
+    if limits.max_angular_acceleration > 0.0:
+        allowed = abs(float(previous[2])) + limits.max_angular_acceleration * dt
+        if abs(w) > allowed * (1.0 + _LIMIT_SLACK):
+            w = math.copysign(allowed, w)
+            clipped_acc = True
+    if not (clipped_speed or clipped_acc):
+        return t.copy(), False, False, False
+    return np.array([vx, vy, w]), False, clipped_speed, clipped_acc
 
 
 @dataclass
@@ -188,11 +285,21 @@ class ReplyStats:
     first command received after it.
     ``missed``: steps taken (realtime) without a command received since the state was published.
     ``duplicates``: lockstep commands beyond the one expected per state.
+    ``commands``: commands received. ``non_finite``: of them NaN or infinite (applied as zero).
+    ``clipped_speed``: of them beyond the speed limits (scaled down).
+    ``clipped_acceleration``: steps at which the acceleration limit reduced the command.
+    ``timed_out``: realtime steps at which the latest command was older than ``cmd_timeout_s``
+    (the body was held still).
     """
 
     latency_s: list = dataclasses.field(default_factory=list)
     missed: int = 0
     duplicates: int = 0
+    commands: int = 0
+    non_finite: int = 0
+    clipped_speed: int = 0
+    clipped_acceleration: int = 0
+    timed_out: int = 0
 
     def summary(self) -> dict:
         lat = np.asarray(self.latency_s, float) * 1e3
@@ -200,7 +307,9 @@ class ReplyStats:
         return {"replies": int(lat.size), "latency_ms_mean": float(lat.mean()) if lat.size else float("nan"),
                 "latency_ms_p50": pct(50), "latency_ms_p95": pct(95), "latency_ms_p99": pct(99),
                 "latency_ms_max": float(lat.max()) if lat.size else float("nan"),
-                "missed_deadlines": self.missed, "duplicates": self.duplicates}
+                "missed_deadlines": self.missed, "duplicates": self.duplicates, "commands": self.commands,
+                "non_finite": self.non_finite, "clipped_speed": self.clipped_speed,
+                "clipped_acceleration": self.clipped_acceleration, "timed_out": self.timed_out}
 
 
 class SimRun:
@@ -211,10 +320,12 @@ class SimRun:
     scenario, params : as for :class:`~furniture_sim.simulator.Simulation`.
     lockstep : the stepping rule. cmd_timeout_s : realtime command timeout (s).
     max_steps : step budget (None: the scenario's). stop_when_still : lockstep fixed-point stop.
+    limits : what :func:`limit_command` enforces (default: ``params.limits``, no acceleration limit).
     """
 
     def __init__(self, scenario: Scenario, params: Params, *, lockstep: bool, cmd_timeout_s: float = 0.25,
-                 max_steps: Optional[int] = None, stop_when_still: bool = True):
+                 max_steps: Optional[int] = None, stop_when_still: bool = True,
+                 limits: Optional[CommandLimits] = None):
         self.scenario = scenario
         self.sim = Simulation(scenario, params)
         self.names = scenario.names
@@ -228,6 +339,7 @@ class SimRun:
         self.step_index = 0
         self.stopped_by: Optional[str] = None
         self.stats = {n: ReplyStats() for n in self.controlled}
+        self.limits = limits or CommandLimits(params.limits.max_linear_speed, params.limits.max_angular_speed)
         self._cmd: dict[str, tuple[np.ndarray, float]] = {}
         self._answered: set[str] = set()
         self._published_s: Optional[float] = None
@@ -276,9 +388,11 @@ class SimRun:
         st = self.stats.get(name)
         if st is None:
             return False
-        twist = np.asarray(twist_body, float)
-        if not np.all(np.isfinite(twist)):
-            twist = np.zeros(3)
+        st.commands += 1
+        no_acc = dataclasses.replace(self.limits, max_linear_acceleration=0.0, max_angular_acceleration=0.0)
+        twist, non_finite, clipped, _ = limit_command(twist_body, np.zeros(3), no_acc, self.sim.scenario.dt)
+        st.non_finite += non_finite
+        st.clipped_speed += clipped
         if self._published_s is not None and name not in self._answered:
             st.latency_s.append(now_s - self._odom_s.get(name, self._published_s))
             self._answered.add(name)
@@ -306,8 +420,13 @@ class SimRun:
                 continue
             twist_body, received_s = entry
             if not self.lockstep and now_s - received_s > self.cmd_timeout_s:
+                self.stats[name].timed_out += 1
                 continue
-            out[k] = body_to_map_twist(twist_body, self.sim.pose[self.index[name], 2])
+            i = self.index[name]
+            if self.limits.max_linear_acceleration > 0.0 or self.limits.max_angular_acceleration > 0.0:
+                twist_body, _, _, acc = limit_command(twist_body, self.sim.twist[i], self.limits, self.sim.scenario.dt)
+                self.stats[name].clipped_acceleration += acc
+            out[k] = body_to_map_twist(twist_body, self.sim.pose[i, 2])
         return out
 
     # -- stepping ----------------------------------------------------------------------------

@@ -45,6 +45,7 @@ from visualization_msgs.msg import MarkerArray
 
 from furniture_dsm import ros_convert as rc
 from furniture_dsm import ros_runtime
+from furniture_dsm.agent_core import WarningThrottle
 from furniture_dsm.agent_node import COMMAND_QOS, LATCHED_QOS, STATE_QOS
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.params import params_to_dict
@@ -66,6 +67,8 @@ READY_POLL_S = 0.05
 STALL_REPUBLISH_S = 2.0
 #: Lockstep: at most one warning about the agents that have not answered per this period (s).
 STALL_WARN_S = 5.0
+#: At most one warning per kind of bad input or misuse per this period (s).
+WARNING_PERIOD_S = 5.0
 CLOCK_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 
@@ -112,7 +115,7 @@ class SimNode(Node):
         cfg = self.config
         sc = cfg.scenario
         self.run = SimRun(sc, cfg.params, lockstep=cfg.lockstep, cmd_timeout_s=cfg.cmd_timeout_s,
-                          max_steps=cfg.max_steps, stop_when_still=cfg.stop_when_still)
+                          max_steps=cfg.max_steps, stop_when_still=cfg.stop_when_still, limits=cfg.limits)
         self.started_s: Optional[float] = None
         self.ended_s: Optional[float] = None
         self._created_s = time.monotonic()
@@ -124,13 +127,19 @@ class SimNode(Node):
         self._state_odoms: list = []
         self._tick_timer = None
         self._tick_times: list[float] = []
+        self._throttle = WarningThrottle(WARNING_PERIOD_S)
+        #: Misuse seen on the graph: topic -> largest publisher count, and the foreign node names.
+        self.publishers_max: dict[str, int] = {}
+        self.foreign_publishers: dict[str, set] = {}
+        #: Bad input dropped, by ``topic: field``.
+        self.rejected: dict[str, int] = {}
+        self.published = {"odom": 0, "clock": 0, "markers": 0}
 
         if cfg.bag:
             from .bag import BagWriter
 
             self.bag = BagWriter(Path(cfg.bag))
-        self._record_topic(SCENARIO_TOPIC, "std_msgs/msg/String", latched=True)
-        self._record_topic(PARAMS_TOPIC, "std_msgs/msg/String", latched=True)
+            self.bag.add_topics(self._bag_topics())
         self._record(SCENARIO_TOPIC, serialize_message(String(data=yaml.safe_dump(scenario_to_dict(sc),
                                                                                       sort_keys=False))), 0)
         self._record(PARAMS_TOPIC, serialize_message(String(data=yaml.safe_dump(params_to_dict(cfg.params),
@@ -140,23 +149,14 @@ class SimNode(Node):
         for a in sc.agents:
             topic = rc.agent_topic(a.name, "odom")
             self._odom_pub[a.name] = self.create_publisher(Odometry, topic, STATE_QOS)
-            self._record_topic(topic, "nav_msgs/msg/Odometry")
         self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
         self._markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, STATE_QOS)
-        for topic, msgtype in ((CLOCK_TOPIC, "rosgraph_msgs/msg/Clock"),
-                               (MARKERS_TOPIC, "visualization_msgs/msg/MarkerArray"),
-                               (TF_TOPIC, "tf2_msgs/msg/TFMessage")):
-            self._record_topic(topic, msgtype)
 
         self._latched_pubs = []
         for a in sc.agents:
             desc_topic, fp_topic = rc.agent_topic(a.name, "description"), rc.agent_topic(a.name, "footprint")
-            self._record_topic(desc_topic, "std_msgs/msg/String", latched=True)
-            self._record_topic(fp_topic, "geometry_msgs/msg/PolygonStamped", latched=True)
             if a.controlled:
                 cmd_topic, goal_topic = rc.agent_topic(a.name, "cmd_vel"), rc.agent_topic(a.name, "goal")
-                self._record_topic(cmd_topic, "geometry_msgs/msg/Twist")
-                self._record_topic(goal_topic, "geometry_msgs/msg/PoseStamped")
                 self.create_subscription(Twist, cmd_topic, lambda d, n=a.name: self._on_cmd(n, d), COMMAND_QOS,
                                          raw=True)
                 self.create_subscription(PoseStamped, goal_topic, lambda d, n=a.name: self._on_goal(n, d),
@@ -203,9 +203,32 @@ class SimNode(Node):
 
     # -- recording ----------------------------------------------------------------------------
 
-    def _record_topic(self, topic: str, msgtype: str, latched: bool = False) -> None:
-        if self.bag is not None:
-            self.bag.add_topic(topic, msgtype, latched=latched)
+    def _bag_topics(self) -> list[tuple]:
+        """Every recorded topic as ``(name, msgtype, latched)``, registered at once (one metadata write)."""
+        topics = [(SCENARIO_TOPIC, "std_msgs/msg/String", True), (PARAMS_TOPIC, "std_msgs/msg/String", True)]
+        agents = self.config.scenario.agents
+        topics += [(rc.agent_topic(a.name, "odom"), "nav_msgs/msg/Odometry", False) for a in agents]
+        topics += [(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", False),
+                   (MARKERS_TOPIC, "visualization_msgs/msg/MarkerArray", False),
+                   (TF_TOPIC, "tf2_msgs/msg/TFMessage", False)]
+        for a in agents:
+            topics += [(rc.agent_topic(a.name, "description"), "std_msgs/msg/String", True),
+                       (rc.agent_topic(a.name, "footprint"), "geometry_msgs/msg/PolygonStamped", True)]
+            if a.controlled:
+                topics += [(rc.agent_topic(a.name, "cmd_vel"), "geometry_msgs/msg/Twist", False),
+                           (rc.agent_topic(a.name, "goal"), "geometry_msgs/msg/PoseStamped", False)]
+        return topics
+
+    def _warn(self, key: str, text: str) -> None:
+        """A throttled warning (one per ``key`` per WARNING_PERIOD_S)."""
+        held = self._throttle(key, time.monotonic())
+        if held is not None:
+            self.get_logger().warning(text + (f" ({held} more like it in the last {WARNING_PERIOD_S:g} s)"
+                                              if held else ""))
+
+    def _reject(self, key: str, text: str) -> None:
+        self.rejected[key] = self.rejected.get(key, 0) + 1
+        self._warn(key, text)
 
     def _record(self, topic: str, data: bytes, stamp_ns: Optional[int] = None) -> None:
         if self.bag is not None and not self._closed:
@@ -263,6 +286,8 @@ class SimNode(Node):
         for name, data in zip(self.run.names, odoms):
             self._odom_pub[name].publish(data)
             sent_s[name] = time.monotonic()
+        self.published["odom"] += len(odoms)
+        self.published["clock"] += 1
         for name, data in zip(self.run.names, odoms):
             self._record(rc.agent_topic(name, "odom"), data, stamp)
         clock = serialize_message(rc.clock_msg(stamp))
@@ -271,6 +296,7 @@ class SimNode(Node):
         if self.run.step_index % self.config.marker_every == 0:
             markers = serialize_message(self._markers.update(pose, self.run.goals, stamp))
             self._markers_pub.publish(markers)
+            self.published["markers"] += 1
             self._record(MARKERS_TOPIC, markers, stamp)
         if self.bag is not None:
             from .bag import tf_message_cdr
@@ -298,9 +324,23 @@ class SimNode(Node):
         self._record(rc.agent_topic(name, "cmd_vel"), data)
         if self.started_s is None or self.done is not None:
             return
-        msg = deserialize_message(data, Twist)
+        topic = rc.agent_topic(name, "cmd_vel")
+        try:
+            twist = rc.twist_body(deserialize_message(data, Twist))
+        except Exception as exc:  # noqa: BLE001 - a malformed payload is the sender's fault
+            self._reject(f"{topic}: malformed", f"dropping command on {topic}: malformed ({type(exc).__name__})")
+            return
+        st = self.run.stats[name]
+        before = (st.non_finite, st.clipped_speed)
         now = time.monotonic()
-        if self.run.receive(name, rc.twist_body(msg), now) and self.config.lockstep:
+        answered = self.run.receive(name, twist, now)
+        if st.non_finite > before[0]:
+            self._warn(f"{topic}: non_finite", f"{topic}: non-finite command {twist.tolist()}: applied as zero")
+        elif st.clipped_speed > before[1]:
+            lim = self.config.limits
+            self._warn(f"{topic}: clipped", f"{topic}: command {np.round(twist, 3).tolist()} beyond the limits "
+                       f"({lim.max_linear_speed:g} m/s, {lim.max_angular_speed:g} rad/s): clipped")
+        if answered and self.config.lockstep:
             self._advance(now)
 
     def _on_goal(self, name: str, data: bytes) -> None:
@@ -308,7 +348,7 @@ class SimNode(Node):
         try:
             goal = rc.goal_from_pose_stamped(deserialize_message(data, PoseStamped), rc.agent_topic(name, "goal"))
         except ConfigError as exc:
-            self.get_logger().warning(f"ignoring goal: {exc}")
+            self._reject(f"{exc.source}: {exc.field}", f"ignoring goal: {exc}")
             return
         self.run.set_goal(name, goal)
 
@@ -319,15 +359,38 @@ class SimNode(Node):
         try:
             footprint, priority = rc.description_from_json(text, rc.agent_topic(name, "description"))
         except ConfigError as exc:
-            self.get_logger().warning(f"agent {name}: {exc}")
+            self._reject(f"{exc.source}: {exc.field}", f"agent {name}: {exc}")
             return
+        # the priority may differ (yield-hdsm raises it while an agent is stalled); the shape may not
         spec = self.config.scenario.agent(name)
-        if footprint != spec.footprint or priority != spec.priority:
-            self.get_logger().warning(f"agent {name} describes itself unlike the scenario "
-                                      f"({footprint}, priority {priority:g}); the simulation keeps the scenario's")
+        if footprint != spec.footprint:
+            self._reject(f"/{name}/description: footprint", f"agent {name} describes its footprint unlike the "
+                         f"scenario ({footprint}); the simulation keeps the scenario's")
+
+    def check_publishers(self) -> None:
+        """Misuse on the graph: a cmd_vel with more than one publisher (someone else drives the body),
+        an odometry with a publisher other than this simulator (spoofed states). Counted and warned."""
+        me = f"{self.get_namespace().rstrip('/')}/{self.get_name()}"
+        topics = [(rc.agent_topic(n, "cmd_vel"), 1) for n in self.run.controlled]
+        topics += [(rc.agent_topic(n, "odom"), 1) for n in self.run.names]
+        for topic, expected in topics:
+            infos = self.get_publishers_info_by_topic(topic)
+            n = len(infos)
+            if n > self.publishers_max.get(topic, 0):
+                self.publishers_max[topic] = n
+            if n > expected:
+                nodes = {f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos}
+                owner = me if topic.endswith("/odom") else f"/{topic.split('/')[1]}/agent"
+                foreign = nodes - {owner}
+                self.foreign_publishers.setdefault(topic, set()).update(foreign)
+                self._warn(f"{topic}: publishers", f"{topic} has {n} publishers ({', '.join(sorted(nodes))}): "
+                           "another node publishes on it (an intruder, or a restarted process whose old instance "
+                           "the middleware has not timed out yet)")
 
     def _watch(self) -> None:
         now = time.monotonic()
+        if self.started_s is not None and self.done is None:
+            self.check_publishers()
         if self.done is not None or self.started_s is None:
             return
         if self.config.timeout_s and now - self.started_s > self.config.timeout_s:
@@ -356,12 +419,17 @@ class SimNode(Node):
         self.get_logger().info(self.summary())
 
     def summary(self) -> str:
-        """One line: why the run ended, steps, simulated and wall time, converged agents."""
+        """One line: why the run ended, steps, simulated and wall time, converged agents, misuse seen."""
         wall = (self.ended_s or time.monotonic()) - self.started_s if self.started_s is not None else 0.0
         conv = self.run.converged_names()
+        st = self.run.stats.values()
         return (f"ended_by={self.done or 'running'} steps={self.run.step_index} "
                 f"sim_time={self.run.sim.t:.2f} s wall={wall:.2f} s "
-                f"converged={len(conv)}/{len(self.run.controlled)}")
+                f"converged={len(conv)}/{len(self.run.controlled)} "
+                f"clipped_speed={sum(s.clipped_speed for s in st)} "
+                f"clipped_acceleration={sum(s.clipped_acceleration for s in st)} "
+                f"non_finite={sum(s.non_finite for s in st)} rejected={sum(self.rejected.values())} "
+                f"foreign_publishers={sum(len(v) for v in self.foreign_publishers.values())}")
 
     def timing(self) -> dict:
         """Reply latency and deadline statistics per agent, and the realtime tick jitter (JSON-ready)."""
@@ -376,7 +444,13 @@ class SimNode(Node):
             "tick_period_ms_mean": float(ticks.mean() * 1e3) if ticks.size else None,
             "tick_period_ms_max": float(ticks.max() * 1e3) if ticks.size else None,
             "late_ticks": int(np.sum(ticks > 1.5 * dt)) if ticks.size else 0,
+            "limits": dict(self.config.limits.__dict__),
             "agents": {n: st.summary() for n, st in self.run.stats.items()},
+            "rejected": dict(self.rejected),
+            "publishers_max": dict(self.publishers_max),
+            "foreign_publishers": {t: sorted(v) for t, v in self.foreign_publishers.items()},
+            "published": dict(self.published),
+            "recorded": self.bag.message_counts() if self.bag is not None else {},
         }
 
     def close(self) -> None:

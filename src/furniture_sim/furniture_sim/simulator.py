@@ -19,6 +19,7 @@ import numpy as np
 from furniture_dsm.controller import Bodies, Command, compute_twists
 from furniture_dsm.geometry import heading_error, wrap_angle
 from furniture_dsm.params import Params
+from furniture_dsm.urgency import effective_priority, initial_progress, update_progress
 
 from .scenario import Scenario
 
@@ -183,6 +184,9 @@ class Simulation:
         self.t = 0.0
         self.pose = self.bodies.pose.copy()
         self.twist = np.zeros((n, 3))
+        # yield-hdsm: each agent's progress decides the priority it publishes (furniture_dsm.urgency)
+        self.base_priority = self.bodies.priority.copy()
+        self.progress = initial_progress(n) if self.algorithm == "yield-hdsm" else None
         self._apply_scripts()
 
     def _apply_scripts(self):
@@ -191,11 +195,23 @@ class Simulation:
             self.pose[i] = a.scripted_pose(self.t)
             self.twist[i] = a.scripted_velocity(self.t)
 
+    @property
+    def priority(self) -> np.ndarray:
+        """(N,) the priorities the agents publish now (the base ones, except for urgent yield-hdsm agents)."""
+        if self.progress is None:
+            return self.base_priority
+        return effective_priority(self.base_priority, self.progress, self.params.urgency)
+
     def commands(self) -> Command:
         """Phase 1: every controlled agent's command from the current snapshot (pose + last twists)."""
         snapshot = self.bodies.replace_state(pose=self.pose, twist=self.twist)
-        return compute_twists(snapshot.take(self._ctrl_idx), self.goals[self._ctrl_idx], snapshot, self._visible,
-                              self.params, self.algorithm)
+        if self.progress is not None:
+            snapshot = Bodies(**{**{k: getattr(snapshot, k) for k in snapshot.__dataclass_fields__},
+                                 "priority": self.priority})
+        # the whole swarm controlled: pass the same snapshot, so the controller can reuse its field
+        agents = snapshot if len(self._ctrl_idx) == len(self.pose) else snapshot.take(self._ctrl_idx)
+        return compute_twists(agents, self.goals[self._ctrl_idx], snapshot, self._visible, self.params,
+                              self.algorithm)
 
     def full_twist(self, command: Command) -> np.ndarray:
         """(N, 3) twists of all bodies: the commands, scripted velocities, zero for static bodies."""
@@ -206,7 +222,15 @@ class Simulation:
         return twist
 
     def advance(self, twist) -> None:
-        """Phase 2: integrate every body at once over dt."""
+        """Phase 2: integrate every body at once over dt.
+
+        Under yield-hdsm each agent first records its progress at the state the commands were
+        computed from: the priority used at step k reflects the distances of steps 0..k-1.
+        """
+        if self.progress is not None:
+            d = np.hypot(self.pose[:, 0] - self.goals[:, 0], self.pose[:, 1] - self.goals[:, 1])
+            conv = converged_mask(self.pose, self.goals, self.bodies.symmetric, self.params) | ~self.controlled
+            self.progress = update_progress(self.progress, d, conv, self.scenario.dt, self.params.urgency)
         self.pose = integrate(self.pose, twist, self.scenario.dt)
         self.twist = np.asarray(twist, float).copy()
         self.t += self.scenario.dt
