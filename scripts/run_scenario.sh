@@ -19,7 +19,8 @@
 # prints a summary per agent read back from the bag and draws the trajectories.
 #
 # Exit status: 0 when the run ended (converged or not), 2 with one line for a bad argument or
-# scenario, 1 when a process failed, 130/143 when interrupted.
+# scenario, 1 when a process failed (an agent died before the end, or the simulator died: then
+# every agent is stopped at once), 130/143 when interrupted.
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd -P)"
@@ -137,17 +138,39 @@ sim_args=(--ros-args -p "scenario:=$scenario" -p "mode:=$mode" -p "bag:=$bag" -p
 "$PY" -m furniture_sim.sim_node "${sim_args[@]}" > >(tee "$logs/sim.log" >&2) 2>&1 &
 sim_pid=$!
 pids+=("$sim_pid")
+declare -A agent_of=()
 for name in "${names[@]}"; do
     "$PY" -m furniture_dsm.agent_node --ros-args -p "name:=$name" --params-file "$logs/agents.yaml" \
         >"$logs/$name.log" 2>&1 &
     pids+=("$!")
+    agent_of[$!]="$name"
 done
 
+# Wait for the simulator to end the run. An agent process that dies before (a crash, kill -9) is
+# reported at once: the simulator holds its body still (cmd_timeout_s), the others avoid it, and
+# the run goes on (a restarted agent rejoins), but it ends with status 1. A simulator that dies
+# (any status but 0) ends the run: every agent is stopped (each commands zero on SIGTERM, and on
+# its own after odom_timeout_s without odometry) and the status is 1 (2 for a bad parameter).
 status=0
-wait "$sim_pid" || status=$?
+failed=0
+waiting=("${pids[@]}")
+while :; do
+    done_pid="" code=0
+    wait -n -p done_pid "${waiting[@]}" || code=$?
+    [ -n "$done_pid" ] || continue  # woken by a signal whose trap returned
+    if [ "$done_pid" = "$sim_pid" ]; then status=$code; break; fi
+    echo "run_scenario: agent ${agent_of[$done_pid]} (pid $done_pid) exited with status $code before the" \
+         "run ended; the simulator holds its body still (log: $logs/${agent_of[$done_pid]}.log)" >&2
+    failed=1
+    rest=()
+    for pid in "${waiting[@]}"; do [ "$pid" = "$done_pid" ] || rest+=("$pid"); done
+    waiting=("${rest[@]}")
+done
+if [ "$status" -gt 128 ]; then
+    echo "run_scenario: sim_node was killed by signal $((status - 128)): stopping every agent" >&2
+fi
 stop_all
 pids=()
-failed=0
 for name in "${names[@]}"; do
     if grep -q -E "^error:|Traceback" "$logs/$name.log"; then
         echo "run_scenario: agent $name failed, see $logs/$name.log:" >&2

@@ -72,13 +72,15 @@ def test_no_two_starts_and_no_two_goals_closer_than_clearance(seed, n, index):
 
 @pytest.mark.parametrize("index", range(5))
 def test_clearance_keeps_control_points_out_of_the_critical_region(index):
-    """The docstring's derivation: a 0.6 m gap gives Gamma >= Gamma_min = 1.2 at every control point."""
+    """The docstring's derivation: a 0.8 m gap gives Gamma >= Gamma_c(0.25 m) = 1.4 at every control point."""
     sc = random_scenario(3, 10, index)
     params = Params()
     for which in ("start", "goal"):
         pose = _poses(sc, which)[None]
         traj = Trajectory.from_arrays(sc, [0.0], pose, np.zeros_like(pose))
-        assert control_point_gamma(traj).min() >= params.safety.gamma_min - 1e-9
+        gamma_c_at_quarter_metre = params.safety.gamma_min + 0.25 / params.safety.d_c * (
+            params.safety.gamma_max - params.safety.gamma_min)
+        assert control_point_gamma(traj).min() >= gamma_c_at_quarter_metre - 1e-9
 
 
 def test_yaw_is_roughly_uniform():

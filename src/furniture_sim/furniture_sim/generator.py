@@ -15,14 +15,18 @@ Sampling (spec-notes, 'Evaluation'):
 - If an agent finds no place within ``max_attempts`` draws, the whole set is redrawn (the
   stream continues, so this stays deterministic).
 
-Why a 0.6 m placement clearance (``DEFAULT_CLEARANCE_M``): every point of a bed is at least
+Why a 0.8 m placement clearance (``DEFAULT_CLEARANCE_M``): every point of a bed is at least
 ``w/2 = 0.5 m`` from its long side, so with a footprint gap ``g`` each control point (and the
 centre) lies at least ``g + 0.5`` from the other bed and has ``Gamma >= g + 0.5 - margin + 1``.
-With ``g = 0.6`` that is ``Gamma >= 1.2 = Gamma_min`` (Eq 13): at the start no agent is in
-virtual collision or in emergency stop, and at the goals no agent is inside another's critical
-region, so the goal configuration is a rest point of all three control laws. A smaller
-clearance would make some scenarios unsolvable by construction (goals closer than the margins
-allow); the authors' generator enforced no clearance at all.
+With ``g = 0.8`` that is ``Gamma >= 1.4``. The goal set must be a rest point of the control laws
+*at the convergence tolerance*, not only at the exact goals: within ``d`` of its goal an agent's
+critical Gamma is ``Gamma_c(d) = 1.2 + 0.8 d`` (Eq 13), 1.4 at d = 0.25 m, so a gap of 0.8 m
+keeps every agent that is within 0.25 m of its goal out of its neighbours' critical regions. With
+the 0.6 m we used first (Gamma >= 1.2 = Gamma_min), neighbours at their goals pushed an arriving
+agent back to where Gamma_c(d) equals their Gamma, up to 0.1 m and more from its goal, and it
+never converged (visible as agents jittering 0.1-0.2 m from their goals at the step budget).
+At the start no agent is in virtual collision or emergency stop either. The authors' generator
+enforced no clearance at all.
 """
 
 from __future__ import annotations
@@ -46,7 +50,7 @@ __all__ = [
 ]
 
 #: Smallest gap between true footprints at placement (m); derivation in the module docstring.
-DEFAULT_CLEARANCE_M = 0.6
+DEFAULT_CLEARANCE_M = 0.8
 #: Draws per agent before the whole set of poses is redrawn.
 DEFAULT_MAX_ATTEMPTS = 2000
 #: Redraws of a whole set before giving up (only reachable with an impossible density).
