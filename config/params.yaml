@@ -17,8 +17,8 @@ safety:                         # Eq 13-16, Sec VII
   gamma_min: 1.2                # [-] critical Gamma at the goal (> gamma_stop)
   gamma_max: 2.0                # [-] critical Gamma far from the goal (> gamma_min)
   d_c: 1.0                      # [m] goal distance below which Gamma_c shrinks linearly
-  priority_gain_max: 2.0        # [-] a higher-priority neighbour widens Gamma_c - 1 and the push by up to this (1: the paper)
-  priority_gain_exponent: 0.5   # [-] factor = clip((p_other / p_self) ** exponent, 1/max, max)
+  priority_gain_max: 4.0        # [-] a higher-priority neighbour widens Gamma_c - 1 and the push by up to this (1: the paper)
+  priority_gain_per_decade: 0.5 # [-] factor = 1 + this * log10(p_other / p_self), clipped to [1/max, max]
 urgency:                        # yield-hdsm only: a stalled agent raises its published priority
   progress_epsilon: 0.05        # [m] a new best goal distance must beat the old one by this
   stall_delay_s: 2.0            # [s] time without progress before the priority rises

@@ -384,13 +384,18 @@ def compute_twists(
         gs = params.safety.gamma_stop
         rev_gamma, rev_normal = _reverse_field(agents, obstacles, visible, gamma, normal_buf)
         if algorithm == "safe-hdsm":
-            # emergency stop (Sec VI): a control point in a neighbour's margin, or a neighbour's in ours
-            stop = (min_gamma <= gs) | (rev_gamma.min(axis=(1, 2), initial=np.inf) <= gs)
+            # Sec VI: the emergency stop for the agent's own control points, as printed; for a
+            # neighbour's control point inside the agent's margin only the motion toward it is removed
+            # (docs/interpretation.md #22)
+            own_stop = min_gamma <= gs
+            vx, vy, omega, stop = _one_sided_stop(vx, vy, omega, n, np.full_like(gamma[1:], np.inf), normal_buf[1:],
+                                                  valid, rev_gamma, rev_normal, params)
+            stop = stop | own_stop
         else:
             vx, vy, omega, stop = _one_sided_stop(vx, vy, omega, n, gamma[1:], normal_buf[1:], valid, rev_gamma,
                                                   rev_normal, params)
-            if n == 1:
-                vx, vy, omega = vx[0], vy[0], omega[0]
+        if n == 1:
+            vx, vy, omega = vx[0], vy[0], omega[0]
     else:
         safety_active = np.zeros(n, bool)
         stop = np.zeros(n, bool)
@@ -473,16 +478,20 @@ def _fit(arm, u, weights, omega_prior):
 def _priority_factor(p_self, p_other, params: Params):
     """Priority-aware safety (departure, docs/interpretation.md #23): (n, m) factors, or None if all 1.
 
-    ``clip((p_other / p_self) ** priority_gain_exponent, 1 / priority_gain_max, priority_gain_max)``:
-    a neighbour more important than oneself (a person, an urgent bed) widens one's critical region
-    ``Gamma_c - 1`` and strengthens the push by up to ``priority_gain_max``; a less important one
-    narrows them by as much. Equal priorities give 1: the paper's Eq 13-16 exactly.
+    ``f = 1 + g log10(p_other / p_self)`` for a more important neighbour (``1 / (1 + g log10(p_self /
+    p_other))`` for a less important one), clipped to ``[1 / priority_gain_max, priority_gain_max]``,
+    ``g = priority_gain_per_decade``. A neighbour more important than oneself widens one's critical
+    region ``Gamma_c - 1`` and strengthens the push by ``f``. Logarithmic, so that a person (10^6
+    times a bed's priority in Sec VII-B: f = 4) counts more than an urgent bed (x100: f = 2).
+    Equal priorities give 1: the paper's Eq 13-16 exactly.
     """
     s = params.safety
-    if s.priority_gain_max == 1.0 or np.all(p_other == p_self[0]) and np.all(p_self == p_self[0]):
+    if s.priority_gain_max == 1.0 or s.priority_gain_per_decade == 0.0 or (
+            np.all(p_other == p_self[0]) and np.all(p_self == p_self[0])):
         return None
-    ratio = p_other[None, :] / p_self[:, None]
-    return np.clip(ratio ** s.priority_gain_exponent, 1.0 / s.priority_gain_max, s.priority_gain_max)
+    decades = s.priority_gain_per_decade * np.log10(p_other[None, :] / p_self[:, None])
+    f = np.where(decades >= 0.0, 1.0 + decades, 1.0 / (1.0 - np.minimum(decades, 0.0)))
+    return np.clip(f, 1.0 / s.priority_gain_max, s.priority_gain_max)
 
 
 def _reverse_field(agents: Bodies, obstacles: Bodies, visible, gamma, normal):

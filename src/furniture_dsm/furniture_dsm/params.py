@@ -95,10 +95,10 @@ class SafetyParams:
     gamma_max: float = _p(2.0, "-", "critical Gamma far from the goal (Eq 13); must exceed gamma_min", gt=1.0)
     d_c: float = _p(1.0, "m", "goal distance below which Gamma_c shrinks linearly (Eq 13)", gt=0.0)
     priority_gain_max: float = _p(
-        2.0, "-", "largest factor by which a higher-priority neighbour widens Gamma_c - 1 and the push "
+        4.0, "-", "largest factor by which a higher-priority neighbour widens Gamma_c - 1 and the push "
         "(1: the paper's priority-blind safety module)", ge=1.0)
-    priority_gain_exponent: float = _p(
-        0.5, "-", "factor = clip((p_other / p_self) ** exponent, 1/max, max)", gt=0.0)
+    priority_gain_per_decade: float = _p(
+        0.5, "-", "factor = 1 + this * log10(p_other / p_self), clipped to [1/max, max]", ge=0.0)
 
 
 @dataclass(frozen=True)
