@@ -25,7 +25,7 @@ from typing import Sequence
 import numpy as np
 
 from furniture_dsm.controller import compute_twists
-from furniture_dsm.params import Params, config_dir
+from furniture_dsm.params import RECOMMENDED_ALGORITHM, Params, config_dir
 
 from .campaign import code_hash, version_line
 from .metrics import pair_clearance
@@ -35,6 +35,9 @@ from .simulator import Simulation, Trajectory, simulate
 
 __all__ = [
     "FIG6_SCENARIOS",
+    "FIG6_ALGORITHMS",
+    "ROOM_SCENARIO",
+    "run_room",
     "FIG7_SCENARIO",
     "FIG7_ALGORITHMS",
     "simulate_mixed",
@@ -125,30 +128,44 @@ def _draw(ax, traj: Trajectory, title: str) -> None:
     ax.set_ylabel("y [m]")
 
 
+#: Laws compared on Fig 6 (issue: priorities must survive the safety module).
+FIG6_ALGORITHMS = ("drag-hdsm", "safe-hdsm", RECOMMENDED_ALGORITHM)
+
+
 @dataclass(frozen=True)
 class Fig6Result:
-    """Per setup: trajectory, distance series (m) bed-person and bed-chair, and their minima."""
+    """Per (law, setup): trajectory, distance series (m) bed-person and bed-chair, arrival."""
 
     trajectories: dict
     to_person: dict
     to_chair: dict
+    converged: dict
 
-    def min_person(self, label: str) -> float:
-        return float(self.to_person[label].min())
+    def min_person(self, key) -> float:
+        return float(self.to_person[key].min())
 
-    def min_chair(self, label: str) -> float:
-        return float(self.to_chair[label].min())
+    def min_chair(self, key) -> float:
+        return float(self.to_chair[key].min())
+
+    def change(self, law: str) -> float:
+        """Relative change (%) of the smallest bed-person distance when the person's priority is high."""
+        base, prio = FIG6_SCENARIOS
+        return 100.0 * (self.min_person((law, prio)) / self.min_person((law, base)) - 1.0)
 
 
 def run_fig6(params: Params) -> Fig6Result:
-    """Both Fig 6 setups with their scenario's law (drag-hdsm)."""
-    trajs, person, chair = {}, {}, {}
-    for label, name in FIG6_SCENARIOS.items():
-        sc = _scenario(name)
-        trajs[label] = simulate(sc, params, sc.algorithm).trajectory
-        person[label] = _clearance_to(trajs[label], "bed", "person")
-        chair[label] = _clearance_to(trajs[label], "bed", "chair")
-    return Fig6Result(trajs, person, chair)
+    """Both Fig 6 setups under every law of ``FIG6_ALGORITHMS``."""
+    trajs, person, chair, conv = {}, {}, {}, {}
+    for law in FIG6_ALGORITHMS:
+        for label, name in FIG6_SCENARIOS.items():
+            sc = _scenario(name)
+            r = simulate(sc, params, law)
+            key = (law, label)
+            trajs[key] = r.trajectory
+            person[key] = _clearance_to(r.trajectory, "bed", "person")
+            chair[key] = _clearance_to(r.trajectory, "bed", "chair")
+            conv[key] = r.converged
+    return Fig6Result(trajs, person, chair, conv)
 
 
 @dataclass(frozen=True)
@@ -181,22 +198,26 @@ def _plot_fig6(res: Fig6Result, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     labels = list(FIG6_SCENARIOS)
-    fig = plt.figure(figsize=(11, 7.5))
-    axes = [fig.add_subplot(2, 2, 1), fig.add_subplot(2, 2, 2), fig.add_subplot(2, 1, 2)]
-    for ax, label, tag in zip(axes, labels, "ab"):
-        _draw(ax, res.trajectories[label], f"({tag}) {label}")
-    ax = axes[2]
-    for label, style in zip(labels, ("--", "-")):
-        t = res.trajectories[label].t
-        ax.plot(t, res.to_person[label], style, color="gold", label=f"to person, {label}")
-        ax.plot(t, res.to_chair[label], style, color="tab:red", label=f"to chair, {label}")
+    laws = FIG6_ALGORITHMS
+    fig = plt.figure(figsize=(4.2 * len(laws), 9.5))
+    for col, law in enumerate(laws):
+        for row, (label, tag) in enumerate(zip(labels, "ab")):
+            ax = fig.add_subplot(3, len(laws), row * len(laws) + col + 1)
+            _draw(ax, res.trajectories[(law, label)], f"({tag}) {law}: {label}")
+    ax = fig.add_subplot(3, 1, 3)
+    colours = dict(zip(laws, ("tab:blue", "tab:green", "tab:purple")))
+    for law in laws:
+        for label, style in zip(labels, ("--", "-")):
+            t = res.trajectories[(law, label)].t
+            ax.plot(t, res.to_person[(law, label)], style, color=colours[law], label=f"{law}, {label}")
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("distance between footprints [m]")
-    ax.set_title("(c) distance from the bed to the person (yellow) and the chair (red)", fontsize=9)
+    ax.set_ylabel("bed-person distance [m]")
+    ax.set_title("(c) distance from the bed to the person: equal priorities dashed, person priority high solid",
+                 fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, ncol=len(laws))
     fig.tight_layout()
-    save_atomically(fig, path, dpi=110)
+    save_atomically(fig, path, dpi=100)
     plt.close(fig)
 
 
@@ -218,8 +239,6 @@ def _plot_fig7(res: Fig7Result, path: Path) -> None:
 
 def _markdown(f6: Fig6Result, f7: Fig7Result) -> str:
     labels = list(FIG6_SCENARIOS)
-    base, prio = labels
-    change = 100.0 * (f6.min_person(prio) / f6.min_person(base) - 1.0)
     lines = [
         "# Qualitative experiments (Sec VII-B, VII-C)",
         "",
@@ -228,19 +247,23 @@ def _markdown(f6: Fig6Result, f7: Fig7Result) -> str:
         "",
         f"- Version: {version_line()}; result-code hash `{code_hash()}`",
         "",
-        "## Fig 6: priorities (drag-hdsm)",
+        "## Fig 6: priorities",
         "",
         "![Fig 6](fig6.png)",
         "",
-        "| setup | min distance bed-person [m] | min distance bed-chair [m] | steps |",
-        "|---|---:|---:|---:|",
+        "| law | setup | min distance bed-person [m] | min distance bed-chair [m] | bed arrived | steps |",
+        "|---|---|---:|---:|---|---:|",
     ]
-    for label in labels:
-        lines.append(f"| {label} | {f6.min_person(label):.3f} | {f6.min_chair(label):.3f} | "
-                     f"{len(f6.trajectories[label].t) - 1} |")
+    for law in FIG6_ALGORITHMS:
+        for label in labels:
+            key = (law, label)
+            lines.append(f"| {law} | {label} | {f6.min_person(key):.3f} | {f6.min_chair(key):.3f} | "
+                         f"{'yes' if f6.converged[key] else 'no'} | {len(f6.trajectories[key].t) - 1} |")
+    lines += [""]
+    for law in FIG6_ALGORITHMS:
+        lines.append(f"- {law}: raising the person's priority changes the smallest bed-person distance by "
+                     f"{f6.change(law):+.0f} %.")
     lines += [
-        "",
-        f"Raising the person's priority changes the smallest bed-person distance by {change:+.0f} %.",
         "",
         "## Fig 7: virtual drag",
         "",
@@ -260,6 +283,64 @@ def _markdown(f6: Fig6Result, f7: Fig7Result) -> str:
     return "\n".join(lines)
 
 
+#: The assistive room of Fig 1 (a person walks through while the furniture rearranges).
+ROOM_SCENARIO = "assistive_room.yaml"
+ROOM_ALGORITHMS = ("safe-hdsm", RECOMMENDED_ALGORITHM)
+
+
+@dataclass(frozen=True)
+class RoomResult:
+    """Per law: arrival, time to rearrange (s), smallest footprint distance to the person (m),
+    smallest Gamma of any agent's margin at the person's centre and of the person's margin at any
+    agent's control point (>= 1: the person is never inside a margin, nor anyone in the person's)."""
+
+    converged: dict
+    time_s: dict
+    person_clearance: dict
+    person_in_margins: dict
+    margins_at_person: dict
+    trajectories: dict
+
+
+def run_room(params: Params) -> RoomResult:
+    """The assistive room under every law of ``ROOM_ALGORITHMS``."""
+    from .metrics import control_point_gamma
+
+    sc = _scenario(ROOM_SCENARIO)
+    person = [a.name for a in sc.agents].index("person")
+    out = {k: {} for k in ("converged", "time_s", "person_clearance", "person_in_margins", "margins_at_person",
+                           "trajectories")}
+    for law in ROOM_ALGORITHMS:
+        r = simulate(sc, params, law)
+        g = control_point_gamma(r.trajectory)
+        c = pair_clearance(r.trajectory)
+        out["converged"][law] = r.converged
+        out["time_s"][law] = float(r.trajectory.t[-1])
+        out["person_clearance"][law] = float(c[:, person].min())
+        out["person_in_margins"][law] = float(g[:, person].min())
+        out["margins_at_person"][law] = float(g[:, :, person].min())
+        out["trajectories"][law] = r.trajectory
+    return RoomResult(**out)
+
+
+def _room_markdown(room: RoomResult) -> list:
+    lines = [
+        "## The assistive room (Fig 1): a person walks through",
+        "",
+        "![assistive room](../media/assistive_room.gif)",
+        "",
+        "| law | all arrived | time to rearrange [s] | min distance to the person [m] | min Gamma of a margin at the "
+        "person | min Gamma of the person's margin at a control point |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    for law in ROOM_ALGORITHMS:
+        lines.append(f"| {law} | {'yes' if room.converged[law] else 'no'} | {room.time_s[law]:.1f} | "
+                     f"{room.person_clearance[law]:.2f} | {room.person_in_margins[law]:.2f} | "
+                     f"{room.margins_at_person[law]:.2f} |")
+    lines += ["", "Gamma >= 1 in both directions: the person is never inside any agent's margin.", ""]
+    return lines
+
+
 def run_experiments(params: Params, out: Path) -> str:
     """Run Fig 6 and Fig 7, write ``fig6.png``, ``fig7.png`` and ``experiments.md`` to ``out``.
 
@@ -268,17 +349,22 @@ def run_experiments(params: Params, out: Path) -> str:
     out = Path(out)
     f6 = run_fig6(params)
     f7 = run_fig7(params)
+    room = run_room(params)
     _plot_fig6(f6, out / "fig6.png")
     _plot_fig7(f7, out / "fig7.png")
-    text = _markdown(f6, f7)
+    text = _markdown(f6, f7) + "\n".join(_room_markdown(room))
     tmp = out / ".experiments.md.tmp"
     tmp.write_text(text)
     tmp.replace(out / "experiments.md")
     base, prio = list(FIG6_SCENARIOS)
-    lines = [f"fig6: min distance bed-person {f6.min_person(base):.3f} m ({base}), "
-             f"{f6.min_person(prio):.3f} m ({prio})"]
+    lines = [f"fig6 [{law}]: min distance bed-person {f6.min_person((law, base)):.3f} m ({base}), "
+             f"{f6.min_person((law, prio)):.3f} m ({prio}), {f6.change(law):+.0f} %" for law in FIG6_ALGORITHMS]
     for law in FIG7_ALGORITHMS:
         pushes = ", ".join(f"{k} {v:.2f} m" for k, v in f7.push[(law, law)].items())
         lines.append(f"fig7 [{law}]: pushed {pushes}")
+    for law in ROOM_ALGORITHMS:
+        lines.append(f"room [{law}]: arrived {'yes' if room.converged[law] else 'no'} in {room.time_s[law]:.1f} s, "
+                     f"min distance to the person {room.person_clearance[law]:.2f} m, min Gamma "
+                     f"{min(room.person_in_margins[law], room.margins_at_person[law]):.2f}")
     lines.append(f"wrote {out / 'fig6.png'}, {out / 'fig7.png'}, {out / 'experiments.md'}")
     return "\n".join(lines)
