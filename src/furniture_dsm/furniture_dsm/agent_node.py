@@ -136,7 +136,8 @@ class AgentNode(Node):
         #: ``topic: field``; ``published`` every cmd_vel sent (answers and watchdog stops).
         self.stats = {"answers": 0, "odom": 0, "peer_odom": 0, "duplicates": 0, "deferred": 0, "forced": 0,
                       "errors": 0, "published": 0, "watchdog_stops": 0, "out_of_order": 0, "stale_answers": 0,
-                      "descriptions": 0, "rejected": {}, "cmd_vel_publishers_max": 0, "odom_publishers_max": 0}
+                      "descriptions": 0, "rejected": {}, "cmd_vel_publishers_max": 0, "odom_publishers_max": 0,
+                      "last_stamp_ns": -1}
         self.last_decision = None
 
         n = self.agent_name
@@ -233,6 +234,7 @@ class AgentNode(Node):
             self._warn(f"{topic}: {exc.field}", f"dropping odometry: {exc}")
             return
         self.stats["odom"] += 1
+        self.stats["last_stamp_ns"] = max(self.stats["last_stamp_ns"], stamp)
         if self.responder.last_answered_ns is not None and stamp <= self.responder.last_answered_ns:
             self.stats["duplicates"] += 1  # already answered (a duplicate or an old state): keep the pose
             return
@@ -408,7 +410,7 @@ class AgentNode(Node):
         rejected = sum(st["rejected"].values())
         return (f"stats: published={st['published']} answers={st['answers']} odom={st['odom']} "
                 f"peer_odom={st['peer_odom']} rejected={rejected} watchdog_stops={st['watchdog_stops']} "
-                f"errors={st['errors']} descriptions={st['descriptions']}")
+                f"errors={st['errors']} descriptions={st['descriptions']} last_stamp_ns={st['last_stamp_ns']}")
 
     @property
     def goal(self) -> Optional[np.ndarray]:

@@ -322,6 +322,11 @@ def compute_twists(
     det = _det(nrm, ref)
     w_obs, seen = _combine_weights(gamma, mod.weight_epsilon)
     vo = obstacles.twist[:, :2].T  # (2, m): each obstacle's linear velocity (the moving frame of Eq 2)
+    # the moving frame keeps only the part of that velocity that approaches each point, along the
+    # obstacle's normal there (docs/interpretation.md #5): (2, P, n, m)
+    von = vo[0] * nrm[0] + vo[1] * nrm[1]
+    np.maximum(von, 0.0, out=von)
+    vo_eff = nrm * von
     buf = np.empty((k + 1, n, m, 2))  # the modulated velocities, one per obstacle
     buf_t = buf.transpose(3, 0, 1, 2)
     tail = mod.tail_effect
@@ -359,7 +364,7 @@ def compute_twists(
         v0[:, 0] = v0x * scale
         v0[:, 1] = v0y * scale
         delta = np.power(np.maximum(gamma[0], mod.gamma_floor), exponent)  # base and exponent (n, m)
-        _modulate_each(v0.T[..., None], vo[:, None, :], nrm[:, 0], ref[:, 0], det[0], 1.0 - delta,
+        _modulate_each(v0.T[..., None], vo_eff[:, 0], nrm[:, 0], ref[:, 0], det[0], 1.0 - delta,
                               1.0 + delta, tail, buf_t[:, 0])
         v0 = _combine(v0, buf[0], w_obs[0], seen[0])
         # Eq 11-12: the heading, Eq 9: the angular velocity toward it.
@@ -370,7 +375,7 @@ def compute_twists(
         np.add(v0[:, 1], omega0 * arm[0], out=ut[1])
     # Each control point's velocity modulated (Eq 3), fused over the obstacles, then over the
     # points by the rigid-body fit (Eq 6).
-    _modulate_each(ut[..., None], vo[:, None, None, :], nrm[:, 1:], ref[:, 1:], det[1:], *cp_lam, tail,
+    _modulate_each(ut[..., None], vo_eff[:, 1:], nrm[:, 1:], ref[:, 1:], det[1:], *cp_lam, tail,
                           buf_t[:, 1:])
     u = _combine(u, buf[1:], w_obs[1:], seen[1:])
     v, omega = _fit(arm, u, weights, omega0)

@@ -37,11 +37,17 @@ def eigenvalue_delta(gamma, priority_ratio, params: ModulationParams):
 def obstacle_point_velocity(field: ObstacleField, centre, twist):
     """Velocity (m/s, map frame) of each obstacle as seen from each point, ``(..., M, 2)``.
 
-    The obstacle's linear velocity (the moving frame of Eq 2). Its rotation is left out on
-    purpose: adding omega x (surface - centre) couples neighbours' rotations through a one-step
-    delay and made pairs of beds oscillate at the speed limits (docs/interpretation.md).
+    The moving frame of Eq 2, reduced to what matters for avoidance: the part of the obstacle's
+    linear velocity that approaches the point, along the obstacle's outward normal there,
+    ``max(v_o . n, 0) n``. An agent thus yields to a neighbour coming at it (Eq 8 holds in that
+    neighbour's frame), but neither follows one that leaves nor reflects one that slides past:
+    feeding the tangential part back, with a one-step delay between neighbours, made beds jitter
+    near their goals (docs/interpretation.md #5). The rotation is left out for the same reason.
     """
-    return np.broadcast_to(twist[:, :2], field.gamma.shape + (2,))
+    v = np.asarray(twist, float)[:, :2]
+    n = field.normal
+    approach = np.maximum(n[..., 0] * v[:, 0] + n[..., 1] * v[:, 1], 0.0)
+    return n * approach[..., None]
 
 
 def modulate_each(velocity, field: ObstacleField, obstacle_velocity, priority_ratio, params: ModulationParams):

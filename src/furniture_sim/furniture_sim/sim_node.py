@@ -46,7 +46,7 @@ from visualization_msgs.msg import MarkerArray
 from furniture_dsm import ros_convert as rc
 from furniture_dsm import ros_runtime
 from furniture_dsm.agent_core import WarningThrottle
-from furniture_dsm.agent_node import COMMAND_QOS, LATCHED_QOS, STATE_QOS
+from furniture_dsm.agent_node import LATCHED_QOS, STATE_QOS
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.params import params_to_dict
 from furniture_dsm.ros_runtime import StopSignals, spin_until
@@ -69,6 +69,11 @@ STALL_REPUBLISH_S = 2.0
 STALL_WARN_S = 5.0
 #: At most one warning per kind of bad input or misuse per this period (s).
 WARNING_PERIOD_S = 5.0
+#: The simulator's cmd_vel subscriptions: COMMAND_QOS (reliable, transient local, which the agents'
+#: depth-1 publishers match) with a deeper reader history, so that a command superseded by the next
+#: one before this node took it (an overloaded machine) is still recorded, not overwritten.
+CMD_SUBSCRIPTION_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 
@@ -157,7 +162,7 @@ class SimNode(Node):
             desc_topic, fp_topic = rc.agent_topic(a.name, "description"), rc.agent_topic(a.name, "footprint")
             if a.controlled:
                 cmd_topic, goal_topic = rc.agent_topic(a.name, "cmd_vel"), rc.agent_topic(a.name, "goal")
-                self.create_subscription(Twist, cmd_topic, lambda d, n=a.name: self._on_cmd(n, d), COMMAND_QOS,
+                self.create_subscription(Twist, cmd_topic, lambda d, n=a.name: self._on_cmd(n, d), CMD_SUBSCRIPTION_QOS,
                                          raw=True)
                 self.create_subscription(PoseStamped, goal_topic, lambda d, n=a.name: self._on_goal(n, d),
                                          STATE_QOS, raw=True)
