@@ -1,6 +1,6 @@
 # Hospital ward of Fig 8: ten 2 m x 1 m beds in two rows of bays (heads to the walls at y = +-4 m)
 # rotate three bays along the ring (top row to the right, down, bottom row to the left, up).
-# Each bed is an independent agent; margins 0.9 m as in Sec VII-D. Converges in ~15 s with safe-hdsm.
+# Each bed is an independent agent; margins 0.9 m as in Sec VII-D. Converges in ~20 s with safe-hdsm.
 dt: 0.05
 max_steps: 1000
 algorithm: safe-hdsm

@@ -387,19 +387,20 @@ def compute_twists(
         vx, vy, omega, safety_active = _safety(vx, vy, omega, distance, gamma, g_pts, normal_buf, arm, weights,
                                                one, params, factor)
         gs = params.safety.gamma_stop
-        rev_gamma, rev_normal = _reverse_field(agents, obstacles, visible, gamma, normal_buf)
+        rev_gamma, rev_normal = _reverse_field(agents, obstacles, visible, gamma, normal_buf, params.safety.gamma_stop)
         if algorithm == "safe-hdsm":
             # Sec VI: the emergency stop for the agent's own control points, as printed; for a
             # neighbour's control point inside the agent's margin only the motion toward it is removed
             # (docs/interpretation.md #22)
-            own_stop = min_gamma <= gs
-            vx, vy, omega, stop = _one_sided_stop(vx, vy, omega, n, np.full_like(gamma[1:], np.inf), normal_buf[1:],
-                                                  valid, rev_gamma, rev_normal, params)
-            stop = stop | own_stop
+            stop = min_gamma <= gs
+            if rev_gamma.size and rev_gamma.min() <= gs:
+                vx, vy, omega, rev_stop = _one_sided_stop(vx, vy, omega, n, np.full_like(gamma[1:], np.inf),
+                                                          normal_buf[1:], valid, rev_gamma, rev_normal, params)
+                stop = stop | rev_stop
         else:
             vx, vy, omega, stop = _one_sided_stop(vx, vy, omega, n, gamma[1:], normal_buf[1:], valid, rev_gamma,
                                                   rev_normal, params)
-        if n == 1:
+        if n == 1 and np.ndim(vx):  # back to the one-agent scalars
             vx, vy, omega = vx[0], vy[0], omega[0]
     else:
         safety_active = np.zeros(n, bool)
@@ -499,7 +500,7 @@ def _priority_factor(p_self, p_other, params: Params):
     return np.clip(f, 1.0 / s.priority_gain_max, s.priority_gain_max)
 
 
-def _reverse_field(agents: Bodies, obstacles: Bodies, visible, gamma, normal):
+def _reverse_field(agents: Bodies, obstacles: Bodies, visible, gamma, normal, gamma_stop: float = np.inf):
     """Gamma of each agent's own inflated footprint at its neighbours' control points.
 
     A virtual collision is symmetric in effect: agent i's body may sweep its margin over a
@@ -516,12 +517,14 @@ def _reverse_field(agents: Bodies, obstacles: Bodies, visible, gamma, normal):
         ok = agents.point_valid[None, :, :]
         return np.where(ok, g, np.inf), normal[1:].transpose(2, 1, 0, 3)
     ovalid = obstacles.point_valid  # (m, K')
-    # conservative prefilter: a neighbour whose control points cannot reach our margin + 1 is skipped
+    # conservative prefilter: a neighbour whose control points cannot come within Gamma_stop of our
+    # inflated footprint (centre distance beyond its circumradius + (Gamma_stop - 1) + their reach) is
+    # skipped; only Gamma <= Gamma_stop matters to the callers
     reach = np.max(np.where(ovalid, np.hypot(obstacles.control_points[..., 0], obstacles.control_points[..., 1]),
                             0.0), axis=1, initial=0.0)  # (m,)
     radius = np.hypot(agents.half_extents[:, 0], agents.half_extents[:, 1]) + agents.rounding  # (n,)
     dc = agents.pose[:, None, :2] - obstacles.pose[None, :, :2]
-    near = visible & (np.hypot(dc[..., 0], dc[..., 1]) < radius[:, None] + reach[None, :] + 1.0)
+    near = visible & (np.hypot(dc[..., 0], dc[..., 1]) <= radius[:, None] + reach[None, :] + (gamma_stop - 1.0))
     if not near.any():
         k = obstacles.control_points.shape[1]
         return np.full((len(agents), len(obstacles), k), np.inf), np.zeros((len(agents), len(obstacles), k, 2))
