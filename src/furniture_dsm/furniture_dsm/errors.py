@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-__all__ = ["ConfigError"]
+from pathlib import Path
+from typing import Any, Optional
+
+__all__ = ["ConfigError", "read_yaml", "check_output_path"]
 
 
 class ConfigError(ValueError):
@@ -27,3 +30,32 @@ class ConfigError(ValueError):
         self.problem = str(problem)
         parts = [p for p in (self.source, self.field, self.problem) if p]
         super().__init__(": ".join(parts))
+
+
+def read_yaml(path, name: str) -> Any:
+    """Parsed YAML of ``path``; an unreadable file or invalid YAML raises :class:`ConfigError` naming ``name``."""
+    import yaml
+
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ConfigError(name, "", f"cannot read file ({exc.strerror or exc})") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        raise ConfigError(name, f"line {mark.line + 1}" if mark is not None else "", "invalid YAML") from None
+
+
+def check_output_path(path: Optional[str], suffix: str, option: str) -> Optional[Path]:
+    """``path`` as a Path if it ends in ``suffix`` and its directory exists (None stays None), else
+    :class:`ConfigError` naming the command-line ``option``. Checked before any work, so a bad output
+    path never costs a run."""
+    if path is None:
+        return None
+    p = Path(path)
+    if p.suffix != suffix:
+        raise ConfigError(option, "", f"{path}: must end in {suffix}")
+    if not p.parent.exists():
+        raise ConfigError(option, "", f"{path}: directory {p.parent} does not exist")
+    return p

@@ -16,9 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-import yaml
 
-from .errors import ConfigError
+from .errors import ConfigError, read_yaml
 
 __all__ = [
     "ALGORITHMS",
@@ -271,14 +270,5 @@ def load_params(path: str | os.PathLike | None = None) -> Params:
     """
     p = Path(path) if path is not None else default_params_path()
     name = p.name if path is None else str(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ConfigError(name, "", f"cannot read file ({exc.strerror or exc})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(name, where, "invalid YAML") from None
+    data = read_yaml(p, name)
     return params_from_dict(data, name)

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
-from furniture_dsm.errors import ConfigError
+from furniture_dsm.errors import ConfigError, check_output_path
 from furniture_dsm.params import ALGORITHMS, check_algorithm, load_params
 
 from .metrics import compute_metrics
@@ -43,17 +43,6 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _check_output(path: Optional[str], suffix: str, option: str) -> Optional[Path]:
-    if path is None:
-        return None
-    p = Path(path)
-    if p.suffix != suffix:
-        raise ConfigError(option, "", f"{path}: must end in {suffix}")
-    if not p.parent.exists():
-        raise ConfigError(option, "", f"{path}: directory {p.parent} does not exist")
-    return p
-
-
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = _parser().parse_args(argv)
     try:
@@ -62,8 +51,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         algorithm = check_algorithm(args.algorithm, "--algorithm", "") if args.algorithm else scenario.algorithm
         if args.max_steps is not None and args.max_steps < 1:
             raise ConfigError("--max-steps", "", "must be >= 1")
-        out = _check_output(args.out, ".npz", "--out")
-        plot = _check_output(args.plot, ".png", "--plot")
+        out = check_output_path(args.out, ".npz", "--out")
+        plot = check_output_path(args.plot, ".png", "--plot")
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -28,7 +28,7 @@ import numpy as np
 import yaml
 
 from furniture_dsm.controller import body_to_map_twist
-from furniture_dsm.errors import ConfigError
+from furniture_dsm.errors import ConfigError, check_output_path
 
 from .simulator import Trajectory
 
@@ -392,26 +392,15 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _output(path: Optional[str], suffix: str, option: str) -> Optional[Path]:
-    if path is None:
-        return None
-    p = Path(path)
-    if p.suffix != suffix:
-        raise ConfigError(option, "", f"{path}: must end in {suffix}")
-    if not p.parent.exists():
-        raise ConfigError(option, "", f"{path}: directory {p.parent} does not exist")
-    return p
-
-
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = _parser().parse_args(argv)
     try:
         bag = Path(args.bag)
         if not bag.exists():
             raise ConfigError(args.bag, "", "no such bag")
-        png = _output(args.png, ".png", "--png")
-        gif = _output(args.gif, ".gif", "--gif")
-        npz = _output(args.npz, ".npz", "--npz")
+        png = check_output_path(args.png, ".png", "--png")
+        gif = check_output_path(args.gif, ".gif", "--gif")
+        npz = check_output_path(args.npz, ".npz", "--npz")
         if not (args.rate > 0 and math.isfinite(args.rate)):
             raise ConfigError("--rate", "", f"must be > 0, got {args.rate:g}")
         if not (args.delay >= 0 and math.isfinite(args.delay)):

@@ -32,9 +32,8 @@ from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
-import yaml
 
-from furniture_dsm.errors import ConfigError
+from furniture_dsm.errors import ConfigError, read_yaml
 from furniture_dsm.geometry import SHAPES, Footprint, footprint_distance
 from furniture_dsm.params import ALGORITHMS, check_algorithm
 
@@ -237,18 +236,8 @@ def _check_no_overlap(agents: Sequence[AgentSpec], source: str) -> None:
 
 def load_scenario(path) -> Scenario:
     """Load and validate a scenario YAML file (errors name the file as given)."""
-    p = Path(path)
-    name = str(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ConfigError(name, "", f"cannot read file ({exc.strerror or exc})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise ConfigError(name, f"line {mark.line + 1}" if mark is not None else "", "invalid YAML") from None
-    return scenario_from_dict(data, name)
+    data = read_yaml(path, str(path))
+    return scenario_from_dict(data, str(path))
 
 
 def scenario_to_dict(scenario: Scenario) -> dict:
