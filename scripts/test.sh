@@ -5,6 +5,7 @@ set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 # shellcheck source=scripts/_env.sh
 source scripts/_env.sh
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST  # (also set by _env.sh) discovery never leaves this host
 # No top-level pytest.ini is allowed, so the config lives in tests/ and the
 # rootdir is pinned to the repo root (testpaths = tests, .pytest_cache here).
 exec python -m pytest -c tests/pytest.ini --rootdir . -q -rs "$@"

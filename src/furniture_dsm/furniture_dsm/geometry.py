@@ -14,6 +14,8 @@ stated. Arrays are ``(..., 2)``, never ``(2, ...)``.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from typing import Optional
 
@@ -23,6 +25,7 @@ __all__ = [
     "SHAPES",
     "Footprint",
     "wrap_angle",
+    "quaternion_yaw",
     "heading_error",
     "rotate",
     "points_to_map",
@@ -43,6 +46,20 @@ def wrap_angle(angle):
     a = np.asarray(angle, dtype=float)
     w = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
     return w if w.ndim else float(w)
+
+
+def quaternion_yaw(q) -> float:
+    """Yaw (rad, ``(-pi, pi]``) of a planar quaternion: any object with ``x, y, z, w`` (a ROS message,
+    a rosbags message). A non-unit quaternion is accepted; roll and pitch, if any, are ignored."""
+    if q.x == 0.0 and q.y == 0.0:  # planar: the half-angle form rounds once, not twice
+        yaw = 2.0 * math.atan2(q.z, q.w)
+    else:
+        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    if yaw > math.pi:
+        yaw -= 2.0 * math.pi
+    elif yaw <= -math.pi:
+        yaw += 2.0 * math.pi
+    return yaw
 
 
 def heading_error(yaw, goal_yaw, symmetric=False):

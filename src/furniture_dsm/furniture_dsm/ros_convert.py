@@ -38,7 +38,7 @@ from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .errors import ConfigError
-from .geometry import SHAPES, Footprint
+from .geometry import SHAPES, Footprint, quaternion_yaw
 
 __all__ = [
     "MAP_FRAME",
@@ -124,15 +124,7 @@ def quaternion_to_yaw(q: Quaternion) -> float:
     Exact inverse of :func:`yaw_to_quaternion` up to one rounding; a non-unit quaternion is
     accepted (the angle does not depend on the norm). Roll and pitch, if any, are ignored.
     """
-    if q.x == 0.0 and q.y == 0.0:  # planar: the half-angle form rounds once, not twice
-        yaw = 2.0 * math.atan2(q.z, q.w)
-    else:
-        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-    if yaw > math.pi:
-        yaw -= 2.0 * math.pi
-    elif yaw <= -math.pi:
-        yaw += 2.0 * math.pi
-    return yaw
+    return quaternion_yaw(q)
 
 
 def odometry_msg(name: str, stamp_ns: int, pose, twist_map) -> Odometry:

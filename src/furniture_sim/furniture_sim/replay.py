@@ -28,6 +28,7 @@ import numpy as np
 import yaml
 
 from furniture_dsm.controller import body_to_map_twist
+from furniture_dsm.geometry import quaternion_yaw
 from furniture_dsm.errors import ConfigError, check_output_path
 
 from .simulator import Trajectory
@@ -36,19 +37,6 @@ __all__ = ["trajectory_from_bag", "trajectory_and_report", "params_from_bag", "a
            "republish", "main"]
 
 NS_PER_S = 1_000_000_000
-
-
-def _yaw(q) -> float:
-    """Yaw (rad, (-pi, pi]) of a planar quaternion (same as ros_convert.quaternion_to_yaw)."""
-    if q.x == 0.0 and q.y == 0.0:
-        yaw = 2.0 * math.atan2(q.z, q.w)
-    else:
-        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-    if yaw > math.pi:
-        yaw -= 2.0 * math.pi
-    elif yaw <= -math.pi:
-        yaw += 2.0 * math.pi
-    return yaw
 
 
 def _stamp_ns(stamp) -> int:
@@ -121,7 +109,7 @@ def trajectory_and_report(path):
         elif leaf == "odom":
             msg = deserialize(m.msgtype, m.cdr)
             p = msg.pose.pose
-            yaw = _yaw(p.orientation)
+            yaw = quaternion_yaw(p.orientation)
             t = msg.twist.twist
             twist = body_to_map_twist(np.array([t.linear.x, t.linear.y, t.angular.z]), yaw)
             odom[name][_stamp_ns(msg.header.stamp)] = (np.array([p.position.x, p.position.y, yaw]), twist)
@@ -130,7 +118,7 @@ def trajectory_and_report(path):
             last_cmd[name] = (m.log_time_ns, np.array([t.linear.x, t.linear.y, t.angular.z]))
         elif leaf == "goal":
             g = deserialize(m.msgtype, m.cdr).pose
-            goals[name] = np.array([g.position.x, g.position.y, _yaw(g.orientation)])
+            goals[name] = np.array([g.position.x, g.position.y, quaternion_yaw(g.orientation)])
         elif leaf == "description":
             descriptions[name] = deserialize(m.msgtype, m.cdr).data
     if not odom:
