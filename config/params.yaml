@@ -21,7 +21,7 @@ safety:                         # Eq 13-16, Sec VII
   priority_gain_per_decade: 0.5 # [-] factor = 1 + this * log10(p_other / p_self), clipped to [1/max, max]
 urgency:                        # yield-hdsm only: a stalled agent raises its published priority
   progress_epsilon: 0.05        # [m] a new best goal distance must beat the old one by this
-  stall_delay_s: 2.0            # [s] time without progress before the priority rises
+  stall_delay_s: 4.0            # [s] time without progress before the priority rises
   ramp_s: 3.0                   # [s] time over which it rises to the maximum
   max_priority_factor: 100.0    # [-] largest multiple of the base priority
   stop_projection_iterations: 4 # [-] passes removing the approaching velocity in the one-sided stop

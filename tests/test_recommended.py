@@ -90,7 +90,7 @@ def test_urgency_raises_a_stalled_agents_published_priority():
         dict(name="a", shape="rectangle", length=2, width=1, margin=0.9, start=[0, 0, 0], goal=[10, 0, 0]),
     ]})
     sim = Simulation(sc, P, "yield-hdsm")
-    for _ in range(140):  # 7 s held in place: no progress
+    for _ in range(200):  # 10 s held in place: no progress (4 s delay + 3 s ramp)
         sim.advance(np.zeros((1, 3)))
     assert sim.priority[0] == pytest.approx(P.urgency.max_priority_factor)
     assert Simulation(sc, P, "safe-hdsm").priority[0] == 1.0

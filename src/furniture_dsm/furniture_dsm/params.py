@@ -105,7 +105,7 @@ class UrgencyParams:
     """yield-hdsm: an agent that makes no progress raises the priority it publishes."""
 
     progress_epsilon: float = _p(0.05, "m", "a new best goal distance must beat the old by this to count", gt=0.0)
-    stall_delay_s: float = _p(2.0, "s", "time without progress before the priority starts rising", ge=0.0)
+    stall_delay_s: float = _p(4.0, "s", "time without progress before the priority starts rising", ge=0.0)
     ramp_s: float = _p(3.0, "s", "time over which the priority rises to its maximum", gt=0.0)
     max_priority_factor: float = _p(100.0, "-", "largest multiple of the base priority", ge=1.0)
     stop_projection_iterations: int = _p(
