@@ -318,8 +318,10 @@ def test_kill_9_of_an_agent_body_held_others_arrive_restarted_agent_rejoins(ros,
             agents["bed2"].proc.kill()  # SIGKILL: no zero command, no goodbye
             killed_ns = probe.odom["bed2"][0]
             others = [n for n in names if n != "bed2"]
+            # in-process the detour around the held bed takes 14-27 s of simulated time; realtime on two
+            # shared cores can run slower than 20 Hz, so allow 100 s of wall time (the run's timeout is 120 s)
             assert ros.spin_until(lambda: all(_converged(probe.odom[n][1], goals[n], params) for n in others),
-                                  60.0), {n: probe.odom[n][1] for n in others}
+                                  100.0), {n: probe.odom[n][1] for n in others}
             held = [s for s in probe.odom_log["bed2"] if s[0] >= killed_ns + 0.5 * NS]
             assert len(held) > 20
             assert all(np.array_equal(s[1], held[0][1]) and not np.any(s[2]) for s in held)  # exactly still
