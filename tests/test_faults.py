@@ -314,7 +314,10 @@ def test_kill_9_of_an_agent_body_held_others_arrive_restarted_agent_rejoins(ros,
         agents = {n: agent_process(n, agents_file) for n in names}
         try:
             assert ros.spin_until(lambda: sim.has_line("run starts"), 90.0), sim.log()
-            assert ros.spin_until(lambda: probe.odom.get("bed2", (0,))[0] >= 1.0 * NS, 30.0)
+            # killed early, near its start, clear of bed3's path: a bed frozen across another's path
+            # or beside its goal can block it for good under safe-hdsm (the paper's Sec VIII failure),
+            # which is not what this test is about
+            assert ros.spin_until(lambda: probe.odom.get("bed2", (0,))[0] >= 0.2 * NS, 30.0)
             agents["bed2"].proc.kill()  # SIGKILL: no zero command, no goodbye
             killed_ns = probe.odom["bed2"][0]
             others = [n for n in names if n != "bed2"]
