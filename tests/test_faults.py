@@ -302,6 +302,16 @@ def test_stale_neighbour_is_avoided_with_a_grown_margin_and_the_watchdog_stops_a
 
 
 def test_kill_9_of_an_agent_body_held_others_arrive_restarted_agent_rejoins(ros, three_beds, tmp_path):
+    # three_beds with bed2 moved to the room's far side: wherever it dies it must not stand across
+    # bed1's or bed3's path or beside a goal, where a frozen bed blocks the others for good under
+    # safe-hdsm (the paper's Sec VIII failure; seen in CI), which is not the fault under test here.
+    # It still passes within a few metres of bed1's start, so the others do avoid a held body.
+    data = yaml.safe_load(three_beds.read_text())
+    for agent in data["agents"]:
+        if agent["name"] == "bed2":
+            agent["start"], agent["goal"] = [-3.5, -2.5, 1.5707963267948966], [-3.5, 3.5, 1.5707963267948966]
+    three_beds = tmp_path / "three_beds_far.yaml"
+    three_beds.write_text(yaml.safe_dump(data))
     scenario = load_scenario(three_beds)
     params = load_params()
     goals = {a.name: np.asarray(a.goal) for a in scenario.agents}
@@ -314,10 +324,7 @@ def test_kill_9_of_an_agent_body_held_others_arrive_restarted_agent_rejoins(ros,
         agents = {n: agent_process(n, agents_file) for n in names}
         try:
             assert ros.spin_until(lambda: sim.has_line("run starts"), 90.0), sim.log()
-            # killed early, near its start, clear of bed3's path: a bed frozen across another's path
-            # or beside its goal can block it for good under safe-hdsm (the paper's Sec VIII failure),
-            # which is not what this test is about
-            assert ros.spin_until(lambda: probe.odom.get("bed2", (0,))[0] >= 0.2 * NS, 30.0)
+            assert ros.spin_until(lambda: probe.odom.get("bed2", (0,))[0] >= 1.0 * NS, 30.0)
             agents["bed2"].proc.kill()  # SIGKILL: no zero command, no goodbye
             killed_ns = probe.odom["bed2"][0]
             others = [n for n in names if n != "bed2"]
