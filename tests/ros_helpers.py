@@ -6,6 +6,7 @@ fixed time and hopes.
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 from typing import Callable, Optional, Sequence
@@ -169,3 +170,23 @@ def plan_agents(scenario_path, params_out: Path, mode: str = "realtime") -> list
     from furniture_sim.run_support import plan
 
     return plan(str(scenario_path), str(params_out), mode)
+
+
+def processes_mentioning(text: str) -> dict[int, str]:
+    """{pid: command line} of running processes (this one excepted) whose command line contains
+    ``text``, e.g. a run's bag path: what a run left behind.
+
+    Not filtered on "pytest": every pytest tmp path contains "pytest-of-<user>", and such a filter
+    once made this check always come back empty.
+    """
+    out = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in cmd:
+            out[int(d.name)] = cmd
+    return out

@@ -42,7 +42,8 @@ from furniture_sim.replay import trajectory_and_report
 from furniture_sim.scenario import load_scenario
 from furniture_sim.sim_node import SimNode
 
-from ros_helpers import NodeProcess, RosHarness, agent_overrides, agent_process, plan_agents, start_run
+from ros_helpers import (NodeProcess, RosHarness, agent_overrides, agent_process, plan_agents, processes_mentioning,
+                         start_run)
 
 pytestmark = [pytest.mark.ros]
 
@@ -395,20 +396,6 @@ def test_simulator_dies_agents_command_zero_and_the_bag_survives(ros, three_beds
     assert traj.t[-1] * NS >= last_clock_ns - MAX_LOSS_S * NS - 0.1 * NS
 
 
-def _pids_mentioning(text: str) -> list[int]:
-    out = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit() or int(d.name) == os.getpid():
-            continue
-        try:
-            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-        except OSError:
-            continue
-        if text in cmd:  # (the test process itself is skipped above; tmp paths contain "pytest")
-            out.append(int(d.name))
-    return out
-
-
 def _environ(pid: int) -> dict:
     raw = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
     return dict(x.decode(errors="replace").split("=", 1) for x in raw if b"=" in x)
@@ -426,9 +413,9 @@ def test_run_scenario_notices_a_killed_simulator_and_leaves_nothing_behind(ros, 
     reader.start()
     try:
         assert ros.spin_until(lambda: probe.clock_ns >= 2 * NS, 90.0), "".join(err[-20:])
-        (sim_pid,) = [p for p in _pids_mentioning(str(bag)) if "furniture_sim.sim_node" in
-                      Path(f"/proc/{p}/cmdline").read_bytes().decode(errors="replace")]
-        pids = _pids_mentioning(str(bag))
+        running = processes_mentioning(str(bag))
+        (sim_pid,) = [p for p, cmd in running.items() if "furniture_sim.sim_node" in cmd]
+        pids = list(running)
         assert len(pids) >= 4  # the simulator and three agents
         for pid in pids:  # localhost discovery and the run's own domain, for every process
             env = _environ(pid)
@@ -450,7 +437,7 @@ def test_run_scenario_notices_a_killed_simulator_and_leaves_nothing_behind(ros, 
     assert proc.returncode == 1, "".join(err[-20:])
     assert time.monotonic() - killed_s < 30.0
     assert any("sim_node was killed by signal 9" in line for line in err)
-    assert _pids_mentioning(str(bag)) == []
+    assert processes_mentioning(str(bag)) == {}
     # the live agents commanded zero when stopped (bed3 died with its last command: the simulator's
     # command timeout held its body)
     assert ros.spin_until(lambda: all(probe.cmds[n] and _zero(probe.cmds[n][-1][1]) for n in ("bed1", "bed2")), 5.0)

@@ -18,6 +18,7 @@ from rosbags.highlevel import AnyReader
 from furniture_sim.bag import read_bag
 from furniture_sim.replay import trajectory_from_bag
 from furniture_sim.simulator import Trajectory
+from ros_helpers import processes_mentioning
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -29,23 +30,6 @@ EXPECTED_TOPICS = {"/clock", "/markers", "/tf", "/scenario", "/params"} | {
 
 def _script(repo_root: Path) -> list[str]:
     return ["bash", str(repo_root / "scripts" / "run_scenario.sh")]
-
-
-def _processes_mentioning(text: str) -> list[str]:
-    """Command lines of running processes that contain ``text`` (leftovers of a run)."""
-    out = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit() or int(d.name) == os.getpid():
-            continue
-        try:
-            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-        except OSError:
-            continue
-        # not `"pytest" not in cmd`: the tmp paths of the runs contain "pytest-of-<user>" (that check
-        # made this helper always return [])
-        if text in cmd:
-            out.append(cmd)
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +56,7 @@ def test_run_converges_and_prints_a_summary(lockstep_run):
 
 def test_no_process_is_left_behind(lockstep_run):
     _, bag = lockstep_run
-    assert _processes_mentioning(str(bag)) == []
+    assert processes_mentioning(str(bag)) == {}
 
 
 def test_bag_reads_back_with_rosbags(lockstep_run):
@@ -164,7 +148,7 @@ def test_sigint_stops_every_process_and_leaves_a_complete_bag(repo_root, tmp_pat
             proc.kill()
     reader.join(5)
     assert proc.returncode == 130, "".join(err[-20:])
-    assert _processes_mentioning(str(bag)) == []
+    assert processes_mentioning(str(bag)) == {}
     it = read_bag(bag)
     n = sum(1 for _ in it)
     assert it.report.finalized and n > 0
