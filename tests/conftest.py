@@ -16,22 +16,67 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 # ROS_DOMAIN_ID range handed out by ``ros_domain``: 1..101 (0, the default
-# domain, is never used, so tests do not meet stray nodes on it).
+# domain, is never used, so tests do not meet stray nodes on it; run_scenario.sh
+# takes its own from 102..230).
 _DOMAIN_MIN = 1
 _DOMAIN_COUNT = 101
 _domain_counter = itertools.count()
+#: Lock files of the domains in use, shared by every pytest process on this machine.
+DOMAIN_LOCK_DIR = Path(os.environ.get("TMPDIR", "/tmp")) / "furniture_dsm_test_domains"
+#: A domain released less than this long ago is not handed out again while another is free: the
+#: DDS participants of a process killed on it (a fault test) linger for their lease duration.
+DOMAIN_QUIET_S = 30.0
 
 
 def next_domain_id(pid=None):
     """Return the next ROS_DOMAIN_ID for this process, in 1..101.
 
     Successive calls in one process give distinct ids for the first 101 calls;
-    the pid shifts the sequence so that concurrent pytest processes (e.g.
-    xdist workers) most likely start on different ids.
+    the pid shifts the sequence so that concurrent pytest processes most likely
+    start on different ids (:func:`lock_domain` makes sure they never share one).
     """
     pid = os.getpid() if pid is None else pid
     offset = (pid * 37) % _DOMAIN_COUNT
     return _DOMAIN_MIN + (offset + next(_domain_counter)) % _DOMAIN_COUNT
+
+
+def lock_domain():
+    """``(domain_id, lock_file)``: a domain that no other test on this machine holds.
+
+    Candidates come from :func:`next_domain_id`; each is held by an exclusive ``flock`` on
+    ``DOMAIN_LOCK_DIR/<id>.lock`` until the file is closed. Domains released within
+    ``DOMAIN_QUIET_S`` are skipped on a first pass.
+    """
+    import fcntl
+    import time
+
+    DOMAIN_LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    first = next_domain_id() - _DOMAIN_MIN
+    candidates = [_DOMAIN_MIN + (first + k) % _DOMAIN_COUNT for k in range(_DOMAIN_COUNT)]
+    for quiet in (True, False):
+        for domain_id in candidates:
+            path = DOMAIN_LOCK_DIR / f"{domain_id}.lock"
+            f = open(path, "a+")
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                f.close()
+                continue
+            if quiet and time.time() - path.stat().st_mtime < DOMAIN_QUIET_S and path.stat().st_size:
+                f.close()
+                continue
+            return domain_id, f
+    raise RuntimeError(f"no free ROS_DOMAIN_ID in {_DOMAIN_MIN}..{_DOMAIN_MIN + _DOMAIN_COUNT - 1} "
+                       f"(locks in {DOMAIN_LOCK_DIR})")
+
+
+def release_domain(lock_file) -> None:
+    """Mark the domain recently used (its mtime and content) and release its lock."""
+    lock_file.seek(0)
+    lock_file.truncate()
+    lock_file.write(f"{os.getpid()}\n")
+    lock_file.flush()
+    lock_file.close()
 
 
 def pytest_report_header(config):
@@ -52,12 +97,18 @@ def repo_root():
 def ros_domain(monkeypatch):
     """A ROS_DOMAIN_ID (int, 1..101) of this test's own, exported in os.environ.
 
+    No other test on this machine (in this or a concurrent pytest process) holds the same id
+    while this one runs (:func:`lock_domain`).
+
     Also sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST. Both are restored after
     the test. rclpy reads them in ``rclpy.init()``, so request this fixture
     before initialising (or pass ``domain_id=`` to ``rclpy.init`` explicitly).
     Subprocesses started by the test inherit them.
     """
-    domain_id = next_domain_id()
+    domain_id, lock = lock_domain()
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    yield domain_id
+    try:
+        yield domain_id
+    finally:
+        release_domain(lock)

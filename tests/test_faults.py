@@ -96,6 +96,15 @@ class Probe:
         if clock:
             self.node.create_subscription(Clock, "/clock", self._on_clock, STATE_QOS)
 
+    def heard(self) -> bool:
+        """Every followed agent was heard from at least once: the probe's subscriptions are matched.
+
+        Discovery between processes takes seconds and is per endpoint; a fault injected before the
+        probe matched an agent's publisher goes unseen (a depth-1 or volatile reader cannot catch
+        up on what an exited process published). Wait for this before injecting a fault.
+        """
+        return all(self.odom_log[n] for n in self.odom_log) and all(self.cmds[n] for n in self.cmds)
+
     def _on_odom(self, name, msg):
         state = rc.odometry_state(msg)
         self.odom[name] = state
@@ -325,7 +334,8 @@ def test_kill_9_of_an_agent_body_held_others_arrive_restarted_agent_rejoins(ros,
         agents = {n: agent_process(n, agents_file) for n in names}
         try:
             assert ros.spin_until(lambda: sim.has_line("run starts"), 90.0), sim.log()
-            assert ros.spin_until(lambda: probe.odom.get("bed2", (0,))[0] >= 1.0 * NS, 30.0)
+            # every agent's odometry heard (per-topic discovery may lag), bed2 a second into the run
+            assert ros.spin_until(lambda: probe.heard() and probe.odom["bed2"][0] >= 1.0 * NS, 30.0), probe.odom
             agents["bed2"].proc.kill()  # SIGKILL: no zero command, no goodbye
             killed_ns = probe.odom["bed2"][0]
             others = [n for n in names if n != "bed2"]
@@ -343,7 +353,10 @@ def test_kill_9_of_an_agent_body_held_others_arrive_restarted_agent_rejoins(ros,
                 p.stop()
     assert sim.has_line("ended_by=converged"), sim.log()
     timing = yaml.safe_load(stats.read_text())
-    assert timing["agents"]["bed2"]["timed_out"] > 0 and timing["agents"]["bed1"]["timed_out"] == 0
+    # bed2's body was held (its commands timed out for seconds); the live agents' commands kept coming: at
+    # most a few late ticks (0.05 s each) while the restarted process imports on two shared cores
+    assert timing["agents"]["bed2"]["timed_out"] > 20
+    assert all(timing["agents"][n]["timed_out"] <= 5 for n in others), timing["agents"]
     traj, report = trajectory_and_report(bag)
     assert report.finalized
     m = compute_metrics(traj, params)
@@ -360,14 +373,13 @@ def test_simulator_dies_agents_command_zero_and_the_bag_survives(ros, three_beds
     bag = tmp_path / "bag"
     with NodeProcess("furniture_sim.sim_node", {"scenario": three_beds, "mode": "realtime", "bag": bag,
                                                 "timeout_s": 60.0}) as sim:
-        assert ros.spin_until(lambda: probe.clock_ns >= int(1.5 * NS), 90.0), sim.log()
+        assert ros.spin_until(lambda: probe.clock_ns >= int(1.5 * NS) and probe.heard(), 90.0), sim.log()
         assert all(not _zero(probe.cmds[n][-1][1]) for n in names)  # every bed is moving
         os.kill(sim.pid, sig)
-        killed_s, last_clock_ns = time.monotonic(), probe.clock_ns
+        last_clock_ns = probe.clock_ns
         assert ros.spin_until(lambda: all(_zero(probe.cmds[n][-1][1]) for n in names), 5.0)
-        timeout_s = agents["bed1"].config.odom_timeout_s + 2 * agents["bed1"].config.period_s + 0.2
-        for n in names:
-            assert probe.cmds[n][-1][0] - killed_s <= timeout_s, n
+        for n in names:  # zero within 0.6 s of the last odometry (README), from the watchdog
+            assert probe.cmds[n][-1][0] - agents[n].responder.last_own_s <= 0.6, n
             assert agents[n].stats["watchdog_stops"] == 1
         rc_ = sim.wait(30.0)
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
@@ -412,7 +424,9 @@ def test_run_scenario_notices_a_killed_simulator_and_leaves_nothing_behind(ros, 
     reader = threading.Thread(target=lambda: err.extend(proc.stderr), daemon=True)
     reader.start()
     try:
-        assert ros.spin_until(lambda: probe.clock_ns >= 2 * NS, 90.0), "".join(err[-20:])
+        # the probe must have matched every agent's cmd_vel before any process dies: a zero command
+        # published by an agent before the probe discovered it is never seen (issue 15)
+        assert ros.spin_until(lambda: probe.clock_ns >= 2 * NS and probe.heard(), 90.0), "".join(err[-20:])
         running = processes_mentioning(str(bag))
         (sim_pid,) = [p for p, cmd in running.items() if "furniture_sim.sim_node" in cmd]
         pids = list(running)
@@ -440,7 +454,11 @@ def test_run_scenario_notices_a_killed_simulator_and_leaves_nothing_behind(ros, 
     assert processes_mentioning(str(bag)) == {}
     # the live agents commanded zero when stopped (bed3 died with its last command: the simulator's
     # command timeout held its body)
-    assert ros.spin_until(lambda: all(probe.cmds[n] and _zero(probe.cmds[n][-1][1]) for n in ("bed1", "bed2")), 5.0)
+    assert ros.spin_until(lambda: all(_zero(probe.cmds[n][-1][1]) for n in ("bed1", "bed2")), 5.0)
+    logs = bag.parent / "run.logs"
+    for n in ("bed1", "bed2"):  # each stopped on the SIGTERM of run_scenario.sh, cleanly
+        log = (logs / f"{n}.log").read_text()
+        assert "SIGTERM: stopping" in log and "Traceback" not in log, log
     clock = [t for topic, t in _mcap_prefix(bag / "run_0.mcap") if topic == "/clock"]
     assert clock[-1] >= last_clock_ns - MAX_LOSS_S * NS
     assert "all: converged" in out  # the summary of what the bag recovered

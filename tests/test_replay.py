@@ -29,15 +29,19 @@ def recorded(repo_root, tmp_path_factory):
     """A lockstep run of three_beds over ROS: (bag, the simulator's own trajectory)."""
     import os
 
-    from conftest import next_domain_id
+    from conftest import lock_domain, release_domain
 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     d = tmp_path_factory.mktemp("replay")
     bag, npz = d / "bag", d / "sim.npz"
-    with RosHarness(next_domain_id()) as ros:
-        sim, _ = start_run(ros, repo_root / "config/scenarios/three_beds.yaml", bag=bag, trajectory_file=npz)
-        assert ros.spin_until(lambda: sim.done is not None, 90.0), sim.not_ready()
-        sim.close()
+    domain_id, lock = lock_domain()
+    try:
+        with RosHarness(domain_id) as ros:
+            sim, _ = start_run(ros, repo_root / "config/scenarios/three_beds.yaml", bag=bag, trajectory_file=npz)
+            assert ros.spin_until(lambda: sim.done is not None, 90.0), sim.not_ready()
+            sim.close()
+    finally:
+        release_domain(lock)
     return bag, Trajectory.load(npz)
 
 
