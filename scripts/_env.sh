@@ -104,6 +104,9 @@ _furniture_env_install() {
     # script_dir, which is meant for colcon).
     _furniture_env_pip "$venv" install -q --no-deps --no-build-isolation --use-pep517 \
         -e "$repo_root/src/furniture_dsm" -e "$repo_root/src/furniture_sim" || return 1
+    # compile the control-law kernels into their cache once, so that processes started together
+    # (ten agent nodes) load them instead of each compiling them
+    "$venv/bin/python" -m furniture_dsm.law || return 1
     printf '%s\n' "$want" >"$stamp" || return 1
     echo "_env.sh: $venv ready in $(( SECONDS - t0 )) s" >&2
 }

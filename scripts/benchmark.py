@@ -20,9 +20,8 @@ import time
 
 import numpy as np
 
-from furniture_dsm.controller import Bodies, compute_twists
-from furniture_dsm.geometry import Footprint
-from furniture_dsm.params import ALGORITHMS, load_params
+from furniture_dsm.law import Bodies, Rectangle, compute_twists
+from furniture_dsm.law import ALGORITHMS, load_params
 
 SIZES = (3, 10, 30, 100)
 #: Beds spread on a grid this far apart (m) so that some are close and some far, as in a ward.
@@ -34,8 +33,8 @@ def _swarm(n: int, rng: np.random.Generator) -> tuple[Bodies, np.ndarray]:
     grid = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n] * SPACING_M
     pose = np.column_stack((grid + rng.uniform(-0.2, 0.2, (n, 2)), rng.uniform(-np.pi, np.pi, n)))
     twist = rng.uniform(-0.5, 0.5, (n, 3))
-    bed = Footprint.rectangle(2.0, 1.0, 0.9)
-    bodies = Bodies.from_footprints([bed] * n, pose, twist)
+    bed = Rectangle(2.0, 1.0, 0.9)
+    bodies = Bodies.from_shapes([bed] * n, pose, twist)
     goals = np.column_stack((rng.permutation(grid) + 0.5, rng.uniform(-np.pi, np.pi, n)))
     return bodies, goals
 

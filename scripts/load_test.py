@@ -97,8 +97,8 @@ class GoalShuttle(threading.Thread):
         from geometry_msgs.msg import PoseStamped
         from rclpy.context import Context
 
-        from furniture_dsm import ros_convert as rc
-        from furniture_dsm.agent_node import STATE_QOS
+        from furniture_dsm.ros import convert as rc
+        from furniture_dsm.ros.qos import STATE_QOS
 
         ctx = Context()
         rclpy.init(context=ctx, domain_id=self.domain)
@@ -178,7 +178,7 @@ def _run(args, work: Path) -> int:
          "-p", f"startup_timeout_s:={START_TIMEOUT_S}"], stderr=sim_log, stdout=subprocess.DEVNULL, env=env)
     agents = {}
     for n in names:
-        agents[n] = subprocess.Popen([py, "-m", "furniture_dsm.agent_node", "--ros-args", "-p", f"name:={n}",
+        agents[n] = subprocess.Popen([py, "-m", "furniture_dsm.ros.agent_node", "--ros-args", "-p", f"name:={n}",
                                       "--params-file", str(params_file)], stdout=subprocess.DEVNULL,
                                      stderr=(logs / f"{n}.log").open("w"), env=env)
     procs = {"sim_node": sim, **agents}

@@ -105,7 +105,7 @@ def _measure(args, work: Path) -> int:
         [py, "-m", "furniture_sim.sim_node", "--ros-args", "-p", f"scenario:={scenario}", "-p", "mode:=realtime",
          "-p", f"timeout_s:={args.duration}", "-p", f"stats_file:={stats_file}", "-p", f"bag:={work / 'bag'}"],
         stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
-    agents = {n: subprocess.Popen([py, "-m", "furniture_dsm.agent_node", "--ros-args", "-p", f"name:={n}",
+    agents = {n: subprocess.Popen([py, "-m", "furniture_dsm.ros.agent_node", "--ros-args", "-p", f"name:={n}",
                                    "--params-file", str(params_file)],
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env) for n in names}
     started = threading.Event()

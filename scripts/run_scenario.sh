@@ -140,7 +140,7 @@ sim_pid=$!
 pids+=("$sim_pid")
 declare -A agent_of=()
 for name in "${names[@]}"; do
-    "$PY" -m furniture_dsm.agent_node --ros-args -p "name:=$name" --params-file "$logs/agents.yaml" \
+    "$PY" -m furniture_dsm.ros.agent_node --ros-args -p "name:=$name" --params-file "$logs/agents.yaml" \
         >"$logs/$name.log" 2>&1 &
     pids+=("$!")
     agent_of[$!]="$name"

@@ -17,7 +17,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from furniture_dsm.agent_node import AgentNode
+from furniture_dsm.ros.agent_node import AgentNode
 from furniture_sim.scenario import load_scenario
 from furniture_sim.sim_node import SimNode
 
@@ -162,7 +162,7 @@ class NodeProcess:
 
 def agent_process(name: str, params_file: Path) -> NodeProcess:
     """An agent_node process with the parameters file of ``run_support plan``."""
-    return NodeProcess("furniture_dsm.agent_node", {"name": name}, ["--params-file", str(params_file)])
+    return NodeProcess("furniture_dsm.ros.agent_node", {"name": name}, ["--params-file", str(params_file)])
 
 
 def plan_agents(scenario_path, params_out: Path, mode: str = "realtime") -> list[str]:

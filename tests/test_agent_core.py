@@ -7,14 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from furniture_dsm.agent_core import (AGENT_PARAMETERS, PeerTable, Responder, UrgencyTracker, WarningThrottle,
+from furniture_dsm.agent.core import (AGENT_PARAMETERS, PeerTable, Responder, UrgencyTracker, WarningThrottle,
                                       agent_config, decide, own_bodies)
-from furniture_dsm.controller import map_to_body_twist
+from furniture_dsm.law import Circle, Rectangle, map_to_body_twist
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.geometry import Footprint
-from furniture_dsm.params import load_params
+from furniture_dsm.law import load_params
 
-BED = Footprint.rectangle(2.0, 1.0, 0.9)
+BED = Rectangle(2.0, 1.0, 0.9)
 
 
 def test_defaults_are_a_bed_holding_its_place():
@@ -23,13 +22,14 @@ def test_defaults_are_a_bed_holding_its_place():
     assert cfg.goal is None and cfg.priority == 1.0 and cfg.rate_hz == 20.0 and not cfg.lockstep
     assert cfg.algorithm == load_params().algorithm
     assert [p.name for p in AGENT_PARAMETERS][0] == "name"
-    assert all(p.description for p in AGENT_PARAMETERS)
+    assert all(p.doc and p.describe() for p in AGENT_PARAMETERS)
+    assert {"length", "width", "radius"} <= {p.name for p in AGENT_PARAMETERS}  # every kind's dimensions
 
 
 def test_circle_and_control_points():
     cfg = agent_config({"name": "p", "shape": "circle", "radius": 0.25, "margin": 0.3,
                         "control_points": [0.0, 0.0]})
-    assert cfg.footprint == Footprint.circle(0.25, 0.3, [(0.0, 0.0)])
+    assert cfg.footprint == Circle(0.25, 0.3, [(0.0, 0.0)])
     assert agent_config({"name": "b", "control_points": [0.5, 0, -0.5, 0]}).footprint.control_points == (
         (0.5, 0.0), (-0.5, 0.0))
 
@@ -37,7 +37,7 @@ def test_circle_and_control_points():
 @pytest.mark.parametrize("values, field, problem", [
     ({"name": ""}, "name", "must match"),
     ({"name": "1bed"}, "name", "must match"),
-    ({"shape": "square"}, "shape", "unknown shape 'square'"),
+    ({"shape": "square"}, "shape", "must be one of rectangle, circle, got 'square'"),
     ({"length": 0}, "length", "must be > 0, got 0"),
     ({"width": float("nan")}, "width", "must be finite"),
     ({"length": True}, "length", "must be a number"),
@@ -47,7 +47,7 @@ def test_circle_and_control_points():
     ({"control_points": "0,0"}, "control_points", "must be a list of numbers"),
     ({"priority": -2}, "priority", "must be > 0"),
     ({"goal": [1.0, 2.0, 3.0, 4.0]}, "goal", "must be [x, y, yaw]"),
-    ({"goal": [1.0, float("inf"), 0.0]}, "goal", "must be a list of finite numbers"),
+    ({"goal": [1.0, float("inf"), 0.0]}, "goal[1]", "must be finite"),
     ({"rate": 2000.0}, "rate", "must be <= 1000"),
     ({"lockstep": "yes"}, "lockstep", "must be true or false"),
     ({"odom_timeout_s": 0.0}, "odom_timeout_s", "must be > 0"),
@@ -67,7 +67,7 @@ def test_invalid_parameters(values, field, problem):
 def test_peer_table_snapshot_is_in_name_order_and_complete_peers_only():
     t = PeerTable()
     t.describe("zeta", BED, 1.0)
-    t.describe("alpha", Footprint.circle(0.3, 0.2), 2.0)
+    t.describe("alpha", Circle(0.3, 0.2), 2.0)
     t.observe("zeta", 5, [1.0, 2.0, 0.0], [0.1, 0.0, 0.0])
     t.observe("beta", 5, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])  # odometry but no description yet
     names, bodies = t.bodies()
@@ -205,7 +205,7 @@ def test_decide_is_finite_and_bounded_anywhere():
     for _ in range(300):
         peers = PeerTable()
         for j in range(int(rng.integers(0, 4))):
-            peers.describe(f"p{j}", BED if j % 2 else Footprint.circle(0.3, 0.5), float(rng.uniform(0.1, 10)))
+            peers.describe(f"p{j}", BED if j % 2 else Circle(0.3, 0.5), float(rng.uniform(0.1, 10)))
             peers.observe(f"p{j}", 0, rng.uniform(-2, 2, 3), rng.uniform(-3, 3, 3))
         pose = rng.uniform(-2, 2, 3)
         goal = pose + rng.normal(0, 1e-9, 3) if rng.random() < 0.1 else rng.uniform(-5, 5, 3)
@@ -226,9 +226,9 @@ def test_peer_priority_may_change_but_its_footprint_may_not():
     t.observe("b", 0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     np.testing.assert_array_equal(t.bodies()[1].priority, [5.0])
     with pytest.raises(ConfigError, match=r"^/b/description: footprint: changed from rectangle 2 x 1 m"):
-        t.describe("b", Footprint.rectangle(2.0, 1.0, 0.1), 5.0, "/b/description")
+        t.describe("b", Rectangle(2.0, 1.0, 0.1), 5.0, "/b/description")
     assert t.get("b").footprint == BED and t.get("b").priority == 5.0  # the known description is kept
-    assert t.forget("b") and t.describe("b", Footprint.circle(0.3, 0.2), 1.0)  # a new body after it left
+    assert t.forget("b") and t.describe("b", Circle(0.3, 0.2), 1.0)  # a new body after it left
 
 
 def test_peer_older_state_is_ignored():
@@ -248,7 +248,7 @@ def test_peer_older_state_is_ignored():
 def test_stale_neighbour_margin_grows_with_its_age(age_s, speed, growth):
     t = PeerTable(stale_after_s=0.2, stale_speed_m_s=1.0, stale_margin_max_m=1.0)
     t.describe("b", BED, 1.0)
-    t.describe("c", Footprint.circle(0.3, 0.4), 1.0)
+    t.describe("c", Circle(0.3, 0.4), 1.0)
     now = 10_000_000_000
     t.observe("b", now - int(age_s * 1e9), [2.0, 1.0, 0.3], [speed, 0.0, 0.2])
     t.observe("c", now, [5.0, 0.0, 0.0], [0.1, 0.0, 0.0])
@@ -280,7 +280,7 @@ def _urgency(enabled=True, base=2.0):
 
 
 def test_urgency_rises_while_stalled_and_resets_on_a_new_goal():
-    from furniture_dsm.urgency import effective_priority, initial_progress, update_progress
+    from furniture_dsm.law.urgency import effective_priority, initial_progress, update_progress
 
     tracker, up = _urgency()
     goal = [10.0, 0.0, 0.0]

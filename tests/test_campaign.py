@@ -6,8 +6,8 @@ import json
 import pytest
 
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.params import ALGORITHMS as DSM_ALGORITHMS
-from furniture_dsm.params import Params
+from furniture_dsm.law import ALGORITHMS as DSM_ALGORITHMS
+from furniture_dsm.law import Params
 from furniture_sim import evaluation_cli
 from furniture_sim.campaign import (ALIASES, COLUMNS, REGISTRY, Campaign, CampaignSettings, Job, make_jobs,
                                     parse_agents, read_rows, resolve_algorithms, row_key, run_job)

@@ -1,34 +1,24 @@
-"""The three control laws: Eq 6, 9-16 on hand-computed cases, and behaviour on small scenes."""
+"""law.controller: the laws composed from their kernels, on small scenes and as invariants."""
 
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from furniture_dsm.controller import (
-    Bodies,
-    body_to_map_twist,
-    clip_twist,
-    compute_twists,
-    control_point_weights,
-    critical_gamma,
-    drag_blend,
-    drag_heading,
-    map_to_body_twist,
-    rigid_body_fit,
-)
-from furniture_dsm.geometry import Footprint, wrap_angle
-from furniture_dsm.params import ALGORITHMS, Params
+from furniture_dsm.errors import ConfigError
+from furniture_dsm.law import (ALGORITHMS, LAWS, Bodies, Circle, Params, Rectangle, compute_twists, law, resolve_law,
+                               wrap_angle)
+from furniture_dsm.law.laws import INITIAL_POINTS, STOP_EMERGENCY, STOP_NONE, STOP_ONE_SIDED
 from furniture_sim.scenario import scenario_from_dict
 from furniture_sim.simulator import simulate
 
 P = Params()
-BED = Footprint.rectangle(2.0, 1.0, 0.9)
-PERSON = Footprint.circle(0.3, 0.6)
+BED = Rectangle(2.0, 1.0, 0.9)
+PERSON = Circle(0.3, 0.6)
 
 
 def alone(fp, pose):
-    b = Bodies.from_footprints([fp], [pose])
+    b = Bodies.from_shapes([fp], [pose])
     return b, b.take(np.array([], int)), np.zeros((1, 0), bool)
 
 
@@ -37,35 +27,18 @@ def bed_agent(name, start, goal, **kw):
                 goal=list(goal), **kw)
 
 
-# --- Eq 6: rigid-body fit ---------------------------------------------------------------------------------
+# --- the registry of laws ---------------------------------------------------------------------------------
 
 
-@settings(max_examples=200, deadline=None)
-@given(st.lists(st.tuples(st.floats(-2, 2), st.floats(-2, 2), st.floats(0.01, 1)), min_size=2, max_size=5),
-       st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1))
-def test_rigid_body_fit_is_exact_in_free_space(points, vx, vy, omega):
-    arm = np.array([[p[:2] for p in points]])
-    w = np.array([[p[2] for p in points]])
-    w = w / w.sum()
-    spread = (w[0, :, None] * (arm[0] - (w[0, :, None] * arm[0]).sum(0)) ** 2).sum()
-    assume(spread > 1e-2)  # control points of a real body are spread out (a bed's: 0.16 m^2)
-    u = np.array([vx, vy]) + omega * np.stack((-arm[..., 1], arm[..., 0]), -1)
-    v, om = rigid_body_fit(arm, u, w, np.array([0.123]))
-    assert np.allclose(v[0], [vx, vy], atol=1e-6)
-    assert om[0] == pytest.approx(omega, abs=1e-6)
-
-
-def test_rigid_body_fit_single_point_keeps_omega_prior():
-    v, om = rigid_body_fit(np.zeros((1, 1, 2)), np.array([[[0.3, 0.1]]]), np.ones((1, 1)), np.array([0.7]))
-    assert np.allclose(v, [[0.3, 0.1]]) and om[0] == pytest.approx(0.7)
-
-
-def test_control_point_weights_favour_the_closest():
-    w = control_point_weights(np.array([[1.5, 3.0], [np.inf, np.inf]]), np.ones((2, 2), bool), P)
-    assert np.allclose(w[0], [0.8, 0.2])  # 1/0.5 : 1/2
-    assert np.allclose(w[1], [0.5, 0.5])  # nothing seen: equal
-    w = control_point_weights(np.array([[2.0, np.inf]]), np.array([[True, False]]), P)
-    assert np.allclose(w, [[1.0, 0.0]])
+def test_laws_name_their_stages():
+    assert list(LAWS) == ["hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm"] == list(ALGORITHMS)
+    assert law("hdsm").initial == INITIAL_POINTS and not law("hdsm").drag and not law("hdsm").safety
+    assert law("drag-hdsm").drag and not law("drag-hdsm").safety and law("drag-hdsm").stop == STOP_NONE
+    assert law("safe-hdsm").safety and law("safe-hdsm").stop == STOP_EMERGENCY and not law("safe-hdsm").urgency
+    assert law("recommended") is law("yield-hdsm")
+    assert law("yield-hdsm").stop == STOP_ONE_SIDED and law("yield-hdsm").urgency
+    with pytest.raises(ConfigError, match="x.yaml: algorithm: unknown algorithm 'orca'"):
+        resolve_law("orca", "x.yaml")
 
 
 def test_free_space_command_is_the_initial_dynamics_eq9_to_eq12():
@@ -77,38 +50,17 @@ def test_free_space_command_is_the_initial_dynamics_eq9_to_eq12():
     # symmetric bed: the goal heading pi/2 and -pi/2 are equivalent; the nearer one is -pi/2 or pi/2 (tie)
     assert np.allclose(cmd.twist[0, :2], [1.0, 0.0])
     assert abs(cmd.twist[0, 2]) == pytest.approx(abs(3.0 * phi_target), rel=1e-6)
-    assert not cmd.emergency_stop[0] and not cmd.safety_active[0]
+    assert not cmd.emergency_stop[0] and not cmd.safety_active[0] and not cmd.bad_input[0]
+    assert cmd.min_gamma[0] == np.inf
 
 
-def test_drag_blend_eq12():
-    assert drag_blend(0.0, 2.0, P) == 0.0
-    assert drag_blend(100.0, 2.0, P) == pytest.approx(1.0, abs=1e-3)
-    assert drag_blend(1.5, 2.0, P) == pytest.approx(0.5 * 1.5 / 1.51)
-    d = np.linspace(0, 10, 101)
-    assert np.all(np.diff(drag_blend(d, 2.0, P)) >= 0)
-
-
-def test_drag_heading_is_the_nearer_alignment():
-    # moving along +x: aligned headings are 0 and pi; from yaw 3 the nearer is pi
-    assert drag_heading(np.array([3.0]), np.array([[1.0, 0.0]]), np.zeros(1), P)[0] == pytest.approx(np.pi)
-    assert drag_heading(np.array([0.2]), np.array([[1.0, 0.0]]), np.zeros(1), P)[0] == pytest.approx(0.0)
-    # at rest: keep the heading
-    assert drag_heading(np.array([0.7]), np.array([[0.0, 0.0]]), np.zeros(1), P)[0] == pytest.approx(0.7)
-    # across -pi: yaw -3.1 moving along -x aligns at -pi (the same as pi), not at 0
-    phi = drag_heading(np.array([-3.1]), np.array([[-1.0, 0.0]]), np.zeros(1), P)[0]
-    assert abs(wrap_angle(phi - np.pi)) < 1e-9 and abs(phi - -3.1) < 0.05
-
-
-def test_critical_gamma_eq13():
-    assert critical_gamma(np.array([5.0, 1.0, 0.5, 0.0]), P) == pytest.approx([2.0, 2.0, 1.6, 1.2])
-
-
-def test_clip_and_frames():
-    assert np.allclose(clip_twist(np.array([[3.0, 4.0, -2.0]]), 1.0, 0.5), [[0.6, 0.8, -0.5]])
-    t = np.array([[1.0, 0.0, 0.3]])
-    m = body_to_map_twist(t, np.pi / 2)
-    assert np.allclose(m, [[0.0, 1.0, 0.3]])
-    assert np.allclose(map_to_body_twist(m, np.pi / 2), t)
+def test_output_shapes_and_no_agents():
+    b = Bodies.from_shapes([BED, PERSON], [[0, 0, 0], [3, 0, 0]])
+    cmd = compute_twists(b.take(np.array([], int)), np.zeros((0, 3)), b, np.zeros((0, 2), bool), P)
+    assert cmd.twist.shape == (0, 3) and cmd.emergency_stop.shape == (0,)
+    cmd = compute_twists(b, [[1, 0, 0], [3, 1, 0]], b, ~np.eye(2, dtype=bool), P)
+    assert cmd.twist.shape == (2, 3) and cmd.twist.dtype == float and cmd.min_gamma.shape == (2,)
+    assert cmd.emergency_stop.dtype == bool and cmd.safety_active.dtype == bool and cmd.bad_input.dtype == bool
 
 
 # --- behaviour -------------------------------------------------------------------------------------------
@@ -149,7 +101,7 @@ def test_drag_hdsm_turns_the_long_axis_into_the_motion_before_a_narrow_passage()
 
 def _head_on(d_centres):
     pose = np.array([[0.0, 0.0, 0.0], [d_centres, 0.0, np.pi]])
-    bodies = Bodies.from_footprints([BED, BED], pose, twist=[[0.5, 0, 0], [-0.5, 0, 0]])
+    bodies = Bodies.from_shapes([BED, BED], pose, twist=[[0.5, 0, 0], [-0.5, 0, 0]])
     goals = np.array([[10.0, 0.0, 0.0], [-10.0, 0.0, np.pi]])
     return bodies, goals
 
@@ -209,7 +161,7 @@ def _bodies(rows):
     pose = np.array([r[:3] for r in rows])
     twist = np.array([[r[6], r[7], 0.2] for r in rows])
     goals = np.array([r[3:6] for r in rows])
-    return Bodies.from_footprints(fps, pose, twist, priority=[r[9] for r in rows]), goals
+    return Bodies.from_shapes(fps, pose, twist, priority=[r[9] for r in rows]), goals
 
 
 @settings(max_examples=150, deadline=None)

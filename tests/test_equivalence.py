@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import yaml
 
-from furniture_dsm.params import load_params
+from furniture_dsm.law import load_params
 from furniture_sim.replay import trajectory_from_bag
 from furniture_sim.scenario import load_scenario
 from furniture_sim.simulator import Trajectory, simulate

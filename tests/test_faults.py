@@ -30,11 +30,12 @@ from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from furniture_dsm import ros_convert as rc
-from furniture_dsm.agent_node import COMMAND_QOS, LATCHED_QOS, STATE_QOS, AgentNode
+from furniture_dsm.ros import convert as rc
+from furniture_dsm.ros.agent_node import AgentNode
+from furniture_dsm.ros.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.geometry import Footprint
-from furniture_dsm.params import load_params
+from furniture_dsm.law import Rectangle
+from furniture_dsm.law import load_params
 from furniture_sim.bag import read_bag
 from furniture_sim.metrics import compute_metrics
 from furniture_sim.replay import main as replay_main
@@ -115,7 +116,7 @@ class Probe:
 
 
 def _converged(pose, goal, params) -> bool:
-    from furniture_dsm.geometry import heading_error
+    from furniture_dsm.law import heading_error
 
     c = params.convergence
     return (math.hypot(pose[0] - goal[0], pose[1] - goal[1]) <= c.position_tolerance
@@ -189,7 +190,7 @@ def test_bad_messages_are_dropped_and_commands_stay_finite_and_bounded(ros):
     odom1 = probe.node.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
     odom2 = probe.node.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
     desc2 = probe.node.create_publisher(String, "/bed2/description", LATCHED_QOS)
-    desc2.publish(rc.description_msg(Footprint.rectangle(2.0, 1.0, 0.9), 1.0))
+    desc2.publish(rc.description_msg(Rectangle(2.0, 1.0, 0.9), 1.0))
     assert ros.spin_until(lambda: agent.peers.get("bed2") is not None and agent.peers.get("bed2").footprint
                           is not None and odom2.get_subscription_count() > 0 and odom1.get_subscription_count() > 0)
     stamp = [0]
@@ -247,12 +248,12 @@ def test_bad_messages_are_dropped_and_commands_stay_finite_and_bounded(ros):
                       ('{"format": "furniture_dsm/description/v1", "shape": "rectangle", "length": "2", '
                        '"width": 1, "margin": 0.9, "priority": 1}', "/bed2/description: length"),
                       ('[1, 2]', "/bed2/description: "),
-                      (rc.description_json(Footprint.rectangle(3.0, 1.0, 0.9), 1.0), "/bed2/description: footprint")):
+                      (rc.description_json(Rectangle(3.0, 1.0, 0.9), 1.0), "/bed2/description: footprint")):
         count = agent.stats["rejected"].get(key, 0)
         desc2.publish(String(data=text))
         assert ros.spin_until(lambda key=key, count=count: agent.stats["rejected"].get(key, 0) > count, 10.0), key
-    assert agent.peers.get("bed2").footprint == Footprint.rectangle(2.0, 1.0, 0.9)
-    desc2.publish(rc.description_msg(Footprint.rectangle(2.0, 1.0, 0.9), 7.5))
+    assert agent.peers.get("bed2").footprint == Rectangle(2.0, 1.0, 0.9)
+    desc2.publish(rc.description_msg(Rectangle(2.0, 1.0, 0.9), 7.5))
     assert ros.spin_until(lambda: agent.peers.get("bed2").priority == 7.5, 10.0)
 
     # a goal in another frame or absurd: ignored; the node keeps answering
@@ -280,7 +281,7 @@ def test_stale_neighbour_is_avoided_with_a_grown_margin_and_the_watchdog_stops_a
     odom1 = probe.node.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
     odom2 = probe.node.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
     desc2 = probe.node.create_publisher(String, "/bed2/description", LATCHED_QOS)
-    desc2.publish(rc.description_msg(Footprint.rectangle(2.0, 1.0, 0.9), 1.0))
+    desc2.publish(rc.description_msg(Rectangle(2.0, 1.0, 0.9), 1.0))
     assert ros.spin_until(lambda: agent.peers.get("bed2") is not None and agent.peers.get("bed2").footprint
                           is not None and odom2.get_subscription_count() > 0)
     odom2.publish(rc.odometry_msg("bed2", 0, [4.0, 0.0, 0.0], [0.0] * 3))  # then it falls silent
@@ -353,10 +354,11 @@ def test_kill_9_of_an_agent_body_held_others_arrive_restarted_agent_rejoins(ros,
                 p.stop()
     assert sim.has_line("ended_by=converged"), sim.log()
     timing = yaml.safe_load(stats.read_text())
-    # bed2's body was held (its commands timed out for seconds); the live agents' commands kept coming: at
-    # most a few late ticks (0.05 s each) while the restarted process imports on two shared cores
-    assert timing["agents"]["bed2"]["timed_out"] > 20
-    assert all(timing["agents"][n]["timed_out"] <= 5 for n in others), timing["agents"]
+    # bed2's body was held (its commands timed out for seconds); the live agents' commands kept coming, but
+    # for at most 1.5 s in all (30 ticks of 0.05 s): once in 20 runs both paused 1.05 s at the very moment of
+    # the kill (the shared-memory transport's dead-peer timeout, docs/reliability.md), held still meanwhile
+    assert timing["agents"]["bed2"]["timed_out"] > 100  # held from the kill until it rejoined (> 5 s)
+    assert all(timing["agents"][n]["timed_out"] <= 30 for n in others), timing["agents"]
     traj, report = trajectory_and_report(bag)
     assert report.finalized
     m = compute_metrics(traj, params)
@@ -375,12 +377,15 @@ def test_simulator_dies_agents_command_zero_and_the_bag_survives(ros, three_beds
                                                 "timeout_s": 60.0}) as sim:
         assert ros.spin_until(lambda: probe.clock_ns >= int(1.5 * NS) and probe.heard(), 90.0), sim.log()
         assert all(not _zero(probe.cmds[n][-1][1]) for n in names)  # every bed is moving
+        # (an agent may already have stopped and resumed once on a hiccup of its odometry: 0.5 s without a
+        # state at the start of a run, seen in 1 of 6 runs with three agents and the probe in this process)
+        stops = {n: agents[n].stats["watchdog_stops"] for n in names}
         os.kill(sim.pid, sig)
         last_clock_ns = probe.clock_ns
         assert ros.spin_until(lambda: all(_zero(probe.cmds[n][-1][1]) for n in names), 5.0)
-        for n in names:  # zero within 0.6 s of the last odometry (README), from the watchdog
+        for n in names:  # zero within 0.6 s of the last odometry (README), from the watchdog, once
             assert probe.cmds[n][-1][0] - agents[n].responder.last_own_s <= 0.6, n
-            assert agents[n].stats["watchdog_stops"] == 1
+            assert agents[n].stats["watchdog_stops"] == stops[n] + 1
         rc_ = sim.wait(30.0)
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     listed = {t["topic_metadata"]["name"] for t in info["topics_with_message_count"]}

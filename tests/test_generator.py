@@ -7,8 +7,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from furniture_dsm.geometry import footprint_distance
-from furniture_dsm.params import Params
+from furniture_dsm.law import footprint_distance
+from furniture_dsm.law import Params
 from furniture_sim.generator import (DEFAULT_CLEARANCE_M, GeneratorConfig, random_scenario, random_scenario_dict,
                                      sample_poses, scenario_rng)
 from furniture_sim.metrics import control_point_gamma

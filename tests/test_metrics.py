@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from furniture_dsm.params import Params
+from furniture_dsm.law import Params
 from furniture_sim.metrics import compute_metrics, pair_clearance
 from furniture_sim.scenario import scenario_from_dict
 from furniture_sim.simulator import Trajectory

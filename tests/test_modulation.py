@@ -1,60 +1,68 @@
-"""Modulation with priorities (Eq 2-5, 7, 8) on hand-computed cases and as invariants."""
+"""law.modulation: Eq 2-5, 7, 8, one kernel at a time on hand-computed cases, and as invariants."""
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from furniture_dsm.geometry import Footprint, obstacle_field
-from furniture_dsm.modulation import combine, eigenvalue_delta, modulate, modulate_each, obstacle_point_velocity
-from furniture_dsm.params import ModulationParams
+from furniture_dsm.law import Circle, Rectangle
+from furniture_dsm.law.params import ModulationParams
+from furniture_dsm.law.modulation import (approaching_velocity, eigenvalue_delta, fusion_weight, modulate,
+                                          modulate_point)
 
 P = ModulationParams()
-UNIT_CIRCLE = Footprint.circle(0.5, 0.5)  # inflated radius 1: Gamma = distance from the centre
-BED = Footprint.rectangle(2.0, 1.0, 0.9)
+UNIT_CIRCLE = Circle(0.5, 0.5)  # inflated radius 1: Gamma = distance from the centre
+BED = Rectangle(2.0, 1.0, 0.9)
 
 
-def fields(points, obstacles):
-    """obstacles: list of (footprint, pose)."""
-    fp = [o[0] for o in obstacles]
-    pose = np.array([o[1] for o in obstacles], float)
-    return obstacle_field(np.asarray(points, float), pose[:, :2], pose[:, 2], np.array([f.half_extents for f in fp]),
-                          np.array([f.rounding for f in fp]))
+def delta(gamma, ratio=1.0):
+    return eigenvalue_delta(gamma, ratio, P.gamma_floor, P.priority_exponent_max)
 
 
-def mod(velocity, point, obstacles, obstacle_twist=None, ratio=1.0):
-    f = fields([point], obstacles)
-    twist = np.zeros((len(obstacles), 3)) if obstacle_twist is None else np.asarray(obstacle_twist, float)
-    vo = obstacle_point_velocity(f, None, twist)
-    return modulate(np.asarray([velocity], float), f, vo, np.full((1, len(obstacles)), ratio), P)[0]
+def mod(velocity, point, obstacles, obstacle_twist=None, ratio=1.0, tail=False):
+    """The modulated velocity at ``point`` against obstacles [(shape, pose)], via modulate_point."""
+    m = len(obstacles)
+    gamma, normal, reference = np.empty(m), np.empty((m, 2)), np.empty((m, 2))
+    for j, (shape, pose) in enumerate(obstacles):
+        f = shape.field(np.asarray([point], float), pose)
+        gamma[j], normal[j], reference[j] = f.gamma[0], f.normal[0], f.reference[0]
+    twist = np.zeros((m, 3)) if obstacle_twist is None else np.asarray(obstacle_twist, float)
+    ratios = np.full(m, ratio, float)
+    return np.array(modulate_point(float(velocity[0]), float(velocity[1]), gamma, normal, reference,
+                                   np.ascontiguousarray(twist[:, :2]), ratios, m, P.gamma_floor,
+                                   P.priority_exponent_max, P.weight_epsilon, tail))
 
 
 def test_eigenvalues_eq5_eq7_eq8():
-    assert eigenvalue_delta(2.0, 1.0, P) == pytest.approx(0.5)  # Eq 5: lambda_r = 0.5, lambda_e = 1.5
-    assert eigenvalue_delta(2.0, 2.0, P) == pytest.approx(0.25)  # Eq 7: (1/2)^2
-    assert eigenvalue_delta(2.0, 0.5, P) == pytest.approx(np.sqrt(0.5))
+    assert delta(2.0) == pytest.approx(0.5)  # Eq 5: lambda_r = 0.5, lambda_e = 1.5
+    assert delta(2.0, 2.0) == pytest.approx(0.25)  # Eq 7: (1/2)^2
+    assert delta(2.0, 0.5) == pytest.approx(np.sqrt(0.5))
     for ratio in (1e-3, 1.0, 1e3):
-        assert eigenvalue_delta(1.0, ratio, P) == pytest.approx(1.0)  # Eq 8: lambda_r = 0 at Gamma = 1
-    assert eigenvalue_delta(np.inf, 1.0, P) == 0.0  # unseen obstacle: identity
+        assert delta(1.0, ratio) == pytest.approx(1.0)  # Eq 8: lambda_r = 0 at Gamma = 1
+    assert delta(np.inf) == 0.0  # unseen: identity
+    assert delta(0.0) == pytest.approx(1e3)  # inside: Gamma floored, a bounded repulsion
+    assert delta(2.0, 1e6) == pytest.approx(0.5 ** 50)  # the ratio capped
 
 
-def test_head_on_velocity_is_slowed_eq3():
-    # point at distance 2 (Gamma = 2), moving straight at the obstacle: lambda_r = 1 - 1/2
-    assert np.allclose(mod([-1.0, 0.0], [2.0, 0.0], [(UNIT_CIRCLE, (0, 0, 0))]), [-0.5, 0.0])
-
-
-def test_oblique_velocity_eq3():
+def test_modulate_kernel_eq3_in_the_basis_of_eq4():
+    # point at Gamma = 2 on +x of a unit circle: r = n = (1, 0), delta = 1/2
+    assert np.allclose(modulate(-1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.5, False), [-0.5, 0.0])
     # a_r = -1 along r, a_e = 1 along t: (1 - 1/2)(-1) r + (1 + 1/2)(1) t
-    assert np.allclose(mod([-1.0, 1.0], [2.0, 0.0], [(UNIT_CIRCLE, (0, 0, 0))]), [-0.5, 1.5])
+    assert np.allclose(modulate(-1.0, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.5, False), [-0.5, 1.5])
+    # r != n (a corner): the radial coordinate is along r, measured with n / (r . n)
+    r = np.array([np.sqrt(0.5), np.sqrt(0.5)])
+    out = np.array(modulate(-1.0, 0.0, 0.0, 0.0, 1.0, 0.0, r[0], r[1], 1.0, False))  # delta = 1: lambda_r = 0
+    assert out @ np.array([1.0, 0.0]) == pytest.approx(0.0, abs=1e-12)  # nothing enters along n
 
 
 def test_no_tail_effect():
-    # leaving the obstacle: only the tangential part is stretched (none here)
     assert np.allclose(mod([1.0, 0.0], [2.0, 0.0], [(UNIT_CIRCLE, (0, 0, 0))]), [1.0, 0.0])
-    tail = ModulationParams(tail_effect=True)
-    f = fields([[2.0, 0.0]], [(UNIT_CIRCLE, (0, 0, 0))])
-    out = modulate(np.array([[1.0, 0.0]]), f, np.zeros((1, 1, 2)), np.ones((1, 1)), tail)
-    assert np.allclose(out, [[0.5, 0.0]])
+    assert np.allclose(mod([1.0, 0.0], [2.0, 0.0], [(UNIT_CIRCLE, (0, 0, 0))], tail=True), [0.5, 0.0])
+
+
+def test_approaching_velocity_keeps_only_the_approach_along_the_normal():
+    assert approaching_velocity(-0.5, 0.3, 1.0, 0.0) == (0.0, 0.0)  # leaving: nothing
+    assert np.allclose(approaching_velocity(0.5, 0.3, 1.0, 0.0), [0.5, 0.0])  # tangential part dropped
 
 
 def test_moving_obstacle_eq2_passive_agent_yields():
@@ -70,11 +78,9 @@ def test_moving_obstacle_rotation_is_not_an_obstacle_velocity():
 
 
 def test_priority_limits_eq7():
-    # p_self >> p_other: D ~ I, the velocity is not modulated
-    v = mod([-1.0, 0.3], [1.5, 0.0], [(UNIT_CIRCLE, (0, 0, 0))], ratio=1e3)
+    v = mod([-1.0, 0.3], [1.5, 0.0], [(UNIT_CIRCLE, (0, 0, 0))], ratio=1e3)  # p_self >> p_other: D ~ I
     assert np.allclose(v, [-1.0, 0.3], atol=1e-9)
-    # p_self << p_other: delta ~ 1 everywhere, the radial part vanishes even far away
-    v = mod([-1.0, 0.0], [6.0, 0.0], [(UNIT_CIRCLE, (0, 0, 0))], ratio=1e-3)
+    v = mod([-1.0, 0.0], [6.0, 0.0], [(UNIT_CIRCLE, (0, 0, 0))], ratio=1e-3)  # p_self << p_other: delta ~ 1
     assert abs(v[0]) < 2e-3
 
 
@@ -84,21 +90,20 @@ def test_higher_priority_other_means_stronger_avoidance():
     assert slow[0] > slow[1] > slow[2]
 
 
-def test_combine_without_obstacles_is_identity():
-    v = np.array([[0.3, -0.2]])
-    out = combine(v, np.zeros((1, 0, 2)), np.zeros((1, 0)), P)
-    assert np.allclose(out, v)
+def test_fusion_weight_favours_the_closest():
+    assert fusion_weight(2.0, P.weight_epsilon) == 1.0
+    assert fusion_weight(1.5, P.weight_epsilon) == 4.0
+    assert fusion_weight(0.5, P.weight_epsilon) == pytest.approx(1e12)  # Gamma - 1 floored
 
 
-def test_combine_single_obstacle_is_that_obstacle():
-    each = np.array([[[0.2, 0.5]]])
-    assert np.allclose(combine(np.array([[1.0, 0.0]]), each, np.array([[3.0]]), P), [[0.2, 0.5]])
+def test_modulate_point_without_obstacles_is_identity():
+    assert np.allclose(mod([0.3, -0.2], [0.0, 0.0], []), [0.3, -0.2])
 
 
-def test_combine_is_dominated_by_the_closest():
-    each = np.array([[[0.0, 1.0], [1.0, 0.0]]])
-    out = combine(np.array([[1.0, 1.0]]), each, np.array([[1.01, 5.0]]), P)
-    assert out[0, 1] > 0.99 and abs(out[0, 0]) < 1e-3
+def test_modulate_point_is_dominated_by_the_closest():
+    out = mod([-1.0, 0.0], [2.01, 0.0], [(UNIT_CIRCLE, (0, 0, 0)), (UNIT_CIRCLE, (2.01, 5.0, 0))])
+    alone = mod([-1.0, 0.0], [2.01, 0.0], [(UNIT_CIRCLE, (0, 0, 0))])
+    assert np.allclose(out, alone, atol=0.06)
 
 
 coords = st.floats(-8, 8, allow_nan=False)
@@ -111,29 +116,25 @@ speed = st.floats(-2, 2, allow_nan=False)
 def test_impenetrability_eq8(angle, yaw, vx, vy, ox, oy, ratio, x2, y2, yaw2):
     """At Gamma = 1 no modulated velocity enters the obstacle (relative to its motion), even with a
     second obstacle anywhere else, whatever the priorities."""
-    pose = np.array([0.0, 0.0, yaw])
-    # a point on the inflated boundary of the bed, found along a ray
+    pose = (0.0, 0.0, yaw)
     d = np.array([np.cos(angle), np.sin(angle)])
-    s = np.linspace(0, 6, 60001)
-    g = fields(s[:, None] * d, [(BED, pose)]).gamma[:, 0]
-    k = np.searchsorted(g, 1.0)
-    lo, hi = s[k - 1], s[k]
-    for _ in range(60):
+    lo, hi = 0.0, 6.0  # a point on the inflated boundary of the bed, along a ray
+    for _ in range(80):
         mid = 0.5 * (lo + hi)
-        if fields([mid * d], [(BED, pose)]).gamma[0, 0] < 1.0:
+        if BED.gamma(np.array([mid * d]), pose)[0] < 1.0:
             lo = mid
         else:
             hi = mid
     point = hi * d
-    obstacles = [(BED, pose), (UNIT_CIRCLE, (x2, y2, yaw2))]
-    f = fields([point], obstacles)
-    if f.gamma[0, 1] <= 1.0 + 1e-6:  # the second obstacle touches the point too: ill-posed
+    second = (UNIT_CIRCLE, (x2, y2, yaw2))
+    if UNIT_CIRCLE.gamma(np.array([point]), second[1])[0] <= 1.0 + 1e-6:  # both touch the point: ill-posed
         return
+    f = BED.field(np.array([point]), pose)
+    n = f.normal[0]
     twist = np.array([[ox, oy, 0.0], [-oy, ox, 0.3]])
-    vo = obstacle_point_velocity(f, None, twist)
-    ratios = np.array([[ratio, 1.0]])
-    each = modulate_each(np.array([[vx, vy]]), f, vo, ratios, P)
-    n = f.normal[0, 0]
-    assert (each[0, 0] - twist[0, :2]) @ n >= -1e-9
-    fused = combine(np.array([[vx, vy]]), each, f.gamma, P)[0]
-    assert (fused - twist[0, :2]) @ n >= -1e-5 * (1 + np.abs(each).max())
+    vo = np.array(approaching_velocity(ox, oy, n[0], n[1]))
+    alone = np.array(modulate(vx, vy, vo[0], vo[1], n[0], n[1], f.reference[0, 0], f.reference[0, 1],
+                              delta(f.gamma[0], ratio), False))
+    assert (alone - vo) @ n >= -1e-9
+    fused = mod([vx, vy], point, [(BED, pose), second], obstacle_twist=twist, ratio=ratio)
+    assert (fused - vo) @ n >= -1e-5 * (1 + np.abs(fused).max())

@@ -7,14 +7,14 @@ import pytest
 
 pytest.importorskip("pyrvo")
 
-from furniture_dsm.geometry import Footprint  # noqa: E402
-from furniture_dsm.params import Params  # noqa: E402
+from furniture_dsm.law import Circle, Rectangle  # noqa: E402
+from furniture_dsm.law import Params  # noqa: E402
 from furniture_sim.metrics import compute_metrics  # noqa: E402
 from furniture_sim.orca import OrcaParams, enclosing_radius, heading_rate, margin_padding, simulate_orca  # noqa: E402
 from furniture_sim.scenario import scenario_from_dict  # noqa: E402
 
 PARAMS = Params()
-BED = Footprint.rectangle(2.0, 1.0, 0.9)
+BED = Rectangle(2.0, 1.0, 0.9)
 
 
 def _bed(name, start, goal, **extra):
@@ -32,7 +32,7 @@ def _swap(max_steps=400, offset=0.0):
 
 def test_enclosing_and_margin_radii():
     assert enclosing_radius(BED) == pytest.approx(math.hypot(1.0, 0.5))
-    assert enclosing_radius(Footprint.circle(0.3, 0.5)) == pytest.approx(0.3)
+    assert enclosing_radius(Circle(0.3, 0.5)) == pytest.approx(0.3)
     # (rho + R + margin) / 2 with rho = 0.4: 1.209 m in all
     assert enclosing_radius(BED) + margin_padding(BED) == pytest.approx(0.5 * (0.4 + math.hypot(1, 0.5) + 0.9))
 

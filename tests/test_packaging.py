@@ -21,7 +21,7 @@ PACKAGES = ("furniture_dsm", "furniture_sim")
 # (package, console scripts and their entry points)
 CONSOLE_SCRIPTS = {
     "furniture_dsm": {
-        "agent_node": "furniture_dsm.agent_node:main",
+        "agent_node": "furniture_dsm.ros.agent_node:main",
     },
     "furniture_sim": {
         "sim_node": "furniture_sim.sim_node:main",

@@ -4,9 +4,8 @@ survive the safety module): targets on Fig 6, the assistive room, and safety inv
 import numpy as np
 import pytest
 
-from furniture_dsm.controller import Bodies, compute_twists
-from furniture_dsm.geometry import Footprint
-from furniture_dsm.params import RECOMMENDED_ALGORITHM, Params, check_algorithm
+from furniture_dsm.law import Bodies, Rectangle, compute_twists
+from furniture_dsm.law import RECOMMENDED_ALGORITHM, Params, check_algorithm
 from furniture_sim.experiments import run_fig6, run_room
 from furniture_sim.generator import random_scenario
 from furniture_sim.metrics import compute_metrics
@@ -14,7 +13,7 @@ from furniture_sim.scenario import scenario_from_dict
 from furniture_sim.simulator import Simulation, simulate
 
 P = Params()
-BED = Footprint.rectangle(2.0, 1.0, 0.9)
+BED = Rectangle(2.0, 1.0, 0.9)
 
 
 def test_recommended_resolves():
@@ -43,7 +42,7 @@ def test_person_priority_widens_the_clearance_by_20_percent_under_the_safety_mod
 def test_priority_blind_safety_is_the_paper_with_equal_priorities():
     """With equal priorities the priority-aware module is Eq 13-16 exactly (the Fig 9 campaign is unaffected)."""
     pose = np.array([[0.0, 0.0, 0.0], [2.8, 0.0, np.pi]])
-    b = Bodies.from_footprints([BED, BED], pose, twist=[[0.5, 0, 0], [-0.5, 0, 0]])
+    b = Bodies.from_shapes([BED, BED], pose, twist=[[0.5, 0, 0], [-0.5, 0, 0]])
     goals = np.array([[10.0, 0.0, 0.0], [-10.0, 0.0, np.pi]])
     vis = ~np.eye(2, dtype=bool)
     blind = Params(safety=type(P.safety)(priority_gain_max=1.0))
@@ -53,8 +52,8 @@ def test_priority_blind_safety_is_the_paper_with_equal_priorities():
     # a more important neighbour is critical from further away, and pushes: centres 3.8 m apart,
     # Gamma 2.5 at the nearer control point is outside Gamma_c = 2 but inside 1 + 4 (Gamma_c - 1) = 5
     far = np.array([[0.0, 0.0, 0.0], [3.8, 0.0, np.pi]])
-    equal = Bodies.from_footprints([BED, BED], far, twist=[[0.5, 0, 0], [-0.5, 0, 0]])
-    vip = Bodies.from_footprints([BED, BED], far, twist=[[0.5, 0, 0], [-0.5, 0, 0]], priority=[1.0, 1e3])
+    equal = Bodies.from_shapes([BED, BED], far, twist=[[0.5, 0, 0], [-0.5, 0, 0]])
+    vip = Bodies.from_shapes([BED, BED], far, twist=[[0.5, 0, 0], [-0.5, 0, 0]], priority=[1.0, 1e3])
     e = compute_twists(equal, goals, equal, vis, P, "safe-hdsm")
     v = compute_twists(vip, goals, vip, vis, P, "safe-hdsm")
     assert not e.safety_active[0] and v.safety_active[0]
@@ -64,7 +63,7 @@ def test_priority_blind_safety_is_the_paper_with_equal_priorities():
 def _stop_zone_pair():
     # head on, control points at Gamma 1.05 <= Gamma_stop: both agents' stop zones active
     pose = np.array([[0.0, 0.0, 0.0], [2.25, 0.0, np.pi]])
-    b = Bodies.from_footprints([BED, BED], pose)
+    b = Bodies.from_shapes([BED, BED], pose)
     return b, ~np.eye(2, dtype=bool)
 
 

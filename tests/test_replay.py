@@ -12,9 +12,9 @@ from nav_msgs.msg import Odometry
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
-from furniture_dsm import ros_convert as rc
-from furniture_dsm.agent_node import LATCHED_QOS, STATE_QOS
-from furniture_dsm.geometry import Footprint
+from furniture_dsm.ros import convert as rc
+from furniture_dsm.ros.qos import LATCHED_QOS, STATE_QOS
+from furniture_dsm.law import Circle, Rectangle
 from furniture_sim.bag import BagWriter
 from furniture_sim.replay import main, trajectory_from_bag
 from furniture_sim.simulator import Trajectory
@@ -97,8 +97,8 @@ def test_republish_at_recorded_timing(recorded, ros_domain):
 def test_bag_without_scenario_is_read_from_descriptions(tmp_path):
     """Agents' descriptions, odometry, commands and goals are enough (e.g. a bag of real robots)."""
     bag = tmp_path / "bag"
-    bed = Footprint.rectangle(2.0, 1.0, 0.9)
-    chair = Footprint.circle(0.3, 0.2)
+    bed = Rectangle(2.0, 1.0, 0.9)
+    chair = Circle(0.3, 0.2)
     with BagWriter(bag) as w:
         for name, fp, prio in (("bed", bed, 1.0), ("chair", chair, 2.0)):
             w.add_topic(f"/{name}/description", "std_msgs/msg/String", latched=True)

@@ -11,9 +11,9 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.serialization import serialize_message
 from visualization_msgs.msg import Marker
 
-from furniture_dsm import ros_convert as rc
+from furniture_dsm.ros import convert as rc
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.geometry import Footprint
+from furniture_dsm.law import Circle, Rectangle
 
 YAWS = [0.0, 0.3, -0.3, math.pi / 2, -math.pi / 2, 3.0, -3.0, math.pi, -math.pi + 1e-12, 1e-300]
 
@@ -86,9 +86,9 @@ def test_goal_from_pose_stamped():
 
 
 @pytest.mark.parametrize("footprint, priority", [
-    (Footprint.rectangle(2.0, 1.0, 0.9), 1.0),
-    (Footprint.rectangle(1.0, 0.6, 0.0, [(0.3, 0.1)]), 2.5),
-    (Footprint.circle(0.3, 0.4), 0.5),
+    (Rectangle(2.0, 1.0, 0.9), 1.0),
+    (Rectangle(1.0, 0.6, 0.0, [(0.3, 0.1)]), 2.5),
+    (Circle(0.3, 0.4), 0.5),
 ])
 def test_description_round_trip(footprint, priority):
     text = rc.description_json(footprint, priority)
@@ -105,14 +105,14 @@ def test_description_round_trip(footprint, priority):
     ({"width": "wide"}, "width"),
     ({"margin": -0.1}, "margin"),
     ({"priority": 0}, "priority"),
-    ({"control_points": [[0.1, 0.2, 0.3]]}, "control_points"),
-    ({"control_points": [[float("nan"), 0.0]]}, "control_points"),
+    ({"control_points": [[0.1, 0.2, 0.3]]}, "control_points[0]"),
+    ({"control_points": [[float("nan"), 0.0]]}, "control_points[0][0]"),
 ])
 def test_bad_description_names_its_field(change, field):
     if change is None:
         text = "{not json"
     else:
-        data = json.loads(rc.description_json(Footprint.rectangle(2.0, 1.0, 0.9), 1.0))
+        data = json.loads(rc.description_json(Rectangle(2.0, 1.0, 0.9), 1.0))
         data.update(change)
         text = json.dumps(data)
     with pytest.raises(ConfigError) as err:
@@ -121,14 +121,14 @@ def test_bad_description_names_its_field(change, field):
 
 
 def test_footprint_polygon_is_in_the_body_frame():
-    poly = rc.footprint_polygon_msg("bed2", Footprint.rectangle(2.0, 1.0, 0.9))
+    poly = rc.footprint_polygon_msg("bed2", Rectangle(2.0, 1.0, 0.9))
     assert poly.header.frame_id == "bed2/base_link"
     pts = {(p.x, p.y) for p in poly.polygon.points}
     assert pts == {(1.0, 0.5), (-1.0, 0.5), (-1.0, -0.5), (1.0, -0.5)}
 
 
 def test_scene_markers_shapes_and_frames():
-    fps = [Footprint.rectangle(2.0, 1.0, 0.9), Footprint.circle(0.3, 0.4)]
+    fps = [Rectangle(2.0, 1.0, 0.9), Circle(0.3, 0.4)]
     poses = np.array([[0.0, 0.0, 0.3], [3.0, 1.0, 0.0]])
     goals = np.array([[5.0, 5.0, 0.0], [3.0, 1.0, 0.0]])
     arr = rc.scene_markers(["bed1", "nurse"], fps, poses, goals, 2_500_000_000, controlled=[True, False])

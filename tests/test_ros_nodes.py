@@ -15,10 +15,11 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
 
-from furniture_dsm import ros_convert as rc
-from furniture_dsm.agent_node import COMMAND_QOS, LATCHED_QOS, STATE_QOS, AgentNode
+from furniture_dsm.ros import convert as rc
+from furniture_dsm.ros.agent_node import AgentNode
+from furniture_dsm.ros.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.geometry import Footprint
+from furniture_dsm.law import Circle
 from furniture_sim.bag import read_bag
 from furniture_sim.sim_node import SimNode
 
@@ -72,7 +73,7 @@ def test_lockstep_run_converges_records_and_stops(ros, repo_root, tmp_path):
 
 def test_lockstep_agent_restarted_mid_run_rejoins(ros, repo_root):
     """The simulator sends a state again when an agent has not answered it; the run stays exact."""
-    from furniture_dsm.params import load_params
+    from furniture_dsm.law import load_params
     from furniture_sim.scenario import load_scenario
     from furniture_sim.simulator import simulate
 
@@ -127,7 +128,7 @@ def test_a_body_is_avoided_while_its_odometry_is_published(ros):
     a = _agent(ros, "alpha", **BED, discovery_period_s=0.1)
     desc_node, odom_node = ros.node("beta_agent"), ros.node("beta_driver")
     desc = desc_node.create_publisher(String, "/beta/description", LATCHED_QOS)
-    desc.publish(rc.description_msg(Footprint.circle(0.3, 0.5), 1.0))
+    desc.publish(rc.description_msg(Circle(0.3, 0.5), 1.0))
     odom = odom_node.create_publisher(Odometry, "/beta/odom", STATE_QOS)
     assert ros.spin_until(lambda: a.peers.get("beta") is not None and a.peers.get("beta").footprint is not None
                           and odom.get_subscription_count() > 0, 10.0)
@@ -221,9 +222,14 @@ def test_bad_parameter_is_rejected_with_its_field(ros, params, field):
 
 def test_parameter_updates_are_validated(ros):
     agent = _agent(ros, "bed1", **BED, goal=[1.0, 1.0, 0.0])
-    bad = agent.set_parameters([Parameter("margin", value=-0.5)])[0]
-    assert not bad.successful and bad.reason.startswith("parameter: margin: must be >= 0")
+    bad = agent.set_parameters([Parameter("margin", value=-0.5)])[0]  # outside its ROS range
+    assert not bad.successful and bad.reason == "Parameter margin out of range Min: 0.0, Max: inf, value: -0.5"
+    bad = agent.set_parameters([Parameter("priority", value=0.0)])[0]  # open bound: the node's own check
+    assert not bad.successful and bad.reason == "parameter: priority: must be > 0, got 0.0"
     assert agent.config.footprint.margin == 0.9
+    desc = agent.describe_parameter("margin")
+    assert desc.floating_point_range[0].from_value == 0.0 and "[m]" in desc.description
+    assert agent.describe_parameter("name").read_only and not desc.read_only
     ok = agent.set_parameters([Parameter("goal", value=[3.0, 2.0, 1.0]), Parameter("margin", value=0.5)])
     assert all(r.successful for r in ok)
     assert agent.config.footprint.margin == 0.5
@@ -242,7 +248,7 @@ def test_name_defaults_to_the_node_namespace(ros):
 
 
 def test_agent_node_exits_2_with_one_line_for_a_bad_parameter(ros_domain):
-    res = subprocess.run([sys.executable, "-m", "furniture_dsm.agent_node", "--ros-args", "-p", "name:=bed1",
+    res = subprocess.run([sys.executable, "-m", "furniture_dsm.ros.agent_node", "--ros-args", "-p", "name:=bed1",
                           "-p", "width:=0"], capture_output=True, text=True, timeout=60)
     assert res.returncode == 2
     assert res.stderr.strip().splitlines() == ["error: parameter: width: must be > 0, got 0"]
@@ -253,7 +259,7 @@ def test_sim_node_exits_2_with_one_line_for_a_bad_scenario(ros_domain, tmp_path)
     res = subprocess.run([sys.executable, "-m", "furniture_sim.sim_node", "--ros-args", "-p", f"scenario:={bad}"],
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 2
-    assert res.stderr.strip().splitlines() == [f"error: {bad}: agents[0].length: must be > 0"]
+    assert res.stderr.strip().splitlines() == [f"error: {bad}: agents[0].length: must be > 0, got -2.0"]
 
 
 def test_sim_publishes_uncontrolled_bodies_and_markers(ros, tmp_path):

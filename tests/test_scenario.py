@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.params import Params, load_params, params_from_dict, params_to_dict
+from furniture_dsm.law import Params, load_params, params_from_dict, params_to_dict
 from furniture_sim.scenario import load_scenario, scenario_from_dict, scenario_to_dict
 
 BED = dict(name="bed1", shape="rectangle", length=2.0, width=1.0, margin=0.9, start=[0, 0, 0], goal=[5, 0, 1.0])
@@ -59,7 +59,7 @@ def test_scenario_defaults():
     person = sc.agent("person")
     assert person.goal == person.start  # passive: holds its place
     assert person.priority == 1.0 and person.controlled
-    assert person.footprint.length == person.footprint.width == pytest.approx(0.6)
+    assert person.footprint.radius == pytest.approx(0.3) and person.footprint.kind == "circle"
     assert np.allclose(sc.agent("bed1").footprint.control_points_array, [[0.4, 0], [-0.4, 0]])
 
 

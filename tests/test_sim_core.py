@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import yaml
 
-from furniture_dsm.controller import map_to_body_twist
+from furniture_dsm.law import map_to_body_twist
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.params import load_params
+from furniture_dsm.law import load_params
 from furniture_sim.scenario import load_scenario, scenario_from_dict
 from furniture_sim.sim_core import SIM_PARAMETERS, CommandLimits, SimRun, limit_command, sim_config
 from furniture_sim.simulator import simulate

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import yaml
 
-from furniture_dsm.params import Params
+from furniture_dsm.law import Params
 from furniture_sim.cli import main
 from furniture_sim.metrics import compute_metrics
 from furniture_sim.scenario import scenario_from_dict
@@ -39,11 +39,11 @@ def test_runs_and_writes_the_trajectory_format(scenario_file, tmp_path, capsys):
     traj = Trajectory.load(out)
     t, n = len(traj.t), 3
     assert traj.pose.shape == (t, n, 3) and traj.twist.shape == (t, n, 3)
-    assert traj.goal.shape == (n, 3) and traj.control_points.shape == (n, 2, 2)
+    assert traj.goal.shape == (n, 3) and traj.shapes.shape == (n,)
     assert list(traj.names) == ["a", "b", "person"]
     assert list(traj.kind) == ["rectangle", "rectangle", "circle"]
-    assert traj.length[2] == traj.width[2] == pytest.approx(0.6)
-    assert np.isnan(traj.control_points[2, 1]).all()
+    assert traj.footprints[2].radius == pytest.approx(0.3) and len(traj.footprints[2].control_points) == 1
+    assert traj.bodies().control_points.shape == (n, 2, 2) and np.isnan(traj.bodies().control_points[2, 1]).all()
     assert list(traj.controlled) == [True, True, False]
     assert np.allclose(np.diff(traj.t), 0.05)
     # the uncontrolled person never moves

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from furniture_dsm.params import UrgencyParams
-from furniture_dsm.urgency import effective_priority, initial_progress, update_progress, urgency_level
+from furniture_dsm.law.params import UrgencyParams
+from furniture_dsm.law.urgency import effective_priority, initial_progress, update_progress, urgency_level
 
 U = UrgencyParams()
 

@@ -37,7 +37,7 @@ setup(
     python_requires=">=3.10",
     entry_points={
         "console_scripts": [
-            "agent_node = furniture_dsm.agent_node:main",
+            "agent_node = furniture_dsm.ros.agent_node:main",
         ],
     },
 )

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Generate ``controller_regression.npz``: inputs and outputs of ``compute_twists`` on random scenes.
 
-Run once, with the reference implementation of the control law, from the repository root::
+Run from the repository root when the law's behaviour changes on purpose (and say so in the commit)::
 
     .venv/bin/python tests/data/make_controller_regression.py
 
@@ -28,16 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
-from furniture_dsm.controller import Bodies, compute_twists
-from furniture_dsm.geometry import Footprint
-from furniture_dsm.params import Params, params_to_dict
+from furniture_dsm.law import Bodies, Circle, Params, Rectangle, compute_twists, params_to_dict
 
 OUT = Path(__file__).resolve().with_name("controller_regression.npz")
 ALGORITHMS = ("hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm")
 
-BED = Footprint.rectangle(2.0, 1.0, 0.9)
-TABLE = Footprint.circle(0.3, 0.6)
-BED3 = Footprint.rectangle(2.0, 1.0, 0.9, control_points=((0.6, 0.0), (-0.6, 0.0), (0.0, 0.3)))
+BED = Rectangle(2.0, 1.0, 0.9)
+TABLE = Circle(0.3, 0.6)
+BED3 = Rectangle(2.0, 1.0, 0.9, control_points=((0.6, 0.0), (-0.6, 0.0), (0.0, 0.3)))
 
 
 def _params(tail_effect: bool = False) -> Params:
@@ -68,7 +66,7 @@ def _bodies(fps, rng, box, priority=None, symmetric=True, twist_scale=0.6):
     twist = rng.uniform(-twist_scale, twist_scale, (n, 3))
     if priority is None:
         priority = rng.choice([0.5, 1.0, 1.0, 2.0], n)
-    return Bodies.from_footprints(fps, pose, twist, priority, symmetric_rectangles=symmetric)
+    return Bodies.from_shapes(fps, pose, twist, priority, symmetric_rectangles=symmetric)
 
 
 def _goals(bodies, rng, box):
@@ -98,7 +96,7 @@ def scenes():
             yield f"single_{kind}_n{n}_{crowd}", me, goals[:1], others, np.ones((1, n - 1), bool), _params()
             yield f"single_{kind}_n{n}_{crowd}_masked", me, goals[:1], others, vis[:1, 1:], _params()
         # no obstacles at all (m = 0)
-        empty = Bodies.from_footprints([], np.zeros((0, 3)))
+        empty = Bodies.from_shapes([], np.zeros((0, 3)))
         yield f"empty_{kind}_n{n}_{crowd}", swarm, goals, empty, np.zeros((n, 0), bool), _params()
 
     rng = np.random.default_rng(7)
@@ -139,16 +137,17 @@ def scenes():
     cp_world = agents.pose[0, :2] + np.array([np.cos(agents.pose[0, 2]), np.sin(agents.pose[0, 2])]) * 0.4
     obs_pose = np.array([[*agents.pose[0, :2], 0.3], [*agents.pose[1, :2], -1.0], [*cp_world, 2.0],
                          [*agents.pose[2, :2], agents.pose[2, 2]]])
-    obstacles = Bodies.from_footprints([BED, TABLE, TABLE, BED], obs_pose, rng.uniform(-0.5, 0.5, (4, 3)))
+    obstacles = Bodies.from_shapes([BED, TABLE, TABLE, BED], obs_pose, rng.uniform(-0.5, 0.5, (4, 3)))
     goals = _goals(agents, rng, 3.0)
     yield "coincident", agents, goals, obstacles, np.ones((3, 4), bool), _params()
 
 
 def pack_bodies(bodies: Bodies) -> np.ndarray:
-    """(N, 14 + 2K): pose, twist, half_extents, body_rounding, margin, priority, control_points (K, 2
-    flattened), drag_factor, long_axis_yaw, symmetric (0/1): the inverse of the test's ``unpack_bodies``."""
+    """(N, 14 + 2K): pose, twist, shape_params (the rounded box: hx, hy, body rounding), margin, priority,
+    control_points (K, 2 flattened), drag_factor, long_axis_yaw, symmetric (0/1): the inverse of the test's
+    ``unpack_bodies`` (every footprint here is a rounded box, kernel 0)."""
     n = len(bodies)
-    cols = [bodies.pose, bodies.twist, bodies.half_extents, bodies.body_rounding[:, None], bodies.margin[:, None],
+    cols = [bodies.pose, bodies.twist, bodies.shape_params, bodies.margin[:, None],
             bodies.priority[:, None], bodies.control_points.reshape(n, 2 * bodies.control_points.shape[1]),
             bodies.drag_factor[:, None], bodies.long_axis_yaw[:, None], bodies.symmetric[:, None].astype(float)]
     return np.concatenate([np.asarray(c, float) for c in cols], axis=1)

@@ -42,10 +42,10 @@ from typing import Callable, Iterable, NamedTuple, Optional, Sequence
 
 import numpy as np
 
-from furniture_dsm import params as dsm_params
+from furniture_dsm.law import params as dsm_params
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.params import ALGORITHMS as DSM_ALGORITHMS
-from furniture_dsm.params import Params, params_to_dict
+from furniture_dsm.law import ALGORITHMS as DSM_ALGORITHMS
+from furniture_dsm.law import Params, params_to_dict
 
 from .generator import GeneratorConfig, random_scenario, scenario_rng
 from .metrics import compute_metrics
@@ -326,7 +326,6 @@ def read_rows(path: Path) -> list[dict]:
 
 #: Source files whose code decides a job's result (control law, simulator, generator, metrics, ORCA).
 _RESULT_SOURCES = (
-    ("furniture_dsm", ("geometry.py", "modulation.py", "controller.py", "params.py")),
     ("furniture_sim", ("scenario.py", "simulator.py", "metrics.py", "generator.py", "orca.py", "campaign.py")),
 )
 
@@ -335,7 +334,9 @@ def code_hash() -> str:
     """SHA-256 (first 16 hex digits) of the sources that decide results (see ``_RESULT_SOURCES``)."""
     import importlib
 
-    h = hashlib.sha256()
+    from furniture_dsm.law.jit import source_hash
+
+    h = hashlib.sha256(f"furniture_dsm.law {source_hash()}\n".encode())  # every file of the control law
     for package, files in _RESULT_SOURCES:
         root = Path(importlib.import_module(package).__file__).parent
         for name in files:

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from furniture_dsm.errors import ConfigError, check_output_path
-from furniture_dsm.params import ALGORITHMS, check_algorithm, load_params
+from furniture_dsm.law import ALGORITHMS, check_algorithm, load_params
 
 from .metrics import compute_metrics
 from .scenario import load_scenario

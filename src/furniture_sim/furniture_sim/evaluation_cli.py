@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.params import load_params
+from furniture_dsm.law import load_params
 
 from .campaign import (ALIASES, DEFAULT_ALGORITHMS, REGISTRY, Campaign, CampaignSettings, default_workers,
                        make_jobs, parse_agents, read_rows, resolve_algorithms)

@@ -24,8 +24,8 @@ from typing import Sequence
 
 import numpy as np
 
-from furniture_dsm.controller import compute_twists
-from furniture_dsm.params import RECOMMENDED_ALGORITHM, Params, config_dir
+from furniture_dsm.law import compute_twists
+from furniture_dsm.law import RECOMMENDED_ALGORITHM, Params, config_dir
 
 from .campaign import code_hash, version_line
 from .metrics import pair_clearance
@@ -117,9 +117,9 @@ def _draw(ax, traj: Trajectory, title: str) -> None:
         xy = traj.pose[:, i, :2]
         ax.plot(xy[:, 0], xy[:, 1], "-", color=col, lw=1.2)
         for k, ti in enumerate(t_idx):
-            poly = fp.polygon(traj.pose[ti, i])
+            poly = fp.outline(traj.pose[ti, i])
             ax.fill(poly[:, 0], poly[:, 1], color=col, alpha=0.15 + 0.6 * k / max(len(t_idx) - 1, 1), lw=0)
-        m = fp.margin_polygon(traj.pose[0, i])
+        m = fp.outline(traj.pose[0, i], inflated=True, n_arc=8)
         ax.plot(np.r_[m[:, 0], m[0, 0]], np.r_[m[:, 1], m[0, 1]], "--", color=col, lw=0.6)
     ax.set_aspect("equal")
     ax.grid(alpha=0.3)

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from furniture_dsm.geometry import Footprint, footprint_distance, wrap_angle
+from furniture_dsm.law import Rectangle, footprint_distance, wrap_angle
 
 from .scenario import DEFAULT_DT, DEFAULT_MAX_STEPS, Scenario, scenario_from_dict
 
@@ -102,9 +102,9 @@ class GeneratorConfig:
                 raise ValueError(f"{name}: must be >= 1")
 
     @property
-    def footprint(self) -> Footprint:
+    def footprint(self) -> Rectangle:
         """The bed footprint (default control points)."""
-        return Footprint.rectangle(self.length_m, self.width_m, self.margin_m)
+        return Rectangle(self.length_m, self.width_m, self.margin_m)
 
 
 def scenario_rng(seed: int, n_agents: int, index: int, *extra: int) -> np.random.Generator:

@@ -11,8 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from furniture_dsm.geometry import footprint_distance, heading_error, obstacle_field, points_to_map
-from furniture_dsm.params import Params
+from furniture_dsm.law import Params, footprint_distance, heading_error, obstacle_field, points_to_map
 
 from .simulator import Trajectory
 
@@ -55,18 +54,6 @@ class RunMetrics:
     min_gamma: float
 
 
-def _symmetric(traj: Trajectory, params: Params) -> np.ndarray:
-    return (traj.kind == "rectangle") & bool(params.convergence.symmetric_rectangle_heading)
-
-
-def _half_extents(traj: Trajectory) -> np.ndarray:
-    return np.where((traj.kind == "rectangle")[:, None], np.stack((traj.length, traj.width), -1) / 2.0, 0.0)
-
-
-def _body_rounding(traj: Trajectory) -> np.ndarray:
-    return np.where(traj.kind == "circle", traj.length / 2.0, 0.0)
-
-
 def pair_clearance(traj: Trajectory) -> np.ndarray:
     """(T, N, N) distance between true footprints at every step (inf on the diagonal)."""
     t, n = traj.pose.shape[:2]
@@ -74,8 +61,8 @@ def pair_clearance(traj: Trajectory) -> np.ndarray:
     if n < 2:
         return out
     i, j = np.triu_indices(n, 1)
-    he = _half_extents(traj)
-    rr = _body_rounding(traj)
+    b = traj.bodies()
+    he, rr = b.half_extents, b.body_rounding
     pa = traj.pose[:, i].reshape(-1, 3)
     pb = traj.pose[:, j].reshape(-1, 3)
     q = len(i)
@@ -92,14 +79,15 @@ def control_point_gamma(traj: Trajectory) -> np.ndarray:
     out = np.full((t, n, n), np.inf)
     if n < 2:
         return out
-    he = _half_extents(traj)
-    rounding = _body_rounding(traj) + traj.margin
-    valid = ~np.isnan(traj.control_points[..., 0])  # (N, K)
-    cps = np.where(valid[..., None], traj.control_points, 0.0)
+    b = traj.bodies()
+    params = b.shape_params.copy()
+    params[:, 2] += b.margin  # the inflated footprints
+    valid = b.point_valid  # (N, K)
+    cps = np.where(valid[..., None], b.control_points, 0.0)
     cp_map = points_to_map(traj.pose.reshape(-1, 3), np.tile(cps, (t, 1, 1))).reshape(t, n, -1, 2)
     for j in range(n):  # one obstacle at a time keeps memory at O(T N K)
         f = obstacle_field(cp_map, traj.pose[:, None, None, j:j + 1, :2], traj.pose[:, None, None, j:j + 1, 2],
-                           he[j:j + 1], rounding[j:j + 1])
+                           params[j:j + 1], b.kernel[j:j + 1])
         g = np.where(valid[None], f.gamma[..., 0], np.inf).min(axis=-1)  # (T, N)
         g[:, j] = np.inf
         out[:, :, j] = g
@@ -110,7 +98,7 @@ def compute_metrics(traj: Trajectory, params: Params) -> RunMetrics:
     """All metrics of one trajectory (see :class:`RunMetrics`)."""
     n = traj.n_agents
     c = params.convergence
-    sym = _symmetric(traj, params)
+    sym = traj.bodies(params).symmetric
     dist = np.hypot(traj.pose[..., 0] - traj.goal[:, 0], traj.pose[..., 1] - traj.goal[:, 1])  # (T, N)
     yaw_err = np.abs(heading_error(traj.pose[..., 2], traj.goal[None, :, 2], sym[None]))
     at_goal = (dist <= c.position_tolerance) & (yaw_err <= c.yaw_tolerance)

@@ -28,8 +28,8 @@ from typing import Optional
 
 import numpy as np
 
-from furniture_dsm.geometry import Footprint, heading_error, obstacle_field, points_to_map, wrap_angle
-from furniture_dsm.params import Params
+from furniture_dsm.law import Shape, heading_error, obstacle_field, points_to_map, wrap_angle
+from furniture_dsm.law import Params
 
 from .scenario import Scenario
 from .simulator import SimResult, Trajectory, converged_mask, scenario_bodies
@@ -89,14 +89,12 @@ class OrcaParams:
             raise ValueError("max_neighbors: must be >= 1")
 
 
-def enclosing_radius(footprint: Footprint) -> float:
+def enclosing_radius(footprint: Shape) -> float:
     """Radius (m) of the smallest circle about the centre enclosing the true footprint."""
-    if footprint.kind == "circle":
-        return footprint.radius
-    return 0.5 * math.hypot(footprint.length, footprint.width)
+    return footprint.enclosing_radius
 
 
-def margin_padding(footprint: Footprint) -> float:
+def margin_padding(footprint: Shape) -> float:
     """Padding (m) after which ORCA discs keep every control point out of an identical neighbour's margin.
 
     A control point is within ``rho = max |cp|`` of its centre and the neighbour's footprint
@@ -123,7 +121,9 @@ def _control_point_gamma_min(pose, bodies) -> float:
     """Smallest Gamma of any agent's margin at any other agent's control point (one snapshot)."""
     valid = bodies.point_valid
     cps = points_to_map(pose, np.where(valid[..., None], bodies.control_points, 0.0))  # (N, K, 2)
-    f = obstacle_field(cps, pose[:, :2], pose[:, 2], bodies.half_extents, bodies.rounding)  # gamma (N, K, N)
+    inflated = bodies.shape_params.copy()
+    inflated[:, 2] += bodies.margin
+    f = obstacle_field(cps, pose[:, :2], pose[:, 2], inflated, bodies.kernel)  # gamma (N, K, N)
     n = len(pose)
     g = np.where(valid[..., None] & ~np.eye(n, dtype=bool)[:, None, :], f.gamma, np.inf)
     return float(g.min()) if n > 1 else float("inf")

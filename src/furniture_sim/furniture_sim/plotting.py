@@ -7,22 +7,14 @@ from typing import Optional
 
 import numpy as np
 
-from furniture_dsm.geometry import Footprint
-
 from .simulator import Trajectory
 
 __all__ = ["trajectory_footprints", "plot_trajectory", "save_atomically"]
 
 
-def trajectory_footprints(traj: Trajectory) -> list[Footprint]:
-    """The footprints stored in a trajectory file."""
-    out = []
-    for i in range(traj.n_agents):
-        cps = traj.control_points[i]
-        cps = cps[~np.isnan(cps[:, 0])]
-        out.append(Footprint(str(traj.kind[i]), float(traj.length[i]), float(traj.width[i]),
-                             float(traj.margin[i]), tuple(map(tuple, cps))))
-    return out
+def trajectory_footprints(traj: Trajectory) -> list:
+    """The footprints stored in a trajectory file (Shapes)."""
+    return list(traj.footprints)
 
 
 def _figure(figsize=(8, 6.5)):
@@ -59,13 +51,13 @@ def plot_trajectory(traj: Trajectory, path, title: Optional[str] = None, snapsho
         xy = traj.pose[:, i, :2]
         ax.plot(xy[:, 0], xy[:, 1], "-", color=col, lw=1.2)
         for k, ti in enumerate(t_idx):
-            poly = fp.polygon(traj.pose[ti, i])
+            poly = fp.outline(traj.pose[ti, i])
             alpha = 0.15 + 0.6 * k / max(len(t_idx) - 1, 1)
             ax.fill(poly[:, 0], poly[:, 1], color=col, alpha=alpha, lw=0)
-        m = fp.margin_polygon(traj.pose[-1, i])
+        m = fp.outline(inflated=True, n_arc=8, pose=traj.pose[-1, i])
         ax.plot(np.r_[m[:, 0], m[0, 0]], np.r_[m[:, 1], m[0, 1]], "--", color=col, lw=0.7)
         if traj.controlled[i]:
-            g = fp.polygon(traj.goal[i])
+            g = fp.outline(traj.goal[i])
             ax.plot(np.r_[g[:, 0], g[0, 0]], np.r_[g[:, 1], g[0, 1]], ":", color=col, lw=1.0)
             ax.plot(traj.goal[i, 0], traj.goal[i, 1], "x", color=col)
         ax.annotate(str(traj.names[i]), traj.pose[-1, i, :2], fontsize=8, ha="center", va="center")

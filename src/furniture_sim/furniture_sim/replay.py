@@ -27,8 +27,8 @@ from typing import Optional, Sequence
 import numpy as np
 import yaml
 
-from furniture_dsm.controller import body_to_map_twist
-from furniture_dsm.geometry import quaternion_yaw
+from furniture_dsm.law import body_to_map_twist
+from furniture_dsm.law import quaternion_yaw
 from furniture_dsm.errors import ConfigError, check_output_path
 
 from .simulator import Trajectory
@@ -89,7 +89,7 @@ def trajectory_and_report(path):
     ValueError
         The bag holds no odometry.
     """
-    from furniture_dsm.ros_convert import description_from_json
+    from furniture_dsm.ros.convert import description_from_json
 
     from .bag import deserialize
     from .scenario import scenario_from_dict
@@ -156,29 +156,14 @@ def trajectory_and_report(path):
                 twist[k, j] = states[stamps[k + 1]][1]
             elif n in last_cmd and last_cmd[n][0] == s:
                 twist[k, j] = body_to_map_twist(last_cmd[n][1], pose[k, j, 2])
-    k_max = max(len(f.control_points) for f in footprints)
-    cps = np.full((n_bodies, k_max, 2), np.nan)
-    for j, f in enumerate(footprints):
-        cps[j, : len(f.control_points)] = f.control_points_array
-    return Trajectory(
-        t=np.asarray(stamps, float) / NS_PER_S,
-        pose=pose,
-        twist=twist,
-        goal=np.array([goals.get(n, default_goal[n]) for n in names], float).reshape(n_bodies, 3),
-        names=np.array(names),
-        kind=np.array([f.kind for f in footprints]),
-        length=np.array([f.length for f in footprints], float),
-        width=np.array([f.width for f in footprints], float),
-        margin=np.array([f.margin for f in footprints], float),
-        priority=np.array(priority, float),
-        controlled=np.array(controlled, bool),
-        control_points=cps,
-    ), report
+    goal = np.array([goals.get(n, default_goal[n]) for n in names], float).reshape(n_bodies, 3)
+    return Trajectory.from_footprints(footprints, names, goal, priority, controlled,
+                                      np.asarray(stamps, float) / NS_PER_S, pose, twist), report
 
 
 def params_from_bag(path):
     """The control-law :class:`~furniture_dsm.params.Params` recorded on ``/params``, or None."""
-    from furniture_dsm.params import params_from_dict
+    from furniture_dsm.law import params_from_dict
 
     from .bag import deserialize, read_bag
 
@@ -212,7 +197,7 @@ def animate_trajectory(traj: Trajectory, path, fps: int = 10, max_frames: int = 
     fig, ax = plt.subplots(figsize=(6.5, 5.5))
     cmap = plt.get_cmap("tab10")
     xy = traj.pose[..., :2]
-    pad = 1.5 + float(np.max(np.maximum(traj.length, traj.width)))
+    pad = 1.5 + 2.0 * max(f.enclosing_radius for f in traj.footprints)
     ax.set_xlim(xy[..., 0].min() - pad, xy[..., 0].max() + pad)
     ax.set_ylim(xy[..., 1].min() - pad, xy[..., 1].max() + pad)
     ax.set_aspect("equal")
@@ -223,7 +208,7 @@ def animate_trajectory(traj: Trajectory, path, fps: int = 10, max_frames: int = 
     for i, fp in enumerate(fps_list):
         col = cmap(i % 10)
         if traj.controlled[i]:
-            g = fp.polygon(traj.goal[i])
+            g = fp.outline(traj.goal[i])
             ax.plot(np.r_[g[:, 0], g[0, 0]], np.r_[g[:, 1], g[0, 1]], ":", color=col, lw=1.0)
         body, = ax.fill([], [], color=col, alpha=0.7, lw=0)
         margin, = ax.plot([], [], "--", color=col, lw=0.7)
@@ -235,8 +220,8 @@ def animate_trajectory(traj: Trajectory, path, fps: int = 10, max_frames: int = 
     def draw(k):
         for i, (fp, body, margin, trail, label) in enumerate(artists):
             p = traj.pose[k, i]
-            body.set_xy(fp.polygon(p))
-            m = fp.margin_polygon(p)
+            body.set_xy(fp.outline(p))
+            m = fp.outline(p, inflated=True, n_arc=8)
             margin.set_data(np.r_[m[:, 0], m[0, 0]], np.r_[m[:, 1], m[0, 1]])
             trail.set_data(xy[: k + 1, i, 0], xy[: k + 1, i, 1])
             label.set_position((p[0], p[1]))
@@ -348,7 +333,7 @@ def republish(bag: Path, rate: float, delay_s: float = 0.0, *, context=None, don
     """
     from rclpy.executors import SingleThreadedExecutor
 
-    from furniture_dsm.ros_runtime import StopSignals, spin_until
+    from furniture_dsm.ros.runtime import StopSignals, spin_until
 
     messages = bag_messages(bag)
     node = _republisher_class()(messages, _latched_topics(bag), rate, delay_s, context=context)
@@ -418,7 +403,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.republish:
         import rclpy
 
-        from furniture_dsm import ros_runtime
+        from furniture_dsm.ros import runtime as ros_runtime
 
         ros_runtime.init(None)
         try:

@@ -36,14 +36,11 @@ def agent_parameters(scenario, *, lockstep: bool, params_file: str = "") -> dict
         if not a.controlled:
             continue
         f = a.footprint
-        p = {"name": a.name, "shape": f.kind, "margin": float(f.margin), "priority": float(a.priority),
+        d = f.to_dict()
+        p = {"name": a.name, **{k: v for k, v in d.items() if k != "control_points"}, "priority": float(a.priority),
              "control_points": [float(v) for xy in f.control_points for v in xy],
              "goal": [float(v) for v in a.goal], "algorithm": scenario.algorithm, "lockstep": bool(lockstep),
              "rate": 1.0 / scenario.dt}
-        if f.kind == "circle":
-            p["radius"] = float(f.radius)
-        else:
-            p.update(length=float(f.length), width=float(f.width))
         if params_file:
             p["params_file"] = str(Path(params_file).resolve())
         out[f"/{a.name}/agent"] = {"ros__parameters": p}
@@ -58,7 +55,7 @@ def plan(scenario_path: str, params_out: str, mode: str, params_file: str = "") 
         raise ConfigError("--mode", "", f"must be realtime or lockstep, got {mode!r}")
     scenario = load_scenario(scenario_path)
     if params_file:
-        from furniture_dsm.params import load_params
+        from furniture_dsm.law import load_params
 
         load_params(params_file)
     names = [a.name for a in scenario.agents if a.controlled]
@@ -75,7 +72,7 @@ def _fmt(v: float, digits: int = 3) -> str:
 
 def summary(bag: str, png: Optional[str] = None, stats: Optional[str] = None) -> str:
     """The run's summary table (and its PNG); see the module docstring."""
-    from furniture_dsm.params import load_params
+    from furniture_dsm.law import load_params
 
     from .metrics import compute_metrics
     from .replay import params_from_bag, trajectory_from_bag

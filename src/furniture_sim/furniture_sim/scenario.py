@@ -34,20 +34,43 @@ from typing import Any, Mapping, Optional, Sequence
 import numpy as np
 
 from furniture_dsm.errors import ConfigError, read_yaml
-from furniture_dsm.geometry import SHAPES, Footprint, footprint_distance
-from furniture_dsm.params import ALGORITHMS, check_algorithm
+from furniture_dsm.law import LAWS, SHAPES, Shape, check_algorithm, shape_from_dict, shapes_distance
+from furniture_dsm.law.shapes import shape_class
+from furniture_dsm.spec import Spec, check, check_mapping
 
-__all__ = ["AgentSpec", "Scenario", "load_scenario", "scenario_from_dict", "scenario_to_dict", "NAME_PATTERN"]
+__all__ = ["AgentSpec", "Scenario", "load_scenario", "scenario_from_dict", "scenario_to_dict", "NAME_PATTERN",
+           "SCENARIO_FIELDS", "AGENT_FIELDS"]
 
 #: Agent names become ROS topic prefixes (``/<name>/odom``): ROS name rules.
 NAME_PATTERN = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 
-_TOP_FIELDS = ("dt", "max_steps", "algorithm", "agents")
-_AGENT_FIELDS = ("name", "shape", "length", "width", "radius", "margin", "priority", "start", "goal",
-                 "controlled", "control_points", "path")
 DEFAULT_DT = 0.05
 DEFAULT_MAX_STEPS = 1000
 DEFAULT_ALGORITHM = "safe-hdsm"
+
+#: The top-level fields of a scenario file.
+SCENARIO_FIELDS = (
+    Spec("dt", "float", DEFAULT_DT, "s", "integration step", gt=0.0),
+    Spec("max_steps", "int", DEFAULT_MAX_STEPS, "-", "steps before the run stops unconverged", ge=1),
+    Spec("algorithm", "str", DEFAULT_ALGORITHM, "-", "the control law: " + " | ".join(LAWS) + " (or recommended)"),
+    Spec("agents", "floats", None, "-", "the agents (at least one)"),
+)
+#: The fields of an agent (besides its shape's dimensions, which its kind declares).
+AGENT_FIELDS = (
+    Spec("name", "str", None, "-", "unique; letters, digits, '_' (it prefixes the agent's ROS topics)"),
+    Spec("shape", "str", None, "-", "footprint kind: " + " | ".join(SHAPES), choices=SHAPES),
+    Spec("margin", "float", None, "m", "clearance other agents' control points keep from this footprint", ge=0.0),
+    Spec("priority", "float", 1.0, "-", "priority gamma^s (Eq 7); people get more", gt=0.0),
+    Spec("start", "vector", None, "m, m, rad", "start pose [x, y, yaw], map frame", length=3),
+    Spec("goal", "vector", None, "m, m, rad", "goal pose [x, y, yaw]; default: start (a passive agent)", length=3,
+         optional=True),
+    Spec("controlled", "bool", True, "-", "false: a static obstacle (or a scripted one, with path)"),
+    Spec("control_points", "floats", None, "m", "[[x, y], ...] body frame; default: the shape's", optional=True),
+    Spec("path", "floats", None, "m, m, s", "[[x, y, t], ...] scripted motion (controlled: false only)",
+         optional=True),
+)
+_AGENT_SPECS = {s.name: s for s in AGENT_FIELDS}
+_PATH_POINT = Spec("path", "vector", None, "m, m, s", "", length=3)
 
 
 @dataclass(frozen=True)
@@ -55,7 +78,7 @@ class AgentSpec:
     """One agent of a scenario (see the module docstring for the schema)."""
 
     name: str
-    footprint: Footprint
+    footprint: Shape
     start: tuple
     goal: tuple
     priority: float = 1.0
@@ -108,78 +131,37 @@ class Scenario:
         raise KeyError(name)
 
 
-def _num(value, source, path, *, gt=None, ge=None) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(source, path, f"must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ConfigError(source, path, f"must be finite, got {value!r}")
-    if gt is not None and not v > gt:
-        raise ConfigError(source, path, f"must be > {gt:g}")
-    if ge is not None and not v >= ge:
-        raise ConfigError(source, path, f"must be >= {ge:g}")
-    return v
-
-
-def _vector(value, n, source, path) -> tuple:
-    if not isinstance(value, (list, tuple)) or len(value) != n:
-        raise ConfigError(source, path, f"must be a list of {n} numbers, got {value!r}")
-    return tuple(_num(v, source, f"{path}[{i}]") for i, v in enumerate(value))
-
-
 def _agent(data, index, source) -> AgentSpec:
     where = f"agents[{index}]"
     if not isinstance(data, Mapping):
         raise ConfigError(source, where, "must be a mapping")
-    unknown = sorted(set(map(str, data)) - set(_AGENT_FIELDS))
+    dims = {d.name for kind in SHAPES for d in shape_class(kind).DIMENSIONS}
+    unknown = sorted(set(map(str, data)) - set(_AGENT_SPECS) - dims)
     if unknown:
-        raise ConfigError(source, f"{where}.{unknown[0]}", f"unknown field (expected one of {', '.join(_AGENT_FIELDS)})")
+        raise ConfigError(source, f"{where}.{unknown[0]}",
+                          f"unknown field (expected one of {', '.join(list(_AGENT_SPECS) + sorted(dims))})")
     for required in ("name", "shape", "margin", "start"):
         if required not in data:
             raise ConfigError(source, f"{where}.{required}", "missing")
-    name = data["name"]
-    if not isinstance(name, str) or not NAME_PATTERN.match(name):
+    name = check(_AGENT_SPECS["name"], data["name"], source, f"{where}.name")
+    if not NAME_PATTERN.match(name):
         raise ConfigError(source, f"{where}.name", f"must match {NAME_PATTERN.pattern} (a ROS name), got {name!r}")
-    shape = data["shape"]
-    if shape not in SHAPES:
-        raise ConfigError(source, f"{where}.shape", f"unknown shape {shape!r} (expected one of {', '.join(SHAPES)})")
-    margin = _num(data["margin"], source, f"{where}.margin", ge=0.0)
-    if shape == "rectangle":
-        for f in ("length", "width"):
-            if f not in data:
-                raise ConfigError(source, f"{where}.{f}", "missing (a rectangle needs length and width)")
-        if "radius" in data:
-            raise ConfigError(source, f"{where}.radius", "not allowed for a rectangle")
-        length = _num(data["length"], source, f"{where}.length", gt=0.0)
-        width = _num(data["width"], source, f"{where}.width", gt=0.0)
-    else:
-        if "radius" not in data:
-            raise ConfigError(source, f"{where}.radius", "missing (a circle needs a radius)")
-        for f in ("length", "width"):
-            if f in data:
-                raise ConfigError(source, f"{where}.{f}", "not allowed for a circle (give radius)")
-        length = width = 2.0 * _num(data["radius"], source, f"{where}.radius", gt=0.0)
-    cps = ()
-    if "control_points" in data:
-        raw = data["control_points"]
-        if not isinstance(raw, (list, tuple)) or len(raw) == 0:
-            raise ConfigError(source, f"{where}.control_points", "must be a non-empty list of [x, y]")
-        cps = tuple(_vector(p, 2, source, f"{where}.control_points[{i}]") for i, p in enumerate(raw))
-    footprint = Footprint(shape, length, width, margin, cps)
-    start = _vector(data["start"], 3, source, f"{where}.start")
-    goal = _vector(data["goal"], 3, source, f"{where}.goal") if "goal" in data else start
-    priority = _num(data.get("priority", 1.0), source, f"{where}.priority", gt=0.0)
-    controlled = data.get("controlled", True)
-    if not isinstance(controlled, bool):
-        raise ConfigError(source, f"{where}.controlled", f"must be true or false, got {controlled!r}")
+    footprint = shape_from_dict(data, source, where)
+    common = {k: v for k, v in data.items() if k in _AGENT_SPECS and k not in ("name", "shape", "margin",
+                                                                              "control_points", "path")}
+    values = check_mapping([s for s in AGENT_FIELDS if s.name in ("priority", "start", "goal", "controlled")],
+                           common, source, where)
+    start = values["start"]
+    goal = values["goal"] if values["goal"] is not None else start
+    controlled = values["controlled"]
     path = None
-    if "path" in data:
+    if data.get("path") is not None:
         if controlled:
             raise ConfigError(source, f"{where}.path", "only allowed with controlled: false")
         raw = data["path"]
         if not isinstance(raw, (list, tuple)) or len(raw) < 2:
             raise ConfigError(source, f"{where}.path", "must be a list of at least two [x, y, t]")
-        path = tuple(_vector(p, 3, source, f"{where}.path[{i}]") for i, p in enumerate(raw))
+        path = tuple(check(_PATH_POINT, p, source, f"{where}.path[{i}]") for i, p in enumerate(raw))
         times = [p[2] for p in path]
         if times[0] < 0:
             raise ConfigError(source, f"{where}.path[0]", "t must be >= 0")
@@ -188,7 +170,7 @@ def _agent(data, index, source) -> AgentSpec:
                 raise ConfigError(source, f"{where}.path[{i}]", "t must increase strictly")
         if math.hypot(path[0][0] - start[0], path[0][1] - start[1]) > 1e-9:
             raise ConfigError(source, f"{where}.path[0]", "must start at the agent's start [x, y]")
-    return AgentSpec(name=name, footprint=footprint, start=start, goal=goal, priority=priority,
+    return AgentSpec(name=name, footprint=footprint, start=start, goal=goal, priority=values["priority"],
                      controlled=controlled, path=path)
 
 
@@ -196,15 +178,9 @@ def scenario_from_dict(data: Any, source: str = "scenario") -> Scenario:
     """Validate a (YAML-loaded) mapping into a :class:`Scenario`; raise :class:`ConfigError`."""
     if not isinstance(data, Mapping):
         raise ConfigError(source, "(top level)", "must be a mapping with an 'agents' list")
-    unknown = sorted(set(map(str, data)) - set(_TOP_FIELDS))
-    if unknown:
-        raise ConfigError(source, unknown[0], f"unknown field (expected one of {', '.join(_TOP_FIELDS)})")
-    dt = _num(data.get("dt", DEFAULT_DT), source, "dt", gt=0.0)
-    raw_steps = data.get("max_steps", DEFAULT_MAX_STEPS)
-    max_steps = _num(raw_steps, source, "max_steps", ge=1)
-    if not float(max_steps).is_integer():
-        raise ConfigError(source, "max_steps", f"must be an integer, got {raw_steps!r}")
-    algorithm = check_algorithm(data.get("algorithm", DEFAULT_ALGORITHM), source, "algorithm")
+    top = check_mapping([s for s in SCENARIO_FIELDS if s.name != "agents"],
+                        {k: v for k, v in data.items() if k != "agents"}, source)
+    algorithm = check_algorithm(top["algorithm"], source, "algorithm")
     agents_raw = data.get("agents")
     if not isinstance(agents_raw, (list, tuple)) or len(agents_raw) == 0:
         raise ConfigError(source, "agents", "must be a non-empty list")
@@ -215,7 +191,7 @@ def scenario_from_dict(data: Any, source: str = "scenario") -> Scenario:
             raise ConfigError(source, f"agents[{i}].name", f"duplicate name {a.name!r} (also agents[{seen[a.name]}])")
         seen[a.name] = i
     _check_no_overlap(agents, source)
-    return Scenario(agents=agents, dt=dt, max_steps=int(max_steps), algorithm=algorithm, source=source)
+    return Scenario(agents=agents, dt=top["dt"], max_steps=top["max_steps"], algorithm=algorithm, source=source)
 
 
 def _check_no_overlap(agents: Sequence[AgentSpec], source: str) -> None:
@@ -225,9 +201,7 @@ def _check_no_overlap(agents: Sequence[AgentSpec], source: str) -> None:
     i, j = np.triu_indices(n, 1)
     fp = [a.footprint for a in agents]
     pose = np.array([a.start for a in agents], float)
-    he = np.array([f.half_extents for f in fp])
-    rr = np.array([f.body_rounding for f in fp])
-    d = footprint_distance(pose[i], he[i], rr[i], pose[j], he[j], rr[j])
+    d = shapes_distance([fp[k] for k in i], pose[i], [fp[k] for k in j], pose[j])
     bad = np.flatnonzero(d < 0.0)
     if bad.size:
         a, b = int(i[bad[0]]), int(j[bad[0]])
@@ -244,14 +218,8 @@ def scenario_to_dict(scenario: Scenario) -> dict:
     """The YAML-ready mapping of a scenario (round-trips through :func:`scenario_from_dict`)."""
     agents = []
     for a in scenario.agents:
-        f = a.footprint
-        d: dict[str, Any] = {"name": a.name, "shape": f.kind}
-        if f.kind == "rectangle":
-            d.update(length=f.length, width=f.width)
-        else:
-            d.update(radius=f.radius)
-        d.update(margin=f.margin, priority=a.priority, start=list(a.start), goal=list(a.goal),
-                 controlled=a.controlled, control_points=[list(p) for p in f.control_points])
+        d: dict[str, Any] = {"name": a.name, **a.footprint.to_dict()}
+        d.update(priority=a.priority, start=list(a.start), goal=list(a.goal), controlled=a.controlled)
         if a.path is not None:
             d["path"] = [list(p) for p in a.path]
         agents.append(d)

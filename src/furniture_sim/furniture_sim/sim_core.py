@@ -32,10 +32,9 @@ from typing import Any, Mapping, Optional
 
 import numpy as np
 
-from furniture_dsm.agent_core import ParamSpec
-from furniture_dsm.controller import Command, body_to_map_twist
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.params import Params, config_dir, load_params
+from furniture_dsm.law import Command, Params, body_to_map_twist, config_dir, load_params
+from furniture_dsm.spec import Spec, check
 
 from .scenario import Scenario, load_scenario
 from .simulator import Simulation, Trajectory
@@ -56,35 +55,36 @@ DEFAULT_ANGULAR_ACCELERATION = 2.0
 #: clipping and of the body-frame rotation must not count, nor change a bit of the command).
 _LIMIT_SLACK = 1e-9
 
-SIM_PARAMETERS: tuple[ParamSpec, ...] = (
-    ParamSpec("scenario", "", "scenario YAML file; empty: config/scenarios/ward.yaml (else three_beds.yaml)",
-              read_only=True),
-    ParamSpec("mode", "realtime", f"{' | '.join(MODES)}: a fixed-rate clock, or a step once every agent "
-              "answered (deterministic)", read_only=True),
-    ParamSpec("params_file", "", "control-law parameter YAML (convergence tolerances); empty: the shipped one",
-              read_only=True),
-    ParamSpec("bag", "", "record a rosbag2/MCAP bag into this new directory; empty: no recording",
-              read_only=True),
-    ParamSpec("trajectory_file", "", "write the trajectory .npz here at the end; empty: none", read_only=True),
-    ParamSpec("stats_file", "", "write reply latency and deadline statistics (JSON) here at the end; empty: none",
-              read_only=True),
-    ParamSpec("timeout_s", 0.0, "[s] wall time after the start at which the run ends; 0: none, >= 0"),
-    ParamSpec("max_steps", 0, "steps before the run ends unconverged, >= 0; 0: the scenario's max_steps",
-              read_only=True),
-    ParamSpec("exit_on_done", True, "the node ends (main returns) when the run ends: converged, max_steps, "
-              "standstill or timeout"),
-    ParamSpec("cmd_timeout_s", 0.25, "[s] realtime: a command older than this counts as zero, > 0"),
-    ParamSpec("startup_timeout_s", 60.0, "[s] wait at most this long for every agent to appear; 0: forever, >= 0"),
-    ParamSpec("stop_when_still", True, "lockstep: end when every body is exactly at rest (a fixed point), "
-              "as furniture-simulate does", read_only=True),
-    ParamSpec("marker_every", 1, "publish /markers every this many steps, >= 1"),
-    ParamSpec("max_linear_acceleration", AUTO_ACCELERATION,
-              f"[m/s^2] the speed of a body may rise by at most this per second (braking is never limited); "
-              f"0: no limit; -1: {DEFAULT_LINEAR_ACCELERATION:g} in realtime, none in lockstep (which then "
-              "reproduces furniture-simulate); >= 0 or -1"),
-    ParamSpec("max_angular_acceleration", AUTO_ACCELERATION,
-              f"[rad/s^2] the same for |omega|; 0: no limit; -1: {DEFAULT_ANGULAR_ACCELERATION:g} in realtime, "
-              "none in lockstep; >= 0 or -1"),
+SIM_PARAMETERS: tuple[Spec, ...] = (
+    Spec("scenario", "str", "", "-", "scenario YAML file; empty: config/scenarios/ward.yaml (else three_beds.yaml)",
+         read_only=True),
+    Spec("mode", "str", "realtime", "-", f"{' | '.join(MODES)}: a fixed-rate clock, or a step once every agent "
+         "answered (deterministic)", choices=MODES, read_only=True),
+    Spec("params_file", "str", "", "-", "control-law parameter YAML (convergence tolerances); empty: the shipped one",
+         read_only=True),
+    Spec("bag", "str", "", "-", "record a rosbag2/MCAP bag into this new directory; empty: no recording",
+         read_only=True),
+    Spec("trajectory_file", "str", "", "-", "write the trajectory .npz here at the end; empty: none", read_only=True),
+    Spec("stats_file", "str", "", "-", "write reply latency and deadline statistics (JSON) here at the end; "
+         "empty: none", read_only=True),
+    Spec("timeout_s", "float", 0.0, "s", "wall time after the start at which the run ends; 0: none", ge=0.0),
+    Spec("max_steps", "int", 0, "-", "steps before the run ends unconverged; 0: the scenario's max_steps", ge=0,
+         read_only=True),
+    Spec("exit_on_done", "bool", True, "-", "the node ends (main returns) when the run ends: converged, max_steps, "
+         "standstill or timeout"),
+    Spec("cmd_timeout_s", "float", 0.25, "s", "realtime: a command older than this counts as zero", gt=0.0),
+    Spec("startup_timeout_s", "float", 60.0, "s", "wait at most this long for every agent to appear; 0: forever",
+         ge=0.0),
+    Spec("stop_when_still", "bool", True, "-", "lockstep: end when every body is exactly at rest (a fixed point), "
+         "as furniture-simulate does", read_only=True),
+    Spec("marker_every", "int", 1, "-", "publish /markers every this many steps", ge=1),
+    Spec("max_linear_acceleration", "float", AUTO_ACCELERATION, "m/s^2",
+         f"the speed of a body may rise by at most this per second (braking is never limited); 0: no limit; -1: "
+         f"{DEFAULT_LINEAR_ACCELERATION:g} in realtime, none in lockstep (which then reproduces furniture-simulate)"
+         "; >= 0 or -1"),
+    Spec("max_angular_acceleration", "float", AUTO_ACCELERATION, "rad/s^2",
+         f"the same for |omega|; 0: no limit; -1: {DEFAULT_ANGULAR_ACCELERATION:g} in realtime, none in lockstep; "
+         ">= 0 or -1"),
 )
 _SPECS = {p.name: p for p in SIM_PARAMETERS}
 
@@ -130,39 +130,12 @@ def default_scenario_path() -> Path:
     return ward if ward.is_file() else d / "three_beds.yaml"
 
 
-def _get(values, key):
-    return values.get(key, _SPECS[key].default)
-
-
-def _num(values, key, *, ge=None, gt=None, integer=False) -> float:
-    v = _get(values, key)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ConfigError(SOURCE, key, f"must be a finite number, got {v!r}")
-    if integer and not float(v).is_integer():
-        raise ConfigError(SOURCE, key, f"must be an integer, got {v!r}")
-    if ge is not None and not v >= ge:
-        raise ConfigError(SOURCE, key, f"must be >= {ge:g}, got {v!r}")
-    if gt is not None and not v > gt:
-        raise ConfigError(SOURCE, key, f"must be > {gt:g}, got {v!r}")
-    return int(v) if integer else float(v)
-
-
-def _str(values, key) -> str:
-    v = _get(values, key)
-    if not isinstance(v, str):
-        raise ConfigError(SOURCE, key, f"must be a string, got {v!r}")
-    return v
-
-
-def _bool(values, key) -> bool:
-    v = _get(values, key)
-    if not isinstance(v, bool):
-        raise ConfigError(SOURCE, key, f"must be true or false, got {v!r}")
-    return v
+def _value(values, key):
+    return check(_SPECS[key], values.get(key, _SPECS[key].default), SOURCE, key)
 
 
 def _output(values, key, *, directory=False) -> str:
-    path = _str(values, key)
+    path = _value(values, key)
     if not path:
         return ""
     p = Path(path)
@@ -177,7 +150,7 @@ def _output(values, key, *, directory=False) -> str:
 
 
 def _acceleration(values, key, mode: str, default: float) -> float:
-    v = _num(values, key)
+    v = _value(values, key)
     if v == AUTO_ACCELERATION:
         return default if mode == "realtime" else 0.0
     if v < 0.0:
@@ -196,12 +169,10 @@ def sim_config(values: Mapping[str, Any]) -> SimConfig:
     unknown = sorted(set(values) - set(_SPECS))
     if unknown:
         raise ConfigError(SOURCE, unknown[0], f"unknown parameter (expected one of {', '.join(_SPECS)})")
-    mode = _str(values, "mode")
-    if mode not in MODES:
-        raise ConfigError(SOURCE, "mode", f"must be one of {', '.join(MODES)}, got {mode!r}")
-    params_file = _str(values, "params_file")
+    mode = _value(values, "mode")
+    params_file = _value(values, "params_file")
     params = load_params(params_file or None)
-    scenario_path = _str(values, "scenario") or str(default_scenario_path())
+    scenario_path = _value(values, "scenario") or str(default_scenario_path())
     scenario = load_scenario(scenario_path)
     if not any(a.controlled for a in scenario.agents):
         raise ConfigError(scenario_path, "agents", "no controlled agent to simulate")
@@ -211,12 +182,12 @@ def sim_config(values: Mapping[str, Any]) -> SimConfig:
     return SimConfig(
         scenario=scenario, scenario_path=scenario_path, mode=mode, params=params, params_file=params_file,
         bag=_output(values, "bag", directory=True), trajectory_file=trajectory_file,
-        stats_file=_output(values, "stats_file"), timeout_s=_num(values, "timeout_s", ge=0.0),
-        max_steps=_num(values, "max_steps", ge=0, integer=True) or scenario.max_steps,
-        exit_on_done=_bool(values, "exit_on_done"), cmd_timeout_s=_num(values, "cmd_timeout_s", gt=0.0),
-        startup_timeout_s=_num(values, "startup_timeout_s", ge=0.0),
-        stop_when_still=_bool(values, "stop_when_still"),
-        marker_every=_num(values, "marker_every", ge=1, integer=True),
+        stats_file=_output(values, "stats_file"), timeout_s=_value(values, "timeout_s"),
+        max_steps=_value(values, "max_steps") or scenario.max_steps,
+        exit_on_done=_value(values, "exit_on_done"), cmd_timeout_s=_value(values, "cmd_timeout_s"),
+        startup_timeout_s=_value(values, "startup_timeout_s"),
+        stop_when_still=_value(values, "stop_when_still"),
+        marker_every=_value(values, "marker_every"),
         max_linear_acceleration=_acceleration(values, "max_linear_acceleration", mode, DEFAULT_LINEAR_ACCELERATION),
         max_angular_acceleration=_acceleration(values, "max_angular_acceleration", mode,
                                                DEFAULT_ANGULAR_ACCELERATION),
@@ -445,6 +416,7 @@ class SimRun:
         ctrl = self._command_twists(now_s)
         n = len(self.controlled)
         cmd = Command(twist=ctrl, emergency_stop=np.zeros(n, bool), safety_active=np.zeros(n, bool),
+                      bad_input=np.zeros(n, bool),
                       min_gamma=np.full(n, np.inf))
         twist = self.sim.full_twist(cmd)
         self._rows_t.append(self.sim.t)

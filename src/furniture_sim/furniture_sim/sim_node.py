@@ -18,7 +18,7 @@ Run: ``ros2 run furniture_sim sim_node --ros-args -p scenario:=config/scenarios/
   self-describing. Log times are simulated time. The bag is closed, complete, on every normal
   end: the run ending, SIGINT, SIGTERM.
 
-The node wires; :mod:`furniture_sim.sim_core` decides; :mod:`furniture_dsm.ros_convert` converts.
+The node wires; :mod:`furniture_sim.sim_core` decides; :mod:`furniture_dsm.ros.convert` converts.
 """
 
 from __future__ import annotations
@@ -34,22 +34,22 @@ import rclpy
 import yaml
 from geometry_msgs.msg import PolygonStamped, PoseStamped, Twist
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
-from furniture_dsm import ros_convert as rc
-from furniture_dsm import ros_runtime
-from furniture_dsm.agent_core import WarningThrottle
-from furniture_dsm.agent_node import LATCHED_QOS, STATE_QOS
+from furniture_dsm.agent.core import WarningThrottle
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.params import params_to_dict
-from furniture_dsm.ros_runtime import StopSignals, spin_until
+from furniture_dsm.law import params_to_dict
+from furniture_dsm.ros import convert as rc
+from furniture_dsm.ros import parameters
+from furniture_dsm.ros import runtime as ros_runtime
+from furniture_dsm.ros.qos import CLOCK_QOS, CMD_SUBSCRIPTION_QOS, LATCHED_QOS, STATE_QOS
+from furniture_dsm.ros.runtime import StopSignals, spin_until
 
 from .scenario import scenario_to_dict
 from .sim_core import SIM_PARAMETERS, SimConfig, SimRun, sim_config
@@ -69,20 +69,6 @@ STALL_REPUBLISH_S = 2.0
 STALL_WARN_S = 5.0
 #: At most one warning per kind of bad input or misuse per this period (s).
 WARNING_PERIOD_S = 5.0
-#: The simulator's cmd_vel subscriptions: COMMAND_QOS (reliable, transient local, which the agents'
-#: depth-1 publishers match) with a deeper reader history, so that a command superseded by the next
-#: one before this node took it (an overloaded machine) is still recorded, not overwritten.
-CMD_SUBSCRIPTION_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
-CLOCK_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
-
-
-def _value(p: Parameter):
-    v = p.value
-    return list(v) if isinstance(v, (list, tuple)) or hasattr(v, "tolist") else v
-
-
 class SimNode(Node):
     """The simulator: parameters, publishers, subscriptions, timers and the bag around :class:`SimRun`.
 
@@ -113,10 +99,9 @@ class SimNode(Node):
     # -- wiring ------------------------------------------------------------------------------
 
     def _setup(self) -> None:
-        for spec in SIM_PARAMETERS:
-            self.declare_parameter(spec.name, spec.default, ParameterDescriptor(
-                description=spec.description, read_only=spec.read_only, dynamic_typing=True))
+        parameters.declare(self, SIM_PARAMETERS)
         self.config: SimConfig = sim_config(self._values())
+        parameters.finish(self, SIM_PARAMETERS)
         cfg = self.config
         sc = cfg.scenario
         self.run = SimRun(sc, cfg.params, lockstep=cfg.lockstep, cmd_timeout_s=cfg.cmd_timeout_s,
@@ -188,12 +173,12 @@ class SimNode(Node):
             + (f"; recording {cfg.bag}" if cfg.bag else ""))
 
     def _values(self) -> dict:
-        return {spec.name: _value(self.get_parameter(spec.name)) for spec in SIM_PARAMETERS}
+        return parameters.values(self, SIM_PARAMETERS)
 
     def _validate_parameters(self, changed: list[Parameter]) -> SetParametersResult:
         values = self._values()
         for p in changed:
-            values[p.name] = _value(p)
+            values[p.name] = parameters.plain(p)
         values["bag"] = ""  # the bag directory exists by now; it is read-only anyway
         values["trajectory_file"] = values["stats_file"] = ""
         try:

@@ -5,21 +5,21 @@ the same snapshot of the swarm, seeing only its neighbours' pose, velocity, foot
 priority (decentralised: no agent reads another's goal); (2) every body is integrated with
 explicit Euler at ``dt``, holonomically. The result does not depend on agent order. The ROS
 simulator node calls the same :func:`integrate`, the agent node the same
-:func:`furniture_dsm.controller.compute_twists`.
+:func:`furniture_dsm.law.compute_twists`.
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Callable, Optional
 
 import numpy as np
 
-from furniture_dsm.controller import Bodies, Command, compute_twists
-from furniture_dsm.geometry import heading_error, wrap_angle
-from furniture_dsm.params import Params
-from furniture_dsm.urgency import effective_priority, initial_progress, update_progress
+from furniture_dsm.law import Bodies, Command, Params, Shape, compute_twists, heading_error, shape_from_dict, wrap_angle
+from furniture_dsm.law.urgency import effective_priority, initial_progress, update_progress
 
 from .scenario import Scenario
 
@@ -57,7 +57,7 @@ def converged_mask(pose, goal, symmetric, params: Params):
 
 def scenario_bodies(scenario: Scenario, params: Params) -> Bodies:
     """The scenario's agents as :class:`Bodies` at their start poses, at rest."""
-    return Bodies.from_footprints(
+    return Bodies.from_shapes(
         [a.footprint for a in scenario.agents],
         [a.start for a in scenario.agents],
         priority=[a.priority for a in scenario.agents],
@@ -74,9 +74,9 @@ class Trajectory:
     Attributes
     ----------
     t : (T,) s. pose : (T, N, 3) [x, y, yaw] (m, m, rad), map frame. twist : (T, N, 3)
-    [vx, vy, omega] map frame (m/s, rad/s). goal : (N, 3). names : (N,) str. kind : (N,)
-    "rectangle" | "circle". length, width : (N,) m (circles: both the diameter). margin : (N,) m.
-    priority : (N,). controlled : (N,) bool. control_points : (N, K, 2) body frame, NaN-padded.
+    [vx, vy, omega] map frame (m/s, rad/s). goal : (N, 3). names : (N,) str. shapes : (N,) str, each
+    footprint's dict form as JSON (:meth:`~furniture_dsm.law.Shape.to_dict`: kind, dimensions, margin,
+    control points). priority : (N,). controlled : (N,) bool.
     """
 
     t: np.ndarray
@@ -84,16 +84,11 @@ class Trajectory:
     twist: np.ndarray
     goal: np.ndarray
     names: np.ndarray
-    kind: np.ndarray
-    length: np.ndarray
-    width: np.ndarray
-    margin: np.ndarray
+    shapes: np.ndarray
     priority: np.ndarray
     controlled: np.ndarray
-    control_points: np.ndarray
 
-    FIELDS = ("t", "pose", "twist", "goal", "names", "kind", "length", "width", "margin", "priority",
-              "controlled", "control_points")
+    FIELDS = ("t", "pose", "twist", "goal", "names", "shapes", "priority", "controlled")
 
     @property
     def n_agents(self) -> int:
@@ -102,6 +97,26 @@ class Trajectory:
     @property
     def dt(self) -> float:
         return float(self.t[1] - self.t[0]) if len(self.t) > 1 else 0.0
+
+    @cached_property
+    def footprints(self) -> list[Shape]:
+        """The agents' footprints (from ``shapes``, through the shape registry)."""
+        return [shape_from_dict(json.loads(str(s)), "trajectory", f"shapes[{i}]") for i, s in enumerate(self.shapes)]
+
+    @property
+    def kind(self) -> np.ndarray:
+        """(N,) each footprint's kind (for display)."""
+        return np.array([f.kind for f in self.footprints])
+
+    @property
+    def margin(self) -> np.ndarray:
+        """(N,) m."""
+        return np.array([f.margin for f in self.footprints], float)
+
+    def bodies(self, params: Optional[Params] = None, step: int = 0) -> Bodies:
+        """The agents as :class:`Bodies` at row ``step`` (pose and twist of that row)."""
+        sym = True if params is None else params.convergence.symmetric_rectangle_heading
+        return Bodies.from_shapes(self.footprints, self.pose[step], self.twist[step], self.priority, sym)
 
     def save(self, path) -> Path:
         """Write the ``.npz`` atomically (a temporary file renamed into place: never half-written)."""
@@ -121,27 +136,25 @@ class Trajectory:
             return cls(**{k: data[k] for k in cls.FIELDS})
 
     @classmethod
-    def from_arrays(cls, scenario: Scenario, t, pose, twist) -> "Trajectory":
-        """A trajectory of ``scenario``'s agents from recorded arrays."""
-        agents = scenario.agents
-        k = max(len(a.footprint.control_points) for a in agents)
-        cps = np.full((len(agents), k, 2), np.nan)
-        for i, a in enumerate(agents):
-            cps[i, : len(a.footprint.control_points)] = a.footprint.control_points_array
+    def from_footprints(cls, footprints, names, goal, priority, controlled, t, pose, twist) -> "Trajectory":
+        """A trajectory of agents given by their footprints (Shapes) and recorded arrays."""
         return cls(
             t=np.asarray(t, float),
             pose=np.asarray(pose, float),
             twist=np.asarray(twist, float),
-            goal=np.array([a.goal for a in agents], float),
-            names=np.array([a.name for a in agents]),
-            kind=np.array([a.kind for a in agents]),
-            length=np.array([a.footprint.length for a in agents], float),
-            width=np.array([a.footprint.width for a in agents], float),
-            margin=np.array([a.footprint.margin for a in agents], float),
-            priority=np.array([a.priority for a in agents], float),
-            controlled=np.array([a.controlled for a in agents], bool),
-            control_points=cps,
+            goal=np.asarray(goal, float).reshape(-1, 3),
+            names=np.array(list(names)),
+            shapes=np.array([json.dumps(f.to_dict(), sort_keys=True) for f in footprints]),
+            priority=np.asarray(priority, float),
+            controlled=np.asarray(controlled, bool),
         )
+
+    @classmethod
+    def from_arrays(cls, scenario: Scenario, t, pose, twist) -> "Trajectory":
+        """A trajectory of ``scenario``'s agents from recorded arrays."""
+        agents = scenario.agents
+        return cls.from_footprints([a.footprint for a in agents], [a.name for a in agents], [a.goal for a in agents],
+                                   [a.priority for a in agents], [a.controlled for a in agents], t, pose, twist)
 
 
 @dataclass(frozen=True)
@@ -206,8 +219,7 @@ class Simulation:
         """Phase 1: every controlled agent's command from the current snapshot (pose + last twists)."""
         snapshot = self.bodies.replace_state(pose=self.pose, twist=self.twist)
         if self.progress is not None:
-            snapshot = Bodies(**{**{k: getattr(snapshot, k) for k in snapshot.__dataclass_fields__},
-                                 "priority": self.priority})
+            snapshot = snapshot.replace(priority=self.priority)
         # the whole swarm controlled: pass the same snapshot, so the controller can reuse its field
         agents = snapshot if len(self._ctrl_idx) == len(self.pose) else snapshot.take(self._ctrl_idx)
         return compute_twists(agents, self.goals[self._ctrl_idx], snapshot, self._visible, self.params,

@@ -1,8 +1,7 @@
 """ROS 2 messages <-> the numpy conventions of the core: the edge between ROS and the maths.
 
 This module builds and reads messages; it holds no node, no publisher and no state, so
-it is tested without a ROS graph. The core (:mod:`~furniture_dsm.geometry`,
-:mod:`~furniture_dsm.controller`) never sees a message.
+it is tested without a ROS graph. The control law (:mod:`furniture_dsm.law`) never sees a message.
 
 Conventions
 -----------
@@ -37,8 +36,9 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
-from .errors import ConfigError
-from .geometry import SHAPES, Footprint, quaternion_yaw
+from ..errors import ConfigError
+from ..law import Shape, quaternion_yaw, shape_from_dict
+from ..spec import MAX_QUOTED
 
 __all__ = [
     "MAP_FRAME",
@@ -329,42 +329,28 @@ def pose_stamped_msg(pose, stamp_ns: int = 0) -> PoseStamped:
     return msg
 
 
-def description_json(footprint: Footprint, priority: float) -> str:
-    """The description JSON of an agent: footprint, margin, control points, priority.
-
-    Uses the scenario file's field names (``shape``, ``length``/``width`` or ``radius``, ``margin``,
-    ``control_points``, ``priority``); lengths in m, control points in the body frame. Keys sorted,
-    so equal descriptions are equal strings.
-    """
-    d: dict[str, Any] = {"format": DESCRIPTION_FORMAT, "shape": footprint.kind}
-    if footprint.kind == "circle":
-        d["radius"] = footprint.radius
-    else:
-        d["length"] = footprint.length
-        d["width"] = footprint.width
-    d["margin"] = footprint.margin
-    d["control_points"] = [list(p) for p in footprint.control_points]
-    d["priority"] = float(priority)
+def description_json(footprint: Shape, priority: float) -> str:
+    """The description JSON of an agent: footprint (its dict form: ``shape``, dimensions, ``margin``,
+    ``control_points``) and priority; lengths in m, control points in the body frame. Keys sorted, so
+    equal descriptions are equal strings."""
+    d: dict[str, Any] = {"format": DESCRIPTION_FORMAT, **footprint.to_dict(), "priority": float(priority)}
     return json.dumps(d, sort_keys=True)
 
 
-def _positive(data: Mapping, key: str, source: str, *, allow_zero: bool = False) -> float:
-    v = data.get(key)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ConfigError(source, key, f"must be a finite number, got {v!r}")
-    if v < 0 or (v == 0 and not allow_zero):
-        raise ConfigError(source, key, f"must be {'>=' if allow_zero else '>'} 0, got {v!r}")
-    return float(v)
+#: Longest description text accepted (bytes); a longer one is dropped before parsing.
+MAX_DESCRIPTION_BYTES = 64 * 1024
 
 
-def description_from_json(text: str, source: str = "description") -> tuple[Footprint, float]:
-    """Parse and validate a description JSON into ``(Footprint, priority)``.
+def description_from_json(text: str, source: str = "description") -> tuple[Shape, float]:
+    """Parse and validate a description JSON into ``(Shape, priority)``.
 
     Raises
     ------
     ConfigError
-        Not JSON, another ``format``, or a missing or invalid field (``source: field: problem``).
+        Too long, not JSON, another ``format``, or a missing or invalid field (``source: field: problem``).
     """
+    if not isinstance(text, str) or len(text) > MAX_DESCRIPTION_BYTES:
+        raise ConfigError(source, "", f"longer than {MAX_DESCRIPTION_BYTES} bytes: dropped unread")
     try:
         data = json.loads(text)
     except (TypeError, ValueError):
@@ -372,38 +358,26 @@ def description_from_json(text: str, source: str = "description") -> tuple[Footp
     if not isinstance(data, dict):
         raise ConfigError(source, "", "must be a JSON object")
     if data.get("format") != DESCRIPTION_FORMAT:
-        raise ConfigError(source, "format", f"must be {DESCRIPTION_FORMAT!r}, got {data.get('format')!r}")
-    shape = data.get("shape")
-    if shape not in SHAPES:
-        raise ConfigError(source, "shape", f"unknown shape {shape!r} (expected one of {', '.join(SHAPES)})")
-    margin = _positive(data, "margin", source, allow_zero=True)
-    if shape == "circle":
-        length = width = 2.0 * _positive(data, "radius", source)
-    else:
-        length = _positive(data, "length", source)
-        width = _positive(data, "width", source)
-    raw = data.get("control_points", [])
-    try:
-        cps = np.asarray(raw, float).reshape(-1, 2)
-    except (TypeError, ValueError):
-        raise ConfigError(source, "control_points", "must be a list of [x, y]") from None
-    if not np.all(np.isfinite(cps)):
-        raise ConfigError(source, "control_points", "must be finite")
-    priority = _positive(data, "priority", source)
-    return Footprint(shape, length, width, margin, tuple(map(tuple, cps.tolist()))), priority
+        raise ConfigError(source, "format", f"must be {DESCRIPTION_FORMAT!r}, got {str(data.get('format'))[:MAX_QUOTED]!r}")
+    priority = data.get("priority")
+    if isinstance(priority, bool) or not isinstance(priority, (int, float)) or not math.isfinite(priority) \
+            or priority <= 0:
+        raise ConfigError(source, "priority", f"must be a finite number > 0, got {str(priority)[:MAX_QUOTED]}")
+    shape = {k: v for k, v in data.items() if k not in ("format", "priority")}
+    return shape_from_dict(shape, source), float(priority)
 
 
-def description_msg(footprint: Footprint, priority: float) -> String:
+def description_msg(footprint: Shape, priority: float) -> String:
     """std_msgs/String holding :func:`description_json`."""
     return String(data=description_json(footprint, priority))
 
 
-def footprint_polygon_msg(name: str, footprint: Footprint, stamp_ns: int = 0) -> PolygonStamped:
+def footprint_polygon_msg(name: str, footprint: Shape, stamp_ns: int = 0) -> PolygonStamped:
     """The true footprint outline as a PolygonStamped in the body frame ``<name>/base_link``."""
     msg = PolygonStamped()
     msg.header.stamp = ns_to_stamp(stamp_ns)
     msg.header.frame_id = body_frame(name)
-    msg.polygon.points = [Point32(x=float(x), y=float(y), z=0.0) for x, y in footprint.polygon()]
+    msg.polygon.points = [Point32(x=float(x), y=float(y), z=0.0) for x, y in footprint.outline()]
     return msg
 
 
@@ -456,12 +430,12 @@ class SceneMarkers:
     when the goal changes. The returned array is reused (serialize or copy it before the next call).
     """
 
-    def __init__(self, names: Sequence[str], footprints: Sequence[Footprint],
+    def __init__(self, names: Sequence[str], footprints: Sequence[Shape],
                  controlled: Sequence[bool] | None = None):
         self.names = list(names)
         self._controlled = [True] * len(self.names) if controlled is None else [bool(c) for c in controlled]
-        self._body = [_closed(fp.polygon()) for fp in footprints]
-        self._margin = [_closed(fp.margin_polygon()) for fp in footprints]
+        self._body = [_closed(fp.outline()) for fp in footprints]
+        self._margin = [_closed(fp.outline(inflated=True, n_arc=8)) for fp in footprints]
         self._goal_of: list = [None] * len(self.names)
         self.array = MarkerArray()
         for i, name in enumerate(self.names):
@@ -503,7 +477,7 @@ class SceneMarkers:
         return self.array
 
 
-def scene_markers(names: Sequence[str], footprints: Sequence[Footprint], poses, goals, stamp_ns: int,
+def scene_markers(names: Sequence[str], footprints: Sequence[Shape], poses, goals, stamp_ns: int,
                   controlled: Sequence[bool] | None = None) -> MarkerArray:
     """The MarkerArray of :class:`SceneMarkers` for one scene, built from scratch."""
     return SceneMarkers(names, footprints, controlled).update(poses, goals, stamp_ns)

@@ -1,23 +1,24 @@
 """Control-law parameters: frozen, validated dataclasses loaded from ``config/params.yaml``.
 
-The defaults below are the values of the paper (Sec VII) and of ``spec-notes.md``; the
-shipped ``config/params.yaml`` repeats them (a test keeps the two identical), so a user
-edits the YAML, never the code. Every field carries its unit, meaning and precondition in
-its metadata; :func:`load_params` checks every precondition and raises
+The defaults below are the values of the paper (Sec VII) and of ``spec-notes.md``; the shipped
+``config/params.yaml`` repeats them (a test keeps the two identical), so a user edits the YAML,
+never the code. Every field carries its :class:`~furniture_dsm.spec.Spec` (unit, meaning, bounds)
+in its metadata, :func:`param_specs` lists them with their dotted names (the README's table is
+written from it), and :func:`load_params` checks every one, raising
 :class:`~furniture_dsm.errors.ConfigError` naming the file, the field and the problem.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterator
 
-
-from .errors import ConfigError, read_yaml
+from ..errors import ConfigError, read_yaml
+from ..spec import Spec, check, check_mapping
+from .laws import ALGORITHMS, RECOMMENDED_ALGORITHM, resolve_law
 
 __all__ = [
     "ALGORITHMS",
@@ -27,30 +28,22 @@ __all__ = [
     "DragParams",
     "SafetyParams",
     "LimitParams",
+    "InputParams",
     "ConvergenceParams",
     "Params",
+    "param_specs",
     "load_params",
     "params_from_dict",
     "params_to_dict",
+    "check_algorithm",
     "config_dir",
     "default_params_path",
 ]
 
-#: Algorithm names, the same in config, CLI, plots and docs, with a one-line description.
-ALGORITHMS: dict[str, str] = {
-    "hdsm": "baseline HDSM (Sec II-C): each control point follows its own attractor, modulated, fused by Eq 6",
-    "drag-hdsm": "soft decoupling (Eq 9-10) and virtual-drag minimisation (Eq 11-12)",
-    "safe-hdsm": "drag-hdsm plus the safety module (Eq 13-16) and the emergency stop",
-    "yield-hdsm": "recommended: safe-hdsm whose blocked agents gain priority and whose stop only blocks approach",
-}
-
-#: The algorithm ``recommended`` resolves to (README, furniture-eval --algorithms recommended).
-RECOMMENDED_ALGORITHM = "yield-hdsm"
-
-
 def _p(default, unit: str, doc: str, *, gt=None, ge=None, lt=None, le=None):
-    """A float/int dataclass field with its unit, meaning and bounds (checked on load)."""
-    return field(default=default, metadata=dict(unit=unit, doc=doc, gt=gt, ge=ge, lt=lt, le=le))
+    """A dataclass field whose metadata holds its :class:`~furniture_dsm.spec.Spec` (named on use)."""
+    kind = "bool" if isinstance(default, bool) else "int" if isinstance(default, int) else "float"
+    return field(default=default, metadata=dict(spec=Spec("", kind, default, unit, doc, gt=gt, ge=ge, lt=lt, le=le)))
 
 
 @dataclass(frozen=True)
@@ -67,10 +60,7 @@ class ModulationParams:
     priority_exponent_max: float = _p(
         50.0, "-", "cap on p_self/p_other in Eq 7; beyond it D is the identity to double precision anyway", gt=1.0
     )
-    tail_effect: bool = field(
-        default=False,
-        metadata=dict(unit="-", doc="keep modulating when the relative velocity points away from the obstacle"),
-    )
+    tail_effect: bool = _p(False, "-", "keep modulating when the relative velocity points away from the obstacle")
 
 
 @dataclass(frozen=True)
@@ -113,6 +103,18 @@ class UrgencyParams:
 
 
 @dataclass(frozen=True)
+class InputParams:
+    """What the law accepts as a neighbour's state. A visible neighbour outside these bounds (or with
+    any NaN or infinite field) is never ignored: the agent stops and flags it (``Command.bad_input``)."""
+
+    max_abs_position: float = _p(1.0e4, "m", "largest |x|, |y| of a neighbour's pose", gt=0.0)
+    max_linear_speed: float = _p(50.0, "m/s", "largest speed of a neighbour", gt=0.0)
+    max_angular_speed: float = _p(50.0, "rad/s", "largest |omega| of a neighbour", gt=0.0)
+    max_size: float = _p(100.0, "m", "largest footprint extent, margin or control-point arm of a neighbour", gt=0.0)
+    priority_range: float = _p(1.0e9, "-", "a neighbour's priority must lie in [1/this, this]", gt=1.0)
+
+
+@dataclass(frozen=True)
 class LimitParams:
     """Speed limits; every command is bounded by them (Sec VI: 'stretched ... within bounds')."""
 
@@ -126,10 +128,8 @@ class ConvergenceParams:
 
     position_tolerance: float = _p(0.1, "m", "centre within this distance of its goal", gt=0.0)
     yaw_tolerance: float = _p(0.1, "rad", "heading within this angle of the goal heading", gt=0.0)
-    symmetric_rectangle_heading: bool = field(
-        default=True,
-        metadata=dict(unit="-", doc="a rectangle may arrive at goal yaw or goal yaw + pi (and steers to the nearer)"),
-    )
+    symmetric_rectangle_heading: bool = _p(
+        True, "-", "a rectangle may arrive at goal yaw or goal yaw + pi (and steers to the nearer)")
 
 
 @dataclass(frozen=True)
@@ -146,70 +146,41 @@ class Params:
     safety: SafetyParams = field(default_factory=SafetyParams)
     urgency: UrgencyParams = field(default_factory=UrgencyParams)
     limits: LimitParams = field(default_factory=LimitParams)
+    inputs: InputParams = field(default_factory=InputParams)
     convergence: ConvergenceParams = field(default_factory=ConvergenceParams)
 
     def with_algorithm(self, algorithm: str) -> "Params":
-        """A copy with another algorithm (validated)."""
-        check_algorithm(algorithm, "parameter", "algorithm")
-        return dataclasses.replace(self, algorithm=algorithm)
+        """A copy with another algorithm (validated; ``recommended`` resolves)."""
+        return dataclasses.replace(self, algorithm=resolve_law(algorithm, "parameter", "algorithm"))
 
 
 def check_algorithm(name: Any, source: str, fieldname: str) -> str:
     """Return ``name`` if it is a known algorithm (``recommended`` resolves), else raise :class:`ConfigError`."""
-    if name == "recommended":
-        return RECOMMENDED_ALGORITHM
-    if not isinstance(name, str) or name not in ALGORITHMS:
-        raise ConfigError(source, fieldname, f"unknown algorithm {name!r} (expected one of {', '.join(ALGORITHMS)})")
-    return name
+    return resolve_law(name, source, fieldname)
 
 
-def _number(value: Any, source: str, path: str, meta: Mapping[str, Any], want_int: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(source, path, f"must be a number, got {value!r}")
-    if want_int and not float(value).is_integer():
-        raise ConfigError(source, path, f"must be an integer, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ConfigError(source, path, f"must be finite, got {value!r}")
-    for key, op, text in (("gt", float.__gt__, ">"), ("ge", float.__ge__, ">="), ("lt", float.__lt__, "<"),
-                          ("le", float.__le__, "<=")):
-        bound = meta.get(key)
-        if bound is not None and not op(v, float(bound)):
-            raise ConfigError(source, path, f"must be {text} {bound:g}, got {value!r}")
-    return int(v) if want_int else v
+ALGORITHM_SPEC = Spec("algorithm", "str", "safe-hdsm", "-", "the control law: " + " | ".join(ALGORITHMS))
+
+
+def _specs(cls) -> dict:
+    """``{field: Spec}`` of a parameter group, each spec named after its field."""
+    return {f.name: dataclasses.replace(f.metadata["spec"], name=f.name) for f in dataclasses.fields(cls)}
+
+
+def param_specs() -> Iterator[tuple[str, Spec]]:
+    """Every control-law parameter as ``(dotted name, Spec)``, in the order of params.yaml."""
+    yield "algorithm", ALGORITHM_SPEC
+    for f in dataclasses.fields(Params):
+        if f.name == "algorithm":
+            continue
+        for name, spec in _specs(f.default_factory).items():
+            yield f"{f.name}.{name}", spec
 
 
 def _build(cls, data: Any, source: str, prefix: str):
-    """Recursively build dataclass ``cls`` from a mapping, validating every field."""
-    if data is None:
-        data = {}
-    if not isinstance(data, Mapping):
-        raise ConfigError(source, prefix or "(top level)", f"must be a mapping, got {type(data).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(map(str, data)) - set(fields))
-    if unknown:
-        where = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
-        raise ConfigError(source, where, f"unknown field (expected one of {', '.join(fields)})")
-    kwargs = {}
-    for name, f in fields.items():
-        if name not in data:
-            continue
-        path = f"{prefix}.{name}" if prefix else name
-        value = data[name]
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        if dataclasses.is_dataclass(default):
-            kwargs[name] = _build(type(default), value, source, path)
-        elif isinstance(default, bool):
-            if not isinstance(value, bool):
-                raise ConfigError(source, path, f"must be true or false, got {value!r}")
-            kwargs[name] = value
-        elif isinstance(default, str):
-            if not isinstance(value, str):
-                raise ConfigError(source, path, f"must be a string, got {value!r}")
-            kwargs[name] = value
-        else:
-            kwargs[name] = _number(value, source, path, f.metadata, want_int=isinstance(default, int))
-    return cls(**kwargs)
+    """A parameter group from a mapping, every field validated by its spec."""
+    specs = _specs(cls)
+    return cls(**check_mapping(list(specs.values()), data, source, prefix))
 
 
 def params_from_dict(data: Any, source: str = "params") -> Params:
@@ -218,8 +189,18 @@ def params_from_dict(data: Any, source: str = "params") -> Params:
     Missing fields take their defaults; unknown fields, wrong types, NaN/inf and out-of-range
     values raise :class:`ConfigError` (``source: field: problem``).
     """
-    params = _build(Params, data, source, "")
-    check_algorithm(params.algorithm, source, "algorithm")
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(source, "(top level)", f"must be a mapping, got {type(data).__name__}")
+    groups = {f.name: f.default_factory for f in dataclasses.fields(Params) if f.name != "algorithm"}
+    unknown = sorted(set(map(str, data)) - set(groups) - {"algorithm"})
+    if unknown:
+        raise ConfigError(source, unknown[0], f"unknown field (expected one of algorithm, {', '.join(groups)})")
+    algorithm = check_algorithm(check(ALGORITHM_SPEC, data.get("algorithm", ALGORITHM_SPEC.default), source,
+                                      "algorithm"), source, "algorithm")
+    params = Params(algorithm=algorithm, **{name: _build(cls, data.get(name), source, name)
+                                            for name, cls in groups.items()})
     s = params.safety
     if not s.gamma_stop < s.gamma_min:
         raise ConfigError(source, "safety.gamma_min", f"must be > safety.gamma_stop ({s.gamma_stop:g})")
@@ -243,7 +224,7 @@ def config_dir() -> Path:
     if env:
         return Path(env)
     here = Path(__file__).resolve()
-    for parent in here.parents:
+    for parent in here.parents:  # the repository's config/ (a source checkout or an editable install)
         candidate = parent / "config" / "params.yaml"
         if candidate.is_file():
             return candidate.parent
@@ -252,7 +233,7 @@ def config_dir() -> Path:
 
         return Path(get_package_share_directory("furniture_dsm")) / "config"
     except Exception:  # noqa: BLE001 - no ament index: fall through to the default location
-        return here.parents[3] / "config"
+        return here.parents[4] / "config"
 
 
 def default_params_path() -> Path:

@@ -15,8 +15,8 @@ Topics of agent ``<name>``:
   publisher), its description and then its odometry. No central list: agents that appear are
   subscribed; an agent is dropped once neither its description nor its odometry has a publisher.
 
-The node only wires; the logic is in :mod:`furniture_dsm.agent_core` and the message conversion
-in :mod:`furniture_dsm.ros_convert`. It never spins itself: ``main()`` does.
+The node only wires; the logic is in :mod:`furniture_dsm.agent` and the message conversion in
+:mod:`furniture_dsm.ros.convert`. It never spins itself: ``main()`` does.
 """
 
 from __future__ import annotations
@@ -31,30 +31,22 @@ import rclpy
 import rclpy.duration
 from geometry_msgs.msg import PolygonStamped, PoseStamped, Twist
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from . import ros_convert as rc
-from . import ros_runtime
-from .ros_runtime import StopSignals, spin_until
-from .agent_core import (AGENT_PARAMETERS, DESCRIPTION_MIN_PERIOD_S, AgentConfig, PeerTable, Responder,
-                         UrgencyTracker, WarningThrottle, agent_config, decide, own_bodies)
-from .errors import ConfigError
+from ..agent.core import (AGENT_PARAMETERS, DESCRIPTION_MIN_PERIOD_S, AgentConfig, PeerTable, Responder,
+                          UrgencyTracker, WarningThrottle, agent_config, decide, own_bodies)
+from ..errors import ConfigError
+from ..law.controller import warm_up
+from . import convert as rc
+from . import parameters
+from . import runtime as ros_runtime
+from .qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
+from .runtime import StopSignals, spin_until
 
-__all__ = ["AgentNode", "LATCHED_QOS", "STATE_QOS", "COMMAND_QOS", "main", "name_from_args"]
-
-#: Descriptions and footprints: the last one, for late joiners (like robot_description).
-LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: Odometry and goals: reliable (lockstep must not lose a state), volatile.
-STATE_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
-#: Commands: reliable and transient local with depth 1, so that a subscriber that matches just
-#: after a command was sent still receives it (lockstep would otherwise wait forever).
-COMMAND_QOS = LATCHED_QOS
+__all__ = ["AgentNode", "main", "name_from_args"]
 
 _DESCRIPTION_TYPE = "std_msgs/msg/String"
 #: At most one warning per kind of bad input (topic and field) per this period (s).
@@ -68,13 +60,6 @@ def name_from_args(argv: Sequence[str]) -> Optional[str]:
         if a in ("-p", "--param") and args[i + 1].startswith("name:="):
             return args[i + 1].split(":=", 1)[1]
     return None
-
-
-def _parameter_value(p: Parameter):
-    v = p.value
-    if isinstance(v, (list, tuple)) or hasattr(v, "tolist"):
-        return list(v)
-    return v
 
 
 class AgentNode(Node):
@@ -105,16 +90,13 @@ class AgentNode(Node):
     # -- wiring ------------------------------------------------------------------------------
 
     def _setup(self, name: Optional[str]) -> None:
-        for spec in AGENT_PARAMETERS:
-            default = spec.default
-            if spec.name == "name" and name:
-                default = name
-            self.declare_parameter(spec.name, default, ParameterDescriptor(
-                description=spec.description, read_only=spec.read_only, dynamic_typing=True))
+        parameters.declare(self, AGENT_PARAMETERS, {"name": name} if name else None)
         values = self._parameter_values()
         if not values["name"]:
             values["name"] = self.get_namespace().strip("/").split("/")[-1]
         self.config: AgentConfig = agent_config(values)
+        parameters.finish(self, AGENT_PARAMETERS)
+        warm_up()  # load the compiled law now, not in the first control period
         self.agent_name = self.config.name
         self._pending_config: Optional[AgentConfig] = None
 
@@ -154,17 +136,15 @@ class AgentNode(Node):
         self._publish_description()
         self._discover()
         self.get_logger().info(
-            f"agent {n}: {self.config.footprint.kind} {self.config.footprint.length:g} x "
-            f"{self.config.footprint.width:g} m, margin {self.config.footprint.margin:g} m, priority "
-            f"{self.config.priority:g}, {self.config.algorithm}, {'lockstep' if self.config.lockstep else 'realtime'}"
-            f" at {self.config.rate_hz:g} Hz")
+            f"agent {n}: {self.config.footprint.describe()}, priority {self.config.priority:g}, "
+            f"{self.config.algorithm}, {'lockstep' if self.config.lockstep else 'realtime'} at {self.config.rate_hz:g} Hz")
 
     def _parameter_values(self) -> dict:
-        return {spec.name: _parameter_value(self.get_parameter(spec.name)) for spec in AGENT_PARAMETERS}
+        return parameters.values(self, AGENT_PARAMETERS)
 
     @staticmethod
     def _symmetric(cfg: AgentConfig) -> bool:
-        return cfg.params.convergence.symmetric_rectangle_heading and cfg.footprint.kind == "rectangle"
+        return cfg.params.convergence.symmetric_rectangle_heading and cfg.footprint.pi_symmetric
 
     def _publish_description(self, priority: Optional[float] = None, footprint: bool = True) -> None:
         """The latched description (with ``priority``: default the current effective one)."""
@@ -191,7 +171,7 @@ class AgentNode(Node):
         values["name"] = self.agent_name
         for p in changed:
             if p.name in values:
-                values[p.name] = _parameter_value(p)
+                values[p.name] = parameters.plain(p)
         reload = any(p.name == "params_file" for p in changed)
         try:
             self._pending_config = agent_config(values, None if reload else self.config.params)

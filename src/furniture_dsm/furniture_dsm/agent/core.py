@@ -1,6 +1,6 @@
 """The agent's logic without ROS: its configuration, its view of the neighbours, when it answers.
 
-The ROS node (:mod:`furniture_dsm.agent_node`) only wires topics to these pieces:
+The ROS node (:mod:`furniture_dsm.ros.agent_node`) only wires topics to these pieces:
 
 - :data:`AGENT_PARAMETERS` and :func:`agent_config`: the node's parameters, their meaning, unit
   and range, validated into a frozen :class:`AgentConfig` (a bad value raises
@@ -12,7 +12,7 @@ The ROS node (:mod:`furniture_dsm.agent_node`) only wires topics to these pieces
 - :class:`UrgencyTracker`: ``yield-hdsm``'s progress watch of the agent itself, giving the
   priority it uses and publishes (:mod:`furniture_dsm.urgency`).
 - :class:`WarningThrottle`: at most one warning per kind of bad input per period.
-- :func:`decide`: the command, from :func:`furniture_dsm.controller.compute_twists`, the same
+- :func:`decide`: the command, from :func:`furniture_dsm.law.compute_twists`, the same
   call the in-process simulator makes, converted to the body frame and guaranteed finite and
   within the limits.
 """
@@ -27,14 +27,14 @@ from typing import Any, Mapping, Optional
 
 import numpy as np
 
-from .controller import Bodies, Command, clip_twist, compute_twists, map_to_body_twist
-from .errors import ConfigError
-from .geometry import SHAPES, Footprint, heading_error
-from .params import ALGORITHMS, Params, check_algorithm, load_params
-from .urgency import effective_priority, initial_progress, update_progress
+from ..errors import ConfigError
+from ..law import (ALGORITHMS, SHAPES, Bodies, Command, Params, Shape, check_algorithm, clip_twist, compute_twists,
+                   heading_error, load_params, map_to_body_twist, shape_from_dict)
+from ..law.shapes import shape_class
+from ..law.urgency import effective_priority, initial_progress, update_progress
+from ..spec import Spec, check
 
 __all__ = [
-    "ParamSpec",
     "AGENT_PARAMETERS",
     "AgentConfig",
     "agent_config",
@@ -60,44 +60,46 @@ DESCRIPTION_MIN_PERIOD_S = 0.2
 NS_PER_S = 1_000_000_000
 
 
-@dataclass(frozen=True)
-class ParamSpec:
-    """One node parameter: its default (None: unset), meaning with unit and range, mutability."""
+def _shape_dimensions() -> tuple[Spec, ...]:
+    """The size parameters of every registered footprint kind (a name shared by kinds appears once)."""
+    out: dict[str, Spec] = {}
+    for kind in SHAPES:
+        for spec in shape_class(kind).DIMENSIONS:
+            if spec.name not in out:
+                out[spec.name] = dataclasses.replace(spec, doc=f"{kind} {spec.doc} (used by: {kind})")
+            else:
+                out[spec.name] = dataclasses.replace(out[spec.name], doc=out[spec.name].doc[:-1] + f", {kind})")
+    return tuple(out.values())
 
-    name: str
-    default: Any
-    description: str
-    read_only: bool = False
 
-
-#: The agent node's parameters, in declaration order. Ranges are checked by :func:`agent_config`.
-AGENT_PARAMETERS: tuple[ParamSpec, ...] = (
-    ParamSpec("name", "", f"agent name, {NAME_PATTERN_TEXT}; its topics are /<name>/...; "
-              "empty: the last component of the node namespace", read_only=True),
-    ParamSpec("shape", "rectangle", f"footprint shape: {' | '.join(SHAPES)}"),
-    ParamSpec("length", 2.0, "[m] rectangle length along body x, > 0 (ignored for circles)"),
-    ParamSpec("width", 1.0, "[m] rectangle width along body y, > 0 (ignored for circles)"),
-    ParamSpec("radius", 0.3, "[m] circle radius, > 0 (ignored for rectangles)"),
-    ParamSpec("margin", 0.9, "[m] clearance other agents' control points keep from this footprint, >= 0"),
-    ParamSpec("control_points", None, "[m] body-frame control points as a flat list [x0, y0, x1, y1, ...]; "
-              "unset: a rectangle has two at +-0.2 length on its long axis, a circle one at its centre"),
-    ParamSpec("priority", 1.0, "[-] priority gamma^s of Eq 7, > 0; higher keeps its course, others yield"),
-    ParamSpec("algorithm", "", f"control law: {' | '.join(ALGORITHMS)}; empty: the params file's"),
-    ParamSpec("goal", None, "[m, m, rad] goal pose [x, y, yaw] in map; unset: hold the first pose "
-              "received; also set at run time on /<name>/goal"),
-    ParamSpec("rate", 20.0, "[Hz] control rate, in (0, 1000]: realtime, the agent answers at most about twice "
-              "per period (faster odometry is decimated) and its watchdog runs at this rate"),
-    ParamSpec("params_file", "", "control-law parameter YAML; empty: the shipped config/params.yaml"),
-    ParamSpec("lockstep", False, "answer every odometry stamp exactly once, after every neighbour's "
-              "odometry of that stamp arrived (deterministic runs with sim_node mode:=lockstep)", read_only=True),
-    ParamSpec("odom_timeout_s", 0.5, "[s] realtime: without own odometry for this long the agent "
-              "commands zero, > 0"),
-    ParamSpec("discovery_period_s", 0.5, "[s] how often the ROS graph is scanned for agents that "
-              "appear or leave, > 0"),
-    ParamSpec("stale_after_s", 0.2, "[s] a neighbour whose latest odometry is older than this (in stamp "
-              "time, against the agent's own) is stale: avoided at its last pose, at rest, its margin grown "
-              "by the distance it could have travelled since, > 0"),
-    ParamSpec("stale_margin_max_m", 1.0, "[m] bound on that growth of a stale neighbour's margin, >= 0"),
+#: The agent node's parameters, in declaration order: one :class:`~furniture_dsm.spec.Spec` each
+#: (declared with these descriptions and ranges by the node, validated by :func:`agent_config`).
+AGENT_PARAMETERS: tuple[Spec, ...] = (
+    Spec("name", "str", "", "-", f"agent name, {NAME_PATTERN_TEXT}; its topics are /<name>/...; "
+         "empty: the last component of the node namespace", read_only=True),
+    Spec("shape", "str", "rectangle", "-", f"footprint shape: {' | '.join(SHAPES)}", choices=SHAPES),
+    *_shape_dimensions(),
+    Spec("margin", "float", 0.9, "m", "clearance other agents' control points keep from this footprint", ge=0.0),
+    Spec("control_points", "floats", None, "m", "body-frame control points as a flat list [x0, y0, x1, y1, ...]; "
+         "unset: the shape's default (a rectangle two at +-0.2 length on its long axis, a circle one at its centre)",
+         optional=True),
+    Spec("priority", "float", 1.0, "-", "priority gamma^s of Eq 7; higher keeps its course, others yield", gt=0.0),
+    Spec("algorithm", "str", "", "-", f"control law: {' | '.join(ALGORITHMS)}; empty: the params file's"),
+    Spec("goal", "floats", None, "m, m, rad", "goal pose [x, y, yaw] in map; unset: hold the first pose received; "
+         "also set at run time on /<name>/goal", optional=True),
+    Spec("rate", "float", 20.0, "Hz", "control rate: realtime, the agent answers at most about twice per period "
+         "(faster odometry is decimated) and its watchdog runs at this rate", gt=0.0, le=1000.0),
+    Spec("params_file", "str", "", "-", "control-law parameter YAML; empty: the shipped config/params.yaml"),
+    Spec("lockstep", "bool", False, "-", "answer every odometry stamp exactly once, after every neighbour's "
+         "odometry of that stamp arrived (deterministic runs with sim_node mode:=lockstep)", read_only=True),
+    Spec("odom_timeout_s", "float", 0.5, "s", "realtime: without own odometry for this long the agent commands zero",
+         gt=0.0),
+    Spec("discovery_period_s", "float", 0.5, "s", "how often the ROS graph is scanned for agents that appear or "
+         "leave", gt=0.0),
+    Spec("stale_after_s", "float", 0.2, "s", "a neighbour whose latest odometry is older than this (in stamp time, "
+         "against the agent's own) is stale: avoided at its last pose, at rest, its margin grown by the distance it "
+         "could have travelled since", gt=0.0),
+    Spec("stale_margin_max_m", "float", 1.0, "m", "bound on that growth of a stale neighbour's margin", ge=0.0),
 )
 _SPECS = {p.name: p for p in AGENT_PARAMETERS}
 
@@ -107,7 +109,7 @@ class AgentConfig:
     """Validated agent parameters (see :data:`AGENT_PARAMETERS`)."""
 
     name: str
-    footprint: Footprint
+    footprint: Shape
     priority: float
     goal: Optional[tuple]
     algorithm: str
@@ -131,41 +133,8 @@ class AgentConfig:
         return 1.0 / self.rate_hz
 
 
-def _number(values: Mapping, key: str, *, gt=None, ge=None, le=None) -> float:
-    v = values.get(key, _SPECS[key].default)
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ConfigError(SOURCE, key, f"must be a number, got {v!r}")
-    v = float(v)
-    if not math.isfinite(v):
-        raise ConfigError(SOURCE, key, f"must be finite, got {v!r}")
-    if gt is not None and not v > gt:
-        raise ConfigError(SOURCE, key, f"must be > {gt:g}, got {v:g}")
-    if ge is not None and not v >= ge:
-        raise ConfigError(SOURCE, key, f"must be >= {ge:g}, got {v:g}")
-    if le is not None and not v <= le:
-        raise ConfigError(SOURCE, key, f"must be <= {le:g}, got {v:g}")
-    return v
-
-
-def _floats(values: Mapping, key: str) -> Optional[list]:
-    v = values.get(key, _SPECS[key].default)
-    if v is None:
-        return None
-    if isinstance(v, (str, bytes)) or not hasattr(v, "__len__"):
-        raise ConfigError(SOURCE, key, f"must be a list of numbers, got {v!r}")
-    out = []
-    for x in v:
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-            raise ConfigError(SOURCE, key, f"must be a list of finite numbers, got {list(v)!r}")
-        out.append(float(x))
-    return out
-
-
-def _string(values: Mapping, key: str) -> str:
-    v = values.get(key, _SPECS[key].default)
-    if not isinstance(v, str):
-        raise ConfigError(SOURCE, key, f"must be a string, got {v!r}")
-    return v
+def _value(values: Mapping, key: str) -> Any:
+    return check(_SPECS[key], values.get(key, _SPECS[key].default), SOURCE, key)
 
 
 def agent_config(values: Mapping[str, Any], params: Optional[Params] = None) -> AgentConfig:
@@ -181,48 +150,40 @@ def agent_config(values: Mapping[str, Any], params: Optional[Params] = None) -> 
     unknown = sorted(set(values) - set(_SPECS))
     if unknown:
         raise ConfigError(SOURCE, unknown[0], f"unknown parameter (expected one of {', '.join(_SPECS)})")
-    name = _string(values, "name")
+    name = _value(values, "name")
     if not re.fullmatch(NAME_PATTERN_TEXT, name):
         raise ConfigError(SOURCE, "name", f"must match {NAME_PATTERN_TEXT} (a ROS name), got {name!r}")
-    shape = _string(values, "shape")
-    if shape not in SHAPES:
-        raise ConfigError(SOURCE, "shape", f"unknown shape {shape!r} (expected one of {', '.join(SHAPES)})")
-    if shape == "rectangle":
-        length = _number(values, "length", gt=0.0)
-        width = _number(values, "width", gt=0.0)
-    else:
-        length = width = 2.0 * _number(values, "radius", gt=0.0)
-    margin = _number(values, "margin", ge=0.0)
-    flat = _floats(values, "control_points")
-    cps: tuple = ()
-    if flat is not None and len(flat) > 0:
+    kind = _value(values, "shape")
+    dims = {spec.name: _value(values, spec.name) for spec in shape_class(kind, SOURCE, "shape").DIMENSIONS}
+    flat = _value(values, "control_points")
+    cps: Optional[list] = None
+    if flat:
         if len(flat) % 2:
             raise ConfigError(SOURCE, "control_points",
                               f"must hold pairs [x0, y0, x1, y1, ...], got {len(flat)} numbers")
-        cps = tuple((flat[i], flat[i + 1]) for i in range(0, len(flat), 2))
-    footprint = Footprint(shape, length, width, margin, cps)
-    priority = _number(values, "priority", gt=0.0)
-    goal_list = _floats(values, "goal")
+        cps = [[flat[i], flat[i + 1]] for i in range(0, len(flat), 2)]
+    footprint = shape_from_dict({"shape": kind, **dims, "margin": _value(values, "margin"), "control_points": cps},
+                                SOURCE)
+    priority = _value(values, "priority")
+    goal_list = _value(values, "goal")
     goal = None
-    if goal_list is not None and len(goal_list) > 0:
+    if goal_list:
         if len(goal_list) != 3:
-            raise ConfigError(SOURCE, "goal", f"must be [x, y, yaw], got {goal_list!r}")
+            raise ConfigError(SOURCE, "goal", f"must be [x, y, yaw], got {list(goal_list)!r}")
         goal = tuple(goal_list)
-    rate = _number(values, "rate", gt=0.0, le=1000.0)
-    params_file = _string(values, "params_file")
-    lockstep = values.get("lockstep", _SPECS["lockstep"].default)
-    if not isinstance(lockstep, bool):
-        raise ConfigError(SOURCE, "lockstep", f"must be true or false, got {lockstep!r}")
-    odom_timeout = _number(values, "odom_timeout_s", gt=0.0)
-    discovery = _number(values, "discovery_period_s", gt=0.0)
-    stale_after = _number(values, "stale_after_s", gt=0.0)
-    stale_margin = _number(values, "stale_margin_max_m", ge=0.0)
+    rate = _value(values, "rate")
+    params_file = _value(values, "params_file")
+    lockstep = _value(values, "lockstep")
+    odom_timeout = _value(values, "odom_timeout_s")
+    discovery = _value(values, "discovery_period_s")
+    stale_after = _value(values, "stale_after_s")
+    stale_margin = _value(values, "stale_margin_max_m")
     if params is None:
         try:
             params = load_params(params_file or None)
         except ConfigError as exc:
             raise ConfigError(SOURCE, "params_file", str(exc)) from None
-    algorithm = _string(values, "algorithm") or params.algorithm
+    algorithm = _value(values, "algorithm") or params.algorithm
     check_algorithm(algorithm, SOURCE, "algorithm")
     return AgentConfig(name=name, footprint=footprint, priority=priority, goal=goal, algorithm=algorithm,
                        params=params, rate_hz=rate, lockstep=lockstep, odom_timeout_s=odom_timeout,
@@ -234,7 +195,7 @@ def agent_config(values: Mapping[str, Any], params: Optional[Params] = None) -> 
 class Peer:
     """What one agent knows of another: description (footprint, priority) and latest odometry."""
 
-    footprint: Optional[Footprint] = None
+    footprint: Optional[Shape] = None
     priority: float = 1.0
     stamp_ns: Optional[int] = None
     pose: Optional[np.ndarray] = None
@@ -284,7 +245,7 @@ class PeerTable:
     def get(self, name: str) -> Optional[Peer]:
         return self._peers.get(name)
 
-    def describe(self, name: str, footprint: Footprint, priority: float, source: str = "description") -> bool:
+    def describe(self, name: str, footprint: Shape, priority: float, source: str = "description") -> bool:
         """Set a peer's description; True if it changed.
 
         The priority may change at any time (yield-hdsm raises it while an agent is stalled). The
@@ -298,8 +259,8 @@ class PeerTable:
         """
         peer = self._peers.setdefault(name, Peer())
         if peer.footprint is not None and peer.footprint != footprint:
-            raise ConfigError(source, "footprint", f"changed from {_footprint_text(peer.footprint)} to "
-                              f"{_footprint_text(footprint)}: dropped (a body keeps its shape)")
+            raise ConfigError(source, "footprint", f"changed from {peer.footprint.describe()} to "
+                              f"{footprint.describe()}: dropped (a body keeps its shape)")
         changed = peer.footprint != footprint or peer.priority != priority
         peer.footprint, peer.priority = footprint, float(priority)
         if changed:
@@ -352,7 +313,7 @@ class PeerTable:
         key = tuple(names)
         if self._static is None or self._static[0] != key:
             peers = [self._peers[n] for n in names]
-            static = Bodies.from_footprints([p.footprint for p in peers], np.zeros((len(peers), 3)),
+            static = Bodies.from_shapes([p.footprint for p in peers], np.zeros((len(peers), 3)),
                                             priority=[p.priority for p in peers],
                                             symmetric_rectangles=self._symmetric)
             self._static = (key, static)
@@ -380,11 +341,6 @@ class PeerTable:
         if margin is None:
             return names, static.replace_state(pose=pose, twist=twist)
         return names, dataclasses.replace(static, pose=pose, twist=twist, margin=margin)
-
-
-def _footprint_text(f: Footprint) -> str:
-    size = f"r {f.radius:g}" if f.kind == "circle" else f"{f.length:g} x {f.width:g}"
-    return f"{f.kind} {size} m, margin {f.margin:g} m, {len(f.control_points)} control points"
 
 
 class WarningThrottle:
@@ -565,14 +521,14 @@ class Decision:
 
 def own_bodies(config: AgentConfig, pose, priority: Optional[float] = None) -> Bodies:
     """The agent itself as a one-body snapshot at ``pose`` (``priority``: default the configured one)."""
-    return Bodies.from_footprints([config.footprint], np.asarray(pose, float).reshape(1, 3),
+    return Bodies.from_shapes([config.footprint], np.asarray(pose, float).reshape(1, 3),
                                   priority=[config.priority if priority is None else priority],
                                   symmetric_rectangles=config.params.convergence.symmetric_rectangle_heading)
 
 
 def decide(config: AgentConfig, pose, goal, peers: PeerTable, own: Optional[Bodies] = None,
            stamp_ns: Optional[int] = None) -> Decision:
-    """The agent's command from its pose, goal and neighbours: one call of ``compute_twists``.
+    """The agent's command from its pose, goal and neighbours: one call of :func:`~furniture_dsm.law.compute_twists`.
 
     Parameters
     ----------

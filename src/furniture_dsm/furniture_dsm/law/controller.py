@@ -1,0 +1,316 @@
+"""The control law composed from its kernels: one implementation for every caller.
+
+The ROS agent node (one agent, its neighbours as obstacles), the in-process simulator and the
+evaluation (the whole swarm at once) all call :func:`compute_twists`, which runs the compiled
+:func:`agent_twist` for each agent. That function only composes the per-equation kernels of
+:mod:`~furniture_dsm.law.modulation` (Eq 2-5, 7), :mod:`~furniture_dsm.law.kinematics` (Eq 1, 6,
+9-12) and :mod:`~furniture_dsm.law.safety` (Eq 13-16, stops), in the stages that the law's
+:class:`~furniture_dsm.law.laws.Law` selects; it decides only from one frozen snapshot of what
+the agent observes (its own pose and goal, its neighbours' pose, velocity, footprint, priority).
+
+Frames and units: map frame, metres, radians, yaw counter-clockwise (REP 103). A twist is
+``[vx, vy, omega]`` in the map frame (m/s, m/s, rad/s).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .bodies import Bodies, Command
+from .jit import njit
+from .kinematics import (attractor_velocity, clip_kernel, control_point_weights, drag_blend, drag_heading,
+                         rigid_body_fit, rigid_point_velocity, target_heading, turn_rate)
+from .laws import INITIAL_POINTS, STOP_EMERGENCY, STOP_ONE_SIDED, law as law_of
+from .modulation import modulate_point
+from .params import Params
+from .safety import critical_gamma, one_sided_stop, priority_factor, safety_push
+from .shapes import shape_field
+
+__all__ = ["compute_twists", "agent_twist", "pack_params", "warm_up"]
+
+# Columns of Bodies.packed (bodies.PACKED_FIELDS).
+X, Y, YAW, VX, VY, OMEGA, KERNEL, PA, PB, PC, MARGIN, PRIORITY, DRAG, LONG_AXIS, SYMMETRIC, NPOINTS = range(16)
+FIRST_POINT = 16
+
+# Entries of the packed parameter vector (pack_params).
+(GAIN, GAMMA_FLOOR, WEIGHT_EPS, RATIO_MAX, TAIL, ANGULAR_GAIN, ALPHA, DRAG_K, MIN_SPEED, GAMMA_STOP, GAMMA_MIN,
+ GAMMA_MAX, D_C, GAIN_MAX, GAIN_DECADE, ITERATIONS, VMAX, WMAX, IN_POSITION, IN_SPEED, IN_OMEGA, IN_SIZE,
+ IN_PRIORITY) = range(23)
+
+
+def pack_params(params: Params) -> np.ndarray:
+    """The numbers the compiled law reads, as one float64 vector (indices: the constants above)."""
+    m, d, s, u, lim, inp = params.modulation, params.drag, params.safety, params.urgency, params.limits, params.inputs
+    return np.array([m.linear_gain, m.gamma_floor, m.weight_epsilon, m.priority_exponent_max, float(m.tail_effect),
+                     d.angular_gain, d.alpha, d.k, d.min_speed_for_heading, s.gamma_stop, s.gamma_min, s.gamma_max,
+                     s.d_c, s.priority_gain_max, s.priority_gain_per_decade, float(u.stop_projection_iterations),
+                     lim.max_linear_speed, lim.max_angular_speed, inp.max_abs_position, inp.max_linear_speed,
+                     inp.max_angular_speed, inp.max_size, inp.priority_range], float)
+
+
+@njit
+def plausible(body, prm):
+    """A neighbour's state and footprint are finite and within ``params.inputs`` (what the law accepts)."""
+    for c in range(body.shape[0]):
+        if c >= FIRST_POINT and math.isnan(body[c]):
+            continue  # control-point padding
+        if not math.isfinite(body[c]):
+            return False
+    size = prm[IN_SIZE]
+    ok = (abs(body[X]) <= prm[IN_POSITION] and abs(body[Y]) <= prm[IN_POSITION]
+          and math.hypot(body[VX], body[VY]) <= prm[IN_SPEED] and abs(body[OMEGA]) <= prm[IN_OMEGA]
+          and 0.0 <= body[PA] <= size and 0.0 <= body[PB] <= size and 0.0 <= body[PC] <= size
+          and 0.0 <= body[MARGIN] <= size and body[PA] + body[PB] + body[PC] + body[MARGIN] > 0.0
+          and 1.0 / prm[IN_PRIORITY] <= body[PRIORITY] <= prm[IN_PRIORITY])
+    if not ok:
+        return False
+    for c in range(FIRST_POINT, body.shape[0]):
+        if not math.isnan(body[c]) and abs(body[c]) > size:
+            return False
+    return True
+
+
+@njit
+def _field_of(kernel, px, py, body, cos_yaw, sin_yaw):
+    """The field of ``body``'s inflated footprint at (px, py)."""
+    return shape_field(kernel, px, py, body[X], body[Y], cos_yaw, sin_yaw, body[PA], body[PB], body[PC] + body[MARGIN])
+
+
+@njit
+def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_rule, out):
+    """The command of one agent (Sec II-VI): writes ``out[:3] = (vx, vy, omega)`` (map frame).
+
+    Parameters
+    ----------
+    me : (F,) the agent's packed row (Bodies.packed). goal : (3,) [x, y, yaw], map.
+    obstacles : (M, F') packed rows of everything it may see; ``visible`` (M,) bool.
+    prm : :func:`pack_params`. initial, drag, safety, stop_rule : the law's stages (Law.flags).
+
+    Returns ``(emergency_stop, safety_active, min_gamma, bad_input)``; with bad input the command is
+    zero and ``min_gamma`` NaN (unknown).
+    """
+    x, y, yaw = me[X], me[Y], me[YAW]
+    c, s = math.cos(yaw), math.sin(yaw)
+    vmax = prm[VMAX]
+    # control points: arm_i = x_i - x_c in the map frame
+    kmax = (me.shape[0] - FIRST_POINT) // 2
+    arm = np.empty((kmax, 2))
+    body_pts = np.empty((kmax, 2))
+    k = 0
+    for q in range(kmax):
+        bx = me[FIRST_POINT + 2 * q]
+        by = me[FIRST_POINT + 2 * q + 1]
+        if math.isnan(bx):
+            continue
+        body_pts[k, 0] = bx
+        body_pts[k, 1] = by
+        arm[k, 0] = c * bx - s * by
+        arm[k, 1] = s * bx + c * by
+        k += 1
+    n_pts = 1 + k
+    # the visible neighbours; any implausible one: stop (never ignored)
+    m = obstacles.shape[0]
+    idx = np.empty(m, np.int64)
+    count = 0
+    for j in range(m):
+        if visible[j]:
+            if not plausible(obstacles[j], prm):
+                out[0] = out[1] = out[2] = 0.0
+                return True, False, np.nan, True
+            idx[count] = j
+            count += 1
+    # Sec II-B: Gamma, n, r of every neighbour at the centre and at every control point
+    gamma = np.empty((n_pts, count))
+    normal = np.empty((n_pts, count, 2))
+    reference = np.empty((n_pts, count, 2))
+    velocity = np.empty((count, 2))
+    ratio = np.empty(count)
+    for q in range(count):
+        o = obstacles[idx[q]]
+        oc, osn = math.cos(o[YAW]), math.sin(o[YAW])
+        kernel = int(o[KERNEL])
+        for p in range(n_pts):
+            px = x if p == 0 else x + arm[p - 1, 0]
+            py = y if p == 0 else y + arm[p - 1, 1]
+            g, _, nx, ny, rx, ry = _field_of(kernel, px, py, o, oc, osn)
+            gamma[p, q] = g
+            normal[p, q, 0] = nx
+            normal[p, q, 1] = ny
+            reference[p, q, 0] = rx
+            reference[p, q, 1] = ry
+        velocity[q, 0] = o[VX]
+        velocity[q, 1] = o[VY]
+        ratio[q] = me[PRIORITY] / o[PRIORITY]
+    # Eq 6 weights of the control points, from the smallest Gamma at each
+    gmin_pt = np.full(n_pts, np.inf)
+    for p in range(n_pts):
+        for q in range(count):
+            gmin_pt[p] = min(gmin_pt[p], gamma[p, q])
+    min_gamma = np.inf
+    for p in range(1, n_pts):
+        min_gamma = min(min_gamma, gmin_pt[p])
+    weights = np.empty(max(k, 1))
+    control_point_weights(gmin_pt[1:], k, prm[WEIGHT_EPS], weights)
+
+    tail = prm[TAIL] != 0.0
+    floor, rmax, eps = prm[GAMMA_FLOOR], prm[RATIO_MAX], prm[WEIGHT_EPS]
+    u = np.empty((max(k, 1), 2))
+    distance = math.hypot(goal[0] - x, goal[1] - y)
+    if initial == INITIAL_POINTS:
+        # Sec II-C: each control point follows its own attractor, that point at the goal pose (Eq 1)
+        cg, sg = math.cos(goal[2]), math.sin(goal[2])
+        for i in range(k):
+            gx = goal[0] + cg * body_pts[i, 0] - sg * body_pts[i, 1]
+            gy = goal[1] + sg * body_pts[i, 0] + cg * body_pts[i, 1]
+            u[i, 0], u[i, 1] = attractor_velocity(x + arm[i, 0], y + arm[i, 1], gx, gy, prm[GAIN], vmax)
+        omega0 = 0.0
+    else:
+        # Eq 9: initial kinematics at the centre, modulated there (Eq 2); Eq 11-12: the heading
+        v0x, v0y = attractor_velocity(x, y, goal[0], goal[1], prm[GAIN], vmax)
+        v0x, v0y = modulate_point(v0x, v0y, gamma[0], normal[0], reference[0], velocity, ratio, count, floor, rmax,
+                                  eps, tail)
+        a1 = 0.0
+        phi_d = yaw
+        if drag:
+            a1 = drag_blend(distance, me[DRAG], prm[ALPHA], prm[DRAG_K])
+            phi_d = drag_heading(yaw, v0x, v0y, me[LONG_AXIS], prm[MIN_SPEED])
+        omega0 = turn_rate(yaw, target_heading(yaw, goal[2], me[SYMMETRIC] != 0.0, phi_d, a1), prm[ANGULAR_GAIN])
+        # Eq 10: the rigid-body velocities of the control points
+        for i in range(k):
+            u[i, 0], u[i, 1] = rigid_point_velocity(v0x, v0y, omega0, arm[i, 0], arm[i, 1])
+    # Eq 3: each control point's velocity modulated, then the rigid-body fit (Eq 6)
+    for i in range(k):
+        u[i, 0], u[i, 1] = modulate_point(u[i, 0], u[i, 1], gamma[1 + i], normal[1 + i], reference[1 + i], velocity,
+                                          ratio, count, floor, rmax, eps, tail)
+    vx, vy, omega = rigid_body_fit(arm, u, weights, k, omega0)
+
+    active = False
+    stop = False
+    if safety:
+        factor = np.empty(count)
+        for q in range(count):
+            factor[q] = priority_factor(me[PRIORITY], obstacles[idx[q], PRIORITY], prm[GAIN_DECADE], prm[GAIN_MAX])
+        gc = critical_gamma(distance, prm[GAMMA_MIN], prm[GAMMA_MAX], prm[D_C])
+        dvx, dvy, dw, active = safety_push(gamma, normal, factor, count, n_pts, gc, arm, weights, floor, eps)
+        vx += dvx
+        vy += dvy
+        omega += dw
+    if stop_rule != 0:
+        gs = prm[GAMMA_STOP]
+        rows = np.empty((k * count + count * (obstacles.shape[1] - FIRST_POINT) // 2, 2))
+        n_rows = 0
+        if stop_rule == STOP_EMERGENCY:
+            stop = min_gamma <= gs  # Sec VI as printed: one's own control point in the stop zone
+        elif stop_rule == STOP_ONE_SIDED:
+            for i in range(k):  # own control point i in neighbour q's stop zone: move along its normal only
+                for q in range(count):
+                    if gamma[1 + i, q] <= gs:
+                        rows[n_rows, 0] = normal[1 + i, q, 0]
+                        rows[n_rows, 1] = normal[1 + i, q, 1]
+                        n_rows += 1
+        # neighbour-side (#22): a neighbour's control point inside one's own margin: do not move onto it
+        kernel = int(me[KERNEL])
+        reach_me = math.hypot(me[PA], me[PB]) + me[PC] + me[MARGIN] + (gs - 1.0)
+        for q in range(count):
+            o = obstacles[idx[q]]
+            for t in range((o.shape[0] - FIRST_POINT) // 2):
+                bx = o[FIRST_POINT + 2 * t]
+                by = o[FIRST_POINT + 2 * t + 1]
+                if math.isnan(bx):
+                    continue
+                oc, osn = math.cos(o[YAW]), math.sin(o[YAW])
+                px = o[X] + oc * bx - osn * by
+                py = o[Y] + osn * bx + oc * by
+                if math.hypot(px - x, py - y) > reach_me:
+                    continue  # cannot be within Gamma_stop of one's own inflated footprint
+                g, _, nx, ny, _, _ = _field_of(kernel, px, py, me, c, s)
+                if g <= gs:
+                    rows[n_rows, 0] = -nx
+                    rows[n_rows, 1] = -ny
+                    n_rows += 1
+        if n_rows > 0:
+            vx, vy, omega, stopped = one_sided_stop(vx, vy, omega, rows, n_rows, int(prm[ITERATIONS]))
+            stop = stop or stopped
+    vx, vy, omega = clip_kernel(vx, vy, omega, vmax, prm[WMAX])
+    if stop or not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(omega)):
+        vx = vy = omega = 0.0
+    out[0] = vx
+    out[1] = vy
+    out[2] = omega
+    return stop, active, min_gamma, False
+
+
+@njit
+def _swarm(agents, goals, obstacles, visible, prm, initial, drag, safety, stop_rule, twist, stop, active, min_gamma,
+           bad):
+    for i in range(agents.shape[0]):
+        stop[i], active[i], min_gamma[i], bad[i] = agent_twist(agents[i], goals[i], obstacles, visible[i], prm,
+                                                               initial, drag, safety, stop_rule, twist[i])
+
+
+_PACKED: dict = {}
+
+
+def _packed_params(params: Params) -> np.ndarray:
+    """pack_params, cached per Params object (frozen, so its numbers never change)."""
+    entry = _PACKED.get(id(params))
+    if entry is None or entry[0] is not params:
+        if len(_PACKED) > 64:
+            _PACKED.clear()
+        entry = (params, pack_params(params))
+        _PACKED[id(params)] = entry
+    return entry[1]
+
+
+def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Params,
+                   algorithm: str | None = None) -> Command:
+    """Velocity commands of ``n`` agents from one snapshot (Sec II-VI).
+
+    Parameters
+    ----------
+    agents : Bodies (n): the agents to command (their own pose, footprint, priority).
+    goals : (n, 3) goal poses [x, y, yaw] (m, m, rad), map frame.
+    obstacles : Bodies (m): everything the agents may see (the swarm, or one agent's neighbours).
+    visible : (n, m) bool: obstacle j is a neighbour of agent i (False for the agent itself).
+    params : Params. algorithm : a law of :data:`~furniture_dsm.law.laws.LAWS` (default ``params.algorithm``).
+
+    Returns
+    -------
+    Command, with ``twist`` (n, 3) in the map frame, bounded by ``params.limits``, never NaN.
+    """
+    stages = law_of(params.algorithm if algorithm is None else algorithm)
+    n, m = len(agents), len(obstacles)
+    goals = np.ascontiguousarray(goals, dtype=float).reshape(n, 3)
+    visible = np.ascontiguousarray(visible, dtype=np.bool_).reshape(n, m)
+    twist = np.empty((n, 3))
+    stop = np.empty(n, np.bool_)
+    active = np.empty(n, np.bool_)
+    min_gamma = np.empty(n)
+    bad = np.empty(n, np.bool_)
+    initial, drag, safety, stop_rule = stages.flags
+    _swarm(agents.packed, goals, obstacles.packed, visible, _packed_params(params), initial, drag, safety, stop_rule,
+           twist, stop, active, min_gamma, bad)
+    return Command(twist=twist, emergency_stop=stop, safety_active=active, min_gamma=min_gamma, bad_input=bad)
+
+
+def warm_up() -> None:
+    """Run every law, and the helpers that callers use per step, once on a small scene: compiles (cold
+    cache) or loads (warm) every kernel, so that a node's first control period is not the one that pays."""
+    from .frames import heading_error, wrap_angle
+    from .kinematics import clip_twist
+    from .laws import LAWS
+    from .shapes import Circle, Rectangle, obstacle_field
+
+    shapes = [Rectangle(2.0, 1.0, 0.9), Circle(0.3, 0.5)]
+    bodies = Bodies.from_shapes(shapes, [[0.0, 0.0, 0.0], [3.0, 0.5, 1.0]], [[0.1, 0.0, 0.0], [0.0, 0.2, 0.0]])
+    goals = np.array([[4.0, 1.0, 0.5], [-1.0, 0.0, 0.0]])
+    visible = ~np.eye(2, dtype=bool)
+    for name in LAWS:
+        compute_twists(bodies, goals, bodies, visible, Params(), name)
+    clip_twist(np.zeros(3), 1.0, 1.0)
+    heading_error(0.0, 1.0, True)
+    heading_error(np.zeros(2), np.ones(2), np.array([True, False]))
+    wrap_angle(np.zeros(2))
+    obstacle_field(np.zeros((1, 2)), np.ones((1, 2)), np.zeros(1), np.ones((1, 3)))

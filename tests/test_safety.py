@@ -1,0 +1,90 @@
+"""law.safety: Eq 13-16, the priority-aware module and the stops, one kernel at a time."""
+
+import math
+
+import numpy as np
+import pytest
+
+from furniture_dsm.law import Params
+from furniture_dsm.law.safety import critical_gamma, one_sided_stop, priority_factor, safety_push
+
+P = Params()
+S = P.safety
+M = P.modulation
+
+
+def test_critical_gamma_eq13():
+    values = [critical_gamma(d, S.gamma_min, S.gamma_max, S.d_c) for d in (5.0, 1.0, 0.5, 0.0)]
+    assert values == pytest.approx([2.0, 2.0, 1.6, 1.2])
+
+
+@pytest.mark.parametrize("p_self, p_other, factor", [
+    (1.0, 1.0, 1.0),        # equal: the paper's Eq 13-16 exactly
+    (1.0, 100.0, 2.0),      # an urgent bed (x100)
+    (1e-3, 1e3, 4.0),       # a person in Sec VII-B (x10^6): capped at priority_gain_max
+    (100.0, 1.0, 0.5),      # a less important neighbour: 1 / (1 + 0.5 * 2)
+    (1e6, 1.0, 0.25),       # capped at 1 / priority_gain_max
+])
+def test_priority_factor(p_self, p_other, factor):
+    assert priority_factor(p_self, p_other, S.priority_gain_per_decade, S.priority_gain_max) == pytest.approx(factor)
+    assert priority_factor(p_self, p_other, S.priority_gain_per_decade, 1.0) == 1.0  # priority-blind
+
+
+def _push(gamma, normals, gamma_c, factor=None, arm=((0.4, 0.0), (-0.4, 0.0)), weights=(0.5, 0.5)):
+    gamma = np.asarray(gamma, float)  # (P, M)
+    normal = np.asarray(normals, float)  # (P, M, 2)
+    m = gamma.shape[1]
+    f = np.ones(m) if factor is None else np.asarray(factor, float)
+    return safety_push(gamma, normal, f, m, gamma.shape[0], gamma_c, np.asarray(arm, float),
+                       np.asarray(weights, float), M.gamma_floor, M.weight_epsilon)
+
+
+def test_safety_push_eq14_eq15_strength_and_direction():
+    n = [[[1.0, 0.0]]] * 3
+    dvx, dvy, dw, active = _push([[1.5], [3.0], [3.0]], n, 2.0)  # only the centre is critical
+    # b = 1/(Gamma - 1) - 1/(Gamma_c - 1) = 2 - 1: zero at the edge of the critical region, growing at contact
+    assert active and (dvx, dvy) == pytest.approx((1.0, 0.0)) and dw == 0.0
+    assert not _push([[2.5], [3.0], [3.0]], n, 2.0)[3]  # nothing critical: no push
+    near = _push([[1.01], [3.0], [3.0]], n, 2.0)[0]
+    assert near == pytest.approx(100.0 - 1.0)  # unbounded at contact (the text's b -> inf)
+
+
+def test_safety_push_eq14_weights_each_obstacle_by_its_own_normal():
+    # two critical obstacles at the centre, Gamma 1.5 (normal +x) and 1.5 (normal +y): the mean direction
+    gamma = [[1.5, 1.5], [3.0, 3.0], [3.0, 3.0]]
+    normal = [[[1.0, 0.0], [0.0, 1.0]]] * 3
+    dvx, dvy, _, _ = _push(gamma, normal, 2.0)
+    assert dvx == pytest.approx(dvy) and dvx == pytest.approx(0.5)
+
+
+def test_safety_push_eq16_turns_with_the_signed_cross_product():
+    # the front control point (arm +x) has a critical obstacle pushing along +y: turn counter-clockwise
+    gamma = [[3.0], [1.5], [3.0]]
+    normal = [[[0.0, 1.0]]] * 3
+    _, _, dw, active = _push(gamma, normal, 2.0)
+    assert active and dw == pytest.approx(1.0 * 0.5 * 0.4)  # b * w_front * (arm x n)
+    _, _, dw_back, _ = _push([[3.0], [3.0], [1.5]], normal, 2.0)
+    assert dw_back == pytest.approx(-dw)  # the back point the other way
+
+
+def test_priority_widens_the_critical_region_and_strengthens_the_push():
+    n = [[[1.0, 0.0]]] * 3
+    assert not _push([[2.5], [3.0], [3.0]], n, 2.0, factor=[1.0])[3]
+    dvx, _, _, active = _push([[2.5], [3.0], [3.0]], n, 2.0, factor=[4.0])  # Gamma_c,o = 1 + 4 (2 - 1) = 5
+    assert active and dvx == pytest.approx(4.0 * (1 / 1.5 - 1 / 4.0))
+
+
+def test_one_sided_stop_removes_only_the_approach():
+    rows = np.array([[1.0, 0.0]])  # constraint a . v >= 0 with a = +x
+    assert one_sided_stop(-0.5, 0.3, 0.7, rows, 1, 4) == pytest.approx((0.0, 0.3, 0.0, False))
+    assert one_sided_stop(0.5, 0.3, 0.7, rows, 1, 4) == pytest.approx((0.5, 0.3, 0.0, False))  # no rotation
+    assert one_sided_stop(0.5, 0.3, 0.7, rows, 0, 4) == pytest.approx((0.5, 0.3, 0.7, False))  # no constraint
+
+
+def test_one_sided_stop_stops_when_constraints_conflict():
+    rows = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0]])  # boxed in: only v = (0, >= 0) allowed
+    vx, vy, w, stopped = one_sided_stop(0.3, -0.4, 0.2, rows, 3, 4)
+    assert vx == pytest.approx(0.0, abs=1e-12) and vy >= -1e-12 and not stopped
+    rows = np.array([[1.0, 0.0], [-0.6, 0.8], [-0.6, -0.8]])  # no direction satisfies all three strictly
+    vx, vy, w, stopped = one_sided_stop(-1.0, 0.2, 0.2, rows, 3, 4)
+    assert (vx, vy, w) == (0.0, 0.0, 0.0) and stopped or math.hypot(vx, vy) < 1e-9
