@@ -20,7 +20,7 @@ safety:                         # Eq 13-16, Sec VII
   priority_gain_max: 4.0        # [-] a higher-priority neighbour widens Gamma_c - 1 and the push by up to this (1: the paper)
   priority_gain_per_decade: 0.5 # [-] factor = 1 + this * log10(p_other / p_self), clipped to [1/max, max]
 urgency:                        # yield-hdsm only: a stalled agent raises its published priority
-  progress_epsilon: 0.05        # [m] a new best goal distance must beat the old one by this
+  progress_speed: 0.1           # [m/s] coming closer to the goal more slowly than this on average counts as stalled
   stall_delay_s: 4.0            # [s] time without progress before the priority rises
   ramp_s: 3.0                   # [s] time over which it rises to the maximum
   max_priority_factor: 100.0    # [-] largest multiple of the base priority

@@ -74,7 +74,7 @@ def test_one_sided_stop_allows_retreat_but_not_approach():
     cmd = compute_twists(b, away, b, vis, P, "yield-hdsm")
     assert not cmd.emergency_stop.any()
     assert cmd.twist[0, 0] < -0.1 and cmd.twist[1, 0] > 0.1
-    assert np.all(cmd.twist[:, 2] == 0.0)  # no rotation while a pair is in the stop zone
+    assert np.allclose(cmd.twist[:, 2], 0.0, atol=1e-12)  # head on, symmetric: no turn
     # goals through each other: the approaching motion is removed, what is left never approaches
     through = np.array([[5.0, 0.3, 0.0], [-3.0, -0.3, np.pi]])
     cmd = compute_twists(b, through, b, vis, P, "yield-hdsm")

@@ -74,17 +74,39 @@ def test_priority_widens_the_critical_region_and_strengthens_the_push():
     assert active and dvx == pytest.approx(4.0 * (1 / 1.5 - 1 / 4.0))
 
 
+def _row(a, arm=(0.0, 0.0), allowed=0.0):
+    """A constraint row of one_sided_stop for a point at ``arm`` whose neighbour's normal is ``a``."""
+    return [a[0], a[1], arm[0] * a[1] - arm[1] * a[0], allowed]
+
+
 def test_one_sided_stop_removes_only_the_approach():
-    rows = np.array([[1.0, 0.0]])  # constraint a . v >= 0 with a = +x
-    assert one_sided_stop(-0.5, 0.3, 0.7, rows, 1, 4) == pytest.approx((0.0, 0.3, 0.0, False))
-    assert one_sided_stop(0.5, 0.3, 0.7, rows, 1, 4) == pytest.approx((0.5, 0.3, 0.0, False))  # no rotation
-    assert one_sided_stop(0.5, 0.3, 0.7, rows, 0, 4) == pytest.approx((0.5, 0.3, 0.7, False))  # no constraint
+    rows = np.array([_row((1.0, 0.0))])  # a point at the centre, neighbour's normal +x: no motion along -x
+    assert one_sided_stop(-0.5, 0.3, 0.7, rows, 1, 4, 1.0) == pytest.approx((0.0, 0.3, 0.7, False))
+    assert one_sided_stop(0.5, 0.3, 0.7, rows, 1, 4, 1.0) == pytest.approx((0.5, 0.3, 0.7, False))
+    assert one_sided_stop(0.5, 0.3, 0.7, rows, 0, 4, 1.0) == pytest.approx((0.5, 0.3, 0.7, False))
+
+
+def test_one_sided_stop_keeps_the_rotation_that_does_not_approach():
+    # the front control point (arm +0.4 m along x) is at a neighbour whose normal there is +y
+    rows = np.array([_row((0.0, 1.0), arm=(0.4, 0.0))])
+    # turning counter-clockwise moves the front point along +y (away): kept
+    assert one_sided_stop(0.0, 0.0, 0.5, rows, 1, 4, 1.0) == pytest.approx((0.0, 0.0, 0.5, False))
+    # turning clockwise moves it along -y (onto the neighbour): removed, in the metric |v|^2 + (reach w)^2
+    vx, vy, w, stopped = one_sided_stop(0.0, 0.0, -0.5, rows, 1, 4, 1.0)
+    assert not stopped and vy * 1.0 + 0.4 * w == pytest.approx(0.0, abs=1e-12)
+    assert vy > 0.0 and w > -0.5  # shared between translating away and turning less
+
+
+def test_one_sided_stop_limits_the_approach_of_the_stop_zone():
+    rows = np.array([_row((1.0, 0.0), allowed=0.3)])  # outside the zone: approach up to 0.3 (its Gamma rate)
+    assert one_sided_stop(-0.2, 0.0, 0.0, rows, 1, 4, 1.0) == pytest.approx((-0.2, 0.0, 0.0, False))
+    assert one_sided_stop(-0.9, 0.0, 0.0, rows, 1, 4, 1.0)[0] == pytest.approx(-0.3)
 
 
 def test_one_sided_stop_stops_when_constraints_conflict():
-    rows = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0]])  # boxed in: only v = (0, >= 0) allowed
-    vx, vy, w, stopped = one_sided_stop(0.3, -0.4, 0.2, rows, 3, 4)
+    rows = np.array([_row((1.0, 0.0)), _row((-1.0, 0.0)), _row((0.0, 1.0))])  # only v = (0, >= 0) allowed
+    vx, vy, w, stopped = one_sided_stop(0.3, -0.4, 0.2, rows, 3, 4, 1.0)
     assert vx == pytest.approx(0.0, abs=1e-12) and vy >= -1e-12 and not stopped
-    rows = np.array([[1.0, 0.0], [-0.6, 0.8], [-0.6, -0.8]])  # no direction satisfies all three strictly
-    vx, vy, w, stopped = one_sided_stop(-1.0, 0.2, 0.2, rows, 3, 4)
-    assert (vx, vy, w) == (0.0, 0.0, 0.0) and stopped or math.hypot(vx, vy) < 1e-9
+    rows = np.array([_row((1.0, 0.0)), _row((-0.6, 0.8)), _row((-0.6, -0.8))])  # only v = 0 satisfies all
+    vx, vy, w, stopped = one_sided_stop(-1.0, 0.2, 0.2, rows, 3, 4, 1.0)
+    assert (vx, vy, w) == (0.0, 0.0, 0.0) and stopped or np.hypot(vx, vy) < 1e-9

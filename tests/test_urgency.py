@@ -55,3 +55,18 @@ def test_vectorised_over_agents():
     p = effective_priority(np.array([1.0, 1.0, 0.5]), s, U)
     assert p.shape == (3,)
     assert p[1] == 1.0 and p[0] == pytest.approx(U.max_priority_factor) and p[2] == pytest.approx(50.0)
+
+
+def test_an_agent_creeping_forward_in_oscillations_is_stalled():
+    """The Sec VIII block seen on the paper's scenes: pushed back and forth, the agent sets a new best
+    distance now and then (1 cm/s on average), which a 'new best resets' rule would count as progress."""
+    t = np.arange(0, 12.0, 0.05)
+    creep = 9.0 - 0.01 * t + 0.25 * np.abs(np.sin(0.4 * t))
+    _, p = run(creep)
+    assert p[-1] == pytest.approx(U.max_priority_factor)
+
+
+def test_slow_steady_progress_is_progress():
+    t = np.arange(0, 20.0, 0.05)
+    _, p = run(9.0 - 1.5 * U.progress_speed * t)  # 1.5 x the progress speed, e.g. squeezing past a neighbour
+    assert np.all(p == 1.0)

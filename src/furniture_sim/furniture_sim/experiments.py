@@ -24,14 +24,14 @@ from typing import Sequence
 
 import numpy as np
 
-from furniture_dsm.law import compute_twists
 from furniture_dsm.law import RECOMMENDED_ALGORITHM, Params, config_dir
 
 from .campaign import code_hash, version_line
+from .families import families_markdown, passive_push, run_drag_family, run_priority_family, simulate_mixed
 from .metrics import pair_clearance
 from .plotting import save_atomically, trajectory_footprints
 from .scenario import Scenario, load_scenario
-from .simulator import Simulation, Trajectory, simulate
+from .simulator import Trajectory, simulate
 
 __all__ = [
     "FIG6_SCENARIOS",
@@ -40,8 +40,6 @@ __all__ = [
     "run_room",
     "FIG7_SCENARIO",
     "FIG7_ALGORITHMS",
-    "simulate_mixed",
-    "passive_push",
     "Fig6Result",
     "Fig7Result",
     "run_fig6",
@@ -62,45 +60,6 @@ _SNAPSHOTS = 6
 
 def _scenario(name: str) -> Scenario:
     return load_scenario(config_dir() / "scenarios" / name)
-
-
-def simulate_mixed(scenario: Scenario, params: Params, algorithms: dict[str, str], default: str) -> Trajectory:
-    """Run ``scenario`` with a law per agent (``algorithms``: name -> law; others ``default``).
-
-    The same two-phase step as :func:`~furniture_sim.simulator.simulate` (every agent decides
-    from one snapshot, then all move); it ends when every controlled agent has converged or at
-    ``scenario.max_steps``. Returns the trajectory.
-    """
-    sim = Simulation(scenario, params, default)
-    ctrl = np.flatnonzero(sim.controlled)
-    laws = np.array([algorithms.get(scenario.agents[i].name, default) for i in ctrl])
-    visible = ~np.eye(len(scenario.agents), dtype=bool)
-    times, poses, twists = [], [], []
-    for step in range(scenario.max_steps + 1):
-        snapshot = sim.bodies.replace_state(pose=sim.pose, twist=sim.twist)
-        twist = np.zeros_like(sim.twist)
-        for law in np.unique(laws):
-            idx = ctrl[laws == law]
-            cmd = compute_twists(snapshot.take(idx), sim.goals[idx], snapshot, visible[idx], params, str(law))
-            twist[idx] = cmd.twist
-        for i in sim.scripted:
-            twist[i] = scenario.agents[i].scripted_velocity(sim.t)
-        times.append(sim.t)
-        poses.append(sim.pose.copy())
-        twists.append(twist)
-        if sim.converged() or step == scenario.max_steps:
-            break
-        sim.advance(twist)
-    return Trajectory.from_arrays(scenario, times, poses, twists)
-
-
-def passive_push(traj: Trajectory, names: Sequence[str]) -> dict[str, float]:
-    """Largest displacement (m) of each named agent's centre from its start over the run."""
-    out = {}
-    for name in names:
-        i = list(traj.names).index(name)
-        out[name] = float(np.max(np.hypot(*(traj.pose[:, i, :2] - traj.pose[0, i, :2]).T)))
-    return out
 
 
 def _clearance_to(traj: Trajectory, a: str, b: str) -> np.ndarray:
@@ -185,7 +144,7 @@ def run_fig7(params: Params) -> Fig7Result:
     for bed_law in FIG7_ALGORITHMS:
         for passive_law in FIG7_ALGORITHMS:
             traj = simulate_mixed(sc, params, {"bed": bed_law}, passive_law)
-            push[(bed_law, passive_law)] = passive_push(traj, passive)
+            push[(bed_law, passive_law)] = dict(zip(passive, passive_push(traj, passive)))
             if bed_law == passive_law:
                 trajs[bed_law] = traj
     return Fig7Result(push, trajs, passive)
@@ -349,10 +308,12 @@ def run_experiments(params: Params, out: Path) -> str:
     out = Path(out)
     f6 = run_fig6(params)
     f7 = run_fig7(params)
+    drag = run_drag_family(params)
+    prio = run_priority_family(params)
     room = run_room(params)
     _plot_fig6(f6, out / "fig6.png")
     _plot_fig7(f7, out / "fig7.png")
-    text = _markdown(f6, f7) + "\n".join(_room_markdown(room))
+    text = _markdown(f6, f7) + "\n".join(families_markdown(drag, prio) + _room_markdown(room))
     tmp = out / ".experiments.md.tmp"
     tmp.write_text(text)
     tmp.replace(out / "experiments.md")
@@ -362,6 +323,12 @@ def run_experiments(params: Params, out: Path) -> str:
     for law in FIG7_ALGORITHMS:
         pushes = ", ".join(f"{k} {v:.2f} m" for k, v in f7.push[(law, law)].items())
         lines.append(f"fig7 [{law}]: pushed {pushes}")
+    lines.append(f"drag family: total push {drag.laws[-1]} / {drag.laws[0]} median "
+                 f"{np.median(drag.total(drag.laws[-1]) / drag.total(drag.laws[0])):.2f}")
+    for law in prio.laws:
+        g = prio.growth(law)
+        lines.append(f"priority family [{law}]: bed-person distance {100 * g.min():+.0f} % worst, "
+                     f"{100 * np.median(g):+.0f} % median, arrived {int(prio.arrived[law].sum())}/{len(g)}")
     for law in ROOM_ALGORITHMS:
         lines.append(f"room [{law}]: arrived {'yes' if room.converged[law] else 'no'} in {room.time_s[law]:.1f} s, "
                      f"min distance to the person {room.person_clearance[law]:.2f} m, min Gamma "

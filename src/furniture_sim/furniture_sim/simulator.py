@@ -19,6 +19,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from furniture_dsm.law import Bodies, Command, Params, Shape, compute_twists, heading_error, shape_from_dict, wrap_angle
+from furniture_dsm.law import law as law_of
 from furniture_dsm.law.urgency import effective_priority, initial_progress, update_progress
 
 from .scenario import Scenario
@@ -186,6 +187,7 @@ class Simulation:
         self.scenario = scenario
         self.params = params
         self.algorithm = algorithm or scenario.algorithm
+        self.law = law_of(self.algorithm)
         self.bodies = scenario_bodies(scenario, params)
         self.goals = np.array([a.goal for a in scenario.agents], float)
         self.controlled = np.array([a.controlled for a in scenario.agents], bool)
@@ -199,7 +201,7 @@ class Simulation:
         self.twist = np.zeros((n, 3))
         # yield-hdsm: each agent's progress decides the priority it publishes (furniture_dsm.urgency)
         self.base_priority = self.bodies.priority.copy()
-        self.progress = initial_progress(n) if self.algorithm == "yield-hdsm" else None
+        self.progress = initial_progress(n) if self.law.urgency else None
         self._apply_scripts()
 
     def _apply_scripts(self):
@@ -215,15 +217,34 @@ class Simulation:
             return self.base_priority
         return effective_priority(self.base_priority, self.progress, self.params.urgency)
 
-    def commands(self) -> Command:
-        """Phase 1: every controlled agent's command from the current snapshot (pose + last twists)."""
+    def snapshot(self) -> Bodies:
+        """The frozen snapshot every agent decides from: poses, last twists, published priorities."""
         snapshot = self.bodies.replace_state(pose=self.pose, twist=self.twist)
         if self.progress is not None:
             snapshot = snapshot.replace(priority=self.priority)
-        # the whole swarm controlled: pass the same snapshot, so the controller can reuse its field
+        return snapshot
+
+    def commands(self) -> Command:
+        """Phase 1: every controlled agent's command from the current snapshot (pose + last twists)."""
+        snapshot = self.snapshot()
         agents = snapshot if len(self._ctrl_idx) == len(self.pose) else snapshot.take(self._ctrl_idx)
-        return compute_twists(agents, self.goals[self._ctrl_idx], snapshot, self._visible, self.params,
-                              self.algorithm)
+        return compute_twists(agents, self.goals[self._ctrl_idx], snapshot, self._visible, self.params, self.law)
+
+    def commands_by_law(self, laws) -> Command:
+        """Phase 1 with a law per body (``laws``: (N,) names; uncontrolled bodies' entries unused)."""
+        snapshot = self.snapshot()
+        ctrl = self._ctrl_idx
+        per = [laws[i] for i in ctrl]
+        n = len(ctrl)
+        out = Command(twist=np.zeros((n, 3)), emergency_stop=np.zeros(n, bool), safety_active=np.zeros(n, bool),
+                      min_gamma=np.full(n, np.inf), bad_input=np.zeros(n, bool))
+        for name in sorted(set(per)):
+            rows = np.array([k for k, law in enumerate(per) if law == name])
+            cmd = compute_twists(snapshot.take(ctrl[rows]), self.goals[ctrl[rows]], snapshot, self._visible[rows],
+                                 self.params, name)
+            for field in ("twist", "emergency_stop", "safety_active", "min_gamma", "bad_input"):
+                getattr(out, field)[rows] = getattr(cmd, field)
+        return out
 
     def full_twist(self, command: Command) -> np.ndarray:
         """(N, 3) twists of all bodies: the commands, scripted velocities, zero for static bodies."""

@@ -21,7 +21,7 @@ import numpy as np
 from .bodies import Bodies, Command
 from .jit import njit
 from .kinematics import (attractor_velocity, clip_kernel, control_point_weights, drag_blend, drag_heading,
-                         rigid_body_fit, rigid_point_velocity, target_heading, turn_rate)
+                         rigid_body_fit, rigid_point_velocity, speed_scale, target_heading, turn_rate)
 from .laws import INITIAL_POINTS, STOP_EMERGENCY, STOP_ONE_SIDED, law as law_of
 from .modulation import modulate_point
 from .params import Params
@@ -37,17 +37,19 @@ FIRST_POINT = 16
 # Entries of the packed parameter vector (pack_params).
 (GAIN, GAMMA_FLOOR, WEIGHT_EPS, RATIO_MAX, TAIL, ANGULAR_GAIN, ALPHA, DRAG_K, MIN_SPEED, GAMMA_STOP, GAMMA_MIN,
  GAMMA_MAX, D_C, GAIN_MAX, GAIN_DECADE, ITERATIONS, VMAX, WMAX, IN_POSITION, IN_SPEED, IN_OMEGA, IN_SIZE,
- IN_PRIORITY) = range(23)
+ IN_PRIORITY, TOLERANCE, APPROACH_RATE) = range(25)
 
 
 def pack_params(params: Params) -> np.ndarray:
     """The numbers the compiled law reads, as one float64 vector (indices: the constants above)."""
     m, d, s, u, lim, inp = params.modulation, params.drag, params.safety, params.urgency, params.limits, params.inputs
+    conv = params.convergence
     return np.array([m.linear_gain, m.gamma_floor, m.weight_epsilon, m.priority_exponent_max, float(m.tail_effect),
                      d.angular_gain, d.alpha, d.k, d.min_speed_for_heading, s.gamma_stop, s.gamma_min, s.gamma_max,
                      s.d_c, s.priority_gain_max, s.priority_gain_per_decade, float(u.stop_projection_iterations),
                      lim.max_linear_speed, lim.max_angular_speed, inp.max_abs_position, inp.max_linear_speed,
-                     inp.max_angular_speed, inp.max_size, inp.priority_range], float)
+                     inp.max_angular_speed, inp.max_size, inp.priority_range, conv.position_tolerance,
+                     s.stop_approach_rate], float)
 
 
 @njit
@@ -79,14 +81,14 @@ def _field_of(kernel, px, py, body, cos_yaw, sin_yaw):
 
 
 @njit
-def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_rule, out):
+def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_rule, centre_moving_frame, out):
     """The command of one agent (Sec II-VI): writes ``out[:3] = (vx, vy, omega)`` (map frame).
 
     Parameters
     ----------
     me : (F,) the agent's packed row (Bodies.packed). goal : (3,) [x, y, yaw], map.
     obstacles : (M, F') packed rows of everything it may see; ``visible`` (M,) bool.
-    prm : :func:`pack_params`. initial, drag, safety, stop_rule : the law's stages (Law.flags).
+    prm : :func:`pack_params`. initial, drag, safety, stop_rule, centre_moving_frame : the law's stages (Law.flags).
 
     Returns ``(emergency_stop, safety_active, min_gamma, bad_input)``; with bad input the command is
     zero and ``min_gamma`` NaN (unknown).
@@ -167,19 +169,26 @@ def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_r
             u[i, 0], u[i, 1] = attractor_velocity(x + arm[i, 0], y + arm[i, 1], gx, gy, prm[GAIN], vmax)
         omega0 = 0.0
     else:
-        # Eq 9: initial kinematics at the centre, modulated there (Eq 2); Eq 11-12: the heading
-        v0x, v0y = attractor_velocity(x, y, goal[0], goal[1], prm[GAIN], vmax)
-        v0x, v0y = modulate_point(v0x, v0y, gamma[0], normal[0], reference[0], velocity, ratio, count, floor, rmax,
+        # Eq 9: initial kinematics at the centre, modulated there (Eq 2) around the neighbours as they stand:
+        # their velocities enter once, at the control points below (docs/interpretation.md #25)
+        px0, py0 = attractor_velocity(x, y, goal[0], goal[1], prm[GAIN], vmax)
+        still = velocity if centre_moving_frame else np.zeros_like(velocity)
+        v0x, v0y = modulate_point(px0, py0, gamma[0], normal[0], reference[0], still, ratio, count, floor, rmax,
                                   eps, tail)
+        # Eq 11-12: the heading; Eq 9: the turn rate toward it
         a1 = 0.0
         phi_d = yaw
         if drag:
             a1 = drag_blend(distance, me[DRAG], prm[ALPHA], prm[DRAG_K])
             phi_d = drag_heading(yaw, v0x, v0y, me[LONG_AXIS], prm[MIN_SPEED])
         omega0 = turn_rate(yaw, target_heading(yaw, goal[2], me[SYMMETRIC] != 0.0, phi_d, a1), prm[ANGULAR_GAIN])
-        # Eq 10: the rigid-body velocities of the control points
+        # Eq 10: the rigid-body velocities of the control points. A control point at the centre (a circle's)
+        # is the point just modulated: it starts from the prior velocity, so it is modulated once (as in hdsm)
         for i in range(k):
-            u[i, 0], u[i, 1] = rigid_point_velocity(v0x, v0y, omega0, arm[i, 0], arm[i, 1])
+            if arm[i, 0] == 0.0 and arm[i, 1] == 0.0 and not centre_moving_frame:
+                u[i, 0], u[i, 1] = px0, py0
+            else:
+                u[i, 0], u[i, 1] = rigid_point_velocity(v0x, v0y, omega0, arm[i, 0], arm[i, 1])
     # Eq 3: each control point's velocity modulated, then the rigid-body fit (Eq 6)
     for i in range(k):
         u[i, 0], u[i, 1] = modulate_point(u[i, 0], u[i, 1], gamma[1 + i], normal[1 + i], reference[1 + i], velocity,
@@ -192,47 +201,65 @@ def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_r
         factor = np.empty(count)
         for q in range(count):
             factor[q] = priority_factor(me[PRIORITY], obstacles[idx[q], PRIORITY], prm[GAIN_DECADE], prm[GAIN_MAX])
-        gc = critical_gamma(distance, prm[GAMMA_MIN], prm[GAMMA_MAX], prm[D_C])
+        # Eq 13 with d the distance to the goal region (within the position tolerance the agent has
+        # arrived and Gamma_c is Gamma_min): a neighbour resting at its own goal does not push an arrived
+        # agent out of its region (docs/interpretation.md #27)
+        gc = critical_gamma(max(distance - prm[TOLERANCE], 0.0), prm[GAMMA_MIN], prm[GAMMA_MAX], prm[D_C])
         dvx, dvy, dw, active = safety_push(gamma, normal, factor, count, n_pts, gc, arm, weights, floor, eps)
         vx += dvx
         vy += dvy
         omega += dw
     if stop_rule != 0:
         gs = prm[GAMMA_STOP]
-        rows = np.empty((k * count + count * (obstacles.shape[1] - FIRST_POINT) // 2, 2))
+        rate = prm[APPROACH_RATE]
+        reach = math.hypot(me[PA], me[PB]) + me[PC]  # the body's reach (m): the metric of omega
+        # pairs that could reach the stop zone within the speed limits are constrained: the zone is
+        # approached no faster than rate (Gamma - Gamma_stop), and inside it not at all
+        band = gs + (vmax + prm[WMAX] * (reach + me[MARGIN])) / rate
+        rows = np.empty((k * count + count * (obstacles.shape[1] - FIRST_POINT) // 2, 4))
         n_rows = 0
         if stop_rule == STOP_EMERGENCY:
             stop = min_gamma <= gs  # Sec VI as printed: one's own control point in the stop zone
         elif stop_rule == STOP_ONE_SIDED:
-            for i in range(k):  # own control point i in neighbour q's stop zone: move along its normal only
+            for i in range(k):  # own control point i near neighbour q's stop zone: (v + omega J arm_i) . n
                 for q in range(count):
-                    if gamma[1 + i, q] <= gs:
-                        rows[n_rows, 0] = normal[1 + i, q, 0]
-                        rows[n_rows, 1] = normal[1 + i, q, 1]
+                    g = gamma[1 + i, q]
+                    if g <= band:
+                        nx, ny = normal[1 + i, q, 0], normal[1 + i, q, 1]
+                        rows[n_rows, 0] = nx
+                        rows[n_rows, 1] = ny
+                        rows[n_rows, 2] = arm[i, 0] * ny - arm[i, 1] * nx
+                        rows[n_rows, 3] = rate * max(g - gs, 0.0)
                         n_rows += 1
-        # neighbour-side (#22): a neighbour's control point inside one's own margin: do not move onto it
+        # neighbour-side (#22): one's own inflated footprint near a neighbour's control point: the body's
+        # point there may not move onto it
         kernel = int(me[KERNEL])
-        reach_me = math.hypot(me[PA], me[PB]) + me[PC] + me[MARGIN] + (gs - 1.0)
+        reach_me = reach + me[MARGIN] + (band - 1.0)
         for q in range(count):
             o = obstacles[idx[q]]
+            oc, osn = math.cos(o[YAW]), math.sin(o[YAW])
             for t in range((o.shape[0] - FIRST_POINT) // 2):
                 bx = o[FIRST_POINT + 2 * t]
                 by = o[FIRST_POINT + 2 * t + 1]
                 if math.isnan(bx):
                     continue
-                oc, osn = math.cos(o[YAW]), math.sin(o[YAW])
                 px = o[X] + oc * bx - osn * by
                 py = o[Y] + osn * bx + oc * by
                 if math.hypot(px - x, py - y) > reach_me:
-                    continue  # cannot be within Gamma_stop of one's own inflated footprint
+                    continue  # too far to reach the stop zone within the speed limits
                 g, _, nx, ny, _, _ = _field_of(kernel, px, py, me, c, s)
-                if g <= gs:
+                if g <= band:
                     rows[n_rows, 0] = -nx
                     rows[n_rows, 1] = -ny
+                    rows[n_rows, 2] = -((px - x) * ny - (py - y) * nx)
+                    rows[n_rows, 3] = rate * max(g - gs, 0.0)
                     n_rows += 1
         if n_rows > 0:
-            vx, vy, omega, stopped = one_sided_stop(vx, vy, omega, rows, n_rows, int(prm[ITERATIONS]))
+            vx, vy, omega, stopped = one_sided_stop(vx, vy, omega, rows, n_rows, int(prm[ITERATIONS]), reach)
             stop = stop or stopped
+            # the limits by one common factor: clipping omega alone would undo the projection
+            s_lim = min(speed_scale(math.hypot(vx, vy), vmax), speed_scale(abs(omega), prm[WMAX]))
+            vx, vy, omega = vx * s_lim, vy * s_lim, omega * s_lim
     vx, vy, omega = clip_kernel(vx, vy, omega, vmax, prm[WMAX])
     if stop or not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(omega)):
         vx = vy = omega = 0.0
@@ -243,11 +270,12 @@ def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_r
 
 
 @njit
-def _swarm(agents, goals, obstacles, visible, prm, initial, drag, safety, stop_rule, twist, stop, active, min_gamma,
-           bad):
+def _swarm(agents, goals, obstacles, visible, prm, initial, drag, safety, stop_rule, centre_moving_frame, twist, stop,
+           active, min_gamma, bad):
     for i in range(agents.shape[0]):
         stop[i], active[i], min_gamma[i], bad[i] = agent_twist(agents[i], goals[i], obstacles, visible[i], prm,
-                                                               initial, drag, safety, stop_rule, twist[i])
+                                                               initial, drag, safety, stop_rule, centre_moving_frame,
+                                                               twist[i])
 
 
 _PACKED: dict = {}
@@ -265,7 +293,7 @@ def _packed_params(params: Params) -> np.ndarray:
 
 
 def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Params,
-                   algorithm: str | None = None) -> Command:
+                   algorithm=None) -> Command:
     """Velocity commands of ``n`` agents from one snapshot (Sec II-VI).
 
     Parameters
@@ -274,7 +302,8 @@ def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Pa
     goals : (n, 3) goal poses [x, y, yaw] (m, m, rad), map frame.
     obstacles : Bodies (m): everything the agents may see (the swarm, or one agent's neighbours).
     visible : (n, m) bool: obstacle j is a neighbour of agent i (False for the agent itself).
-    params : Params. algorithm : a law of :data:`~furniture_dsm.law.laws.LAWS` (default ``params.algorithm``).
+    params : Params. algorithm : a law's name in :data:`~furniture_dsm.law.laws.LAWS` or a
+        :class:`~furniture_dsm.law.laws.Law` (default ``params.algorithm``).
 
     Returns
     -------
@@ -289,9 +318,8 @@ def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Pa
     active = np.empty(n, np.bool_)
     min_gamma = np.empty(n)
     bad = np.empty(n, np.bool_)
-    initial, drag, safety, stop_rule = stages.flags
-    _swarm(agents.packed, goals, obstacles.packed, visible, _packed_params(params), initial, drag, safety, stop_rule,
-           twist, stop, active, min_gamma, bad)
+    _swarm(agents.packed, goals, obstacles.packed, visible, _packed_params(params), *stages.flags, twist, stop, active,
+           min_gamma, bad)
     return Command(twist=twist, emergency_stop=stop, safety_active=active, min_gamma=min_gamma, bad_input=bad)
 
 

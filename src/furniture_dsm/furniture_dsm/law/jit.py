@@ -46,7 +46,10 @@ def cache_dir() -> Path:
     root = os.environ.get("FURNITURE_DSM_CACHE_DIR")
     if not root:
         root = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "furniture_dsm")
-    return Path(root) / f"numba-{source_hash()}"
+    # keyed by the sources and by this checkout's path: numba also checks each file's modification time,
+    # so two checkouts of the same sources would keep overwriting each other's entries
+    where = hashlib.sha256(str(_LAW_DIR).encode()).hexdigest()[:8]
+    return Path(root) / f"numba-{source_hash()}-{where}"
 
 
 _CACHE_DIR = str(cache_dir())

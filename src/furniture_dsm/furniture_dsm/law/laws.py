@@ -42,11 +42,17 @@ class Law:
     safety: bool = False
     stop: int = STOP_NONE
     urgency: bool = False
+    #: The centre's modulation (Eq 9 -> Eq 2) in the neighbours' moving frame too. False (ours): the
+    #: centre's velocity is modulated around the neighbours as they stand (geometry only) and the moving
+    #: frame of Eq 2 is applied once, at the control points (Eq 3), so a neighbour's velocity counts once
+    #: (docs/interpretation.md #25). True: the first build's reading, in which it counted twice (passive
+    #: agents then yield more under drag-hdsm than under hdsm); kept to reproduce that comparison.
+    centre_moving_frame: bool = False
 
     @property
-    def flags(self) -> tuple[int, int, int, int]:
-        """``(initial, drag, safety, stop)`` as ints: what the compiled law reads."""
-        return int(self.initial), int(self.drag), int(self.safety), int(self.stop)
+    def flags(self) -> tuple[int, int, int, int, int]:
+        """``(initial, drag, safety, stop, centre_moving_frame)`` as ints: what the compiled law reads."""
+        return int(self.initial), int(self.drag), int(self.safety), int(self.stop), int(self.centre_moving_frame)
 
 
 #: The laws, by name (the same names in config, CLI, plots and docs).
@@ -74,6 +80,9 @@ def resolve_law(name: Any, source: str = "", field: str = "algorithm") -> str:
     return name
 
 
-def law(name: str) -> Law:
-    """The :class:`Law` of ``name`` (``recommended`` resolves); unknown: :class:`ConfigError`."""
+def law(name) -> Law:
+    """The :class:`Law` of ``name`` (``recommended`` resolves; a :class:`Law` is returned as is);
+    unknown: :class:`ConfigError`."""
+    if isinstance(name, Law):
+        return name
     return LAWS[resolve_law(name)]

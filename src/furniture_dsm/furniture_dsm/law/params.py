@@ -86,6 +86,9 @@ class SafetyParams:
     priority_gain_max: float = _p(
         4.0, "-", "largest factor by which a higher-priority neighbour widens Gamma_c - 1 and the push "
         "(1: the paper's priority-blind safety module)", ge=1.0)
+    stop_approach_rate: float = _p(
+        10.0, "1/s", "a pair may approach the stop zone no faster than this times its Gamma - gamma_stop "
+        "(per second), so that no control step jumps across it; larger brakes later", gt=0.0)
     priority_gain_per_decade: float = _p(
         0.5, "-", "factor = 1 + this * log10(p_other / p_self), clipped to [1/max, max]", ge=0.0)
 
@@ -94,7 +97,8 @@ class SafetyParams:
 class UrgencyParams:
     """yield-hdsm: an agent that makes no progress raises the priority it publishes."""
 
-    progress_epsilon: float = _p(0.05, "m", "a new best goal distance must beat the old by this to count", gt=0.0)
+    progress_speed: float = _p(0.1, "m/s", "an agent coming closer to its goal more slowly than this on average "
+                               "counts as stalled (the stall time shrinks by progress / this)", gt=0.0)
     stall_delay_s: float = _p(4.0, "s", "time without progress before the priority starts rising", ge=0.0)
     ramp_s: float = _p(3.0, "s", "time over which the priority rises to its maximum", gt=0.0)
     max_priority_factor: float = _p(100.0, "-", "largest multiple of the base priority", ge=1.0)

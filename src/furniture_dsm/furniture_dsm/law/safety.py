@@ -92,29 +92,39 @@ def safety_push(gamma, normal, factor, count, points, gamma_c, arm, weights, gam
 
 
 @njit
-def one_sided_stop(vx, vy, omega, constraints, count, iterations):
-    """Remove the motion that violates ``a . v >= 0`` for the first ``count`` rows of ``constraints``
-    (C, 2); returns ``(vx, vy, omega, stopped)``.
+def one_sided_stop(vx, vy, omega, constraints, count, iterations, reach):
+    """Remove the motion that violates ``c . (vx, vy, omega) + h >= 0`` for the first ``count`` rows
+    ``(c_x, c_y, c_w, h)`` of ``constraints`` (C, 4); returns ``(vx, vy, omega, stopped)``.
 
-    Each row is one stop-zone pair (Gamma <= Gamma_stop): the neighbour's outward normal at one's
-    own control point, or minus one's own outward normal at a neighbour's control point. The worst
-    violation is projected out ``iterations`` times; a constrained agent does not rotate; one whose
-    constraints still conflict stops completely (as the printed emergency stop).
+    Each row is one pair of a point of the body (``arm`` from the centre) and a neighbour near the
+    stop zone: ``a`` is the neighbour's outward normal at one's own control point (or minus one's
+    own outward normal at a neighbour's control point), ``c = (a_x, a_y, arm x a)`` so that ``c . t``
+    is the rate at which the pair's Gamma changes, and ``h >= 0`` the approach still allowed (zero
+    in the stop zone). The worst violation is projected out ``iterations`` times, in the metric
+    ``|v|^2 + (reach omega)^2`` (``reach`` m: rotating by omega moves the body's far points by about
+    ``reach omega``); an agent whose constraints still conflict stops completely (as the printed
+    emergency stop).
     """
     if count == 0:
         return vx, vy, omega, False
+    r2 = reach * reach if reach > 0.0 else 1.0
     for _ in range(iterations):
         worst = 0.0
         k = -1
         for c in range(count):
-            av = constraints[c, 0] * vx + constraints[c, 1] * vy
-            if k < 0 or av < worst:
-                worst = av
+            cv = constraints[c, 0] * vx + constraints[c, 1] * vy + constraints[c, 2] * omega + constraints[c, 3]
+            if k < 0 or cv < worst:
+                worst = cv
                 k = c
         if worst < 0.0:
-            vx -= worst * constraints[k, 0]
-            vy -= worst * constraints[k, 1]
+            ax, ay, aw = constraints[k, 0], constraints[k, 1], constraints[k, 2] / r2
+            norm = constraints[k, 0] * ax + constraints[k, 1] * ay + constraints[k, 2] * aw
+            if norm > 0.0:
+                vx -= worst / norm * ax
+                vy -= worst / norm * ay
+                omega -= worst / norm * aw
     for c in range(count):
-        if constraints[c, 0] * vx + constraints[c, 1] * vy < -STOP_TOLERANCE:
+        if (constraints[c, 0] * vx + constraints[c, 1] * vy + constraints[c, 2] * omega + constraints[c, 3]
+                < -STOP_TOLERANCE):
             return 0.0, 0.0, 0.0, True
-    return vx, vy, 0.0, False
+    return vx, vy, omega, False

@@ -31,7 +31,7 @@ class Progress:
     Attributes
     ----------
     best_distance : (n,) m, the closest the agent has come to its (current) goal.
-    stalled_s : (n,) s, time since ``best_distance`` last improved by ``progress_epsilon``.
+    stalled_s : (n,) s, the time without progress: grows with time, shrinks with progress (see update_progress).
     """
 
     best_distance: np.ndarray
@@ -50,15 +50,18 @@ def update_progress(state: Progress, distance, converged, dt: float, params: Urg
     ----------
     distance : (n,) m, current centre-to-goal distance. converged : (n,) bool, at the goal.
 
-    Progress is a new best distance at least ``progress_epsilon`` below the previous best; an
-    agent at its goal is never stalled. A new goal should restart with :func:`initial_progress`.
+    The stall time grows by ``dt`` and shrinks by the progress made (how much the best distance
+    improved) over ``progress_speed``: an agent that comes closer to its goal at least that fast on
+    average is never stalled, one that oscillates or creeps (new best distances now and then, but
+    slower than that) is. An agent at its goal is never stalled. A new goal should restart with
+    :func:`initial_progress`.
     """
     distance = np.asarray(distance, float)
     converged = np.asarray(converged, bool)
-    improved = (distance < state.best_distance - params.progress_epsilon) | converged
-    best = np.where(improved, distance, state.best_distance)
-    stalled = np.where(improved, 0.0, state.stalled_s + dt)
-    return Progress(best, stalled)
+    improvement = np.maximum(state.best_distance - distance, 0.0)
+    best = np.minimum(state.best_distance, distance)
+    stalled = np.maximum(state.stalled_s + dt - improvement / params.progress_speed, 0.0)
+    return Progress(best, np.where(converged, 0.0, stalled))
 
 
 def urgency_level(state: Progress, params: UrgencyParams) -> np.ndarray:
