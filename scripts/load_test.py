@@ -173,7 +173,7 @@ def _run(args, work: Path) -> int:
     logs.mkdir()
     sim_log = (logs / "sim.log").open("w")
     sim = subprocess.Popen(
-        [py, "-m", "furniture_sim.sim_node", "--ros-args", "-p", f"scenario:={scenario_path}", "-p", "mode:=realtime",
+        [py, "-m", "furniture_sim.node.sim_node", "--ros-args", "-p", f"scenario:={scenario_path}", "-p", "mode:=realtime",
          "-p", f"timeout_s:={args.duration + SIM_GRACE_S}", "-p", f"stats_file:={stats_file}", "-p", f"bag:={bag}",
          "-p", f"startup_timeout_s:={START_TIMEOUT_S}"], stderr=sim_log, stdout=subprocess.DEVNULL, env=env)
     agents = {}

@@ -102,7 +102,7 @@ def _measure(args, work: Path) -> int:
     names = plan.stdout.split()
     stats_file = work / "stats.json"
     sim = subprocess.Popen(
-        [py, "-m", "furniture_sim.sim_node", "--ros-args", "-p", f"scenario:={scenario}", "-p", "mode:=realtime",
+        [py, "-m", "furniture_sim.node.sim_node", "--ros-args", "-p", f"scenario:={scenario}", "-p", "mode:=realtime",
          "-p", f"timeout_s:={args.duration}", "-p", f"stats_file:={stats_file}", "-p", f"bag:={work / 'bag'}"],
         stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
     agents = {n: subprocess.Popen([py, "-m", "furniture_dsm.ros.agent_node", "--ros-args", "-p", f"name:={n}",

@@ -135,7 +135,7 @@ echo "run_scenario: $(basename "$scenario"), ${#names[@]} agents (${names[*]}), 
 sim_args=(--ros-args -p "scenario:=$scenario" -p "mode:=$mode" -p "bag:=$bag" -p "timeout_s:=$timeout_s"
           -p "stats_file:=$logs/stats.json" -p "trajectory_file:=$logs/trajectory.npz")
 [ -n "$params" ] && sim_args+=(-p "params_file:=$params")
-"$PY" -m furniture_sim.sim_node "${sim_args[@]}" > >(tee "$logs/sim.log" >&2) 2>&1 &
+"$PY" -m furniture_sim.node.sim_node "${sim_args[@]}" > >(tee "$logs/sim.log" >&2) 2>&1 &
 sim_pid=$!
 pids+=("$sim_pid")
 declare -A agent_of=()

@@ -1,4 +1,4 @@
-"""furniture_dsm.agent_core: the agent's parameters, neighbour table, answering rule and decision."""
+"""furniture_dsm.agent.core: the agent's parameters, neighbour table, answering rule and decision."""
 
 from __future__ import annotations
 

@@ -18,11 +18,6 @@ from pathlib import Path
 import pytest
 import yaml
 
-try:
-    import furniture_sim.bag  # noqa: F401  (installed or already on the path)
-except ImportError:  # running from a source checkout
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "furniture_sim"))
-
 from geometry_msgs.msg import Point
 from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import NonSeekingReader, make_reader
@@ -36,8 +31,8 @@ from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
 
-import furniture_sim.bag as bag_module
-from furniture_sim.bag import BagWriter, deserialize, read_bag, tf_message_cdr
+from furniture_sim.bag import (LATCHED, VOLATILE, BagWriter, TopicQos, deserialize, read_bag, recorded_topics,
+                               tf_message_cdr)
 
 NS_PER_S = 1_000_000_000
 T0_NS = 1_700_000_000 * NS_PER_S
@@ -265,7 +260,7 @@ def _pump_lines(stream, lines: queue.Queue) -> None:
 
 def test_sigkill_loses_at_most_one_second(tmp_path: Path) -> None:
     directory = tmp_path / "crashed"
-    env = dict(os.environ, PYTHONPATH=str(Path(bag_module.__file__).resolve().parents[1]))
+    env = dict(os.environ)
     proc = subprocess.Popen(
         [sys.executable, "-c", CRASH_WRITER, str(directory), str(CRASH_FLUSH_PERIOD_S)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
@@ -329,12 +324,9 @@ def test_sigkill_loses_at_most_one_second(tmp_path: Path) -> None:
 TRUNCATION_STRIDE_BYTES = 61  # odd stride: cuts land in every kind of record field
 
 
-def test_recovers_prefix_at_every_truncation_point(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_recovers_prefix_at_every_truncation_point(tmp_path: Path) -> None:
     """A cut anywhere (a kill mid-write) yields a prefix of the messages and never raises."""
-    monkeypatch.setattr(bag_module, "CHUNK_SIZE_BYTES", 512)  # about one chunk per message
-    with BagWriter(tmp_path / "full") as writer:
+    with BagWriter(tmp_path / "full", chunk_size_bytes=512) as writer:  # about one chunk per message
         writer.add_topic("/robot_1/odom", TOPICS["/robot_1/odom"])
         writer.add_topic("/tf", TOPICS["/tf"])
         for i in range(N_ODOM):
@@ -471,34 +463,29 @@ def test_tf_message_cdr_edge_cases() -> None:
 # -- many topics: metadata.yaml written lazily, once ------------------------------------------------
 
 
-def _metadata_writes(monkeypatch: pytest.MonkeyPatch) -> list[int]:
-    calls: list[int] = []
-    original = BagWriter._write_metadata
-
-    def counting(self: BagWriter) -> None:
-        calls.append(1)
-        original(self)
-
-    monkeypatch.setattr(BagWriter, "_write_metadata", counting)
-    return calls
+def _metadata_inode(directory: Path) -> int:
+    """metadata.yaml is replaced (tmp + rename) on every write: a new inode each time."""
+    return (directory / "metadata.yaml").stat().st_ino
 
 
-def test_add_topics_writes_metadata_once_and_lists_every_topic(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    calls = _metadata_writes(monkeypatch)
+def test_add_topics_writes_metadata_once_and_lists_every_topic(tmp_path: Path) -> None:
     names = [f"/bed{i}/odom" for i in range(55)]
     start = time.monotonic()
-    writer = BagWriter(tmp_path / "many")
-    assert len(calls) == 1  # at open: an empty but valid metadata.yaml
+    # a long flush period: only add_topics, write and close can rewrite metadata.yaml
+    writer = BagWriter(tmp_path / "many", flush_period_s=60.0)
+    at_open = _metadata_inode(tmp_path / "many")  # at open: an empty but valid metadata.yaml
+    assert _bag_info(tmp_path / "many")["topics_with_message_count"] == []
     ids = writer.add_topics([(n, "nav_msgs/msg/Odometry") for n in names] + [("/map", "std_msgs/msg/String", True)])
-    assert len(set(ids)) == 56 and len(calls) == 1  # nothing rewritten yet
+    assert len(set(ids)) == 56 and _metadata_inode(tmp_path / "many") == at_open  # nothing rewritten yet
     writer.write(names[0], T0_NS, serialize_message(_odom(0)))  # the first write flushes it
-    assert len(calls) == 2
+    after_write = _metadata_inode(tmp_path / "many")
+    assert after_write != at_open
     listed = [t["topic_metadata"]["name"] for t in _bag_info(tmp_path / "many")["topics_with_message_count"]]
     assert listed == [*names, "/map"]
+    writer.write(names[1], T0_NS + 1, serialize_message(_odom(1)))  # within the period: no rewrite
+    assert _metadata_inode(tmp_path / "many") == after_write
     writer.close()
-    assert len(calls) == 3 and time.monotonic() - start < 1.0
+    assert _metadata_inode(tmp_path / "many") != after_write and time.monotonic() - start < 1.0
 
 
 def test_add_topic_metadata_reaches_disk_without_a_write(tmp_path: Path) -> None:
@@ -525,3 +512,26 @@ def test_add_topics_is_all_or_nothing(tmp_path: Path) -> None:
             with pytest.raises(ValueError):
                 writer.add_topics(entries)
         assert writer.message_counts() == {"/a": 0}
+
+
+# -- metadata.yaml: recorded topics and QoS ---------------------------------------------------------
+
+
+def test_recorded_topics_give_back_the_registered_qos(tmp_path: Path) -> None:
+    qos = TopicQos(depth=1, durability="transient_local")
+    with BagWriter(tmp_path / "b") as writer:
+        writer.add_topic("/cmd", "geometry_msgs/msg/Twist", qos=qos)
+        writer.add_topic("/odom", "nav_msgs/msg/Odometry")
+        writer.add_topic("/map", "std_msgs/msg/String", latched=True)
+    topics = {t.name: t for t in recorded_topics(tmp_path / "b")}
+    assert topics["/cmd"].qos == (qos,) and topics["/cmd"].qos[0].latched
+    assert topics["/odom"].qos == (VOLATILE,) and topics["/map"].qos == (LATCHED,)
+    assert topics["/odom"].msgtype == "nav_msgs/msg/Odometry" and topics["/odom"].message_count == 0
+    assert recorded_topics(tmp_path / "no_bag") == []
+
+
+@pytest.mark.parametrize("field, value", [("depth", 0), ("reliability", "sometimes"), ("durability", "forever"),
+                                          ("history", "keep_some")])
+def test_topic_qos_rejects_values_rosbag2_does_not_know(field: str, value) -> None:
+    with pytest.raises(ValueError, match=field):
+        TopicQos(**{field: value})

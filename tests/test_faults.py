@@ -41,7 +41,7 @@ from furniture_sim.metrics import compute_metrics
 from furniture_sim.replay import main as replay_main
 from furniture_sim.replay import trajectory_and_report
 from furniture_sim.scenario import load_scenario
-from furniture_sim.sim_node import SimNode
+from furniture_sim.node.sim_node import SimNode
 
 from ros_helpers import (NodeProcess, RosHarness, agent_overrides, agent_process, plan_agents, processes_mentioning,
                          start_run)
@@ -159,7 +159,7 @@ def test_bad_sim_parameter_is_rejected_and_nothing_is_written(ros, three_beds, t
 
 def test_sim_node_process_exits_2_with_one_line_and_writes_nothing(ros_domain, three_beds, tmp_path):
     bag = tmp_path / "bag"
-    res = subprocess.run([os.sys.executable, "-m", "furniture_sim.sim_node", "--ros-args", "-p",
+    res = subprocess.run([os.sys.executable, "-m", "furniture_sim.node.sim_node", "--ros-args", "-p",
                           f"scenario:={three_beds}", "-p", f"bag:={bag}", "-p", "max_angular_acceleration:=-2.0"],
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 2
@@ -330,7 +330,7 @@ def test_kill_9_of_an_agent_body_held_others_arrive_restarted_agent_rejoins(ros,
     names = plan_agents(three_beds, agents_file)
     bag, stats = tmp_path / "bag", tmp_path / "stats.json"
     probe = Probe(ros, odom=names)
-    with NodeProcess("furniture_sim.sim_node", {"scenario": three_beds, "mode": "realtime", "bag": bag,
+    with NodeProcess("furniture_sim.node.sim_node", {"scenario": three_beds, "mode": "realtime", "bag": bag,
                                                 "stats_file": stats, "timeout_s": 120.0}) as sim:
         agents = {n: agent_process(n, agents_file) for n in names}
         try:
@@ -373,7 +373,7 @@ def test_simulator_dies_agents_command_zero_and_the_bag_survives(ros, three_beds
               for n in names}
     probe = Probe(ros, cmd=names, clock=True)
     bag = tmp_path / "bag"
-    with NodeProcess("furniture_sim.sim_node", {"scenario": three_beds, "mode": "realtime", "bag": bag,
+    with NodeProcess("furniture_sim.node.sim_node", {"scenario": three_beds, "mode": "realtime", "bag": bag,
                                                 "timeout_s": 60.0}) as sim:
         assert ros.spin_until(lambda: probe.clock_ns >= int(1.5 * NS) and probe.heard(), 90.0), sim.log()
         assert all(not _zero(probe.cmds[n][-1][1]) for n in names)  # every bed is moving
@@ -433,7 +433,7 @@ def test_run_scenario_notices_a_killed_simulator_and_leaves_nothing_behind(ros, 
         # published by an agent before the probe discovered it is never seen (issue 15)
         assert ros.spin_until(lambda: probe.clock_ns >= 2 * NS and probe.heard(), 90.0), "".join(err[-20:])
         running = processes_mentioning(str(bag))
-        (sim_pid,) = [p for p, cmd in running.items() if "furniture_sim.sim_node" in cmd]
+        (sim_pid,) = [p for p, cmd in running.items() if "furniture_sim.node.sim_node" in cmd]
         pids = list(running)
         assert len(pids) >= 4  # the simulator and three agents
         for pid in pids:  # localhost discovery and the run's own domain, for every process

@@ -24,7 +24,7 @@ CONSOLE_SCRIPTS = {
         "agent_node": "furniture_dsm.ros.agent_node:main",
     },
     "furniture_sim": {
-        "sim_node": "furniture_sim.sim_node:main",
+        "sim_node": "furniture_sim.node.sim_node:main",
         "furniture-simulate": "furniture_sim.cli:main",
         "furniture-eval": "furniture_sim.evaluation_cli:main",
         "furniture-replay": "furniture_sim.replay:main",

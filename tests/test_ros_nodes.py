@@ -21,7 +21,7 @@ from furniture_dsm.ros.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import Circle
 from furniture_sim.bag import read_bag
-from furniture_sim.sim_node import SimNode
+from furniture_sim.node.sim_node import SimNode
 
 from ros_helpers import RosHarness, start_run
 
@@ -256,7 +256,7 @@ def test_agent_node_exits_2_with_one_line_for_a_bad_parameter(ros_domain):
 
 def test_sim_node_exits_2_with_one_line_for_a_bad_scenario(ros_domain, tmp_path):
     bad = _write_scenario(tmp_path / "bad.yaml", [dict(name="b1", **{**BED, "length": -2.0}, start=[0, 0, 0])])
-    res = subprocess.run([sys.executable, "-m", "furniture_sim.sim_node", "--ros-args", "-p", f"scenario:={bad}"],
+    res = subprocess.run([sys.executable, "-m", "furniture_sim.node.sim_node", "--ros-args", "-p", f"scenario:={bad}"],
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 2
     assert res.stderr.strip().splitlines() == [f"error: {bad}: agents[0].length: must be > 0, got -2.0"]

@@ -1,4 +1,4 @@
-"""furniture_sim.sim_core: the ROS simulator's stepping rules and parameters, without ROS."""
+"""furniture_sim.node.core and .config: the ROS simulator's stepping rules and parameters, without ROS."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ from furniture_dsm.law import map_to_body_twist
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import load_params
 from furniture_sim.scenario import load_scenario, scenario_from_dict
-from furniture_sim.sim_core import SIM_PARAMETERS, CommandLimits, SimRun, limit_command, sim_config
+from furniture_sim.node.config import SIM_PARAMETERS, sim_config
+from furniture_sim.node.core import CommandLimits, SimRun, limit_command
 from furniture_sim.simulator import simulate
 
 ONE_BED = dict(dt=0.05, max_steps=50, agents=[dict(name="bed1", shape="rectangle", length=2.0, width=1.0,

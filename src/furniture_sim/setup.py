@@ -37,7 +37,7 @@ setup(
     python_requires=">=3.10",
     entry_points={
         "console_scripts": [
-            "sim_node = furniture_sim.sim_node:main",
+            "sim_node = furniture_sim.node.sim_node:main",
             "furniture-simulate = furniture_sim.cli:main",
             "furniture-eval = furniture_sim.evaluation_cli:main",
             "furniture-replay = furniture_sim.replay:main",

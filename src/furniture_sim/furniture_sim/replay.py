@@ -250,19 +250,9 @@ def _message_class(msgtype: str):
 
 def _latched_topics(bag_dir: Path) -> set[str]:
     """Topics recorded with transient-local durability (from ``metadata.yaml``)."""
-    meta = bag_dir / "metadata.yaml"
-    if not meta.is_file():
-        return set()
-    info = (yaml.safe_load(meta.read_text()) or {}).get("rosbag2_bagfile_information", {})
-    out = set()
-    for entry in info.get("topics_with_message_count", []):
-        tm = entry.get("topic_metadata", {})
-        profiles = tm.get("offered_qos_profiles") or []
-        if isinstance(profiles, str):
-            profiles = yaml.safe_load(profiles) or []
-        if any(isinstance(p, dict) and p.get("durability") == "transient_local" for p in profiles):
-            out.add(tm.get("name"))
-    return out
+    from .bag import recorded_topics
+
+    return {t.name for t in recorded_topics(bag_dir) if any(q.latched for q in t.qos)}
 
 
 def _republisher_class():

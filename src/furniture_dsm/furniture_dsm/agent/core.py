@@ -10,7 +10,7 @@ The ROS node (:mod:`furniture_dsm.ros.agent_node`) only wires topics to these pi
 - :class:`Responder`: when the agent answers its own odometry, so that it decides from one
   consistent snapshot (every neighbour's state of the same stamp) and answers each state once.
 - :class:`UrgencyTracker`: ``yield-hdsm``'s progress watch of the agent itself, giving the
-  priority it uses and publishes (:mod:`furniture_dsm.urgency`).
+  priority it uses and publishes (:mod:`furniture_dsm.law.urgency`).
 - :class:`WarningThrottle`: at most one warning per kind of bad input per period.
 - :func:`decide`: the command, from :func:`furniture_dsm.law.compute_twists`, the same
   call the in-process simulator makes, converted to the body frame and guaranteed finite and
@@ -365,7 +365,7 @@ class WarningThrottle:
 
 
 class UrgencyTracker:
-    """yield-hdsm's watch of the agent's own progress (:mod:`furniture_dsm.urgency`), for one agent.
+    """yield-hdsm's watch of the agent's own progress (:mod:`furniture_dsm.law.urgency`), for one agent.
 
     The priority used (and published) when answering state k is ``effective_priority(base, P_k)``,
     where ``P_k`` is the progress state after updating with the goal distances of the states

@@ -1,7 +1,7 @@
 """``agent_node``: one piece of furniture, deciding its own motion from what it hears (ROS 2).
 
 Run: ``ros2 run furniture_dsm agent_node --ros-args -p name:=bed1 -p goal:="[4.0, 2.0, 0.0]"``
-(parameters in :data:`furniture_dsm.agent_core.AGENT_PARAMETERS`; ``-p name:=X`` also puts the
+(parameters in :data:`furniture_dsm.agent.core.AGENT_PARAMETERS`; ``-p name:=X`` also puts the
 node in namespace ``/X``, so several agents never share a node name).
 
 Topics of agent ``<name>``:
@@ -27,7 +27,6 @@ import traceback
 from typing import Optional, Sequence
 
 import numpy as np
-import rclpy
 import rclpy.duration
 from geometry_msgs.msg import PolygonStamped, PoseStamped, Twist
 from nav_msgs.msg import Odometry
@@ -42,13 +41,14 @@ from ..errors import ConfigError
 from ..law.controller import warm_up
 from . import convert as rc
 from . import parameters
-from . import runtime as ros_runtime
+from .graph import GraphWatcher
 from .qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
-from .runtime import StopSignals, spin_until
+from .runtime import run_node
 
-__all__ = ["AgentNode", "main", "name_from_args"]
+__all__ = ["AgentNode", "main", "name_from_args", "DESCRIPTION_TYPE"]
 
-_DESCRIPTION_TYPE = "std_msgs/msg/String"
+#: The type of ``/<name>/description``.
+DESCRIPTION_TYPE = "std_msgs/msg/String"
 #: At most one warning per kind of bad input (topic and field) per this period (s).
 WARNING_PERIOD_S = 5.0
 
@@ -63,7 +63,7 @@ def name_from_args(argv: Sequence[str]) -> Optional[str]:
 
 
 class AgentNode(Node):
-    """One agent: parameters, publishers, subscriptions and timers around :mod:`agent_core`.
+    """One agent: parameters, publishers, subscriptions and timers around :mod:`furniture_dsm.agent.core`.
 
     Parameters
     ----------
@@ -111,6 +111,7 @@ class AgentNode(Node):
         self._goal: Optional[np.ndarray] = None if cfg.goal is None else np.asarray(cfg.goal)
         self._stopped = False
         self._peer_subs: dict[str, list] = {}
+        self.graph = GraphWatcher(self, DESCRIPTION_TYPE)
         self._throttle = WarningThrottle(WARNING_PERIOD_S)
         self._published_priority = cfg.priority
         self._description_stamp_ns: Optional[int] = None
@@ -126,7 +127,7 @@ class AgentNode(Node):
         self._desc_pub = self.create_publisher(String, rc.agent_topic(n, "description"), LATCHED_QOS)
         self._footprint_pub = self.create_publisher(PolygonStamped, rc.agent_topic(n, "footprint"), LATCHED_QOS)
         self._cmd_pub = self.create_publisher(Twist, rc.agent_topic(n, "cmd_vel"), COMMAND_QOS)
-        # odometry arrives raw and is read by ros_convert.odometry_state_cdr (N x N messages per step)
+        # odometry arrives raw and is read by convert.odometry_checked_cdr (N x N messages per step)
         self.create_subscription(Odometry, rc.agent_topic(n, "odom"), self._on_own_odom, STATE_QOS, raw=True)
         self.create_subscription(PoseStamped, rc.agent_topic(n, "goal"), self._on_goal, STATE_QOS)
         self._watchdog = self.create_timer(self.config.period_s, self._on_watchdog)
@@ -299,16 +300,7 @@ class AgentNode(Node):
         neither its description nor its odometry has a publisher any more: a body whose agent
         process died but whose odometry is still reported is still there, and still avoided.
         """
-        alive = set()
-        for topic, types in self.get_topic_names_and_types():
-            other = rc.agent_of_topic(topic, "description")
-            if other is None or other == self.agent_name or _DESCRIPTION_TYPE not in types:
-                continue
-            if self.count_publishers(topic) > 0:
-                alive.add(other)
-        for other in set(self._peer_subs) - alive:
-            if self.count_publishers(rc.agent_topic(other, "odom")) > 0:
-                alive.add(other)
+        alive = self.graph.agents(known=self._peer_subs, exclude=self.agent_name)
         for other in sorted(alive - set(self._peer_subs)):
             self._peer_subs[other] = [self.create_subscription(
                 String, rc.agent_topic(other, "description"),
@@ -325,15 +317,12 @@ class AgentNode(Node):
     def _check_publishers(self) -> None:
         """Report more than one publisher on the own cmd_vel (another node drives this body) or odom."""
         n = self.agent_name
-        for topic, key, expected in ((rc.agent_topic(n, "cmd_vel"), "cmd_vel_publishers_max", self.get_name()),
-                                     (rc.agent_topic(n, "odom"), "odom_publishers_max", None)):
-            infos = self.get_publishers_info_by_topic(topic)
-            self.stats[key] = max(self.stats[key], len(infos))
-            if len(infos) > 1:
-                who = ", ".join(sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos))
-                self._warn(f"{topic}: publishers", f"{topic} has {len(infos)} publishers ({who}): another node "
-                           "publishes on this agent's topic (an intruder, or a restarted process whose old "
-                           "instance the middleware has not timed out yet)")
+        for topic, key, owner in ((rc.agent_topic(n, "cmd_vel"), "cmd_vel_publishers_max", self.graph.own_name),
+                                  (rc.agent_topic(n, "odom"), "odom_publishers_max", None)):
+            warning = self.graph.police(topic, owner)
+            self.stats[key] = self.graph.publishers_max[topic]
+            if warning is not None:
+                self._warn(f"{topic}: publishers", warning)
 
     # -- the decision ------------------------------------------------------------------------------
 
@@ -401,31 +390,16 @@ class AgentNode(Node):
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``agent_node``; exit 2 with one line ``error: parameter: FIELD: PROBLEM``.
 
-    Ends cleanly on SIGINT/SIGTERM (exit 0).
+    Ends cleanly on SIGINT/SIGTERM (exit 0) after commanding zero.
     """
     argv = list(sys.argv if argv is None else argv)
-    with StopSignals() as stop:
-        ros_runtime.init(argv)
-        node = None
-        try:
-            try:
-                node = AgentNode(name_from_args(argv))
-            except ConfigError as exc:
-                print(f"error: {exc}", file=sys.stderr)
-                return 2
-            executor = ros_runtime.make_executor()
-            executor.add_node(node)
-            try:
-                why = spin_until(executor, lambda: False, stop)
-            finally:
-                executor.shutdown()
-            node.stop_command()
-            node.get_logger().info(f"{why}: stopping; {node.stats_line()}")
-        finally:
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
-    return 0
+
+    def stopped(node: AgentNode, why: str) -> None:
+        node.stop_command()
+        node.get_logger().info(f"{why}: stopping; {node.stats_line()}")
+
+    status, _node = run_node(argv, lambda: AgentNode(name_from_args(argv)), on_stop=stopped)
+    return status
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,7 +1,8 @@
 """ROS 2 messages <-> the numpy conventions of the core: the edge between ROS and the maths.
 
 This module builds and reads messages; it holds no node, no publisher and no state, so
-it is tested without a ROS graph. The control law (:mod:`furniture_dsm.law`) never sees a message.
+it is tested without a ROS graph. The scene markers are in :mod:`furniture_dsm.ros.markers`, the
+raw-CDR odometry reader in :mod:`furniture_dsm.ros.cdr`. The control law (:mod:`furniture_dsm.law`) never sees a message.
 
 Conventions
 -----------
@@ -25,20 +26,19 @@ from __future__ import annotations
 
 import json
 import math
-import struct
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, Point32, PolygonStamped, PoseStamped, Quaternion, Twist
+from geometry_msgs.msg import Point32, PolygonStamped, PoseStamped, Quaternion, Twist
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import ColorRGBA, String
-from visualization_msgs.msg import Marker, MarkerArray
+from std_msgs.msg import String
 
 from ..errors import ConfigError
 from ..law import Shape, quaternion_yaw, shape_from_dict
 from ..spec import MAX_QUOTED
+from .cdr import is_plain_little_endian, odometry_fields
 
 __all__ = [
     "MAP_FRAME",
@@ -66,8 +66,6 @@ __all__ = [
     "description_msg",
     "footprint_polygon_msg",
     "clock_msg",
-    "SceneMarkers",
-    "scene_markers",
 ]
 
 #: The world frame of every pose and marker.
@@ -164,37 +162,12 @@ def odometry_state(msg: Odometry) -> tuple[int, np.ndarray, np.ndarray]:
     return stamp_to_ns(msg.header.stamp), pose, twist
 
 
-_CDR_LE = b"\x00\x01"  # encapsulation of little-endian plain CDR (what rmw_fastrtps writes)
-_STAMP_AND_LEN = struct.Struct("<iII")
-_U32 = struct.Struct("<I")
-_POSE = struct.Struct("<7d")
-_TWIST = struct.Struct("<6d")
-_COVARIANCE_BYTES = 36 * 8
-
-
 #: Odometry beyond these bounds is absurd for furniture in a building: it is dropped, not obeyed.
 MAX_ABS_POSITION_M = 1.0e4
 MAX_LINEAR_SPEED_M_S = 50.0
 MAX_ANGULAR_SPEED_RAD_S = 50.0
 #: A quaternion whose norm is outside these bounds is not a rotation (e.g. all zeros).
 _QUATERNION_NORM_RANGE = (0.9, 1.1)
-
-
-def _cdr_fields(data: bytes):
-    """``(stamp_ns, frame_id, child_frame_id, (x, y, qx, qy, qz, qw), (bx, by, wz))`` of a CDR Odometry."""
-    body = memoryview(data)[4:]  # CDR alignment counts from after the encapsulation header
-    sec, nanosec, frame_len = _STAMP_AND_LEN.unpack_from(body, 0)
-    frame = bytes(body[12:12 + max(frame_len - 1, 0)])
-    p = 12 + frame_len
-    p = (p + 3) & ~3
-    (child_len,) = _U32.unpack_from(body, p)
-    child = bytes(body[p + 4:p + 4 + max(child_len - 1, 0)])
-    p += 4 + child_len
-    p = (p + 7) & ~7
-    x, y, _z, qx, qy, qz, qw = _POSE.unpack_from(body, p)
-    p += _POSE.size + _COVARIANCE_BYTES
-    bx, by, _bz, _wx, _wy, wz = _TWIST.unpack_from(body, p)
-    return sec * NS_PER_S + nanosec, frame, child, (x, y, qx, qy, qz, qw), (bx, by, wz)
 
 
 def _state(x, y, qx, qy, qz, qw, bx, by, wz):
@@ -206,18 +179,19 @@ def _state(x, y, qx, qy, qz, qw, bx, by, wz):
 def odometry_state_cdr(data: bytes) -> tuple[int, np.ndarray, np.ndarray]:
     """:func:`odometry_state` straight from a serialized nav_msgs/Odometry (a raw subscription).
 
-    Reads the few fields needed at their CDR offsets instead of building the whole message (a
-    tenth of the cost of ``deserialize_message``, which matters at N agents x N odometries x rate).
-    Data in another encapsulation than little-endian CDR is deserialized the ordinary way.
+    Reads the few fields needed at their CDR offsets (:mod:`furniture_dsm.ros.cdr`) instead of
+    building the whole message (a tenth of the cost of ``deserialize_message``, which matters at N
+    agents x N odometries x rate). Data in another encapsulation than little-endian CDR is
+    deserialized the ordinary way.
     Nothing is checked: see :func:`odometry_checked_cdr`.
     """
-    if data[:2] != _CDR_LE:
+    if not is_plain_little_endian(data):
         from rclpy.serialization import deserialize_message
 
         return odometry_state(deserialize_message(data, Odometry))
-    stamp, _frame, _child, (x, y, qx, qy, qz, qw), (bx, by, wz) = _cdr_fields(data)
-    pose, twist = _state(x, y, qx, qy, qz, qw, bx, by, wz)
-    return stamp, pose, twist
+    f = odometry_fields(data)
+    pose, twist = _state(*f.pose, *f.twist)
+    return f.stamp_ns, pose, twist
 
 
 def odometry_checked_cdr(data: bytes, name: str, source: str = "odom") -> tuple[int, np.ndarray, np.ndarray]:
@@ -233,7 +207,7 @@ def odometry_checked_cdr(data: bytes, name: str, source: str = "odom") -> tuple[
         :data:`MAX_ANGULAR_SPEED_RAD_S`). Such a message must be dropped, never obeyed.
     """
     try:
-        if data[:2] != _CDR_LE:
+        if not is_plain_little_endian(data):
             from rclpy.serialization import deserialize_message
 
             msg = deserialize_message(data, Odometry)
@@ -242,8 +216,9 @@ def odometry_checked_cdr(data: bytes, name: str, source: str = "odom") -> tuple[
             p, q, t = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
             fields = (p.x, p.y, q.x, q.y, q.z, q.w), (t.linear.x, t.linear.y, t.angular.z)
         else:
-            stamp, frame_b, child_b, *fields = _cdr_fields(data)
-            frame, child = frame_b.decode("utf-8", "replace"), child_b.decode("utf-8", "replace")
+            f = odometry_fields(data)
+            stamp, fields = f.stamp_ns, (f.pose, f.twist)
+            frame, child = f.frame_id.decode("utf-8", "replace"), f.child_frame_id.decode("utf-8", "replace")
     except Exception as exc:  # noqa: BLE001 - any malformed payload is the sender's fault
         raise ConfigError(source, "", f"malformed message ({type(exc).__name__})") from None
     (x, y, qx, qy, qz, qw), (bx, by, wz) = fields
@@ -384,100 +359,3 @@ def footprint_polygon_msg(name: str, footprint: Shape, stamp_ns: int = 0) -> Pol
 def clock_msg(stamp_ns: int) -> Clock:
     """rosgraph_msgs/Clock at ``stamp_ns``."""
     return Clock(clock=ns_to_stamp(stamp_ns))
-
-
-#: Matplotlib's tab10, so that markers and the PNG plots agree on colours.
-_TAB10 = ((0.122, 0.467, 0.706), (1.0, 0.498, 0.055), (0.173, 0.627, 0.173), (0.839, 0.153, 0.157),
-          (0.58, 0.404, 0.741), (0.549, 0.337, 0.294), (0.89, 0.467, 0.761), (0.498, 0.498, 0.498),
-          (0.737, 0.741, 0.133), (0.09, 0.745, 0.812))
-#: Markers per agent, in id order: footprint, margin, goal, label.
-MARKERS_PER_AGENT = 4
-
-
-def _marker(ns: str, marker_id: int, kind: int, colour: ColorRGBA) -> Marker:
-    m = Marker()
-    m.header.frame_id = MAP_FRAME
-    m.ns = ns
-    m.id = marker_id
-    m.type = kind
-    m.action = Marker.ADD
-    m.pose.orientation.w = 1.0
-    m.color = colour
-    return m
-
-
-def _closed(outline) -> np.ndarray:
-    outline = np.asarray(outline, float)
-    return np.concatenate((outline, outline[:1]))
-
-
-def _points(outline_body: np.ndarray, pose) -> list:
-    """Closed body-frame outline (V, 2) placed at ``pose``, as geometry_msgs/Point."""
-    x, y, yaw = (float(v) for v in pose)
-    c, s = math.cos(yaw), math.sin(yaw)
-    px = (c * outline_body[:, 0] - s * outline_body[:, 1] + x).tolist()
-    py = (s * outline_body[:, 0] + c * outline_body[:, 1] + y).tolist()
-    return [Point(x=a, y=b) for a, b in zip(px, py)]
-
-
-class SceneMarkers:
-    """The /markers MarkerArray of a scene, rebuilt cheaply every step.
-
-    Per agent ``i`` (namespace = its name), ids ``4 i + 0..3``: the footprint (LINE_STRIP, solid),
-    its margin (LINE_STRIP, thin: Gamma = 1), the footprint at its goal (LINE_STRIP, faint; DELETE
-    for uncontrolled bodies) and a TEXT label above the centre; all in ``map``. The outlines are
-    computed once in the body frame and only placed at each call; a goal marker is rebuilt only
-    when the goal changes. The returned array is reused (serialize or copy it before the next call).
-    """
-
-    def __init__(self, names: Sequence[str], footprints: Sequence[Shape],
-                 controlled: Sequence[bool] | None = None):
-        self.names = list(names)
-        self._controlled = [True] * len(self.names) if controlled is None else [bool(c) for c in controlled]
-        self._body = [_closed(fp.outline()) for fp in footprints]
-        self._margin = [_closed(fp.outline(inflated=True, n_arc=8)) for fp in footprints]
-        self._goal_of: list = [None] * len(self.names)
-        self.array = MarkerArray()
-        for i, name in enumerate(self.names):
-            r, g, b = _TAB10[i % len(_TAB10)]
-            base = MARKERS_PER_AGENT * i
-            body = _marker(name, base, Marker.LINE_STRIP, ColorRGBA(r=r, g=g, b=b, a=1.0))
-            body.scale.x = 0.05
-            margin = _marker(name, base + 1, Marker.LINE_STRIP, ColorRGBA(r=r, g=g, b=b, a=0.5))
-            margin.scale.x = 0.02
-            goal = _marker(name, base + 2, Marker.LINE_STRIP, ColorRGBA(r=r, g=g, b=b, a=0.35))
-            goal.scale.x = 0.03
-            if not self._controlled[i]:
-                goal.action = Marker.DELETE
-            label = _marker(name, base + 3, Marker.TEXT_VIEW_FACING, ColorRGBA(r=0.0, g=0.0, b=0.0, a=1.0))
-            label.pose.position.z = 0.5
-            label.scale.z = 0.35
-            label.text = name
-            self.array.markers.extend((body, margin, goal, label))
-
-    def update(self, poses, goals, stamp_ns: int) -> MarkerArray:
-        """The markers at ``poses`` and ``goals`` ((N, 3) [x, y, yaw], map) stamped ``stamp_ns``."""
-        stamp = ns_to_stamp(stamp_ns)
-        poses = np.asarray(poses, float)
-        goals = np.asarray(goals, float)
-        markers = self.array.markers
-        for i in range(len(self.names)):
-            body, margin, goal, label = markers[MARKERS_PER_AGENT * i: MARKERS_PER_AGENT * (i + 1)]
-            pose = poses[i]
-            body.points = _points(self._body[i], pose)
-            margin.points = _points(self._margin[i], pose)
-            key = tuple(goals[i].tolist())
-            if self._controlled[i] and key != self._goal_of[i]:
-                goal.points = _points(self._body[i], key)
-                self._goal_of[i] = key
-            label.pose.position.x = float(pose[0])
-            label.pose.position.y = float(pose[1])
-            for m in (body, margin, goal, label):
-                m.header.stamp = stamp
-        return self.array
-
-
-def scene_markers(names: Sequence[str], footprints: Sequence[Shape], poses, goals, stamp_ns: int,
-                  controlled: Sequence[bool] | None = None) -> MarkerArray:
-    """The MarkerArray of :class:`SceneMarkers` for one scene, built from scratch."""
-    return SceneMarkers(names, footprints, controlled).update(poses, goals, stamp_ns)

@@ -1,5 +1,9 @@
 """Process plumbing shared by the ``main()`` of every node: init, signals, the spin loop, shutdown.
 
+:func:`run_node` is the whole tail of a node's ``main()``: init, build the node (a bad parameter:
+one line ``error: ...`` and exit status 2), spin it on the process executor until it is done or a
+signal arrives, then stop, clean up and shut down.
+
 SIGINT and SIGTERM only set a flag (:class:`StopSignals`); the spin loop checks it between
 callbacks, so a callback (e.g. one writing a bag) is never cut in the middle by a
 ``KeyboardInterrupt``, and the ``finally`` of ``main()`` always runs: that is what leaves a bag
@@ -11,14 +15,22 @@ from __future__ import annotations
 import gc
 import os
 import signal
+import sys
 import threading
-from typing import Callable, Optional, Sequence
+from typing import Callable, Optional, Sequence, TypeVar
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-__all__ = ["StopSignals", "init", "make_executor", "spin_until", "EXECUTOR_ENV"]
+from ..errors import ConfigError
+
+__all__ = ["StopSignals", "init", "make_executor", "spin_until", "run_node", "EXECUTOR_ENV", "EXIT_CONFIG_ERROR"]
+
+#: Exit status of a node process given a bad parameter (after one line ``error: ...``).
+EXIT_CONFIG_ERROR = 2
+NodeT = TypeVar("NodeT", bound=Node)
 
 #: Environment variable choosing the executor of the node processes: ``events`` (default: rclpy's
 #: C++ EventsExecutor, several times cheaper per message) or ``single`` (SingleThreadedExecutor).
@@ -103,3 +115,50 @@ def spin_until(executor: Executor, done: Callable[[], bool], stop: StopSignals, 
     except (KeyboardInterrupt, ExternalShutdownException):
         return stop.received or "shutdown"
     return stop.received or "shutdown"
+
+
+def run_node(argv: Optional[Sequence[str]], make_node: Callable[[], NodeT], *,
+             done: Callable[[NodeT], bool] = lambda node: False,
+             on_stop: Optional[Callable[[NodeT, str], None]] = None,
+             cleanup: Optional[Callable[[NodeT], None]] = None) -> tuple[int, Optional[NodeT]]:
+    """Run one node in this process until ``done(node)`` or SIGINT/SIGTERM; the tail of ``main()``.
+
+    Parameters
+    ----------
+    argv : the process arguments (ROS arguments are taken from them).
+    make_node : builds the node after ``rclpy.init``; a :class:`ConfigError` it raises is printed
+        as one line ``error: ...`` and gives exit status :data:`EXIT_CONFIG_ERROR`.
+    done : spinning ends when it returns True (checked between callbacks).
+    on_stop : called with the node and why spinning ended (``done``, ``SIGINT``, ``SIGTERM``,
+        ``shutdown``) while the context is still up (e.g. to send a last message).
+    cleanup : called with the node in any case before it is destroyed (e.g. to close a bag).
+
+    Returns
+    -------
+    (status, node)
+        0 and the (destroyed) node, or :data:`EXIT_CONFIG_ERROR` and None.
+    """
+    with StopSignals() as stop:
+        init(argv)
+        node = None
+        try:
+            try:
+                node = make_node()
+            except ConfigError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return EXIT_CONFIG_ERROR, None
+            executor = make_executor()
+            executor.add_node(node)
+            try:
+                why = spin_until(executor, lambda: done(node), stop)
+            finally:
+                executor.shutdown()
+            if on_stop is not None:
+                on_stop(node, why)
+        finally:
+            if node is not None:
+                if cleanup is not None:
+                    cleanup(node)
+                node.destroy_node()
+            rclpy.try_shutdown()
+    return 0, node

@@ -19,7 +19,7 @@ State k as published: pose_k and the twists applied during step k-1 (what the in
 simulator feeds to the controllers as the obstacles' velocity). Row k of the trajectory: state k
 and the twists applied from it.
 
-:data:`SIM_PARAMETERS` and :func:`sim_config` define and validate the node's parameters.
+The node's parameters are in :mod:`furniture_sim.node.config`.
 """
 
 from __future__ import annotations
@@ -27,171 +27,21 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, Mapping, Optional
+from typing import Mapping, Optional
 
 import numpy as np
 
-from furniture_dsm.errors import ConfigError
-from furniture_dsm.law import Command, Params, body_to_map_twist, config_dir, load_params
-from furniture_dsm.spec import Spec, check
+from furniture_dsm.law import Command, Params, body_to_map_twist
 
-from .scenario import Scenario, load_scenario
-from .simulator import Simulation, Trajectory
+from ..scenario import Scenario
+from ..simulator import Simulation, Trajectory, converged_mask
 
-__all__ = ["MODES", "SIM_PARAMETERS", "SimConfig", "sim_config", "default_scenario_path", "SimRun", "ReplyStats",
-           "CommandLimits", "limit_command", "AUTO_ACCELERATION", "DEFAULT_LINEAR_ACCELERATION",
-           "DEFAULT_ANGULAR_ACCELERATION"]
+__all__ = ["SimRun", "ReplyStats", "CommandLimits", "limit_command"]
 
-MODES = ("realtime", "lockstep")
-SOURCE = "parameter"
 NS_PER_S = 1_000_000_000
-#: ``max_*_acceleration`` value meaning: the default of the mode (realtime: the DEFAULT_* below;
-#: lockstep: none, so that a lockstep run reproduces furniture-simulate, which has no such limit).
-AUTO_ACCELERATION = -1.0
-DEFAULT_LINEAR_ACCELERATION = 2.0
-DEFAULT_ANGULAR_ACCELERATION = 2.0
 #: Relative slack before a command counts as beyond a speed limit (rounding of the controller's own
 #: clipping and of the body-frame rotation must not count, nor change a bit of the command).
 _LIMIT_SLACK = 1e-9
-
-SIM_PARAMETERS: tuple[Spec, ...] = (
-    Spec("scenario", "str", "", "-", "scenario YAML file; empty: config/scenarios/ward.yaml (else three_beds.yaml)",
-         read_only=True),
-    Spec("mode", "str", "realtime", "-", f"{' | '.join(MODES)}: a fixed-rate clock, or a step once every agent "
-         "answered (deterministic)", choices=MODES, read_only=True),
-    Spec("params_file", "str", "", "-", "control-law parameter YAML (convergence tolerances); empty: the shipped one",
-         read_only=True),
-    Spec("bag", "str", "", "-", "record a rosbag2/MCAP bag into this new directory; empty: no recording",
-         read_only=True),
-    Spec("trajectory_file", "str", "", "-", "write the trajectory .npz here at the end; empty: none", read_only=True),
-    Spec("stats_file", "str", "", "-", "write reply latency and deadline statistics (JSON) here at the end; "
-         "empty: none", read_only=True),
-    Spec("timeout_s", "float", 0.0, "s", "wall time after the start at which the run ends; 0: none", ge=0.0),
-    Spec("max_steps", "int", 0, "-", "steps before the run ends unconverged; 0: the scenario's max_steps", ge=0,
-         read_only=True),
-    Spec("exit_on_done", "bool", True, "-", "the node ends (main returns) when the run ends: converged, max_steps, "
-         "standstill or timeout"),
-    Spec("cmd_timeout_s", "float", 0.25, "s", "realtime: a command older than this counts as zero", gt=0.0),
-    Spec("startup_timeout_s", "float", 60.0, "s", "wait at most this long for every agent to appear; 0: forever",
-         ge=0.0),
-    Spec("stop_when_still", "bool", True, "-", "lockstep: end when every body is exactly at rest (a fixed point), "
-         "as furniture-simulate does", read_only=True),
-    Spec("marker_every", "int", 1, "-", "publish /markers every this many steps", ge=1),
-    Spec("max_linear_acceleration", "float", AUTO_ACCELERATION, "m/s^2",
-         f"the speed of a body may rise by at most this per second (braking is never limited); 0: no limit; -1: "
-         f"{DEFAULT_LINEAR_ACCELERATION:g} in realtime, none in lockstep (which then reproduces furniture-simulate)"
-         "; >= 0 or -1"),
-    Spec("max_angular_acceleration", "float", AUTO_ACCELERATION, "rad/s^2",
-         f"the same for |omega|; 0: no limit; -1: {DEFAULT_ANGULAR_ACCELERATION:g} in realtime, none in lockstep; "
-         ">= 0 or -1"),
-)
-_SPECS = {p.name: p for p in SIM_PARAMETERS}
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Validated simulator parameters (see :data:`SIM_PARAMETERS`)."""
-
-    scenario: Scenario
-    scenario_path: str
-    mode: str
-    params: Params
-    params_file: str
-    bag: str
-    trajectory_file: str
-    stats_file: str
-    timeout_s: float
-    max_steps: int
-    exit_on_done: bool
-    cmd_timeout_s: float
-    startup_timeout_s: float
-    stop_when_still: bool
-    marker_every: int
-    max_linear_acceleration: float = 0.0
-    max_angular_acceleration: float = 0.0
-
-    @property
-    def lockstep(self) -> bool:
-        return self.mode == "lockstep"
-
-    @property
-    def limits(self) -> "CommandLimits":
-        """What :func:`limit_command` enforces: params.limits and the acceleration limits."""
-        lim = self.params.limits
-        return CommandLimits(lim.max_linear_speed, lim.max_angular_speed, self.max_linear_acceleration,
-                             self.max_angular_acceleration)
-
-
-def default_scenario_path() -> Path:
-    """``config/scenarios/ward.yaml`` if it exists, else ``three_beds.yaml``."""
-    d = config_dir() / "scenarios"
-    ward = d / "ward.yaml"
-    return ward if ward.is_file() else d / "three_beds.yaml"
-
-
-def _value(values, key):
-    return check(_SPECS[key], values.get(key, _SPECS[key].default), SOURCE, key)
-
-
-def _output(values, key, *, directory=False) -> str:
-    path = _value(values, key)
-    if not path:
-        return ""
-    p = Path(path)
-    if directory:
-        if p.exists() and (not p.is_dir() or any(p.iterdir())):
-            raise ConfigError(SOURCE, key, f"{path}: exists and is not an empty directory")
-        if not p.parent.exists():
-            raise ConfigError(SOURCE, key, f"{path}: directory {p.parent} does not exist")
-    elif not p.parent.exists():
-        raise ConfigError(SOURCE, key, f"{path}: directory {p.parent} does not exist")
-    return path
-
-
-def _acceleration(values, key, mode: str, default: float) -> float:
-    v = _value(values, key)
-    if v == AUTO_ACCELERATION:
-        return default if mode == "realtime" else 0.0
-    if v < 0.0:
-        raise ConfigError(SOURCE, key, f"must be >= 0 (0: no limit) or -1 (the mode's default), got {v!r}")
-    return v
-
-
-def sim_config(values: Mapping[str, Any]) -> SimConfig:
-    """Validate the simulator's parameter values (and load its scenario and params files).
-
-    Raises
-    ------
-    ConfigError
-        ``parameter: FIELD: PROBLEM``, or the scenario's own ``FILE: FIELD: PROBLEM``.
-    """
-    unknown = sorted(set(values) - set(_SPECS))
-    if unknown:
-        raise ConfigError(SOURCE, unknown[0], f"unknown parameter (expected one of {', '.join(_SPECS)})")
-    mode = _value(values, "mode")
-    params_file = _value(values, "params_file")
-    params = load_params(params_file or None)
-    scenario_path = _value(values, "scenario") or str(default_scenario_path())
-    scenario = load_scenario(scenario_path)
-    if not any(a.controlled for a in scenario.agents):
-        raise ConfigError(scenario_path, "agents", "no controlled agent to simulate")
-    trajectory_file = _output(values, "trajectory_file")
-    if trajectory_file and not trajectory_file.endswith(".npz"):
-        raise ConfigError(SOURCE, "trajectory_file", f"{trajectory_file}: must end in .npz")
-    return SimConfig(
-        scenario=scenario, scenario_path=scenario_path, mode=mode, params=params, params_file=params_file,
-        bag=_output(values, "bag", directory=True), trajectory_file=trajectory_file,
-        stats_file=_output(values, "stats_file"), timeout_s=_value(values, "timeout_s"),
-        max_steps=_value(values, "max_steps") or scenario.max_steps,
-        exit_on_done=_value(values, "exit_on_done"), cmd_timeout_s=_value(values, "cmd_timeout_s"),
-        startup_timeout_s=_value(values, "startup_timeout_s"),
-        stop_when_still=_value(values, "stop_when_still"),
-        marker_every=_value(values, "marker_every"),
-        max_linear_acceleration=_acceleration(values, "max_linear_acceleration", mode, DEFAULT_LINEAR_ACCELERATION),
-        max_angular_acceleration=_acceleration(values, "max_angular_acceleration", mode,
-                                               DEFAULT_ANGULAR_ACCELERATION),
-    )
 
 
 @dataclass(frozen=True)
@@ -454,7 +304,5 @@ class SimRun:
         return dataclasses.replace(traj, goal=self.sim.goals.copy())
 
     def converged_names(self) -> list[str]:
-        from .simulator import converged_mask
-
         ok = converged_mask(self.sim.pose, self.sim.goals, self.sim.bodies.symmetric, self.sim.params)
         return [n for n, c in zip(self.names, ok) if c and n in self.controlled]

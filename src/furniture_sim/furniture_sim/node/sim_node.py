@@ -1,7 +1,7 @@
 """``sim_node``: the kinematic simulator of a scenario over ROS 2, recording a rosbag2/MCAP bag.
 
 Run: ``ros2 run furniture_sim sim_node --ros-args -p scenario:=config/scenarios/three_beds.yaml
--p mode:=lockstep -p bag:=out/run1`` (parameters in :data:`furniture_sim.sim_core.SIM_PARAMETERS`).
+-p mode:=lockstep -p bag:=out/run1`` (parameters in :data:`furniture_sim.node.config.SIM_PARAMETERS`).
 
 - Publishes ``/<name>/odom`` of every body (frame ``map``, child ``<name>/base_link``, twist in the
   child frame), ``/clock`` (rosgraph_msgs/Clock, simulated time) and ``/markers``
@@ -9,16 +9,14 @@ Run: ``ros2 run furniture_sim sim_node --ros-args -p scenario:=config/scenarios/
   Uncontrolled bodies of the scenario get their ``/<name>/description`` and ``/<name>/footprint``
   from here, so agents see them like any other.
 - Subscribes ``/<name>/cmd_vel`` (body frame) and ``/<name>/goal`` of every controlled agent.
-- Starts once every controlled agent is up (its ``cmd_vel`` publisher seen, every odometry topic
-  subscribed by every agent), then steps in ``realtime`` (every dt of wall time) or ``lockstep``
-  (once every agent answered the state). Simulated time starts at 0 and advances dt per step.
-- Records every topic above, ``/tf`` (map -> ``<name>/base_link`` per step, serialized by rosbags:
-  there is no tf2_msgs wheel, so ``/tf`` is recorded but not published), the agents' descriptions
-  and footprints, and ``/scenario`` and ``/params`` (std_msgs/String, YAML) that make the bag
-  self-describing. Log times are simulated time. The bag is closed, complete, on every normal
-  end: the run ending, SIGINT, SIGTERM.
+- Starts once every controlled agent is up (:mod:`.start_gate`), then steps in ``realtime``
+  (every dt of wall time) or ``lockstep`` (once every agent answered the state). Simulated time
+  starts at 0 and advances dt per step.
+- Records what :mod:`.recorder` lists. The bag is closed, complete, on every normal end: the run
+  ending, SIGINT, SIGTERM.
 
-The node wires; :mod:`furniture_sim.sim_core` decides; :mod:`furniture_dsm.ros.convert` converts.
+The node wires; :mod:`.core` decides, :mod:`.start_gate` opens the run, :mod:`.recorder` records,
+:mod:`furniture_dsm.ros.graph` watches the graph, :mod:`furniture_dsm.ros.convert` converts.
 """
 
 from __future__ import annotations
@@ -30,8 +28,6 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
-import rclpy
-import yaml
 from geometry_msgs.msg import PolygonStamped, PoseStamped, Twist
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
@@ -44,33 +40,36 @@ from visualization_msgs.msg import MarkerArray
 
 from furniture_dsm.agent.core import WarningThrottle
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.law import params_to_dict
 from furniture_dsm.ros import convert as rc
 from furniture_dsm.ros import parameters
-from furniture_dsm.ros import runtime as ros_runtime
+from furniture_dsm.ros.graph import GraphWatcher
+from furniture_dsm.ros.markers import SceneMarkers
 from furniture_dsm.ros.qos import CLOCK_QOS, CMD_SUBSCRIPTION_QOS, LATCHED_QOS, STATE_QOS
-from furniture_dsm.ros.runtime import StopSignals, spin_until
+from furniture_dsm.ros.runtime import run_node
 
-from .scenario import scenario_to_dict
-from .sim_core import SIM_PARAMETERS, SimConfig, SimRun, sim_config
+from .config import SIM_PARAMETERS, SimConfig, sim_config
+from .core import SimRun
+from .recorder import CLOCK_TOPIC, MARKERS_TOPIC, Recorder
+from .start_gate import START, STARTUP_TIMEOUT, StartGate
 
-__all__ = ["SimNode", "main", "SCENARIO_TOPIC", "PARAMS_TOPIC", "CLOCK_TOPIC", "MARKERS_TOPIC", "TF_TOPIC"]
+__all__ = ["SimNode", "main", "DESCRIPTION_TYPE"]
 
-SCENARIO_TOPIC = "/scenario"
-PARAMS_TOPIC = "/params"
-CLOCK_TOPIC = "/clock"
-MARKERS_TOPIC = "/markers"
-TF_TOPIC = "/tf"
+#: The type of ``/<name>/description``.
+DESCRIPTION_TYPE = "std_msgs/msg/String"
 #: How often the start condition is checked while waiting for the agents (s).
 READY_POLL_S = 0.05
+#: How often the graph is policed and the run's wall-time limits are checked (s).
+WATCH_PERIOD_S = 1.0
 #: Lockstep: republish the current state when not every agent answered it within this (s of wall time).
 STALL_REPUBLISH_S = 2.0
 #: Lockstep: at most one warning about the agents that have not answered per this period (s).
 STALL_WARN_S = 5.0
 #: At most one warning per kind of bad input or misuse per this period (s).
 WARNING_PERIOD_S = 5.0
+
+
 class SimNode(Node):
-    """The simulator: parameters, publishers, subscriptions, timers and the bag around :class:`SimRun`.
+    """The simulator: parameters, publishers, subscriptions and timers around :class:`SimRun`.
 
     ``done`` is None while running, then why the run ended (``converged``, ``max_steps``,
     ``standstill``, ``timeout``, ``startup_timeout``). Call :meth:`close` at the end (``main`` does)
@@ -86,7 +85,7 @@ class SimNode(Node):
                  cli_args=None, node_name: str = "furniture_sim"):
         super().__init__(node_name, context=context, cli_args=cli_args,
                          parameter_overrides=list(parameter_overrides or []))
-        self.bag = None
+        self.recorder: Optional[Recorder] = None
         self.done: Optional[str] = None
         self._closed = False
         try:
@@ -100,7 +99,7 @@ class SimNode(Node):
 
     def _setup(self) -> None:
         parameters.declare(self, SIM_PARAMETERS)
-        self.config: SimConfig = sim_config(self._values())
+        self.config: SimConfig = sim_config(parameters.values(self, SIM_PARAMETERS))
         parameters.finish(self, SIM_PARAMETERS)
         cfg = self.config
         sc = cfg.scenario
@@ -108,75 +107,69 @@ class SimNode(Node):
                           max_steps=cfg.max_steps, stop_when_still=cfg.stop_when_still, limits=cfg.limits)
         self.started_s: Optional[float] = None
         self.ended_s: Optional[float] = None
-        self._created_s = time.monotonic()
-        self._markers = rc.SceneMarkers(sc.names, [a.footprint for a in sc.agents],
-                                        [a.controlled for a in sc.agents])
+        created_s = time.monotonic()
+        self._markers = SceneMarkers(sc.names, [a.footprint for a in sc.agents], [a.controlled for a in sc.agents])
         self._descriptions: dict[str, str] = {}
-        self._last_progress_s = self._created_s
-        self._last_warning_s = self._created_s
+        self._last_progress_s = created_s
+        self._last_warning_s = created_s
         self._state_odoms: list = []
         self._tick_timer = None
         self._tick_times: list[float] = []
         self._throttle = WarningThrottle(WARNING_PERIOD_S)
-        #: Misuse seen on the graph: topic -> largest publisher count, and the foreign node names.
-        self.publishers_max: dict[str, int] = {}
-        self.foreign_publishers: dict[str, set] = {}
+        self.graph = GraphWatcher(self, DESCRIPTION_TYPE)
         #: Bad input dropped, by ``topic: field``.
         self.rejected: dict[str, int] = {}
         self.published = {"odom": 0, "clock": 0, "markers": 0}
+        self.recorder = Recorder(Path(cfg.bag) if cfg.bag else None, sc, cfg.params)
 
-        if cfg.bag:
-            from .bag import BagWriter
-
-            self.bag = BagWriter(Path(cfg.bag))
-            self.bag.add_topics(self._bag_topics())
-        self._record(SCENARIO_TOPIC, serialize_message(String(data=yaml.safe_dump(scenario_to_dict(sc),
-                                                                                      sort_keys=False))), 0)
-        self._record(PARAMS_TOPIC, serialize_message(String(data=yaml.safe_dump(params_to_dict(cfg.params),
-                                                                                    sort_keys=False))), 0)
-
-        self._odom_pub = {}
-        for a in sc.agents:
-            topic = rc.agent_topic(a.name, "odom")
-            self._odom_pub[a.name] = self.create_publisher(Odometry, topic, STATE_QOS)
+        self._odom_pub = {a.name: self.create_publisher(Odometry, rc.agent_topic(a.name, "odom"), STATE_QOS)
+                          for a in sc.agents}
         self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
         self._markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, STATE_QOS)
-
         self._latched_pubs = []
         for a in sc.agents:
-            desc_topic, fp_topic = rc.agent_topic(a.name, "description"), rc.agent_topic(a.name, "footprint")
             if a.controlled:
-                cmd_topic, goal_topic = rc.agent_topic(a.name, "cmd_vel"), rc.agent_topic(a.name, "goal")
-                self.create_subscription(Twist, cmd_topic, lambda d, n=a.name: self._on_cmd(n, d), CMD_SUBSCRIPTION_QOS,
-                                         raw=True)
-                self.create_subscription(PoseStamped, goal_topic, lambda d, n=a.name: self._on_goal(n, d),
-                                         STATE_QOS, raw=True)
-                self.create_subscription(String, desc_topic, lambda d, n=a.name: self._on_description(n, d),
-                                         LATCHED_QOS, raw=True)
-                self.create_subscription(PolygonStamped, fp_topic, lambda d, t=fp_topic: self._record(t, d, 0),
-                                         LATCHED_QOS, raw=True)
-            else:  # the simulator speaks for the bodies nobody controls
-                desc = serialize_message(rc.description_msg(a.footprint, a.priority))
-                fp = serialize_message(rc.footprint_polygon_msg(a.name, a.footprint))
-                for topic, msgtype, data in ((desc_topic, String, desc), (fp_topic, PolygonStamped, fp)):
-                    pub = self.create_publisher(msgtype, topic, LATCHED_QOS)
-                    pub.publish(data)
-                    self._latched_pubs.append(pub)
-                    self._record(topic, data, 0)
-
+                self._subscribe_agent(a.name)
+            else:
+                self._speak_for(a)
+        self.gate = StartGate(self.run.controlled, self.run.names,
+                              cmd_publishers=lambda n: self.graph.count_publishers(rc.agent_topic(n, "cmd_vel")),
+                              described=lambda n: n in self._descriptions,
+                              odom_subscribers=lambda n: self._odom_pub[n].get_subscription_count(),
+                              startup_timeout_s=cfg.startup_timeout_s, created_s=created_s)
         self._ready_timer = self.create_timer(READY_POLL_S, self._check_ready)
-        self.create_timer(1.0, self._watch)
+        self.create_timer(WATCH_PERIOD_S, self._watch)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.get_logger().info(
             f"{Path(cfg.scenario_path).name}: {len(sc.agents)} bodies ({len(self.run.controlled)} controlled), "
             f"dt {sc.dt:g} s, {cfg.mode}; waiting for {', '.join(self.run.controlled)}"
             + (f"; recording {cfg.bag}" if cfg.bag else ""))
 
-    def _values(self) -> dict:
-        return parameters.values(self, SIM_PARAMETERS)
+    def _subscribe_agent(self, name: str) -> None:
+        """The topics a controlled agent publishes: commands, goals, its description and footprint."""
+        fp_topic = rc.agent_topic(name, "footprint")
+        self.create_subscription(Twist, rc.agent_topic(name, "cmd_vel"), lambda d: self._on_cmd(name, d),
+                                 CMD_SUBSCRIPTION_QOS, raw=True)
+        self.create_subscription(PoseStamped, rc.agent_topic(name, "goal"), lambda d: self._on_goal(name, d),
+                                 STATE_QOS, raw=True)
+        self.create_subscription(String, rc.agent_topic(name, "description"),
+                                 lambda d: self._on_description(name, d), LATCHED_QOS, raw=True)
+        self.create_subscription(PolygonStamped, fp_topic, lambda d: self._record(fp_topic, d, 0), LATCHED_QOS,
+                                 raw=True)
+
+    def _speak_for(self, agent) -> None:
+        """A body nobody controls: the simulator publishes (and records) its description and footprint."""
+        desc = serialize_message(rc.description_msg(agent.footprint, agent.priority))
+        fp = serialize_message(rc.footprint_polygon_msg(agent.name, agent.footprint))
+        for topic, msgtype, data in ((rc.agent_topic(agent.name, "description"), String, desc),
+                                     (rc.agent_topic(agent.name, "footprint"), PolygonStamped, fp)):
+            pub = self.create_publisher(msgtype, topic, LATCHED_QOS)
+            pub.publish(data)
+            self._latched_pubs.append(pub)
+            self._record(topic, data, 0)
 
     def _validate_parameters(self, changed: list[Parameter]) -> SetParametersResult:
-        values = self._values()
+        values = parameters.values(self, SIM_PARAMETERS)
         for p in changed:
             values[p.name] = parameters.plain(p)
         values["bag"] = ""  # the bag directory exists by now; it is read-only anyway
@@ -191,23 +184,7 @@ class SimNode(Node):
         self.run.cmd_timeout_s = new.cmd_timeout_s
         return SetParametersResult(successful=True)
 
-    # -- recording ----------------------------------------------------------------------------
-
-    def _bag_topics(self) -> list[tuple]:
-        """Every recorded topic as ``(name, msgtype, latched)``, registered at once (one metadata write)."""
-        topics = [(SCENARIO_TOPIC, "std_msgs/msg/String", True), (PARAMS_TOPIC, "std_msgs/msg/String", True)]
-        agents = self.config.scenario.agents
-        topics += [(rc.agent_topic(a.name, "odom"), "nav_msgs/msg/Odometry", False) for a in agents]
-        topics += [(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", False),
-                   (MARKERS_TOPIC, "visualization_msgs/msg/MarkerArray", False),
-                   (TF_TOPIC, "tf2_msgs/msg/TFMessage", False)]
-        for a in agents:
-            topics += [(rc.agent_topic(a.name, "description"), "std_msgs/msg/String", True),
-                       (rc.agent_topic(a.name, "footprint"), "geometry_msgs/msg/PolygonStamped", True)]
-            if a.controlled:
-                topics += [(rc.agent_topic(a.name, "cmd_vel"), "geometry_msgs/msg/Twist", False),
-                           (rc.agent_topic(a.name, "goal"), "geometry_msgs/msg/PoseStamped", False)]
-        return topics
+    # -- reporting -------------------------------------------------------------------------------
 
     def _warn(self, key: str, text: str) -> None:
         """A throttled warning (one per ``key`` per WARNING_PERIOD_S)."""
@@ -221,38 +198,36 @@ class SimNode(Node):
         self._warn(key, text)
 
     def _record(self, topic: str, data: bytes, stamp_ns: Optional[int] = None) -> None:
-        if self.bag is not None and not self._closed:
-            self.bag.write(topic, self.run.stamp_ns if stamp_ns is None else int(stamp_ns), data)
+        """Record at ``stamp_ns`` (default: the current state's stamp)."""
+        if self.recorder is not None and not self._closed:
+            self.recorder.record(topic, data, self.run.stamp_ns if stamp_ns is None else stamp_ns)
+
+    @property
+    def publishers_max(self) -> dict:
+        """Largest publisher count seen per policed topic."""
+        return self.graph.publishers_max
+
+    @property
+    def foreign_publishers(self) -> dict:
+        """``topic -> node names`` that published on a topic they do not own."""
+        return self.graph.foreign_publishers
 
     # -- start ----------------------------------------------------------------------------------
 
     def not_ready(self) -> list[str]:
         """What the start still waits for (empty: every agent is up and subscribed)."""
-        out = []
-        n_ctrl = len(self.run.controlled)
-        for name in self.run.controlled:
-            topic = rc.agent_topic(name, "cmd_vel")
-            if self.count_publishers(topic) == 0:
-                out.append(f"{name} (no {topic} publisher)")
-            elif name not in self._descriptions:
-                out.append(f"{name} (no description)")
-        if not out:
-            for name, pub in self._odom_pub.items():
-                if pub.get_subscription_count() < n_ctrl:
-                    out.append(f"{rc.agent_topic(name, 'odom')} ({pub.get_subscription_count()}/{n_ctrl} agents)")
-        return out
+        return self.gate.missing()
 
     def _check_ready(self) -> None:
         if self.started_s is not None or self.done is not None:
             return
-        if not self.not_ready():
+        decision = self.gate.poll(time.monotonic(), self.config.startup_timeout_s)
+        if decision == START:
             self._start()
-            return
-        waited = time.monotonic() - self._created_s
-        if self.config.startup_timeout_s and waited > self.config.startup_timeout_s:
+        elif decision == STARTUP_TIMEOUT:
             self.get_logger().error(f"agents did not come up within {self.config.startup_timeout_s:g} s: "
                                     f"{'; '.join(self.not_ready())}")
-            self._finish("startup_timeout")
+            self._finish(STARTUP_TIMEOUT)
 
     def _start(self) -> None:
         self.destroy_timer(self._ready_timer)
@@ -288,12 +263,7 @@ class SimNode(Node):
             self._markers_pub.publish(markers)
             self.published["markers"] += 1
             self._record(MARKERS_TOPIC, markers, stamp)
-        if self.bag is not None:
-            from .bag import tf_message_cdr
-
-            tf = tf_message_cdr(stamp, [(rc.MAP_FRAME, rc.body_frame(n), float(p[0]), float(p[1]), float(p[2]))
-                                        for n, p in zip(self.run.names, pose)])
-            self._record(TF_TOPIC, tf, stamp)
+        self.recorder.record_tf(stamp, self.run.names, pose)
         self.run.published(time.monotonic(), sent_s)
 
     def _advance(self, now_s: float) -> None:
@@ -311,10 +281,10 @@ class SimNode(Node):
             self._advance(now)
 
     def _on_cmd(self, name: str, data: bytes) -> None:
-        self._record(rc.agent_topic(name, "cmd_vel"), data)
+        topic = rc.agent_topic(name, "cmd_vel")
+        self._record(topic, data)
         if self.started_s is None or self.done is not None:
             return
-        topic = rc.agent_topic(name, "cmd_vel")
         try:
             twist = rc.twist_body(deserialize_message(data, Twist))
         except Exception as exc:  # noqa: BLE001 - a malformed payload is the sender's fault
@@ -334,55 +304,46 @@ class SimNode(Node):
             self._advance(now)
 
     def _on_goal(self, name: str, data: bytes) -> None:
-        self._record(rc.agent_topic(name, "goal"), data)
+        topic = rc.agent_topic(name, "goal")
+        self._record(topic, data)
         try:
-            goal = rc.goal_from_pose_stamped(deserialize_message(data, PoseStamped), rc.agent_topic(name, "goal"))
+            goal = rc.goal_from_pose_stamped(deserialize_message(data, PoseStamped), topic)
         except ConfigError as exc:
             self._reject(f"{exc.source}: {exc.field}", f"ignoring goal: {exc}")
             return
         self.run.set_goal(name, goal)
 
     def _on_description(self, name: str, data: bytes) -> None:
-        self._record(rc.agent_topic(name, "description"), data, 0 if self.started_s is None else None)
+        topic = rc.agent_topic(name, "description")
+        self._record(topic, data, 0 if self.started_s is None else None)
         text = deserialize_message(data, String).data
         self._descriptions[name] = text
         try:
-            footprint, priority = rc.description_from_json(text, rc.agent_topic(name, "description"))
+            footprint, _priority = rc.description_from_json(text, topic)
         except ConfigError as exc:
             self._reject(f"{exc.source}: {exc.field}", f"agent {name}: {exc}")
             return
         # the priority may differ (yield-hdsm raises it while an agent is stalled); the shape may not
-        spec = self.config.scenario.agent(name)
-        if footprint != spec.footprint:
-            self._reject(f"/{name}/description: footprint", f"agent {name} describes its footprint unlike the "
+        if footprint != self.config.scenario.agent(name).footprint:
+            self._reject(f"{topic}: footprint", f"agent {name} describes its footprint unlike the "
                          f"scenario ({footprint}); the simulation keeps the scenario's")
 
     def check_publishers(self) -> None:
         """Misuse on the graph: a cmd_vel with more than one publisher (someone else drives the body),
         an odometry with a publisher other than this simulator (spoofed states). Counted and warned."""
-        me = f"{self.get_namespace().rstrip('/')}/{self.get_name()}"
-        topics = [(rc.agent_topic(n, "cmd_vel"), 1) for n in self.run.controlled]
-        topics += [(rc.agent_topic(n, "odom"), 1) for n in self.run.names]
-        for topic, expected in topics:
-            infos = self.get_publishers_info_by_topic(topic)
-            n = len(infos)
-            if n > self.publishers_max.get(topic, 0):
-                self.publishers_max[topic] = n
-            if n > expected:
-                nodes = {f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos}
-                owner = me if topic.endswith("/odom") else f"/{topic.split('/')[1]}/agent"
-                foreign = nodes - {owner}
-                self.foreign_publishers.setdefault(topic, set()).update(foreign)
-                self._warn(f"{topic}: publishers", f"{topic} has {n} publishers ({', '.join(sorted(nodes))}): "
-                           "another node publishes on it (an intruder, or a restarted process whose old instance "
-                           "the middleware has not timed out yet)")
+        me = self.graph.own_name
+        topics = [(rc.agent_topic(n, "cmd_vel"), f"/{n}/agent") for n in self.run.controlled]
+        topics += [(rc.agent_topic(n, "odom"), me) for n in self.run.names]
+        for topic, owner in topics:
+            warning = self.graph.police(topic, owner)
+            if warning is not None:
+                self._warn(f"{topic}: publishers", warning)
 
     def _watch(self) -> None:
         now = time.monotonic()
-        if self.started_s is not None and self.done is None:
-            self.check_publishers()
         if self.done is not None or self.started_s is None:
             return
+        self.check_publishers()
         if self.config.timeout_s and now - self.started_s > self.config.timeout_s:
             self.get_logger().warning(f"timeout: {self.config.timeout_s:g} s of wall time")
             self._finish("timeout")
@@ -408,18 +369,23 @@ class SimNode(Node):
             self._tick_timer.cancel()
         self.get_logger().info(self.summary())
 
+    def wall_s(self) -> float:
+        """Wall time since the start (s; 0 before it), up to the end once ended."""
+        if self.started_s is None:
+            return 0.0
+        return (self.ended_s or time.monotonic()) - self.started_s
+
     def summary(self) -> str:
         """One line: why the run ended, steps, simulated and wall time, converged agents, misuse seen."""
-        wall = (self.ended_s or time.monotonic()) - self.started_s if self.started_s is not None else 0.0
         conv = self.run.converged_names()
         st = self.run.stats.values()
         return (f"ended_by={self.done or 'running'} steps={self.run.step_index} "
-                f"sim_time={self.run.sim.t:.2f} s wall={wall:.2f} s "
+                f"sim_time={self.run.sim.t:.2f} s wall={self.wall_s():.2f} s "
                 f"converged={len(conv)}/{len(self.run.controlled)} "
                 f"clipped_speed={sum(s.clipped_speed for s in st)} "
                 f"clipped_acceleration={sum(s.clipped_acceleration for s in st)} "
                 f"non_finite={sum(s.non_finite for s in st)} rejected={sum(self.rejected.values())} "
-                f"foreign_publishers={sum(len(v) for v in self.foreign_publishers.values())}")
+                f"foreign_publishers={self.graph.foreign_count()}")
 
     def timing(self) -> dict:
         """Reply latency and deadline statistics per agent, and the realtime tick jitter (JSON-ready)."""
@@ -430,17 +396,17 @@ class SimNode(Node):
             "dt_s": dt,
             "steps": self.run.step_index,
             "ended_by": self.done,
-            "wall_s": ((self.ended_s or time.monotonic()) - self.started_s) if self.started_s else 0.0,
+            "wall_s": self.wall_s(),
             "tick_period_ms_mean": float(ticks.mean() * 1e3) if ticks.size else None,
             "tick_period_ms_max": float(ticks.max() * 1e3) if ticks.size else None,
             "late_ticks": int(np.sum(ticks > 1.5 * dt)) if ticks.size else 0,
             "limits": dict(self.config.limits.__dict__),
             "agents": {n: st.summary() for n, st in self.run.stats.items()},
             "rejected": dict(self.rejected),
-            "publishers_max": dict(self.publishers_max),
-            "foreign_publishers": {t: sorted(v) for t, v in self.foreign_publishers.items()},
+            "publishers_max": dict(self.graph.publishers_max),
+            "foreign_publishers": {t: sorted(v) for t, v in self.graph.foreign_publishers.items()},
             "published": dict(self.published),
-            "recorded": self.bag.message_counts() if self.bag is not None else {},
+            "recorded": self.recorder.message_counts() if self.recorder is not None else {},
         }
 
     def close(self) -> None:
@@ -451,8 +417,8 @@ class SimNode(Node):
         run = getattr(self, "run", None)
         if run is not None and self.done is None:
             self._finish("shutdown" if self.started_s is not None else "startup_abandoned")
-        if self.bag is not None:
-            self.bag.close()
+        if self.recorder is not None:
+            self.recorder.close()
         if run is None:
             return
         if self.config.trajectory_file and run.rows:
@@ -470,31 +436,18 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     Exit status: 0 when the run ended (converged or not, or stopped by SIGINT/SIGTERM), 1 when the
     agents never came up, 2 with one line ``error: ...`` for a bad parameter or scenario.
     """
-    argv = list(sys.argv if argv is None else argv)
-    with StopSignals() as stop:
-        ros_runtime.init(argv)
-        node = None
-        try:
-            try:
-                node = SimNode()
-            except ConfigError as exc:
-                print(f"error: {exc}", file=sys.stderr)
-                return 2
-            executor = ros_runtime.make_executor()
-            executor.add_node(node)
-            try:
-                why = spin_until(executor, lambda: node.done is not None and node.config.exit_on_done, stop)
-            finally:
-                executor.shutdown()
-            if why != "done":
-                node.get_logger().info(f"{why}: stopping")
-        finally:
-            if node is not None:
-                node.close()
-                node.destroy_node()
-            rclpy.try_shutdown()
+
+    def stopped(node: SimNode, why: str) -> None:
+        if why != "done":
+            node.get_logger().info(f"{why}: stopping")
+
+    status, node = run_node(list(sys.argv if argv is None else argv), SimNode,
+                            done=lambda node: node.done is not None and node.config.exit_on_done,
+                            on_stop=stopped, cleanup=SimNode.close)
+    if node is None:
+        return status
     print(f"sim_node: {node.summary()}", file=sys.stderr)
-    return 1 if node.done == "startup_timeout" else 0
+    return 1 if node.done == STARTUP_TIMEOUT else 0
 
 
 if __name__ == "__main__":  # pragma: no cover

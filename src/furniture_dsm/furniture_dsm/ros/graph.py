@@ -1,0 +1,97 @@
+"""What the ROS graph says about the agents: who is there, and who publishes on whose topics.
+
+Shared by the agent node and the simulator node. :class:`GraphWatcher` asks a node's graph API;
+it holds no subscription and no timer (the node decides when to look).
+
+- Agents appear with a ``/<x>/description`` topic of the description type that has a publisher,
+  and leave once neither their description nor their odometry has one: a body whose agent process
+  died but whose odometry is still reported is still there (:meth:`GraphWatcher.agents`).
+- Publisher policing (:meth:`GraphWatcher.police`): a topic with more publishers than expected,
+  e.g. a second node on a ``cmd_vel`` (someone else drives the body) or on an odometry (spoofed
+  states). The largest count per topic and the foreign node names are kept for the reports.
+"""
+
+from __future__ import annotations
+
+from typing import Iterable, Optional
+
+from .convert import agent_of_topic, agent_topic
+
+__all__ = ["GraphWatcher", "node_name"]
+
+
+def node_name(namespace: str, name: str) -> str:
+    """Fully qualified node name ``/<namespace>/<name>`` (``/<name>`` in the root namespace)."""
+    return f"{namespace.rstrip('/')}/{name}"
+
+
+class GraphWatcher:
+    """A node's view of the graph: agents present, publisher counts, foreign publishers.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node whose graph API is asked.
+    description_type : str
+        The type an agent's ``/<x>/description`` must have, e.g. ``furniture_msgs/msg/AgentDescription``.
+
+    Attributes
+    ----------
+    publishers_max : dict
+        ``topic -> largest publisher count seen`` of every policed topic.
+    foreign_publishers : dict
+        ``topic -> set of fully qualified node names`` that published on a topic they do not own.
+    """
+
+    def __init__(self, node, description_type: str):
+        self._node = node
+        self.description_type = description_type
+        self.publishers_max: dict[str, int] = {}
+        self.foreign_publishers: dict[str, set] = {}
+
+    @property
+    def own_name(self) -> str:
+        """This node's fully qualified name."""
+        return node_name(self._node.get_namespace(), self._node.get_name())
+
+    def count_publishers(self, topic: str) -> int:
+        return self._node.count_publishers(topic)
+
+    def publisher_nodes(self, topic: str) -> list[str]:
+        """Fully qualified names of the nodes publishing on ``topic`` (one per publisher)."""
+        return [node_name(i.node_namespace, i.node_name) for i in self._node.get_publishers_info_by_topic(topic)]
+
+    def agents(self, known: Iterable[str] = (), exclude: Optional[str] = None) -> set[str]:
+        """The agents present: every ``/<x>/description`` of the description type with a publisher,
+        and those of ``known`` whose description or odometry still has one (``exclude``: oneself)."""
+        present = set()
+        for topic, types in self._node.get_topic_names_and_types():
+            other = agent_of_topic(topic, "description")
+            if other is None or other == exclude or self.description_type not in types:
+                continue
+            if self.count_publishers(topic) > 0:
+                present.add(other)
+        for other in set(known) - present - {exclude}:
+            if self.count_publishers(agent_topic(other, "odom")) > 0:
+                present.add(other)
+        return present
+
+    def police(self, topic: str, owner: Optional[str] = None, expected: int = 1) -> Optional[str]:
+        """Count ``topic``'s publishers; return a warning when there are more than ``expected``.
+
+        ``owner``: the fully qualified node that may publish on it; the others are recorded as
+        foreign. None: the owner is unknown (every node is named in the warning, none recorded).
+        """
+        nodes = self.publisher_nodes(topic)
+        n = len(nodes)
+        self.publishers_max[topic] = max(self.publishers_max.get(topic, 0), n)
+        if n <= expected:
+            return None
+        if owner is not None:
+            self.foreign_publishers.setdefault(topic, set()).update(set(nodes) - {owner})
+        return (f"{topic} has {n} publishers ({', '.join(sorted(nodes))}): another node publishes on it (an "
+                "intruder, or a restarted process whose old instance the middleware has not timed out yet)")
+
+    def foreign_count(self) -> int:
+        """Foreign publisher names seen, over every topic."""
+        return sum(len(v) for v in self.foreign_publishers.values())

@@ -1,0 +1,47 @@
+"""furniture_dsm.ros.cdr: the raw-CDR Odometry reader equals rclpy's deserialization."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from nav_msgs.msg import Odometry
+from rclpy.serialization import serialize_message
+
+from furniture_dsm.ros.cdr import is_plain_little_endian, odometry_fields
+
+finite = st.floats(-1e6, 1e6, allow_nan=False)
+frame = st.text(st.characters(min_codepoint=33, max_codepoint=126), max_size=40)
+
+
+def _odometry(stamp_ns, frame_id, child, values):
+    msg = Odometry()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    msg.header.frame_id, msg.child_frame_id = frame_id, child
+    p, q, t = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
+    p.x, p.y, q.x, q.y, q.z, q.w, t.linear.x, t.linear.y, t.angular.z = values
+    p.z, t.linear.z, t.angular.x = 7.0, 8.0, 9.0  # fields the reader must skip
+    msg.pose.covariance[35] = msg.twist.covariance[0] = 3.0
+    return msg
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**31 * 10**9 - 1), frame, frame, st.tuples(*[finite] * 9))
+def test_fields_equal_the_message(stamp_ns, frame_id, child, values):
+    data = serialize_message(_odometry(stamp_ns, frame_id, child, values))
+    assert is_plain_little_endian(data)
+    f = odometry_fields(data)
+    assert f.stamp_ns == stamp_ns
+    assert (f.frame_id.decode(), f.child_frame_id.decode()) == (frame_id, child)
+    assert f.pose == values[:6] and f.twist == values[6:]
+
+
+def test_too_short_bytes_raise():
+    data = serialize_message(_odometry(5, "map", "bed1/base_link", (0.0,) * 9))
+    with pytest.raises(struct.error):
+        odometry_fields(data[: len(data) // 2])
+    assert not is_plain_little_endian(b"\x00\x00" + data[2:])  # big-endian encapsulation
+    assert math.isfinite(odometry_fields(data).pose[0])

@@ -1,0 +1,46 @@
+"""furniture_sim.node.start_gate: when a run starts (pure: the graph's answers are passed in)."""
+
+from __future__ import annotations
+
+from furniture_sim.node.start_gate import START, STARTUP_TIMEOUT, StartGate
+
+
+class Graph:
+    """The answers a node's graph would give, settable by the test."""
+
+    def __init__(self):
+        self.cmd = {}
+        self.described = set()
+        self.odom_subs = {}
+
+
+def _gate(graph, timeout_s=10.0, created_s=100.0):
+    return StartGate(["bed1", "bed2"], ["bed1", "bed2", "nurse"],
+                     cmd_publishers=lambda n: graph.cmd.get(n, 0), described=lambda n: n in graph.described,
+                     odom_subscribers=lambda n: graph.odom_subs.get(n, 0), startup_timeout_s=timeout_s,
+                     created_s=created_s)
+
+
+def test_waits_for_every_agent_then_every_odometry_subscription():
+    g = Graph()
+    gate = _gate(g)
+    assert gate.missing() == ["bed1 (no /bed1/cmd_vel publisher)", "bed2 (no /bed2/cmd_vel publisher)"]
+    g.cmd = {"bed1": 1, "bed2": 1}
+    assert gate.missing() == ["bed1 (no description)", "bed2 (no description)"]
+    g.described = {"bed1", "bed2"}
+    g.odom_subs = {"bed1": 2, "bed2": 1}
+    assert gate.missing() == ["/bed2/odom (1/2 agents)", "/nurse/odom (0/2 agents)"]
+    assert gate.poll(101.0) is None
+    g.odom_subs = {"bed1": 2, "bed2": 2, "nurse": 3}  # a third subscriber (a probe) is fine
+    assert gate.missing() == []
+    assert gate.poll(101.0) == START
+    assert gate.poll(200.0) is None  # opened once
+
+
+def test_startup_timeout_and_a_changed_timeout():
+    g = Graph()
+    gate = _gate(g, timeout_s=10.0, created_s=100.0)
+    assert gate.poll(110.0) is None
+    assert gate.poll(110.5) == STARTUP_TIMEOUT
+    assert gate.poll(110.5, timeout_s=0.0) is None  # 0: wait forever
+    assert gate.poll(1e6) is None
