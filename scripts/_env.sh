@@ -7,12 +7,16 @@
 #   RMW_IMPLEMENTATION=rmw_fastrtps_cpp.
 # - Sets ROS_DOMAIN_ID only if it is unset or empty, to a value in 1..100
 #   derived from the shell's pid, so that concurrent runs do not talk to each other.
-# - Creates or refreshes <repo>/.venv from scripts/requirements*.txt and installs
-#   both packages editable (no deps). A stamp file in .venv holds a hash of the
-#   inputs; while it matches, nothing is installed and nothing is printed.
+# - Creates or refreshes <repo>/.venv from scripts/requirements*.txt, installs
+#   both Python packages editable (no deps) and builds the interface packages
+#   (src/furniture_msgs, and the tf2_msgs stand-in where none is importable) with
+#   colcon into the venv (scripts/build_interfaces.py), while the control-law
+#   kernels compile. A stamp file in .venv holds a hash of the inputs; while it
+#   matches, nothing is installed and nothing is printed.
 #   `rm -rf .venv` forces a clean rebuild. FURNITURE_PYTHON picks the base
 #   interpreter (default: python3).
-# - Activates the venv (VIRTUAL_ENV, PATH).
+# - Activates the venv (VIRTUAL_ENV, PATH) and makes it the ament prefix
+#   (AMENT_PREFIX_PATH, for the interface packages and installed share/ dirs).
 #
 # Safe under `set -euo pipefail` and from any working directory. On failure it
 # returns non-zero (which stops a `set -e` caller).
@@ -54,6 +58,10 @@ _furniture_env_main() {
         export VIRTUAL_ENV="$venv"
         export PATH="$venv/bin:${PATH:-}"
     fi
+    case ":${AMENT_PREFIX_PATH:-}:" in
+        *":$venv:"*) ;;
+        *) export AMENT_PREFIX_PATH="$venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}" ;;
+    esac
     unset PYTHONHOME
     hash -r 2>/dev/null || true
     return 0
@@ -65,8 +73,10 @@ _furniture_env_hash() (
     cd "$1" || exit 1
     {
         for f in scripts/_env.sh scripts/requirements.txt scripts/requirements-nodeps.txt \
+                 scripts/build_interfaces.py \
                  src/furniture_dsm/setup.py src/furniture_dsm/setup.cfg src/furniture_dsm/package.xml \
-                 src/furniture_sim/setup.py src/furniture_sim/setup.cfg src/furniture_sim/package.xml; do
+                 src/furniture_sim/setup.py src/furniture_sim/setup.cfg src/furniture_sim/package.xml \
+                 $(find src/furniture_msgs src/stand_in -type f | LC_ALL=C sort); do
             printf '%s\n' "$f"
             cat "$f" || exit 1
         done
@@ -105,8 +115,14 @@ _furniture_env_install() {
     _furniture_env_pip "$venv" install -q --no-deps --no-build-isolation --use-pep517 \
         -e "$repo_root/src/furniture_dsm" -e "$repo_root/src/furniture_sim" || return 1
     # compile the control-law kernels into their cache once, so that processes started together
-    # (ten agent nodes) load them instead of each compiling them
-    "$venv/bin/python" -m furniture_dsm.law || return 1
+    # (ten agent nodes) load them instead of each compiling them; meanwhile colcon builds the
+    # interface packages into the venv (each takes most of a core for about 15 s)
+    local warm_pid warm_rc=0 build_rc=0
+    "$venv/bin/python" -m furniture_dsm.law &
+    warm_pid=$!
+    "$venv/bin/python" "$repo_root/scripts/build_interfaces.py" "$venv" || build_rc=$?
+    wait "$warm_pid" || warm_rc=$?
+    [ "$build_rc" = 0 ] && [ "$warm_rc" = 0 ] || return 1
     printf '%s\n' "$want" >"$stamp" || return 1
     echo "_env.sh: $venv ready in $(( SECONDS - t0 )) s" >&2
 }

@@ -4,7 +4,8 @@
 #   scripts/run_scenario.sh [SCENARIO] [--bag DIR] [--mode realtime|lockstep] [--timeout S] [--params FILE]
 #                           [--domain-id N]
 #
-# SCENARIO     scenario YAML (default: config/scenarios/ward.yaml, else three_beds.yaml)
+# SCENARIO     scenario YAML file, or a name: ward is config/scenarios/ward.yaml (or an installed
+#              share/furniture_sim/config/scenarios/ward.yaml); default: ward, else three_beds
 # --bag DIR    new rosbag2/MCAP directory (default: out/runs/<scenario>_<date>-<time>); the PNG of
 #              the trajectories is written beside it as DIR.png, the logs into DIR.logs/
 # --mode       realtime (default; 1/dt Hz of wall time) or lockstep (deterministic)
@@ -32,7 +33,7 @@ fi
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 PY="${PYTHON:-python}"
 
-usage() { sed -n '2,15s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"; }
+usage() { sed -n '2,16s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"; }
 die() { echo "error: $*" >&2; exit 2; }
 
 scenario="" bag="" mode="realtime" timeout_s="300" params="" domain=""

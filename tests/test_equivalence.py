@@ -1,4 +1,4 @@
-"""Lockstep over ROS gives the in-process simulator's trajectories (within 1e-6 m).
+"""Lockstep over ROS gives the in-process simulator's trajectories (within 1e-9 m).
 
 The ROS run is the full path: sim_node publishes odometry (pose, twist in the body frame), every
 agent_node decides from its own and its neighbours' odometry with ``compute_twists``, sends a
@@ -23,7 +23,7 @@ from ros_helpers import RosHarness, start_run
 
 pytestmark = pytest.mark.ros
 
-TOLERANCE_M = 1e-6
+TOLERANCE_M = 1e-9
 
 MIXED = dict(dt=0.05, max_steps=400, algorithm="safe-hdsm", agents=[
     dict(name="bed1", shape="rectangle", length=2.0, width=1.0, margin=0.9, start=[0.0, 0.0, 0.0],

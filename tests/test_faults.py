@@ -28,7 +28,7 @@ from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import String
+from furniture_msgs.msg import AgentDescription
 
 from furniture_dsm.ros import convert as rc
 from furniture_dsm.ros.agent_node import AgentNode
@@ -189,8 +189,8 @@ def test_bad_messages_are_dropped_and_commands_stay_finite_and_bounded(ros):
     probe = Probe(ros, cmd=["bed1"])
     odom1 = probe.node.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
     odom2 = probe.node.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
-    desc2 = probe.node.create_publisher(String, "/bed2/description", LATCHED_QOS)
-    desc2.publish(rc.description_msg(Rectangle(2.0, 1.0, 0.9), 1.0))
+    desc2 = probe.node.create_publisher(AgentDescription, "/bed2/description", LATCHED_QOS)
+    desc2.publish(rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 1.0))
     assert ros.spin_until(lambda: agent.peers.get("bed2") is not None and agent.peers.get("bed2").footprint
                           is not None and odom2.get_subscription_count() > 0 and odom1.get_subscription_count() > 0)
     stamp = [0]
@@ -243,17 +243,25 @@ def test_bad_messages_are_dropped_and_commands_stay_finite_and_bounded(ros):
     assert ros.spin_until(lambda: agent.stats["rejected"].get("/bed2/odom: pose", 0) == 1, 10.0)
     np.testing.assert_array_equal(agent.peers.get("bed2").pose, before)
 
-    # descriptions: not JSON, wrong types, another footprint: dropped; another priority: accepted
-    for text, key in (("{not json", "/bed2/description: "),
-                      ('{"format": "furniture_dsm/description/v1", "shape": "rectangle", "length": "2", '
-                       '"width": 1, "margin": 0.9, "priority": 1}', "/bed2/description: length"),
-                      ('[1, 2]', "/bed2/description: "),
-                      (rc.description_json(Rectangle(3.0, 1.0, 0.9), 1.0), "/bed2/description: footprint")):
+    # descriptions of another protocol version, frame or shape, bad dimensions, another footprint: dropped;
+    # another priority: accepted
+    def bad_description(**change):
+        msg = rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 1.0)
+        for key, value in change.items():
+            setattr(msg, key, value)
+        return msg
+
+    for msg, key in ((bad_description(protocol_version=rc.PROTOCOL_VERSION + 1), "/bed2/description: protocol_version"),
+                     (bad_description(dimensions=[-2.0, 1.0]), "/bed2/description: length"),
+                     (bad_description(header=rc.description_msg("bed9", Rectangle(2.0, 1.0, 0.9), 1.0).header),
+                      "/bed2/description: header.frame_id"),
+                     (bad_description(shape="hexagon"), "/bed2/description: shape"),
+                     (rc.description_msg("bed2", Rectangle(3.0, 1.0, 0.9), 1.0), "/bed2/description: footprint")):
         count = agent.stats["rejected"].get(key, 0)
-        desc2.publish(String(data=text))
+        desc2.publish(msg)
         assert ros.spin_until(lambda key=key, count=count: agent.stats["rejected"].get(key, 0) > count, 10.0), key
     assert agent.peers.get("bed2").footprint == Rectangle(2.0, 1.0, 0.9)
-    desc2.publish(rc.description_msg(Rectangle(2.0, 1.0, 0.9), 7.5))
+    desc2.publish(rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 7.5))
     assert ros.spin_until(lambda: agent.peers.get("bed2").priority == 7.5, 10.0)
 
     # a goal in another frame or absurd: ignored; the node keeps answering
@@ -280,8 +288,8 @@ def test_stale_neighbour_is_avoided_with_a_grown_margin_and_the_watchdog_stops_a
     probe = Probe(ros, cmd=["bed1"])
     odom1 = probe.node.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
     odom2 = probe.node.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
-    desc2 = probe.node.create_publisher(String, "/bed2/description", LATCHED_QOS)
-    desc2.publish(rc.description_msg(Rectangle(2.0, 1.0, 0.9), 1.0))
+    desc2 = probe.node.create_publisher(AgentDescription, "/bed2/description", LATCHED_QOS)
+    desc2.publish(rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 1.0))
     assert ros.spin_until(lambda: agent.peers.get("bed2") is not None and agent.peers.get("bed2").footprint
                           is not None and odom2.get_subscription_count() > 0)
     odom2.publish(rc.odometry_msg("bed2", 0, [4.0, 0.0, 0.0], [0.0] * 3))  # then it falls silent

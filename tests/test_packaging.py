@@ -1,13 +1,16 @@
-"""Packaging: the two ament_python packages build with colcon and install with pip.
+"""Packaging: the ament_python packages build with colcon and install with pip, the interface
+packages build with colcon, and every package.xml declares what its code uses.
 
-Covers src/*/package.xml, setup.py, setup.cfg, the ros2_ws/src symlinks and
-scripts/_env.sh. No ROS install is needed: colcon and ament_package come from
-PyPI (scripts/requirements.txt).
+Covers src/*/package.xml (and the tf2_msgs stand-in's), setup.py, setup.cfg, the ros2_ws/src
+symlinks and scripts/_env.sh. No ROS install is needed: colcon, ament and rosidl come from PyPI
+(scripts/requirements.txt).
 """
 
+import ast
 import configparser
 import importlib.metadata
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -17,6 +20,10 @@ from pathlib import Path
 import pytest
 
 PACKAGES = ("furniture_dsm", "furniture_sim")
+INTERFACE_PACKAGES = ("furniture_msgs",)
+REPO = Path(__file__).resolve().parents[1]
+#: Every package.xml of the repository (the ament_python packages, the interfaces, the stand-in).
+MANIFESTS = sorted(REPO.glob("src/**/package.xml"))
 
 # (package, console scripts and their entry points)
 CONSOLE_SCRIPTS = {
@@ -31,17 +38,51 @@ CONSOLE_SCRIPTS = {
     },
 }
 
-EXEC_DEPENDS = {
-    "furniture_dsm": {
-        "rclpy", "std_msgs", "geometry_msgs", "nav_msgs",
-        "python3-numpy", "python3-scipy", "python3-yaml",
-    },
-    "furniture_sim": {
-        "rclpy", "std_msgs", "geometry_msgs", "nav_msgs", "visualization_msgs",
-        "rosgraph_msgs", "furniture_dsm",
-        "python3-numpy", "python3-scipy", "python3-yaml", "python3-matplotlib",
-    },
-}
+#: Import names whose rosdep key is not ``python3-<name>``.
+ROSDEP_KEY_OF_IMPORT = {"yaml": "python3-yaml", "PIL": "python3-pil"}
+
+
+def _ament_packages() -> set:
+    """ROS packages: those in the ament index of this environment, and the repository's own."""
+    names = {ET.parse(m).getroot().findtext("name") for m in MANIFESTS}
+    for prefix in [sys.prefix, *os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)]:
+        index = Path(prefix) / "share" / "ament_index" / "resource_index" / "packages"
+        if index.is_dir():
+            names |= {p.name for p in index.iterdir()}
+    return names
+
+
+def imported_modules(package_dir: Path) -> set:
+    """Top-level modules every .py file below ``package_dir`` imports (also inside functions), less
+    the standard library, relative imports and the package itself."""
+    modules = set()
+    for path in package_dir.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                modules |= {alias.name.split(".")[0] for alias in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                modules.add(node.module.split(".")[0])
+    return modules - set(sys.stdlib_module_names) - {"__future__", package_dir.name}
+
+
+def rosdep_keys(modules: set) -> set:
+    """The package.xml dependency of each imported module: a ROS package by its name, a Python
+    library by its rosdep key (``python3-<name>``)."""
+    ros = _ament_packages()
+    return {m if m in ros else ROSDEP_KEY_OF_IMPORT.get(m, f"python3-{m}") for m in modules}
+
+
+def interface_dependencies(package_dir: Path) -> set:
+    """Packages whose types the .msg/.srv/.action files of an interface package use (``pkg/Type``)."""
+    used = set()
+    for path in package_dir.rglob("*"):
+        if path.suffix in (".msg", ".srv", ".action"):
+            for line in path.read_text().splitlines():
+                field = line.split("#", 1)[0].split()
+                if field and "/" in field[0]:
+                    used.add(field[0].split("/")[0])
+    return used - {package_dir.name}
+
 
 # (package, repository config glob, install destination under share/<package>)
 CONFIG_DATA = {
@@ -71,10 +112,43 @@ def test_package_xml_is_format_3_ament_python(repo_root, package):
     assert root.findtext("license") == "Apache-2.0"
     assert root.findtext("maintainer") == "furniture_dsm team"
     assert root.findtext("export/build_type") == "ament_python"
-    exec_depends = {e.text for e in root.findall("exec_depend")}
-    assert "rclpy" in exec_depends
-    assert exec_depends == EXEC_DEPENDS[package]
+    assert "rclpy" in {e.text for e in root.findall("exec_depend")}
     assert {e.text for e in root.findall("test_depend")} == {"python3-pytest"}
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_package_xml_declares_exactly_what_the_code_imports(repo_root, package):
+    root = ET.parse(repo_root / "src" / package / "package.xml").getroot()
+    declared = [e.text for e in root.findall("exec_depend")] + [e.text for e in root.findall("depend")]
+    imported = rosdep_keys(imported_modules(repo_root / "src" / package / package))
+    assert len(declared) == len(set(declared)), "declared twice"
+    assert set(declared) == imported, (f"undeclared: {sorted(imported - set(declared))}; "
+                                       f"declared but not imported: {sorted(set(declared) - imported)}")
+
+
+@pytest.mark.parametrize("manifest", [m for m in MANIFESTS if ET.parse(m).getroot().findtext("export/build_type")
+                                      == "ament_cmake"], ids=lambda m: m.parent.name)
+def test_interface_package_xml_declares_what_its_messages_use(manifest):
+    root = ET.parse(manifest).getroot()
+    assert root.get("format") == "3"
+    assert {e.text for e in root.findall("buildtool_depend")} == {"ament_cmake", "rosidl_default_generators"}
+    assert {e.text for e in root.findall("exec_depend")} == {"rosidl_default_runtime"}
+    assert [e.text for e in root.findall("member_of_group")] == ["rosidl_interface_packages"]
+    assert {e.text for e in root.findall("depend")} == interface_dependencies(manifest.parent)
+    cmake = (manifest.parent / "CMakeLists.txt").read_text()
+    listed = set(re.findall(r'"(msg/[A-Za-z0-9_]+\.msg)"', cmake))
+    assert listed == {str(p.relative_to(manifest.parent)) for p in manifest.parent.glob("msg/*.msg")}
+    assert set(re.search(r"DEPENDENCIES ([\w ]+)", cmake).group(1).split()) == interface_dependencies(manifest.parent)
+
+
+def test_the_import_reader_sees_lazy_imports_and_maps_keys(tmp_path):
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "a.py").write_text("import os\nimport numpy as np\nfrom . import b\n"
+                              "def f():\n    from geometry_msgs.msg import Twist\n    import yaml\n")
+    (pkg / "b.py").write_text("from pkg.a import f\nfrom rosbags.typesys import Stores\n")
+    assert imported_modules(pkg) == {"numpy", "geometry_msgs", "yaml", "rosbags"}
+    assert rosdep_keys(imported_modules(pkg)) == {"python3-numpy", "geometry_msgs", "python3-yaml", "python3-rosbags"}
 
 
 @pytest.mark.parametrize("package", PACKAGES)
@@ -85,7 +159,7 @@ def test_setup_cfg_puts_scripts_where_ros2_run_looks(repo_root, package):
     assert cfg["install"]["install_scripts"] == f"$base/lib/{package}"
 
 
-@pytest.mark.parametrize("package", PACKAGES)
+@pytest.mark.parametrize("package", (*PACKAGES, *INTERFACE_PACKAGES))
 def test_ros2_ws_links_are_relative_and_resolve(repo_root, package):
     link = repo_root / "ros2_ws" / "src" / package
     assert link.is_symlink()
@@ -112,18 +186,20 @@ def test_console_script_in_venv(package, script, target):
 
 @pytest.fixture(scope="module")
 def colcon_install(repo_root, tmp_path_factory):
-    """install/ of `colcon build` run on a copy of ros2_ws (symlinks resolved)."""
+    """install/ of `colcon build` run on a copy of ros2_ws (symlinks resolved): the Python packages
+    and the interface package, with the venv as the underlay (as scripts/build_interfaces.py)."""
     ws = tmp_path_factory.mktemp("ws")
     ignore = shutil.ignore_patterns("__pycache__", "*.egg-info", "build", "install", "log")
-    for package in PACKAGES:
+    for package in (*PACKAGES, *INTERFACE_PACKAGES):
         shutil.copytree(repo_root / "ros2_ws" / "src" / package, ws / "src" / package,
                         symlinks=False, ignore=ignore)
-    env = dict(os.environ)
+    env = dict(os.environ, AMENT_PREFIX_PATH=sys.prefix)
     env["COLCON_HOME"] = str(ws / ".colcon")  # no user defaults or mixins
     env.pop("COLCON_DEFAULTS_FILE", None)
     proc = subprocess.run(
         [_venv_tool("colcon"), "build", "--base-paths", "src",
-         "--event-handlers", "console_direct-", "console_stderr-"],
+         "--event-handlers", "console_direct-", "console_stderr-",
+         "--cmake-args", f"-DPython3_EXECUTABLE={sys.executable}", "-DBUILD_TESTING=OFF"],
         cwd=ws, env=env, stdin=subprocess.DEVNULL, capture_output=True, text=True,
         timeout=COLCON_TIMEOUT_S,
     )
@@ -158,6 +234,52 @@ def test_colcon_installs_repo_config(repo_root, colcon_install, package):
     installed = colcon_install / package / "share" / package / dest
     for source in sources:
         assert (installed / source.name).read_bytes() == source.read_bytes()
+
+
+def test_colcon_builds_the_interface_package_with_its_type_hash(colcon_install):
+    """The installed AgentDescription imports from the install alone (setup.sh) and has the hash rosbags computes."""
+    share = colcon_install / "furniture_msgs" / "share" / "furniture_msgs"
+    assert (share / "msg" / "AgentDescription.msg").is_file()
+    script = ("import rclpy, sys\n"
+              "from furniture_msgs.msg import AgentDescription\n"
+              "from furniture_sim.bag.types import type_hash\n"
+              "rclpy.init()\n"
+              "node = rclpy.create_node('hash_probe')\n"
+              "node.create_publisher(AgentDescription, '/probe/description', 1)\n"
+              "(info,) = node.get_publishers_info_by_topic('/probe/description')\n"
+              "print(info.topic_type_hash, type_hash('furniture_msgs/msg/AgentDescription'))\n"
+              "import furniture_msgs; print(furniture_msgs.__file__)\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("AMENT_PREFIX_PATH", "_ROS_WHEELS_BOOTSTRAP_COMPLETE")}
+    proc = subprocess.run(["bash", "-c", f". '{colcon_install}/setup.sh' && '{sys.executable}' -c \"$0\"", script],
+                          env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    live, computed, module = proc.stdout.split()
+    assert live == computed and re.fullmatch(r"RIHS01_[0-9a-f]{64}", live)
+    assert module.startswith(str(colcon_install))
+
+
+def test_the_tf2_msgs_stand_in_is_built_only_where_no_tf2_msgs_is_importable(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("build_interfaces", REPO / "scripts" / "build_interfaces.py")
+    build_interfaces = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(build_interfaces)
+    venv = Path(sys.prefix)
+    assert build_interfaces.STAND_IN_MARK in (venv / "share" / "tf2_msgs" / "package.xml").read_text()
+    assert build_interfaces.tf2_msgs_needed(venv)  # ours: rebuilt with the other interfaces
+    # another prefix without our stand-in, where tf2_msgs imports (here: ours, as an upstream one would): not built
+    assert not build_interfaces.tf2_msgs_needed(tmp_path)
+
+
+def test_scenario_names_resolve_in_an_installed_share(colcon_install, tmp_path):
+    """Without the repository's config/ (FURNITURE_DSM_CONFIG_DIR elsewhere), `ward` is the installed one."""
+    env = dict(os.environ, FURNITURE_DSM_CONFIG_DIR=str(tmp_path),
+               AMENT_PREFIX_PATH=f"{colcon_install / 'furniture_sim'}{os.pathsep}{sys.prefix}")
+    script = "from furniture_sim.node.config import resolve_scenario; print(resolve_scenario('ward'))"
+    proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert Path(proc.stdout.strip()) == (colcon_install / "furniture_sim" / "share" / "furniture_sim" / "config"
+                                         / "scenarios" / "ward.yaml")
 
 
 # --- scripts/_env.sh -----------------------------------------------------------

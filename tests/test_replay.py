@@ -10,10 +10,12 @@ import numpy as np
 import pytest
 from nav_msgs.msg import Odometry
 from rclpy.serialization import serialize_message
+from furniture_msgs.msg import AgentDescription
 from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
 
 from furniture_dsm.ros import convert as rc
-from furniture_dsm.ros.qos import LATCHED_QOS, STATE_QOS
+from furniture_dsm.ros.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS, TF_QOS
 from furniture_dsm.law import Circle, Rectangle
 from furniture_sim.bag import BagWriter
 from furniture_sim.replay import main, trajectory_from_bag
@@ -66,24 +68,39 @@ def test_npz_png_and_gif(recorded, tmp_path, capsys):
 @pytest.mark.ros
 def test_republish_at_recorded_timing(recorded, ros_domain):
     bag, sim_traj = recorded
-    got = {"odom": [], "scenario": []}
+    got = {"odom": [], "scenario": [], "tf": [], "description": []}
     arrival = []
+    cmd_vel_qos = []
     with RosHarness(ros_domain) as ros:
         probe = ros.node("probe")
         probe.create_subscription(Odometry, "/bed1/odom", lambda m: (got["odom"].append(rc.odometry_state(m)),
                                                                      arrival.append(time.monotonic())), STATE_QOS)
         probe.create_subscription(String, "/scenario", lambda m: got["scenario"].append(m.data), LATCHED_QOS)
+        probe.create_subscription(TFMessage, "/tf", got["tf"].append, TF_QOS)
+        probe.create_subscription(AgentDescription, "/bed2/description", got["description"].append, LATCHED_QOS)
         proc = subprocess.Popen([sys.executable, "-m", "furniture_sim.replay", str(bag), "--republish", "--rate",
                                  "5", "--delay", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+        def replaying() -> bool:
+            infos = probe.get_publishers_info_by_topic("/bed1/cmd_vel")
+            if infos and not cmd_vel_qos:
+                cmd_vel_qos.append(infos[0].qos_profile)
+            return proc.poll() is not None
+
         try:
-            assert ros.spin_until(lambda: proc.poll() is not None, 60.0)
+            assert ros.spin_until(replaying, 60.0)
             ros.spin_until(lambda: False, 0.3)  # drain what is still in flight
         finally:
             if proc.poll() is None:
                 proc.kill()
         out, err = proc.communicate()
     assert proc.returncode == 0, err
-    assert "not republishing /tf" in err  # no tf2_msgs wheel: /tf stays in the bag only
+    assert "not republishing" not in err  # every topic, /tf too
+    assert {t.child_frame_id for t in got["tf"][-1].transforms} == {"bed1/base_link", "bed2/base_link",
+                                                                     "bed3/base_link"}
+    assert rc.description_from_msg(got["description"][-1], "bed2").footprint.kind == "rectangle"
+    # republished with the recorded (live) QoS: cmd_vel is transient local, as the agents publish it
+    assert cmd_vel_qos and cmd_vel_qos[0].durability == COMMAND_QOS.durability
     assert len(got["scenario"]) == 1 and "bed1" in got["scenario"][0], (len(got["odom"]), err)
     # volatile messages sent before the probe matched are lost to it (as with ros2 bag play)
     stamps = [s for s, _, _ in got["odom"]]
@@ -101,9 +118,9 @@ def test_bag_without_scenario_is_read_from_descriptions(tmp_path):
     chair = Circle(0.3, 0.2)
     with BagWriter(bag) as w:
         for name, fp, prio in (("bed", bed, 1.0), ("chair", chair, 2.0)):
-            w.add_topic(f"/{name}/description", "std_msgs/msg/String", latched=True)
+            w.add_topic(f"/{name}/description", "furniture_msgs/msg/AgentDescription", latched=True)
             w.add_topic(f"/{name}/odom", "nav_msgs/msg/Odometry")
-            w.write(f"/{name}/description", 0, serialize_message(rc.description_msg(fp, prio)))
+            w.write(f"/{name}/description", 0, serialize_message(rc.description_msg(name, fp, prio)))
         w.add_topic("/bed/cmd_vel", "geometry_msgs/msg/Twist")
         w.add_topic("/bed/goal", "geometry_msgs/msg/PoseStamped")
         w.write("/bed/goal", 0, serialize_message(rc.pose_stamped_msg([5.0, 1.0, 0.5])))

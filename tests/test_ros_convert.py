@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseStamped
-from rclpy.serialization import serialize_message
+from furniture_msgs.msg import AgentDescription
+from geometry_msgs.msg import Point, PoseStamped
+from rclpy.serialization import deserialize_message, serialize_message
 
 from furniture_dsm.ros import convert as rc
 from furniture_dsm.errors import ConfigError
@@ -84,39 +84,60 @@ def test_goal_from_pose_stamped():
         rc.goal_from_pose_stamped(nan)
 
 
-@pytest.mark.parametrize("footprint, priority", [
-    (Rectangle(2.0, 1.0, 0.9), 1.0),
-    (Rectangle(1.0, 0.6, 0.0, [(0.3, 0.1)]), 2.5),
-    (Circle(0.3, 0.4), 0.5),
+@pytest.mark.parametrize("footprint, priority, algorithm", [
+    (Rectangle(2.0, 1.0, 0.9), 1.0, "yield-hdsm"),
+    (Rectangle(1.0, 0.6, 0.0, [(0.3, 0.1)]), 2.5, "safe-hdsm"),
+    (Circle(0.3, 0.4), 0.5, ""),
 ])
-def test_description_round_trip(footprint, priority):
-    text = rc.description_json(footprint, priority)
-    data = json.loads(text)
-    assert data["format"] == rc.DESCRIPTION_FORMAT and data["shape"] == footprint.kind
-    assert rc.description_from_json(text) == (footprint, priority)
+def test_description_round_trip_through_the_wire(footprint, priority, algorithm):
+    msg = rc.description_msg("bed1", footprint, priority, algorithm, stamp_ns=1_500_000_000)
+    assert msg.protocol_version == rc.PROTOCOL_VERSION == AgentDescription.PROTOCOL_VERSION
+    assert msg.header.frame_id == "bed1/base_link" and rc.stamp_to_ns(msg.header.stamp) == 1_500_000_000
+    assert msg.shape == footprint.kind and list(msg.dimension_names) == list(footprint.dimension_names())
+    back = deserialize_message(serialize_message(msg), AgentDescription)
+    assert rc.description_from_msg(back, "bed1") == (footprint, priority, algorithm)
+
+
+def _bad(**change):
+    msg = rc.description_msg("bed1", Rectangle(2.0, 1.0, 0.9), 1.0, "safe-hdsm")
+    for key, value in change.items():
+        setattr(msg, key, value)
+    return msg
 
 
 @pytest.mark.parametrize("change, field", [
-    (None, ""),  # not JSON
-    ({"format": "v0"}, "format"),
-    ({"shape": "hexagon"}, "shape"),
-    ({"length": -1.0}, "length"),
-    ({"width": "wide"}, "width"),
-    ({"margin": -0.1}, "margin"),
-    ({"priority": 0}, "priority"),
-    ({"control_points": [[0.1, 0.2, 0.3]]}, "control_points[0]"),
-    ({"control_points": [[float("nan"), 0.0]]}, "control_points[0][0]"),
+    (dict(protocol_version=rc.PROTOCOL_VERSION + 1), "protocol_version"),
+    (dict(shape="hexagon"), "shape"),
+    (dict(dimensions=[-1.0, 1.0]), "length"),
+    (dict(dimensions=[2.0]), "dimensions"),
+    (dict(dimension_names=["length", "length"]), "dimensions"),
+    (dict(dimension_names=["radius", "width"]), "radius"),
+    (dict(margin=-0.1), "margin"),
+    (dict(priority=0.0), "priority"),
+    (dict(priority=float("nan")), "priority"),
+    (dict(control_points=[Point(x=float("nan"))]), "control_points[0][0]"),
+    (dict(control_points=[Point()] * (rc.MAX_CONTROL_POINTS + 1)), "control_points"),
+    (dict(algorithm="x" * (rc.MAX_ALGORITHM_CHARS + 1)), "algorithm"),
 ])
 def test_bad_description_names_its_field(change, field):
-    if change is None:
-        text = "{not json"
-    else:
-        data = json.loads(rc.description_json(Rectangle(2.0, 1.0, 0.9), 1.0))
-        data.update(change)
-        text = json.dumps(data)
     with pytest.raises(ConfigError) as err:
-        rc.description_from_json(text, "/bed1/description")
+        rc.description_from_msg(_bad(**change), "bed1", "/bed1/description")
     assert err.value.source == "/bed1/description" and err.value.field == field
+
+
+def test_description_of_another_agent_frame_is_rejected():
+    with pytest.raises(ConfigError, match="header.frame_id: must be 'bed2/base_link', got 'bed1/base_link'"):
+        rc.description_from_msg(_bad(), "bed2")
+
+
+def test_tf_message_places_every_body_in_map():
+    msg = rc.tf_msg(2_000_000_000, ["bed1", "nurse"], np.array([[1.0, 2.0, 0.5], [-1.0, 0.0, -3.0]]))
+    assert [(t.header.frame_id, t.child_frame_id) for t in msg.transforms] == [("map", "bed1/base_link"),
+                                                                              ("map", "nurse/base_link")]
+    t = msg.transforms[0]
+    assert rc.stamp_to_ns(t.header.stamp) == 2_000_000_000
+    assert (t.transform.translation.x, t.transform.translation.y, t.transform.translation.z) == (1.0, 2.0, 0.0)
+    assert rc.quaternion_to_yaw(t.transform.rotation) == pytest.approx(0.5, abs=1e-15)
 
 
 def test_footprint_polygon_is_in_the_body_frame():

@@ -12,7 +12,7 @@ import yaml
 from geometry_msgs.msg import PolygonStamped, PoseStamped, Twist
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
-from std_msgs.msg import String
+from furniture_msgs.msg import AgentDescription
 from visualization_msgs.msg import Marker, MarkerArray
 
 from furniture_dsm.ros import convert as rc
@@ -96,11 +96,12 @@ def test_description_and_footprint_are_latched(ros):
     agent = _agent(ros, "bed1", **BED, priority=2.5, control_points=[0.5, 0.0, -0.5, 0.0])
     got = {}
     probe = ros.node("probe")  # subscribes after the agent published: transient local delivers
-    probe.create_subscription(String, "/bed1/description", lambda m: got.__setitem__("d", m), LATCHED_QOS)
+    probe.create_subscription(AgentDescription, "/bed1/description", lambda m: got.__setitem__("d", m), LATCHED_QOS)
     probe.create_subscription(PolygonStamped, "/bed1/footprint", lambda m: got.__setitem__("f", m), LATCHED_QOS)
     assert ros.spin_until(lambda: len(got) == 2, 10.0)
-    footprint, priority = rc.description_from_json(got["d"].data)
-    assert footprint == agent.config.footprint and priority == 2.5
+    footprint, priority, algorithm = rc.description_from_msg(got["d"], "bed1")
+    assert footprint == agent.config.footprint and priority == 2.5 and algorithm == agent.config.algorithm
+    assert got["d"].protocol_version == AgentDescription.PROTOCOL_VERSION
     assert footprint.control_points == ((0.5, 0.0), (-0.5, 0.0))
     poly = got["f"]
     assert poly.header.frame_id == "bed1/base_link"
@@ -127,8 +128,8 @@ def test_a_body_is_avoided_while_its_odometry_is_published(ros):
     """Its agent process died, its odometry still comes: it stays a neighbour."""
     a = _agent(ros, "alpha", **BED, discovery_period_s=0.1)
     desc_node, odom_node = ros.node("beta_agent"), ros.node("beta_driver")
-    desc = desc_node.create_publisher(String, "/beta/description", LATCHED_QOS)
-    desc.publish(rc.description_msg(Circle(0.3, 0.5), 1.0))
+    desc = desc_node.create_publisher(AgentDescription, "/beta/description", LATCHED_QOS)
+    desc.publish(rc.description_msg("beta", Circle(0.3, 0.5), 1.0))
     odom = odom_node.create_publisher(Odometry, "/beta/odom", STATE_QOS)
     assert ros.spin_until(lambda: a.peers.get("beta") is not None and a.peers.get("beta").footprint is not None
                           and odom.get_subscription_count() > 0, 10.0)
@@ -278,10 +279,11 @@ def test_sim_publishes_uncontrolled_bodies_and_markers(ros, tmp_path):
     assert nurse.footprint.kind == "circle" and nurse.footprint.margin == 0.4
     assert ros.spin_until(lambda: len(markers) > 0 and sim.done is not None, 20.0)
     m = markers[-1].markers
-    assert [x.type for x in m] == [Marker.LINE_STRIP, Marker.LINE_STRIP, Marker.LINE_STRIP, Marker.TEXT_VIEW_FACING] * 2
+    assert [x.type for x in m] == [Marker.LINE_STRIP, Marker.LINE_STRIP, Marker.LINE_STRIP, Marker.TEXT_VIEW_FACING,
+                                   Marker.LINE_STRIP] * 2
     assert {x.header.frame_id for x in m} == {"map"}
     assert [x.text for x in m if x.type == Marker.TEXT_VIEW_FACING] == ["bed1", "nurse"]
-    assert m[6].action == Marker.DELETE  # no goal drawn for an uncontrolled body
+    assert m[7].action == Marker.DELETE  # no goal drawn for an uncontrolled body
 
 
 def test_realtime_command_older_than_timeout_counts_as_zero(ros, tmp_path):
@@ -292,8 +294,8 @@ def test_realtime_command_older_than_timeout_counts_as_zero(ros, tmp_path):
         Parameter("cmd_timeout_s", value=0.2), Parameter("startup_timeout_s", value=20.0),
         Parameter("max_linear_acceleration", value=0.0)]))  # the command applies at once
     probe = ros.node("bed1_fake")  # stands in for the agent: one command, then silence
-    desc = probe.create_publisher(String, "/bed1/description", LATCHED_QOS)
-    desc.publish(rc.description_msg(sim.config.scenario.agent("bed1").footprint, 1.0))
+    desc = probe.create_publisher(AgentDescription, "/bed1/description", LATCHED_QOS)
+    desc.publish(rc.description_msg("bed1", sim.config.scenario.agent("bed1").footprint, 1.0))
     cmd = probe.create_publisher(Twist, "/bed1/cmd_vel", COMMAND_QOS)
     odoms = []
     probe.create_subscription(Odometry, "/bed1/odom", lambda m: odoms.append(rc.odometry_state(m)), STATE_QOS)

@@ -24,7 +24,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 RUN_TIMEOUT_S = 120
 AGENTS = ("bed1", "bed2", "bed3")
-EXPECTED_TOPICS = {"/clock", "/markers", "/tf", "/scenario", "/params"} | {
+EXPECTED_TOPICS = {"/clock", "/markers", "/tf", "/diagnostics", "/scenario", "/params"} | {
     f"/{a}/{t}" for a in AGENTS for t in ("odom", "cmd_vel", "description", "footprint")}
 
 

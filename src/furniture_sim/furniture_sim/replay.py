@@ -89,7 +89,7 @@ def trajectory_and_report(path):
     ValueError
         The bag holds no odometry.
     """
-    from furniture_dsm.ros.convert import description_from_json
+    from furniture_dsm.ros.convert import description_from_msg
 
     from .bag import deserialize
     from .scenario import scenario_from_dict
@@ -97,7 +97,7 @@ def trajectory_and_report(path):
     odom: dict[str, dict[int, tuple]] = defaultdict(dict)
     last_cmd: dict[str, tuple[int, np.ndarray]] = {}
     goals: dict[str, np.ndarray] = {}
-    descriptions: dict[str, str] = {}
+    descriptions: dict[str, object] = {}
     scenario = None
     messages, report = _read_messages(path)
     for m in messages:
@@ -120,7 +120,7 @@ def trajectory_and_report(path):
             g = deserialize(m.msgtype, m.cdr).pose
             goals[name] = np.array([g.position.x, g.position.y, quaternion_yaw(g.orientation)])
         elif leaf == "description":
-            descriptions[name] = deserialize(m.msgtype, m.cdr).data
+            descriptions[name] = deserialize(m.msgtype, m.cdr)
     if not odom:
         raise ValueError(f"{path}: no /<name>/odom messages in the bag")
 
@@ -133,9 +133,9 @@ def trajectory_and_report(path):
         default_goal = {n: np.asarray(specs[n].goal, float) for n in names}
     else:
         names = sorted(n for n in odom if n in descriptions)
-        parsed = [description_from_json(descriptions[n], f"/{n}/description") for n in names]
-        footprints = [f for f, _ in parsed]
-        priority = [p for _, p in parsed]
+        parsed = [description_from_msg(descriptions[n], n, f"/{n}/description") for n in names]
+        footprints = [d.footprint for d in parsed]
+        priority = [d.priority for d in parsed]
         controlled = [n in last_cmd for n in names]
         default_goal = {n: odom[n][max(odom[n])][0] for n in names}
     if not names or any(n not in odom for n in names):
@@ -248,28 +248,26 @@ def _message_class(msgtype: str):
         return None
 
 
-def _latched_topics(bag_dir: Path) -> set[str]:
-    """Topics recorded with transient-local durability (from ``metadata.yaml``)."""
+def _recorded_qos(bag_dir: Path) -> dict:
+    """``topic -> TopicQos`` recorded in ``metadata.yaml`` (the live QoS of the run)."""
     from .bag import recorded_topics
 
-    return {t.name for t in recorded_topics(bag_dir) if any(q.latched for q in t.qos)}
+    return {t.name: t.qos[0] for t in recorded_topics(bag_dir) if t.qos}
 
 
 def _republisher_class():
     from rclpy.node import Node
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    latched_qos = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    volatile_qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.VOLATILE)
+    from .bag import VOLATILE
+    from .node.recorder import qos_profile
 
     class Republisher(Node):
-        """Publishes recorded messages at their recorded timing (scaled by ``rate``); ``done`` at the end."""
+        """Publishes recorded messages at their recorded timing (scaled by ``rate``) with their recorded
+        QoS (volatile, depth 10 if none was recorded); ``done`` at the end."""
 
         TICK_S = 0.005
 
-        def __init__(self, messages, latched: set, rate: float, delay_s: float = 0.0, *, context=None):
+        def __init__(self, messages, recorded_qos: dict, rate: float, delay_s: float = 0.0, *, context=None):
             super().__init__("furniture_replay", context=context)
             self.skipped: dict[str, str] = {}
             self._pubs = {}
@@ -281,7 +279,7 @@ def _republisher_class():
                     self.skipped[m.topic] = m.msgtype
                     self.get_logger().warning(f"not republishing {m.topic}: no Python package for {m.msgtype}")
                     continue
-                qos = latched_qos if m.topic in latched else volatile_qos
+                qos = qos_profile(recorded_qos.get(m.topic, VOLATILE))
                 self._pubs[m.topic] = self.create_publisher(cls, m.topic, qos)
             self._messages = [m for m in messages if m.topic in self._pubs]
             self._rate = float(rate)
@@ -326,7 +324,8 @@ def republish(bag: Path, rate: float, delay_s: float = 0.0, *, context=None, don
     from furniture_dsm.ros.runtime import StopSignals, spin_until
 
     messages = bag_messages(bag)
-    node = _republisher_class()(messages, _latched_topics(bag), rate, delay_s, context=context)
+    node = _republisher_class()(messages, _recorded_qos(bag) if Path(bag).is_dir() else {}, rate, delay_s,
+                                context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     try:
@@ -349,7 +348,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--gif", help="animate the run here (.gif)")
     p.add_argument("--npz", help="write the trajectory here (.npz, the furniture-simulate format)")
     p.add_argument("--republish", action="store_true",
-                   help="publish the bag on its topics at its timing (not /tf: no tf2_msgs Python package)")
+                   help="publish the bag on its topics (/tf too) at its timing, with the recorded QoS")
     p.add_argument("--rate", type=float, default=1.0, help="republish speed factor, > 0 (default 1)")
     p.add_argument("--delay", type=float, default=0.0, help="seconds to wait before republishing (default 0)")
     return p

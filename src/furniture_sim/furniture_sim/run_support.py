@@ -3,9 +3,11 @@
     python -m furniture_sim.run_support plan SCENARIO --params-out FILE [--mode realtime|lockstep]
     python -m furniture_sim.run_support summary BAG [--png FILE] [--stats FILE]
 
-``plan`` validates the scenario (exit 2, one line ``error: FILE: FIELD: PROBLEM``), writes a ROS 2
-parameters file with one section per controlled agent (``/<name>/agent``: footprint, priority,
-goal, algorithm, lockstep) and prints the controlled agents' names, one per line.
+``plan`` finds the scenario (a file, or a name such as ``ward``:
+:func:`furniture_sim.node.config.resolve_scenario`), validates it (exit 2, one line
+``error: FILE: FIELD: PROBLEM``), writes a ROS 2 parameters file with one section per controlled
+agent (``/<name>/agent``: footprint, priority, goal, algorithm, lockstep) and prints the controlled
+agents' names, one per line.
 
 ``summary`` rebuilds the trajectory from the bag (:func:`furniture_sim.replay.trajectory_from_bag`),
 measures it with :func:`furniture_sim.metrics.compute_metrics` (the parameters recorded in the bag),
@@ -26,7 +28,7 @@ import yaml
 
 from furniture_dsm.errors import ConfigError
 
-__all__ = ["agent_parameters", "plan", "summary", "main"]
+__all__ = ["agent_parameters", "plan", "summary", "diagnostics_lines", "main"]
 
 
 def agent_parameters(scenario, *, lockstep: bool, params_file: str = "") -> dict:
@@ -49,10 +51,12 @@ def agent_parameters(scenario, *, lockstep: bool, params_file: str = "") -> dict
 
 def plan(scenario_path: str, params_out: str, mode: str, params_file: str = "") -> list[str]:
     """Validate the scenario, write the agents' parameters file, return the controlled names."""
+    from .node.config import resolve_scenario
     from .scenario import load_scenario
 
     if mode not in ("realtime", "lockstep"):
         raise ConfigError("--mode", "", f"must be realtime or lockstep, got {mode!r}")
+    scenario_path = str(resolve_scenario(scenario_path, "SCENARIO", ""))
     scenario = load_scenario(scenario_path)
     if params_file:
         from furniture_dsm.law import load_params
@@ -64,6 +68,37 @@ def plan(scenario_path: str, params_out: str, mode: str, params_file: str = "") 
     data = agent_parameters(scenario, lockstep=mode == "lockstep", params_file=params_file)
     Path(params_out).write_text(yaml.safe_dump(data, sort_keys=False))
     return names
+
+
+def diagnostics_lines(bag: str) -> list[str]:
+    """What every node reported on ``/diagnostics`` during the run: per status, the worst level seen,
+    for how many reports, and the first message at that level."""
+    from furniture_dsm.health import LEVEL_NAMES, OK
+    from furniture_dsm.ros.diagnostics import DIAGNOSTICS_TOPIC, health_from_status
+
+    from .bag import deserialize, read_bag
+
+    worst: dict[str, tuple[int, str]] = {}
+    counts: dict[str, dict[int, int]] = {}
+    for m in read_bag(bag):
+        if m.topic != DIAGNOSTICS_TOPIC:
+            continue
+        for raw in deserialize(m.msgtype, m.cdr).status:
+            s = health_from_status(raw)
+            counts.setdefault(s.name, {}).setdefault(s.level, 0)
+            counts[s.name][s.level] += 1
+            if s.name not in worst or s.level > worst[s.name][0]:
+                worst[s.name] = (s.level, s.message)
+    if not worst:
+        return []
+    lines = [f"diagnostics ({DIAGNOSTICS_TOPIC}, 1 Hz; the worst level each node reported, in how many of its "
+             "reports, and why; docs/ros.md):"]
+    for name in sorted(worst):
+        level, message = worst[name]
+        n, total = counts[name][level], sum(counts[name].values())
+        why = "" if level == OK else f": {message}"
+        lines.append(f"  {name}: {LEVEL_NAMES.get(level, level)} ({n}/{total}){why}")
+    return lines
 
 
 def _fmt(v: float, digits: int = 3) -> str:
@@ -119,6 +154,7 @@ def summary(bag: str, png: Optional[str] = None, stats: Optional[str] = None) ->
                      f"reduced by the acceleration limits, {tot['timed_out']} steps held still (command timed "
                      f"out); bad input dropped {sum(timing.get('rejected', {}).values())}; foreign publishers: "
                      f"{', '.join(foreign) if foreign else 'none'}")
+    lines += diagnostics_lines(bag)
     if png:
         from .plotting import plot_trajectory
 

@@ -6,8 +6,8 @@ node in namespace ``/X``, so several agents never share a node name).
 
 Topics of agent ``<name>``:
 
-- publishes ``/<name>/description`` (std_msgs/String, JSON: footprint, margin, control points,
-  priority) and ``/<name>/footprint`` (geometry_msgs/PolygonStamped, body frame), both latched
+- publishes ``/<name>/description`` (furniture_msgs/AgentDescription: footprint, margin, control
+  points, priority, control law, protocol version) and ``/<name>/footprint`` (geometry_msgs/PolygonStamped, body frame), both latched
   (reliable, transient local), and ``/<name>/cmd_vel`` (geometry_msgs/Twist, body frame, REP 103;
   reliable, transient local, depth 1: a simulator that matches late still gets the last command);
 - subscribes ``/<name>/odom`` (nav_msgs/Odometry), ``/<name>/goal`` (geometry_msgs/PoseStamped in
@@ -33,22 +33,22 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from std_msgs.msg import String
+from diagnostic_msgs.msg import DiagnosticArray
+from furniture_msgs.msg import AgentDescription
 
 from ..agent.core import (AGENT_PARAMETERS, DESCRIPTION_MIN_PERIOD_S, AgentConfig, PeerTable, Responder,
                           UrgencyTracker, WarningThrottle, agent_config, decide, own_bodies)
+from ..agent.health import AgentHealth
 from ..errors import ConfigError
 from ..law.controller import warm_up
 from . import convert as rc
 from . import parameters
+from .diagnostics import DIAGNOSTICS_PERIOD_S, DIAGNOSTICS_TOPIC, diagnostic_array
 from .graph import GraphWatcher
-from .qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
+from .qos import COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, STATE_QOS
 from .runtime import run_node
 
-__all__ = ["AgentNode", "main", "name_from_args", "DESCRIPTION_TYPE"]
-
-#: The type of ``/<name>/description``.
-DESCRIPTION_TYPE = "std_msgs/msg/String"
+__all__ = ["AgentNode", "main", "name_from_args"]
 #: At most one warning per kind of bad input (topic and field) per this period (s).
 WARNING_PERIOD_S = 5.0
 
@@ -111,7 +111,7 @@ class AgentNode(Node):
         self._goal: Optional[np.ndarray] = None if cfg.goal is None else np.asarray(cfg.goal)
         self._stopped = False
         self._peer_subs: dict[str, list] = {}
-        self.graph = GraphWatcher(self, DESCRIPTION_TYPE)
+        self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE)
         self._throttle = WarningThrottle(WARNING_PERIOD_S)
         self._published_priority = cfg.priority
         self._description_stamp_ns: Optional[int] = None
@@ -124,7 +124,7 @@ class AgentNode(Node):
         self.last_decision = None
 
         n = self.agent_name
-        self._desc_pub = self.create_publisher(String, rc.agent_topic(n, "description"), LATCHED_QOS)
+        self._desc_pub = self.create_publisher(AgentDescription, rc.agent_topic(n, "description"), LATCHED_QOS)
         self._footprint_pub = self.create_publisher(PolygonStamped, rc.agent_topic(n, "footprint"), LATCHED_QOS)
         self._cmd_pub = self.create_publisher(Twist, rc.agent_topic(n, "cmd_vel"), COMMAND_QOS)
         # odometry arrives raw and is read by convert.odometry_checked_cdr (N x N messages per step)
@@ -132,6 +132,9 @@ class AgentNode(Node):
         self.create_subscription(PoseStamped, rc.agent_topic(n, "goal"), self._on_goal, STATE_QOS)
         self._watchdog = self.create_timer(self.config.period_s, self._on_watchdog)
         self._discovery = self.create_timer(self.config.discovery_period_s, self._discover)
+        self.health = AgentHealth(f"{self.graph.own_name}: health", n, None if cfg.lockstep else cfg.period_s)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._publish_description()
@@ -150,7 +153,9 @@ class AgentNode(Node):
     def _publish_description(self, priority: Optional[float] = None, footprint: bool = True) -> None:
         """The latched description (with ``priority``: default the current effective one)."""
         priority = self.urgency.priority if priority is None else float(priority)
-        self._desc_pub.publish(rc.description_msg(self.config.footprint, priority))
+        stamp_ns = max(0, self.stats["last_stamp_ns"])  # the latest state's (simulated) time
+        self._desc_pub.publish(rc.description_msg(self.agent_name, self.config.footprint, priority,
+                                                  self.config.algorithm, stamp_ns))
         self._published_priority = priority
         self.stats["descriptions"] += 1
         if footprint:
@@ -196,6 +201,7 @@ class AgentNode(Node):
         self.peers.stale_speed_m_s = new.params.limits.max_linear_speed
         if new.rate_hz != old.rate_hz:
             self.responder.period_s = new.period_s
+            self.health.deadline_s = None if new.lockstep else new.period_s
             self.destroy_timer(self._watchdog)
             self._watchdog = self.create_timer(new.period_s, self._on_watchdog)
         if new.discovery_period_s != old.discovery_period_s:
@@ -246,10 +252,10 @@ class AgentNode(Node):
         if self.responder.pending_ns is not None:
             self._try_answer()
 
-    def _on_peer_description(self, name: str, msg: String) -> None:
+    def _on_peer_description(self, name: str, msg: AgentDescription) -> None:
         topic = rc.agent_topic(name, "description")
         try:
-            footprint, priority = rc.description_from_json(msg.data, topic)
+            footprint, priority, _algorithm = rc.description_from_msg(msg, name, topic)
             changed = self.peers.describe(name, footprint, priority, topic)
         except ConfigError as exc:
             self._warn(f"{topic}: {exc.field}", f"ignoring description: {exc}")
@@ -303,7 +309,7 @@ class AgentNode(Node):
         alive = self.graph.agents(known=self._peer_subs, exclude=self.agent_name)
         for other in sorted(alive - set(self._peer_subs)):
             self._peer_subs[other] = [self.create_subscription(
-                String, rc.agent_topic(other, "description"),
+                AgentDescription, rc.agent_topic(other, "description"),
                 lambda m, n=other: self._on_peer_description(n, m), LATCHED_QOS)]
         for other in sorted(set(self._peer_subs) - alive):
             for sub in self._peer_subs.pop(other):
@@ -344,7 +350,12 @@ class AgentNode(Node):
             decision, twist = None, np.zeros(3)
         self._cmd_pub.publish(rc.twist_msg(twist))
         self.stats["published"] += 1
-        self.responder.answered(self._now_s())
+        now = self._now_s()
+        arrival_s = self.responder.pending_since_s
+        self.responder.answered(now)
+        self.health.answered(None if arrival_s is None else now - arrival_s,
+                             emergency_stop=decision is not None and bool(decision.command.emergency_stop[0]),
+                             error=decision is None)
         self.stats["answers"] += 1
         if self.peers.stale:
             self.stats["stale_answers"] += 1
@@ -362,6 +373,14 @@ class AgentNode(Node):
             return
         self._description_stamp_ns = stamp_ns
         self._publish_description(priority, footprint=False)
+
+    def _publish_diagnostics(self) -> None:
+        """/diagnostics: this agent's health over the last period (:mod:`furniture_dsm.agent.health`)."""
+        last_own = self.responder.last_own_s
+        status = self.health.report(odometry_age_s=None if last_own is None else self._now_s() - last_own,
+                                    watchdog_stopped=self._stopped, stale=self.peers.stale,
+                                    priority=self.urgency.priority, base_priority=self.config.priority)
+        self._diagnostics_pub.publish(diagnostic_array([status], self.get_clock().now().nanoseconds))
 
     def stop_command(self, timeout_s: float = 0.5) -> None:
         """Command zero (the node is shutting down: a bed without its controller stands still) and

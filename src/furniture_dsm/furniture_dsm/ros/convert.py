@@ -6,7 +6,7 @@ raw-CDR odometry reader in :mod:`furniture_dsm.ros.cdr`. The control law (:mod:`
 
 Conventions
 -----------
-- Topics of agent ``<name>``: ``/<name>/description`` (std_msgs/String, JSON, latched),
+- Topics of agent ``<name>``: ``/<name>/description`` (furniture_msgs/AgentDescription, latched),
   ``/<name>/footprint`` (geometry_msgs/PolygonStamped, latched, body frame),
   ``/<name>/odom`` (nav_msgs/Odometry), ``/<name>/goal`` (geometry_msgs/PoseStamped),
   ``/<name>/cmd_vel`` (geometry_msgs/Twist, body frame).
@@ -24,16 +24,16 @@ dominates at this size); arrays come back as ``(3,)`` float64.
 
 from __future__ import annotations
 
-import json
 import math
-from typing import Any, Mapping, Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point32, PolygonStamped, PoseStamped, Quaternion, Twist
+from furniture_msgs.msg import AgentDescription
+from geometry_msgs.msg import Point, Point32, PolygonStamped, PoseStamped, Quaternion, TransformStamped, Twist
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
 
 from ..errors import ConfigError
 from ..law import Shape, quaternion_yaw, shape_from_dict
@@ -42,7 +42,8 @@ from .cdr import is_plain_little_endian, odometry_fields
 
 __all__ = [
     "MAP_FRAME",
-    "DESCRIPTION_FORMAT",
+    "DESCRIPTION_TYPE",
+    "PROTOCOL_VERSION",
     "body_frame",
     "agent_topic",
     "agent_of_topic",
@@ -61,17 +62,20 @@ __all__ = [
     "twist_body",
     "goal_from_pose_stamped",
     "pose_stamped_msg",
-    "description_json",
-    "description_from_json",
+    "Description",
     "description_msg",
+    "description_from_msg",
     "footprint_polygon_msg",
     "clock_msg",
+    "tf_msg",
 ]
 
 #: The world frame of every pose and marker.
 MAP_FRAME = "map"
-#: ``format`` key of the description JSON; bumped when its fields change.
-DESCRIPTION_FORMAT = "furniture_dsm/description/v1"
+#: The type of ``/<name>/description``.
+DESCRIPTION_TYPE = "furniture_msgs/msg/AgentDescription"
+#: The wire protocol version this build speaks (``AgentDescription.PROTOCOL_VERSION``).
+PROTOCOL_VERSION = AgentDescription.PROTOCOL_VERSION
 #: The per-agent topics, relative to ``/<name>/``.
 AGENT_TOPICS = ("description", "footprint", "odom", "goal", "cmd_vel")
 NS_PER_S = 1_000_000_000
@@ -304,47 +308,71 @@ def pose_stamped_msg(pose, stamp_ns: int = 0) -> PoseStamped:
     return msg
 
 
-def description_json(footprint: Shape, priority: float) -> str:
-    """The description JSON of an agent: footprint (its dict form: ``shape``, dimensions, ``margin``,
-    ``control_points``) and priority; lengths in m, control points in the body frame. Keys sorted, so
-    equal descriptions are equal strings."""
-    d: dict[str, Any] = {"format": DESCRIPTION_FORMAT, **footprint.to_dict(), "priority": float(priority)}
-    return json.dumps(d, sort_keys=True)
+class Description(NamedTuple):
+    """What an agent description says: ``footprint`` (Shape, m), ``priority`` (> 0), ``algorithm``
+    (the control law it runs; empty for a body nobody controls)."""
+
+    footprint: Shape
+    priority: float
+    algorithm: str
 
 
-#: Longest description text accepted (bytes); a longer one is dropped before parsing.
-MAX_DESCRIPTION_BYTES = 64 * 1024
+#: Bounds on a received description, far above any real footprint: larger ones are dropped.
+MAX_DIMENSIONS = 16
+MAX_CONTROL_POINTS = 64
+MAX_ALGORITHM_CHARS = 64
 
 
-def description_from_json(text: str, source: str = "description") -> tuple[Shape, float]:
-    """Parse and validate a description JSON into ``(Shape, priority)``.
+def description_msg(name: str, footprint: Shape, priority: float, algorithm: str = "",
+                    stamp_ns: int = 0) -> AgentDescription:
+    """The ``furniture_msgs/AgentDescription`` of agent ``name``: footprint (kind, dimensions by
+    name, margin, control points in ``<name>/base_link``), priority and control law, stamped
+    ``stamp_ns``, with this build's :data:`PROTOCOL_VERSION`."""
+    msg = AgentDescription()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = body_frame(name)
+    msg.protocol_version = PROTOCOL_VERSION
+    msg.shape = footprint.kind
+    msg.dimension_names = list(footprint.dimension_names())
+    msg.dimensions = [float(v) for v in footprint.size]
+    msg.margin = float(footprint.margin)
+    msg.control_points = [Point(x=float(x), y=float(y), z=0.0) for x, y in footprint.control_points]
+    msg.priority = float(priority)
+    msg.algorithm = algorithm
+    return msg
+
+
+def description_from_msg(msg, name: str, source: str = "description") -> Description:
+    """Validate an AgentDescription of agent ``name`` (an rclpy message, or a rosbags one from a bag).
 
     Raises
     ------
     ConfigError
-        Too long, not JSON, another ``format``, or a missing or invalid field (``source: field: problem``).
+        ``source: FIELD: PROBLEM``: another ``protocol_version``, a ``header.frame_id`` other than
+        ``<name>/base_link``, an unknown shape, dimensions unlike the shape's or invalid, a bad
+        margin, control point or priority, or more than the MAX_* bounds. Drop such a message.
     """
-    if not isinstance(text, str) or len(text) > MAX_DESCRIPTION_BYTES:
-        raise ConfigError(source, "", f"longer than {MAX_DESCRIPTION_BYTES} bytes: dropped unread")
-    try:
-        data = json.loads(text)
-    except (TypeError, ValueError):
-        raise ConfigError(source, "", "not valid JSON") from None
-    if not isinstance(data, dict):
-        raise ConfigError(source, "", "must be a JSON object")
-    if data.get("format") != DESCRIPTION_FORMAT:
-        raise ConfigError(source, "format", f"must be {DESCRIPTION_FORMAT!r}, got {str(data.get('format'))[:MAX_QUOTED]!r}")
-    priority = data.get("priority")
-    if isinstance(priority, bool) or not isinstance(priority, (int, float)) or not math.isfinite(priority) \
-            or priority <= 0:
-        raise ConfigError(source, "priority", f"must be a finite number > 0, got {str(priority)[:MAX_QUOTED]}")
-    shape = {k: v for k, v in data.items() if k not in ("format", "priority")}
-    return shape_from_dict(shape, source), float(priority)
-
-
-def description_msg(footprint: Shape, priority: float) -> String:
-    """std_msgs/String holding :func:`description_json`."""
-    return String(data=description_json(footprint, priority))
+    version = int(msg.protocol_version)
+    if version != PROTOCOL_VERSION:
+        raise ConfigError(source, "protocol_version", f"must be {PROTOCOL_VERSION} (this build's), got {version}")
+    frame = str(msg.header.frame_id)
+    if frame != body_frame(name):
+        raise ConfigError(source, "header.frame_id", f"must be {body_frame(name)!r}, got {frame[:MAX_QUOTED]!r}")
+    names, values = list(msg.dimension_names), [float(v) for v in msg.dimensions]
+    if len(names) != len(values) or len(names) > MAX_DIMENSIONS or len(set(names)) != len(names):
+        raise ConfigError(source, "dimensions", f"must pair with dimension_names, distinct and at most "
+                          f"{MAX_DIMENSIONS}, got {len(names)} names and {len(values)} values")
+    if len(msg.control_points) > MAX_CONTROL_POINTS:
+        raise ConfigError(source, "control_points", f"at most {MAX_CONTROL_POINTS}, got {len(msg.control_points)}")
+    algorithm = str(msg.algorithm)
+    if len(algorithm) > MAX_ALGORITHM_CHARS:
+        raise ConfigError(source, "algorithm", f"at most {MAX_ALGORITHM_CHARS} characters")
+    priority = float(msg.priority)
+    if not (math.isfinite(priority) and priority > 0):
+        raise ConfigError(source, "priority", f"must be a finite number > 0, got {priority:g}")
+    shape = {"shape": str(msg.shape), **dict(zip(names, values)), "margin": float(msg.margin),
+             "control_points": [[float(p.x), float(p.y)] for p in msg.control_points] or None}
+    return Description(shape_from_dict(shape, source), priority, algorithm)
 
 
 def footprint_polygon_msg(name: str, footprint: Shape, stamp_ns: int = 0) -> PolygonStamped:
@@ -359,3 +387,19 @@ def footprint_polygon_msg(name: str, footprint: Shape, stamp_ns: int = 0) -> Pol
 def clock_msg(stamp_ns: int) -> Clock:
     """rosgraph_msgs/Clock at ``stamp_ns``."""
     return Clock(clock=ns_to_stamp(stamp_ns))
+
+
+def tf_msg(stamp_ns: int, names: Sequence[str], poses) -> TFMessage:
+    """tf2_msgs/TFMessage of a scene: ``map -> <name>/base_link`` at each pose ``[x, y, yaw]`` (N, 3)."""
+    stamp = ns_to_stamp(stamp_ns)
+    msg = TFMessage()
+    for name, pose in zip(names, poses):
+        t = TransformStamped()
+        t.header.stamp = stamp
+        t.header.frame_id = MAP_FRAME
+        t.child_frame_id = body_frame(name)
+        t.transform.translation.x = float(pose[0])
+        t.transform.translation.y = float(pose[1])
+        t.transform.rotation = yaw_to_quaternion(float(pose[2]))
+        msg.transforms.append(t)
+    return msg

@@ -17,14 +17,18 @@ from visualization_msgs.msg import Marker, MarkerArray
 from ..law import Shape
 from .convert import MAP_FRAME, ns_to_stamp
 
-__all__ = ["SceneMarkers", "scene_markers", "MARKERS_PER_AGENT", "TAB10"]
+__all__ = ["SceneMarkers", "scene_markers", "MARKERS_PER_AGENT", "TAB10", "PATH_MIN_STEP_M", "PATH_MAX_POINTS"]
 
 #: Matplotlib's tab10, so that markers and the PNG plots agree on colours.
 TAB10 = ((0.122, 0.467, 0.706), (1.0, 0.498, 0.055), (0.173, 0.627, 0.173), (0.839, 0.153, 0.157),
           (0.58, 0.404, 0.741), (0.549, 0.337, 0.294), (0.89, 0.467, 0.761), (0.498, 0.498, 0.498),
           (0.737, 0.741, 0.133), (0.09, 0.745, 0.812))
-#: Markers per agent, in id order: footprint, margin, goal, label.
-MARKERS_PER_AGENT = 4
+#: Markers per agent, in id order: footprint, margin, goal, label, path.
+MARKERS_PER_AGENT = 5
+#: The path gets a point when the body moved at least this far from the previous one (m) ...
+PATH_MIN_STEP_M = 0.05
+#: ... and keeps at most this many: beyond, every other point is dropped (the whole path, coarser).
+PATH_MAX_POINTS = 1000
 
 
 def _marker(ns: str, marker_id: int, kind: int, colour: ColorRGBA) -> Marker:
@@ -53,13 +57,27 @@ def _points(outline_body: np.ndarray, pose) -> list:
     return [Point(x=a, y=b) for a, b in zip(px, py)]
 
 
+def _extend_path(path: Marker, x: float, y: float) -> None:
+    points = path.points
+    if not points:
+        points.extend((Point(x=x, y=y), Point(x=x, y=y)))  # a LINE_STRIP needs two points
+        return
+    last = points[-1]
+    if math.hypot(x - last.x, y - last.y) < PATH_MIN_STEP_M:
+        return
+    points.append(Point(x=x, y=y))
+    if len(points) > PATH_MAX_POINTS:
+        path.points = points[::2] if len(points) % 2 else [*points[::2], points[-1]]
+
+
 class SceneMarkers:
     """The /markers MarkerArray of a scene, rebuilt cheaply every step.
 
-    Per agent ``i`` (namespace = its name), ids ``4 i + 0..3``: the footprint (LINE_STRIP, solid),
+    Per agent ``i`` (namespace = its name), ids ``5 i + 0..4``: the footprint (LINE_STRIP, solid),
     its margin (LINE_STRIP, thin: Gamma = 1), the footprint at its goal (LINE_STRIP, faint; DELETE
-    for uncontrolled bodies) and a TEXT label above the centre; all in ``map``. The outlines are
-    computed once in the body frame and only placed at each call; a goal marker is rebuilt only
+    for uncontrolled bodies), a TEXT label above the centre and the path travelled so far
+    (LINE_STRIP of the centre, a point every :data:`PATH_MIN_STEP_M`); all in ``map``. The outlines
+    are computed once in the body frame and only placed at each call; a goal marker is rebuilt only
     when the goal changes. The returned array is reused (serialize or copy it before the next call).
     """
 
@@ -86,7 +104,9 @@ class SceneMarkers:
             label.pose.position.z = 0.5
             label.scale.z = 0.35
             label.text = name
-            self.array.markers.extend((body, margin, goal, label))
+            path = _marker(name, base + 4, Marker.LINE_STRIP, ColorRGBA(r=r, g=g, b=b, a=0.8))
+            path.scale.x = 0.02
+            self.array.markers.extend((body, margin, goal, label, path))
 
     def update(self, poses, goals, stamp_ns: int) -> MarkerArray:
         """The markers at ``poses`` and ``goals`` ((N, 3) [x, y, yaw], map) stamped ``stamp_ns``."""
@@ -95,7 +115,7 @@ class SceneMarkers:
         goals = np.asarray(goals, float)
         markers = self.array.markers
         for i in range(len(self.names)):
-            body, margin, goal, label = markers[MARKERS_PER_AGENT * i: MARKERS_PER_AGENT * (i + 1)]
+            body, margin, goal, label, path = markers[MARKERS_PER_AGENT * i: MARKERS_PER_AGENT * (i + 1)]
             pose = poses[i]
             body.points = _points(self._body[i], pose)
             margin.points = _points(self._margin[i], pose)
@@ -105,7 +125,8 @@ class SceneMarkers:
                 self._goal_of[i] = key
             label.pose.position.x = float(pose[0])
             label.pose.position.y = float(pose[1])
-            for m in (body, margin, goal, label):
+            _extend_path(path, float(pose[0]), float(pose[1]))
+            for m in (body, margin, goal, label, path):
                 m.header.stamp = stamp
         return self.array
 

@@ -2,7 +2,8 @@
 
 - Descriptions and footprints: reliable, transient local, depth 1 (latched, like
   robot_description): a late joiner gets the last one.
-- Odometry, goals, clock, markers: reliable, volatile.
+- Odometry, goals, clock, markers, diagnostics: reliable, volatile.
+- ``/tf``: reliable, volatile, depth 100 (tf2_ros' dynamic broadcaster QoS).
 - Commands: reliable and transient local with depth 1 (a subscriber that matches just after a
   command was sent still receives it); the simulator reads them with a deeper history, so that a
   command superseded before it was taken is still recorded.
@@ -12,7 +13,8 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["LATCHED_QOS", "STATE_QOS", "COMMAND_QOS", "CMD_SUBSCRIPTION_QOS", "CLOCK_QOS"]
+__all__ = ["LATCHED_QOS", "STATE_QOS", "COMMAND_QOS", "CMD_SUBSCRIPTION_QOS", "CLOCK_QOS", "TF_QOS",
+           "DIAGNOSTICS_QOS"]
 
 #: Descriptions and footprints: the last one, for late joiners (like robot_description).
 LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
@@ -30,3 +32,9 @@ CMD_SUBSCRIPTION_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, rel
 #: /clock.
 CLOCK_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+#: /tf: as tf2_ros' TransformBroadcaster (DynamicBroadcasterQoS), so tf2 listeners and RViz match.
+TF_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)
+#: /diagnostics: as diagnostic_updater publishes it.
+DIAGNOSTICS_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)

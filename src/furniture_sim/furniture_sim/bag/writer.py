@@ -36,7 +36,7 @@ from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from .metadata import LATCHED, VOLATILE, TopicInfo, TopicQos, bag_info, write_metadata
-from .types import check_msgtype, message_definition
+from .types import check_msgtype, message_definition, type_hash
 
 __all__ = ["BagWriter", "DEFAULT_FLUSH_PERIOD_S", "CHUNK_SIZE_BYTES"]
 
@@ -138,7 +138,8 @@ class BagWriter:
 
     def add_topic(self, name: str, msgtype: str, *, latched: bool = False,
                   qos: TopicQos | None = None) -> int:
-        """Register a topic; its schema is the full ``ros2msg`` definition from rosbags.
+        """Register a topic; its schema is the full ``ros2msg`` definition from rosbags, its type
+        description hash (``RIHS01_...``, in ``metadata.yaml`` and the MCAP channel) rosbags' too.
 
         Parameters
         ----------
@@ -185,7 +186,7 @@ class BagWriter:
             if name in seen:
                 raise ValueError(f"topic {name!r} is already registered")
             seen.add(name)
-            entries.append(TopicInfo(name, msgtype, (qos,)))
+            entries.append(TopicInfo(name, msgtype, (qos,), type_hash(msgtype)))
         with self._lock:
             self._check_open()
             for info in entries:

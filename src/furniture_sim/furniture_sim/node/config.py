@@ -18,7 +18,8 @@ from furniture_dsm.spec import Spec, check
 from ..scenario import Scenario, load_scenario
 from .core import CommandLimits
 
-__all__ = ["MODES", "SIM_PARAMETERS", "SimConfig", "sim_config", "default_scenario_path", "AUTO_ACCELERATION",
+__all__ = ["MODES", "SIM_PARAMETERS", "SimConfig", "sim_config", "default_scenario_path", "resolve_scenario",
+           "scenario_dirs", "scenario_names", "AUTO_ACCELERATION",
            "DEFAULT_LINEAR_ACCELERATION", "DEFAULT_ANGULAR_ACCELERATION"]
 
 MODES = ("realtime", "lockstep")
@@ -30,8 +31,8 @@ DEFAULT_LINEAR_ACCELERATION = 2.0
 DEFAULT_ANGULAR_ACCELERATION = 2.0
 
 SIM_PARAMETERS: tuple[Spec, ...] = (
-    Spec("scenario", "str", "", "-", "scenario YAML file; empty: config/scenarios/ward.yaml (else three_beds.yaml)",
-         read_only=True),
+    Spec("scenario", "str", "", "-", "scenario YAML file, or a scenario name (ward: config/scenarios/ward.yaml in "
+         "the repository or share/furniture_sim/config/scenarios); empty: ward (else three_beds)", read_only=True),
     Spec("mode", "str", "realtime", "-", f"{' | '.join(MODES)}: a fixed-rate clock, or a step once every agent "
          "answered (deterministic)", choices=MODES, read_only=True),
     Spec("params_file", "str", "", "-", "control-law parameter YAML (convergence tolerances); empty: the shipped one",
@@ -97,11 +98,52 @@ class SimConfig:
                              self.max_angular_acceleration)
 
 
+def scenario_dirs() -> list[Path]:
+    """Where scenario names are looked up, in order: the repository's (or ``$FURNITURE_DSM_CONFIG_DIR``'s)
+    ``scenarios/``, then ``share/furniture_sim/config/scenarios`` of an installed furniture_sim."""
+    dirs = [config_dir() / "scenarios"]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        dirs.append(Path(get_package_share_directory("furniture_sim")) / "config" / "scenarios")
+    except (ImportError, LookupError, ValueError, OSError):  # not installed, or no AMENT_PREFIX_PATH
+        pass
+    return dirs
+
+
+def scenario_names() -> list[str]:
+    """Every scenario name that :func:`resolve_scenario` finds, sorted."""
+    return sorted({p.stem for d in scenario_dirs() if d.is_dir() for p in d.glob("*.yaml")})
+
+
+def resolve_scenario(value: str, source: str = SOURCE, field: str = "scenario") -> Path:
+    """The scenario file of ``value``: a path to a file, or a name (``ward``, ``ward.yaml``) looked up
+    in :func:`scenario_dirs`.
+
+    Raises
+    ------
+    ConfigError
+        ``source: field: ...`` when ``value`` is neither an existing file nor a known name. A path
+        (with a ``/``) that does not exist is left to the scenario loader, which says so.
+    """
+    path = Path(value).expanduser()
+    if path.is_file() or "/" in value:
+        return path
+    stem = path.stem if path.suffix in (".yaml", ".yml") else value
+    for d in scenario_dirs():
+        candidate = d / f"{stem}.yaml"
+        if candidate.is_file():
+            return candidate
+    raise ConfigError(source, field, f"{value!r}: no such file, and no scenario of that name (known: "
+                      f"{', '.join(scenario_names()) or 'none'}; in {', '.join(map(str, scenario_dirs()))})")
+
+
 def default_scenario_path() -> Path:
-    """``config/scenarios/ward.yaml`` if it exists, else ``three_beds.yaml``."""
-    d = config_dir() / "scenarios"
-    ward = d / "ward.yaml"
-    return ward if ward.is_file() else d / "three_beds.yaml"
+    """The ``ward`` scenario if there is one, else ``three_beds``."""
+    try:
+        return resolve_scenario("ward")
+    except ConfigError:
+        return resolve_scenario("three_beds")
 
 
 def _value(values, key):
@@ -146,7 +188,8 @@ def sim_config(values: Mapping[str, Any]) -> SimConfig:
     mode = _value(values, "mode")
     params_file = _value(values, "params_file")
     params = load_params(params_file or None)
-    scenario_path = _value(values, "scenario") or str(default_scenario_path())
+    scenario_path = str(resolve_scenario(_value(values, "scenario")) if _value(values, "scenario")
+                        else default_scenario_path())
     scenario = load_scenario(scenario_path)
     if not any(a.controlled for a in scenario.agents):
         raise ConfigError(scenario_path, "agents", "no controlled agent to simulate")

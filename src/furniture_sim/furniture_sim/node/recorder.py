@@ -1,28 +1,34 @@
 """What the simulator node records into its bag, and how.
 
-Every topic of a run is registered at once when the bag opens (one ``metadata.yaml`` write):
-``/scenario`` and ``/params`` (std_msgs/String, YAML: they make the bag self-describing), every
-body's odometry, description and footprint, ``/clock``, ``/markers``, ``/tf``, and every
-controlled agent's ``cmd_vel`` and ``goal``. Log times are simulated time (ns); the latched
-topics and the scenario are logged at 0 when they arrive before the start.
+Every topic of a run is registered at once when the bag opens (one ``metadata.yaml`` write), each
+with its type description hash and the QoS its publishers offer live (:data:`furniture_dsm.ros.qos`),
+so that ``ros2 bag play`` and ``furniture-replay --republish`` publish it as the run did:
+``/scenario`` and ``/params`` (std_msgs/String, YAML, latched: they make the bag self-describing),
+every body's odometry, description and footprint, ``/clock``, ``/markers``, ``/tf``,
+``/diagnostics`` (every node's), and every controlled agent's ``cmd_vel`` and ``goal``. Log times
+are simulated time (ns); what arrives before the start is logged at 0.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Optional
 
 import yaml
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
 from furniture_dsm.law import Params, params_to_dict
-from furniture_dsm.ros.convert import MAP_FRAME, agent_topic, body_frame
+from furniture_dsm.ros.convert import DESCRIPTION_TYPE, agent_topic
+from furniture_dsm.ros.diagnostics import DIAGNOSTICS_TOPIC
+from furniture_dsm.ros.qos import CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, STATE_QOS, TF_QOS
 
-from ..bag import BagWriter, tf_message_cdr
+from ..bag import BagWriter, TopicQos
 from ..scenario import Scenario, scenario_to_dict
 
-__all__ = ["Recorder", "bag_topics", "SCENARIO_TOPIC", "PARAMS_TOPIC", "CLOCK_TOPIC", "MARKERS_TOPIC", "TF_TOPIC"]
+__all__ = ["Recorder", "bag_topics", "topic_qos", "qos_profile", "scenario_string", "params_string",
+           "SCENARIO_TOPIC", "PARAMS_TOPIC", "CLOCK_TOPIC", "MARKERS_TOPIC", "TF_TOPIC"]
 
 SCENARIO_TOPIC = "/scenario"
 PARAMS_TOPIC = "/params"
@@ -30,25 +36,50 @@ CLOCK_TOPIC = "/clock"
 MARKERS_TOPIC = "/markers"
 TF_TOPIC = "/tf"
 
+_RELIABILITY = {ReliabilityPolicy.RELIABLE: "reliable", ReliabilityPolicy.BEST_EFFORT: "best_effort"}
+_DURABILITY = {DurabilityPolicy.VOLATILE: "volatile", DurabilityPolicy.TRANSIENT_LOCAL: "transient_local"}
+_HISTORY = {HistoryPolicy.KEEP_LAST: "keep_last", HistoryPolicy.KEEP_ALL: "keep_all"}
 
-def bag_topics(scenario: Scenario) -> list[tuple]:
-    """Every recorded topic of a run of ``scenario`` as ``(name, msgtype, latched)``."""
-    topics = [(SCENARIO_TOPIC, "std_msgs/msg/String", True), (PARAMS_TOPIC, "std_msgs/msg/String", True)]
-    topics += [(agent_topic(a.name, "odom"), "nav_msgs/msg/Odometry", False) for a in scenario.agents]
-    topics += [(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", False),
-               (MARKERS_TOPIC, "visualization_msgs/msg/MarkerArray", False),
-               (TF_TOPIC, "tf2_msgs/msg/TFMessage", False)]
+
+def topic_qos(profile: QoSProfile) -> TopicQos:
+    """The rosbag2 record of an rclpy QoS profile (history, depth, reliability, durability)."""
+    return TopicQos(depth=int(profile.depth) or 1, reliability=_RELIABILITY[profile.reliability],
+                    durability=_DURABILITY[profile.durability], history=_HISTORY[profile.history])
+
+
+def qos_profile(qos: TopicQos) -> QoSProfile:
+    """The rclpy QoS profile of a recorded one (:func:`topic_qos` inverted)."""
+    inverse = (lambda table, value: next(k for k, v in table.items() if v == value))
+    return QoSProfile(depth=qos.depth, history=inverse(_HISTORY, qos.history),
+                      reliability=inverse(_RELIABILITY, qos.reliability),
+                      durability=inverse(_DURABILITY, qos.durability))
+
+
+def bag_topics(scenario: Scenario) -> list[tuple[str, str, QoSProfile]]:
+    """Every recorded topic of a run of ``scenario``: ``(name, msgtype, the live QoS)``."""
+    topics = [(SCENARIO_TOPIC, "std_msgs/msg/String", LATCHED_QOS), (PARAMS_TOPIC, "std_msgs/msg/String", LATCHED_QOS)]
+    topics += [(agent_topic(a.name, "odom"), "nav_msgs/msg/Odometry", STATE_QOS) for a in scenario.agents]
+    topics += [(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", CLOCK_QOS),
+               (MARKERS_TOPIC, "visualization_msgs/msg/MarkerArray", STATE_QOS),
+               (TF_TOPIC, "tf2_msgs/msg/TFMessage", TF_QOS),
+               (DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS)]
     for a in scenario.agents:
-        topics += [(agent_topic(a.name, "description"), "std_msgs/msg/String", True),
-                   (agent_topic(a.name, "footprint"), "geometry_msgs/msg/PolygonStamped", True)]
+        topics += [(agent_topic(a.name, "description"), DESCRIPTION_TYPE, LATCHED_QOS),
+                   (agent_topic(a.name, "footprint"), "geometry_msgs/msg/PolygonStamped", LATCHED_QOS)]
         if a.controlled:
-            topics += [(agent_topic(a.name, "cmd_vel"), "geometry_msgs/msg/Twist", False),
-                       (agent_topic(a.name, "goal"), "geometry_msgs/msg/PoseStamped", False)]
+            topics += [(agent_topic(a.name, "cmd_vel"), "geometry_msgs/msg/Twist", COMMAND_QOS),
+                       (agent_topic(a.name, "goal"), "geometry_msgs/msg/PoseStamped", STATE_QOS)]
     return topics
 
 
-def _yaml_string(data: dict) -> bytes:
-    return serialize_message(String(data=yaml.safe_dump(data, sort_keys=False)))
+def scenario_string(scenario: Scenario) -> String:
+    """``/scenario``: the scenario as YAML."""
+    return String(data=yaml.safe_dump(scenario_to_dict(scenario), sort_keys=False))
+
+
+def params_string(params: Params) -> String:
+    """``/params``: the control-law parameters as YAML."""
+    return String(data=yaml.safe_dump(params_to_dict(params), sort_keys=False))
 
 
 class Recorder:
@@ -68,9 +99,9 @@ class Recorder:
         if directory is None:
             return
         self.bag = BagWriter(Path(directory))
-        self.bag.add_topics(bag_topics(scenario))
-        self.record(SCENARIO_TOPIC, _yaml_string(scenario_to_dict(scenario)), 0)
-        self.record(PARAMS_TOPIC, _yaml_string(params_to_dict(params)), 0)
+        self.bag.add_topics([(name, msgtype, topic_qos(qos)) for name, msgtype, qos in bag_topics(scenario)])
+        self.record(SCENARIO_TOPIC, serialize_message(scenario_string(scenario)), 0)
+        self.record(PARAMS_TOPIC, serialize_message(params_string(params)), 0)
 
     @property
     def enabled(self) -> bool:
@@ -81,13 +112,6 @@ class Recorder:
         """Write one serialized message at log time ``stamp_ns`` (nothing once closed)."""
         if self.bag is not None:
             self.bag.write(topic, int(stamp_ns), data)
-
-    def record_tf(self, stamp_ns: int, names: Sequence[str], poses) -> None:
-        """``/tf`` of a step: ``map -> <name>/base_link`` at each pose ``[x, y, yaw]``."""
-        if self.bag is not None:
-            transforms = [(MAP_FRAME, body_frame(n), float(p[0]), float(p[1]), float(p[2]))
-                          for n, p in zip(names, poses)]
-            self.record(TF_TOPIC, tf_message_cdr(int(stamp_ns), transforms), stamp_ns)
 
     def message_counts(self) -> dict[str, int]:
         """Messages recorded per topic (empty without a bag; final once closed)."""

@@ -4,11 +4,14 @@ Run: ``ros2 run furniture_sim sim_node --ros-args -p scenario:=config/scenarios/
 -p mode:=lockstep -p bag:=out/run1`` (parameters in :data:`furniture_sim.node.config.SIM_PARAMETERS`).
 
 - Publishes ``/<name>/odom`` of every body (frame ``map``, child ``<name>/base_link``, twist in the
-  child frame), ``/clock`` (rosgraph_msgs/Clock, simulated time) and ``/markers``
-  (visualization_msgs/MarkerArray in ``map``: footprint, margin, goal, label per agent).
-  Uncontrolled bodies of the scenario get their ``/<name>/description`` and ``/<name>/footprint``
-  from here, so agents see them like any other.
-- Subscribes ``/<name>/cmd_vel`` (body frame) and ``/<name>/goal`` of every controlled agent.
+  child frame), ``/tf`` (``map -> <name>/base_link`` per step), ``/clock`` (rosgraph_msgs/Clock,
+  simulated time), ``/markers`` (visualization_msgs/MarkerArray in ``map``: footprint, margin,
+  goal, label per agent), ``/diagnostics`` (its health, 1 Hz: :mod:`.health`) and, latched,
+  ``/scenario`` and ``/params`` (std_msgs/String, YAML). Uncontrolled bodies of the scenario get
+  their ``/<name>/description`` and ``/<name>/footprint`` from here, so agents see them like any
+  other.
+- Subscribes ``/<name>/cmd_vel`` (body frame), ``/<name>/goal`` and ``/<name>/description`` of
+  every controlled agent, and ``/diagnostics`` (to record every node's).
 - Starts once every controlled agent is up (:mod:`.start_gate`), then steps in ``realtime``
   (every dt of wall time) or ``lockstep`` (once every agent answered the state). Simulated time
   starts at 0 and advances dt per step.
@@ -34,28 +37,31 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message, serialize_message
+from diagnostic_msgs.msg import DiagnosticArray
+from furniture_msgs.msg import AgentDescription
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from furniture_dsm.agent.core import WarningThrottle
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.ros import convert as rc
 from furniture_dsm.ros import parameters
+from furniture_dsm.ros.diagnostics import DIAGNOSTICS_PERIOD_S, DIAGNOSTICS_TOPIC, diagnostic_array
 from furniture_dsm.ros.graph import GraphWatcher
 from furniture_dsm.ros.markers import SceneMarkers
-from furniture_dsm.ros.qos import CLOCK_QOS, CMD_SUBSCRIPTION_QOS, LATCHED_QOS, STATE_QOS
+from furniture_dsm.ros.qos import CLOCK_QOS, CMD_SUBSCRIPTION_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, STATE_QOS, TF_QOS
 from furniture_dsm.ros.runtime import run_node
 
 from .config import SIM_PARAMETERS, SimConfig, sim_config
 from .core import SimRun
-from .recorder import CLOCK_TOPIC, MARKERS_TOPIC, Recorder
+from .health import SimHealth
+from .recorder import (CLOCK_TOPIC, MARKERS_TOPIC, PARAMS_TOPIC, SCENARIO_TOPIC, TF_TOPIC, Recorder, params_string,
+                       scenario_string)
 from .start_gate import START, STARTUP_TIMEOUT, StartGate
 
-__all__ = ["SimNode", "main", "DESCRIPTION_TYPE"]
-
-#: The type of ``/<name>/description``.
-DESCRIPTION_TYPE = "std_msgs/msg/String"
+__all__ = ["SimNode", "main"]
 #: How often the start condition is checked while waiting for the agents (s).
 READY_POLL_S = 0.05
 #: How often the graph is policed and the run's wall-time limits are checked (s).
@@ -116,17 +122,25 @@ class SimNode(Node):
         self._tick_timer = None
         self._tick_times: list[float] = []
         self._throttle = WarningThrottle(WARNING_PERIOD_S)
-        self.graph = GraphWatcher(self, DESCRIPTION_TYPE)
+        self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE)
         #: Bad input dropped, by ``topic: field``.
         self.rejected: dict[str, int] = {}
-        self.published = {"odom": 0, "clock": 0, "markers": 0}
+        self.published = {"odom": 0, "clock": 0, "markers": 0, "tf": 0, "diagnostics": 0}
         self.recorder = Recorder(Path(cfg.bag) if cfg.bag else None, sc, cfg.params)
 
         self._odom_pub = {a.name: self.create_publisher(Odometry, rc.agent_topic(a.name, "odom"), STATE_QOS)
                           for a in sc.agents}
         self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
         self._markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, STATE_QOS)
+        self._tf_pub = self.create_publisher(TFMessage, TF_TOPIC, TF_QOS)
         self._latched_pubs = []
+        for topic, msg in ((SCENARIO_TOPIC, scenario_string(sc)), (PARAMS_TOPIC, params_string(cfg.params))):
+            pub = self.create_publisher(String, topic, LATCHED_QOS)  # (recorded when the bag opened)
+            pub.publish(msg)
+            self._latched_pubs.append(pub)
+        self.health = SimHealth(f"{self.graph.own_name}: simulator", sc.dt, not cfg.lockstep)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, DIAGNOSTICS_QOS, raw=True)
         for a in sc.agents:
             if a.controlled:
                 self._subscribe_agent(a.name)
@@ -139,6 +153,7 @@ class SimNode(Node):
                               startup_timeout_s=cfg.startup_timeout_s, created_s=created_s)
         self._ready_timer = self.create_timer(READY_POLL_S, self._check_ready)
         self.create_timer(WATCH_PERIOD_S, self._watch)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.get_logger().info(
             f"{Path(cfg.scenario_path).name}: {len(sc.agents)} bodies ({len(self.run.controlled)} controlled), "
@@ -152,16 +167,16 @@ class SimNode(Node):
                                  CMD_SUBSCRIPTION_QOS, raw=True)
         self.create_subscription(PoseStamped, rc.agent_topic(name, "goal"), lambda d: self._on_goal(name, d),
                                  STATE_QOS, raw=True)
-        self.create_subscription(String, rc.agent_topic(name, "description"),
+        self.create_subscription(AgentDescription, rc.agent_topic(name, "description"),
                                  lambda d: self._on_description(name, d), LATCHED_QOS, raw=True)
         self.create_subscription(PolygonStamped, fp_topic, lambda d: self._record(fp_topic, d, 0), LATCHED_QOS,
                                  raw=True)
 
     def _speak_for(self, agent) -> None:
         """A body nobody controls: the simulator publishes (and records) its description and footprint."""
-        desc = serialize_message(rc.description_msg(agent.footprint, agent.priority))
+        desc = serialize_message(rc.description_msg(agent.name, agent.footprint, agent.priority))
         fp = serialize_message(rc.footprint_polygon_msg(agent.name, agent.footprint))
-        for topic, msgtype, data in ((rc.agent_topic(agent.name, "description"), String, desc),
+        for topic, msgtype, data in ((rc.agent_topic(agent.name, "description"), AgentDescription, desc),
                                      (rc.agent_topic(agent.name, "footprint"), PolygonStamped, fp)):
             pub = self.create_publisher(msgtype, topic, LATCHED_QOS)
             pub.publish(data)
@@ -263,7 +278,10 @@ class SimNode(Node):
             self._markers_pub.publish(markers)
             self.published["markers"] += 1
             self._record(MARKERS_TOPIC, markers, stamp)
-        self.recorder.record_tf(stamp, self.run.names, pose)
+        tf = serialize_message(rc.tf_msg(stamp, self.run.names, pose))
+        self._tf_pub.publish(tf)
+        self.published["tf"] += 1
+        self._record(TF_TOPIC, tf, stamp)
         self.run.published(time.monotonic(), sent_s)
 
     def _advance(self, now_s: float) -> None:
@@ -316,10 +334,10 @@ class SimNode(Node):
     def _on_description(self, name: str, data: bytes) -> None:
         topic = rc.agent_topic(name, "description")
         self._record(topic, data, 0 if self.started_s is None else None)
-        text = deserialize_message(data, String).data
-        self._descriptions[name] = text
+        self._descriptions[name] = data
         try:
-            footprint, _priority = rc.description_from_json(text, topic)
+            footprint, _priority, _algorithm = rc.description_from_msg(deserialize_message(data, AgentDescription),
+                                                                       name, topic)
         except ConfigError as exc:
             self._reject(f"{exc.source}: {exc.field}", f"agent {name}: {exc}")
             return
@@ -327,6 +345,21 @@ class SimNode(Node):
         if footprint != self.config.scenario.agent(name).footprint:
             self._reject(f"{topic}: footprint", f"agent {name} describes its footprint unlike the "
                          f"scenario ({footprint}); the simulation keeps the scenario's")
+
+    def _on_diagnostics(self, data: bytes) -> None:
+        self._record(DIAGNOSTICS_TOPIC, data, 0 if self.started_s is None else None)
+
+    def _publish_diagnostics(self) -> None:
+        """/diagnostics: the simulator's health over the last period (:mod:`.health`)."""
+        st = self.run.stats.values()
+        interventions = {k: sum(getattr(s, k) for s in st) for k in ("clipped_speed", "non_finite",
+                                                                       "clipped_acceleration")}
+        status = self.health.report(time.monotonic(), step_index=self.run.step_index,
+                                    started=self.started_s is not None, done=self.done,
+                                    waiting_for=self.not_ready() if self.started_s is None else [],
+                                    interventions=interventions, foreign_publishers=self.graph.foreign_publishers)
+        self._diagnostics_pub.publish(diagnostic_array([status], self.get_clock().now().nanoseconds))
+        self.published["diagnostics"] += 1
 
     def check_publishers(self) -> None:
         """Misuse on the graph: a cmd_vel with more than one publisher (someone else drives the body),

@@ -1,0 +1,105 @@
+"""An agent's health, once per report period (``/diagnostics``, 1 Hz), without ROS.
+
+What is reported, and when it is not OK:
+
+- odometry watchdog: the age of the own odometry (s); ERROR while the watchdog holds the agent
+  stopped (no odometry for ``odom_timeout_s``).
+- stale neighbours: those avoided with a grown margin in the last decision; WARN.
+- emergency stop: the control law's emergency stop in the last decision; WARN.
+- urgency: the effective priority against the configured one (yield-hdsm raises it while the
+  agent makes no progress); WARN while raised.
+- control latency: from the arrival of an own odometry to the command answering it (ms, mean and
+  max over the period).
+- missed deadlines (realtime): answers later than one control period after their odometry arrived;
+  WARN when any fell in the period (the total since the start is reported too). In lockstep the
+  simulator waits for every answer: there is no deadline.
+- errors: decisions that failed (the agent commanded zero); ERROR when any fell in the period.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, Optional
+
+import numpy as np
+
+from ..health import ERROR, WARN, HealthStatus, summarize
+
+__all__ = ["AgentHealth"]
+
+
+class AgentHealth:
+    """Collects one agent's answers between reports and rates them.
+
+    Parameters
+    ----------
+    status_name : what the status reports on, e.g. ``/bed1/agent: health``.
+    agent : the agent's name (the status's hardware id).
+    deadline_s : an answer later than this after its odometry missed its deadline (s: the control
+        period in realtime); None: no deadline (lockstep).
+    """
+
+    def __init__(self, status_name: str, agent: str, deadline_s: Optional[float]):
+        self.status_name = status_name
+        self.agent = agent
+        self.deadline_s = None if deadline_s is None else float(deadline_s)
+        self.missed_total = 0
+        self.errors_total = 0
+        self._latency_s: list[float] = []
+        self._missed = 0
+        self._errors = 0
+        self._emergency_stop = False
+
+    def answered(self, latency_s: Optional[float], emergency_stop: bool = False, error: bool = False) -> None:
+        """One answer: ``latency_s`` from its odometry's arrival (None: unknown), the decision's
+        emergency stop, or a failed decision."""
+        if latency_s is not None:
+            self._latency_s.append(float(latency_s))
+            if self.deadline_s is not None and latency_s > self.deadline_s:
+                self._missed += 1
+                self.missed_total += 1
+        if error:
+            self._errors += 1
+            self.errors_total += 1
+        self._emergency_stop = bool(emergency_stop)
+
+    def report(self, *, odometry_age_s: Optional[float], watchdog_stopped: bool, stale: Mapping[str, float],
+               priority: float, base_priority: float) -> HealthStatus:
+        """The status of the period since the previous report (which starts a new one).
+
+        ``odometry_age_s``: since the last own odometry (None: none yet); ``stale``: stale
+        neighbour -> margin growth (m); ``priority``: the effective one, ``base_priority`` the
+        configured one.
+        """
+        lat = np.asarray(self._latency_s) * 1e3
+        problems = []
+        if watchdog_stopped:
+            problems.append((ERROR, f"no odometry for {odometry_age_s or 0.0:.1f} s: stopped (watchdog)"))
+        if self._errors:
+            problems.append((ERROR, f"{self._errors} decisions failed (commanded zero)"))
+        if stale:
+            problems.append((WARN, f"stale neighbours: {', '.join(sorted(stale))}"))
+        if self._emergency_stop:
+            problems.append((WARN, "emergency stop"))
+        if priority > base_priority:
+            problems.append((WARN, f"urgency: priority raised to {priority:g} (base {base_priority:g})"))
+        if self._missed:
+            problems.append((WARN, f"{self._missed} missed deadlines ({self.deadline_s * 1e3:g} ms)"))
+        level, message = summarize(problems)
+        values = (
+            ("odometry_age_s", "none" if odometry_age_s is None else f"{odometry_age_s:.3f}"),
+            ("watchdog_stopped", str(bool(watchdog_stopped)).lower()),
+            ("stale_neighbours", ", ".join(f"{n} (+{g:.2f} m)" for n, g in sorted(stale.items()))),
+            ("emergency_stop", str(self._emergency_stop).lower()),
+            ("priority", f"{priority:g}"),
+            ("base_priority", f"{base_priority:g}"),
+            ("answers", str(lat.size)),
+            ("control_latency_mean_ms", f"{lat.mean():.2f}" if lat.size else "none"),
+            ("control_latency_max_ms", f"{lat.max():.2f}" if lat.size else "none"),
+            ("missed_deadlines", str(self._missed)),
+            ("missed_deadlines_total", str(self.missed_total)),
+            ("errors_total", str(self.errors_total)),
+        )
+        self._latency_s.clear()
+        self._missed = 0
+        self._errors = 0
+        return HealthStatus(self.status_name, self.agent, level, message, values)

@@ -1,0 +1,79 @@
+"""The simulator's health, once per report period (``/diagnostics``, 1 Hz), without ROS.
+
+- state: waiting for agents (WARN, with what is missing), running, or ended (and why).
+- rate: steps per second of wall time over the period against the nominal 1/dt; in realtime WARN
+  below :data:`RATE_WARN_FRACTION` of it (the machine cannot keep up). Lockstep runs as fast as
+  the agents answer: reported, never judged.
+- clipped commands: commands beyond the speed limits (clipped), non-finite (applied as zero) and
+  steps reduced by the acceleration limits, in the period and in all; WARN when any fell in the period.
+- foreign publishers: nodes publishing on a ``cmd_vel`` or an odometry they do not own; ERROR.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+from furniture_dsm.health import ERROR, WARN, HealthStatus, summarize
+
+__all__ = ["SimHealth", "RATE_WARN_FRACTION"]
+
+#: Realtime: a step rate below this fraction of 1/dt over a period is a warning.
+RATE_WARN_FRACTION = 0.9
+
+
+class SimHealth:
+    """Rates the simulator between reports.
+
+    Parameters
+    ----------
+    status_name : what the status reports on, e.g. ``/furniture_sim: simulator``.
+    dt_s : the scenario's step (s). realtime : the stepping mode is realtime.
+    """
+
+    def __init__(self, status_name: str, dt_s: float, realtime: bool):
+        self.status_name = status_name
+        self.nominal_hz = 1.0 / float(dt_s)
+        self.realtime = bool(realtime)
+        self._last = None  # (time_s, step_index, interventions) at the previous report
+
+    def report(self, now_s: float, *, step_index: int, started: bool, done: str | None,
+               waiting_for: Sequence[str], interventions: Mapping[str, int],
+               foreign_publishers: Mapping[str, set]) -> HealthStatus:
+        """The status of the period since the previous report.
+
+        ``interventions``: totals since the start of ``clipped_speed``, ``non_finite`` and
+        ``clipped_acceleration``; ``foreign_publishers``: topic -> node names.
+        """
+        total = sum(interventions.values())
+        rate = None
+        new = total
+        if self._last is not None and now_s > self._last[0]:
+            rate = (step_index - self._last[1]) / (now_s - self._last[0])
+            new = total - self._last[2]
+        self._last = (now_s, step_index, total)
+        problems = []
+        if not started and done is None:
+            state = "waiting"
+            problems.append((WARN, f"waiting for {'; '.join(waiting_for)}"))
+        else:
+            state = "running" if done is None else f"ended ({done})"
+            if (self.realtime and done is None and rate is not None
+                    and rate < RATE_WARN_FRACTION * self.nominal_hz):
+                problems.append((WARN, f"step rate {rate:.1f} Hz below {self.nominal_hz:g} Hz"))
+        if new:
+            problems.append((WARN, f"{new} commands clipped or zeroed"))
+        foreign = sorted({n for names in foreign_publishers.values() for n in names})
+        if foreign:
+            problems.append((ERROR, f"foreign publishers: {', '.join(foreign)}"))
+        level, message = summarize(problems)
+        values = (
+            ("state", state),
+            ("steps", str(step_index)),
+            ("rate_hz", "none" if rate is None else f"{rate:.2f}"),
+            ("nominal_rate_hz", f"{self.nominal_hz:g}"),
+            ("clipped_commands", str(new)),
+            ("clipped_commands_total", str(total)),
+            *((f"{k}_total", str(v)) for k, v in sorted(interventions.items())),
+            ("foreign_publishers", ", ".join(foreign)),
+        )
+        return HealthStatus(self.status_name, "simulator", level, message, values)
