@@ -31,6 +31,7 @@ from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker, MarkerArray
 
+from furniture_sim.bag.types import type_hash
 from furniture_sim.bag import (LATCHED, VOLATILE, BagWriter, TopicQos, deserialize, read_bag, recorded_topics,
                                tf_message_cdr)
 
@@ -158,7 +159,9 @@ def test_metadata_yaml_counts_match(recorded_bag: Path) -> None:
     for entry in info["topics_with_message_count"]:
         meta = entry["topic_metadata"]
         assert meta["type"] == TOPICS[meta["name"]] and meta["serialization_format"] == "cdr"
-        assert meta["type_description_hash"] == ""
+        # RIHS01 as rosbags computes it (what a ROS 2 Jazzy graph reports for the type)
+        assert meta["type_description_hash"] == get_typestore(Stores.ROS2_JAZZY).hash_rihs01(meta["type"])
+        assert meta["type_description_hash"].startswith("RIHS01_")
         durability = meta["offered_qos_profiles"][0]["durability"]
         assert durability == ("transient_local" if meta["name"] == "/map_meta" else "volatile")
 
@@ -201,6 +204,7 @@ def test_mcap_reader_decodes_every_message(recorded_bag: Path) -> None:
             assert (schema.name, schema.encoding, channel.message_encoding) == (
                 TOPICS[channel.topic], "ros2msg", "cdr"
             )
+            assert channel.metadata["topic_type_hash"] == type_hash(schema.name)
             _check_message(channel.topic, message.log_time, decoded)
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
     assert counts == EXPECTED_COUNTS

@@ -85,10 +85,12 @@ def interface_dependencies(package_dir: Path) -> set:
 
 
 # (package, repository config glob, install destination under share/<package>)
-CONFIG_DATA = {
-    "furniture_dsm": ("params.yaml", "config"),
-    "furniture_sim": ("scenarios/*.yaml", "config/scenarios"),
-}
+CONFIG_DATA = [
+    ("furniture_dsm", "params.yaml", "config"),
+    ("furniture_sim", "scenarios/*.yaml", "config/scenarios"),
+    ("furniture_sim", "*.rviz", "config"),
+    ("furniture_sim", "*.foxglove.json", "config"),
+]
 
 VENV_BIN = Path(sys.executable).parent
 COLCON_TIMEOUT_S = 240
@@ -225,9 +227,8 @@ def test_colcon_installs_ament_index_marker_and_manifest(colcon_install, package
     assert (site_packages[0] / package / "__init__.py").is_file()
 
 
-@pytest.mark.parametrize("package", PACKAGES)
-def test_colcon_installs_repo_config(repo_root, colcon_install, package):
-    pattern, dest = CONFIG_DATA[package]
+@pytest.mark.parametrize(("package", "pattern", "dest"), CONFIG_DATA)
+def test_colcon_installs_repo_config(repo_root, colcon_install, package, pattern, dest):
     sources = sorted((repo_root / "config").glob(pattern))
     if not sources:
         pytest.skip(f"no config/{pattern} in the repository yet")

@@ -234,3 +234,53 @@ def test_bag_qos_equals_the_live_qos(run):
     assert recorded["/tf"].depth == 100 and not recorded["/tf"].latched
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert all(t["topic_metadata"]["type_description_hash"] for t in meta["topics_with_message_count"])
+
+
+def _bag_topics(bag: Path) -> dict:
+    return {t.name: t for t in recorded_topics(bag)}
+
+
+#: RViz display classes and the message type each shows.
+RVIZ_DISPLAY_TYPES = {"rviz_default_plugins/MarkerArray": "visualization_msgs/msg/MarkerArray",
+                      "rviz_default_plugins/Marker": "visualization_msgs/msg/Marker",
+                      "rviz_default_plugins/Polygon": "geometry_msgs/msg/PolygonStamped"}
+
+
+def test_the_rviz_config_shows_what_a_run_publishes(run, repo_root):
+    *_, bag, outsider = run
+    topics = _bag_topics(bag)
+    config = yaml.safe_load((repo_root / "config" / "furniture.rviz").read_text())["Visualization Manager"]
+    assert config["Global Options"]["Fixed Frame"] == "map" and outsider.tf_parents == {"map"}
+    displays = {d["Class"]: d for d in config["Displays"]}
+    assert {"rviz_default_plugins/Grid", "rviz_default_plugins/TF", "rviz_default_plugins/MarkerArray"} <= set(displays)
+    for cls, display in displays.items():
+        if "Topic" not in display:
+            continue
+        topic = display["Topic"]["Value"]
+        assert topics[topic].msgtype == RVIZ_DISPLAY_TYPES[cls], topic
+        qos = topics[topic].qos[0]
+        assert display["Topic"]["Reliability Policy"].lower() == qos.reliability
+        assert display["Topic"]["Durability Policy"].lower().replace(" ", "_") == qos.durability
+    assert config["Views"]["Current"]["Class"] == "rviz_default_plugins/TopDownOrtho"
+
+
+def test_the_foxglove_layout_shows_what_a_bag_holds(run, repo_root):
+    import json
+
+    *_, bag, outsider = run
+    topics = _bag_topics(bag)
+    layout = json.loads((repo_root / "config" / "furniture.foxglove.json").read_text())
+    panels = layout["configById"]
+    three_d = panels["3D!furniture"]
+    assert three_d["followTf"] == "map" and set(three_d["topics"]) == {"/markers", "/tf"}
+    referenced = set(three_d["topics"]) | {three_d["publish"]["poseTopic"],
+                                           panels["DiagnosticSummary!furniture"]["topicToRender"],
+                                           panels["RawMessages!furniture"]["topicPath"].split(".")[0]}
+    referenced |= {p["value"].split(".")[0] for p in panels["Plot!furniture"]["paths"]}
+    assert referenced <= set(topics), referenced - set(topics)
+    assert topics["/diagnostics"].msgtype == "diagnostic_msgs/msg/DiagnosticArray"
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(panels)  # every panel is placed, none is missing

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 import subprocess
 import sys
 
@@ -306,3 +307,14 @@ def test_realtime_command_older_than_timeout_counts_as_zero(ros, tmp_path):
     assert ros.spin_until(lambda: odoms[-1][0] > t_moving + 0.6e9, 5.0)
     assert np.all(odoms[-1][2] == 0.0)  # the stale command was dropped
     assert sim.run.stats["bed1"].missed > 0
+
+
+def test_sim_node_finds_a_scenario_by_name(ros, repo_root):
+    sim = ros.add(SimNode(context=ros.context, parameter_overrides=[Parameter("scenario", value="three_beds")]))
+    assert Path(sim.config.scenario_path).resolve() == repo_root / "config" / "scenarios" / "three_beds.yaml"
+    assert sim.config.scenario.names == ["bed1", "bed2", "bed3"]
+    with pytest.raises(ConfigError) as err:
+        SimNode(context=ros.context, parameter_overrides=[Parameter("scenario", value="no_such_room")])
+    assert (err.value.source, err.value.field) == ("parameter", "scenario")
+    assert "'no_such_room': no such file, and no scenario of that name (known: " in err.value.problem
+    assert "three_beds" in err.value.problem and "ward" in err.value.problem

@@ -108,6 +108,15 @@ def test_bad_scenario_exits_2_with_one_line(repo_root, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml"]  # nothing left behind
 
 
+def test_unknown_scenario_name_exits_2_with_one_line(repo_root, tmp_path):
+    res = subprocess.run([*_script(repo_root), "no_such_room", "--bag", str(tmp_path / "bag")], capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 2
+    (line,) = res.stderr.strip().splitlines()
+    assert line.startswith("error: SCENARIO: 'no_such_room': no such file, and no scenario of that name (known: ")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("args, message", [
     (["--mode", "fast"], "error: --mode: must be realtime or lockstep, got 'fast'"),
     (["--timeout", "soon"], "error: --timeout: must be a number of seconds >= 0, got 'soon'"),

@@ -4,7 +4,8 @@
 (colcon requires relative ``data_files``, and a symlink keeps them inside the
 package wherever the folder is reached from, e.g. ``ros2_ws/src``).
 ``config/scenarios/*.yaml`` are installed to
-``share/furniture_sim/config/scenarios``.
+``share/furniture_sim/config/scenarios``, the RViz config and the Foxglove layout
+(``config/*.rviz``, ``config/*.foxglove.json``) to ``share/furniture_sim/config``.
 """
 
 import glob
@@ -22,6 +23,9 @@ data_files = [
 scenario_files = sorted(glob.glob("config/scenarios/*.yaml", root_dir=HERE))
 if scenario_files:
     data_files.append(("share/" + PACKAGE_NAME + "/config/scenarios", scenario_files))
+view_files = sorted(glob.glob("config/*.rviz", root_dir=HERE) + glob.glob("config/*.foxglove.json", root_dir=HERE))
+if view_files:  # the RViz config and the Foxglove layout (docs/ros.md)
+    data_files.append(("share/" + PACKAGE_NAME + "/config", view_files))
 
 setup(
     name=PACKAGE_NAME,
