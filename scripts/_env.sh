@@ -10,8 +10,8 @@
 # - Creates or refreshes <repo>/.venv from scripts/requirements*.txt, installs
 #   both Python packages editable (no deps) and builds the interface packages
 #   (src/furniture_msgs, and the tf2_msgs stand-in where none is importable) with
-#   colcon into the venv (scripts/build_interfaces.py), while the control-law
-#   kernels compile. A stamp file in .venv holds a hash of the inputs; while it
+#   colcon into the venv (scripts/build_interfaces.py), and compiles the
+#   control-law kernels into their cache. A stamp file in .venv holds a hash of the inputs; while it
 #   matches, nothing is installed and nothing is printed.
 #   `rm -rf .venv` forces a clean rebuild. FURNITURE_PYTHON picks the base
 #   interpreter (default: python3).
@@ -114,15 +114,12 @@ _furniture_env_install() {
     # script_dir, which is meant for colcon).
     _furniture_env_pip "$venv" install -q --no-deps --no-build-isolation --use-pep517 \
         -e "$repo_root/src/furniture_dsm" -e "$repo_root/src/furniture_sim" || return 1
-    # compile the control-law kernels into their cache once, so that processes started together
-    # (ten agent nodes) load them instead of each compiling them; meanwhile colcon builds the
-    # interface packages into the venv (each takes most of a core for about 15 s)
-    local warm_pid warm_rc=0 build_rc=0
-    "$venv/bin/python" -m furniture_dsm.law &
-    warm_pid=$!
-    "$venv/bin/python" "$repo_root/scripts/build_interfaces.py" "$venv" || build_rc=$?
-    wait "$warm_pid" || warm_rc=$?
-    [ "$build_rc" = 0 ] && [ "$warm_rc" = 0 ] || return 1
+    # the interface packages (furniture_msgs, the tf2_msgs stand-in), colcon-built into the venv
+    # (about 12 s); then the control-law kernels compiled into their cache once, so that processes
+    # started together (ten agent nodes) load them instead of each compiling them. One after the
+    # other: side by side on two cores they took 45 s instead of 20.
+    "$venv/bin/python" "$repo_root/scripts/build_interfaces.py" "$venv" || return 1
+    "$venv/bin/python" -m furniture_dsm.law || return 1
     printf '%s\n' "$want" >"$stamp" || return 1
     echo "_env.sh: $venv ready in $(( SECONDS - t0 )) s" >&2
 }
