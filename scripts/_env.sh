@@ -11,8 +11,8 @@
 #   both Python packages editable (no deps) and builds the interface packages
 #   (src/furniture_msgs, and the tf2_msgs stand-in where none is importable) with
 #   colcon into the venv (scripts/build_interfaces.py), and compiles the
-#   control-law kernels into their cache. A stamp file in .venv holds a hash of the inputs; while it
-#   matches, nothing is installed and nothing is printed.
+#   control-law kernels into their cache. A stamp file in .venv holds a hash
+#   of the inputs; while it matches, nothing is installed and nothing is printed.
 #   `rm -rf .venv` forces a clean rebuild. FURNITURE_PYTHON picks the base
 #   interpreter (default: python3).
 # - Activates the venv (VIRTUAL_ENV, PATH) and makes it the ament prefix
