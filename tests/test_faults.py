@@ -28,7 +28,7 @@ from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import String
+from furniture_msgs.msg import AgentDescription
 
 from furniture_dsm.ros import convert as rc
 from furniture_dsm.ros.agent_node import AgentNode
@@ -41,7 +41,7 @@ from furniture_sim.metrics import compute_metrics
 from furniture_sim.replay import main as replay_main
 from furniture_sim.replay import trajectory_and_report
 from furniture_sim.scenario import load_scenario
-from furniture_sim.sim_node import SimNode
+from furniture_sim.node.sim_node import SimNode
 
 from ros_helpers import (NodeProcess, RosHarness, agent_overrides, agent_process, plan_agents, processes_mentioning,
                          start_run)
@@ -159,7 +159,7 @@ def test_bad_sim_parameter_is_rejected_and_nothing_is_written(ros, three_beds, t
 
 def test_sim_node_process_exits_2_with_one_line_and_writes_nothing(ros_domain, three_beds, tmp_path):
     bag = tmp_path / "bag"
-    res = subprocess.run([os.sys.executable, "-m", "furniture_sim.sim_node", "--ros-args", "-p",
+    res = subprocess.run([os.sys.executable, "-m", "furniture_sim.node.sim_node", "--ros-args", "-p",
                           f"scenario:={three_beds}", "-p", f"bag:={bag}", "-p", "max_angular_acceleration:=-2.0"],
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 2
@@ -189,8 +189,8 @@ def test_bad_messages_are_dropped_and_commands_stay_finite_and_bounded(ros):
     probe = Probe(ros, cmd=["bed1"])
     odom1 = probe.node.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
     odom2 = probe.node.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
-    desc2 = probe.node.create_publisher(String, "/bed2/description", LATCHED_QOS)
-    desc2.publish(rc.description_msg(Rectangle(2.0, 1.0, 0.9), 1.0))
+    desc2 = probe.node.create_publisher(AgentDescription, "/bed2/description", LATCHED_QOS)
+    desc2.publish(rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 1.0))
     assert ros.spin_until(lambda: agent.peers.get("bed2") is not None and agent.peers.get("bed2").footprint
                           is not None and odom2.get_subscription_count() > 0 and odom1.get_subscription_count() > 0)
     stamp = [0]
@@ -243,17 +243,25 @@ def test_bad_messages_are_dropped_and_commands_stay_finite_and_bounded(ros):
     assert ros.spin_until(lambda: agent.stats["rejected"].get("/bed2/odom: pose", 0) == 1, 10.0)
     np.testing.assert_array_equal(agent.peers.get("bed2").pose, before)
 
-    # descriptions: not JSON, wrong types, another footprint: dropped; another priority: accepted
-    for text, key in (("{not json", "/bed2/description: "),
-                      ('{"format": "furniture_dsm/description/v1", "shape": "rectangle", "length": "2", '
-                       '"width": 1, "margin": 0.9, "priority": 1}', "/bed2/description: length"),
-                      ('[1, 2]', "/bed2/description: "),
-                      (rc.description_json(Rectangle(3.0, 1.0, 0.9), 1.0), "/bed2/description: footprint")):
+    # descriptions of another protocol version, frame or shape, bad dimensions, another footprint: dropped;
+    # another priority: accepted
+    def bad_description(**change):
+        msg = rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 1.0)
+        for key, value in change.items():
+            setattr(msg, key, value)
+        return msg
+
+    for msg, key in ((bad_description(protocol_version=rc.PROTOCOL_VERSION + 1), "/bed2/description: protocol_version"),
+                     (bad_description(dimensions=[-2.0, 1.0]), "/bed2/description: length"),
+                     (bad_description(header=rc.description_msg("bed9", Rectangle(2.0, 1.0, 0.9), 1.0).header),
+                      "/bed2/description: header.frame_id"),
+                     (bad_description(shape="hexagon"), "/bed2/description: shape"),
+                     (rc.description_msg("bed2", Rectangle(3.0, 1.0, 0.9), 1.0), "/bed2/description: footprint")):
         count = agent.stats["rejected"].get(key, 0)
-        desc2.publish(String(data=text))
+        desc2.publish(msg)
         assert ros.spin_until(lambda key=key, count=count: agent.stats["rejected"].get(key, 0) > count, 10.0), key
     assert agent.peers.get("bed2").footprint == Rectangle(2.0, 1.0, 0.9)
-    desc2.publish(rc.description_msg(Rectangle(2.0, 1.0, 0.9), 7.5))
+    desc2.publish(rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 7.5))
     assert ros.spin_until(lambda: agent.peers.get("bed2").priority == 7.5, 10.0)
 
     # a goal in another frame or absurd: ignored; the node keeps answering
@@ -280,8 +288,8 @@ def test_stale_neighbour_is_avoided_with_a_grown_margin_and_the_watchdog_stops_a
     probe = Probe(ros, cmd=["bed1"])
     odom1 = probe.node.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
     odom2 = probe.node.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
-    desc2 = probe.node.create_publisher(String, "/bed2/description", LATCHED_QOS)
-    desc2.publish(rc.description_msg(Rectangle(2.0, 1.0, 0.9), 1.0))
+    desc2 = probe.node.create_publisher(AgentDescription, "/bed2/description", LATCHED_QOS)
+    desc2.publish(rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 1.0))
     assert ros.spin_until(lambda: agent.peers.get("bed2") is not None and agent.peers.get("bed2").footprint
                           is not None and odom2.get_subscription_count() > 0)
     odom2.publish(rc.odometry_msg("bed2", 0, [4.0, 0.0, 0.0], [0.0] * 3))  # then it falls silent
@@ -330,7 +338,7 @@ def test_kill_9_of_an_agent_body_held_others_arrive_restarted_agent_rejoins(ros,
     names = plan_agents(three_beds, agents_file)
     bag, stats = tmp_path / "bag", tmp_path / "stats.json"
     probe = Probe(ros, odom=names)
-    with NodeProcess("furniture_sim.sim_node", {"scenario": three_beds, "mode": "realtime", "bag": bag,
+    with NodeProcess("furniture_sim.node.sim_node", {"scenario": three_beds, "mode": "realtime", "bag": bag,
                                                 "stats_file": stats, "timeout_s": 120.0}) as sim:
         agents = {n: agent_process(n, agents_file) for n in names}
         try:
@@ -373,7 +381,7 @@ def test_simulator_dies_agents_command_zero_and_the_bag_survives(ros, three_beds
               for n in names}
     probe = Probe(ros, cmd=names, clock=True)
     bag = tmp_path / "bag"
-    with NodeProcess("furniture_sim.sim_node", {"scenario": three_beds, "mode": "realtime", "bag": bag,
+    with NodeProcess("furniture_sim.node.sim_node", {"scenario": three_beds, "mode": "realtime", "bag": bag,
                                                 "timeout_s": 60.0}) as sim:
         assert ros.spin_until(lambda: probe.clock_ns >= int(1.5 * NS) and probe.heard(), 90.0), sim.log()
         assert all(not _zero(probe.cmds[n][-1][1]) for n in names)  # every bed is moving
@@ -433,7 +441,7 @@ def test_run_scenario_notices_a_killed_simulator_and_leaves_nothing_behind(ros, 
         # published by an agent before the probe discovered it is never seen (issue 15)
         assert ros.spin_until(lambda: probe.clock_ns >= 2 * NS and probe.heard(), 90.0), "".join(err[-20:])
         running = processes_mentioning(str(bag))
-        (sim_pid,) = [p for p, cmd in running.items() if "furniture_sim.sim_node" in cmd]
+        (sim_pid,) = [p for p, cmd in running.items() if "furniture_sim.node.sim_node" in cmd]
         pids = list(running)
         assert len(pids) >= 4  # the simulator and three agents
         for pid in pids:  # localhost discovery and the run's own domain, for every process

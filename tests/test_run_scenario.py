@@ -24,7 +24,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 RUN_TIMEOUT_S = 120
 AGENTS = ("bed1", "bed2", "bed3")
-EXPECTED_TOPICS = {"/clock", "/markers", "/tf", "/scenario", "/params"} | {
+EXPECTED_TOPICS = {"/clock", "/markers", "/tf", "/diagnostics", "/scenario", "/params"} | {
     f"/{a}/{t}" for a in AGENTS for t in ("odom", "cmd_vel", "description", "footprint")}
 
 
@@ -106,6 +106,15 @@ def test_bad_scenario_exits_2_with_one_line(repo_root, tmp_path):
     assert res.stderr.strip().splitlines() == [
         f"error: {bad}: agents[0].shape: unknown shape 'hexagon' (expected one of rectangle, circle)"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml"]  # nothing left behind
+
+
+def test_unknown_scenario_name_exits_2_with_one_line(repo_root, tmp_path):
+    res = subprocess.run([*_script(repo_root), "no_such_room", "--bag", str(tmp_path / "bag")], capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 2
+    (line,) = res.stderr.strip().splitlines()
+    assert line.startswith("error: SCENARIO: 'no_such_room': no such file, and no scenario of that name (known: ")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize("args, message", [

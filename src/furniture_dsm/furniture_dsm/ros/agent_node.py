@@ -1,13 +1,13 @@
 """``agent_node``: one piece of furniture, deciding its own motion from what it hears (ROS 2).
 
 Run: ``ros2 run furniture_dsm agent_node --ros-args -p name:=bed1 -p goal:="[4.0, 2.0, 0.0]"``
-(parameters in :data:`furniture_dsm.agent_core.AGENT_PARAMETERS`; ``-p name:=X`` also puts the
+(parameters in :data:`furniture_dsm.agent.core.AGENT_PARAMETERS`; ``-p name:=X`` also puts the
 node in namespace ``/X``, so several agents never share a node name).
 
 Topics of agent ``<name>``:
 
-- publishes ``/<name>/description`` (std_msgs/String, JSON: footprint, margin, control points,
-  priority) and ``/<name>/footprint`` (geometry_msgs/PolygonStamped, body frame), both latched
+- publishes ``/<name>/description`` (furniture_msgs/AgentDescription: footprint, margin, control
+  points, priority, control law, protocol version) and ``/<name>/footprint`` (geometry_msgs/PolygonStamped, body frame), both latched
   (reliable, transient local), and ``/<name>/cmd_vel`` (geometry_msgs/Twist, body frame, REP 103;
   reliable, transient local, depth 1: a simulator that matches late still gets the last command);
 - subscribes ``/<name>/odom`` (nav_msgs/Odometry), ``/<name>/goal`` (geometry_msgs/PoseStamped in
@@ -27,28 +27,28 @@ import traceback
 from typing import Optional, Sequence
 
 import numpy as np
-import rclpy
 import rclpy.duration
 from geometry_msgs.msg import PolygonStamped, PoseStamped, Twist
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from std_msgs.msg import String
+from diagnostic_msgs.msg import DiagnosticArray
+from furniture_msgs.msg import AgentDescription
 
 from ..agent.core import (AGENT_PARAMETERS, DESCRIPTION_MIN_PERIOD_S, AgentConfig, PeerTable, Responder,
                           UrgencyTracker, WarningThrottle, agent_config, decide, own_bodies)
+from ..agent.health import AgentHealth
 from ..errors import ConfigError
 from ..law.controller import warm_up
 from . import convert as rc
 from . import parameters
-from . import runtime as ros_runtime
-from .qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
-from .runtime import StopSignals, spin_until
+from .diagnostics import DIAGNOSTICS_PERIOD_S, DIAGNOSTICS_TOPIC, diagnostic_array
+from .graph import GraphWatcher
+from .qos import COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, STATE_QOS
+from .runtime import run_node
 
 __all__ = ["AgentNode", "main", "name_from_args"]
-
-_DESCRIPTION_TYPE = "std_msgs/msg/String"
 #: At most one warning per kind of bad input (topic and field) per this period (s).
 WARNING_PERIOD_S = 5.0
 
@@ -63,7 +63,7 @@ def name_from_args(argv: Sequence[str]) -> Optional[str]:
 
 
 class AgentNode(Node):
-    """One agent: parameters, publishers, subscriptions and timers around :mod:`agent_core`.
+    """One agent: parameters, publishers, subscriptions and timers around :mod:`furniture_dsm.agent.core`.
 
     Parameters
     ----------
@@ -111,6 +111,7 @@ class AgentNode(Node):
         self._goal: Optional[np.ndarray] = None if cfg.goal is None else np.asarray(cfg.goal)
         self._stopped = False
         self._peer_subs: dict[str, list] = {}
+        self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE)
         self._throttle = WarningThrottle(WARNING_PERIOD_S)
         self._published_priority = cfg.priority
         self._description_stamp_ns: Optional[int] = None
@@ -123,14 +124,17 @@ class AgentNode(Node):
         self.last_decision = None
 
         n = self.agent_name
-        self._desc_pub = self.create_publisher(String, rc.agent_topic(n, "description"), LATCHED_QOS)
+        self._desc_pub = self.create_publisher(AgentDescription, rc.agent_topic(n, "description"), LATCHED_QOS)
         self._footprint_pub = self.create_publisher(PolygonStamped, rc.agent_topic(n, "footprint"), LATCHED_QOS)
         self._cmd_pub = self.create_publisher(Twist, rc.agent_topic(n, "cmd_vel"), COMMAND_QOS)
-        # odometry arrives raw and is read by ros_convert.odometry_state_cdr (N x N messages per step)
+        # odometry arrives raw and is read by convert.odometry_checked_cdr (N x N messages per step)
         self.create_subscription(Odometry, rc.agent_topic(n, "odom"), self._on_own_odom, STATE_QOS, raw=True)
         self.create_subscription(PoseStamped, rc.agent_topic(n, "goal"), self._on_goal, STATE_QOS)
         self._watchdog = self.create_timer(self.config.period_s, self._on_watchdog)
         self._discovery = self.create_timer(self.config.discovery_period_s, self._discover)
+        self.health = AgentHealth(f"{self.graph.own_name}: health", n, None if cfg.lockstep else cfg.period_s)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._publish_description()
@@ -149,7 +153,9 @@ class AgentNode(Node):
     def _publish_description(self, priority: Optional[float] = None, footprint: bool = True) -> None:
         """The latched description (with ``priority``: default the current effective one)."""
         priority = self.urgency.priority if priority is None else float(priority)
-        self._desc_pub.publish(rc.description_msg(self.config.footprint, priority))
+        stamp_ns = max(0, self.stats["last_stamp_ns"])  # the latest state's (simulated) time
+        self._desc_pub.publish(rc.description_msg(self.agent_name, self.config.footprint, priority,
+                                                  self.config.algorithm, stamp_ns))
         self._published_priority = priority
         self.stats["descriptions"] += 1
         if footprint:
@@ -195,6 +201,7 @@ class AgentNode(Node):
         self.peers.stale_speed_m_s = new.params.limits.max_linear_speed
         if new.rate_hz != old.rate_hz:
             self.responder.period_s = new.period_s
+            self.health.deadline_s = None if new.lockstep else new.period_s
             self.destroy_timer(self._watchdog)
             self._watchdog = self.create_timer(new.period_s, self._on_watchdog)
         if new.discovery_period_s != old.discovery_period_s:
@@ -245,10 +252,10 @@ class AgentNode(Node):
         if self.responder.pending_ns is not None:
             self._try_answer()
 
-    def _on_peer_description(self, name: str, msg: String) -> None:
+    def _on_peer_description(self, name: str, msg: AgentDescription) -> None:
         topic = rc.agent_topic(name, "description")
         try:
-            footprint, priority = rc.description_from_json(msg.data, topic)
+            footprint, priority, _algorithm = rc.description_from_msg(msg, name, topic)
             changed = self.peers.describe(name, footprint, priority, topic)
         except ConfigError as exc:
             self._warn(f"{topic}: {exc.field}", f"ignoring description: {exc}")
@@ -299,19 +306,10 @@ class AgentNode(Node):
         neither its description nor its odometry has a publisher any more: a body whose agent
         process died but whose odometry is still reported is still there, and still avoided.
         """
-        alive = set()
-        for topic, types in self.get_topic_names_and_types():
-            other = rc.agent_of_topic(topic, "description")
-            if other is None or other == self.agent_name or _DESCRIPTION_TYPE not in types:
-                continue
-            if self.count_publishers(topic) > 0:
-                alive.add(other)
-        for other in set(self._peer_subs) - alive:
-            if self.count_publishers(rc.agent_topic(other, "odom")) > 0:
-                alive.add(other)
+        alive = self.graph.agents(known=self._peer_subs, exclude=self.agent_name)
         for other in sorted(alive - set(self._peer_subs)):
             self._peer_subs[other] = [self.create_subscription(
-                String, rc.agent_topic(other, "description"),
+                AgentDescription, rc.agent_topic(other, "description"),
                 lambda m, n=other: self._on_peer_description(n, m), LATCHED_QOS)]
         for other in sorted(set(self._peer_subs) - alive):
             for sub in self._peer_subs.pop(other):
@@ -325,15 +323,12 @@ class AgentNode(Node):
     def _check_publishers(self) -> None:
         """Report more than one publisher on the own cmd_vel (another node drives this body) or odom."""
         n = self.agent_name
-        for topic, key, expected in ((rc.agent_topic(n, "cmd_vel"), "cmd_vel_publishers_max", self.get_name()),
-                                     (rc.agent_topic(n, "odom"), "odom_publishers_max", None)):
-            infos = self.get_publishers_info_by_topic(topic)
-            self.stats[key] = max(self.stats[key], len(infos))
-            if len(infos) > 1:
-                who = ", ".join(sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos))
-                self._warn(f"{topic}: publishers", f"{topic} has {len(infos)} publishers ({who}): another node "
-                           "publishes on this agent's topic (an intruder, or a restarted process whose old "
-                           "instance the middleware has not timed out yet)")
+        for topic, key, owner in ((rc.agent_topic(n, "cmd_vel"), "cmd_vel_publishers_max", self.graph.own_name),
+                                  (rc.agent_topic(n, "odom"), "odom_publishers_max", None)):
+            warning = self.graph.police(topic, owner)
+            self.stats[key] = self.graph.publishers_max[topic]
+            if warning is not None:
+                self._warn(f"{topic}: publishers", warning)
 
     # -- the decision ------------------------------------------------------------------------------
 
@@ -355,7 +350,12 @@ class AgentNode(Node):
             decision, twist = None, np.zeros(3)
         self._cmd_pub.publish(rc.twist_msg(twist))
         self.stats["published"] += 1
-        self.responder.answered(self._now_s())
+        now = self._now_s()
+        arrival_s = self.responder.pending_since_s
+        self.responder.answered(now)
+        self.health.answered(None if arrival_s is None else now - arrival_s,
+                             emergency_stop=decision is not None and bool(decision.command.emergency_stop[0]),
+                             error=decision is None)
         self.stats["answers"] += 1
         if self.peers.stale:
             self.stats["stale_answers"] += 1
@@ -373,6 +373,14 @@ class AgentNode(Node):
             return
         self._description_stamp_ns = stamp_ns
         self._publish_description(priority, footprint=False)
+
+    def _publish_diagnostics(self) -> None:
+        """/diagnostics: this agent's health over the last period (:mod:`furniture_dsm.agent.health`)."""
+        last_own = self.responder.last_own_s
+        status = self.health.report(odometry_age_s=None if last_own is None else self._now_s() - last_own,
+                                    watchdog_stopped=self._stopped, stale=self.peers.stale,
+                                    priority=self.urgency.priority, base_priority=self.config.priority)
+        self._diagnostics_pub.publish(diagnostic_array([status], self.get_clock().now().nanoseconds))
 
     def stop_command(self, timeout_s: float = 0.5) -> None:
         """Command zero (the node is shutting down: a bed without its controller stands still) and
@@ -401,31 +409,16 @@ class AgentNode(Node):
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``agent_node``; exit 2 with one line ``error: parameter: FIELD: PROBLEM``.
 
-    Ends cleanly on SIGINT/SIGTERM (exit 0).
+    Ends cleanly on SIGINT/SIGTERM (exit 0) after commanding zero.
     """
     argv = list(sys.argv if argv is None else argv)
-    with StopSignals() as stop:
-        ros_runtime.init(argv)
-        node = None
-        try:
-            try:
-                node = AgentNode(name_from_args(argv))
-            except ConfigError as exc:
-                print(f"error: {exc}", file=sys.stderr)
-                return 2
-            executor = ros_runtime.make_executor()
-            executor.add_node(node)
-            try:
-                why = spin_until(executor, lambda: False, stop)
-            finally:
-                executor.shutdown()
-            node.stop_command()
-            node.get_logger().info(f"{why}: stopping; {node.stats_line()}")
-        finally:
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
-    return 0
+
+    def stopped(node: AgentNode, why: str) -> None:
+        node.stop_command()
+        node.get_logger().info(f"{why}: stopping; {node.stats_line()}")
+
+    status, _node = run_node(argv, lambda: AgentNode(name_from_args(argv)), on_stop=stopped)
+    return status
 
 
 if __name__ == "__main__":  # pragma: no cover
