@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..law import (ALGORITHMS, SHAPES, Bodies, Command, Params, Shape, check_algorithm, clip_twist, compute_twists,
-                   heading_error, load_params, map_to_body_twist, shape_from_dict)
+                   heading_error, law, load_params, map_to_body_twist, shape_from_dict)
 from ..law.shapes import shape_class
 from ..law.urgency import effective_priority, initial_progress, update_progress
 from ..spec import Spec, check
@@ -43,7 +43,6 @@ __all__ = [
     "Responder",
     "UrgencyTracker",
     "WarningThrottle",
-    "URGENCY_ALGORITHM",
     "DESCRIPTION_MIN_PERIOD_S",
     "Decision",
     "decide",
@@ -52,8 +51,6 @@ __all__ = [
 
 SOURCE = "parameter"
 NAME_PATTERN_TEXT = "[A-Za-z][A-Za-z0-9_]*"
-#: The algorithm whose agents raise their published priority when they make no progress.
-URGENCY_ALGORITHM = "yield-hdsm"
 #: yield-hdsm: the description is republished at most this often (s of simulated time) when the
 #: effective priority changes (it changes every step while it ramps).
 DESCRIPTION_MIN_PERIOD_S = 0.2
@@ -125,7 +122,7 @@ class AgentConfig:
     @property
     def urgency(self) -> bool:
         """The agent raises its published priority when it makes no progress (yield-hdsm)."""
-        return self.algorithm == URGENCY_ALGORITHM
+        return law(self.algorithm).urgency
 
     @property
     def period_s(self) -> float:
