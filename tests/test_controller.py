@@ -214,9 +214,9 @@ def test_swarm_order_independence_and_single_agent_path(rows, algorithm, rnd):
     perm = np.array(rnd.sample(range(n), n))
     pb = bodies.take(perm)
     permuted = compute_twists(pb, goals[perm], pb, vis, P, algorithm).twist
-    assert np.allclose(permuted, full[perm], atol=1e-12)
+    np.testing.assert_array_equal(permuted, full[perm])  # to the last bit: neighbours in a canonical order
     i = 0
     others = np.arange(n) != i
     single = compute_twists(bodies.take(np.array([i])), goals[:1], bodies.take(others), np.ones((1, n - 1), bool), P,
                             algorithm).twist
-    assert np.allclose(single[0], full[0], atol=1e-12)
+    np.testing.assert_array_equal(single[0], full[0])

@@ -123,6 +123,11 @@ def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_r
                 return True, False, np.nan, True
             idx[count] = j
             count += 1
+    # a canonical order of the neighbours (by position), so that the sums over them, and the command to
+    # the last bit, do not depend on how the caller numbered them (the swarm, a node's name order)
+    idx = idx[:count]
+    idx = idx[np.argsort(obstacles[idx, Y], kind="mergesort")]
+    idx = idx[np.argsort(obstacles[idx, X], kind="mergesort")]
     # Sec II-B: Gamma, n, r of every neighbour at the centre and at every control point
     gamma = np.empty((n_pts, count))
     normal = np.empty((n_pts, count, 2))

@@ -28,8 +28,15 @@ def eigenvalue_delta(gamma, priority_ratio, gamma_floor, ratio_max):
     Gamma is floored at ``gamma_floor`` (inside an obstacle delta > 1: a bounded repulsion) and the
     ratio capped at ``ratio_max`` (beyond it D = I to double precision). At Gamma = 1 delta = 1
     whatever the ratio, hence Eq 8 (lambda_r = 0 on the boundary); Gamma = inf gives 0 (D = I).
+    Inside an obstacle (Gamma < 1, which the law never leads to but a fault or a bad start can) the
+    exponent is at most 1: the repulsion stays below 1 / gamma_floor whatever the priorities (an
+    exponent of 50 made it 1e28 at Gamma = 0.28, and the rigid-body fit of such velocities turned
+    rounding into a flip of omega between -1 and +1 rad/s).
     """
-    return max(gamma, gamma_floor) ** (-min(priority_ratio, ratio_max))
+    p = min(priority_ratio, ratio_max)
+    if gamma < 1.0:
+        p = min(p, 1.0)
+    return max(gamma, gamma_floor) ** (-p)
 
 
 @njit
