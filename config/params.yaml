@@ -19,12 +19,20 @@ safety:                         # Eq 13-16, Sec VII
   d_c: 1.0                      # [m] goal distance below which Gamma_c shrinks linearly
   priority_gain_max: 4.0        # [-] a higher-priority neighbour widens Gamma_c - 1 and the push by up to this (1: the paper)
   priority_gain_per_decade: 0.5 # [-] factor = 1 + this * log10(p_other / p_self), clipped to [1/max, max]
+  stop_approach_rate: 10.0      # [1/s] a pair approaches the stop zone no faster than this x (Gamma - gamma_stop)
 urgency:                        # yield-hdsm only: a stalled agent raises its published priority
   progress_speed: 0.1           # [m/s] coming closer to the goal more slowly than this on average counts as stalled
   stall_delay_s: 4.0            # [s] time without progress before the priority rises
   ramp_s: 3.0                   # [s] time over which it rises to the maximum
   max_priority_factor: 100.0    # [-] largest multiple of the base priority
   stop_projection_iterations: 4 # [-] passes removing the approaching velocity in the one-sided stop
+inputs:                         # what the law accepts as a neighbour's state; beyond it the agent stops
+  max_abs_position: 10000.0     # [m]
+  max_abs_yaw: 10000.0          # [rad]
+  max_linear_speed: 50.0        # [m/s]
+  max_angular_speed: 50.0       # [rad/s]
+  max_size: 100.0               # [m] footprint extent, margin, control-point arm
+  priority_range: 1.0e+09       # [-] priority within [1/this, this]
 limits:
   max_linear_speed: 1.0         # [m/s]
   max_angular_speed: 1.0        # [rad/s]

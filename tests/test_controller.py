@@ -220,3 +220,67 @@ def test_swarm_order_independence_and_single_agent_path(rows, algorithm, rnd):
     single = compute_twists(bodies.take(np.array([i])), goals[:1], bodies.take(others), np.ones((1, n - 1), bool), P,
                             algorithm).twist
     np.testing.assert_array_equal(single[0], full[0])
+
+
+# --- bad input (issue 13) -----------------------------------------------------------------------------------
+
+BAD_VALUES = st.sampled_from([np.nan, np.inf, -np.inf, 1e300, -1e300, 1e12, -1e12])
+FIELDS = ("x", "y", "yaw", "vx", "vy", "omega", "a", "b", "c", "margin", "priority", "cp")
+
+
+def _with_bad(bodies: Bodies, j: int, field: str, value: float) -> Bodies:
+    """``bodies`` with one field of body ``j`` replaced by ``value``."""
+    pose, twist = bodies.pose.copy(), bodies.twist.copy()
+    shape, margin = bodies.shape_params.copy(), bodies.margin.copy()
+    prio, cps = bodies.priority.copy(), bodies.control_points.copy()
+    target = {"x": (pose, 0), "y": (pose, 1), "yaw": (pose, 2), "vx": (twist, 0), "vy": (twist, 1),
+              "omega": (twist, 2), "a": (shape, 0), "b": (shape, 1), "c": (shape, 2)}
+    if field in target:
+        arr, col = target[field]
+        arr[j, col] = value
+    elif field == "margin":
+        margin[j] = value
+    elif field == "priority":
+        prio[j] = value
+    else:
+        cps[j, 0, 0] = value
+    return bodies.replace(pose=pose, twist=twist, shape_params=shape, margin=margin, priority=prio,
+                          control_points=cps)
+
+
+def test_one_nan_obstacle_no_longer_disables_avoidance():
+    """Regression (issue 13): a bed 3.2 m ahead plus one body with a NaN pose gave 1.0 m/s, unavoided."""
+    me = Bodies.from_shapes([BED], [[0.0, 0.0, 0.0]])
+    others = Bodies.from_shapes([BED, PERSON], [[3.2, 0.0, 0.0], [np.nan, 0.0, 0.0]])
+    goal = np.array([[10.0, 0.0, 0.0]])
+    for law in ALGORITHMS:
+        cmd = compute_twists(me, goal, others, np.ones((1, 2), bool), P, law)
+        assert cmd.bad_input[0] and np.all(cmd.twist == 0.0), law
+        ok = compute_twists(me, goal, others.take(np.array([0])), np.ones((1, 1), bool), P, law)
+        assert not ok.bad_input[0] and ok.twist[0, 0] < 0.6, law  # the valid bed alone is avoided
+    hidden = compute_twists(me, goal, others, np.array([[True, False]]), P, "safe-hdsm")
+    assert not hidden.bad_input[0]  # an invisible body does not matter
+
+
+@settings(max_examples=150, deadline=None)
+@given(scene, st.sampled_from(list(ALGORITHMS)), st.sampled_from(FIELDS), BAD_VALUES, st.integers(0, 5))
+def test_any_bad_obstacle_field_gives_a_finite_command_that_approaches_nothing_faster(rows, algorithm, field,
+                                                                                      value, pick):
+    """Any NaN, infinite or absurd value in any field of one obstacle: the command is finite, within the
+    limits, and approaches no valid obstacle faster than the command computed without the bad one."""
+    bodies, goals = _bodies(rows)
+    n = len(rows)
+    assume(n >= 2)
+    j = 1 + pick % (n - 1)
+    bad = _with_bad(bodies, j, field, value)
+    me = bodies.take(np.array([0]))
+    valid = np.array([k for k in range(1, n) if k != j], int)
+    cmd = compute_twists(me, goals[:1], bad.take(np.arange(1, n)), np.ones((1, n - 1), bool), P, algorithm)
+    assert np.all(np.isfinite(cmd.twist))
+    v = cmd.twist[0]
+    assert np.hypot(v[0], v[1]) <= P.limits.max_linear_speed + 1e-12 and abs(v[2]) <= P.limits.max_angular_speed
+    ref = compute_twists(me, goals[:1], bodies.take(valid), np.ones((1, len(valid)), bool), P, algorithm).twist[0]
+    for k in valid:  # approach speed toward each valid obstacle's centre
+        d = bodies.pose[k, :2] - bodies.pose[0, :2]
+        d = d / max(np.linalg.norm(d), 1e-12)
+        assert max(v[:2] @ d, 0.0) <= max(ref[:2] @ d, 0.0) + 1e-12

@@ -116,3 +116,39 @@ def test_stop_when_still_is_a_true_fixed_point():
     data = {"agents": [dict(name="a", shape="circle", radius=0.3, margin=0.6, start=[0, 0, 0])]}
     r = simulate(scenario_from_dict(data), Params())
     assert r.converged and r.steps == 0
+
+
+@pytest.mark.parametrize("law", ["hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm"])
+def test_a_scenario_without_controlled_bodies_runs_its_scripts(law):
+    """Regression (issue 13): simulate() raised IndexError when no body was controlled (safe and yield)."""
+    from furniture_dsm.law import Params
+    from furniture_sim.scenario import scenario_from_dict
+    from furniture_sim.simulator import simulate
+
+    sc = scenario_from_dict({"agents": [
+        dict(name="p", shape="circle", radius=0.3, margin=0.5, start=[0, 0, 0], controlled=False,
+             path=[[0, 0, 0], [1, 0, 2]]),
+        dict(name="c", shape="circle", radius=0.3, margin=0.5, start=[3, 0, 0], controlled=False)]})
+    r = simulate(sc, Params(), law)
+    assert r.converged and r.trajectory.t[-1] == pytest.approx(2.0)
+    assert r.trajectory.pose[-1, 0, 0] == pytest.approx(1.0)
+
+
+def test_yield_hdsm_at_rest_is_not_a_fixed_point_while_urgency_rises():
+    """Regression (issue 13): the standstill end assumed a fixed point; under yield-hdsm a blocked agent
+    at rest keeps raising its priority, which can set its neighbours moving."""
+    import numpy as np
+
+    from furniture_dsm.law import Params
+    from furniture_sim.scenario import scenario_from_dict
+    from furniture_sim.simulator import Simulation
+
+    sc = scenario_from_dict({"agents": [dict(name="a", shape="rectangle", length=2, width=1, margin=0.9,
+                                             start=[0, 0, 0], goal=[10, 0, 0])]})
+    still = np.zeros((1, 3))
+    sim = Simulation(sc, Params(), "yield-hdsm")
+    assert not sim.at_fixed_point(still)  # its urgency will still rise
+    for _ in range(int((Params().urgency.stall_delay_s + Params().urgency.ramp_s) / 0.05) + 2):
+        sim.advance(still)
+    assert sim.at_fixed_point(still)  # at its highest urgency nothing can change any more
+    assert Simulation(sc, Params(), "safe-hdsm").at_fixed_point(still)

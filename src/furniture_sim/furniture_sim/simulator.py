@@ -20,7 +20,7 @@ import numpy as np
 
 from furniture_dsm.law import Bodies, Command, Params, Shape, compute_twists, heading_error, shape_from_dict, wrap_angle
 from furniture_dsm.law import law as law_of
-from furniture_dsm.law.urgency import effective_priority, initial_progress, update_progress
+from furniture_dsm.law.urgency import effective_priority, initial_progress, update_progress, urgency_level
 
 from .scenario import Scenario
 
@@ -192,6 +192,8 @@ class Simulation:
         self.goals = np.array([a.goal for a in scenario.agents], float)
         self.controlled = np.array([a.controlled for a in scenario.agents], bool)
         self.scripted = [i for i, a in enumerate(scenario.agents) if not a.controlled and a.path is not None]
+        #: s, when the last scripted path ends (0 without scripts).
+        self.scripted_end = max((a.path[-1][2] for a in scenario.agents if a.path), default=0.0)
         self._ctrl_idx = np.flatnonzero(self.controlled)
         n = len(scenario.agents)
         # decentralised: agent i sees every other agent as an obstacle, never itself
@@ -269,8 +271,23 @@ class Simulation:
         self.t += self.scenario.dt
         self._apply_scripts()
 
+    def at_fixed_point(self, twist) -> bool:
+        """The state can never change again: every body at rest under ``twist`` (exactly), no script
+        still running, and (laws with urgency) no published priority still rising, i.e. every agent
+        at its goal or already at its highest urgency. Then the outcome of the run is final."""
+        if np.any(twist) or self.t < self.scripted_end:
+            return False
+        if self.progress is None:
+            return True
+        conv = converged_mask(self.pose, self.goals, self.bodies.symmetric, self.params) | ~self.controlled
+        level = urgency_level(self.progress, self.params.urgency)
+        return bool(np.all(conv | (level >= 1.0)))
+
     def converged(self) -> bool:
+        """Every controlled agent is at its goal (with none, once the scripts have ended)."""
         c = self._ctrl_idx
+        if c.size == 0:
+            return self.t >= self.scripted_end
         return bool(np.all(converged_mask(self.pose[c], self.goals[c], self.bodies.symmetric[c], self.params)))
 
 
@@ -290,8 +307,8 @@ def simulate(
     ----------
     stop_on_collision : end the run at the first virtual collision (a control point inside
         another agent's margin), as the paper's evaluation does ("agents are stopped").
-    stop_when_still : end the run when every body is exactly at rest and nothing is scripted:
-        the state can then never change again (a fixed point), so the outcome is final.
+    stop_when_still : end the run at a fixed point (:meth:`Simulation.at_fixed_point`): every body
+        exactly at rest, nothing scripted, no urgency still rising; the outcome is then final.
     progress : called as ``progress(step, max_steps)`` every step.
     """
     sim = Simulation(scenario, params, algorithm)
@@ -301,7 +318,6 @@ def simulate(
     first_collision = None
     stops = 0
     step = 0
-    scripted_end = max((a.path[-1][2] for a in scenario.agents if a.path), default=0.0)
     while True:
         cmd = sim.commands()
         twist = sim.full_twist(cmd)
@@ -319,7 +335,7 @@ def simulate(
         if stop_on_collision and first_collision is not None:
             stopped_by = "collision"
             break
-        if stop_when_still and sim.t >= scripted_end and not np.any(twist):
+        if stop_when_still and sim.at_fixed_point(twist):
             stopped_by = "standstill"
             break
         sim.advance(twist)

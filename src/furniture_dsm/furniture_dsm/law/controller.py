@@ -37,7 +37,7 @@ FIRST_POINT = 16
 # Entries of the packed parameter vector (pack_params).
 (GAIN, GAMMA_FLOOR, WEIGHT_EPS, RATIO_MAX, TAIL, ANGULAR_GAIN, ALPHA, DRAG_K, MIN_SPEED, GAMMA_STOP, GAMMA_MIN,
  GAMMA_MAX, D_C, GAIN_MAX, GAIN_DECADE, ITERATIONS, VMAX, WMAX, IN_POSITION, IN_SPEED, IN_OMEGA, IN_SIZE,
- IN_PRIORITY, TOLERANCE, APPROACH_RATE) = range(25)
+ IN_PRIORITY, TOLERANCE, APPROACH_RATE, IN_YAW) = range(26)
 
 
 def pack_params(params: Params) -> np.ndarray:
@@ -49,7 +49,7 @@ def pack_params(params: Params) -> np.ndarray:
                      s.d_c, s.priority_gain_max, s.priority_gain_per_decade, float(u.stop_projection_iterations),
                      lim.max_linear_speed, lim.max_angular_speed, inp.max_abs_position, inp.max_linear_speed,
                      inp.max_angular_speed, inp.max_size, inp.priority_range, conv.position_tolerance,
-                     s.stop_approach_rate], float)
+                     s.stop_approach_rate, inp.max_abs_yaw], float)
 
 
 @njit
@@ -61,7 +61,7 @@ def plausible(body, prm):
         if not math.isfinite(body[c]):
             return False
     size = prm[IN_SIZE]
-    ok = (abs(body[X]) <= prm[IN_POSITION] and abs(body[Y]) <= prm[IN_POSITION]
+    ok = (abs(body[X]) <= prm[IN_POSITION] and abs(body[Y]) <= prm[IN_POSITION] and abs(body[YAW]) <= prm[IN_YAW]
           and math.hypot(body[VX], body[VY]) <= prm[IN_SPEED] and abs(body[OMEGA]) <= prm[IN_OMEGA]
           and 0.0 <= body[PA] <= size and 0.0 <= body[PB] <= size and 0.0 <= body[PC] <= size
           and 0.0 <= body[MARGIN] <= size and body[PA] + body[PB] + body[PC] + body[MARGIN] > 0.0

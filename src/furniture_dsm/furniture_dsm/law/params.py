@@ -112,6 +112,8 @@ class InputParams:
     any NaN or infinite field) is never ignored: the agent stops and flags it (``Command.bad_input``)."""
 
     max_abs_position: float = _p(1.0e4, "m", "largest |x|, |y| of a neighbour's pose", gt=0.0)
+    max_abs_yaw: float = _p(1.0e4, "rad", "largest |yaw| of a neighbour's pose (beyond, an angle has lost its "
+                            "precision)", gt=0.0)
     max_linear_speed: float = _p(50.0, "m/s", "largest speed of a neighbour", gt=0.0)
     max_angular_speed: float = _p(50.0, "rad/s", "largest |omega| of a neighbour", gt=0.0)
     max_size: float = _p(100.0, "m", "largest footprint extent, margin or control-point arm of a neighbour", gt=0.0)

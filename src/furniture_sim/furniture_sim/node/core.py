@@ -156,7 +156,7 @@ class SimRun:
         self.cmd_timeout_s = float(cmd_timeout_s)
         self.max_steps = scenario.max_steps if max_steps is None else int(max_steps)
         self.stop_when_still = stop_when_still and lockstep
-        self.scripted_end = max((a.path[-1][2] for a in scenario.agents if a.path), default=0.0)
+        self.scripted_end = self.sim.scripted_end
         self.step_index = 0
         self.stopped_by: Optional[str] = None
         self.stats = {n: ReplyStats() for n in self.controlled}
@@ -276,7 +276,7 @@ class SimRun:
             self.stopped_by = "converged"
         elif self.step_index >= self.max_steps:
             self.stopped_by = "max_steps"
-        elif self.stop_when_still and self.sim.t >= self.scripted_end and not np.any(twist):
+        elif self.stop_when_still and self.sim.at_fixed_point(twist):
             self.stopped_by = "standstill"
         if self.stopped_by is not None:
             return self.stopped_by
