@@ -121,17 +121,30 @@ def test_head_on_beds_pass_without_virtual_collision_under_safe_hdsm():
                                         bed_agent("b", (10, 0.2, np.pi), (0, 0.2, np.pi))]})
     from furniture_sim.metrics import compute_metrics
 
-    m = compute_metrics(simulate(sc, P, "safe-hdsm").trajectory, P)
+    r = simulate(sc, P, "safe-hdsm")
+    m = compute_metrics(r.trajectory, P)
+    assert r.converged, r.stopped_by  # they pass each other: a deadlock would not be a pass
     assert not m.virtual_collision and not m.overlap
     assert m.min_gamma >= 1.0
 
 
+def _cp_gamma(bodies):
+    """Smallest Gamma of each bed's margin at the other's control points."""
+    from furniture_dsm.law import points_to_map
+
+    cps = points_to_map(bodies.pose, bodies.control_points)
+    return [min(BED.gamma(cps[1 - i], tuple(bodies.pose[i]))) for i in range(2)]
+
+
 def test_emergency_stop():
-    bodies, goals = _head_on(2.25)  # control points at Gamma 1.05 <= 1.1
+    bodies, goals = _head_on(2.35)
+    assert np.allclose(_cp_gamma(bodies), 1.05)  # control points in the stop band 1 < Gamma <= 1.1
     vis = ~np.eye(2, dtype=bool)
     cmd = compute_twists(bodies, goals, bodies, vis, P, "safe-hdsm")
     assert cmd.emergency_stop.all()
     assert np.all(cmd.twist == 0.0)
+    clear, goals = _head_on(2.5)  # Gamma 1.2: outside the band, no stop
+    assert not compute_twists(clear, goals, clear, vis, P, "safe-hdsm").emergency_stop.any()
 
 
 def test_invisible_neighbours_are_ignored():
@@ -284,3 +297,18 @@ def test_any_bad_obstacle_field_gives_a_finite_command_that_approaches_nothing_f
         d = bodies.pose[k, :2] - bodies.pose[0, :2]
         d = d / max(np.linalg.norm(d), 1e-12)
         assert max(v[:2] @ d, 0.0) <= max(ref[:2] @ d, 0.0) + 1e-12
+
+
+def test_the_moving_frame_keeps_only_the_approaching_part_of_a_neighbours_velocity():
+    """#5 (commit 312e737): a passive agent yields to a neighbour coming at it, but neither follows one
+    that slides past nor one that leaves."""
+    me = Bodies.from_shapes([PERSON], [[0.0, 0.0, 0.0]])
+    goal = np.array([[0.0, 0.0, 0.0]])  # passive: holds its place
+    vis = np.ones((1, 1), bool)
+    def cmd(v):
+        other = Bodies.from_shapes([PERSON], [[1.6, 0.0, 0.0]], twist=[[v[0], v[1], 0.0]])
+        return compute_twists(me, goal, other, vis, P, "hdsm").twist[0]
+    assert cmd((-0.5, 0.0))[0] < -0.05  # approaching along the normal: yields
+    assert np.allclose(cmd((0.0, 0.8)), 0.0, atol=1e-12)  # sliding past: not dragged along
+    assert np.allclose(cmd((0.5, 0.0)), 0.0, atol=1e-12)  # leaving: not pulled
+    assert np.allclose(cmd((-0.5, 0.8))[:2], cmd((-0.5, 0.0))[:2])  # only the approach counts

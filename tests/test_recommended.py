@@ -1,6 +1,7 @@
 """yield-hdsm (docs/recommended.md) and the priority-aware safety module (issue: priorities must
 survive the safety module): targets on Fig 6, the assistive room, and safety invariants."""
 
+import dataclasses
 import numpy as np
 import pytest
 
@@ -40,17 +41,39 @@ def test_person_priority_widens_the_clearance_by_20_percent_under_the_safety_mod
 
 
 def test_priority_blind_safety_is_the_paper_with_equal_priorities():
-    """With equal priorities the priority-aware module is Eq 13-16 exactly (the Fig 9 campaign is unaffected)."""
-    pose = np.array([[0.0, 0.0, 0.0], [2.8, 0.0, np.pi]])
-    b = Bodies.from_shapes([BED, BED], pose, twist=[[0.5, 0, 0], [-0.5, 0, 0]])
-    goals = np.array([[10.0, 0.0, 0.0], [-10.0, 0.0, np.pi]])
+    """With equal priorities the safety module is Eq 13-16 as printed (our b, #16): the push computed by
+    hand from the field equals safe-hdsm minus drag-hdsm."""
+    pose = np.array([[0.0, 0.0, 0.0], [0.3, 1.9, 0.0]])  # side by side: the centre and both points critical
+    b = Bodies.from_shapes([BED, BED], pose)
+    goals = np.array([[0.5, 0.0, 0.0], [10.0, 1.9, 0.0]])
     vis = ~np.eye(2, dtype=bool)
-    blind = Params(safety=type(P.safety)(priority_gain_max=1.0))
-    a = compute_twists(b, goals, b, vis, P, "safe-hdsm").twist
-    c = compute_twists(b, goals, b, vis, blind, "safe-hdsm").twist
-    assert np.array_equal(a, c)
+    # nothing clipped (a higher speed limit) and no stop constraint near (a late one): the push alone
+    free = dataclasses.replace(P, limits=dataclasses.replace(P.limits, max_linear_speed=3.0),
+                               safety=dataclasses.replace(P.safety, stop_approach_rate=100.0))
+    safe = compute_twists(b, goals, b, vis, free, "safe-hdsm")
+    drag = compute_twists(b, goals, b, vis, free, "drag-hdsm")
+    assert safe.safety_active[0] and not safe.emergency_stop[0]
+    # by hand, for agent 0: points (centre, front, back), the other's field there
+    s = P.safety
+    arms = np.array([[0.0, 0.0], [0.4, 0.0], [-0.4, 0.0]])
+    f = BED.field(arms, tuple(pose[1]))
+    d = 0.5 - P.convergence.position_tolerance  # to the goal region (#27)
+    gc = s.gamma_max if d > s.d_c else s.gamma_min + d / s.d_c * (s.gamma_max - s.gamma_min)  # Eq 13
+    crit = f.gamma < gc
+    assert crit.any()
+    bb = 1.0 / (f.gamma[crit].min() - 1.0) - 1.0 / (gc - 1.0)  # Eq 15's strength
+    n_tot = np.where(crit[:, None], f.normal, 0.0)  # one obstacle: n_tot is its normal (Eq 14)
+    w = 1.0 / np.maximum(f.gamma[1:] - 1.0, P.modulation.weight_epsilon)  # Eq 6 weights of the points
+    w = w / w.sum()
+    turn = np.sum(w * (arms[1:, 0] * n_tot[1:, 1] - arms[1:, 1] * n_tot[1:, 0]))  # Eq 16, signed
+    np.testing.assert_allclose(safe.twist[0] - drag.twist[0], [bb * n_tot[0, 0], bb * n_tot[0, 1], bb * turn],
+                               atol=1e-12)
+    # and the priority-aware module changes nothing with equal priorities, for any gain
+    blind = dataclasses.replace(free, safety=dataclasses.replace(free.safety, priority_gain_max=1.0))
+    assert np.array_equal(compute_twists(b, goals, b, vis, blind, "safe-hdsm").twist, safe.twist)
     # a more important neighbour is critical from further away, and pushes: centres 3.8 m apart,
     # Gamma 2.5 at the nearer control point is outside Gamma_c = 2 but inside 1 + 4 (Gamma_c - 1) = 5
+    goals = np.array([[10.0, 0.0, 0.0], [-10.0, 0.0, np.pi]])
     far = np.array([[0.0, 0.0, 0.0], [3.8, 0.0, np.pi]])
     equal = Bodies.from_shapes([BED, BED], far, twist=[[0.5, 0, 0], [-0.5, 0, 0]])
     vip = Bodies.from_shapes([BED, BED], far, twist=[[0.5, 0, 0], [-0.5, 0, 0]], priority=[1.0, 1e3])
@@ -62,7 +85,7 @@ def test_priority_blind_safety_is_the_paper_with_equal_priorities():
 
 def _stop_zone_pair():
     # head on, control points at Gamma 1.05 <= Gamma_stop: both agents' stop zones active
-    pose = np.array([[0.0, 0.0, 0.0], [2.25, 0.0, np.pi]])
+    pose = np.array([[0.0, 0.0, 0.0], [2.35, 0.0, np.pi]])
     b = Bodies.from_shapes([BED, BED], pose)
     return b, ~np.eye(2, dtype=bool)
 

@@ -113,9 +113,18 @@ def test_passive_agent_yields_and_returns():
 
 
 def test_stop_when_still_is_a_true_fixed_point():
-    data = {"agents": [dict(name="a", shape="circle", radius=0.3, margin=0.6, start=[0, 0, 0])]}
-    r = simulate(scenario_from_dict(data), Params())
-    assert r.converged and r.steps == 0
+    """Two beds stopped by safe-hdsm's emergency stop, far from their goals: every body exactly at rest,
+    nothing scripted, so the run ends as a standstill (and running on would change nothing)."""
+    data = {"agents": [dict(name="a", shape="rectangle", length=2, width=1, margin=0.9, start=[0, 0, 0],
+                            goal=[10, 0, 0]),
+                       dict(name="b", shape="rectangle", length=2, width=1, margin=0.9, start=[2.35, 0, np.pi],
+                            goal=[-8, 0, np.pi])]}
+    sc = scenario_from_dict(data)
+    r = simulate(sc, Params(), "safe-hdsm", max_steps=200)
+    assert r.stopped_by == "standstill" and not r.converged and r.steps == 0
+    longer = simulate(sc, Params(), "safe-hdsm", max_steps=200, stop_when_still=False)
+    assert longer.stopped_by == "max_steps"
+    assert np.array_equal(longer.trajectory.pose[-1], r.trajectory.pose[-1])  # nothing moved in 200 steps
 
 
 @pytest.mark.parametrize("law", ["hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm"])
