@@ -1,23 +1,28 @@
 """Random scenarios of the quantitative comparison (Sec VII-D, Fig 8-9): N beds in an open ward.
 
-Each scenario is a pure function of ``(seed, n_agents, index)``: its random stream is
+Two scene families sample start and goal poses of N beds 2 m x 1 m (margin 0.9 m, the default
+control points +-0.4 m) in an 11 m x 9 m area centred on the origin, no walls:
+
+- ``ours`` (:class:`GeneratorConfig`): centres uniform in the area, yaw uniform in (-pi, pi],
+  each footprint at least ``clearance_m`` (0.8 m) from every footprint already placed. Sparser,
+  hence easier, than the paper's scenes.
+- ``paper`` (:class:`PaperGeneratorConfig`): as the authors' generator samples (spec-notes,
+  'Evaluation', measured on their code): centres on a 40 x 40 grid of the area, yaw uniform in
+  [-3.15, 3.15], a new centre never within 1.5 m of a footprint already placed. Footprints never
+  overlap (a bed's half diagonal is 1.118 m < 1.5 m) but gaps go down to 1.5 - 1.118 = 0.38 m.
+
+In both, starts are placed one after another, then goals the same way among goals, independently
+of the starts (a start may overlap another agent's goal: the agents must sort it out, as in the
+paper). If an agent finds no place within ``max_attempts`` draws, the whole set is redrawn (the
+stream continues, so this stays deterministic).
+
+Each scenario is a pure function of ``(family, seed, n_agents, index)``: its random stream is
 ``numpy.random.SeedSequence([seed, n_agents, index])``, so scenario 17 of size 6 is the same
 whatever else is generated, in whatever order, on however many workers.
 
-Sampling (spec-notes, 'Evaluation'):
-
-- N beds 2 m x 1 m with a 0.9 m margin, control points the default ones (+-0.4 m).
-- Start and goal *centres* uniform in an 11 m x 9 m area centred on the origin (a footprint may
-  stick out of it by up to its half diagonal); yaw uniform in (-pi, pi]. No walls.
-- Starts are placed one after another, each redrawn until its true footprint keeps at least
-  ``clearance_m`` from every start already placed; goals the same among goals (a start may
-  overlap another agent's goal: the agents must then sort it out, as in the paper).
-- If an agent finds no place within ``max_attempts`` draws, the whole set is redrawn (the
-  stream continues, so this stays deterministic).
-
-Why a 0.8 m placement clearance (``DEFAULT_CLEARANCE_M``): every point of a bed is at least
-``w/2 = 0.5 m`` from its long side, so with a footprint gap ``g`` each control point (and the
-centre) lies at least ``g + 0.5`` from the other bed and has ``Gamma >= g + 0.5 - margin + 1``.
+Why a 0.8 m placement clearance in ``ours`` (``DEFAULT_CLEARANCE_M``): every point of a bed is at
+least ``w/2 = 0.5 m`` from its long side, so with a footprint gap ``g`` each control point (and
+the centre) lies at least ``g + 0.5`` from the other bed and has ``Gamma >= g + 0.5 - margin + 1``.
 With ``g = 0.8`` that is ``Gamma >= 1.4``. The goal set must be a rest point of the control laws
 *at the convergence tolerance*, not only at the exact goals: within ``d`` of its goal an agent's
 critical Gamma is ``Gamma_c(d) = 1.2 + 0.8 d`` (Eq 13), 1.4 at d = 0.25 m, so a gap of 0.8 m
@@ -25,31 +30,37 @@ keeps every agent that is within 0.25 m of its goal out of its neighbours' criti
 the 0.6 m we used first (Gamma >= 1.2 = Gamma_min), neighbours at their goals pushed an arriving
 agent back to where Gamma_c(d) equals their Gamma, up to 0.1 m and more from its goal, and it
 never converged (visible as agents jittering 0.1-0.2 m from their goals at the step budget).
-At the start no agent is in virtual collision or emergency stop either. The authors' generator
-enforced no clearance at all.
+At the start no agent is in virtual collision or emergency stop either. In the ``paper`` family
+97 % of the 10-bed scenes have some start or goal gap under 0.8 m (0.38 m at the least, where a
+control point can sit inside a neighbour's margin, Gamma >= 0.98): that is the paper's setting.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
-from furniture_dsm.law import Rectangle, footprint_distance, wrap_angle
+from furniture_dsm.law import Rectangle, footprint_distance, obstacle_field, wrap_angle
 
 from .scenario import DEFAULT_DT, DEFAULT_MAX_STEPS, Scenario, scenario_from_dict
 
 __all__ = [
     "DEFAULT_CLEARANCE_M",
+    "SceneConfig",
     "GeneratorConfig",
+    "PaperGeneratorConfig",
+    "FAMILIES",
+    "scene_config",
     "scenario_rng",
     "sample_poses",
     "random_scenario_dict",
     "random_scenario",
 ]
 
-#: Smallest gap between true footprints at placement (m); derivation in the module docstring.
+#: Smallest gap between true footprints at placement in ``ours`` (m); derivation in the module docstring.
 DEFAULT_CLEARANCE_M = 0.8
 #: Draws per agent before the whole set of poses is redrawn.
 DEFAULT_MAX_ATTEMPTS = 2000
@@ -60,29 +71,29 @@ _BATCH = 32
 
 
 @dataclass(frozen=True)
-class GeneratorConfig:
-    """Parameters of the random scenarios (Sec VII-D).
+class SceneConfig:
+    """What every scene family shares: the ward, the bed, the placement budget, the run settings.
 
     Attributes
     ----------
-    area_x_m, area_y_m : float, m. Size of the spawn area, centred on the origin (11 x 9).
+    area_x_m, area_y_m : float, m. Size of the spawn area of the centres, centred on the origin
+        (11 x 9; a footprint may stick out of it by up to its half diagonal).
     length_m, width_m : float, m. Bed footprint (2 x 1), long axis along body x.
     margin_m : float, m. Bed margin (0.9).
-    clearance_m : float, m, >= 0. Smallest gap between start footprints, and between goal
-        footprints. Raising it makes scenarios sparser and easier; below ~0.4 m some goal
-        sets put control points inside a neighbour's margin.
     max_attempts : int, >= 1. Draws per agent before the set is redrawn (rounded up to a batch).
     max_restarts : int, >= 1. Redraws of the set before :func:`sample_poses` raises.
     dt_s : float, s. Integration step written into the scenario (0.05).
     max_steps : int. Step budget written into the scenario (1000, i.e. 50 s).
     """
 
+    #: The family's name (``furniture-eval --scenes``, results.csv's ``scenes`` column).
+    family: ClassVar[str] = ""
+
     area_x_m: float = 11.0
     area_y_m: float = 9.0
     length_m: float = 2.0
     width_m: float = 1.0
     margin_m: float = 0.9
-    clearance_m: float = DEFAULT_CLEARANCE_M
     max_attempts: int = DEFAULT_MAX_ATTEMPTS
     max_restarts: int = DEFAULT_MAX_RESTARTS
     dt_s: float = DEFAULT_DT
@@ -93,10 +104,9 @@ class GeneratorConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be > 0, got {v!r}")
-        for name in ("margin_m", "clearance_m"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name}: must be >= 0, got {v!r}")
+        v = self.margin_m
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"margin_m: must be >= 0, got {v!r}")
         for name in ("max_attempts", "max_restarts", "max_steps"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name}: must be >= 1")
@@ -105,6 +115,137 @@ class GeneratorConfig:
     def footprint(self) -> Rectangle:
         """The bed footprint (default control points)."""
         return Rectangle(self.length_m, self.width_m, self.margin_m)
+
+    @property
+    def half_area(self) -> np.ndarray:
+        """(2,) half sizes of the spawn area (m)."""
+        return np.array([self.area_x_m, self.area_y_m]) / 2.0
+
+    def draw(self, rng: np.random.Generator, count: int) -> np.ndarray:
+        """(count, 3) candidate poses [x, y, yaw] (m, m, rad), independent draws."""
+        raise NotImplementedError
+
+    def clear(self, candidates: np.ndarray, placed: np.ndarray) -> np.ndarray:
+        """(B,) bool: which candidate poses (B, 3) may join the placed poses (k >= 1, 3)."""
+        raise NotImplementedError
+
+    def describe(self) -> str:
+        """One line for reports."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class GeneratorConfig(SceneConfig):
+    """Family ``ours``: uniform centres and yaws, ``clearance_m`` between footprints (see the module).
+
+    Attributes
+    ----------
+    clearance_m : float, m, >= 0. Smallest gap between start footprints, and between goal
+        footprints. Raising it makes scenarios sparser and easier; below ~0.4 m some goal
+        sets put control points inside a neighbour's margin.
+    (the others: :class:`SceneConfig`)
+    """
+
+    family: ClassVar[str] = "ours"
+
+    clearance_m: float = DEFAULT_CLEARANCE_M
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not (math.isfinite(self.clearance_m) and self.clearance_m >= 0):
+            raise ValueError(f"clearance_m: must be >= 0, got {self.clearance_m!r}")
+
+    def draw(self, rng: np.random.Generator, count: int) -> np.ndarray:
+        cand = np.empty((count, 3))
+        cand[:, :2] = rng.uniform(-self.half_area, self.half_area, size=(count, 2))
+        cand[:, 2] = wrap_angle(rng.uniform(-np.pi, np.pi, size=count))
+        return cand
+
+    def clear(self, candidates: np.ndarray, placed: np.ndarray) -> np.ndarray:
+        he = self.footprint.half_extents
+        reach = 2.0 * float(np.hypot(*he)) + self.clearance_m  # centre distance beyond which beds are clear
+        centre_gap = np.hypot(candidates[:, None, 0] - placed[None, :, 0], candidates[:, None, 1] - placed[None, :, 1])
+        ok = centre_gap >= reach  # far apart whatever the headings: no exact test needed
+        near = np.nonzero(~ok)
+        if near[0].size:
+            q = near[0].size
+            gap = footprint_distance(candidates[near[0]], np.broadcast_to(he, (q, 2)), np.zeros(q),
+                                     placed[near[1]], np.broadcast_to(he, (q, 2)), np.zeros(q))
+            ok[near] = gap >= self.clearance_m
+        return ok.all(axis=1)
+
+    def describe(self) -> str:
+        return (f"ours: centres uniform in {self.area_x_m:g} m x {self.area_y_m:g} m, yaw uniform, "
+                f">= {self.clearance_m:g} m between footprints")
+
+
+@dataclass(frozen=True)
+class PaperGeneratorConfig(SceneConfig):
+    """Family ``paper``: the authors' sampling (spec-notes, 'Evaluation'; see the module).
+
+    Attributes
+    ----------
+    grid_points : int, >= 2. Centres are drawn uniformly from a ``grid_points`` x ``grid_points``
+        grid spanning the area edge to edge (40 x 40: steps of 0.28 m x 0.23 m).
+    yaw_limit_rad : float, rad, > 0. Yaw drawn uniform in [-limit, limit] (3.15, slightly more
+        than pi, as the authors do), then wrapped to (-pi, pi] (the same pose).
+    centre_clearance_m : float, m, > 0. A new centre keeps at least this distance from every
+        true footprint already placed (1.5). Above the bed's half diagonal no two footprints
+        overlap; the smallest gap is this minus the half diagonal (0.38 m).
+    (the others: :class:`SceneConfig`)
+    """
+
+    family: ClassVar[str] = "paper"
+
+    grid_points: int = 40
+    yaw_limit_rad: float = 3.15
+    centre_clearance_m: float = 1.5
+
+    def __post_init__(self):
+        super().__post_init__()
+        if int(self.grid_points) != self.grid_points or self.grid_points < 2:
+            raise ValueError(f"grid_points: must be an integer >= 2, got {self.grid_points!r}")
+        for name in ("yaw_limit_rad", "centre_clearance_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: must be > 0, got {v!r}")
+
+    @property
+    def grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """The centre grid: x values (grid_points,), y values (grid_points,), m."""
+        hx, hy = self.half_area
+        return np.linspace(-hx, hx, self.grid_points), np.linspace(-hy, hy, self.grid_points)
+
+    def draw(self, rng: np.random.Generator, count: int) -> np.ndarray:
+        gx, gy = self.grid
+        cand = np.empty((count, 3))
+        cand[:, 0] = gx[rng.integers(0, self.grid_points, size=count)]
+        cand[:, 1] = gy[rng.integers(0, self.grid_points, size=count)]
+        cand[:, 2] = wrap_angle(rng.uniform(-self.yaw_limit_rad, self.yaw_limit_rad, size=count))
+        return cand
+
+    def clear(self, candidates: np.ndarray, placed: np.ndarray) -> np.ndarray:
+        bed = self.footprint
+        # signed distance from each candidate centre to each placed true footprint (the law's kernel, no margin)
+        sd = obstacle_field(candidates[:, :2], placed[None, :, :2], placed[None, :, 2],
+                            bed.kernel_params[None, None], bed.kernel).sd  # (B, k)
+        return (sd >= self.centre_clearance_m).all(axis=1)
+
+    def describe(self) -> str:
+        return (f"paper: centres on a {self.grid_points} x {self.grid_points} grid of {self.area_x_m:g} m x "
+                f"{self.area_y_m:g} m, yaw uniform in [-{self.yaw_limit_rad:g}, {self.yaw_limit_rad:g}], "
+                f"each centre >= {self.centre_clearance_m:g} m from every footprint placed before")
+
+
+#: The scene families by name (``furniture-eval --scenes``).
+FAMILIES: dict[str, type[SceneConfig]] = {c.family: c for c in (GeneratorConfig, PaperGeneratorConfig)}
+
+
+def scene_config(family: str) -> SceneConfig:
+    """The default configuration of a scene family; ``ValueError`` names the known ones."""
+    if family not in FAMILIES:
+        raise ValueError(f"unknown scene family {family!r} (expected one of {', '.join(FAMILIES)})")
+    return FAMILIES[family]()
 
 
 def scenario_rng(seed: int, n_agents: int, index: int, *extra: int) -> np.random.Generator:
@@ -118,34 +259,22 @@ def scenario_rng(seed: int, n_agents: int, index: int, *extra: int) -> np.random
     return np.random.default_rng(np.random.SeedSequence([int(k) for k in keys]))
 
 
-def _place(rng: np.random.Generator, n: int, config: GeneratorConfig) -> np.ndarray | None:
-    """One attempt at n poses with pairwise clearance; None if an agent found no place.
+def _place(rng: np.random.Generator, n: int, config: SceneConfig) -> np.ndarray | None:
+    """One attempt at n poses accepted by ``config.clear``; None if an agent found no place.
 
     Candidates are drawn in batches of ``_BATCH`` and tested at once (vectorised); the first
-    one clear of every placed footprint is taken, the rest of the batch discarded.
+    one accepted is taken, the rest of the batch discarded (rejection sampling, one draw at a time
+    in effect).
     """
-    he = config.footprint.half_extents
-    half = np.array([config.area_x_m, config.area_y_m]) / 2.0
-    reach = 2.0 * float(np.hypot(*he)) + config.clearance_m  # centre distance beyond which beds are clear
     poses = np.empty((n, 3))
     for k in range(n):
         found = None
         for _ in range(-(-config.max_attempts // _BATCH)):
-            cand = np.empty((_BATCH, 3))
-            cand[:, :2] = rng.uniform(-half, half, size=(_BATCH, 2))
-            cand[:, 2] = wrap_angle(rng.uniform(-np.pi, np.pi, size=_BATCH))
+            cand = config.draw(rng, _BATCH)
             if k == 0:
                 found = cand[0]
                 break
-            centre_gap = np.hypot(cand[:, None, 0] - poses[None, :k, 0], cand[:, None, 1] - poses[None, :k, 1])
-            clear = centre_gap >= reach  # far apart whatever the headings: no exact test needed
-            near = np.nonzero(~clear)
-            if near[0].size:
-                q = near[0].size
-                gap = footprint_distance(cand[near[0]], np.broadcast_to(he, (q, 2)), np.zeros(q),
-                                         poses[near[1]], np.broadcast_to(he, (q, 2)), np.zeros(q))
-                clear[near] = gap >= config.clearance_m
-            ok = np.flatnonzero(clear.all(axis=1))
+            ok = np.flatnonzero(config.clear(cand, poses[:k]))
             if ok.size:
                 found = cand[ok[0]]
                 break
@@ -155,8 +284,8 @@ def _place(rng: np.random.Generator, n: int, config: GeneratorConfig) -> np.ndar
     return poses
 
 
-def sample_poses(rng: np.random.Generator, n: int, config: GeneratorConfig) -> np.ndarray:
-    """(n, 3) poses [x, y, yaw] (m, m, rad, yaw in (-pi, pi]) whose footprints keep ``clearance_m``.
+def sample_poses(rng: np.random.Generator, n: int, config: SceneConfig) -> np.ndarray:
+    """(n, 3) poses [x, y, yaw] (m, m, rad, yaw in (-pi, pi]) placed by ``config``'s family.
 
     Raises
     ------
@@ -167,13 +296,13 @@ def sample_poses(rng: np.random.Generator, n: int, config: GeneratorConfig) -> n
         poses = _place(rng, n, config)
         if poses is not None:
             return poses
-    raise RuntimeError(f"cannot place {n} beds {config.clearance_m} m apart in "
-                       f"{config.area_x_m} x {config.area_y_m} m after {config.max_restarts} redraws")
+    raise RuntimeError(f"cannot place {n} beds ({config.describe()}) after {config.max_restarts} redraws")
 
 
-def random_scenario_dict(seed: int, n_agents: int, index: int, config: GeneratorConfig = GeneratorConfig(),
+def random_scenario_dict(seed: int, n_agents: int, index: int, config: SceneConfig = GeneratorConfig(),
                          algorithm: str = "safe-hdsm") -> dict:
-    """The scenario mapping (the YAML schema of :mod:`furniture_sim.scenario`) of one random scenario.
+    """The scenario mapping (the YAML schema of :mod:`furniture_sim.scenario`) of one random scenario
+    of ``config``'s family (default ``ours``).
 
     Starts are drawn first, then goals, from :func:`scenario_rng` ``(seed, n_agents, index)``.
     Agents are named ``bed0`` .. ``bed{N-1}``.
@@ -198,8 +327,8 @@ def random_scenario_dict(seed: int, n_agents: int, index: int, config: Generator
     return {"dt": config.dt_s, "max_steps": int(config.max_steps), "algorithm": algorithm, "agents": agents}
 
 
-def random_scenario(seed: int, n_agents: int, index: int, config: GeneratorConfig = GeneratorConfig(),
+def random_scenario(seed: int, n_agents: int, index: int, config: SceneConfig = GeneratorConfig(),
                     algorithm: str = "safe-hdsm") -> Scenario:
     """Random scenario ``index`` of size ``n_agents`` under ``seed``, validated into a :class:`Scenario`."""
     data = random_scenario_dict(seed, n_agents, index, config, algorithm)
-    return scenario_from_dict(data, source=f"random(seed={seed}, n={n_agents}, index={index})")
+    return scenario_from_dict(data, source=f"random({config.family}, seed={seed}, n={n_agents}, index={index})")
