@@ -7,7 +7,7 @@ Microseconds per agent-step for N = 3, 10, 30, 100 agents, each agent seeing all
   for our law, the state goes in (each agent's position, velocity and preferred velocity) and the
   velocities come out; ``(core)`` is RVO2's share of it (the same step less the Python calls that set
   the state and read the velocities, timed alone), for reference.
-  ORCA's settings are the campaign's (furniture_sim.orca.OrcaParams: 15 m, 16 neighbours, 2 s);
+  ORCA's settings are the campaign's (furniture_sim.evaluation.orca.OrcaParams: 15 m, 16 neighbours, 2 s);
 - ``swarm``: every agent's command at once (the in-process simulator and the evaluation), / N;
 - ``single``: one agent computed alone from its N - 1 neighbours (the ROS agent node's case);
 - each of ours also as a multiple of RVO2's core (``x core``: the stricter comparison; the issue's
@@ -71,7 +71,7 @@ def _orca(bodies: Bodies, goals: np.ndarray):
     """ORCA (pyrvo) on the same scene (enclosing circles): ``(step from the snapshot, do_step alone)``."""
     import pyrvo
 
-    from furniture_sim.orca import OrcaParams
+    from furniture_sim.evaluation.orca import OrcaParams
 
     o = OrcaParams()
     sim = pyrvo.RVOSimulator()

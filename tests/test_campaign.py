@@ -1,68 +1,94 @@
-"""The evaluation campaign (furniture_sim.campaign, furniture-eval): rows, resume, workers, CLI errors, report."""
+"""The evaluation campaign (furniture_sim.evaluation, furniture-eval): rows, resume, workers, CLI errors, report."""
 
 import csv
 import json
 
+import numpy as np
 import pytest
 
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import ALGORITHMS as DSM_ALGORITHMS
 from furniture_dsm.law import Params
-from furniture_sim import evaluation_cli
-from furniture_sim.campaign import (ALIASES, COLUMNS, REGISTRY, Campaign, CampaignSettings, Job, make_jobs,
-                                    parse_agents, read_rows, resolve_algorithms, row_key, run_job)
-from furniture_sim.fig9 import aggregate
+from furniture_sim.evaluation import cli as evaluation_cli
+from furniture_sim.evaluation import (ALIASES, COLUMNS, REGISTRY, Campaign, CampaignSettings, GeneratedScenes, Job,
+                                      ProcessExecutor, make_jobs, parse_agents, read_rows, resolve_algorithms,
+                                      row_key, run_job, trajectory_path)
+from furniture_sim.evaluation.fig9 import aggregate, by_family
+from furniture_sim.evaluation.store import KEY_COLUMNS
+from furniture_sim.generator import PaperGeneratorConfig
 
 pytest.importorskip("pyrvo")
 
-# A small campaign: 2 scenarios x N = 3, short runs (seconds in all).
+# A small campaign: 2 scenarios x N = 3 of both families, short runs (seconds in all).
 ALGS = ("hdsm", "safe-hdsm", "orca")
 MAX_STEPS = 60
-SETTINGS = CampaignSettings(seed=0, params=Params(), max_steps=MAX_STEPS)
-JOBS = make_jobs(ALGS, (3,), 2, 0)
+SETTINGS = CampaignSettings(seed=0, params=Params(), max_steps=MAX_STEPS,
+                            scenes=(GeneratedScenes(PaperGeneratorConfig()), CampaignSettings().scenes[0]))
+JOBS, _ = make_jobs(SETTINGS, ALGS, (3,), 2)
 
 
 def _results(rows):
-    """Rows without their wall times (the only field that may differ between equal runs)."""
-    return sorted((tuple(v for k, v in r.items() if k != "wall_time_s") for r in rows), key=str)
+    """Rows as sortable tuples."""
+    return sorted((tuple(r.values()) for r in rows), key=str)
 
 
 def _run(tmp_path, name, jobs=JOBS, workers=1, **kw):
     c = Campaign(tmp_path / name, SETTINGS)
     c.prepare(overwrite=False)
-    c.run(jobs, workers=workers, progress=False, **kw)
+    c.run(jobs, ProcessExecutor(workers), progress=False, **kw)
     return c
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory):
-    """The small campaign run once in-process: its typed rows."""
-    c = _run(tmp_path_factory.mktemp("ref"), "ref")
-    return read_rows(c.results_path)
+def reference_campaign(tmp_path_factory):
+    """The small campaign run once in-process."""
+    return _run(tmp_path_factory.mktemp("ref"), "ref")
+
+
+@pytest.fixture(scope="module")
+def reference(reference_campaign):
+    """The small campaign's typed rows."""
+    return read_rows(reference_campaign.results_path)
 
 
 def test_a_row_per_job_with_every_column(reference):
+    assert len(JOBS) == 2 * 2 * len(ALGS)
     assert {row_key(r) for r in reference} == {tuple(j) for j in JOBS}
+    assert {r["scenes"] for r in reference} == {"paper", "ours"}
     for r in reference:
         assert set(r) == set(COLUMNS)
-        assert r["steps"] <= MAX_STEPS and r["wall_time_s"] > 0
+        assert r["steps"] <= MAX_STEPS and r["scene_file"] == ""
         if r["converged"]:
             assert r["converged_position"]
 
 
-def test_worker_count_does_not_change_results(tmp_path, reference):
+def test_wall_times_go_to_their_own_file(tmp_path):
+    c = _run(tmp_path, "t", jobs=JOBS[:3])
+    timings = c.store.timings()
+    assert set(timings) == {tuple(j) for j in JOBS[:3]} and all(t > 0 for t in timings.values())
+    assert c.store.timings_path.read_text().splitlines()[0] == ",".join((*KEY_COLUMNS, "wall_time_s"))
+
+
+def test_families_draw_different_scenes_with_the_same_keys(reference):
+    a = {(r["algorithm"], r["scenario"]): r["min_clearance_m"] for r in reference if r["scenes"] == "paper"}
+    b = {(r["algorithm"], r["scenario"]): r["min_clearance_m"] for r in reference if r["scenes"] == "ours"}
+    assert set(a) == set(b) and a != b
+    assert set(by_family(reference)) == {"paper", "ours"} and list(by_family(reference))[0] == "paper"
+
+
+def test_worker_count_does_not_change_results(tmp_path, reference_campaign):
     c = _run(tmp_path, "two", workers=2)
-    assert _results(read_rows(c.results_path)) == _results(reference)
+    assert c.results_path.read_bytes() == reference_campaign.results_path.read_bytes()
 
 
 def test_resume_runs_only_what_is_missing_and_loses_nothing(tmp_path, reference):
     c = _run(tmp_path, "part", jobs=JOBS[:2])
     with c.results_path.open("a") as fh:  # an interruption in the middle of a line
-        fh.write("safe-hdsm,3,1,0,1,0")
-    outcome = c.run(JOBS, workers=2, progress=False)
+        fh.write("paper,safe-hdsm,3,1,0,1,0")
+    outcome = c.run(JOBS, ProcessExecutor(2), progress=False)
     assert outcome == {"ran": len(JOBS) - 2, "skipped": 2, "wall_s": outcome["wall_s"]}
     assert _results(read_rows(c.results_path)) == _results(reference)
-    again = c.run(JOBS, workers=1, progress=False)
+    again = c.run(JOBS, ProcessExecutor(1), progress=False)
     assert again["ran"] == 0
     meta = json.loads(c.meta_path.read_text())
     assert len(meta["sessions"]) == 2 and meta["sessions"][-1]["complete"]
@@ -74,7 +100,7 @@ def test_results_file_is_sorted_and_complete_lines(tmp_path):
     assert text.endswith("\n")
     rows = list(csv.DictReader(text.splitlines()))
     order = list(REGISTRY)
-    keys = [(order.index(r["algorithm"]), int(r["n_agents"]), int(r["scenario"])) for r in rows]
+    keys = [(r["scenes"], order.index(r["algorithm"]), int(r["n_agents"]), int(r["scenario"])) for r in rows]
     assert keys == sorted(keys)
 
 
@@ -92,16 +118,20 @@ def test_saved_trajectory_is_the_measured_run(tmp_path):
     from furniture_sim.metrics import compute_metrics
     from furniture_sim.simulator import Trajectory
 
-    job = Job("safe-hdsm", 3, 0, 0)
-    row = run_job(job, SETTINGS, tmp_path)
-    traj = Trajectory.load(tmp_path / "safe-hdsm-3-0.npz")
+    job = Job("paper", "safe-hdsm", 3, 0, 0)
+    c = _run(tmp_path, "traj", jobs=[job], save_trajectories=True)
+    row = read_rows(c.results_path)[0]
+    traj = Trajectory.load(c.trajectory_dir / "paper-safe-hdsm-3-0.npz")
+    assert trajectory_path(c.trajectory_dir, job).exists()
     m = compute_metrics(traj, SETTINGS.params)
-    assert row["converged"] == ("1" if m.converged else "0")
-    assert len(traj.t) == int(row["steps"]) + 1
+    assert row["converged"] == m.converged and row["min_gamma"] == pytest.approx(m.min_gamma, rel=1e-5)
+    assert len(traj.t) == row["steps"] + 1
+    again_row, _, again = run_job(job, SETTINGS)
+    np.testing.assert_array_equal(again.pose, traj.pose)
 
 
 def test_aggregate_rates_follow_the_protocol():
-    base = dict(n_agents=3, seed=0, steps=10, wall_time_s=0.1, stopped_by="x", min_clearance_m=1.0, min_gamma=2.0)
+    base = dict(scenes="paper", n_agents=3, seed=0, steps=10, stopped_by="x", min_clearance_m=1.0, min_gamma=2.0)
     rows = [
         dict(base, algorithm="hdsm", scenario=0, converged=True, converged_position=True, virtual_collision=False,
              overlap=False, relative_distance=1.2),
@@ -192,9 +222,9 @@ def test_cli_campaign_report_and_resume(tmp_path, capsys):
             "--workers", "2", "--out", str(out), "--save-trajectories", "--no-progress"]
     code, stdout, err = _cli(capsys, *argv)
     assert code == 0, err
-    assert {p.name for p in out.iterdir()} >= {"results.csv", "campaign.json", "fig9.png", "summary.md",
-                                               "trajectories"}
-    assert sorted(p.name for p in (out / "trajectories").iterdir()) == ["hdsm-3-0.npz", "orca-3-0.npz"]
+    assert {p.name for p in out.iterdir()} >= {"results.csv", "timings.csv", "campaign.json", "fig9.png",
+                                               "summary.md", "trajectories"}
+    assert sorted(p.name for p in (out / "trajectories").iterdir()) == ["paper-hdsm-3-0.npz", "paper-orca-3-0.npz"]
     summary = (out / "summary.md").read_text()
     for needle in ("furniture-eval --agents 3", "Wall time", "Machine", "furniture_sim 0.", "(67)"):
         assert needle in summary

@@ -1,4 +1,4 @@
-"""The ORCA baseline (furniture_sim.orca): discs, heading control, determinism, the shared trajectory format."""
+"""The ORCA baseline (furniture_sim.evaluation.orca): discs, heading control, determinism, the shared trajectory format."""
 
 import math
 
@@ -10,7 +10,8 @@ pytest.importorskip("pyrvo")
 from furniture_dsm.law import Circle, Rectangle  # noqa: E402
 from furniture_dsm.law import Params  # noqa: E402
 from furniture_sim.metrics import compute_metrics  # noqa: E402
-from furniture_sim.orca import OrcaParams, enclosing_radius, heading_rate, margin_padding, simulate_orca  # noqa: E402
+from furniture_sim.evaluation.orca import (OrcaParams, enclosing_radius, heading_rate, margin_padding,  # noqa: E402
+                                           simulate_orca)
 from furniture_sim.scenario import scenario_from_dict  # noqa: E402
 
 PARAMS = Params()

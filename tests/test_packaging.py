@@ -26,7 +26,7 @@ CONSOLE_SCRIPTS = {
     "furniture_sim": {
         "sim_node": "furniture_sim.sim_node:main",
         "furniture-simulate": "furniture_sim.cli:main",
-        "furniture-eval": "furniture_sim.evaluation_cli:main",
+        "furniture-eval": "furniture_sim.evaluation.cli:main",
         "furniture-replay": "furniture_sim.replay:main",
     },
 }

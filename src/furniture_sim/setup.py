@@ -39,7 +39,7 @@ setup(
         "console_scripts": [
             "sim_node = furniture_sim.sim_node:main",
             "furniture-simulate = furniture_sim.cli:main",
-            "furniture-eval = furniture_sim.evaluation_cli:main",
+            "furniture-eval = furniture_sim.evaluation.cli:main",
             "furniture-replay = furniture_sim.replay:main",
         ],
     },

@@ -27,7 +27,7 @@ import numpy as np
 from furniture_dsm.law import compute_twists
 from furniture_dsm.law import RECOMMENDED_ALGORITHM, Params, config_dir
 
-from .campaign import code_hash, version_line
+from .evaluation.provenance import code_hash, version_line
 from .metrics import pair_clearance
 from .plotting import save_atomically, trajectory_footprints
 from .scenario import Scenario, load_scenario

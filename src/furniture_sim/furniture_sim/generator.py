@@ -39,12 +39,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import ClassVar
 
 import numpy as np
 
-from furniture_dsm.law import Rectangle, footprint_distance, obstacle_field, wrap_angle
+from furniture_dsm.law import Rectangle, obstacle_field, wrap_angle
 
+from .metric_kernels import cross_clearance
 from .scenario import DEFAULT_DT, DEFAULT_MAX_STEPS, Scenario, scenario_from_dict
 
 __all__ = [
@@ -111,7 +113,7 @@ class SceneConfig:
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name}: must be >= 1")
 
-    @property
+    @cached_property
     def footprint(self) -> Rectangle:
         """The bed footprint (default control points)."""
         return Rectangle(self.length_m, self.width_m, self.margin_m)
@@ -162,17 +164,12 @@ class GeneratorConfig(SceneConfig):
         return cand
 
     def clear(self, candidates: np.ndarray, placed: np.ndarray) -> np.ndarray:
-        he = self.footprint.half_extents
-        reach = 2.0 * float(np.hypot(*he)) + self.clearance_m  # centre distance beyond which beds are clear
-        centre_gap = np.hypot(candidates[:, None, 0] - placed[None, :, 0], candidates[:, None, 1] - placed[None, :, 1])
-        ok = centre_gap >= reach  # far apart whatever the headings: no exact test needed
-        near = np.nonzero(~ok)
-        if near[0].size:
-            q = near[0].size
-            gap = footprint_distance(candidates[near[0]], np.broadcast_to(he, (q, 2)), np.zeros(q),
-                                     placed[near[1]], np.broadcast_to(he, (q, 2)), np.zeros(q))
-            ok[near] = gap >= self.clearance_m
-        return ok.all(axis=1)
+        b, k = len(candidates), len(placed)
+        he = np.ascontiguousarray(np.broadcast_to(self.footprint.half_extents, (max(b, k), 2)))
+        rounding = np.zeros(max(b, k))
+        gap = np.empty((b, k))
+        cross_clearance(candidates, he[:b], rounding[:b], np.ascontiguousarray(placed), he[:k], rounding[:k], gap)
+        return (gap >= self.clearance_m).all(axis=1)
 
     def describe(self) -> str:
         return (f"ours: centres uniform in {self.area_x_m:g} m x {self.area_y_m:g} m, yaw uniform, "

@@ -1,8 +1,8 @@
 """Metrics of a recorded run (Sec VII-A): convergence, relative distance (Eq 17), collisions, clearance.
 
-All computed from a :class:`~furniture_sim.simulator.Trajectory` after the fact, vectorised over
-time and agent pairs, so the in-process simulator, the evaluation and a replayed ROS bag are
-measured by the same code.
+All computed from a :class:`~furniture_sim.simulator.Trajectory` after the fact, so the in-process
+simulator, the evaluation and a replayed ROS bag are measured by the same code. The loops over
+steps, pairs and control points are compiled (:mod:`furniture_sim.metric_kernels`).
 """
 
 from __future__ import annotations
@@ -11,11 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from furniture_dsm.law import Params, footprint_distance, heading_error, obstacle_field, points_to_map
+from furniture_dsm.law import Bodies, Params, heading_error
 
+from .metric_kernels import clearance_series, gamma_series, run_extremes
 from .simulator import Trajectory
 
-__all__ = ["RunMetrics", "compute_metrics", "pair_clearance", "control_point_gamma"]
+__all__ = ["RunMetrics", "compute_metrics", "pair_clearance", "control_point_gamma", "snapshot_gamma", "GammaProbe",
+           "point_inputs"]
 
 
 @dataclass(frozen=True)
@@ -55,43 +57,66 @@ class RunMetrics:
 
 
 def pair_clearance(traj: Trajectory) -> np.ndarray:
-    """(T, N, N) distance between true footprints at every step (inf on the diagonal)."""
+    """(T, N, N) distance between true footprints at every step (inf on the diagonal), m."""
     t, n = traj.pose.shape[:2]
     out = np.full((t, n, n), np.inf)
     if n < 2:
         return out
-    i, j = np.triu_indices(n, 1)
     b = traj.bodies()
-    he, rr = b.half_extents, b.body_rounding
-    pa = traj.pose[:, i].reshape(-1, 3)
-    pb = traj.pose[:, j].reshape(-1, 3)
-    q = len(i)
-    d = footprint_distance(pa, np.tile(he[i], (t, 1)), np.tile(rr[i], t), pb, np.tile(he[j], (t, 1)),
-                           np.tile(rr[j], t)).reshape(t, q)
-    out[:, i, j] = d
-    out[:, j, i] = d
+    clearance_series(np.ascontiguousarray(traj.pose, float), np.ascontiguousarray(b.half_extents),
+                     np.ascontiguousarray(b.body_rounding), out)
     return out
 
 
 def control_point_gamma(traj: Trajectory) -> np.ndarray:
     """(T, N, N) smallest Gamma of agent j (its margin) at agent i's control points (inf on the diagonal)."""
-    t, n = traj.pose.shape[:2]
+    return snapshot_gamma(traj.pose, traj.bodies())
+
+
+def snapshot_gamma(pose, bodies: Bodies) -> np.ndarray:
+    """(T, N, N) as :func:`control_point_gamma`, for bodies ``bodies`` (their footprints and control
+    points; the poses are ``pose`` (T, N, 3) or (N, 3), the leading axis then dropped)."""
+    pose = np.asarray(pose, float)
+    single = pose.ndim == 2
+    pose = np.ascontiguousarray(pose[None] if single else pose)
+    t, n = pose.shape[:2]
     out = np.full((t, n, n), np.inf)
-    if n < 2:
-        return out
-    b = traj.bodies()
-    params = b.shape_params.copy()
-    params[:, 2] += b.margin  # the inflated footprints
-    valid = b.point_valid  # (N, K)
-    cps = np.where(valid[..., None], b.control_points, 0.0)
-    cp_map = points_to_map(traj.pose.reshape(-1, 3), np.tile(cps, (t, 1, 1))).reshape(t, n, -1, 2)
-    for j in range(n):  # one obstacle at a time keeps memory at O(T N K)
-        f = obstacle_field(cp_map, traj.pose[:, None, None, j:j + 1, :2], traj.pose[:, None, None, j:j + 1, 2],
-                           params[j:j + 1], b.kernel[j:j + 1])
-        g = np.where(valid[None], f.gamma[..., 0], np.inf).min(axis=-1)  # (T, N)
-        g[:, j] = np.inf
-        out[:, :, j] = g
-    return out
+    if n >= 2:
+        gamma_series(pose, *point_inputs(bodies), out)
+    return out[0] if single else out
+
+
+class GammaProbe:
+    """The smallest Gamma of any agent's margin at any other agent's control point, one snapshot at a
+    time: for simulators that check every step (ORCA's), with the kernel inputs prepared once.
+
+    Parameters
+    ----------
+    bodies : the agents (their footprints, margins and control points; poses are given per call).
+    """
+
+    def __init__(self, bodies: Bodies):
+        self._inputs = point_inputs(bodies)
+        self._out = np.empty((1, len(bodies), len(bodies)))
+
+    def __call__(self, pose) -> float:
+        """Smallest Gamma at poses ``pose`` (N, 3); inf with one agent."""
+        if self._out.shape[1] < 2:
+            return float("inf")
+        gamma_series(np.ascontiguousarray(pose, float)[None], *self._inputs, self._out)
+        return float(self._out.min())
+
+
+def point_inputs(bodies: Bodies) -> tuple:
+    """The control points (N, K, 2, real ones first), their counts (N,), kernel ids (N,) and inflated
+    kernel parameters (N, 3) of ``bodies``, as the compiled kernels take them."""
+    valid = bodies.point_valid
+    order = np.argsort(~valid, axis=1, kind="stable")  # real points first, whatever the padding
+    cps = np.where(valid[..., None], bodies.control_points, 0.0)
+    cps = np.ascontiguousarray(np.take_along_axis(cps, order[..., None], axis=1))
+    params = bodies.shape_params.copy()
+    params[:, 2] += bodies.margin  # the inflated footprints
+    return cps, valid.sum(axis=1).astype(np.int64), np.ascontiguousarray(bodies.kernel, np.int64), params
 
 
 def compute_metrics(traj: Trajectory, params: Params) -> RunMetrics:
@@ -114,11 +139,16 @@ def compute_metrics(traj: Trajectory, params: Params) -> RunMetrics:
     straight = np.hypot(traj.pose[0, :, 0] - traj.goal[:, 0], traj.pose[0, :, 1] - traj.goal[:, 1])
     moving = traj.controlled & (straight > c.position_tolerance)
     rel = float(np.mean(path[moving] / straight[moving])) if moving.any() else float("nan")
-    gam = control_point_gamma(traj)
-    vc = (gam < 1.0).any(axis=(1, 2))
-    clear = pair_clearance(traj)
-    agent_clear = clear.min(axis=(0, 2)) if n > 1 else np.full(n, np.inf)
-    min_clear = float(clear.min()) if n > 1 else float("inf")
+    b = traj.bodies()
+    agent_clear = np.full(n, np.inf)
+    vc = np.zeros(len(traj.t), bool)
+    min_gamma = float("inf")
+    if n > 1:
+        radius = np.hypot(b.half_extents[:, 0], b.half_extents[:, 1]) + b.body_rounding
+        min_gamma = float(run_extremes(np.ascontiguousarray(traj.pose, float), np.ascontiguousarray(b.half_extents),
+                                       np.ascontiguousarray(b.body_rounding), radius, *point_inputs(b),
+                                       radius + b.margin, agent_clear, vc))
+    min_clear = float(agent_clear.min())
     return RunMetrics(
         converged=bool(agent_converged.all()),
         agent_converged=agent_converged,
@@ -131,5 +161,5 @@ def compute_metrics(traj: Trajectory, params: Params) -> RunMetrics:
         overlap=bool(min_clear < 0.0),
         min_clearance=min_clear,
         agent_min_clearance=agent_clear,
-        min_gamma=float(gam.min()) if n > 1 else float("inf"),
+        min_gamma=min_gamma,
     )

@@ -28,11 +28,12 @@ from typing import Optional
 
 import numpy as np
 
-from furniture_dsm.law import Shape, heading_error, obstacle_field, points_to_map, wrap_angle
+from furniture_dsm.law import Shape, heading_error, wrap_angle
 from furniture_dsm.law import Params
 
-from .scenario import Scenario
-from .simulator import SimResult, Trajectory, converged_mask, scenario_bodies
+from ..metrics import GammaProbe
+from ..scenario import Scenario
+from ..simulator import SimResult, Trajectory, converged_mask, scenario_bodies
 
 __all__ = [
     "ORCA_DESCRIPTION",
@@ -66,6 +67,8 @@ class OrcaParams:
         It must exceed the distance covered within the horizon plus two radii to be safe.
     max_neighbors : int, >= 1. At most this many nearest neighbours are considered.
     radius_padding_m : float, m, >= 0. Added to the enclosing-circle radius.
+    pad_to_margin : bool. Also pad each agent's disc by :func:`margin_padding` of its footprint
+        (``orca-margin``), so that no control point enters an identical neighbour's margin.
     perturbation_mps : float, m/s, >= 0. Largest magnitude of the per-step random perturbation
         of the preferred velocity (deadlock breaking); 0 disables it.
     """
@@ -75,6 +78,7 @@ class OrcaParams:
     max_neighbors: int = 16
     radius_padding_m: float = 0.0
     perturbation_mps: float = 0.01
+    pad_to_margin: bool = False
 
     def __post_init__(self):
         for name in ("time_horizon_s", "neighbor_dist_m"):
@@ -117,16 +121,32 @@ def heading_rate(yaw, goal_yaw, symmetric, max_angular: float, dt: float):
     return np.clip(np.asarray(err) / dt, -max_angular, max_angular)
 
 
-def _control_point_gamma_min(pose, bodies) -> float:
-    """Smallest Gamma of any agent's margin at any other agent's control point (one snapshot)."""
-    valid = bodies.point_valid
-    cps = points_to_map(pose, np.where(valid[..., None], bodies.control_points, 0.0))  # (N, K, 2)
-    inflated = bodies.shape_params.copy()
-    inflated[:, 2] += bodies.margin
-    f = obstacle_field(cps, pose[:, :2], pose[:, 2], inflated, bodies.kernel)  # gamma (N, K, N)
-    n = len(pose)
-    g = np.where(valid[..., None] & ~np.eye(n, dtype=bool)[:, None, :], f.gamma, np.inf)
-    return float(g.min()) if n > 1 else float("inf")
+class _Perturbation:
+    """The per-step random perturbation of the preferred velocities, (N, 2) m/s per :meth:`next`.
+
+    Each step draws N uniform angles in [0, 2 pi) then N uniform magnitudes in [0, max) from
+    ``rng``; the draws are made a block of steps at a time, which yields the same numbers in the
+    same order as drawing them step by step.
+    """
+
+    BLOCK = 64
+
+    def __init__(self, rng: np.random.Generator, n: int, magnitude: float):
+        self.rng, self.n, self.magnitude = rng, n, magnitude
+        self._block = np.empty((0, 2, n))
+        self._k = 0
+
+    def next(self) -> np.ndarray:
+        if self.magnitude <= 0:
+            return np.zeros((self.n, 2))
+        if self._k == len(self._block):
+            self._block = self.rng.random((self.BLOCK, 2, self.n))
+            self._k = 0
+        u = self._block[self._k]
+        self._k += 1
+        angle = 2.0 * np.pi * u[0]
+        mag = self.magnitude * u[1]
+        return mag[:, None] * np.stack((np.cos(angle), np.sin(angle)), axis=-1)
 
 
 def simulate_orca(
@@ -178,48 +198,45 @@ def simulate_orca(
     sim.set_time_step(dt)
     for a in scenario.agents:
         radius = enclosing_radius(a.footprint) + orca.radius_padding_m
+        if orca.pad_to_margin:
+            radius += margin_padding(a.footprint)
         sim.add_agent((a.start[0], a.start[1]), orca.neighbor_dist_m, int(orca.max_neighbors),
                       orca.time_horizon_s, orca.time_horizon_s, radius, lim.max_linear_speed)
 
     pose = bodies.pose.copy()
-    times, poses, twists = [], [], []
+    min_gamma = GammaProbe(bodies)
+    poses = np.empty((max_steps + 1, n, 3))
+    twists = np.zeros((max_steps + 1, n, 3))
+    noise = _Perturbation(rng, n, orca.perturbation_mps)
     stopped_by = "max_steps"
     first_collision = None
     step = 0
     while True:
-        times.append(step * dt)
-        poses.append(pose.copy())
-        if first_collision is None and _control_point_gamma_min(pose, bodies) < 1.0:
+        poses[step] = pose
+        if first_collision is None and min_gamma(pose) < 1.0:
             first_collision = step
         if bool(np.all(converged_mask(pose, goal, bodies.symmetric, params))):
             stopped_by = "converged"
-            twists.append(np.zeros((n, 3)))
             break
         if stop_on_collision and first_collision is not None:
             stopped_by = "collision"
         if step >= max_steps or stopped_by == "collision":
-            twists.append(np.zeros((n, 3)))
             break
-        to_goal = goal[:, :2] - pose[:, :2]
-        pref = gain * to_goal
+        pref = gain * (goal[:, :2] - pose[:, :2])
         speed = np.hypot(pref[:, 0], pref[:, 1])
         pref *= np.minimum(1.0, lim.max_linear_speed / np.where(speed > 0, speed, 1.0))[:, None]
-        if orca.perturbation_mps > 0:
-            angle = rng.uniform(0.0, 2.0 * np.pi, n)
-            mag = rng.uniform(0.0, orca.perturbation_mps, n)
-            pref += mag[:, None] * np.stack((np.cos(angle), np.sin(angle)), axis=-1)
-        for i in range(n):
-            sim.set_agent_pref_velocity(i, (float(pref[i, 0]), float(pref[i, 1])))
+        pref += noise.next()
+        for i, v in enumerate(pref.tolist()):  # python floats: pybind11 converts them without numpy's overhead
+            sim.set_agent_pref_velocity(i, (v[0], v[1]))
         sim.do_step()
-        omega = heading_rate(pose[:, 2], goal[:, 2], bodies.symmetric, lim.max_angular_speed, dt)
-        twist = np.empty((n, 3))
-        for i in range(n):
-            twist[i, :2] = sim.get_agent_velocity(i).to_tuple()
-            pose[i, :2] = sim.get_agent_position(i).to_tuple()
-        twist[:, 2] = omega
-        pose[:, 2] = wrap_angle(pose[:, 2] + omega * dt)
-        twists.append(twist)
+        twist = twists[step]
+        twist[:, 2] = heading_rate(pose[:, 2], goal[:, 2], bodies.symmetric, lim.max_angular_speed, dt)
+        twist[:, :2] = [sim.get_agent_velocity(i).to_tuple() for i in range(n)]
+        pose[:, :2] = [sim.get_agent_position(i).to_tuple() for i in range(n)]
+        pose[:, 2] = wrap_angle(pose[:, 2] + twist[:, 2] * dt)
         step += 1
+    times = np.arange(step + 1) * dt
+    poses, twists = poses[:step + 1], twists[:step + 1]
     traj = Trajectory.from_arrays(scenario, times, poses, twists)
     return SimResult(trajectory=traj, steps=step, converged=stopped_by == "converged", stopped_by=stopped_by,
                      emergency_stops=0, first_virtual_collision_step=first_collision)

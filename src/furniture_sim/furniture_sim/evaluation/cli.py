@@ -1,12 +1,18 @@
 """``furniture-eval``: the quantitative comparison of Fig 9 (and, with ``--experiments``, Fig 6 and 7).
 
-Runs every (algorithm, N, scenario) simulation on all cores and writes into ``--out``:
-``results.csv`` (a row per simulation, appended as each finishes), ``campaign.json`` (the
-settings and code that decide the results, and the wall time of each session), ``fig9.png``
-and ``summary.md``; with ``--save-trajectories`` also ``trajectories/*.npz``.
+Runs every (scenes, algorithm, N, scenario) simulation on all cores (or a Dask cluster) and writes
+into ``--out``: ``results.csv`` (a row per simulation, appended as each finishes, sorted at the
+end), ``timings.csv`` (the wall time of each), ``campaign.json`` (the settings and code that decide
+the results, and a record of each session), ``fig9.png`` and ``summary.md`` (per scene family);
+with ``--save-trajectories`` also ``trajectories/*.npz``.
 
-Exit status: 0 done; 1 a simulation failed; 2 bad input (one line ``error: ...``, nothing
-written); 130 interrupted (the rows written so far are kept: continue with ``--resume``).
+Why ``--scenes paper`` is the default: the command's figure and tables put the paper's curves
+beside ours, and that comparison means something only on the paper's scene distribution; on our
+sparser generator (``ours``) every law looks better than on the paper's scenes, so a default run
+on it would overstate our lead over the paper. ``ours`` stays available as a separate, easier result.
+
+Exit status: 0 done; 1 a simulation failed; 2 bad input (one line ``error: ...`` per problem,
+nothing written); 130 interrupted (the rows written so far are kept: continue with ``--resume``).
 """
 
 from __future__ import annotations
@@ -22,8 +28,11 @@ from typing import Optional, Sequence
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import load_params
 
-from .campaign import (ALIASES, DEFAULT_ALGORITHMS, REGISTRY, Campaign, CampaignSettings, default_workers,
-                       make_jobs, parse_agents, read_rows, resolve_algorithms)
+from .algorithms import ALIASES, DEFAULT_ALGORITHMS, REGISTRY, resolve_algorithms
+from .executors import parse_executor
+from .jobs import CampaignSettings, make_jobs, parse_agents
+from .runner import Campaign
+from .scenes import DEFAULT_SCENES, SceneFileErrors, parse_scenes
 
 __all__ = ["main", "DEFAULT_OUT"]
 
@@ -42,13 +51,24 @@ class _Parser(argparse.ArgumentParser):
 
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="furniture-eval", description="The quantitative comparison of Fig 9 (random scenarios, "
-                "every algorithm, all cores, resumable); with --experiments, Fig 6 and 7.")
-    p.add_argument("--agents", default="3-10", help="numbers of beds: LO-HI, a list (3,6,10) or both (default 3-10)")
-    p.add_argument("--scenarios", default="100", help="random scenarios per number of beds (default 100)")
+                "every algorithm, all cores or a Dask cluster, resumable); with --experiments, Fig 6 and 7.")
+    p.add_argument("--scenes", default=DEFAULT_SCENES,
+                   help="comma-separated scene families and directories: paper (the authors' sampling; default: "
+                        "the comparison with the paper is made on it), ours (our sparser generator), or a "
+                        "directory of scenario files (every *.yaml in it, any N and shapes, each run once; "
+                        "write ./paper for a directory named like a family)")
+    p.add_argument("--agents", default="3-10", help="numbers of beds: LO-HI, a list (3,6,10) or both (default 3-10; "
+                   "generated families only)")
+    p.add_argument("--scenarios", default="100", help="random scenarios per number of beds (default 100; generated "
+                   "families only)")
     p.add_argument("--algorithms", default=DEFAULT_ALGORITHMS,
                    help=f"comma-separated names or aliases ({', '.join(ALIASES)}); default {DEFAULT_ALGORITHMS}")
     p.add_argument("--seed", default="0", help="campaign seed, integer >= 0 (default 0)")
-    p.add_argument("--workers", default="auto", help="worker processes, or auto (every core; default)")
+    p.add_argument("--executor", default="process",
+                   help="process (a pool of worker processes; default), dask (a Dask LocalCluster on this machine) "
+                        "or dask://HOST:PORT (an existing Dask scheduler); results are the same on each")
+    p.add_argument("--workers", default="auto", help="worker processes of the pool or the LocalCluster, or auto "
+                   "(every core; default)")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
     p.add_argument("--save-trajectories", action="store_true", help="also write trajectories/*.npz")
     p.add_argument("--resume", action="store_true", help="continue the campaign in --out, skipping finished rows")
@@ -103,17 +123,17 @@ def _list_algorithms() -> str:
 
 def _report(campaign: Campaign, command: str) -> None:
     from .fig9 import plot_fig9, summary_markdown
+    from .store import atomic_write
 
-    rows = read_rows(campaign.results_path)
+    rows = campaign.store.rows()
     if not rows:
         return
     meta = campaign.load_meta()
     plot_fig9(rows, campaign.out / "fig9.png")
     text = summary_markdown(rows, command=command, sessions=meta.get("sessions", []),
-                            fingerprint=meta.get("fingerprint", {}))
-    tmp = campaign.out / ".summary.md.tmp"
-    tmp.write_text(text)
-    tmp.replace(campaign.out / "summary.md")
+                            fingerprint=meta.get("fingerprint", {}), timings=campaign.store.timings(),
+                            descriptions=meta.get("scenes", {}))
+    atomic_write(campaign.out / "summary.md", text)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -131,14 +151,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         _check_out_dir(out)
         params = load_params(args.params)
         if args.experiments:
-            from .experiments import run_experiments
+            from ..experiments import run_experiments
 
             _make_out_dir(out)
             print(run_experiments(params, out))
             return 0
         if args.report_only:
             campaign = Campaign(out, CampaignSettings(params=params))
-            if not read_rows(campaign.results_path):
+            if not campaign.store.rows():
                 raise ConfigError("--report-only", "", f"no results in {campaign.results_path}")
             _report(campaign, campaign.last_command() or command)
             print(f"wrote {out / 'fig9.png'}, {out / 'summary.md'}")
@@ -147,25 +167,38 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         algorithms = resolve_algorithms(args.algorithms)
         scenarios = _int(args.scenarios, "--scenarios", 1)
         seed = _int(args.seed, "--seed", 0)
-        workers = default_workers() if args.workers == "auto" else _int(args.workers, "--workers", 1)
+        workers = None if args.workers == "auto" else _int(args.workers, "--workers", 1)
+        executor = parse_executor(args.executor, workers)
         max_steps = None if args.max_steps is None else _int(args.max_steps, "--max-steps", 1)
         if args.resume and args.overwrite:
             raise ConfigError("--resume", "", "cannot be combined with --overwrite")
-        campaign = Campaign(out, CampaignSettings(seed=seed, params=params, max_steps=max_steps))
+        scenes = parse_scenes(args.scenes)
+        campaign = Campaign(out, CampaignSettings(seed=seed, params=params, scenes=scenes, max_steps=max_steps))
         campaign.check(resume=args.resume, overwrite=args.overwrite)
+        jobs, left_out = make_jobs(campaign.settings, algorithms, agents, scenarios)
+        if not jobs:
+            raise ConfigError("--algorithms", "", "no algorithm can run any of these scenes")
         _make_out_dir(out)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except SceneFileErrors as exc:
+        for e in exc.errors:
+            print(f"error: {e}", file=sys.stderr)
+        return 2
+    for line in left_out:
+        print(f"note: {line}", file=sys.stderr)
     campaign.prepare(overwrite=args.overwrite)
-    jobs = make_jobs(algorithms, agents, scenarios, seed)
     try:
-        outcome = campaign.run(jobs, workers=workers, save_trajectories=args.save_trajectories,
+        outcome = campaign.run(jobs, executor, save_trajectories=args.save_trajectories,
                                progress=not args.no_progress, command=command)
     except KeyboardInterrupt:
-        n = len(read_rows(campaign.results_path))
+        n = len(campaign.store.rows())
         print(f"\ninterrupted: {n} rows kept in {campaign.results_path}; continue with --resume", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except ConfigError as exc:  # the executor could not start (an unreachable scheduler): nothing ran
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     except Exception as exc:  # noqa: BLE001 - a failed simulation: one line, rows so far kept
         print(f"error: simulation failed: {type(exc).__name__}: {exc} (rows so far kept in "
               f"{campaign.results_path})", file=sys.stderr)
