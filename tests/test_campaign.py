@@ -189,6 +189,9 @@ def _cli(capsys, *argv):
     (["--scenarios", "0"], "--scenarios"),
     (["--workers", "none"], "--workers"),
     (["--max-steps", "-1"], "--max-steps"),
+    (["--scenes", "nowhere"], "--scenes"),
+    (["--scenes", "ours,ours"], "--scenes"),
+    (["--executor", "threads"], "--executor"),
     (["--bogus"], "unrecognized arguments"),
 ])
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, argv, message):
@@ -241,3 +244,26 @@ def test_cli_campaign_report_and_resume(tmp_path, capsys):
     assert "furniture-eval --agents 3" in (out / "summary.md").read_text()  # the command that ran them
     code, _, err = _cli(capsys, "--out", str(tmp_path / "empty"), "--report-only")
     assert code == 2 and "no results" in err
+
+
+def test_results_written_before_the_scenes_column_read_as_ours(tmp_path):
+    """The committed campaign of the numpy law (no 'scenes', wall times in results.csv) stays readable."""
+    legacy = tmp_path / "results.csv"
+    legacy.write_text("algorithm,n_agents,scenario,seed,converged,virtual_collision,overlap,relative_distance,steps,"
+                      "wall_time_s,converged_position,stopped_by,min_clearance_m,min_gamma\n"
+                      "hdsm,3,0,0,1,0,0,1.01987,233,0.0482412,1,converged,1.53936,2.17447\n")
+    (row,) = read_rows(legacy)
+    assert (row["scenes"], row["scene_file"], row["converged"], row["steps"]) == ("ours", "", True, 233)
+    legacy.write_text("a,b\n1,2\n")
+    with pytest.raises(ConfigError, match="column missing"):
+        read_rows(legacy)
+
+
+def test_default_campaign_is_every_algorithm_on_the_paper_family():
+    from furniture_sim.evaluation.cli import _parser
+
+    args = _parser().parse_args([])
+    assert resolve_algorithms(args.algorithms) == tuple(REGISTRY) and args.scenes == "paper"
+    settings = CampaignSettings(scenes=evaluation_cli.parse_scenes(args.scenes))
+    jobs, _ = make_jobs(settings, resolve_algorithms(args.algorithms), parse_agents(args.agents), int(args.scenarios))
+    assert len(jobs) == 6 * 8 * 100 and {j.scenes for j in jobs} == {"paper"}

@@ -123,7 +123,8 @@ def compute_metrics(traj: Trajectory, params: Params) -> RunMetrics:
     """All metrics of one trajectory (see :class:`RunMetrics`)."""
     n = traj.n_agents
     c = params.convergence
-    sym = traj.bodies(params).symmetric
+    b = traj.bodies(params)
+    sym = b.symmetric
     dist = np.hypot(traj.pose[..., 0] - traj.goal[:, 0], traj.pose[..., 1] - traj.goal[:, 1])  # (T, N)
     yaw_err = np.abs(heading_error(traj.pose[..., 2], traj.goal[None, :, 2], sym[None]))
     at_goal = (dist <= c.position_tolerance) & (yaw_err <= c.yaw_tolerance)
@@ -139,7 +140,6 @@ def compute_metrics(traj: Trajectory, params: Params) -> RunMetrics:
     straight = np.hypot(traj.pose[0, :, 0] - traj.goal[:, 0], traj.pose[0, :, 1] - traj.goal[:, 1])
     moving = traj.controlled & (straight > c.position_tolerance)
     rel = float(np.mean(path[moving] / straight[moving])) if moving.any() else float("nan")
-    b = traj.bodies()
     agent_clear = np.full(n, np.inf)
     vc = np.zeros(len(traj.t), bool)
     min_gamma = float("inf")

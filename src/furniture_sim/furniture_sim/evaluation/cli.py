@@ -56,7 +56,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="comma-separated scene families and directories: paper (the authors' sampling; default: "
                         "the comparison with the paper is made on it), ours (our sparser generator), or a "
                         "directory of scenario files (every *.yaml in it, any N and shapes, each run once; "
-                        "write ./paper for a directory named like a family)")
+                        "named after the directory in results.csv)")
     p.add_argument("--agents", default="3-10", help="numbers of beds: LO-HI, a list (3,6,10) or both (default 3-10; "
                    "generated families only)")
     p.add_argument("--scenarios", default="100", help="random scenarios per number of beds (default 100; generated "
@@ -178,6 +178,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         jobs, left_out = make_jobs(campaign.settings, algorithms, agents, scenarios)
         if not jobs:
             raise ConfigError("--algorithms", "", "no algorithm can run any of these scenes")
+        executor.check()
         _make_out_dir(out)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -30,7 +30,7 @@ __all__ = ["Outcome", "Executor", "ProcessExecutor", "DaskExecutor", "parse_exec
 #: ``--executor`` values besides ``dask://HOST:PORT``.
 EXECUTORS = ("process", "dask")
 #: Seconds to wait for a Dask scheduler or for a LocalCluster's workers to come up.
-DASK_TIMEOUT_S = 60
+DASK_TIMEOUT_S = 30
 
 
 class Outcome(NamedTuple):
@@ -69,6 +69,9 @@ class Executor(ABC):
     @abstractmethod
     def describe(self) -> str:
         """One line for campaign.json (e.g. ``process pool, 2 workers``)."""
+
+    def check(self) -> None:
+        """Raise :class:`ConfigError` if the executor cannot start (checked before anything is written)."""
 
 
 _WORKER: dict = {}
@@ -128,6 +131,11 @@ class DaskExecutor(Executor):
             return f"dask, scheduler {self.address}"
         return f"dask LocalCluster, {self.workers} worker{'s' if self.workers > 1 else ''}"
 
+    def check(self) -> None:
+        """With a scheduler address: connect once, so an unreachable scheduler is a one-line error."""
+        if self.address:
+            self._connect()[0].close()
+
     def _connect(self):
         from distributed import Client, LocalCluster
 
@@ -135,7 +143,8 @@ class DaskExecutor(Executor):
             try:
                 return Client(self.address, timeout=DASK_TIMEOUT_S), None
             except (OSError, TimeoutError) as exc:
-                raise ConfigError("--executor", "", f"cannot reach the Dask scheduler at {self.address} ({exc})") \
+                reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                raise ConfigError("--executor", "", f"cannot reach the Dask scheduler at {self.address} ({reason})") \
                     from None
         cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=logging.ERROR)

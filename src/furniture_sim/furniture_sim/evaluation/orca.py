@@ -28,12 +28,14 @@ from typing import Optional
 
 import numpy as np
 
-from furniture_dsm.law import Shape, heading_error, wrap_angle
+from furniture_dsm.law import Shape
+from furniture_dsm.law.frames import heading_error_kernel, wrap
+from furniture_dsm.law.jit import njit, vectorize
 from furniture_dsm.law import Params
 
 from ..metrics import GammaProbe
 from ..scenario import Scenario
-from ..simulator import SimResult, Trajectory, converged_mask, scenario_bodies
+from ..simulator import SimResult, Trajectory, scenario_bodies
 
 __all__ = [
     "ORCA_DESCRIPTION",
@@ -41,6 +43,7 @@ __all__ = [
     "OrcaParams",
     "enclosing_radius",
     "margin_padding",
+    "turn_rate",
     "heading_rate",
     "simulate_orca",
 ]
@@ -111,42 +114,84 @@ def margin_padding(footprint: Shape) -> float:
     return max(0.0, 0.5 * (rho + r + footprint.margin) - r)
 
 
-def heading_rate(yaw, goal_yaw, symmetric, max_angular: float, dt: float):
-    """Turn toward the goal heading at the angular limit without overshooting, (N,) rad/s.
+@njit
+def turn_rate(yaw, goal_yaw, symmetric, max_angular, dt):
+    """Turn toward the goal heading at the angular limit without overshooting (rad/s), one agent.
 
     ``omega = clip(err / dt, -max_angular, max_angular)`` with ``err`` the heading error to the
-    nearer equivalent goal heading (``symmetric``: pi-symmetric rectangles).
+    nearer equivalent goal heading (``symmetric``: pi-symmetric rectangles; the law's kernel).
     """
-    err = heading_error(yaw, goal_yaw, symmetric)
-    return np.clip(np.asarray(err) / dt, -max_angular, max_angular)
+    return min(max(heading_error_kernel(yaw, goal_yaw, symmetric) / dt, -max_angular), max_angular)
+
+
+def _turn_rate_elementwise(yaw, goal_yaw, symmetric, max_angular, dt):
+    return turn_rate(yaw, goal_yaw, symmetric, max_angular, dt)
+
+
+_heading_rate_ufunc = vectorize(_turn_rate_elementwise)
+
+
+def heading_rate(yaw, goal_yaw, symmetric, max_angular: float, dt: float):
+    """:func:`turn_rate` of every agent (broadcasting), rad/s."""
+    return _heading_rate_ufunc(np.asarray(yaw, float), np.asarray(goal_yaw, float), np.asarray(symmetric, bool),
+                               float(max_angular), float(dt))
+
+
+@njit
+def _at_goals(pose, goal, symmetric, position_tolerance, yaw_tolerance):
+    """Every agent within the position and heading tolerances of its goal (the simulator's
+    :func:`~furniture_sim.simulator.converged_mask`, compiled for ORCA's step loop)."""
+    for i in range(pose.shape[0]):
+        if math.hypot(pose[i, 0] - goal[i, 0], pose[i, 1] - goal[i, 1]) > position_tolerance:
+            return False
+        if abs(heading_error_kernel(pose[i, 2], goal[i, 2], symmetric[i])) > yaw_tolerance:
+            return False
+    return True
+
+
+@njit
+def _command(pose, goal, symmetric, gain, max_speed, max_angular, dt, noise, noise_max, pref, omega, yaw_next):
+    """One ORCA step's inputs: the preferred velocities ``pref`` (N, 2) (the linear attractor of Eq 1
+    clipped to ``max_speed``, plus the perturbation of uniforms ``noise`` (2, N): angle, magnitude),
+    the turn rates ``omega`` (N,) and the headings after the step ``yaw_next`` (N,)."""
+    for i in range(pose.shape[0]):
+        px = gain * (goal[i, 0] - pose[i, 0])
+        py = gain * (goal[i, 1] - pose[i, 1])
+        speed = math.hypot(px, py)
+        scale = min(1.0, max_speed / (speed if speed > 0 else 1.0))
+        angle = 2.0 * math.pi * noise[0, i]
+        mag = noise_max * noise[1, i]
+        pref[i, 0] = px * scale + mag * math.cos(angle)
+        pref[i, 1] = py * scale + mag * math.sin(angle)
+        omega[i] = turn_rate(pose[i, 2], goal[i, 2], symmetric[i], max_angular, dt)
+        yaw_next[i] = wrap(pose[i, 2] + omega[i] * dt)
 
 
 class _Perturbation:
-    """The per-step random perturbation of the preferred velocities, (N, 2) m/s per :meth:`next`.
+    """Uniforms of the per-step random perturbation of the preferred velocities: (2, N) per :meth:`next`
+    (angles then magnitudes, as fractions of 2 pi and of the largest magnitude).
 
-    Each step draws N uniform angles in [0, 2 pi) then N uniform magnitudes in [0, max) from
-    ``rng``; the draws are made a block of steps at a time, which yields the same numbers in the
-    same order as drawing them step by step.
+    Each step draws N uniform angles then N uniform magnitudes from ``rng``; the draws are made a
+    block of steps at a time, which yields the same numbers in the same order as drawing them step
+    by step. Without a perturbation nothing is drawn.
     """
 
     BLOCK = 64
 
     def __init__(self, rng: np.random.Generator, n: int, magnitude: float):
         self.rng, self.n, self.magnitude = rng, n, magnitude
+        self._zeros = np.zeros((2, n))
         self._block = np.empty((0, 2, n))
         self._k = 0
 
     def next(self) -> np.ndarray:
         if self.magnitude <= 0:
-            return np.zeros((self.n, 2))
+            return self._zeros
         if self._k == len(self._block):
             self._block = self.rng.random((self.BLOCK, 2, self.n))
             self._k = 0
-        u = self._block[self._k]
         self._k += 1
-        angle = 2.0 * np.pi * u[0]
-        mag = self.magnitude * u[1]
-        return mag[:, None] * np.stack((np.cos(angle), np.sin(angle)), axis=-1)
+        return self._block[self._k - 1]
 
 
 def simulate_orca(
@@ -204,10 +249,13 @@ def simulate_orca(
                       orca.time_horizon_s, orca.time_horizon_s, radius, lim.max_linear_speed)
 
     pose = bodies.pose.copy()
+    symmetric = np.ascontiguousarray(bodies.symmetric, bool)
     min_gamma = GammaProbe(bodies)
     poses = np.empty((max_steps + 1, n, 3))
     twists = np.zeros((max_steps + 1, n, 3))
     noise = _Perturbation(rng, n, orca.perturbation_mps)
+    pref, yaw_next = np.empty((n, 2)), np.empty(n)
+    tol = params.convergence
     stopped_by = "max_steps"
     first_collision = None
     step = 0
@@ -215,25 +263,22 @@ def simulate_orca(
         poses[step] = pose
         if first_collision is None and min_gamma(pose) < 1.0:
             first_collision = step
-        if bool(np.all(converged_mask(pose, goal, bodies.symmetric, params))):
+        if _at_goals(pose, goal, symmetric, tol.position_tolerance, tol.yaw_tolerance):
             stopped_by = "converged"
             break
         if stop_on_collision and first_collision is not None:
             stopped_by = "collision"
         if step >= max_steps or stopped_by == "collision":
             break
-        pref = gain * (goal[:, :2] - pose[:, :2])
-        speed = np.hypot(pref[:, 0], pref[:, 1])
-        pref *= np.minimum(1.0, lim.max_linear_speed / np.where(speed > 0, speed, 1.0))[:, None]
-        pref += noise.next()
+        twist = twists[step]
+        _command(pose, goal, symmetric, gain, lim.max_linear_speed, lim.max_angular_speed, dt, noise.next(),
+                 orca.perturbation_mps, pref, twist[:, 2], yaw_next)
         for i, v in enumerate(pref.tolist()):  # python floats: pybind11 converts them without numpy's overhead
             sim.set_agent_pref_velocity(i, (v[0], v[1]))
         sim.do_step()
-        twist = twists[step]
-        twist[:, 2] = heading_rate(pose[:, 2], goal[:, 2], bodies.symmetric, lim.max_angular_speed, dt)
         twist[:, :2] = [sim.get_agent_velocity(i).to_tuple() for i in range(n)]
         pose[:, :2] = [sim.get_agent_position(i).to_tuple() for i in range(n)]
-        pose[:, 2] = wrap_angle(pose[:, 2] + twist[:, 2] * dt)
+        pose[:, 2] = yaw_next
         step += 1
     times = np.arange(step + 1) * dt
     poses, twists = poses[:step + 1], twists[:step + 1]

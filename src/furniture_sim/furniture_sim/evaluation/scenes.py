@@ -176,7 +176,8 @@ class DirectoryScenes(SceneSource):
 def parse_scenes(spec: str) -> tuple[SceneSource, ...]:
     """``--scenes``: comma-separated family names (``paper``, ``ours``) or directories, in that order.
 
-    A name is a family first; write a directory that has a family's name as ``./paper``.
+    A name is a family first. A directory's scenes are named after it (its last path component),
+    so two directories of one name, or one named like a family, are refused.
 
     Raises
     ------
