@@ -41,8 +41,11 @@ def test_local_cluster_gives_the_pools_results_byte_for_byte(tmp_path, capsys, p
     assert session["executor"] == "dask LocalCluster, 2 workers" and session["complete"]
 
 
-def test_a_scheduler_address_resumes_a_campaign_begun_on_the_pool(tmp_path, capsys, pool_results):
-    """Half the jobs on the pool, the rest on a running cluster (dask://HOST:PORT): the same file."""
+def test_a_scheduler_address_resumes_a_campaign_begun_on_the_pool(tmp_path, capsys, pool_results, monkeypatch):
+    """Half the jobs on the pool, the rest on a running cluster (dask://HOST:PORT): the same file. Workers
+    that run other code than this process are refused first."""
+    import furniture_sim.evaluation.provenance as provenance
+
     out = tmp_path / "resumed"
     settings = CampaignSettings(seed=0, max_steps=80, scenes=parse_scenes("paper,ours"))
     jobs, _ = make_jobs(settings, ("hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm", "orca", "orca-margin"), (3, 4), 2)
@@ -52,6 +55,12 @@ def test_a_scheduler_address_resumes_a_campaign_begun_on_the_pool(tmp_path, caps
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                   dashboard_address=None) as cluster:
         address = cluster.scheduler_address.removeprefix("tcp://")
+        with monkeypatch.context() as patch:
+            patch.setattr(provenance, "code_hash", lambda: "0" * 16)  # this process only: the workers differ
+            code = cli.main([*ARGS, "--executor", f"dask://{address}", "--out", str(tmp_path / "other")])
+            err = capsys.readouterr().err
+        assert code == 2 and "runs other code" in err and err.count("\n") == 1
+        assert not (tmp_path / "other").exists()
         stdout = _cli(capsys, *ARGS, "--executor", f"dask://{address}", "--out", str(out), "--resume")
         assert len(cluster.workers) == 2
     assert stdout.startswith(f"{len(jobs) - len(jobs) // 2} simulations run, {len(jobs) // 2} already done")

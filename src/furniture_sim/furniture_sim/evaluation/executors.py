@@ -8,8 +8,9 @@ the executor decides the speed, never the results (results.csv is the same, byte
   are loaded (so no worker loads or compiles them again); one worker runs in-process.
 - ``dask``: a ``distributed.LocalCluster`` of ``--workers`` single-threaded worker processes on
   this machine; ``dask://HOST:PORT``: the scheduler of an existing cluster (``dask scheduler`` and
-  ``dask worker tcp://HOST:PORT`` on each machine, every one with this project installed). The
-  settings are sent to each worker once; trajectories come back to this process, which writes them.
+  ``dask worker tcp://HOST:PORT`` on each machine, every one with this project installed; workers
+  whose result-code hash differs from this process's are refused). The settings are sent to each
+  worker once; trajectories come back to this process, which writes them (docs/scale.md).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from typing import Iterator, NamedTuple, Optional, Sequence
 from furniture_dsm.errors import ConfigError
 
 from .jobs import CampaignSettings, Job, run_job
+from . import provenance
 from .provenance import default_workers
 
 __all__ = ["Outcome", "Executor", "ProcessExecutor", "DaskExecutor", "parse_executor", "warm_up", "EXECUTORS"]
@@ -115,16 +117,30 @@ class ProcessExecutor(Executor):
             pool.join()
 
 
-def _dask_run(task: tuple[Job, bool], settings: CampaignSettings) -> Outcome:
-    return execute(task[0], settings, task[1])
+def _dask_run(batch: Sequence[tuple[Job, bool]], settings: CampaignSettings) -> list[Outcome]:
+    return [execute(job, settings, keep) for job, keep in batch]
+
+
+def _worker_code_hash() -> str:
+    """The result-code hash of the process it runs in (sent to Dask workers by reference)."""
+    return provenance.code_hash()
 
 
 class DaskExecutor(Executor):
-    """Jobs on a Dask cluster: a LocalCluster of ``workers`` processes, or the scheduler at ``address``."""
+    """Jobs on a Dask cluster: a LocalCluster of ``workers`` processes, or the scheduler at ``address``.
 
-    def __init__(self, address: Optional[str] = None, workers: int = 1):
+    Jobs go to Dask ``batch`` at a time (consecutive jobs: a scene's algorithms), which keeps Dask's
+    own cost per task (scheduling, messages, about 13 ms of CPU per task on this 2-core machine) small
+    beside the simulations'; the rows of a batch are written when it finishes.
+    """
+
+    #: Jobs per Dask task.
+    BATCH = 6
+
+    def __init__(self, address: Optional[str] = None, workers: int = 1, batch: int = BATCH):
         self.address = address
         self.workers = max(1, int(workers))
+        self.batch = max(1, int(batch))
 
     def describe(self) -> str:
         if self.address:
@@ -132,9 +148,19 @@ class DaskExecutor(Executor):
         return f"dask LocalCluster, {self.workers} worker{'s' if self.workers > 1 else ''}"
 
     def check(self) -> None:
-        """With a scheduler address: connect once, so an unreachable scheduler is a one-line error."""
-        if self.address:
-            self._connect()[0].close()
+        """With a scheduler address: connect once, so that an unreachable scheduler, or workers running
+        other code than this process (their results would not be this campaign's), is a one-line error."""
+        if not self.address:
+            return
+        client, _ = self._connect()
+        try:
+            here = provenance.code_hash()
+            for worker, theirs in sorted(client.run(_worker_code_hash).items()):
+                if theirs != here:
+                    raise ConfigError("--executor", "", f"Dask worker {worker} runs other code (result-code hash "
+                                                        f"{theirs}, here {here}): install the same version there")
+        finally:
+            client.close()
 
     def _connect(self):
         from distributed import Client, LocalCluster
@@ -158,12 +184,17 @@ class DaskExecutor(Executor):
         client, cluster = self._connect()
         futures = []
         try:
-            client.wait_for_workers(1, timeout=DASK_TIMEOUT_S)
+            try:
+                client.wait_for_workers(1, timeout=DASK_TIMEOUT_S)
+            except TimeoutError:
+                raise ConfigError("--executor", "", f"no Dask worker joined within {DASK_TIMEOUT_S} s") from None
             client.run(warm_up)  # every worker loads the kernels before the first job
             shared = client.scatter(settings, broadcast=True)
-            futures = client.map(_dask_run, list(tasks), settings=shared, pure=False)
+            tasks = list(tasks)
+            batches = [tasks[k:k + self.batch] for k in range(0, len(tasks), self.batch)]
+            futures = client.map(_dask_run, batches, settings=shared, pure=False)
             for future in as_completed(futures):
-                yield future.result()
+                yield from future.result()
         except BaseException:
             client.cancel(futures)
             raise

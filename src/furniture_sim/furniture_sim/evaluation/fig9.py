@@ -128,8 +128,9 @@ def _colours(algorithms: Sequence[str]) -> dict[str, str]:
     return {a: _COLOURS.get(a) or next(spare) for a in algorithms}
 
 
-def _panels(axes, rows: Sequence[dict], with_paper: bool) -> None:
-    """Fig 9's three panels (D-bar boxes, convergence, virtual collisions vs N) of one family on ``axes``."""
+def _panels(axes, rows: Sequence[dict], with_paper: bool) -> float:
+    """Fig 9's three panels (D-bar boxes, convergence, virtual collisions vs N) of one family on ``axes``;
+    returns the top of the D-bar axis that shows its boxes (NaN if none)."""
     ax_d, ax_c, ax_x = axes
     cells = aggregate(rows)
     algs = _ordered(a for a, _ in cells)
@@ -164,10 +165,6 @@ def _panels(axes, rows: Sequence[dict], with_paper: bool) -> None:
             px = sorted(n for n in (paper or {}) if n in ns)
             if px:
                 ax.plot(px, [paper[n] for n in px], "x--", color=col[a], alpha=0.8, label=f"{a} (paper)")
-    spread = [np.percentile(c.dbar, _DBAR_YLIM_PERCENTILE) for c in cells.values() if c.dbar.size]
-    if spread:  # a few wandering runs must not flatten every box: clip the axis, not the data
-        medians = [m for d in paper_dbar.values() for m in d.values()]
-        ax_d.set_ylim(top=max([*spread, *medians]) * 1.1)
     for ax in (ax_c, ax_x):
         ax.set_ylim(-3, 103)
     for ax in (ax_d, ax_c, ax_x):
@@ -175,6 +172,10 @@ def _panels(axes, rows: Sequence[dict], with_paper: bool) -> None:
         ax.legend(fontsize=7, ncol=2)
     ax_x.set_xticks(ns)
     ax_x.set_xlabel("number of agents N")
+    # a few wandering runs must not flatten every box: clip the axis, not the data
+    spread = [np.percentile(c.dbar, _DBAR_YLIM_PERCENTILE) for c in cells.values() if c.dbar.size]
+    medians = [m for d in paper_dbar.values() for m in d.values()]
+    return max([*spread, *medians]) * 1.1 if spread else float("nan")
 
 
 def plot_fig9(rows: Sequence[dict], path, title: Optional[str] = None) -> Path:
@@ -193,12 +194,16 @@ def plot_fig9(rows: Sequence[dict], path, title: Optional[str] = None) -> Path:
     from ..plotting import save_atomically
 
     families = by_family(rows)
-    fig, axes = plt.subplots(3, len(families), figsize=(9 * len(families), 11), sharex="col", squeeze=False)
+    fig, axes = plt.subplots(3, len(families), figsize=(9 * len(families), 11), sharex="col", sharey="row",
+                             squeeze=False)
+    tops = []
     for k, (family, family_rows) in enumerate(families.items()):
-        _panels(axes[:, k], family_rows, with_paper=family == PAPER_SCENES)
+        tops.append(_panels(axes[:, k], family_rows, with_paper=family == PAPER_SCENES))
         runs = sorted({c.runs for c in aggregate(family_rows).values()})
         note = "; dashed: paper" if family == PAPER_SCENES else ""
         axes[0, k].set_title(f"scenes '{family}' ({'/'.join(map(str, runs))} per point{note})", fontsize=10)
+    if any(math.isfinite(t) for t in tops):  # one scale per row, so the families compare at a glance
+        axes[0, 0].set_ylim(top=max(t for t in tops if math.isfinite(t)))
     axes[0, 0].set_ylabel("relative distance D-bar (Eq 17)")
     axes[1, 0].set_ylabel("convergence rate [%]")
     axes[2, 0].set_ylabel("virtual collision rate [%]")
