@@ -37,7 +37,6 @@ control point can sit inside a neighbour's margin, Gamma >= 0.98): that is the p
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import cached_property
 from typing import ClassVar
@@ -45,6 +44,7 @@ from typing import ClassVar
 import numpy as np
 
 from furniture_dsm.law import Rectangle, obstacle_field, wrap_angle
+from furniture_dsm.spec import check_number
 
 from .metric_kernels import cross_clearance
 from .scenario import DEFAULT_DT, DEFAULT_MAX_STEPS, Scenario, scenario_from_dict
@@ -102,16 +102,12 @@ class SceneConfig:
     max_steps: int = DEFAULT_MAX_STEPS
 
     def __post_init__(self):
+        """Raise :class:`~furniture_dsm.errors.ConfigError` (a ValueError) on a field out of bounds."""
         for name in ("area_x_m", "area_y_m", "length_m", "width_m", "dt_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: must be > 0, got {v!r}")
-        v = self.margin_m
-        if not (math.isfinite(v) and v >= 0):
-            raise ValueError(f"margin_m: must be >= 0, got {v!r}")
+            check_number(getattr(self, name), type(self).__name__, name, gt=0.0)
+        check_number(self.margin_m, type(self).__name__, "margin_m", ge=0.0)
         for name in ("max_attempts", "max_restarts", "max_steps"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name}: must be >= 1")
+            check_number(getattr(self, name), type(self).__name__, name, ge=1, integer=True)
 
     @cached_property
     def footprint(self) -> Rectangle:
@@ -154,8 +150,7 @@ class GeneratorConfig(SceneConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        if not (math.isfinite(self.clearance_m) and self.clearance_m >= 0):
-            raise ValueError(f"clearance_m: must be >= 0, got {self.clearance_m!r}")
+        check_number(self.clearance_m, type(self).__name__, "clearance_m", ge=0.0)
 
     def draw(self, rng: np.random.Generator, count: int) -> np.ndarray:
         cand = np.empty((count, 3))
@@ -200,12 +195,9 @@ class PaperGeneratorConfig(SceneConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        if int(self.grid_points) != self.grid_points or self.grid_points < 2:
-            raise ValueError(f"grid_points: must be an integer >= 2, got {self.grid_points!r}")
+        check_number(self.grid_points, type(self).__name__, "grid_points", ge=2, integer=True)
         for name in ("yaw_limit_rad", "centre_clearance_m"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: must be > 0, got {v!r}")
+            check_number(getattr(self, name), type(self).__name__, name, gt=0.0)
 
     @property
     def grid(self) -> tuple[np.ndarray, np.ndarray]:

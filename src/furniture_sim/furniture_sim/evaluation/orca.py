@@ -31,6 +31,7 @@ import numpy as np
 from furniture_dsm.law import Shape
 from furniture_dsm.law.frames import heading_error_kernel, wrap
 from furniture_dsm.law.jit import njit, vectorize
+from furniture_dsm.spec import check_number
 from furniture_dsm.law import Params
 
 from ..metrics import GammaProbe
@@ -84,16 +85,12 @@ class OrcaParams:
     pad_to_margin: bool = False
 
     def __post_init__(self):
+        """Raise :class:`~furniture_dsm.errors.ConfigError` (a ValueError) on a field out of bounds."""
         for name in ("time_horizon_s", "neighbor_dist_m"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: must be > 0, got {v!r}")
+            check_number(getattr(self, name), "OrcaParams", name, gt=0.0)
         for name in ("radius_padding_m", "perturbation_mps"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name}: must be >= 0, got {v!r}")
-        if int(self.max_neighbors) < 1:
-            raise ValueError("max_neighbors: must be >= 1")
+            check_number(getattr(self, name), "OrcaParams", name, ge=0.0)
+        check_number(self.max_neighbors, "OrcaParams", "max_neighbors", ge=1, integer=True)
 
 
 def enclosing_radius(footprint: Shape) -> float:
