@@ -130,8 +130,9 @@ class DaskExecutor(Executor):
     """Jobs on a Dask cluster: a LocalCluster of ``workers`` processes, or the scheduler at ``address``.
 
     Jobs go to Dask ``batch`` at a time (consecutive jobs: a scene's algorithms), which keeps Dask's
-    own cost per task (scheduling, messages, about 13 ms of CPU per task on this 2-core machine) small
-    beside the simulations'; the rows of a batch are written when it finishes.
+    own cost per task (scheduling, messages) small beside the simulations' (on this 2-core machine,
+    shared: one job per task cost 45 % more CPU than the process pool, 6 jobs 30 %); the rows of a
+    batch are written when it finishes.
     """
 
     #: Jobs per Dask task.
