@@ -26,7 +26,7 @@ import numpy as np
 
 from furniture_dsm.law import RECOMMENDED_ALGORITHM, Params, config_dir
 
-from .campaign import code_hash, version_line
+from .evaluation.provenance import code_hash, version_line
 from .families import families_markdown, passive_push, run_drag_family, run_priority_family, simulate_mixed
 from .metrics import pair_clearance
 from .plotting import save_atomically, trajectory_footprints
