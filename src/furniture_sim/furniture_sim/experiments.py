@@ -309,11 +309,11 @@ def run_experiments(params: Params, out: Path) -> str:
     f6 = run_fig6(params)
     f7 = run_fig7(params)
     drag = run_drag_family(params)
-    prio = run_priority_family(params)
+    pfam = run_priority_family(params)
     room = run_room(params)
     _plot_fig6(f6, out / "fig6.png")
     _plot_fig7(f7, out / "fig7.png")
-    text = _markdown(f6, f7) + "\n".join(families_markdown(drag, prio) + _room_markdown(room))
+    text = _markdown(f6, f7) + "\n".join(families_markdown(drag, pfam) + _room_markdown(room))
     tmp = out / ".experiments.md.tmp"
     tmp.write_text(text)
     tmp.replace(out / "experiments.md")
@@ -325,10 +325,10 @@ def run_experiments(params: Params, out: Path) -> str:
         lines.append(f"fig7 [{law}]: pushed {pushes}")
     lines.append(f"drag family: total push {drag.laws[-1]} / {drag.laws[0]} median "
                  f"{np.median(drag.total(drag.laws[-1]) / drag.total(drag.laws[0])):.2f}")
-    for law in prio.laws:
-        g = prio.growth(law)
+    for law in pfam.laws:
+        g = pfam.growth(law)
         lines.append(f"priority family [{law}]: bed-person distance {100 * g.min():+.0f} % worst, "
-                     f"{100 * np.median(g):+.0f} % median, arrived {int(prio.arrived[law].sum())}/{len(g)}")
+                     f"{100 * np.median(g):+.0f} % median, arrived {int(pfam.arrived[law].sum())}/{len(g)}")
     for law in ROOM_ALGORITHMS:
         lines.append(f"room [{law}]: arrived {'yes' if room.converged[law] else 'no'} in {room.time_s[law]:.1f} s, "
                      f"min distance to the person {room.person_clearance[law]:.2f} m, min Gamma "
