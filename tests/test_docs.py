@@ -1,0 +1,14 @@
+"""The README's parameter table is written from the one parameter specification (scripts/param_table.py)."""
+
+import subprocess
+import sys
+
+from conftest import REPO_ROOT
+
+
+def test_the_readme_parameter_table_is_the_specification():
+    table = subprocess.run([sys.executable, str(REPO_ROOT / "scripts/param_table.py")], capture_output=True,
+                           text=True, check=True).stdout.strip()
+    readme = (REPO_ROOT / "README.md").read_text()
+    assert table in readme, "README.md's parameter table differs from `python scripts/param_table.py`"
+    assert table.count("\n") >= 30  # every parameter, one row each
