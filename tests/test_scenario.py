@@ -69,6 +69,17 @@ def test_scenario_roundtrip():
     assert again == sc
 
 
+def test_scene_built_in_code_takes_numpy_scalars():
+    """A family generated with numpy passes np.float64 / np.int64; arrays and numpy booleans are refused."""
+    sc = scenario_from_dict({"dt": np.float32(0.05), "max_steps": np.int64(200),
+                             "agents": [dict(BED, start=list(np.array([0.0, 0.0, np.pi / 2]))), PERSON]})
+    assert sc.max_steps == 200 and isinstance(sc.max_steps, int)
+    assert sc.agent("bed1").start[2] == pytest.approx(np.pi / 2) and type(sc.agent("bed1").start[2]) is float
+    for bad, problem in ((np.array([0.1]), "must be a number"), (np.bool_(True), "must be a number")):
+        with pytest.raises(ConfigError, match=problem):
+            scenario_from_dict({"dt": bad, "agents": [BED]}, "code")
+
+
 def test_scripted_path():
     sc = scenario_from_dict({"agents": [dict(PERSON, controlled=False, path=[[0, 3, 0], [2, 3, 4], [2, 5, 6]])]})
     a = sc.agents[0]

@@ -11,6 +11,7 @@ line ``SOURCE: FIELD: PROBLEM``.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping, Optional, Sequence
 
@@ -88,8 +89,12 @@ class Spec:
 
 def check_number(value: Any, source: str, path: str, *, gt=None, ge=None, lt=None, le=None,
                  integer: bool = False):
-    """A finite number within the bounds (an ``int`` if ``integer``), else :class:`ConfigError`."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or hasattr(value, "shape"):
+    """A finite number within the bounds (an ``int`` if ``integer``), else :class:`ConfigError`.
+
+    Any real scalar is a number, numpy's included (a scene built in code passes ``np.float64``);
+    booleans, strings and arrays are not.
+    """
+    if isinstance(value, bool) or type(value).__name__ == "bool_" or not isinstance(value, numbers.Real):
         raise ConfigError(source, path, f"must be a number, got {_short(value)}")
     v = float(value)
     if not math.isfinite(v):
