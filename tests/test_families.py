@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from furniture_dsm.law import LAWS, Law, Params
-from furniture_sim.families import drag_family, priority_family, run_drag_family, run_priority_family
+from furniture_sim.families import (drag_family, priority_family, run_drag_family, run_drag_heading_sweep,
+                                   run_priority_family)
 
 P = Params()
 
@@ -38,6 +39,16 @@ def test_virtual_drag_disturbs_every_passive_agent_less_swarm_wide(drag):
     assert np.all(law <= base + 1e-3), np.flatnonzero(np.any(law > base + 1e-3, axis=1))
     assert np.all(drag.total("drag-hdsm") <= 0.9 * drag.total("hdsm"))
     assert drag.bed_arrived["hdsm"].all() and drag.bed_arrived["drag-hdsm"].all()
+
+
+def test_the_drag_claim_holds_from_60_degrees_off_the_path():
+    """Other draws than the family's (seed 5), the bed at 60 and 90 deg to its path, both signs: no passive
+    agent pushed further and the family's total at least 10 % less. (Within 30 deg drag-hdsm pushes a few
+    % more, docs/interpretation.md #31: the sweep's table in docs/experiments.)"""
+    sweep = run_drag_heading_sweep(P, angles_deg=(60, 90), n=12, seed=5)
+    assert sweep.pushed_further().tolist() == [0, 0]
+    assert np.all(sweep.total_ratio() <= 0.9), sweep.total_ratio()
+    assert np.all(sweep.scene_ratio() < 1.0)
 
 
 def test_a_passive_single_point_body_behaves_the_same_under_both_laws(drag):

@@ -27,7 +27,8 @@ import numpy as np
 from furniture_dsm.law import RECOMMENDED_ALGORITHM, Params, config_dir
 
 from .evaluation.provenance import code_hash, version_line
-from .families import families_markdown, passive_push, run_drag_family, run_priority_family, simulate_mixed
+from .families import (DragHeadingSweep, families_markdown, passive_push, run_drag_family, run_drag_heading_sweep,
+                       run_priority_family, simulate_mixed)
 from .metrics import pair_clearance
 from .plotting import save_atomically, trajectory_footprints
 from .scenario import Scenario, load_scenario
@@ -196,6 +197,28 @@ def _plot_fig7(res: Fig7Result, path: Path) -> None:
     plt.close(fig)
 
 
+def _plot_heading_sweep(sweep: DragHeadingSweep, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    deg = np.rad2deg(sweep.angles)
+    scene = sweep.scene_ratio()
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    ax.fill_between(deg, scene.min(axis=1), scene.max(axis=1), alpha=0.25, label="scenes (range)")
+    ax.plot(deg, sweep.total_ratio(), "o-", label="family total")
+    ax.axhline(1.0, color="k", lw=0.8)
+    ax.axhline(0.9, color="k", lw=0.8, ls="--", label="10 % less")
+    ax.set_xlabel("angle between the bed's long axis and its path [deg]")
+    ax.set_ylabel(f"push under {sweep.laws[1]} / {sweep.laws[0]}")
+    ax.set_title("Virtual drag: disturbance of the passive agents")
+    ax.legend(loc="upper right")
+    fig.tight_layout()
+    save_atomically(fig, path, dpi=110)
+    plt.close(fig)
+
+
 def _markdown(f6: Fig6Result, f7: Fig7Result) -> str:
     labels = list(FIG6_SCENARIOS)
     lines = [
@@ -309,11 +332,13 @@ def run_experiments(params: Params, out: Path) -> str:
     f6 = run_fig6(params)
     f7 = run_fig7(params)
     drag = run_drag_family(params)
+    sweep = run_drag_heading_sweep(params)
     pfam = run_priority_family(params)
     room = run_room(params)
     _plot_fig6(f6, out / "fig6.png")
     _plot_fig7(f7, out / "fig7.png")
-    text = _markdown(f6, f7) + "\n".join(families_markdown(drag, pfam) + _room_markdown(room))
+    _plot_heading_sweep(sweep, out / "drag_heading.png")
+    text = _markdown(f6, f7) + "\n".join(families_markdown(drag, pfam, sweep) + _room_markdown(room))
     tmp = out / ".experiments.md.tmp"
     tmp.write_text(text)
     tmp.replace(out / "experiments.md")
@@ -325,6 +350,8 @@ def run_experiments(params: Params, out: Path) -> str:
         lines.append(f"fig7 [{law}]: pushed {pushes}")
     lines.append(f"drag family: total push {drag.laws[-1]} / {drag.laws[0]} median "
                  f"{np.median(drag.total(drag.laws[-1]) / drag.total(drag.laws[0])):.2f}")
+    lines.append("drag by the bed's angle to its path: " + ", ".join(
+        f"{np.rad2deg(a):.0f} deg {r:.2f}" for a, r in zip(sweep.angles, sweep.total_ratio())))
     for law in pfam.laws:
         g = pfam.growth(law)
         lines.append(f"priority family [{law}]: bed-person distance {100 * g.min():+.0f} % worst, "
@@ -333,5 +360,5 @@ def run_experiments(params: Params, out: Path) -> str:
         lines.append(f"room [{law}]: arrived {'yes' if room.converged[law] else 'no'} in {room.time_s[law]:.1f} s, "
                      f"min distance to the person {room.person_clearance[law]:.2f} m, min Gamma "
                      f"{min(room.person_in_margins[law], room.margins_at_person[law]):.2f}")
-    lines.append(f"wrote {out / 'fig6.png'}, {out / 'fig7.png'}, {out / 'experiments.md'}")
+    lines.append(f"wrote {out / 'fig6.png'}, {out / 'fig7.png'}, {out / 'drag_heading.png'}, {out / 'experiments.md'}")
     return "\n".join(lines)

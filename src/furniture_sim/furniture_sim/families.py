@@ -22,7 +22,7 @@ checks the claims.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -32,8 +32,9 @@ from .metrics import compute_metrics, pair_clearance
 from .scenario import Scenario, scenario_from_dict
 from .simulator import Simulation, Trajectory, simulate
 
-__all__ = ["PASSIVE_KINDS", "drag_family", "priority_family", "DragFamily", "PriorityFamily", "run_drag_family",
-           "run_priority_family", "simulate_mixed", "passive_push", "families_markdown"]
+__all__ = ["PASSIVE_KINDS", "drag_family", "priority_family", "DragFamily", "DragHeadingSweep", "PriorityFamily",
+           "run_drag_family", "run_drag_heading_sweep",
+           "run_priority_family", "simulate_mixed", "passive_push", "families_markdown", "heading_sweep_markdown"]
 
 #: Passive agents of the drag family: name -> footprint fields.
 PASSIVE_KINDS = {
@@ -55,12 +56,14 @@ def _half_width(kind: str) -> float:
     return float(d["radius"] if "radius" in d else d["width"] / 2.0)
 
 
-def drag_family(n: int = 36, seed: int = 0) -> list[Scenario]:
+def drag_family(n: int = 36, seed: int = 0, heading: Optional[float] = None) -> list[Scenario]:
     """Fig-7-like scenes: the bed from x = -5 to +5 m across the passive agents at x = 0.
 
     Gap between the passive footprints' edges 2.6-4.0 m, margins 0.5-0.7 m, the bed's heading
     pi/2 +- 0.35 rad (its long axis across its path), its offset +-0.3 m; passive kinds cycle
-    through six pairs, which side each stands on is drawn.
+    through six pairs, which side each stands on is drawn. With ``heading`` (rad, the angle
+    between the bed's long axis and its path) every bed starts and ends at +-``heading``, the
+    other draws unchanged (:func:`run_drag_heading_sweep`).
     """
     rng = np.random.default_rng(seed)
     out = []
@@ -68,12 +71,14 @@ def drag_family(n: int = 36, seed: int = 0) -> list[Scenario]:
         a, b = _PAIRS[i % len(_PAIRS)]
         gap = rng.uniform(2.6, 4.0)
         ma, mb = rng.uniform(0.5, 0.7, 2)
-        heading = np.pi / 2 + rng.uniform(-0.35, 0.35)
+        heading_i = np.pi / 2 + rng.uniform(-0.35, 0.35)
+        if heading is not None:
+            heading_i = heading if heading_i >= np.pi / 2 else -heading
         offset = rng.uniform(-0.3, 0.3)
         ya, yb = -(gap / 2 + _half_width(a)), gap / 2 + _half_width(b)
         if rng.random() < 0.5:
             a, b, ya, yb = b, a, -yb, -ya
-        agents = [dict(name="bed", **BED, start=[-5.0, offset, heading], goal=[5.0, offset, heading]),
+        agents = [dict(name="bed", **BED, start=[-5.0, offset, heading_i], goal=[5.0, offset, heading_i]),
                   dict(name="p1", **PASSIVE_KINDS[a], margin=float(ma), start=[0.0, float(ya), 0.0]),
                   dict(name="p2", **PASSIVE_KINDS[b], margin=float(mb), start=[0.0, float(yb), 0.0])]
         out.append(scenario_from_dict(dict(dt=0.05, max_steps=MAX_STEPS, agents=agents), f"drag_family[{i}]"))
@@ -179,6 +184,47 @@ def run_drag_family(params: Params, n: int = 36, seed: int = 0, laws=("hdsm", "d
 
 
 @dataclass(frozen=True)
+class DragHeadingSweep:
+    """The drag family's claim against the angle between the bed's long axis and its path.
+
+    ``angles`` (A,) rad; ``push[law]`` (A, S, 2) m: each passive agent's largest displacement, every
+    agent on ``law``.
+    """
+
+    laws: tuple
+    angles: np.ndarray
+    push: dict
+
+    def total_ratio(self) -> np.ndarray:
+        """(A,) the family's total push under the second law over the first."""
+        a, b = (self.push[k].sum(axis=(1, 2)) for k in self.laws)
+        return b / a
+
+    def scene_ratio(self) -> np.ndarray:
+        """(A, S) each scene's total push under the second law over the first."""
+        a, b = (self.push[k].sum(axis=2) for k in self.laws)
+        return b / a
+
+    def pushed_further(self, tol: float = 1e-3) -> np.ndarray:
+        """(A,) how many passive agents the second law pushes further than the first (by > ``tol`` m)."""
+        a, b = (self.push[k] for k in self.laws)
+        return (b > a + tol).sum(axis=(1, 2))
+
+
+def run_drag_heading_sweep(params: Params, angles_deg: Sequence[float] = (0, 15, 30, 45, 60, 75, 90), n: int = 12,
+                           seed: int = 5, laws=("hdsm", "drag-hdsm")) -> DragHeadingSweep:
+    """:func:`drag_family` (``n`` scenes, ``seed``) with the bed at each angle of ``angles_deg`` to its path."""
+    push = {law: [] for law in laws}
+    for deg in angles_deg:
+        scenes = drag_family(n, seed, heading=float(np.deg2rad(deg)))
+        for law in laws:
+            push[law].append([passive_push(simulate(sc, params, law, stop_when_still=False).trajectory, ("p1", "p2"))
+                              for sc in scenes])
+    return DragHeadingSweep(tuple(laws), np.deg2rad(np.asarray(angles_deg, dtype=float)),
+                            {k: np.array(v) for k, v in push.items()})
+
+
+@dataclass(frozen=True)
 class PriorityFamily:
     """The priority family's results, per law: (S,) arrays.
 
@@ -228,8 +274,39 @@ def run_priority_family(params: Params, n: int = 36, seed: int = 1,
     return PriorityFamily(tuple(laws), arr["ce"], arr["cp"], arr["arr"], arr["g"], arr["side"])
 
 
-def families_markdown(drag: DragFamily, prio: PriorityFamily) -> list[str]:
-    """The two families' tables (docs/experiments/experiments.md)."""
+def heading_sweep_markdown(sweep: DragHeadingSweep) -> list[str]:
+    """The drag claim against the bed's angle to its path (docs/experiments/experiments.md)."""
+    base, law = sweep.laws
+    scene = sweep.scene_ratio()
+    lines = [
+        "### Where the drag claim holds: the bed's angle to its path",
+        "",
+        f"{scene.shape[1]} scenes of the drag family (same draws at every angle), the bed's long axis at a fixed "
+        "angle to its path, start and goal. Every agent on the same law.",
+        "",
+        "![drag by heading](drag_heading.png)",
+        "",
+        f"| angle | total push {law} / {base} | median scene | worst scene | passive agents pushed further |",
+        "|---:|---:|---:|---:|---:|",
+    ]
+    for k, a in enumerate(sweep.angles):
+        lines.append(f"| {np.rad2deg(a):.0f} deg | {sweep.total_ratio()[k]:.2f} | {np.median(scene[k]):.2f} | "
+                     f"{scene[k].max():.2f} | {int(sweep.pushed_further()[k])}/{2 * scene.shape[1]} |")
+    lines += [
+        "",
+        "Virtual drag has work to do only when the bed would cross the passage broadside: from about 60 deg "
+        "off its path drag-hdsm disturbs every passive agent less. A bed already within about 30 deg of its "
+        "path has no drag to minimise, and drag-hdsm then pushes the passive agents somewhat *more* than hdsm: "
+        "not the bed's drag heading but the soft decoupling (Eq 9-10) of the passive rectangles, whose way "
+        "back to their place is modulated at the centre and again at the control points, so they hold their "
+        "place less firmly than under hdsm (docs/interpretation.md #31).",
+        "",
+    ]
+    return lines
+
+
+def families_markdown(drag: DragFamily, prio: PriorityFamily, sweep: Optional[DragHeadingSweep] = None) -> list[str]:
+    """The two families' tables (docs/experiments/experiments.md), and the drag heading sweep if given."""
     base, law = drag.laws[0], drag.laws[-1]
     ratio = drag.total(law) / drag.total(base)
     more = np.any(drag.push[law] > drag.push[base] + 1e-3, axis=1)
@@ -257,6 +334,7 @@ def families_markdown(drag: DragFamily, prio: PriorityFamily) -> list[str]:
         f"- A passive single-point body (a person) under hdsm or drag-hdsm, the rest unchanged: its trajectory "
         f"differs by at most {drag.single_point_difference:.1e} m.",
         "",
+        *(heading_sweep_markdown(sweep) if sweep is not None else []),
         "## Priorities on a family of Fig-6-like scenes",
         "",
         f"{len(prio.growth(prio.laws[0]))} scenes (`furniture_sim.families.priority_family`): a chair and a person "
