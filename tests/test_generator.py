@@ -196,3 +196,19 @@ def test_paper_yaw_is_roughly_uniform(paper_ten):
 def test_paper_config_preconditions_are_checked(kwargs):
     with pytest.raises(ValueError):
         PaperGeneratorConfig(**kwargs)
+
+
+def test_paper_family_draws_scenes_inside_a_margin_as_the_authors_do_and_says_so():
+    """The authors' 1.5 m centre rule lets a control point sit inside a neighbour's margin (about 1 scene
+    in 400): such draws are kept (the paper's distribution) and named by ``inside_margin``; ``ours``
+    never draws one."""
+    from furniture_sim.metrics import inside_margin
+
+    def where(seed, n, i, config):
+        sc = random_scenario(seed, n, i, config)
+        poses = np.array([[a.start for a in sc.agents]])
+        return inside_margin(Trajectory.from_arrays(sc, [0.0], poses, np.zeros_like(poses)), Params())
+    assert where(1, 6, 36, PaperGeneratorConfig()) == "start"
+    assert where(0, 10, 26, PaperGeneratorConfig()) == "goal"
+    assert where(0, 10, 25, PaperGeneratorConfig()) == ""
+    assert all(where(0, 10, i, GeneratorConfig()) == "" for i in range(40))

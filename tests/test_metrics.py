@@ -147,3 +147,17 @@ def test_circle_clearance_and_one_step_collision():
     m = compute_metrics(traj, PARAMS)
     assert m.virtual_collision and m.virtual_collision_steps == 1 and not m.overlap
     np.testing.assert_allclose(m.agent_min_clearance, [0.2, 0.2])
+
+
+@pytest.mark.parametrize("start_y, goal_y, expected", [
+    (3.0, 3.0, ""),          # 2 m apart: every control point outside the other's margin
+    (1.3, 3.0, "start"),     # side by side 0.3 m apart: B's control points 0.8 m from A (< margin 0.9)
+    (3.0, 1.3, "goal"),
+    (1.3, 1.35, "start+goal"),
+    (1.45, 1.45, ""),        # 0.95 m from A: just outside its margin
+])
+def test_inside_margin_names_where_the_scene_itself_is_a_virtual_collision(start_y, goal_y, expected):
+    from furniture_sim.metrics import inside_margin
+    agents = [_bed("a", (0, 0, 0), (6, 0, 0)), _bed("b", (0, start_y, 0), (6, goal_y, 0))]
+    traj = _traj(agents, [[(0, 0, 0), (0, start_y, 0)]])
+    assert inside_margin(traj, PARAMS) == expected

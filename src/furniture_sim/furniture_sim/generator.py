@@ -33,6 +33,10 @@ never converged (visible as agents jittering 0.1-0.2 m from their goals at the s
 At the start no agent is in virtual collision or emergency stop either. In the ``paper`` family
 97 % of the 10-bed scenes have some start or goal gap under 0.8 m (0.38 m at the least, where a
 control point can sit inside a neighbour's margin, Gamma >= 0.98): that is the paper's setting.
+About 1 scene in 400 of the ``paper`` family has a control point inside a neighbour's margin at
+the start (a virtual collision at step 0, whatever the law) or at the goals; such draws are kept,
+as the authors keep them, and the campaign names them (results.csv ``scene_inside_margin``,
+:func:`furniture_sim.metrics.inside_margin`).
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ from .metric_kernels import clearance_series, gamma_series, run_extremes
 from .simulator import Trajectory
 
 __all__ = ["RunMetrics", "compute_metrics", "pair_clearance", "control_point_gamma", "snapshot_gamma", "GammaProbe",
-           "point_inputs"]
+           "point_inputs", "inside_margin"]
 
 
 @dataclass(frozen=True)
@@ -163,3 +163,17 @@ def compute_metrics(traj: Trajectory, params: Params) -> RunMetrics:
         agent_min_clearance=agent_clear,
         min_gamma=min_gamma,
     )
+
+
+def inside_margin(traj: Trajectory, params: Params) -> str:
+    """Where the scene itself has a control point inside another agent's margin (Gamma < 1):
+    ``"start"``, ``"goal"``, ``"start+goal"`` or ``""``.
+
+    A property of the scene, not of the law: no law avoids a virtual collision it starts in, and
+    none converges without one to goals set inside each other's margins. The ``paper`` family
+    draws such scenes as the authors' generator does (about 1 in 400); the campaign reports them.
+    """
+    probe = GammaProbe(traj.bodies(params))
+    where = [name for name, pose in (("start", traj.pose[0]), ("goal", traj.goal)) if probe(pose) < 1.0]
+    return "+".join(where)
+

@@ -278,6 +278,18 @@ def _dbar_tables(rows: Sequence[dict], cells, algs, ns, with_paper: bool) -> lis
     return out
 
 
+def _inside_margin_note(rows: Sequence[dict]) -> list[str]:
+    """One line on the scenes drawn with a control point inside another bed's margin (none: no line)."""
+    scenes = sorted({(r["n_agents"], r["scenario"], r.get("scene_inside_margin", "")) for r in rows
+                     if r.get("scene_inside_margin")})
+    if not scenes:
+        return []
+    listed = ", ".join(f"N = {n} #{i} ({where})" for n, i, where in scenes)
+    return [f"Scenes drawn with a control point already inside another bed's margin at the start or at the goals "
+            f"(a collision at step 0 for every law, or goals no law reaches without one; counted as the authors "
+            f"count them): {listed}.", ""]
+
+
 def _family_section(family: str, rows: Sequence[dict], description: str) -> list[str]:
     cells = aggregate(rows)
     algs = _ordered(a for a, _ in cells)
@@ -300,6 +312,7 @@ def _family_section(family: str, rows: Sequence[dict], description: str) -> list
         "",
         *_rate_table(cells, algs, ns, "virtual_collisions", "collisions" if paper else None),
         "",
+        *_inside_margin_note(rows),
         "### Footprint overlap rate [%]",
         "",
         "Measured on what was simulated: runs stopped at their first virtual collision end there.",

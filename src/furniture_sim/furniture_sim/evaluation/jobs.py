@@ -18,7 +18,7 @@ from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import Params
 
 from ..generator import GeneratorConfig
-from ..metrics import compute_metrics
+from ..metrics import compute_metrics, inside_margin
 from ..simulator import Trajectory
 from .algorithms import REGISTRY
 from .orca import OrcaParams
@@ -134,7 +134,7 @@ def run_job(job: Job, settings: CampaignSettings) -> tuple[dict, float, Trajecto
         converged=m.converged, virtual_collision=m.virtual_collision, overlap=m.overlap,
         relative_distance=m.relative_distance, steps=result.steps, converged_position=converged_position,
         stopped_by=result.stopped_by, min_clearance_m=m.min_clearance, min_gamma=m.min_gamma,
-        scene_file=source.scene_file(job.scenario),
+        scene_file=source.scene_file(job.scenario), scene_inside_margin=inside_margin(traj, settings.params),
     )
     return {k: format_value(row[k]) for k in COLUMNS}, wall, traj
 

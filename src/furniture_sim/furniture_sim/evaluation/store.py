@@ -30,7 +30,7 @@ KEY_COLUMNS = ("scenes", "algorithm", "n_agents", "scenario", "seed")
 COLUMNS = (
     *KEY_COLUMNS,
     "converged", "virtual_collision", "overlap", "relative_distance", "steps",
-    "converged_position", "stopped_by", "min_clearance_m", "min_gamma", "scene_file",
+    "converged_position", "stopped_by", "min_clearance_m", "min_gamma", "scene_file", "scene_inside_margin",
 )
 #: timings.csv columns.
 TIMING_COLUMNS = (*KEY_COLUMNS, "wall_time_s")
@@ -38,7 +38,7 @@ _BOOL_COLUMNS = ("converged", "virtual_collision", "overlap", "converged_positio
 _INT_COLUMNS = ("n_agents", "scenario", "seed", "steps")
 _FLOAT_COLUMNS = ("relative_distance", "min_clearance_m", "min_gamma", "wall_time_s")
 #: Values of columns that results.csv files written before them lack (one family, ``ours``).
-_LEGACY = {"scenes": "ours", "scene_file": ""}
+_LEGACY = {"scenes": "ours", "scene_file": "", "scene_inside_margin": ""}
 
 
 def row_key(row: Mapping) -> tuple:
