@@ -150,3 +150,32 @@ def test_load_scenario_errors(tmp_path):
     bad.write_text("agents: [\n")
     with pytest.raises(ConfigError, match="invalid YAML"):
         load_scenario(bad)
+
+
+@pytest.mark.parametrize("content, field, problem", [
+    (b"\xff\xfegarbage", "", "not UTF-8 text (byte 0xff at offset 0)"),
+    (b"agents:\n  - name: a\n    name: b\n", "line 3", "duplicate key 'name'"),
+    (b"dt: 0.05\ndt: 0.1\nagents: []\n", "line 2", "duplicate key 'dt'"),
+    (b"agents:\n  - !!python/object/apply:os.system ['echo pwned']\n", "line 2", "could not determine a constructor"),
+    (b"[" * 5000 + b"]" * 5000, "", "nested too deeply"),
+    (b"agents: [\n", "line 2", "invalid YAML (expected"),
+])
+def test_bad_yaml_files_give_one_line(tmp_path, content, field, problem):
+    """Whatever the bytes of a scenario or params file, one line naming the file (and the line)."""
+    path = tmp_path / "ward.yaml"
+    path.write_bytes(content)
+    for load in (load_scenario, load_params):
+        with pytest.raises(ConfigError) as e:
+            load(path)
+        msg = str(e.value)
+        assert msg.startswith(f"{path}: " + (f"{field}: " if field else "")) or msg.startswith("ward.yaml"), msg
+        assert problem in msg and "\n" not in msg and len(msg) < 400, msg
+
+
+def test_oversized_yaml_is_refused_before_parsing(tmp_path, monkeypatch):
+    import furniture_dsm.errors as errors
+    monkeypatch.setattr(errors, "MAX_YAML_BYTES", 100)
+    path = tmp_path / "big.yaml"
+    path.write_text("agents: []\n" + "# padding\n" * 20)
+    with pytest.raises(ConfigError, match="file larger than"):
+        load_scenario(path)

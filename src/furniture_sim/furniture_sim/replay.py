@@ -25,11 +25,10 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
-import yaml
 
 from furniture_dsm.law import body_to_map_twist
 from furniture_dsm.law import quaternion_yaw
-from furniture_dsm.errors import ConfigError, check_output_path
+from furniture_dsm.errors import ConfigError, check_output_path, parse_yaml
 
 from .simulator import Trajectory
 
@@ -103,7 +102,8 @@ def trajectory_and_report(path):
     for m in messages:
         name, leaf = _split(m.topic)
         if m.topic == "/scenario":
-            scenario = scenario_from_dict(yaml.safe_load(deserialize(m.msgtype, m.cdr).data), f"{path}:/scenario")
+            scenario = scenario_from_dict(parse_yaml(deserialize(m.msgtype, m.cdr).data, f"{path}:/scenario"),
+                                          f"{path}:/scenario")
         elif name is None:
             continue
         elif leaf == "odom":
@@ -169,7 +169,8 @@ def params_from_bag(path):
 
     for m in read_bag(path):
         if m.topic == "/params":
-            return params_from_dict(yaml.safe_load(deserialize(m.msgtype, m.cdr).data), f"{path}:/params")
+            source = f"{path}:/params"
+            return params_from_dict(parse_yaml(deserialize(m.msgtype, m.cdr).data, source), source)
     return None
 
 
