@@ -539,3 +539,72 @@ def test_recorded_topics_give_back_the_registered_qos(tmp_path: Path) -> None:
 def test_topic_qos_rejects_values_rosbag2_does_not_know(field: str, value) -> None:
     with pytest.raises(ValueError, match=field):
         TopicQos(**{field: value})
+
+
+def _chunked_bag(tmp_path: Path) -> Path:
+    with BagWriter(tmp_path / "full", chunk_size_bytes=512) as writer:  # about one chunk per message
+        writer.add_topic("/robot_1/odom", TOPICS["/robot_1/odom"])
+        for i in range(N_ODOM):
+            writer.write("/robot_1/odom", T0_NS + i * ODOM_PERIOD_NS, serialize_message(_odom(i)))
+    return writer.mcap_path
+
+
+@pytest.mark.parametrize("finalized", [True, False])
+def test_a_corrupt_chunk_loses_only_its_own_messages(tmp_path: Path, finalized: bool) -> None:
+    """A flipped byte inside one chunk (disk or copy damage): every other chunk is still read, in either
+    mode, and the report names the damage; never a traceback."""
+    path = _chunked_bag(tmp_path)
+    data = bytearray(path.read_bytes())
+    good = list(read_bag(path))
+    # damage one byte in the middle of the 10th chunk (opcode 0x06; compressed, so any byte matters)
+    chunks, at = [], 8
+    while at + 9 <= len(data):
+        (length,) = struct.unpack_from("<Q", data, at + 1)
+        if data[at] == 0x06:
+            chunks.append((at, at + 9 + length))
+        at += 9 + length
+    begin, end = chunks[9]
+    data[(begin + end) // 2] ^= 0xFF
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(data if finalized else data[:-1])
+    it = read_bag(damaged)
+    messages = list(it)
+    assert it.report.stop_reason and "corrupt" in it.report.stop_reason, it.report
+    assert 1 <= len(good) - len(messages) <= 2, (len(good), len(messages))  # one chunk's worth
+    lost = {m.log_time_ns for m in good} - {m.log_time_ns for m in messages}
+    assert lost and len(lost) == len(good) - len(messages)
+    kept = {m.log_time_ns: m.cdr for m in messages}
+    assert all(kept[m.log_time_ns] == m.cdr for m in good if m.log_time_ns in kept)
+
+
+def test_a_bag_carries_its_own_message_definitions(tmp_path: Path) -> None:
+    """A type this installation does not know (another project's interface package), and a known type
+    recorded with another definition (an older interface version), decode with the definitions
+    recorded in the bag's schemas."""
+    from mcap.writer import Writer
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    thing_def = "float64 x\nstring label\n"
+    old_point_def = "float64 x\nfloat64 y\n"  # geometry_msgs/Point without z
+    from rosbags.typesys import get_types_from_msg
+    store.register(get_types_from_msg(thing_def, "other_pkg/msg/Thing"))
+    thing = store.types["other_pkg/msg/Thing"](x=2.5, label="cart")
+    thing_cdr = bytes(store.serialize_cdr(thing, "other_pkg/msg/Thing"))
+    point_cdr = struct.pack("<4sdd", b"\x00\x01\x00\x00", 1.25, -3.5)
+    path = tmp_path / "foreign.mcap"
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2", library="test")
+        for topic, name, definition, cdr in (("/thing", "other_pkg/msg/Thing", thing_def, thing_cdr),
+                                             ("/point", "geometry_msgs/msg/Point", old_point_def, point_cdr)):
+            sid = w.register_schema(name=name, encoding="ros2msg", data=definition.encode())
+            cid = w.register_channel(topic=topic, message_encoding="cdr", schema_id=sid)
+            w.add_message(channel_id=cid, log_time=T0_NS, publish_time=T0_NS, data=cdr)
+        w.finish()
+    by_topic = {m.topic: m for m in read_bag(path)}
+    t = deserialize(by_topic["/thing"].msgtype, by_topic["/thing"].cdr, by_topic["/thing"].definition)
+    assert (t.x, t.label) == (2.5, "cart")
+    p = deserialize(by_topic["/point"].msgtype, by_topic["/point"].cdr, by_topic["/point"].definition)
+    assert (p.x, p.y) == (1.25, -3.5) and not hasattr(p, "z")
+    # the installed definition is untouched for everyone else
+    assert deserialize("geometry_msgs/msg/Point", serialize_message(Point(x=1.0, y=2.0, z=3.0))).z == 3.0

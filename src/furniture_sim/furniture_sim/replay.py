@@ -102,25 +102,31 @@ def trajectory_and_report(path):
     for m in messages:
         name, leaf = _split(m.topic)
         if m.topic == "/scenario":
-            scenario = scenario_from_dict(parse_yaml(deserialize(m.msgtype, m.cdr).data, f"{path}:/scenario"),
-                                          f"{path}:/scenario")
-        elif name is None:
+            scenario = scenario_from_dict(parse_yaml(deserialize(m.msgtype, m.cdr, m.definition).data,
+                                                     f"{path}:/scenario"), f"{path}:/scenario")
             continue
-        elif leaf == "odom":
-            msg = deserialize(m.msgtype, m.cdr)
-            p = msg.pose.pose
-            yaw = quaternion_yaw(p.orientation)
-            t = msg.twist.twist
-            twist = body_to_map_twist(np.array([t.linear.x, t.linear.y, t.angular.z]), yaw)
-            odom[name][_stamp_ns(msg.header.stamp)] = (np.array([p.position.x, p.position.y, yaw]), twist)
-        elif leaf == "cmd_vel":
-            t = deserialize(m.msgtype, m.cdr)
-            last_cmd[name] = (m.log_time_ns, np.array([t.linear.x, t.linear.y, t.angular.z]))
-        elif leaf == "goal":
-            g = deserialize(m.msgtype, m.cdr).pose
-            goals[name] = np.array([g.position.x, g.position.y, quaternion_yaw(g.orientation)])
-        elif leaf == "description":
-            descriptions[name] = deserialize(m.msgtype, m.cdr)
+        if name is None or leaf not in ("odom", "cmd_vel", "goal", "description"):
+            continue
+        try:  # a corrupt message is skipped and counted, never a traceback or a NaN in the trajectory
+            msg = deserialize(m.msgtype, m.cdr, m.definition)
+            if leaf == "odom":
+                p = msg.pose.pose
+                yaw = quaternion_yaw(p.orientation)
+                t = msg.twist.twist
+                twist = body_to_map_twist(np.array([t.linear.x, t.linear.y, t.angular.z]), yaw)
+                pose = np.array([p.position.x, p.position.y, yaw])
+                if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(twist))):
+                    raise ValueError("non-finite odometry")
+                odom[name][_stamp_ns(msg.header.stamp)] = (pose, twist)
+            elif leaf == "cmd_vel":
+                last_cmd[name] = (m.log_time_ns, np.array([msg.linear.x, msg.linear.y, msg.angular.z]))
+            elif leaf == "goal":
+                g = msg.pose
+                goals[name] = np.array([g.position.x, g.position.y, quaternion_yaw(g.orientation)])
+            else:
+                descriptions[name] = msg
+        except Exception:  # noqa: BLE001 - any decoding failure of recorded bytes means a corrupt message
+            report.skipped_messages += 1
     if not odom:
         raise ValueError(f"{path}: no /<name>/odom messages in the bag")
 
@@ -379,6 +385,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
               f"messages, {len(traj.t)} complete steps up to t = {traj.t[-1]:.2f} s; {report.truncated_bytes} bytes "
               f"of an unfinished chunk dropped" + (f"; stopped at {report.stop_reason}" if report.stop_reason else ""),
               file=sys.stderr)
+    elif report is not None and report.stop_reason:
+        print(f"furniture-replay: {bag}: corrupt data: {report.stop_reason}; {report.message_count} messages "
+              f"recovered, {len(traj.t)} complete steps up to t = {traj.t[-1]:.2f} s", file=sys.stderr)
+    if report is not None and report.skipped_messages:
+        print(f"furniture-replay: {bag}: {report.skipped_messages} corrupt messages skipped", file=sys.stderr)
     if npz:
         traj.save(npz)
         print(f"{npz}: {len(traj.t)} steps, {traj.n_agents} bodies")

@@ -8,6 +8,7 @@ complete record: every flushed chunk is recovered, and :class:`BagReadReport` sa
 from __future__ import annotations
 
 import dataclasses
+import io
 import os
 import struct
 from collections.abc import Iterator, Sequence
@@ -47,12 +48,25 @@ class BagMessage:
         Receive timestamp, nanoseconds.
     cdr : bytes
         Serialized message; decode with :func:`furniture_sim.bag.deserialize` or rclpy.
+    definition : str
+        The ``ros2msg`` definition recorded with the channel's schema ("" if none): pass it to
+        :func:`~furniture_sim.bag.deserialize` to decode with the definition the bag was written with.
     """
 
     topic: str
     msgtype: str
     log_time_ns: int
     cdr: bytes
+    definition: str = ""
+
+
+def _definition(schema) -> str:
+    if schema is None or schema.encoding != "ros2msg":
+        return ""
+    try:
+        return bytes(schema.data).decode("utf-8")
+    except UnicodeDecodeError:
+        return ""
 
 
 @dataclasses.dataclass
@@ -72,6 +86,8 @@ class BagReadReport:
         Bytes after the last complete record (a partly written chunk), over all files.
     stop_reason : str or None
         Why recovery stopped before the last complete record (corrupt data), else None.
+    skipped_messages : int
+        Messages a reader of the bag could not decode (set by that reader, e.g. furniture-replay).
     exhausted : bool
         The iterator reached the end.
     """
@@ -81,6 +97,7 @@ class BagReadReport:
     message_count: int = 0
     truncated_bytes: int = 0
     stop_reason: str | None = None
+    skipped_messages: int = 0
     exhausted: bool = False
 
 
@@ -106,27 +123,52 @@ class BagIterator(Iterator[BagMessage]):
 
     def _generate(self) -> Iterator[BagMessage]:
         for path in self.report.files:
-            reader = _read_finalized if is_finalized(path) else self._read_recovering
+            reader = self._read_finalized if is_finalized(path) else self._read_recovering
             for message in reader(path):
                 self.report.message_count += 1
                 yield message
         self.report.exhausted = True
 
+    def _read_finalized(self, path: Path) -> Iterator[BagMessage]:
+        """Through the index, in log-time order. If the index or any chunk is corrupt, the file is
+        read sequentially instead, skipping only the corrupt records (``stop_reason`` says so)."""
+        try:
+            messages = list(_read_finalized(path))  # a file at a time: a fallback never repeats a message
+        except CORRUPT_RECORD_ERRORS as exc:
+            self.report.stop_reason = (f"{path.name}: {type(exc).__name__}: {str(exc)[:200]} "
+                                       "(read sequentially instead of through the index)")
+            yield from self._read_recovering(path)
+            return
+        yield from messages
+
     def _read_recovering(self, path: Path) -> Iterator[BagMessage]:
+        """Sequentially, one top-level record at a time, up to the last complete record. A record
+        that fails its CRC or does not decode (a corrupt chunk) is skipped and counted in
+        ``stop_reason``; the records after it are still read."""
         with path.open("rb") as stream:
             size = os.fstat(stream.fileno()).st_size
             if size < len(MCAP_MAGIC):  # killed before the header reached the disk
                 self.report.truncated_bytes += size
                 return
-            end = _complete_records_end(stream, size)
+            bounds = _record_bounds(stream, size)
+            end = bounds[-1][1] if bounds else len(MCAP_MAGIC)
             self.report.truncated_bytes += size - end
-            stream.seek(0)
             schemas: dict[int, Schema] = {}
             channels: dict[int, Channel] = {}
-            try:
-                # The bound hides the partial tail record, so mcap's reader ends with EndOfFile
-                # exactly after the last complete record instead of misparsing the fragment.
-                records = StreamReader(_BoundedStream(stream, end), validate_crcs=True).records
+            corrupt, first_error = 0, None
+            for begin, stop in bounds:
+                stream.seek(begin)
+                data = stream.read(stop - begin)
+                records: list = []
+                try:
+                    for record in StreamReader(io.BytesIO(data), skip_magic=True, validate_crcs=True).records:
+                        records.append(record)
+                except EndOfFile:
+                    pass  # the end of this record's bytes
+                except CORRUPT_RECORD_ERRORS as exc:
+                    corrupt += 1
+                    first_error = first_error or f"{type(exc).__name__}: {str(exc)[:200]}"
+                    continue
                 for record in records:
                     if isinstance(record, Schema):
                         schemas[record.id] = record
@@ -134,19 +176,19 @@ class BagIterator(Iterator[BagMessage]):
                         channels[record.id] = record
                     elif isinstance(record, Message):
                         channel = channels.get(record.channel_id)
-                        if channel is None:
-                            raise McapError(f"message on undeclared channel {record.channel_id}")
+                        if channel is None:  # its channel was in a corrupt record
+                            continue
                         schema = schemas.get(channel.schema_id)
                         yield BagMessage(
                             topic=channel.topic,
                             msgtype=schema.name if schema is not None else "",
                             log_time_ns=record.log_time,
                             cdr=bytes(record.data),
+                            definition=_definition(schema),
                         )
-            except EndOfFile:
-                pass  # reached the end of the complete records
-            except CORRUPT_RECORD_ERRORS as exc:
-                self.report.stop_reason = f"{path.name}: {type(exc).__name__}: {exc}"
+            if corrupt:
+                note = f"{path.name}: {corrupt} corrupt records skipped (first: {first_error})"
+                self.report.stop_reason = f"{self.report.stop_reason}; {note}" if self.report.stop_reason else note
 
 
 def read_bag(path: Path | str) -> BagIterator:
@@ -199,20 +241,23 @@ def is_finalized(path: Path) -> bool:
 
 def _read_finalized(path: Path) -> Iterator[BagMessage]:
     with path.open("rb") as stream:
-        for schema, channel, message in make_reader(stream).iter_messages(log_time_order=True):
+        for schema, channel, message in make_reader(stream, validate_crcs=True).iter_messages(log_time_order=True):
             yield BagMessage(
                 topic=channel.topic,
                 msgtype=schema.name if schema is not None else "",
                 log_time_ns=message.log_time,
                 cdr=bytes(message.data),
+                definition=_definition(schema),
             )
 
 
-def _complete_records_end(stream: IO[bytes], size: int) -> int:
-    """Byte offset just after the last top-level record that lies entirely in the file."""
+def _record_bounds(stream: IO[bytes], size: int) -> list[tuple[int, int]]:
+    """``(begin, end)`` byte offsets of every top-level record that lies entirely in the file, in order
+    (up to a record whose length runs past the end: a truncated tail, or a corrupt length field)."""
     stream.seek(0)
     if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
         raise ValueError(f"{getattr(stream, 'name', 'stream')!r} is not an MCAP file (bad magic)")
+    out = []
     end = len(MCAP_MAGIC)
     while end + RECORD_PREFIX_BYTES <= size:
         stream.seek(end + 1)  # skip the opcode, read the body length
@@ -220,17 +265,8 @@ def _complete_records_end(stream: IO[bytes], size: int) -> int:
         record_end = end + RECORD_PREFIX_BYTES + length
         if record_end > size:
             break
+        out.append((end, record_end))
         end = record_end
-    return end
+    return out
 
 
-class _BoundedStream:
-    """Read-only view of a binary file that ends at ``end`` bytes."""
-
-    def __init__(self, stream: IO[bytes], end: int) -> None:
-        self._stream = stream
-        self._end = end
-
-    def read(self, size: int = -1) -> bytes:
-        remaining = max(0, self._end - self._stream.tell())
-        return self._stream.read(remaining if size < 0 else min(size, remaining))

@@ -14,8 +14,8 @@ from typing import Any
 
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-__all__ = ["typestore", "check_msgtype", "register_package", "serialize", "deserialize", "message_definition",
-           "type_hash"]
+__all__ = ["typestore", "check_msgtype", "register_package", "learn_definition", "serialize", "deserialize",
+           "message_definition", "type_hash"]
 
 _register_lock = threading.Lock()
 
@@ -90,7 +90,34 @@ def serialize(msgtype: str, msg: object) -> bytes:
     return bytes(typestore().serialize_cdr(msg, msgtype))
 
 
-def deserialize(msgtype: str, cdr: bytes) -> object:
+def learn_definition(msgtype: str, definition: str) -> None:
+    """Make ``msgtype`` known from the ``ros2msg`` ``definition`` a bag carries (its MCAP schema), if
+    neither Jazzy nor an installed interface package defines it: a bag can be read on a machine
+    without the package that wrote it. Never overrides a known type (see :func:`deserialize`)."""
+    if not definition or msgtype in typestore().fielddefs:
+        return
+    package = msgtype.split("/", 1)[0]
+    if msgtype.count("/") == 2 and register_package(package) and msgtype in typestore().fielddefs:
+        return
+    with _register_lock:
+        if msgtype not in typestore().fielddefs:
+            typestore().register(get_types_from_msg(definition, msgtype))
+
+
+@functools.lru_cache(maxsize=32)
+def _store_with(msgtype: str, definition: str) -> Any:
+    """A Jazzy typestore in which ``msgtype`` has the given (older or foreign) ``definition``."""
+    store = get_typestore(Stores.ROS2_JAZZY)  # a private store: its types may be replaced
+    recorded = get_types_from_msg(definition, msgtype)
+    for name in recorded:  # the recorded definitions (and their dependencies) win over Jazzy's
+        store.fielddefs.pop(name, None)
+        store.types.pop(name, None)
+    store.cache.clear()
+    store.register(recorded)
+    return store
+
+
+def deserialize(msgtype: str, cdr: bytes, definition: str = "") -> object:
     """Deserialize CDR bytes into a rosbags message object (no rclpy needed).
 
     Parameters
@@ -99,14 +126,35 @@ def deserialize(msgtype: str, cdr: bytes) -> object:
         ROS 2 type name, e.g. ``"nav_msgs/msg/Odometry"``.
     cdr : bytes
         Serialized message including the encapsulation header.
+    definition : str, optional
+        The ``ros2msg`` definition the bag recorded for ``msgtype`` (``BagMessage.definition``).
+        When it differs from the type this installation knows (a bag of an older interface
+        version), the message is decoded with the recorded one.
 
     Returns
     -------
     object
         A rosbags dataclass whose fields mirror the ROS message (``msg.pose.pose.position.x``).
     """
+    if definition:
+        learn_definition(msgtype, definition)
+        check_msgtype(msgtype)
+        if not _matches_known(msgtype, definition):
+            return _store_with(msgtype, definition).deserialize_cdr(cdr, msgtype)
     check_msgtype(msgtype)
     return typestore().deserialize_cdr(cdr, msgtype)
+
+
+def _normalised(definition: str) -> str:
+    """A definition without comments and blank lines (rosbag2 and rosbags format them differently)."""
+    lines = (line.split("#", 1)[0].strip() for line in definition.splitlines())
+    return "\n".join(line for line in lines if line)
+
+
+@functools.lru_cache(maxsize=256)
+def _matches_known(msgtype: str, definition: str) -> bool:
+    """The recorded ``definition`` is the one this installation knows for ``msgtype``."""
+    return _normalised(definition) == _normalised(message_definition(msgtype))
 
 
 def message_definition(msgtype: str) -> str:
