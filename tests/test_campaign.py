@@ -259,11 +259,14 @@ def test_results_written_before_the_scenes_column_read_as_ours(tmp_path):
         read_rows(legacy)
 
 
-def test_default_campaign_is_every_algorithm_on_the_paper_family():
+def test_default_campaign_is_the_compared_algorithms_on_the_paper_family():
+    """The paper's three, the recommended law and both ORCAs; the ablation soft-hdsm only when asked."""
     from furniture_sim.evaluation.cli import _parser
 
     args = _parser().parse_args([])
-    assert resolve_algorithms(args.algorithms) == tuple(REGISTRY) and args.scenes == "paper"
+    assert resolve_algorithms(args.algorithms) == tuple(a for a in REGISTRY if a != "soft-hdsm")
+    assert args.scenes == "paper" and "soft-hdsm" in resolve_algorithms("all")
+    assert resolve_algorithms("ablation") == ("hdsm", "soft-hdsm", "drag-hdsm")
     settings = CampaignSettings(scenes=evaluation_cli.parse_scenes(args.scenes))
     jobs, _ = make_jobs(settings, resolve_algorithms(args.algorithms), parse_agents(args.agents), int(args.scenarios))
     assert len(jobs) == 6 * 8 * 100 and {j.scenes for j in jobs} == {"paper"}

@@ -31,7 +31,7 @@ def bed_agent(name, start, goal, **kw):
 
 
 def test_laws_name_their_stages():
-    assert list(LAWS) == ["hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm"] == list(ALGORITHMS)
+    assert list(LAWS) == ["hdsm", "soft-hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm"] == list(ALGORITHMS)
     assert law("hdsm").initial == INITIAL_POINTS and not law("hdsm").drag and not law("hdsm").safety
     assert law("drag-hdsm").drag and not law("drag-hdsm").safety and law("drag-hdsm").stop == STOP_NONE
     assert law("safe-hdsm").safety and law("safe-hdsm").stop == STOP_EMERGENCY and not law("safe-hdsm").urgency

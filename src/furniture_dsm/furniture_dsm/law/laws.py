@@ -59,6 +59,8 @@ class Law:
 LAWS: dict[str, Law] = {law.name: law for law in (
     Law("hdsm", "baseline HDSM (Sec II-C): each control point follows its own attractor, modulated, fused by Eq 6",
         initial=INITIAL_POINTS, drag=False),
+    Law("soft-hdsm", "ablation: drag-hdsm without the drag heading (soft decoupling, Eq 9-10, turning to the goal)",
+        drag=False),
     Law("drag-hdsm", "soft decoupling (Eq 9-10) and virtual-drag minimisation (Eq 11-12)"),
     Law("safe-hdsm", "drag-hdsm plus the safety module (Eq 13-16) and the emergency stop", safety=True,
         stop=STOP_EMERGENCY),

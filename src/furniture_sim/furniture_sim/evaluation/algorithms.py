@@ -87,11 +87,12 @@ ALIASES: dict[str, tuple[str, ...]] = {
     "dsm": tuple(DSM_ALGORITHMS),
     "paper": ("hdsm", "drag-hdsm", "safe-hdsm"),
     "recommended": (RECOMMENDED_ALGORITHM,),
+    "ablation": ("hdsm", "soft-hdsm", "drag-hdsm"),
 }
 
-#: The algorithms of a campaign without ``--algorithms``: every one (the paper's three, the
-#: recommended law and the ORCA baselines: 6 x 8 sizes x 100 scenes = 4,800 runs).
-DEFAULT_ALGORITHMS = "all"
+#: The algorithms of a campaign without ``--algorithms``: the paper's three, the recommended law and
+#: the ORCA baselines (6 x 8 sizes x 100 scenes = 4,800 runs); ``all`` adds the ablation soft-hdsm.
+DEFAULT_ALGORITHMS = "hdsm,drag-hdsm,safe-hdsm,yield-hdsm,orca,orca-margin"
 
 
 def resolve_algorithms(spec: str) -> tuple[str, ...]:

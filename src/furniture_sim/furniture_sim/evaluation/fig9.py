@@ -53,9 +53,9 @@ PAPER_SCENES = "paper"
 DIFF_POINTS = 10.0
 
 #: Fixed colours, so an algorithm looks the same in every figure; others take the next free one.
-_COLOURS = {"hdsm": "tab:blue", "drag-hdsm": "tab:orange", "safe-hdsm": "tab:green", "orca": "tab:purple",
+_COLOURS = {"hdsm": "tab:blue", "soft-hdsm": "tab:olive", "drag-hdsm": "tab:orange", "safe-hdsm": "tab:green", "orca": "tab:purple",
             "orca-margin": "tab:brown"}
-_SPARE_COLOURS = ("tab:red", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
+_SPARE_COLOURS = ("tab:red", "tab:pink", "tab:cyan", "tab:gray")
 #: The D-bar axis ends a little above this percentile of the largest box (outliers beyond are cut off).
 _DBAR_YLIM_PERCENTILE = 95
 
@@ -275,6 +275,36 @@ def _dbar_tables(rows: Sequence[dict], cells, algs, ns, with_paper: bool) -> lis
                  and r["converged"] and not _failure(r) and math.isfinite(r["relative_distance"])]
             parts.append(f"{np.median(d):.3f} n={len(d)}" if d else "")
         out.append(f"| {n} | " + " | ".join(parts) + " |")
+    return out + _paired_dbar_table(rows, algs, ns)
+
+
+#: The laws of the paper's D-bar claim (Sec VII-D: drag-HDSM shortens the paths of HDSM), compared on
+#: the same scenes; soft-hdsm (drag-hdsm without its drag heading) separates the two changes.
+PAIRED_DBAR_LAWS = ("hdsm", "soft-hdsm", "drag-hdsm")
+
+
+def _paired_dbar_table(rows: Sequence[dict], algs, ns) -> list[str]:
+    laws = [a for a in PAIRED_DBAR_LAWS if a in algs]
+    if len(laws) < 2 or "drag-hdsm" not in laws:
+        return []
+    others = [a for a in laws if a != "drag-hdsm"]
+    out = ["", "D-bar paired on the same scenes: the scenes where " + ", ".join(laws) + " all converged without "
+           "a collision; median D-bar of each, and the median of drag-hdsm's D-bar over each one's, scene by scene:",
+           "", "| N | scenes | " + " | ".join(laws) + " | " + " | ".join(f"drag-hdsm / {a}" for a in others) + " |",
+           "|---:|---:|" + "---:|" * (len(laws) + len(others))]
+    for n in ns:
+        runs = {}
+        for r in rows:
+            if r["n_agents"] == n and r["algorithm"] in laws and r["converged"] and not _failure(r) \
+                    and math.isfinite(r["relative_distance"]):
+                runs.setdefault(r["scenario"], {})[r["algorithm"]] = r["relative_distance"]
+        both = [v for v in runs.values() if len(v) == len(laws)]
+        if not both:
+            out.append(f"| {n} | 0 |" + " |" * (len(laws) + len(others)))
+            continue
+        med = [f"{np.median([v[a] for v in both]):.3f}" for a in laws]
+        ratio = [f"{np.median([v['drag-hdsm'] / v[a] for v in both]):.3f}" for a in others]
+        out.append(f"| {n} | {len(both)} | " + " | ".join(med) + " | " + " | ".join(ratio) + " |")
     return out
 
 
