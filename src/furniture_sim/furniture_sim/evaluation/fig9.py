@@ -288,8 +288,9 @@ def _paired_dbar_table(rows: Sequence[dict], algs, ns) -> list[str]:
     if len(laws) < 2 or "drag-hdsm" not in laws:
         return []
     others = [a for a in laws if a != "drag-hdsm"]
-    out = ["", "D-bar paired on the same scenes: the scenes where " + ", ".join(laws) + " all converged without "
-           "a collision; median D-bar of each, and the median of drag-hdsm's D-bar over each one's, scene by scene:",
+    names = " and ".join([", ".join(laws[:-1]), laws[-1]])
+    out = ["", f"D-bar paired on the same scenes: the scenes where {names} all converged without a collision; "
+           "median D-bar of each, and the median of drag-hdsm's D-bar over each one's, scene by scene:",
            "", "| N | scenes | " + " | ".join(laws) + " | " + " | ".join(f"drag-hdsm / {a}" for a in others) + " |",
            "|---:|---:|" + "---:|" * (len(laws) + len(others))]
     for n in ns:
