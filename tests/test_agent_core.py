@@ -363,8 +363,12 @@ def test_lagging_kept_up_to_date_equals_its_definition():
         elif op == 6:
             t.rewind(int(rng.integers(0, 8)) * 50)
         expected = _lagging_by_definition(t, *question)
+        if op == 4:  # between questions: what the agent drains on a retry, kept up to date
+            assert t.last_lagging(question[0]) in (None, expected)
+            assert t.last_lagging(question[0] + 1) is None
         assert sorted(t.lagging(*question)) == expected
         assert t.any_lagging(*question) == bool(expected)
+        assert t.last_lagging(question[0]) == expected
 
 
 NS = 1_000_000_000

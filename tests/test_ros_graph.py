@@ -53,3 +53,70 @@ def test_police_counts_publishers_and_names_foreign_ones(ros):
     assert watcher.foreign_publishers == {"/bed1/cmd_vel": {"/intruder"}}
     assert watcher.publishers_max == {"/bed1/cmd_vel": 2} and watcher.foreign_count() == 1
     assert watcher.police("/bed1/cmd_vel") is not None and watcher.foreign_count() == 1  # owner unknown
+
+
+class _CountingNode:
+    """A real node whose topic-list scans are counted."""
+
+    def __init__(self, node):
+        self.node, self.scans = node, 0
+
+    def get_node_names_and_namespaces(self):
+        return self.node.get_node_names_and_namespaces()
+
+    def get_topic_names_and_types(self):
+        self.scans += 1
+        return self.node.get_topic_names_and_types()
+
+
+def test_topic_list_rescans_only_when_the_graph_may_have_changed(ros, monkeypatch):
+    import furniture_dsm.ros.graph as graph
+
+    clock = [1000.0]
+    monkeypatch.setattr(graph.time, "monotonic", lambda: clock[0])
+    me = _CountingNode(ros.node("me"))
+    topics = graph.TopicList(max_age_s=0.1, rescan_s=5.0)
+    alpha = ros.node("alpha")
+    alpha.create_publisher(String, "/alpha/description", LATCHED_QOS)
+    assert ros.spin_until(lambda: any(t == "/alpha/description" for t, _ in me.node.get_topic_names_and_types()),
+                          10.0)
+    names = lambda: {t for t, _ in topics.get(me)}  # noqa: E731
+    assert "/alpha/description" in names() and me.scans == 1 and topics.generation == 1
+    clock[0] += 0.05
+    names()
+    assert me.scans == 1  # younger than max_age_s
+    clock[0] += 1.0
+    names()
+    assert me.scans == 2  # the nodes changed less than GRAPH_SETTLE_S ago: asked again
+    clock[0] += graph.GRAPH_SETTLE_S
+    names()
+    scans = me.scans
+    clock[0] += 1.0
+    names()
+    assert me.scans == scans  # same nodes, settled: the last list is kept
+    # a topic added by a node already there: seen by rescan_s at the latest
+    alpha.create_publisher(String, "/beta/description", LATCHED_QOS)
+    assert ros.spin_until(lambda: any(t == "/beta/description" for t, _ in me.node.get_topic_names_and_types()),
+                          10.0)
+    scans = me.scans
+    clock[0] += 1.0
+    assert "/beta/description" not in names() and me.scans == scans
+    clock[0] += topics.rescan_s
+    assert "/beta/description" in names() and me.scans == scans + 1
+    # a new node: asked at once
+    ros.node("gamma").create_publisher(String, "/gamma/description", LATCHED_QOS)
+    assert ros.spin_until(lambda: any(n == "gamma" for n, _ in me.node.get_node_names_and_namespaces()), 10.0)
+    assert ros.spin_until(lambda: any(t == "/gamma/description" for t, _ in me.node.get_topic_names_and_types()),
+                          10.0)
+    clock[0] += 1.0
+    assert "/gamma/description" in names()
+
+
+def test_topic_list_without_rescan_period_always_asks(ros):
+    from furniture_dsm.ros.graph import TopicList
+
+    me = _CountingNode(ros.node("me"))
+    topics = TopicList()
+    for _ in range(3):
+        topics.get(me)
+    assert me.scans == 3 and topics.generation == 3

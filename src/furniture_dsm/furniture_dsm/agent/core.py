@@ -347,6 +347,13 @@ class PeerTable:
             self._lag = {n for n, p in self._peers.items() if self._lags(p, stamp_ns, since_ns)}
         return bool(self._lag)
 
+    def last_lagging(self, stamp_ns: int) -> Optional[list[str]]:
+        """The peers found lagging behind ``stamp_ns`` by the last :meth:`any_lagging` question, as
+        kept up to date since (sorted); None if that question was not about ``stamp_ns``."""
+        if self._lag_key is None or self._lag_key[0] != stamp_ns:
+            return None
+        return sorted(self._lag)
+
     def lagging(self, stamp_ns: int, since_ns: Optional[int] = None) -> list[str]:
         """Described peers whose state is older than ``stamp_ns``.
 

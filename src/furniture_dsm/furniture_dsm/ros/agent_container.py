@@ -28,7 +28,7 @@ from rclpy.utilities import remove_ros_args
 from ..agent.core import NAME_PATTERN_TEXT
 from ..errors import ConfigError
 from .agent_node import AgentNode
-from .graph import TopicList
+from .graph import RESCAN_PERIODS, TopicList
 from .runtime import EXIT_CONFIG_ERROR, run_nodes
 
 __all__ = ["main", "names_from_args", "STOP_ACK_TIMEOUT_S"]
@@ -70,6 +70,7 @@ def _make_nodes(names: Sequence[str]) -> list[AgentNode]:
             node.destroy_node()
         raise
     topics.max_age_s = TOPIC_LIST_AGE_FRACTION * min(n.config.discovery_period_s for n in nodes)
+    topics.rescan_s = RESCAN_PERIODS * max(n.config.discovery_period_s for n in nodes)
     return nodes
 
 

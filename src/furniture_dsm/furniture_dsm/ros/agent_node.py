@@ -54,7 +54,7 @@ from ..sources import FOREIGN, REBOUND, Claimants, SourceTable
 from . import convert as rc
 from . import parameters
 from .diagnostics import DIAGNOSTICS_PERIOD_S, DIAGNOSTICS_TOPIC, diagnostic_array
-from .graph import GraphWatcher, TopicList
+from .graph import RESCAN_PERIODS, GraphWatcher, TopicList
 from .identity import IdentifiedSubscription, gid_text, publisher_gid
 from .odometry import OdometryReader
 from .peers import PeerInbox
@@ -144,7 +144,11 @@ class AgentNode(Node):
         # lockstep (deterministic, not a scale setting): one callback per message
         self._inbox: Optional[PeerInbox] = None if cfg.lockstep else PeerInbox(self.get_namespace(), self.context)
         self._retry = None
+        self._drained_for_ns: Optional[int] = None  # the pending state of the last full inbox drain
+        if self._topics is None:  # one agent in this process: its own topic list
+            self._topics = TopicList(rescan_s=RESCAN_PERIODS * cfg.discovery_period_s)
         self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE, self._topics)
+        self._policed_generation = -1  # the graph is policed once per new topic list
         #: The publisher every odometry is taken from (the simulator), and every neighbour's description.
         self.odom_sources = SourceTable(cfg.source_timeout_s)
         self._throttle = WarningThrottle(WARNING_PERIOD_S)
@@ -286,6 +290,7 @@ class AgentNode(Node):
         if new.discovery_period_s != old.discovery_period_s:
             self.destroy_timer(self._discovery)
             self._discovery = self.create_timer(new.discovery_period_s, self._discover)
+            self._topics.rescan_s = RESCAN_PERIODS * new.discovery_period_s
 
     # -- callbacks ------------------------------------------------------------------------------
 
@@ -352,6 +357,7 @@ class AgentNode(Node):
         self.responder.reset()
         self.urgency.reset()
         self._last_twist = None
+        self._drained_for_ns = None
         self.stats["last_stamp_ns"] = stamp_ns
         if self._goal_held:
             self._goal = None  # hold the first pose of the new run
@@ -478,8 +484,10 @@ class AgentNode(Node):
         self.get_logger().info(f"new goal {np.round(self._goal, 3).tolist()}")
 
     def _on_watchdog(self) -> None:
-        self.drain_peers()  # the neighbours' states are at most a period old even without own states
         now = self._now_s()
+        last_own = self.responder.last_own_s
+        if last_own is None or now - last_own >= self.config.period_s:
+            self.drain_peers()  # the neighbours' states are at most a period old even without own states
         if self.responder.overdue(now):
             self.stats["forced"] += 1
             self._try_answer()
@@ -519,7 +527,9 @@ class AgentNode(Node):
             # node names late): settled again, e.g. a stranger's before the agent's, or a restarted agent
             if other in self._peer_subs:
                 self._settle(other)
-        self._check_publishers()
+        if self.graph.topics.generation != self._policed_generation:
+            self._policed_generation = self.graph.topics.generation
+            self._check_publishers()
         if self.responder.pending_ns is not None:
             self._try_answer()
 
@@ -550,7 +560,14 @@ class AgentNode(Node):
 
     def _try_answer(self) -> None:
         if self._inbox is not None:
-            self._inbox.drain(self._peer_state)
+            pending = self.responder.pending_ns
+            waiting = None if pending is None or pending != self._drained_for_ns else self.peers.last_lagging(pending)
+            if waiting is not None:
+                # looking again for the same state: only the neighbours it waits for can change that
+                self._inbox.drain(self._peer_state, only=waiting)
+            else:
+                self._inbox.drain(self._peer_state)
+                self._drained_for_ns = pending
         if self._pose is None or self._goal is None or not self.responder.ready(self.peers, self._now_s()):
             if self._retry is not None:
                 if self.responder.pending_ns is None:

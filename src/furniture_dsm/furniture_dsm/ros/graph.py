@@ -22,11 +22,16 @@ from typing import Callable, Iterable, Optional
 
 from .convert import agent_of_topic, agent_topic
 
-__all__ = ["GraphWatcher", "TopicList", "node_name", "UNKNOWN_NODE"]
+__all__ = ["GraphWatcher", "TopicList", "node_name", "UNKNOWN_NODE", "GRAPH_SETTLE_S", "RESCAN_PERIODS"]
 
 DESCRIPTION_SUFFIX = "/description"
 #: What the graph calls the node of an endpoint whose node it has not learnt yet (rmw_dds_common).
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+#: After the graph's nodes last changed, :class:`TopicList` rescans at every ask for this long (s):
+#: Fast DDS discovers a new node's endpoints up to a few seconds after the node itself.
+GRAPH_SETTLE_S = 5.0
+#: A :class:`TopicList` of a node rescans at least every this many of its discovery periods.
+RESCAN_PERIODS = 10
 
 
 def node_name(namespace: str, name: str) -> str:
@@ -35,22 +40,44 @@ def node_name(namespace: str, name: str) -> str:
 
 
 class TopicList:
-    """``node.get_topic_names_and_types()``, asked at most once per ``max_age_s`` (s).
+    """``node.get_topic_names_and_types()``, asked only when the graph may have changed.
 
-    Nodes of one process see one graph (one DDS participant): sharing a TopicList lets K agents
-    in a container scan it once per discovery period instead of K times. 0: always ask.
+    The scan walks every endpoint of the graph (about 4 N^2 at N agents: 4.2 ms per scan at 30
+    agents, docs/scale.md), so it is not repeated while nothing changed:
+
+    - at most once per ``max_age_s`` (s; nodes of one process see one graph, one DDS participant:
+      K agents in a container sharing a TopicList scan it once per discovery period, not K times);
+    - when the graph's nodes are the same (the list of ``(name, namespace)`` with repeats, which
+      a restarted node with its old self not yet expired changes too) as at the last scan, and the
+      last change is older than :data:`GRAPH_SETTLE_S` (a new node's endpoints are discovered a
+      little after the node), the last list is kept, up to ``rescan_s`` (s) after the last scan
+      (a topic added by a node already there is seen within ``rescan_s``). 0: always ask.
+
+    ``generation`` counts the scans: users that police the graph do so once per new scan.
     """
 
-    def __init__(self, max_age_s: float = 0.0):
+    def __init__(self, max_age_s: float = 0.0, rescan_s: float = 0.0):
         self.max_age_s = float(max_age_s)
+        self.rescan_s = float(rescan_s)
+        self.generation = 0
         self._at: Optional[float] = None
+        self._changed_at: Optional[float] = None
+        self._nodes: Optional[list] = None
         self._topics: list = []
 
     def get(self, node) -> list:
         now = time.monotonic()
-        if self._at is None or now - self._at >= self.max_age_s:
-            self._topics = node.get_topic_names_and_types()
-            self._at = now
+        if self._at is not None and now - self._at < self.max_age_s:
+            return self._topics
+        nodes = sorted(node.get_node_names_and_namespaces())
+        if nodes != self._nodes:
+            self._nodes, self._changed_at = nodes, now
+        elif (self._at is not None and now - self._at < self.rescan_s
+              and now - self._changed_at >= GRAPH_SETTLE_S):
+            return self._topics
+        self._topics = node.get_topic_names_and_types()
+        self._at = now
+        self.generation += 1
         return self._topics
 
 
@@ -75,7 +102,7 @@ class GraphWatcher:
     def __init__(self, node, description_type: str, topics: Optional[TopicList] = None):
         self._node = node
         self.description_type = description_type
-        self._topics = topics or TopicList()
+        self.topics = topics or TopicList()
         self.publishers_max: dict[str, int] = {}
         self.foreign_publishers: dict[str, set] = {}
 
@@ -117,7 +144,7 @@ class GraphWatcher:
         publisher, as the caller's own subscriptions see it, or None to ask the graph.
         """
         present = set()
-        for topic, types in self._topics.get(self._node):
+        for topic, types in self.topics.get(self._node):
             if not topic.endswith(DESCRIPTION_SUFFIX):
                 continue
             other = agent_of_topic(topic, "description")

@@ -15,7 +15,7 @@ neighbour's odometry from one publisher (:mod:`furniture_dsm.sources`).
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, Iterable, Optional
 
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -69,11 +69,12 @@ class PeerInbox:
     def _rebuild(self) -> None:
         self._handles = list(self._subs.items())
 
-    def drain(self, handle: Callable[[str, bytes, bytes], object]) -> int:
+    def drain(self, handle: Callable[[str, bytes, bytes], object], only: Optional[Iterable[str]] = None) -> int:
         """Take every message that arrived, oldest first per neighbour: ``handle(name, data, gid)``
-        for each; returns how many."""
+        for each; returns how many. ``only``: just these neighbours' (the others' stay queued)."""
         count = 0
-        for name, sub in self._handles:
+        handles = self._handles if only is None else [(n, self._subs[n]) for n in only if n in self._subs]
+        for name, sub in handles:
             for data, gid in sub.take_data():
                 handle(name, data, gid)
                 count += 1

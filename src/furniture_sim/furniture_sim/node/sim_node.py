@@ -56,7 +56,7 @@ from furniture_dsm.errors import ConfigError, bounded
 from furniture_dsm.ros import convert as rc
 from furniture_dsm.ros import parameters
 from furniture_dsm.ros.diagnostics import DIAGNOSTICS_PERIOD_S, DIAGNOSTICS_TOPIC, diagnostic_array
-from furniture_dsm.ros.graph import UNKNOWN_NODE, GraphWatcher
+from furniture_dsm.ros.graph import RESCAN_PERIODS, UNKNOWN_NODE, GraphWatcher, TopicList
 from furniture_dsm.ros.identity import IdentifiedSubscription, gid_text
 from furniture_dsm.ros.markers import SceneMarkers
 from furniture_dsm.ros.qos import (CLOCK_QOS, CMD_SUBSCRIPTION_QOS, DIAGNOSTICS_QOS, LATCHED_QOS,
@@ -147,7 +147,9 @@ class SimNode(Node):
         self._tick_timer = None
         self._tick_times: list[float] = []
         self._throttle = WarningThrottle(WARNING_PERIOD_S)
-        self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE)
+        # the topic list is scanned again only when the graph may have changed (graph.TopicList)
+        self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE, TopicList(rescan_s=RESCAN_PERIODS * WATCH_PERIOD_S))
+        self._policed_generation = -1  # the graph is policed once per new topic list
         #: Bad input dropped, by ``topic: field``.
         self.rejected: dict[str, int] = {}
         self.published = {"odom": 0, "clock": 0, "markers": 0, "tf": 0, "diagnostics": 0}
@@ -549,7 +551,7 @@ class SimNode(Node):
         """Every ``/<x>/description`` of the description type with a publisher, for an ``x`` not in the
         scenario, is a body the agents avoid that the simulator does not simulate: flagged (ERROR in
         /diagnostics), recorded (its description, footprint and odometry) and reported."""
-        for topic, types in self.get_topic_names_and_types():
+        for topic, types in self.graph.topics.get(self):
             x = rc.agent_of_topic(topic, "description")
             if x is None or x in self.run.index or rc.DESCRIPTION_TYPE not in types:
                 continue
@@ -631,7 +633,9 @@ class SimNode(Node):
         self.find_ghosts()
         if self.started_s is None:
             return
-        self.check_publishers()
+        if self.graph.topics.generation != self._policed_generation:
+            self._policed_generation = self.graph.topics.generation
+            self.check_publishers()
         if self.config.timeout_s and now - self.started_s > self.config.timeout_s:
             self.get_logger().warning(f"timeout: {self.config.timeout_s:g} s of wall time")
             self._finish("timeout")
