@@ -153,10 +153,10 @@ def choose(bound: Optional[bytes], candidates: Sequence[bytes], verified: Callab
         return (good or candidates)[0] if bound is None else (good[-1] if good else candidates[-1])
     if bound not in good and good:
         return good[0]
-    if not replaceable():
-        return bound
     pool = [g for g in (good if bound in good else candidates) if g != bound]
-    return pool[-1] if pool else bound
+    if not pool or not replaceable():  # replaceable() may ask the graph: only when there is another
+        return bound
+    return pool[-1]
 
 
 class Claimants:

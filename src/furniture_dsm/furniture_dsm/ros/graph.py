@@ -30,6 +30,8 @@ UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 #: After the graph's nodes last changed, :class:`TopicList` rescans at every ask for this long (s):
 #: Fast DDS discovers a new node's endpoints up to a few seconds after the node itself.
 GRAPH_SETTLE_S = 5.0
+#: :meth:`GraphWatcher.node_of` remembers at most this many publishers (then starts over).
+NODE_CACHE_MAX = 100_000
 #: A :class:`TopicList` of a node rescans at least every this many of its discovery periods.
 RESCAN_PERIODS = 10
 
@@ -105,6 +107,7 @@ class GraphWatcher:
         self.topics = topics or TopicList()
         self.publishers_max: dict[str, int] = {}
         self.foreign_publishers: dict[str, set] = {}
+        self._node_of: dict[tuple, str] = {}  # (topic, publisher GID) -> its node, once the graph named it
 
     @property
     def own_name(self) -> str:
@@ -131,9 +134,20 @@ class GraphWatcher:
     def node_of(self, topic: str, gid: bytes) -> Optional[str]:
         """The node of the publisher ``gid`` on ``topic``; None while the graph does not know it (the
         middleware learns an endpoint's node a little after the endpoint itself: until then it names
-        it :data:`UNKNOWN_NODE`)."""
-        node = self.publishers(topic).get(bytes(gid))
-        return None if node is None or UNKNOWN_NODE in node else node
+        it :data:`UNKNOWN_NODE`). Once named, the answer is remembered, also after the publisher left."""
+        key = (topic, bytes(gid))
+        node = self._node_of.get(key)
+        if node is not None:
+            return node
+        node = self.publishers(topic).get(key[1])
+        if node is None or UNKNOWN_NODE in node:
+            return None
+        # an endpoint belongs to one node for life: remembered, as the query walks the whole graph
+        # (1.7 ms per description at 100 agents, docs/scale.md)
+        if len(self._node_of) >= NODE_CACHE_MAX:
+            self._node_of.clear()
+        self._node_of[key] = node
+        return node
 
     def agents(self, known: Iterable[str] = (), exclude: Optional[str] = None,
                publishing: Optional[Callable[[str], Optional[bool]]] = None) -> set[str]:
