@@ -120,3 +120,18 @@ def test_topic_list_without_rescan_period_always_asks(ros):
     for _ in range(3):
         topics.get(me)
     assert me.scans == 3 and topics.generation == 3
+
+
+def test_node_of_is_remembered_once_the_graph_named_it(ros):
+    """The node of a publisher never changes: once the graph named it, node_of answers without
+    asking the graph again, also after the publisher left (a departed description stays attributable)."""
+    watcher = GraphWatcher(ros.node("me"), "std_msgs/msg/String")
+    pub = ros.node("alpha").create_publisher(String, "/alpha/description", LATCHED_QOS)
+    assert ros.spin_until(lambda: watcher.publisher_gids("/alpha/description"), 10.0)
+    gid = next(iter(watcher.publisher_gids("/alpha/description")))
+    assert ros.spin_until(lambda: watcher.node_of("/alpha/description", gid) == "/alpha", 10.0)
+    assert watcher.node_of("/alpha/description", b"\x00" * len(gid)) is None  # unknown: not remembered
+    pub.destroy()
+    assert ros.spin_until(lambda: not watcher.publisher_gids("/alpha/description"), 10.0)
+    assert watcher.node_of("/alpha/description", gid) == "/alpha"
+    assert watcher.node_of("/other/description", gid) is None  # per topic

@@ -150,6 +150,10 @@ class IdentifiedSubscription(Waitable):
         allocator = self._lib.rcutils.rcutils_get_default_allocator()
         if self._lib.rcutils.rcutils_uint8_array_init(ctypes.byref(self._buffer), 0, ctypes.byref(allocator)):
             raise RuntimeError("cannot allocate a serialized message buffer")
+        # reused by every take (N - 1 subscriptions taken per control period, docs/scale.md)
+        self._info = _MessageInfo()
+        self._buffer_ref, self._info_ref = ctypes.byref(self._buffer), ctypes.byref(self._info)
+        self._take = self._lib.rcl.rcl_take_serialized_message
         self._index = None
         self._destroyed = False
         node.add_waitable(self)
@@ -176,15 +180,13 @@ class IdentifiedSubscription(Waitable):
         out = []
         if self._destroyed:
             return out
-        take = self._lib.rcl.rcl_take_serialized_message
+        take, buffer, info = self._take, self._buffer, self._info
         with self.handle:
             pointer = self.handle.pointer
-            while True:
-                info = _MessageInfo()
-                if take(pointer, ctypes.byref(self._buffer), ctypes.byref(info), None) != _RCL_RET_OK:
-                    break  # RCL_RET_SUBSCRIPTION_TAKE_FAILED: nothing (more) to take
-                out.append((ctypes.string_at(self._buffer.buffer, self._buffer.buffer_length),
-                            bytes(info.publisher_gid.data)))
+            # the buffer and the info are overwritten by every take; their contents are copied out
+            while take(pointer, self._buffer_ref, self._info_ref, None) == _RCL_RET_OK:
+                out.append((ctypes.string_at(buffer.buffer, buffer.buffer_length), bytes(info.publisher_gid.data)))
+        # anything else: RCL_RET_SUBSCRIPTION_TAKE_FAILED, nothing (more) to take
         return out
 
     async def execute(self, taken_data) -> None:
