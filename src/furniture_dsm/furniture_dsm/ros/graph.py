@@ -32,8 +32,9 @@ UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 GRAPH_SETTLE_S = 5.0
 #: :meth:`GraphWatcher.node_of` remembers at most this many publishers (then starts over).
 NODE_CACHE_MAX = 100_000
-#: A :class:`TopicList` of a node rescans at least every this many of its discovery periods.
-RESCAN_PERIODS = 10
+#: A :class:`TopicList` of an agent rescans at least every this many of its discovery periods (2 s
+#: at the default 0.5 s: a body announced by a node already in the graph is avoided that late at most).
+RESCAN_PERIODS = 4
 
 
 def node_name(namespace: str, name: str) -> str:

@@ -56,7 +56,7 @@ from furniture_dsm.errors import ConfigError, bounded
 from furniture_dsm.ros import convert as rc
 from furniture_dsm.ros import parameters
 from furniture_dsm.ros.diagnostics import DIAGNOSTICS_PERIOD_S, DIAGNOSTICS_TOPIC, diagnostic_array
-from furniture_dsm.ros.graph import RESCAN_PERIODS, UNKNOWN_NODE, GraphWatcher, TopicList
+from furniture_dsm.ros.graph import UNKNOWN_NODE, GraphWatcher, TopicList
 from furniture_dsm.ros.identity import IdentifiedSubscription, gid_text
 from furniture_dsm.ros.markers import SceneMarkers
 from furniture_dsm.ros.qos import (CLOCK_QOS, CMD_SUBSCRIPTION_QOS, DIAGNOSTICS_QOS, LATCHED_QOS,
@@ -76,6 +76,9 @@ __all__ = ["SimNode", "main"]
 READY_POLL_S = 0.05
 #: How often the graph is policed and the run's wall-time limits are checked (s).
 WATCH_PERIOD_S = 1.0
+#: The graph's topic list is scanned again at least this often (s), and at once when its nodes change
+#: (graph.TopicList): a ghost announced by a node already in the graph is found this late at most.
+GRAPH_RESCAN_S = 2.0
 #: Lockstep: republish the current state when not every agent answered it within this (s of wall time).
 STALL_REPUBLISH_S = 2.0
 #: Lockstep: at most one warning about the agents that have not answered per this period (s).
@@ -148,7 +151,7 @@ class SimNode(Node):
         self._tick_times: list[float] = []
         self._throttle = WarningThrottle(WARNING_PERIOD_S)
         # the topic list is scanned again only when the graph may have changed (graph.TopicList)
-        self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE, TopicList(rescan_s=RESCAN_PERIODS * WATCH_PERIOD_S))
+        self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE, TopicList(rescan_s=GRAPH_RESCAN_S))
         self._policed_generation = -1  # the graph is policed once per new topic list
         #: Bad input dropped, by ``topic: field``.
         self.rejected: dict[str, int] = {}
