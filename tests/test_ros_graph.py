@@ -135,3 +135,17 @@ def test_node_of_is_remembered_once_the_graph_named_it(ros):
     assert ros.spin_until(lambda: not watcher.publisher_gids("/alpha/description"), 10.0)
     assert watcher.node_of("/alpha/description", gid) == "/alpha"
     assert watcher.node_of("/other/description", gid) is None  # per topic
+
+
+def test_new_scan_is_true_once_per_scan_of_the_topic_list(ros):
+    """Policing follows the topic list: once per new scan, per watcher (watchers may share the list)."""
+    from furniture_dsm.ros.graph import TopicList
+
+    node = ros.node("me")
+    topics = TopicList()
+    first, second = GraphWatcher(node, "std_msgs/msg/String", topics), GraphWatcher(node, "std_msgs/msg/String", topics)
+    first.agents()
+    assert first.new_scan() and not first.new_scan()
+    assert second.new_scan() and not second.new_scan()
+    second.agents()  # a new scan (this list always asks)
+    assert first.new_scan() and second.new_scan()

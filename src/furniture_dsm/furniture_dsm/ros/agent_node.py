@@ -148,7 +148,6 @@ class AgentNode(Node):
         if self._topics is None:  # one agent in this process: its own topic list
             self._topics = TopicList(rescan_s=RESCAN_PERIODS * cfg.discovery_period_s)
         self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE, self._topics)
-        self._policed_generation = -1  # the graph is policed once per new topic list
         #: The publisher every odometry is taken from (the simulator), and every neighbour's description.
         self.odom_sources = SourceTable(cfg.source_timeout_s)
         self._throttle = WarningThrottle(WARNING_PERIOD_S)
@@ -527,8 +526,7 @@ class AgentNode(Node):
             # node names late): settled again, e.g. a stranger's before the agent's, or a restarted agent
             if other in self._peer_subs:
                 self._settle(other)
-        if self.graph.topics.generation != self._policed_generation:
-            self._policed_generation = self.graph.topics.generation
+        if self.graph.new_scan():
             self._check_publishers()
         if self.responder.pending_ns is not None:
             self._try_answer()

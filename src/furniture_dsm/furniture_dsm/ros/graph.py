@@ -109,6 +109,7 @@ class GraphWatcher:
         self.publishers_max: dict[str, int] = {}
         self.foreign_publishers: dict[str, set] = {}
         self._node_of: dict[tuple, str] = {}  # (topic, publisher GID) -> its node, once the graph named it
+        self._seen_generation = -1  # the topic list's generation when new_scan() last said True
 
     @property
     def own_name(self) -> str:
@@ -131,6 +132,14 @@ class GraphWatcher:
     def publisher_gids(self, topic: str) -> set[bytes]:
         """The GIDs of the publishers on ``topic``."""
         return set(self.publishers(topic))
+
+    def new_scan(self) -> bool:
+        """True once per new scan of the topic list (:attr:`TopicList.generation`): police the graph
+        then, not while nothing changed."""
+        if self.topics.generation == self._seen_generation:
+            return False
+        self._seen_generation = self.topics.generation
+        return True
 
     def node_of(self, topic: str, gid: bytes) -> Optional[str]:
         """The node of the publisher ``gid`` on ``topic``; None while the graph does not know it (the

@@ -152,7 +152,6 @@ class SimNode(Node):
         self._throttle = WarningThrottle(WARNING_PERIOD_S)
         # the topic list is scanned again only when the graph may have changed (graph.TopicList)
         self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE, TopicList(rescan_s=GRAPH_RESCAN_S))
-        self._policed_generation = -1  # the graph is policed once per new topic list
         #: Bad input dropped, by ``topic: field``.
         self.rejected: dict[str, int] = {}
         self.published = {"odom": 0, "clock": 0, "markers": 0, "tf": 0, "diagnostics": 0}
@@ -636,8 +635,7 @@ class SimNode(Node):
         self.find_ghosts()
         if self.started_s is None:
             return
-        if self.graph.topics.generation != self._policed_generation:
-            self._policed_generation = self.graph.topics.generation
+        if self.graph.new_scan():
             self.check_publishers()
         if self.config.timeout_s and now - self.started_s > self.config.timeout_s:
             self.get_logger().warning(f"timeout: {self.config.timeout_s:g} s of wall time")
