@@ -5,7 +5,7 @@ each one wakes the agent's executor thread and runs Python (measured in docs/sca
 loaded 2-core machine a wake-up costs far more than the few microseconds the callback's own code
 takes). A :class:`PeerInbox` holds those subscriptions on a node of its own that no executor
 spins (``/<name>/agent_inbox``: no parameter services, no /rosout), so the middleware queues the
-messages (the subscription's history, depth :data:`~furniture_dsm.ros.qos.STATE_QOS`) and
+messages (the subscription's history, :data:`~furniture_dsm.ros.qos.ODOM_SUBSCRIPTION_QOS`) and
 nothing runs until the agent calls :meth:`PeerInbox.drain` from one of its own callbacks: when
 its own odometry arrives, and while it waits for the neighbours of that state. Each agent still
 decides alone from its own subscriptions. Every message comes with its publisher's GID
@@ -42,7 +42,6 @@ class PeerInbox:
         self._node = Node(INBOX_NODE, namespace=namespace, context=context, enable_rosout=False,
                           start_parameter_services=False)
         self._subs: dict = {}
-        self._handles: list = []
 
     def __contains__(self, name: str) -> bool:
         return name in self._subs
@@ -52,28 +51,23 @@ class PeerInbox:
         if name not in self._subs:
             self._subs[name] = IdentifiedSubscription(self._node, Odometry, agent_topic(name, "odom"),
                                                       ODOM_SUBSCRIPTION_QOS, _never)
-            self._rebuild()
 
     def remove(self, name: str) -> None:
         """Drop the subscription of a neighbour that left."""
         sub = self._subs.pop(name, None)
         if sub is not None:
             sub.destroy()
-            self._rebuild()
 
     def publisher_count(self, name: str) -> int:
         """Publishers matched with ``/<name>/odom`` (0 if not subscribed)."""
         sub = self._subs.get(name)
         return 0 if sub is None else sub.get_publisher_count()
 
-    def _rebuild(self) -> None:
-        self._handles = list(self._subs.items())
-
     def drain(self, handle: Callable[[str, bytes, bytes], object], only: Optional[Iterable[str]] = None) -> int:
         """Take every message that arrived, oldest first per neighbour: ``handle(name, data, gid)``
         for each; returns how many. ``only``: just these neighbours' (the others' stay queued)."""
         count = 0
-        handles = self._handles if only is None else [(n, self._subs[n]) for n in only if n in self._subs]
+        handles = self._subs.items() if only is None else [(n, self._subs[n]) for n in only if n in self._subs]
         for name, sub in handles:
             for data, gid in sub.take_data():
                 handle(name, data, gid)
@@ -85,7 +79,6 @@ class PeerInbox:
         for sub in self._subs.values():
             sub.destroy()
         self._subs.clear()
-        self._handles = []
         self._node.destroy_node()
 
 
