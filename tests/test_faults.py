@@ -323,6 +323,32 @@ def test_stale_neighbour_is_avoided_with_a_grown_margin_and_the_watchdog_stops_a
     assert not _zero(probe.cmds["bed1"][-1][1])
 
 
+def test_an_agent_that_reads_its_odometry_late_compensates_then_stops(ros):
+    """An overloaded machine (docs/latency.md): the executor reaches the own odometry late. Within
+    max_latency_s the agent predicts and still drives; beyond it, it commands zero and says so."""
+    agent = _agent(ros, "bed1", **BED, goal=[6.0, 0.0, 0.0], odom_timeout_s=2.0)
+    probe = Probe(ros, cmd=["bed1"])
+    odom1 = probe.node.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
+    assert ros.spin_until(lambda: odom1.get_subscription_count() > 0)
+    cfg = agent.config
+    assert cfg.latency_threshold_s < 0.18 < cfg.max_latency_s < 0.4
+
+    def answer(k: int, stall_s: float):
+        n = len(probe.cmds["bed1"])
+        odom1.publish(rc.odometry_msg("bed1", k * 50_000_000, [0.0, 0.0, 0.0], [0.0] * 3))
+        time.sleep(stall_s)  # the executor is busy elsewhere: nothing is taken meanwhile
+        assert ros.spin_until(lambda: len(probe.cmds["bed1"]) > n, 10.0)
+        return probe.cmds["bed1"][-1][1]
+
+    assert not _zero(answer(0, 0.0))
+    assert agent.stats["compensated"] == 0 and agent.stats["too_late"] == 0
+    assert not _zero(answer(1, 0.18))  # 0.18 s old: compensated, still driving
+    assert agent.stats["compensated"] == 1 and agent.stats["too_late"] == 0
+    assert _zero(answer(2, 0.4))  # 0.4 s old: too late to act on
+    assert agent.stats["too_late"] == 1 and agent.health.too_late_total == 1  # reported (test_health.py)
+    assert not _zero(answer(3, 0.0))  # on time again: it drives again
+
+
 # -- 4. dead processes ----------------------------------------------------------------------------------------
 
 

@@ -45,6 +45,22 @@ def test_agent_problems_are_rated_and_worst_first():
     assert s.value("missed_deadlines_total") == "1" and s.value("errors_total") == "1"
 
 
+def test_late_states_are_reported_compensated_then_too_late():
+    h = AgentHealth("/bed1/agent: health", "bed1", PERIOD_S)
+    h.answered(0.01, state_age_s=0.005)
+    s = _agent_report(h)
+    assert s.level == OK and s.value("state_age_max_ms") == "5.00" and s.value("latency_compensated") == "0"
+    h.answered(0.01, state_age_s=0.15, compensated=True)
+    s = _agent_report(h)
+    assert (s.level, s.message) == (WARN, "latency compensated in 1 answers (states up to 150 ms old)")
+    h.answered(0.01, state_age_s=0.15, compensated=True)
+    h.answered(0.01, state_age_s=0.6, too_late=True)
+    s = _agent_report(h)
+    assert s.level == ERROR and s.message == "1 own states too old to act on (up to 600 ms): stopped (overloaded?)"
+    assert s.value("too_late") == "1" and s.value("too_late_total") == "1" and s.value("latency_compensated") == "1"
+    assert _agent_report(h).level == OK and h.too_late_total == 1
+
+
 def test_lockstep_has_no_deadline():
     h = AgentHealth("/bed1/agent: health", "bed1", None)
     h.answered(5.0)

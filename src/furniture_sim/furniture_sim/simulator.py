@@ -18,7 +18,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from furniture_dsm.law import Bodies, Command, Params, Shape, compute_twists, heading_error, shape_from_dict, wrap_angle
+from furniture_dsm.law import (Bodies, Command, Params, Shape, advance_poses, compute_twists, heading_error,
+                               shape_from_dict)
 from furniture_dsm.law import law as law_of
 from furniture_dsm.law.urgency import Progress, effective_priority, initial_progress, update_progress, urgency_level
 
@@ -36,10 +37,9 @@ __all__ = [
 
 
 def integrate(pose, twist, dt: float):
-    """Explicit Euler, holonomic: pose (N, 3) + twist (N, 3, map frame) * dt; yaw wrapped to (-pi, pi]."""
-    out = np.asarray(pose, float) + np.asarray(twist, float) * dt
-    out[..., 2] = wrap_angle(out[..., 2])
-    return out
+    """Explicit Euler, holonomic: pose (N, 3) + twist (N, 3, map frame) * dt; yaw wrapped to (-pi, pi]
+    (:func:`furniture_dsm.law.advance_poses`, with which agents also predict)."""
+    return advance_poses(pose, twist, float(dt))
 
 
 def converged_mask(pose, goal, symmetric, params: Params):

@@ -28,8 +28,8 @@ from typing import Any, Mapping, Optional
 import numpy as np
 
 from ..errors import ConfigError
-from ..law import (ALGORITHMS, SHAPES, Bodies, Command, Params, Shape, check_algorithm, clip_twist, compute_twists,
-                   heading_error, law, load_params, map_to_body_twist, shape_from_dict)
+from ..law import (ALGORITHMS, SHAPES, Bodies, Command, Params, Shape, advance_poses, body_to_map_twist, check_algorithm,
+                   clip_twist, compute_twists, heading_error, law, load_params, map_to_body_twist, shape_from_dict)
 from ..law.shapes import shape_class
 from ..law.urgency import effective_priority, initial_progress, update_progress
 from ..spec import Spec, check
@@ -45,7 +45,12 @@ __all__ = [
     "WarningThrottle",
     "DESCRIPTION_MIN_PERIOD_S",
     "Decision",
+    "LatencyClock",
+    "CommandHistory",
     "decide",
+    "predict",
+    "latency_compensated",
+    "too_late",
     "NAME_PATTERN_TEXT",
 ]
 
@@ -97,6 +102,17 @@ AGENT_PARAMETERS: tuple[Spec, ...] = (
          "against the agent's own) is stale: avoided at its last pose, at rest, its margin grown by the distance it "
          "could have travelled since", gt=0.0),
     Spec("stale_margin_max_m", "float", 1.0, "m", "bound on that growth of a stale neighbour's margin", ge=0.0),
+    Spec("latency_compensation", "bool", True, "-", "realtime: decide for the moment the command takes effect: every "
+         "body (own and neighbours) is moved forward with its last twist by the own state's age (now minus its "
+         "publication) past its stamp (the own one with the commands it sent meanwhile), and neighbours' margins grow "
+         "with that horizon (docs/latency.md; the paper assumes no delay). Lockstep has no delay and never predicts"),
+    Spec("latency_threshold_s", "float", 0.1, "s", "latency compensation starts when the own state is older than this "
+         "(an overloaded machine); below it the agent decides as the paper does", ge=0.0),
+    Spec("max_latency_s", "float", 0.25, "s", "realtime: an own state older than this when answered is too old to act "
+         "on (the commands of an overloaded machine would reach beds that have moved on): the agent commands zero "
+         "and says so", gt=0.0),
+    Spec("latency_margin_speed_m_s", "float", 0.5, "m/s", "neighbours' margins grow by this times the prediction "
+         "horizon (the error of a constant-twist prediction)", ge=0.0),
     Spec("source_timeout_s", "float", 3.0, "s", "an odometry (own or a neighbour's) is taken from one publisher; "
          "another one replaces it only once it has been silent this long or left the ROS graph (a restarted "
          "simulator), until then its messages are ignored as foreign (longer than the simulator's 2 s lockstep "
@@ -123,6 +139,10 @@ class AgentConfig:
     stale_after_s: float = 0.2
     stale_margin_max_m: float = 1.0
     source_timeout_s: float = 3.0
+    latency_compensation: bool = True
+    latency_threshold_s: float = 0.1
+    max_latency_s: float = 0.5
+    latency_margin_speed_m_s: float = 0.5
 
     @property
     def urgency(self) -> bool:
@@ -191,7 +211,11 @@ def agent_config(values: Mapping[str, Any], params: Optional[Params] = None) -> 
     return AgentConfig(name=name, footprint=footprint, priority=priority, goal=goal, algorithm=algorithm,
                        params=params, rate_hz=rate, lockstep=lockstep, odom_timeout_s=odom_timeout,
                        discovery_period_s=discovery, params_file=params_file, stale_after_s=stale_after,
-                       stale_margin_max_m=stale_margin, source_timeout_s=source_timeout)
+                       stale_margin_max_m=stale_margin, source_timeout_s=source_timeout,
+                       latency_compensation=_value(values, "latency_compensation"),
+                       latency_threshold_s=_value(values, "latency_threshold_s"),
+                       max_latency_s=_value(values, "max_latency_s"),
+                       latency_margin_speed_m_s=_value(values, "latency_margin_speed_m_s"))
 
 
 @dataclass
@@ -362,6 +386,10 @@ class PeerTable:
         """
         self.any_lagging(stamp_ns, since_ns)
         return [n for n in self._peers if n in self._lag]
+
+    def stamps_ns(self, names) -> np.ndarray:
+        """(len(names),) int64: the stamp of each named peer's latest state (ns)."""
+        return np.array([self._peers[n].stamp_ns for n in names], np.int64)
 
     def bodies(self, stamp_ns: Optional[int] = None) -> tuple[list[str], Bodies]:
         """``(names, Bodies)`` of the complete peers, in name order.
@@ -601,6 +629,83 @@ class Responder:
         return now_s - self.last_own_s > timeout_s
 
 
+class LatencyClock:
+    """How long after its stamp an own state's command takes effect (realtime; docs/latency.md).
+
+    The age of the state in wall time is ``now - source`` (its publication as DDS stamped it, the
+    publisher's system clock). Stamps are simulated time, which runs slower than the wall when the
+    simulator is overloaded: the age is scaled by the rate at which stamps advanced against
+    publication times over the last :data:`WINDOW_S` or more (at most 1; 1 until measured).
+    """
+
+    #: s of publication time over which the stamps' rate is measured.
+    WINDOW_S = 1.0
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self) -> None:
+        """A new run: forget the rate."""
+        self._ref: Optional[tuple[int, int]] = None
+        self._last: Optional[tuple[int, int]] = None
+        self.rate = 1.0
+
+    def observe(self, stamp_ns: int, source_ns: int) -> None:
+        """An own state of ``stamp_ns`` published at ``source_ns`` (ns, system clock)."""
+        if self._ref is None or stamp_ns < self._ref[0] or source_ns < self._ref[1]:
+            self._ref = self._last = (stamp_ns, source_ns)
+            return
+        ds, dw = stamp_ns - self._ref[0], source_ns - self._ref[1]
+        if dw >= self.WINDOW_S * NS_PER_S:
+            self.rate = min(max(ds / dw, 0.0), 1.0)
+            self._ref = self._last
+        self._last = (stamp_ns, source_ns)
+
+    def horizon_s(self, source_ns: int, now_ns: int) -> float:
+        """The state's age in stamp time (s, >= 0)."""
+        return max(now_ns - source_ns, 0) / NS_PER_S * self.rate
+
+
+class CommandHistory:
+    """The commands the agent sent lately, to predict where they took it (docs/latency.md).
+
+    Between the publication of its state and the moment it decides, the agent moved with the
+    commands it had sent: the last one sent before the publication, then each later one until
+    the next (a Smith predictor: the own part of the delay is known exactly, up to the
+    simulator's acceleration limit and tick). ``keep_s``: how long a command is remembered.
+    """
+
+    def __init__(self, keep_s: float):
+        self.keep_ns = int(keep_s * NS_PER_S)
+        self._sent: list[tuple[int, np.ndarray]] = []
+
+    def reset(self) -> None:
+        self._sent = []
+
+    def sent(self, now_ns: int, twist_body) -> None:
+        """A command ``[vx, vy, omega]`` (body frame) went out at ``now_ns`` (system clock)."""
+        self._sent.append((int(now_ns), np.asarray(twist_body, float)))
+        # keep the newest one older than the window: it was in effect at the window's start
+        cut = now_ns - self.keep_ns
+        while len(self._sent) > 1 and self._sent[1][0] <= cut:
+            self._sent.pop(0)
+
+    def predict(self, pose, from_ns: int, to_ns: int, rate: float = 1.0, max_s: float = math.inf) -> np.ndarray:
+        """``pose`` (3,) at ``from_ns`` moved by the commands in effect until ``to_ns`` (s of wall time
+        scaled by ``rate``, the simulated-time rate; at most ``max_s`` of it), each rotated to the
+        body's yaw as it turns."""
+        if rate > 0.0 and math.isfinite(max_s):
+            to_ns = min(to_ns, from_ns + int(max_s / rate * NS_PER_S))
+        p = np.asarray(pose, float).reshape(1, 3)
+        for k, (t, twist) in enumerate(self._sent):
+            end = self._sent[k + 1][0] if k + 1 < len(self._sent) else to_ns
+            start, end = max(t, from_ns), min(end, to_ns)
+            if end <= start:
+                continue
+            p = advance_poses(p, body_to_map_twist(twist, p[0, 2]).reshape(1, 3), (end - start) / NS_PER_S * rate)
+        return p[0]
+
+
 @dataclass(frozen=True)
 class Decision:
     """A command: ``twist_body`` [vx, vy, omega] (body frame, finite, within limits) and the core's output."""
@@ -608,6 +713,8 @@ class Decision:
     twist_body: np.ndarray
     command: Command
     neighbours: tuple = field(default=())
+    #: The state was too old to act on (``max_latency_s``): the command is zero, the law did not run.
+    too_late: bool = False
 
 
 def own_bodies(config: AgentConfig, pose, priority: Optional[float] = None) -> Bodies:
@@ -617,8 +724,38 @@ def own_bodies(config: AgentConfig, pose, priority: Optional[float] = None) -> B
                                   symmetric_rectangles=config.params.convergence.symmetric_rectangle_heading)
 
 
+def predict(config: AgentConfig, obstacles: Bodies, obstacle_stamps_ns, stamp_ns: int, horizon_s: float) -> Bodies:
+    """Latency compensation of the neighbours (docs/latency.md; not in the paper, which assumes no
+    delay): every neighbour moved to ``stamp_ns + horizon_s``, the moment the command takes effect.
+
+    Each moves with its last map-frame twist (:func:`~furniture_dsm.law.advance_poses`, the
+    simulator's own step) from its own stamp (``obstacle_stamps_ns``, (m,) ns; a newer one is not
+    moved back), every horizon bounded by ``config.max_latency_s``. Each neighbour's margin
+    grows by ``latency_margin_speed_m_s`` times its horizon: a constant-twist prediction is first
+    order, and a neighbour's own reaction in that time is unknown.
+    """
+    if len(obstacles) == 0:
+        return obstacles
+    h_max = config.max_latency_s
+    target_ns = stamp_ns + min(max(float(horizon_s), 0.0), h_max) * NS_PER_S
+    h = np.clip((target_ns - np.asarray(obstacle_stamps_ns, np.int64)) / NS_PER_S, 0.0, h_max)
+    moved = advance_poses(obstacles.pose, obstacles.twist, h)
+    return obstacles.replace(pose=moved, margin=obstacles.margin + config.latency_margin_speed_m_s * h)
+
+
+def latency_compensated(config: AgentConfig, stamp_ns: Optional[int], horizon_s: float) -> bool:
+    """:func:`decide` compensates a latency of ``horizon_s`` (s) for a state of ``stamp_ns``."""
+    return (config.latency_compensation and not config.lockstep and stamp_ns is not None
+            and config.latency_threshold_s < horizon_s <= config.max_latency_s)
+
+
+def too_late(config: AgentConfig, horizon_s: float) -> bool:
+    """Realtime: a state answered ``horizon_s`` after its stamp is too old to act on (:func:`decide` stops)."""
+    return not config.lockstep and horizon_s > config.max_latency_s
+
+
 def decide(config: AgentConfig, pose, goal, peers: PeerTable, own: Optional[Bodies] = None,
-           stamp_ns: Optional[int] = None) -> Decision:
+           stamp_ns: Optional[int] = None, horizon_s: float = 0.0, predicted_pose=None) -> Decision:
     """The agent's command from its pose, goal and neighbours: one call of :func:`~furniture_dsm.law.compute_twists`.
 
     Parameters
@@ -627,10 +764,24 @@ def decide(config: AgentConfig, pose, goal, peers: PeerTable, own: Optional[Bodi
     own : the agent's one-body snapshot at ``pose`` (built if None).
     stamp_ns : the stamp of the own state answered: neighbours older than the table's
         ``stale_after_s`` are stale (see :class:`PeerTable`); None: none is.
+    horizon_s : how long after ``stamp_ns`` the command takes effect (realtime: the own state's
+        age). With ``config.latency_compensation``, ``stamp_ns`` and a horizon beyond
+        ``latency_threshold_s`` (and up to ``max_latency_s``; beyond it the command is zero,
+        ``too_late``), the agent decides at ``predicted_pose`` ((3,), where its commands
+        took it meanwhile, :class:`CommandHistory`; None: ``pose``) among neighbours moved there
+        too (:func:`predict`).
     """
     pose = np.asarray(pose, float)
-    agent = own_bodies(config, pose) if own is None else own.replace_state(pose=pose.reshape(1, 3))
     names, obstacles = peers.bodies(stamp_ns)
+    if too_late(config, horizon_s):
+        return Decision(twist_body=np.zeros(3), command=Command(
+            twist=np.zeros((1, 3)), emergency_stop=np.zeros(1, bool), safety_active=np.zeros(1, bool),
+            min_gamma=np.full(1, np.inf), bad_input=np.zeros(1, bool)), neighbours=tuple(names), too_late=True)
+    if latency_compensated(config, stamp_ns, horizon_s):
+        obstacles = predict(config, obstacles, peers.stamps_ns(names), stamp_ns, horizon_s)
+        if predicted_pose is not None:
+            pose = np.asarray(predicted_pose, float)
+    agent = own_bodies(config, pose) if own is None else own.replace_state(pose=pose.reshape(1, 3))
     visible = np.ones((1, len(names)), bool)
     cmd = compute_twists(agent, np.asarray(goal, float).reshape(1, 3), obstacles, visible, config.params,
                          config.algorithm)

@@ -13,6 +13,10 @@ What is reported, and when it is not OK:
 - missed deadlines (realtime): answers later than one control period after their odometry arrived;
   WARN when any fell in the period (the total since the start is reported too). In lockstep the
   simulator waits for every answer: there is no deadline.
+- state age (realtime): how old the own odometry answered was when answered (ms, max over the
+  period; docs/latency.md); WARN when the latency was compensated (older than
+  ``latency_threshold_s``), ERROR when a state was too old to act on (``max_latency_s``: the agent
+  commanded zero; an overloaded machine).
 - errors: decisions that failed (the agent commanded zero); ERROR when any fell in the period.
 - bad input and foreign messages: messages dropped as bad (too large, malformed, non-finite,
   absurd, ...; ``rejected_total`` and per kind) and messages ignored because another publisher
@@ -55,14 +59,27 @@ class AgentHealth:
         self._missed = 0
         self._errors = 0
         self._emergency_stop = False
+        self._state_age_s: list[float] = []
+        self._compensated = 0
+        self._too_late = 0
+        self.too_late_total = 0
         self._neighbours: tuple = ()
         self._last_counts = (0, 0, 0)  # rejected, foreign, restarts at the previous report
 
     def answered(self, latency_s: Optional[float], emergency_stop: bool = False, error: bool = False,
-                 neighbours: Sequence[str] = ()) -> None:
+                 neighbours: Sequence[str] = (), state_age_s: Optional[float] = None, compensated: bool = False,
+                 too_late: bool = False) -> None:
         """One answer: ``latency_s`` from its odometry's arrival (None: unknown), the decision's
-        emergency stop, or a failed decision; ``neighbours``: the bodies it avoided."""
+        emergency stop, or a failed decision; ``neighbours``: the bodies it avoided;
+        ``state_age_s``: the own state's age when answered, ``compensated`` / ``too_late``: what
+        the decision did about it."""
         self._neighbours = tuple(neighbours)
+        if state_age_s is not None:
+            self._state_age_s.append(float(state_age_s))
+        self._compensated += bool(compensated)
+        if too_late:
+            self._too_late += 1
+            self.too_late_total += 1
         if latency_s is not None:
             self._latency_s.append(float(latency_s))
             if self.deadline_s is not None and latency_s > self.deadline_s:
@@ -93,6 +110,13 @@ class AgentHealth:
             problems.append((ERROR, f"no odometry for {odometry_age_s or 0.0:.1f} s: stopped (watchdog)"))
         if self._errors:
             problems.append((ERROR, f"{self._errors} decisions failed (commanded zero)"))
+        age_ms = np.asarray(self._state_age_s) * 1e3
+        if self._too_late:
+            problems.append((ERROR, f"{self._too_late} own states too old to act on (up to {age_ms.max():.0f} ms): "
+                                    "stopped (overloaded?)"))
+        elif self._compensated:
+            problems.append((WARN, f"latency compensated in {self._compensated} answers (states up to "
+                                   f"{age_ms.max():.0f} ms old)"))
         if stale:
             problems.append((WARN, f"stale neighbours: {', '.join(sorted(stale))}"))
         if self._emergency_stop:
@@ -119,6 +143,10 @@ class AgentHealth:
             ("answers", str(lat.size)),
             ("control_latency_mean_ms", f"{lat.mean():.2f}" if lat.size else "none"),
             ("control_latency_max_ms", f"{lat.max():.2f}" if lat.size else "none"),
+            ("state_age_max_ms", f"{age_ms.max():.2f}" if age_ms.size else "none"),
+            ("latency_compensated", str(self._compensated)),
+            ("too_late", str(self._too_late)),
+            ("too_late_total", str(self.too_late_total)),
             ("missed_deadlines", str(self._missed)),
             ("missed_deadlines_total", str(self.missed_total)),
             ("errors_total", str(self.errors_total)),
@@ -130,6 +158,8 @@ class AgentHealth:
             ("restarts_total", str(counts[2])),
         )
         self._latency_s.clear()
+        self._state_age_s.clear()
+        self._compensated = self._too_late = 0
         self._missed = 0
         self._errors = 0
         return HealthStatus(self.status_name, self.agent, level, message, values)

@@ -13,7 +13,7 @@ Which module holds which equation: ``docs/architecture.md``.
 
 from .bodies import Bodies, Command
 from .controller import compute_twists
-from .frames import (body_to_map_twist, heading_error, map_to_body_twist, points_to_map, quaternion_yaw, rotate,
+from .frames import (advance_poses, body_to_map_twist, heading_error, map_to_body_twist, points_to_map, quaternion_yaw, rotate,
                      wrap_angle)
 from .kinematics import clip_twist
 from .laws import ALGORITHMS, LAWS, RECOMMENDED_ALGORITHM, Law, law, resolve_law
@@ -25,4 +25,4 @@ __all__ = ["Bodies", "Command", "compute_twists", "Params", "load_params", "para
            "param_specs", "check_algorithm", "config_dir", "LAWS", "ALGORITHMS", "RECOMMENDED_ALGORITHM", "Law", "law",
            "resolve_law", "Shape", "Rectangle", "Circle", "SHAPES", "shape_from_dict", "ObstacleField",
            "obstacle_field", "footprint_distance", "shapes_distance", "wrap_angle", "heading_error", "quaternion_yaw",
-           "rotate", "points_to_map", "body_to_map_twist", "map_to_body_twist", "clip_twist"]
+           "rotate", "points_to_map", "body_to_map_twist", "map_to_body_twist", "advance_poses", "clip_twist"]

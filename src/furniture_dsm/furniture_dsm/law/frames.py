@@ -25,6 +25,7 @@ __all__ = [
     "points_to_map",
     "body_to_map_twist",
     "map_to_body_twist",
+    "advance_poses",
 ]
 
 HALF_PI = 0.5 * math.pi
@@ -111,3 +112,17 @@ def map_to_body_twist(twist_map, yaw):
     t = np.asarray(twist_map, float)
     c, s = np.cos(yaw), np.sin(yaw)
     return np.stack((c * t[..., 0] + s * t[..., 1], -s * t[..., 0] + c * t[..., 1], t[..., 2]), axis=-1)
+
+
+def advance_poses(pose, twist, dt):
+    """Poses ``(N, 3)`` moved by map-frame twists ``(N, 3)`` for ``dt`` s (a scalar or ``(N,)``, one per body):
+    explicit Euler, holonomic, yaw wrapped to (-pi, pi].
+
+    The simulator's integration step, and the agent's prediction of where the bodies are when its
+    command takes effect (docs/latency.md): one function, so that the agent predicts with the
+    plant's own model.
+    """
+    h = np.asarray(dt, float)
+    out = np.asarray(pose, float) + np.asarray(twist, float) * (h[..., None] if h.ndim else h)
+    out[..., 2] = wrap_angle(out[..., 2])
+    return out

@@ -45,8 +45,9 @@ from furniture_msgs.msg import AgentDescription
 
 from rclpy.serialization import deserialize_message
 
-from ..agent.core import (AGENT_PARAMETERS, DESCRIPTION_MIN_PERIOD_S, AgentConfig, PeerTable, Responder,
-                          UrgencyTracker, WarningThrottle, agent_config, decide, own_bodies)
+from ..agent.core import (AGENT_PARAMETERS, DESCRIPTION_MIN_PERIOD_S, AgentConfig, CommandHistory, LatencyClock,
+                          PeerTable, Responder, UrgencyTracker, WarningThrottle, agent_config, decide,
+                          latency_compensated, own_bodies)
 from ..agent.health import AgentHealth
 from ..errors import ConfigError, bounded
 from ..law.controller import warm_up
@@ -129,6 +130,10 @@ class AgentNode(Node):
         self.urgency = UrgencyTracker(cfg.priority, cfg.params, self._symmetric(cfg), cfg.urgency)
         self._own = own_bodies(cfg, np.zeros(3))
         self._pose: Optional[np.ndarray] = None
+        # when the own state answered was published (latency compensation)
+        self._own_source_ns: Optional[int] = None
+        self.latency = LatencyClock()
+        self.sent = CommandHistory(cfg.max_latency_s + cfg.period_s)
         self._goal: Optional[np.ndarray] = None if cfg.goal is None else np.asarray(cfg.goal)
         self._goal_held = cfg.goal is None  # no goal given: hold the first pose (reset with a new run)
         self._last_twist: Optional[np.ndarray] = None
@@ -161,7 +166,9 @@ class AgentNode(Node):
         self.stats = {"answers": 0, "odom": 0, "peer_odom": 0, "duplicates": 0, "deferred": 0, "forced": 0,
                       "errors": 0, "published": 0, "watchdog_stops": 0, "out_of_order": 0, "stale_answers": 0,
                       "descriptions": 0, "rejected": {}, "foreign": {}, "repeated": 0, "resent": 0, "restarts": 0,
-                      "cmd_vel_publishers_max": 0, "odom_publishers_max": 0, "last_stamp_ns": -1}
+                      "cmd_vel_publishers_max": 0, "odom_publishers_max": 0, "last_stamp_ns": -1,
+                      "horizon_max_s": 0.0, "compensated": 0,
+                      "horizon_sum_s": 0.0, "horizon_over_1s": 0, "too_late": 0}
         self.last_decision = None
 
         n = self.agent_name
@@ -171,7 +178,7 @@ class AgentNode(Node):
         #: The GID of this agent's cmd_vel publisher, announced in its description.
         self.cmd_vel_gid = publisher_gid(self._cmd_pub)
         # odometry arrives raw with its publisher and is read by an OdometryReader (N x N per step)
-        self._identify(Odometry, rc.agent_topic(n, "odom"), self._on_own_odom)
+        self._identify(Odometry, rc.agent_topic(n, "odom"), self._on_own_odom, source_time=True)
         self.create_subscription(PoseStamped, rc.agent_topic(n, "goal"), self._on_goal, STATE_QOS, raw=True)
         self._watchdog = self.create_timer(self.config.period_s, self._on_watchdog)
         if self._inbox is not None:
@@ -190,9 +197,11 @@ class AgentNode(Node):
             f"{self.config.algorithm}, {'lockstep' if self.config.lockstep else 'realtime'} at {self.config.rate_hz:g} Hz"
             f", cmd_vel publisher {gid_text(self.cmd_vel_gid)}")
 
-    def _identify(self, msg_type, topic: str, callback, qos=ODOM_SUBSCRIPTION_QOS) -> IdentifiedSubscription:
-        """A subscription whose callback gets ``(data, publisher GID)``."""
-        sub = IdentifiedSubscription(self, msg_type, topic, qos, callback)
+    def _identify(self, msg_type, topic: str, callback, qos=ODOM_SUBSCRIPTION_QOS,
+                  source_time: bool = False) -> IdentifiedSubscription:
+        """A subscription whose callback gets ``(data, publisher GID)`` (and ``source_ns``, see
+        :class:`IdentifiedSubscription`)."""
+        sub = IdentifiedSubscription(self, msg_type, topic, qos, callback, source_time=source_time)
         self._identified.append(sub)
         return sub
 
@@ -315,7 +324,7 @@ class AgentNode(Node):
             return None
         return stamp, pose, twist, verdict == REBOUND
 
-    def _on_own_odom(self, data: bytes, gid: bytes) -> None:
+    def _on_own_odom(self, data: bytes, gid: bytes, source_ns: int) -> None:
         got = self._odometry(self.agent_name, data, gid)
         if got is None:
             return
@@ -335,7 +344,8 @@ class AgentNode(Node):
             self.stats["duplicates"] += 1  # an older state than the one answered: keep the pose
             return
         self.stats["last_stamp_ns"] = max(self.stats["last_stamp_ns"], stamp)
-        self._pose = pose
+        self._pose, self._own_source_ns = pose, source_ns
+        self.latency.observe(stamp, source_ns)
         if self._stopped:
             self.get_logger().info("odometry is back: resuming")
         self._stopped = False
@@ -355,6 +365,8 @@ class AgentNode(Node):
         forgotten = self.peers.rewind(stamp_ns)
         self.responder.reset()
         self.urgency.reset()
+        self.latency.reset()
+        self.sent.reset()
         self._last_twist = None
         self._drained_for_ns = None
         self.stats["last_stamp_ns"] = stamp_ns
@@ -494,6 +506,7 @@ class AgentNode(Node):
             self._try_answer()
         elif not self._stopped and self.responder.odometry_stale(now, self.config.odom_timeout_s):
             self._cmd_pub.publish(rc.twist_msg((0.0, 0.0, 0.0)))
+            self.sent.sent(time.time_ns(), np.zeros(3))
             self.stats["published"] += 1
             self.stats["watchdog_stops"] += 1
             self._stopped = True
@@ -579,14 +592,32 @@ class AgentNode(Node):
             self._own = own_bodies(self.config, np.zeros(3), priority)
         self._maybe_publish_priority(priority, stamp)
         try:
-            decision = decide(self.config, self._pose, self._goal, self.peers, self._own, stamp)
+            horizon, predicted, age = 0.0, None, None
+            if not self.config.lockstep and self._own_source_ns is not None:
+                now_ns = time.time_ns()
+                horizon = self.latency.horizon_s(self._own_source_ns, now_ns)
+                age = max(now_ns - self._own_source_ns, 0) / 1e9
+                self.stats["horizon_max_s"] = max(self.stats["horizon_max_s"], horizon)
+                self.stats["horizon_sum_s"] += horizon
+                if horizon > 1.0:
+                    self.stats["horizon_over_1s"] += 1
+                if latency_compensated(self.config, stamp, horizon):
+                    self.stats["compensated"] += 1
+                    predicted = self.sent.predict(self._pose, self._own_source_ns, now_ns, self.latency.rate,
+                                                  self.config.max_latency_s)
+            decision = decide(self.config, self._pose, self._goal, self.peers, self._own, stamp, horizon, predicted)
             twist = decision.twist_body
+            if decision.too_late:
+                self.stats["too_late"] += 1
+                self._say("too late", f"own odometry {horizon:.2f} s old when answered (> max_latency_s "
+                                      f"{self.config.max_latency_s:g} s: is the machine overloaded?): stopping")
         except Exception:  # noqa: BLE001 - a robot that cannot decide stops, and says why
             self.stats["errors"] += 1
             self.get_logger().error(f"cannot compute a command, stopping:\n{traceback.format_exc()}",
                                     throttle_duration_sec=5.0)
             decision, twist = None, np.zeros(3)
         self._cmd_pub.publish(rc.twist_msg(twist))
+        self.sent.sent(time.time_ns(), twist)
         self._last_twist = np.array(twist, float)
         self._answer_subscribers = self._cmd_pub.get_subscription_count()
         self.stats["published"] += 1
@@ -597,7 +628,9 @@ class AgentNode(Node):
             self._retry.cancel()
         self.health.answered(None if arrival_s is None else now - arrival_s,
                              emergency_stop=decision is not None and bool(decision.command.emergency_stop[0]),
-                             error=decision is None, neighbours=() if decision is None else decision.neighbours)
+                             error=decision is None, neighbours=() if decision is None else decision.neighbours,
+                             state_age_s=age, compensated=latency_compensated(self.config, stamp, horizon),
+                             too_late=decision is not None and decision.too_late)
         self.stats["answers"] += 1
         if self.peers.stale:
             self.stats["stale_answers"] += 1
@@ -667,7 +700,9 @@ class AgentNode(Node):
         return (f"stats: published={st['published']} answers={st['answers']} odom={st['odom']} "
                 f"peer_odom={st['peer_odom']} rejected={rejected} foreign={foreign} restarts={st['restarts']} "
                 f"watchdog_stops={st['watchdog_stops']} errors={st['errors']} descriptions={st['descriptions']} "
-                f"last_stamp_ns={st['last_stamp_ns']}")
+                f"last_stamp_ns={st['last_stamp_ns']} horizon_max_s={st['horizon_max_s']:.3f} "
+                f"compensated={st['compensated']} horizon_mean_s={st['horizon_sum_s'] / max(st['answers'], 1):.3f} "
+                f"horizon_over_1s={st['horizon_over_1s']} too_late={st['too_late']}")
 
     @property
     def goal(self) -> Optional[np.ndarray]:

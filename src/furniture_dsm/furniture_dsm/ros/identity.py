@@ -132,11 +132,15 @@ class IdentifiedSubscription(Waitable):
         destroyed (``Node.destroy_node`` does not destroy waitables).
     msg_type : the message class (the topic's type in the graph).
     topic : str. qos : QoSProfile.
-    callback : ``callback(data: bytes, gid: bytes)`` per message, in arrival order.
+    callback : ``callback(data: bytes, gid: bytes)`` per message, in arrival order; with
+        ``source_time``, ``callback(data, gid, source_ns)``: when the publisher wrote it (ns of
+        the publisher's system clock, as DDS stamps it), for the agent's latency (docs/latency.md).
     """
 
-    def __init__(self, node, msg_type, topic: str, qos: QoSProfile, callback: Callable[[bytes, bytes], None]):
+    def __init__(self, node, msg_type, topic: str, qos: QoSProfile, callback: Callable[..., None], *,
+                 source_time: bool = False):
         super().__init__(node.default_callback_group)
+        self.source_time = bool(source_time)
         check_for_type_support(msg_type)
         self._lib = _rcl()
         self._node = node
@@ -176,7 +180,7 @@ class IdentifiedSubscription(Waitable):
         return self._index is not None and wait_set.is_ready("subscription", self._index)
 
     def take_data(self) -> list:
-        """Every waiting message: ``[(data, gid), ...]``."""
+        """Every waiting message: ``[(data, gid, source_ns), ...]``."""
         out = []
         if self._destroyed:
             return out
@@ -185,13 +189,18 @@ class IdentifiedSubscription(Waitable):
             pointer = self.handle.pointer
             # the buffer and the info are overwritten by every take; their contents are copied out
             while take(pointer, self._buffer_ref, self._info_ref, None) == _RCL_RET_OK:
-                out.append((ctypes.string_at(buffer.buffer, buffer.buffer_length), bytes(info.publisher_gid.data)))
+                out.append((ctypes.string_at(buffer.buffer, buffer.buffer_length), bytes(info.publisher_gid.data),
+                            info.source_timestamp))
         # anything else: RCL_RET_SUBSCRIPTION_TAKE_FAILED, nothing (more) to take
         return out
 
     async def execute(self, taken_data) -> None:
-        for data, gid in taken_data:
-            self.callback(data, gid)
+        if self.source_time:
+            for data, gid, source_ns in taken_data:
+                self.callback(data, gid, source_ns)
+        else:
+            for data, gid, _ in taken_data:
+                self.callback(data, gid)
 
     # -- the rest ------------------------------------------------------------------------------
 

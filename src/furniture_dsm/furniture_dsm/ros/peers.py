@@ -69,7 +69,7 @@ class PeerInbox:
         count = 0
         handles = self._subs.items() if only is None else [(n, self._subs[n]) for n in only if n in self._subs]
         for name, sub in handles:
-            for data, gid in sub.take_data():
+            for data, gid, _ in sub.take_data():
                 handle(name, data, gid)
                 count += 1
         return count
