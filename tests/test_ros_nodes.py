@@ -129,6 +129,25 @@ def test_agents_discover_each_other_and_notice_one_leaving(ros):
     assert "gamma" in a.peers
 
 
+def test_realtime_neighbours_cost_the_executor_nothing_and_a_new_priority_is_still_taken(ros):
+    """Realtime: a neighbour's description and odometry are read from the inbox (ros/peers.py), so
+    the agent's wait set does not grow with its neighbours (each entry costs every wake-up, see
+    docs/scale.md); a description republished with a new priority is taken within a discovery period."""
+    a = _agent(ros, "alpha", **BED, discovery_period_s=0.1)
+    before = (len(list(a.subscriptions)), len(list(a.waitables)))
+    others = [ros.node(f"n{k}_agent") for k in range(3)]
+    pubs = [n.create_publisher(AgentDescription, f"/n{k}/description", LATCHED_QOS) for k, n in enumerate(others)]
+    odoms = [n.create_publisher(Odometry, f"/n{k}/odom", STATE_QOS) for k, n in enumerate(others)]
+    for k, pub in enumerate(pubs):
+        pub.publish(rc.description_msg(f"n{k}", Circle(0.3, 0.5), 1.0))
+    assert ros.spin_until(lambda: all(a.peers.get(f"n{k}") is not None and a.peers.get(f"n{k}").footprint
+                                      is not None for k in range(3)), 10.0)
+    assert ros.spin_until(lambda: all(o.get_subscription_count() > 0 for o in odoms), 10.0)  # odometry followed
+    assert (len(list(a.subscriptions)), len(list(a.waitables))) == before
+    pubs[1].publish(rc.description_msg("n1", Circle(0.3, 0.5), 7.0))
+    assert ros.spin_until(lambda: a.peers.get("n1").priority == 7.0, 5.0)
+
+
 def test_a_body_is_avoided_while_its_odometry_is_published(ros):
     """Its agent process died, its odometry still comes: it stays a neighbour."""
     a = _agent(ros, "alpha", **BED, discovery_period_s=0.1)

@@ -150,6 +150,7 @@ class AgentNode(Node):
         self._inbox: Optional[PeerInbox] = None if cfg.lockstep else PeerInbox(self.get_namespace(), self.context)
         self._retry = None
         self._drained_for_ns: Optional[int] = None  # the pending state of the last full inbox drain
+        self._describing = False  # descriptions are being taken from the inbox: answer after, not during
         if self._topics is None:  # one agent in this process: its own topic list
             self._topics = TopicList(rescan_s=RESCAN_PERIODS * cfg.discovery_period_s)
         self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE, self._topics)
@@ -476,7 +477,7 @@ class AgentNode(Node):
             else:
                 subs.append(self._identify(Odometry, rc.agent_topic(name, "odom"),
                                            lambda d, g, n=name: self._on_peer_odom(n, d, g)))
-        if self.responder.pending_ns is not None:
+        if self.responder.pending_ns is not None and not self._describing:
             self._try_answer()
 
     def _set_goal(self, goal: np.ndarray) -> None:
@@ -521,14 +522,19 @@ class AgentNode(Node):
         """
         alive = self.graph.agents(known=self._peer_subs, exclude=self.agent_name, publishing=self._publishing)
         for other in sorted(alive - set(self._peer_subs)):
-            self._peer_subs[other] = [self._identify(
-                AgentDescription, rc.agent_topic(other, "description"),
-                lambda d, g, n=other: self._on_peer_description(n, d, g), LATCHED_SUBSCRIPTION_QOS)]
+            if self._inbox is not None:  # realtime: read when answering and at every discovery period
+                self._peer_subs[other] = [self._inbox.add_description(other)]
+            else:
+                self._peer_subs[other] = [self._identify(
+                    AgentDescription, rc.agent_topic(other, "description"),
+                    lambda d, g, n=other: self._on_peer_description(n, d, g), LATCHED_SUBSCRIPTION_QOS)]
         for other in sorted(set(self._peer_subs) - alive):
-            for sub in self._peer_subs.pop(other):
-                self._unidentify(sub)
+            subs = self._peer_subs.pop(other)
             if self._inbox is not None:
                 self._inbox.remove(other)
+            else:
+                for sub in subs:
+                    self._unidentify(sub)
             self._odom_readers.pop(other, None)
             self.descriptions.forget(other, rc.agent_topic(other, "description"))
             self.odom_sources.forget(rc.agent_topic(other, "odom"))
@@ -539,10 +545,21 @@ class AgentNode(Node):
             # node names late): settled again, e.g. a stranger's before the agent's, or a restarted agent
             if other in self._peer_subs:
                 self._settle(other)
+        self._drain_descriptions()
         if self.graph.new_scan():
             self._check_publishers()
         if self.responder.pending_ns is not None:
             self._try_answer()
+
+    def _drain_descriptions(self) -> None:
+        """Realtime: take the neighbours' descriptions waiting in the inbox; the caller answers after."""
+        if self._inbox is None:
+            return
+        self._describing = True
+        try:
+            self._inbox.drain_descriptions(self._on_peer_description)
+        finally:
+            self._describing = False
 
     def _publishing(self, name: str) -> Optional[bool]:
         """True if a followed neighbour's description or odometry has a publisher matched with this
@@ -577,6 +594,7 @@ class AgentNode(Node):
                 # looking again for the same state: only the neighbours it waits for can change that
                 self._inbox.drain(self._peer_state, only=waiting)
             else:
+                self._drain_descriptions()
                 self._inbox.drain(self._peer_state)
                 self._drained_for_ns = pending
         if self._pose is None or self._goal is None or not self.responder.ready(self.peers, self._now_s()):

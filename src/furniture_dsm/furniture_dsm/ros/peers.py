@@ -1,4 +1,5 @@
-"""The neighbours' odometry of one agent, read when the agent looks, not one callback per message.
+"""The neighbours' odometry and descriptions of one agent, read when the agent looks, not one
+callback per message.
 
 At N agents every agent receives N - 1 neighbour odometries per step. Delivered as callbacks,
 each one wakes the agent's executor thread and runs Python (measured in docs/scale.md: on a
@@ -11,6 +12,12 @@ its own odometry arrives, and while it waits for the neighbours of that state. E
 decides alone from its own subscriptions. Every message comes with its publisher's GID
 (:class:`~furniture_dsm.ros.identity.IdentifiedSubscription`), so that the agent takes each
 neighbour's odometry from one publisher (:mod:`furniture_dsm.sources`).
+
+The neighbours' descriptions (latched, rarely changing) are held here too and read by
+:meth:`PeerInbox.drain_descriptions` at every answer and every discovery period: a subscription
+in the executor's wait set costs every wake-up of the executor about 7 us whether or not it has
+a message (measured in docs/scale.md), and an agent among N has N - 1 of them; a container of K
+agents K (N - 1).
 """
 
 from __future__ import annotations
@@ -22,7 +29,9 @@ from rclpy.node import Node
 
 from .convert import agent_topic
 from .identity import IdentifiedSubscription
-from .qos import ODOM_SUBSCRIPTION_QOS
+from furniture_msgs.msg import AgentDescription
+
+from .qos import LATCHED_SUBSCRIPTION_QOS, ODOM_SUBSCRIPTION_QOS
 
 __all__ = ["PeerInbox", "INBOX_NODE"]
 
@@ -42,6 +51,7 @@ class PeerInbox:
         self._node = Node(INBOX_NODE, namespace=namespace, context=context, enable_rosout=False,
                           start_parameter_services=False)
         self._subs: dict = {}
+        self._descriptions: dict = {}
 
     def __contains__(self, name: str) -> bool:
         return name in self._subs
@@ -52,11 +62,20 @@ class PeerInbox:
             self._subs[name] = IdentifiedSubscription(self._node, Odometry, agent_topic(name, "odom"),
                                                       ODOM_SUBSCRIPTION_QOS, _never)
 
+    def add_description(self, name: str) -> IdentifiedSubscription:
+        """Subscribe to ``/<name>/description`` (latched; raw bytes and publisher GIDs); returns the
+        subscription (for its publisher count)."""
+        if name not in self._descriptions:
+            self._descriptions[name] = IdentifiedSubscription(
+                self._node, AgentDescription, agent_topic(name, "description"), LATCHED_SUBSCRIPTION_QOS, _never)
+        return self._descriptions[name]
+
     def remove(self, name: str) -> None:
-        """Drop the subscription of a neighbour that left."""
-        sub = self._subs.pop(name, None)
-        if sub is not None:
-            sub.destroy()
+        """Drop the subscriptions of a neighbour that left."""
+        for subs in (self._subs, self._descriptions):
+            sub = subs.pop(name, None)
+            if sub is not None:
+                sub.destroy()
 
     def publisher_count(self, name: str) -> int:
         """Publishers matched with ``/<name>/odom`` (0 if not subscribed)."""
@@ -74,11 +93,21 @@ class PeerInbox:
                 count += 1
         return count
 
+    def drain_descriptions(self, handle: Callable[[str, bytes, bytes], object]) -> int:
+        """Take every description that arrived: ``handle(name, data, gid)`` for each; returns how many."""
+        count = 0
+        for name, sub in list(self._descriptions.items()):
+            for data, gid, _ in sub.take_data():
+                handle(name, data, gid)
+                count += 1
+        return count
+
     def destroy(self) -> None:
         """Destroy the inbox node and its subscriptions."""
-        for sub in self._subs.values():
+        for sub in (*self._subs.values(), *self._descriptions.values()):
             sub.destroy()
         self._subs.clear()
+        self._descriptions.clear()
         self._node.destroy_node()
 
 
