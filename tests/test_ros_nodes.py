@@ -263,6 +263,9 @@ def test_parameter_updates_are_validated(ros):
         assert not agent.set_parameters([read_only])[0].successful
     assert agent.set_parameters([Parameter("rate", value=50), Parameter("discovery_period_s", value=0.2)])[0].successful
     assert agent.config.rate_hz == 50.0 and agent.responder.period_s == 0.02
+    assert agent.set_parameters([Parameter("max_latency_s", value=0.5)])[0].successful
+    assert agent.config.max_latency_s == 0.5 and agent.sent.keep_ns == int((0.5 + 0.02) * 1e9)
+    assert not agent.set_parameters([Parameter("max_latency_s", value=0.0)])[0].successful
 
 
 def test_name_defaults_to_the_node_namespace(ros):

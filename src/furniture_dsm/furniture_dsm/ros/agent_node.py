@@ -287,6 +287,7 @@ class AgentNode(Node):
         self.peers.stale_speed_m_s = new.params.limits.max_linear_speed
         self.peers.rewind_after_s = new.period_s
         self.odom_sources.timeout_s = new.source_timeout_s
+        self.sent.keep_ns = int((new.max_latency_s + new.period_s) * 1e9)  # the latency parameters are read per answer
         if new.rate_hz != old.rate_hz:
             self.responder.period_s = new.period_s
             self.health.deadline_s = None if new.lockstep else new.period_s
