@@ -164,6 +164,20 @@ def test_realtime_watchdog():
     assert not r.odometry_stale(0.5, 0.5) and r.odometry_stale(0.6, 0.5)
 
 
+def test_realtime_force_answers_without_waiting_and_only_a_pending_state():
+    r = Responder(lockstep=False, period_s=0.05)
+    peers = _table({"b": 0})
+    r.force()  # nothing pending: nothing forced
+    r.own_state(0, 0.0)
+    r.answered(0.0)
+    r.own_state(50, 0.05)
+    assert not r.ready(peers)  # b has no state of stamp 50
+    r.force()  # too old to act on: the answer is a stop, b's state cannot change it
+    assert r.ready(peers)
+    r.answered(0.06)
+    assert r.own_state(100, 0.1) and r.pending_ns == 100  # forcing ends with the answer: a new state is new
+
+
 def _snapshot_case():
     from furniture_sim.scenario import scenario_from_dict
     from furniture_sim.simulator import Simulation

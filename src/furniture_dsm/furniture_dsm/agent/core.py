@@ -599,6 +599,12 @@ class Responder:
         """The pending state came too early (decimation) and waits for its time."""
         return self._deferred
 
+    def force(self) -> None:
+        """Answer the pending state with what is known, without waiting for its neighbours (the
+        state is too old to act on: the answer is a stop, whatever they say)."""
+        if self.pending_ns is not None:
+            self._force = True
+
     def overdue(self, now_s: float) -> bool:
         """Realtime watchdog: a state pending for a whole period is answered with what is known."""
         if self.lockstep or self.pending_since_s is None:

@@ -47,7 +47,7 @@ from rclpy.serialization import deserialize_message
 
 from ..agent.core import (AGENT_PARAMETERS, DESCRIPTION_MIN_PERIOD_S, AgentConfig, CommandHistory, LatencyClock,
                           PeerTable, Responder, UrgencyTracker, WarningThrottle, agent_config, decide,
-                          latency_compensated, own_bodies)
+                          latency_compensated, own_bodies, too_late)
 from ..agent.health import AgentHealth
 from ..errors import ConfigError, bounded
 from ..law.controller import warm_up
@@ -587,8 +587,19 @@ class AgentNode(Node):
 
     # -- the decision ------------------------------------------------------------------------------
 
+    def _state_age(self, now_ns: int) -> tuple[float, Optional[float]]:
+        """Realtime: ``(horizon_s, age_s)`` of the own state answered now (stamp time, wall time);
+        ``(0, None)`` in lockstep or before any own state."""
+        if self.config.lockstep or self._own_source_ns is None:
+            return 0.0, None
+        return self.latency.horizon_s(self._own_source_ns, now_ns), max(now_ns - self._own_source_ns, 0) / 1e9
+
     def _try_answer(self) -> None:
-        if self._inbox is not None:
+        if self.responder.pending_ns is not None and too_late(self.config, self._state_age(time.time_ns())[0]):
+            # the answer will be a stop whatever the neighbours say: do not read them (an overloaded
+            # machine needs its CPU to catch up) and do not wait for them
+            self.responder.force()
+        elif self._inbox is not None:
             pending = self.responder.pending_ns
             waiting = None if pending is None or pending != self._drained_for_ns else self.peers.last_lagging(pending)
             if waiting is not None:
@@ -611,11 +622,10 @@ class AgentNode(Node):
             self._own = own_bodies(self.config, np.zeros(3), priority)
         self._maybe_publish_priority(priority, stamp)
         try:
-            horizon, predicted, age = 0.0, None, None
-            if not self.config.lockstep and self._own_source_ns is not None:
-                now_ns = time.time_ns()
-                horizon = self.latency.horizon_s(self._own_source_ns, now_ns)
-                age = max(now_ns - self._own_source_ns, 0) / 1e9
+            predicted = None
+            now_ns = time.time_ns()
+            horizon, age = self._state_age(now_ns)
+            if age is not None:
                 self.stats["horizon_max_s"] = max(self.stats["horizon_max_s"], horizon)
                 self.stats["horizon_sum_s"] += horizon
                 if horizon > 1.0:
