@@ -19,7 +19,6 @@ node compensates (``latency_compensation``). Pure: no rclpy.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Optional
 
@@ -27,7 +26,7 @@ import numpy as np
 
 from furniture_dsm.agent.core import (CommandHistory, PeerTable, UrgencyTracker, agent_config, decide,
                                       latency_compensated, own_bodies)
-from furniture_dsm.law import Params, map_to_body_twist
+from furniture_dsm.law import Params
 
 from .metrics import pair_clearance
 from .node.config import DEFAULT_ANGULAR_ACCELERATION, DEFAULT_LINEAR_ACCELERATION

@@ -15,8 +15,11 @@ Topics of agent ``<name>``:
   ``map``) and, for every other agent found in the ROS graph (a ``/<other>/description`` with a
   publisher), its description and then its odometry. No central list: agents that appear are
   subscribed; an agent is dropped once neither its description nor its odometry has a publisher.
-  Realtime, the neighbours' odometry is read when the agent answers (:mod:`.peers`: one wake-up
-  per control period, not one per message); lockstep, one callback per message.
+  Realtime, the neighbours' odometry and descriptions are read when the agent answers (and the
+  descriptions every discovery period; :mod:`.peers`: one wake-up per control period, not one per
+  message, and a wait set that does not grow with the neighbours); lockstep, one callback per message.
+  Realtime, an own state answered late is compensated, and one too old is answered with zero
+  (docs/latency.md).
   Each odometry and description is taken from one publisher (:mod:`furniture_dsm.sources`): the
   messages of any other are ignored, counted and reported; a new publisher replaces a silent or
   departed one (a restarted simulator: the agent then starts over, as it does when its clock goes
@@ -43,7 +46,6 @@ from rclpy.parameter import Parameter
 from diagnostic_msgs.msg import DiagnosticArray
 from furniture_msgs.msg import AgentDescription
 
-from rclpy.serialization import deserialize_message
 
 from ..agent.core import (AGENT_PARAMETERS, DESCRIPTION_MIN_PERIOD_S, AgentConfig, CommandHistory, LatencyClock,
                           PeerTable, Responder, UrgencyTracker, WarningThrottle, agent_config, decide,
