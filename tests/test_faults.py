@@ -326,26 +326,38 @@ def test_stale_neighbour_is_avoided_with_a_grown_margin_and_the_watchdog_stops_a
 def test_an_agent_that_reads_its_odometry_late_compensates_then_stops(ros):
     """An overloaded machine (docs/latency.md): the executor reaches the own odometry late. Within
     max_latency_s the agent predicts and still drives; beyond it, it commands zero and says so."""
-    agent = _agent(ros, "bed1", **BED, goal=[6.0, 0.0, 0.0], odom_timeout_s=2.0)
+    agent = _agent(ros, "bed1", **BED, goal=[6.0, 0.0, 0.0], odom_timeout_s=2.0, discovery_period_s=0.1)
     probe = Probe(ros, cmd=["bed1"])
     odom1 = probe.node.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
-    assert ros.spin_until(lambda: odom1.get_subscription_count() > 0)
+    odom2 = probe.node.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
+    desc2 = probe.node.create_publisher(AgentDescription, "/bed2/description", LATCHED_QOS)
+    desc2.publish(rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 1.0))
+    assert ros.spin_until(lambda: odom1.get_subscription_count() > 0 and odom2.get_subscription_count() > 0)
     cfg = agent.config
     assert cfg.latency_threshold_s < 0.18 < cfg.max_latency_s < 0.4
 
-    def answer(k: int, stall_s: float):
+    def answer(k: int, stall_s: float, neighbour: bool = True):
         n = len(probe.cmds["bed1"])
+        if neighbour:  # a neighbour 8 m away, current at every state but the too-late one
+            odom2.publish(rc.odometry_msg("bed2", k * 50_000_000, [-8.0, 0.0, 0.0], [0.0] * 3))
         odom1.publish(rc.odometry_msg("bed1", k * 50_000_000, [0.0, 0.0, 0.0], [0.0] * 3))
         time.sleep(stall_s)  # the executor is busy elsewhere: nothing is taken meanwhile
         assert ros.spin_until(lambda: len(probe.cmds["bed1"]) > n, 10.0)
         return probe.cmds["bed1"][-1][1]
 
+    assert ros.spin_until(lambda: agent.peers.get("bed2") is not None and agent.peers.get("bed2").footprint
+                          is not None)
     assert not _zero(answer(0, 0.0))
     assert agent.stats["compensated"] == 0 and agent.stats["too_late"] == 0
     assert not _zero(answer(1, 0.18))  # 0.18 s old: compensated, still driving
     assert agent.stats["compensated"] == 1 and agent.stats["too_late"] == 0
-    assert _zero(answer(2, 0.4))  # 0.4 s old: too late to act on
+    assert agent.last_decision.neighbours == ("bed2",)
+    forced = agent.stats["forced"]
+    # 0.4 s old: too late to act on. Answered at once, without waiting for bed2 (current at the
+    # previous answer, silent now), which the watchdog would have forced a period later
+    assert _zero(answer(2, 0.4, neighbour=False))
     assert agent.stats["too_late"] == 1 and agent.health.too_late_total == 1  # reported (test_health.py)
+    assert agent.stats["forced"] == forced
     assert not _zero(answer(3, 0.0))  # on time again: it drives again
 
 
