@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from furniture_dsm.agent.core import (CommandHistory, LatencyClock, PeerTable, agent_config, decide,
                                       latency_compensated, own_bodies, predict, too_late)
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.law import Rectangle, advance_poses, load_params
+from furniture_dsm.law import Rectangle, advance_poses, body_to_map_twist, load_params
 from furniture_sim.generator import random_scenario, scene_config
 from furniture_sim.latency import delayed_run
 from furniture_sim.simulator import integrate
@@ -77,6 +77,21 @@ def test_command_history_integrates_the_commands_in_effect():
     assert len(hist._sent) == 2
     hist.reset()
     np.testing.assert_array_equal(hist.predict([1.0, 2.0, 0.0], 0, NS), [1.0, 2.0, 0.0])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-1, 1), st.floats(-1, 1), st.floats(-math.pi, math.pi), st.floats(0, 1), st.floats(0.1, 1),
+       st.integers(0, 4))
+def test_one_straight_command_is_the_simulator_step_over_the_same_time(vx, vy, yaw, rate, span_s, pieces):
+    """However the interval is cut into commands, a straight command predicts what the simulator's
+    Euler step (advance_poses) gives over the same simulated time."""
+    hist = CommandHistory(keep_s=5.0)
+    for k in range(pieces + 1):  # the same command sent again and again
+        hist.sent(int(k * span_s / (pieces + 1) * NS), [vx, vy, 0.0])
+    pose = np.array([1.0, -2.0, yaw])
+    got = hist.predict(pose, 0, int(span_s * NS), rate)
+    want = advance_poses(pose[None], body_to_map_twist([vx, vy, 0.0], yaw)[None], span_s * rate)[0]
+    np.testing.assert_allclose(got, want, atol=1e-9)
 
 
 # -- the decision ------------------------------------------------------------------------------
