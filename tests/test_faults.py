@@ -326,7 +326,9 @@ def test_stale_neighbour_is_avoided_with_a_grown_margin_and_the_watchdog_stops_a
 def test_an_agent_that_reads_its_odometry_late_compensates_then_stops(ros):
     """An overloaded machine (docs/latency.md): the executor reaches the own odometry late. Within
     max_latency_s the agent predicts and still drives; beyond it, it commands zero and says so."""
-    agent = _agent(ros, "bed1", **BED, goal=[6.0, 0.0, 0.0], odom_timeout_s=2.0, discovery_period_s=0.1)
+    # wide bands (0.2 s, 0.6 s) so that a loaded CI machine's own delays cannot change the regime
+    agent = _agent(ros, "bed1", **BED, goal=[6.0, 0.0, 0.0], odom_timeout_s=2.0, discovery_period_s=0.1,
+                   latency_threshold_s=0.2, max_latency_s=0.6)
     probe = Probe(ros, cmd=["bed1"])
     odom1 = probe.node.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
     odom2 = probe.node.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
@@ -334,7 +336,7 @@ def test_an_agent_that_reads_its_odometry_late_compensates_then_stops(ros):
     desc2.publish(rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 1.0))
     assert ros.spin_until(lambda: odom1.get_subscription_count() > 0 and odom2.get_subscription_count() > 0)
     cfg = agent.config
-    assert cfg.latency_threshold_s < 0.18 < cfg.max_latency_s < 0.4
+    assert cfg.latency_threshold_s < 0.35 < cfg.max_latency_s < 1.0
 
     def answer(k: int, stall_s: float, neighbour: bool = True):
         n = len(probe.cmds["bed1"])
@@ -349,13 +351,13 @@ def test_an_agent_that_reads_its_odometry_late_compensates_then_stops(ros):
                           is not None)
     assert not _zero(answer(0, 0.0))
     assert agent.stats["compensated"] == 0 and agent.stats["too_late"] == 0
-    assert not _zero(answer(1, 0.18))  # 0.18 s old: compensated, still driving
+    assert not _zero(answer(1, 0.35))  # 0.35 s old: compensated, still driving
     assert agent.stats["compensated"] == 1 and agent.stats["too_late"] == 0
     assert agent.last_decision.neighbours == ("bed2",)
     forced = agent.stats["forced"]
-    # 0.4 s old: too late to act on. Answered at once, without waiting for bed2 (current at the
+    # 1 s old: too late to act on. Answered at once, without waiting for bed2 (current at the
     # previous answer, silent now), which the watchdog would have forced a period later
-    assert _zero(answer(2, 0.4, neighbour=False))
+    assert _zero(answer(2, 1.0, neighbour=False))
     assert agent.stats["too_late"] == 1 and agent.health.too_late_total == 1  # reported (test_health.py)
     assert agent.stats["forced"] == forced
     assert not _zero(answer(3, 0.0))  # on time again: it drives again
