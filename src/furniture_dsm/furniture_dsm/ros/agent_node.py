@@ -641,7 +641,8 @@ class AgentNode(Node):
             if decision.too_late:
                 self.stats["too_late"] += 1
                 self._say("too late", f"own odometry {horizon:.2f} s old when answered (> max_latency_s "
-                                      f"{self.config.max_latency_s:g} s: is the machine overloaded?): stopping")
+                                      f"{self.config.max_latency_s:g} s: is the machine overloaded, or the "
+                                      "publisher's clock behind this one?): stopping")
         except Exception:  # noqa: BLE001 - a robot that cannot decide stops, and says why
             self.stats["errors"] += 1
             self.get_logger().error(f"cannot compute a command, stopping:\n{traceback.format_exc()}",
