@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from furniture_dsm.law import load_params
+from furniture_sim.doc_tables import write_between_markers
 from furniture_sim.generator import random_scenario, scene_config
 from furniture_sim.metrics import compute_metrics
 from furniture_sim.simulator import Simulation, Trajectory
@@ -74,7 +75,8 @@ def main(argv=None) -> int:
     ap.add_argument("--radii", default="4,6,8,12", help="culling radii (m), comma-separated")
     ap.add_argument("--families", default="paper10,paper6,ward30,ward100", help="paperN (random scenes) or wardN")
     ap.add_argument("--scenes", type=int, default=30, help="scenes per paper family")
-    ap.add_argument("--markdown", type=Path, help="write the table into this file, between its markers")
+    ap.add_argument("--markdown", type=Path,
+                    help="write the table into this file, between its markers (appended if absent)")
     args = ap.parse_args(argv)
     params = load_params()
     radii = [float(r) for r in args.radii.split(",")]
@@ -102,12 +104,7 @@ def main(argv=None) -> int:
     table = "\n".join(rows)
     print(table)
     if args.markdown:
-        text = args.markdown.read_text()
-        if BEGIN not in text or END not in text:
-            print(f"error: {args.markdown}: no {BEGIN} ... {END} markers", file=sys.stderr)
-            return 2
-        head, rest = text.split(BEGIN, 1)
-        args.markdown.write_text(head + BEGIN + "\n" + table + "\n" + END + rest.split(END, 1)[1])
+        write_between_markers(args.markdown, BEGIN, END, table)
     return 0
 
 

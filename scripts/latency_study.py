@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 
 from furniture_dsm.law import load_params
+from furniture_sim.doc_tables import write_between_markers
 from furniture_sim.generator import random_scenario, scene_config
 from furniture_sim.latency import delayed_run
 from furniture_sim.ward import ward_scenario
@@ -40,7 +41,8 @@ def main(argv=None) -> int:
     ap.add_argument("--delays", default="0,3,5", help="steps of delay (20 Hz: 0.05 s each)")
     ap.add_argument("--every", default="1,3,5", help="one state in this many answered")
     ap.add_argument("--scenes", type=int, default=12, help="random scenes per family")
-    ap.add_argument("--markdown", type=Path, help="write the table into this file, between its markers")
+    ap.add_argument("--markdown", type=Path,
+                    help="write the table into this file, between its markers (appended if absent)")
     args = ap.parse_args(argv)
     params = load_params()
     cases = scenes(args.scenes)
@@ -62,12 +64,7 @@ def main(argv=None) -> int:
     table = "\n".join(rows) + f"\n\n{len(cases)} scenes per row."
     print(table)
     if args.markdown:
-        text = args.markdown.read_text()
-        if BEGIN not in text or END not in text:
-            print(f"error: {args.markdown}: no {BEGIN} ... {END} markers", file=sys.stderr)
-            return 2
-        head, rest = text.split(BEGIN, 1)
-        args.markdown.write_text(head + BEGIN + "\n" + table + "\n" + END + rest.split(END, 1)[1])
+        write_between_markers(args.markdown, BEGIN, END, table)
     return 0
 
 

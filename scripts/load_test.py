@@ -61,6 +61,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from furniture_sim.doc_tables import write_between_markers
 from furniture_sim.processes import cpu_seconds, rss_mib  # /proc sampling, shared with the scale table
 
 REPO = Path(__file__).resolve().parents[1]
@@ -430,14 +431,7 @@ def table_markdown(rows: list) -> str:
 
 def write_table(path: Path, text: str) -> None:
     """Put ``text`` between the table markers of ``path`` (appended with the markers if absent)."""
-    old = path.read_text() if path.is_file() else ""
-    block = f"{TABLE_BEGIN}\n{text}\n{TABLE_END}"
-    if TABLE_BEGIN in old and TABLE_END in old:
-        head, rest = old.split(TABLE_BEGIN, 1)
-        new = head + block + rest.split(TABLE_END, 1)[1]
-    else:
-        new = old.rstrip("\n") + "\n\n" + block + "\n"
-    path.write_text(new)
+    write_between_markers(path, TABLE_BEGIN, TABLE_END, text)
 
 
 def table_main() -> int:
