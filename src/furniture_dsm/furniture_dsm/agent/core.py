@@ -28,8 +28,9 @@ from typing import Any, Mapping, Optional
 import numpy as np
 
 from ..errors import ConfigError
-from ..law import (ALGORITHMS, SHAPES, Bodies, Command, Params, Shape, advance_poses, body_to_map_twist, check_algorithm,
-                   clip_twist, compute_twists, heading_error, law, load_params, map_to_body_twist, shape_from_dict)
+from ..law import (ALGORITHMS, SHAPES, Bodies, Command, Params, Shape, advance_poses, body_to_map_twist,
+                   check_algorithm, clip_twist, compute_twists, heading_error, law, load_params, map_to_body_twist,
+                   shape_from_dict)
 from ..law.shapes import shape_class
 from ..law.urgency import effective_priority, initial_progress, update_progress
 from ..spec import Spec, check
