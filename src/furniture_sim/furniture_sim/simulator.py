@@ -238,8 +238,7 @@ class Simulation:
         ctrl = self._ctrl_idx
         per = [laws[i] for i in ctrl]
         n = len(ctrl)
-        out = Command(twist=np.zeros((n, 3)), emergency_stop=np.zeros(n, bool), safety_active=np.zeros(n, bool),
-                      min_gamma=np.full(n, np.inf), bad_input=np.zeros(n, bool))
+        out = Command.neutral(np.zeros((n, 3)))
         for name in sorted(set(per)):
             rows = np.array([k for k, law in enumerate(per) if law == name])
             cmd = compute_twists(snapshot.take(ctrl[rows]), self.goals[ctrl[rows]], snapshot, self._visible[rows],

@@ -142,7 +142,7 @@ class AgentConfig:
     source_timeout_s: float = 3.0
     latency_compensation: bool = True
     latency_threshold_s: float = 0.1
-    max_latency_s: float = 0.5
+    max_latency_s: float = 0.25
     latency_margin_speed_m_s: float = 0.5
 
     @property
@@ -781,9 +781,8 @@ def decide(config: AgentConfig, pose, goal, peers: PeerTable, own: Optional[Bodi
     pose = np.asarray(pose, float)
     names, obstacles = peers.bodies(stamp_ns)
     if too_late(config, horizon_s):
-        return Decision(twist_body=np.zeros(3), command=Command(
-            twist=np.zeros((1, 3)), emergency_stop=np.zeros(1, bool), safety_active=np.zeros(1, bool),
-            min_gamma=np.full(1, np.inf), bad_input=np.zeros(1, bool)), neighbours=tuple(names), too_late=True)
+        return Decision(twist_body=np.zeros(3), command=Command.neutral(np.zeros((1, 3))), neighbours=tuple(names),
+                        too_late=True)
     if latency_compensated(config, stamp_ns, horizon_s):
         obstacles = predict(config, obstacles, peers.stamps_ns(names), stamp_ns, horizon_s)
         if predicted_pose is not None:

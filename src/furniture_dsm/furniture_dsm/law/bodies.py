@@ -161,3 +161,13 @@ class Command:
     safety_active: np.ndarray
     min_gamma: np.ndarray
     bad_input: np.ndarray
+
+    @classmethod
+    def neutral(cls, twist) -> "Command":
+        """Commands of these twists ``(n, 3)`` that no law decided: no stop, no push, no bad input,
+        min_gamma inf (a simulator applying received twists, a stop for a state too old to act on,
+        an output buffer)."""
+        twist = np.asarray(twist, float)
+        n = len(twist)
+        return cls(twist=twist, emergency_stop=np.zeros(n, bool), safety_active=np.zeros(n, bool),
+                   min_gamma=np.full(n, np.inf), bad_input=np.zeros(n, bool))

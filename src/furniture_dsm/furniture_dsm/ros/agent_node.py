@@ -171,7 +171,7 @@ class AgentNode(Node):
                       "descriptions": 0, "rejected": {}, "foreign": {}, "repeated": 0, "resent": 0, "restarts": 0,
                       "cmd_vel_publishers_max": 0, "odom_publishers_max": 0, "last_stamp_ns": -1,
                       "horizon_max_s": 0.0, "compensated": 0,
-                      "horizon_sum_s": 0.0, "horizon_over_1s": 0, "too_late": 0}
+                      "horizon_sum_s": 0.0, "too_late": 0}
         self.last_decision = None
 
         n = self.agent_name
@@ -623,19 +623,18 @@ class AgentNode(Node):
         if priority != float(self._own.priority[0]):
             self._own = own_bodies(self.config, np.zeros(3), priority)
         self._maybe_publish_priority(priority, stamp)
+        now_ns = time.time_ns()
+        horizon, age = self._state_age(now_ns)
+        compensated = latency_compensated(self.config, stamp, horizon)
+        if age is not None:
+            self.stats["horizon_max_s"] = max(self.stats["horizon_max_s"], horizon)
+            self.stats["horizon_sum_s"] += horizon
+            self.stats["compensated"] += compensated
         try:
             predicted = None
-            now_ns = time.time_ns()
-            horizon, age = self._state_age(now_ns)
-            if age is not None:
-                self.stats["horizon_max_s"] = max(self.stats["horizon_max_s"], horizon)
-                self.stats["horizon_sum_s"] += horizon
-                if horizon > 1.0:
-                    self.stats["horizon_over_1s"] += 1
-                if latency_compensated(self.config, stamp, horizon):
-                    self.stats["compensated"] += 1
-                    predicted = self.sent.predict(self._pose, self._own_source_ns, now_ns, self.latency.rate,
-                                                  self.config.max_latency_s)
+            if compensated:
+                predicted = self.sent.predict(self._pose, self._own_source_ns, now_ns, self.latency.rate,
+                                              self.config.max_latency_s)
             decision = decide(self.config, self._pose, self._goal, self.peers, self._own, stamp, horizon, predicted)
             twist = decision.twist_body
             if decision.too_late:
@@ -661,7 +660,7 @@ class AgentNode(Node):
         self.health.answered(None if arrival_s is None else now - arrival_s,
                              emergency_stop=decision is not None and bool(decision.command.emergency_stop[0]),
                              error=decision is None, neighbours=() if decision is None else decision.neighbours,
-                             state_age_s=age, compensated=latency_compensated(self.config, stamp, horizon),
+                             state_age_s=age, compensated=compensated,
                              too_late=decision is not None and decision.too_late)
         self.stats["answers"] += 1
         if self.peers.stale:
@@ -734,7 +733,7 @@ class AgentNode(Node):
                 f"watchdog_stops={st['watchdog_stops']} errors={st['errors']} descriptions={st['descriptions']} "
                 f"last_stamp_ns={st['last_stamp_ns']} horizon_max_s={st['horizon_max_s']:.3f} "
                 f"compensated={st['compensated']} horizon_mean_s={st['horizon_sum_s'] / max(st['answers'], 1):.3f} "
-                f"horizon_over_1s={st['horizon_over_1s']} too_late={st['too_late']}")
+                f"too_late={st['too_late']}")
 
     @property
     def goal(self) -> Optional[np.ndarray]:

@@ -319,11 +319,7 @@ class SimRun:
             raise RuntimeError(f"lockstep step {self.step_index} before every agent answered "
                                f"(waiting for {', '.join(self.waiting_for())})")
         ctrl = self._command_twists(now_s)
-        n = len(self.controlled)
-        cmd = Command(twist=ctrl, emergency_stop=np.zeros(n, bool), safety_active=np.zeros(n, bool),
-                      bad_input=np.zeros(n, bool),
-                      min_gamma=np.full(n, np.inf))
-        twist = self.sim.full_twist(cmd)
+        twist = self.sim.full_twist(Command.neutral(ctrl))
         self._rows_t.append(self.sim.t)
         self._rows_pose.append(self.sim.pose.copy())
         self._rows_twist.append(twist)
