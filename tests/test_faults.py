@@ -189,14 +189,21 @@ def test_run_scenario_bad_params_file_exits_2_and_writes_nothing(repo_root, thre
 # -- 2. bad messages --------------------------------------------------------------------------------------
 
 
-def test_bad_messages_are_dropped_and_commands_stay_finite_and_bounded(ros):
-    agent = _agent(ros, "bed1", **BED, goal=[6.0, 0.0, 0.0], discovery_period_s=0.1)
-    limits = agent.config.params.limits
-    probe = Probe(ros, cmd=["bed1"])
+def _bed1_and_bed2(probe):
+    """The probe's publishers of /bed1/odom, /bed2/odom and /bed2/description, bed2 described as a
+    2 m x 1 m bed of priority 1."""
     odom1 = probe.node.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
     odom2 = probe.node.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
     desc2 = probe.node.create_publisher(AgentDescription, "/bed2/description", LATCHED_QOS)
     desc2.publish(rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 1.0))
+    return odom1, odom2, desc2
+
+
+def test_bad_messages_are_dropped_and_commands_stay_finite_and_bounded(ros):
+    agent = _agent(ros, "bed1", **BED, goal=[6.0, 0.0, 0.0], discovery_period_s=0.1)
+    limits = agent.config.params.limits
+    probe = Probe(ros, cmd=["bed1"])
+    odom1, odom2, desc2 = _bed1_and_bed2(probe)
     assert ros.spin_until(lambda: agent.peers.get("bed2") is not None and agent.peers.get("bed2").footprint
                           is not None and odom2.get_subscription_count() > 0 and odom1.get_subscription_count() > 0)
     stamp = [0]
@@ -292,10 +299,7 @@ def test_stale_neighbour_is_avoided_with_a_grown_margin_and_the_watchdog_stops_a
     agent = _agent(ros, "bed1", **BED, goal=[6.0, 0.0, 0.0], discovery_period_s=0.1, odom_timeout_s=0.3,
                    stale_after_s=0.2, stale_margin_max_m=1.0)
     probe = Probe(ros, cmd=["bed1"])
-    odom1 = probe.node.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
-    odom2 = probe.node.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
-    desc2 = probe.node.create_publisher(AgentDescription, "/bed2/description", LATCHED_QOS)
-    desc2.publish(rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 1.0))
+    odom1, odom2, _ = _bed1_and_bed2(probe)
     assert ros.spin_until(lambda: agent.peers.get("bed2") is not None and agent.peers.get("bed2").footprint
                           is not None and odom2.get_subscription_count() > 0)
     odom2.publish(rc.odometry_msg("bed2", 0, [4.0, 0.0, 0.0], [0.0] * 3))  # then it falls silent
@@ -330,10 +334,7 @@ def test_an_agent_that_reads_its_odometry_late_compensates_then_stops(ros):
     agent = _agent(ros, "bed1", **BED, goal=[6.0, 0.0, 0.0], odom_timeout_s=2.0, discovery_period_s=0.1,
                    latency_threshold_s=0.2, max_latency_s=0.6)
     probe = Probe(ros, cmd=["bed1"])
-    odom1 = probe.node.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
-    odom2 = probe.node.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
-    desc2 = probe.node.create_publisher(AgentDescription, "/bed2/description", LATCHED_QOS)
-    desc2.publish(rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 1.0))
+    odom1, odom2, _ = _bed1_and_bed2(probe)
     assert ros.spin_until(lambda: odom1.get_subscription_count() > 0 and odom2.get_subscription_count() > 0)
     cfg = agent.config
     assert cfg.latency_threshold_s < 0.35 < cfg.max_latency_s < 1.0

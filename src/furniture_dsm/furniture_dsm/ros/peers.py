@@ -85,22 +85,12 @@ class PeerInbox:
     def drain(self, handle: Callable[[str, bytes, bytes], object], only: Optional[Iterable[str]] = None) -> int:
         """Take every message that arrived, oldest first per neighbour: ``handle(name, data, gid)``
         for each; returns how many. ``only``: just these neighbours' (the others' stay queued)."""
-        count = 0
-        handles = self._subs.items() if only is None else [(n, self._subs[n]) for n in only if n in self._subs]
-        for name, sub in handles:
-            for data, gid, _ in sub.take_data():
-                handle(name, data, gid)
-                count += 1
-        return count
+        subs = self._subs.items() if only is None else [(n, self._subs[n]) for n in only if n in self._subs]
+        return _take(subs, handle)
 
     def drain_descriptions(self, handle: Callable[[str, bytes, bytes], object]) -> int:
         """Take every description that arrived: ``handle(name, data, gid)`` for each; returns how many."""
-        count = 0
-        for name, sub in list(self._descriptions.items()):
-            for data, gid, _ in sub.take_data():
-                handle(name, data, gid)
-                count += 1
-        return count
+        return _take(list(self._descriptions.items()), handle)
 
     def destroy(self) -> None:
         """Destroy the inbox node and its subscriptions."""
@@ -109,6 +99,17 @@ class PeerInbox:
         self._subs.clear()
         self._descriptions.clear()
         self._node.destroy_node()
+
+
+def _take(subs, handle: Callable[[str, bytes, bytes], object]) -> int:
+    """``handle(name, data, gid)`` for every message waiting on ``subs`` (``(name, subscription)``
+    pairs, each subscription's messages oldest first); returns how many."""
+    count = 0
+    for name, sub in subs:
+        for data, gid, _ in sub.take_data():
+            handle(name, data, gid)
+            count += 1
+    return count
 
 
 def _never(_data, _gid) -> None:  # pragma: no cover - the inbox node is never spun
