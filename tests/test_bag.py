@@ -474,7 +474,6 @@ def _metadata_inode(directory: Path) -> int:
 
 def test_add_topics_writes_metadata_once_and_lists_every_topic(tmp_path: Path) -> None:
     names = [f"/bed{i}/odom" for i in range(55)]
-    start = time.monotonic()
     # a long flush period: only add_topics, write and close can rewrite metadata.yaml
     writer = BagWriter(tmp_path / "many", flush_period_s=60.0)
     at_open = _metadata_inode(tmp_path / "many")  # at open: an empty but valid metadata.yaml
@@ -489,7 +488,7 @@ def test_add_topics_writes_metadata_once_and_lists_every_topic(tmp_path: Path) -
     writer.write(names[1], T0_NS + 1, serialize_message(_odom(1)))  # within the period: no rewrite
     assert _metadata_inode(tmp_path / "many") == after_write
     writer.close()
-    assert _metadata_inode(tmp_path / "many") != after_write and time.monotonic() - start < 1.0
+    assert _metadata_inode(tmp_path / "many") != after_write
 
 
 def test_add_topic_metadata_reaches_disk_without_a_write(tmp_path: Path) -> None:

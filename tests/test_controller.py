@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from furniture_dsm.errors import ConfigError
@@ -191,8 +191,16 @@ def test_commands_are_finite_and_within_limits(rows, algorithm):
 
 @settings(max_examples=100, deadline=None)
 @given(scene, st.sampled_from(list(ALGORITHMS)), st.floats(-np.pi, np.pi), st.floats(-5, 5), st.floats(-5, 5))
+@example([(0.0, 1.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, False, 0.01)], "drag-hdsm", -3.0, 1.0, 0.0)  # a fresh clone's failure
 def test_rigid_motion_of_the_scene_rotates_the_commands(rows, algorithm, theta, tx, ty):
-    """Symmetry: rotating and translating the whole scene rotates v and leaves omega unchanged."""
+    """Symmetry: rotating and translating the whole scene rotates v and leaves omega unchanged, for every agent.
+
+    The law's discontinuities (a rectangle moving exactly across its long axis has two drag headings, a
+    speed exactly at a limit) have measure zero, but hypothesis favours exact values (0, 1, axis-aligned)
+    that sit on them; a fixed 1e-6 jitter of the poses moves the scene off them and keeps it exact.
+    """
+    jitter = np.random.default_rng(len(rows)).uniform(-1e-6, 1e-6, (len(rows), 3))
+    rows = [tuple(np.add(r[:3], jitter[i])) + tuple(r[3:]) for i, r in enumerate(rows)]
     bodies, goals = _bodies(rows)
     n = len(rows)
     vis = ~np.eye(n, dtype=bool)
@@ -211,9 +219,8 @@ def test_rigid_motion_of_the_scene_rotates_the_commands(rows, algorithm, theta, 
     a = compute_twists(bodies, goals, bodies, vis, P, algorithm).twist
     b = compute_twists(moved, move(goals), moved, vis, P, algorithm).twist
     expect = np.column_stack((c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1], a[:, 2]))
-    # discontinuities (saturation, tie-breaking between equivalent headings) are measure-zero; allow rare misses
-    close = np.all(np.abs(b - expect) < 1e-6, axis=1)
-    assert close.mean() >= 0.8 or n == 0
+    # the law is equivariant for every agent: a circle has no drag heading to break a tie with (#34)
+    np.testing.assert_allclose(b, expect, rtol=0, atol=1e-6)
 
 
 @settings(max_examples=60, deadline=None)

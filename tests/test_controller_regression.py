@@ -40,7 +40,7 @@ ALGORITHMS = [str(a) for a in _DATA["algorithms"]]
 def unpack_bodies(a: np.ndarray) -> Bodies:
     """Inverse of ``make_controller_regression.pack_bodies``."""
     n = a.shape[0]
-    k = (a.shape[1] - 14) // 2
+    k = (a.shape[1] - 15) // 2
     cp_end = 11 + 2 * k
     return Bodies(
         pose=a[:, 0:3].copy(),
@@ -53,6 +53,7 @@ def unpack_bodies(a: np.ndarray) -> Bodies:
         drag_factor=a[:, cp_end].copy(),
         long_axis_yaw=a[:, cp_end + 1].copy(),
         symmetric=a[:, cp_end + 2] > 0.5,
+        drag_symmetry=a[:, cp_end + 3].copy(),
     )
 
 

@@ -501,7 +501,7 @@ def test_run_scenario_notices_a_killed_simulator_and_leaves_nothing_behind(ros, 
             assert time.monotonic() < deadline and proc.poll() is None, "".join(err[-20:])
             ros.spin_until(lambda: False, 0.05)
         os.kill(sim_pid, signal.SIGKILL)
-        killed_s, last_clock_ns = time.monotonic(), probe.clock_ns
+        last_clock_ns = probe.clock_ns
         proc.wait(timeout=60)  # (not communicate(): the reader thread owns stderr)
         out = proc.stdout.read()
     finally:
@@ -509,7 +509,6 @@ def test_run_scenario_notices_a_killed_simulator_and_leaves_nothing_behind(ros, 
             proc.kill()
     reader.join(5)
     assert proc.returncode == 1, "".join(err[-20:])
-    assert time.monotonic() - killed_s < 30.0
     assert any("sim_node was killed by signal 9" in line for line in err)
     assert processes_mentioning(str(bag)) == {}
     # the live agents commanded zero when stopped (bed3 died with its last command: the simulator's

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from furniture_dsm.law import Params, clip_twist, wrap_angle
+from furniture_dsm.law import Circle, Params, Rectangle, clip_twist, wrap_angle
 from furniture_dsm.law.kinematics import (attractor_velocity, clip_kernel, control_point_weights, drag_blend,
                                           drag_heading, rigid_body_fit, rigid_point_velocity, speed_scale,
                                           target_heading, turn_rate)
@@ -31,16 +31,36 @@ def test_drag_blend_eq12():
     assert np.all(np.diff(values) >= 0)
 
 
+PI = np.pi  # a rectangle's drag symmetry
+
+
 def test_drag_heading_is_the_nearer_alignment():
     # moving along +x: aligned headings are 0 and pi; from yaw 3 the nearer is pi
-    assert drag_heading(3.0, 1.0, 0.0, 0.0, D.min_speed_for_heading) == pytest.approx(np.pi)
-    assert drag_heading(0.2, 1.0, 0.0, 0.0, D.min_speed_for_heading) == pytest.approx(0.0)
-    assert drag_heading(0.7, 0.0, 0.0, 0.0, D.min_speed_for_heading) == 0.7  # at rest: keep the heading
+    assert drag_heading(3.0, 1.0, 0.0, 0.0, PI, D.min_speed_for_heading) == pytest.approx(np.pi)
+    assert drag_heading(0.2, 1.0, 0.0, 0.0, PI, D.min_speed_for_heading) == pytest.approx(0.0)
+    assert drag_heading(0.7, 0.0, 0.0, 0.0, PI, D.min_speed_for_heading) == 0.7  # at rest: keep the heading
     # across -pi: yaw -3.1 moving along -x aligns at -pi (the same as pi), not at 0
-    phi = drag_heading(-3.1, -1.0, 0.0, 0.0, D.min_speed_for_heading)
+    phi = drag_heading(-3.1, -1.0, 0.0, 0.0, PI, D.min_speed_for_heading)
     assert abs(wrap_angle(phi - np.pi)) < 1e-9 and abs(phi - -3.1) < 0.05
     # a long axis along body y: aligned at -pi/2 when moving along +x
-    assert drag_heading(-0.2, 1.0, 0.0, np.pi / 2, D.min_speed_for_heading) == pytest.approx(-np.pi / 2)
+    assert drag_heading(-0.2, 1.0, 0.0, np.pi / 2, PI, D.min_speed_for_heading) == pytest.approx(-np.pi / 2)
+
+
+def test_a_circle_has_no_drag_heading_and_a_square_the_nearest_of_four():
+    """Sec V-A: a circle is invariant to rotation (phi_d = yaw at any speed); a square's drag repeats
+    every pi/2, so it aligns an axis with the motion by the smallest turn (docs/interpretation.md #34)."""
+    for yaw in (-3.0, -1.0, 0.0, 0.4, 2.9):
+        assert drag_heading(yaw, 0.0, 1.0, 0.0, 0.0, D.min_speed_for_heading) == yaw
+        sq = drag_heading(yaw, 0.0, 1.0, 0.0, np.pi / 2, D.min_speed_for_heading)
+        assert abs(wrap_angle(sq - yaw)) <= np.pi / 4 + 1e-12  # never more than an eighth of a turn
+        assert abs(np.sin(2 * (sq - np.pi / 2))) < 1e-12  # an axis along +y
+    assert drag_heading(0.0, 0.0, 1.0, 0.0, np.pi / 2, D.min_speed_for_heading) == pytest.approx(0.0)
+    assert drag_heading(0.0, 0.0, 1.0, 0.0, PI, D.min_speed_for_heading) == pytest.approx(np.pi / 2)
+
+
+def test_shapes_declare_their_drag_symmetry():
+    assert Rectangle(2.0, 1.0, 0.9).drag_symmetry == np.pi and Rectangle(1.0, 2.0, 0.9).drag_symmetry == np.pi
+    assert Rectangle(0.6, 0.6, 0.3).drag_symmetry == np.pi / 2 and Circle(0.3, 0.6).drag_symmetry == 0.0
 
 
 def test_target_heading_blends_along_the_short_arc_eq12():

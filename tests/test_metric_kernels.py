@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from furniture_dsm.law import Circle, Params, Rectangle, footprint_distance, obstacle_field, points_to_map
@@ -74,6 +74,7 @@ def test_gamma_equals_the_laws_obstacle_field(seed, kinds):
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1), kinds=KINDS, steps=st.integers(1, 30))
+@example(seed=0, kinds=[1, 1, 1], steps=1)  # circles: bound and kernel one rounding apart (found on a fresh clone)
 def test_pruned_extremes_equal_the_full_arrays(seed, kinds, steps):
     """run_extremes skips pairs by bounds: its numbers must be exactly those of the full computation."""
     traj = _trajectory(seed, steps, kinds)

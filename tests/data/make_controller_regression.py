@@ -143,13 +143,14 @@ def scenes():
 
 
 def pack_bodies(bodies: Bodies) -> np.ndarray:
-    """(N, 14 + 2K): pose, twist, shape_params (the rounded box: hx, hy, body rounding), margin, priority,
-    control_points (K, 2 flattened), drag_factor, long_axis_yaw, symmetric (0/1): the inverse of the test's
+    """(N, 15 + 2K): pose, twist, shape_params (the rounded box: hx, hy, body rounding), margin, priority,
+    control_points (K, 2 flattened), drag_factor, long_axis_yaw, symmetric (0/1), drag_symmetry: the inverse of the test's
     ``unpack_bodies`` (every footprint here is a rounded box, kernel 0)."""
     n = len(bodies)
     cols = [bodies.pose, bodies.twist, bodies.shape_params, bodies.margin[:, None],
             bodies.priority[:, None], bodies.control_points.reshape(n, 2 * bodies.control_points.shape[1]),
-            bodies.drag_factor[:, None], bodies.long_axis_yaw[:, None], bodies.symmetric[:, None].astype(float)]
+            bodies.drag_factor[:, None], bodies.long_axis_yaw[:, None], bodies.symmetric[:, None].astype(float),
+            bodies.drag_symmetry[:, None]]
     return np.concatenate([np.asarray(c, float) for c in cols], axis=1)
 
 

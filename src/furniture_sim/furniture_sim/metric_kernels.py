@@ -33,6 +33,12 @@ __all__ = ["box_distance", "clearance_series", "cross_clearance", "gamma_series"
 #: Corner signs of a box, counter-clockwise (as furniture_dsm.law.shapes.box_vertices).
 _SIGNS = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
 
+#: How far below its computed value a pruning bound is taken, m (and in Gamma). The bounds are exact
+#: lower bounds in real arithmetic, but for a circle the bound and the kernel compute the same distance
+#: along different roundings (one ulp apart): a bound a rounding above the kernel's value would skip a
+#: pair whose value is the minimum. 1 nm is far above that rounding for scenes within 1e6 m of the origin.
+_BOUND_SLACK = 1e-9
+
 
 @njit(inline="always")
 def _vertices(x, y, yaw, hx, hy, signs, out):
@@ -229,7 +235,8 @@ def run_extremes(pose, half_extents, rounding, radius, control_points, n_points,
             sin_yaw[i] = math.sin(pose[t, i, 2])
         for i in range(n):
             for j in range(i + 1, n):
-                bound = math.hypot(pose[t, i, 0] - pose[t, j, 0], pose[t, i, 1] - pose[t, j, 1]) - radius[i] - radius[j]
+                bound = (math.hypot(pose[t, i, 0] - pose[t, j, 0], pose[t, i, 1] - pose[t, j, 1]) - radius[i] - radius[j]
+                         - _BOUND_SLACK)
                 if bound < agent_min_clearance[i] or bound < agent_min_clearance[j]:
                     d = box_distance(pose[t, i], half_extents[i], rounding[i], pose[t, j], half_extents[j],
                                      rounding[j], signs, va, vb)
@@ -244,7 +251,7 @@ def run_extremes(pose, half_extents, rounding, radius, control_points, n_points,
                 for j in range(n):
                     if j == i:
                         continue
-                    bound = 1.0 + math.hypot(px - pose[t, j, 0], py - pose[t, j, 1]) - radius_inflated[j]
+                    bound = 1.0 + math.hypot(px - pose[t, j, 0], py - pose[t, j, 1]) - radius_inflated[j] - _BOUND_SLACK
                     if bound >= 1.0 and bound >= min_gamma:
                         continue
                     g = shape_field(kernel[j], px, py, pose[t, j, 0], pose[t, j, 1], cos_yaw[j], sin_yaw[j],

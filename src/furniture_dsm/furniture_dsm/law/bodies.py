@@ -19,7 +19,7 @@ __all__ = ["Bodies", "Command", "PACKED_FIELDS"]
 
 #: Columns of :attr:`Bodies.packed` before the control points (x0, y0, x1, y1, ...).
 PACKED_FIELDS = ("x", "y", "yaw", "vx", "vy", "omega", "kernel", "a", "b", "c", "margin", "priority",
-                 "drag_factor", "long_axis_yaw", "symmetric", "n_points")
+                 "drag_factor", "long_axis_yaw", "drag_symmetry", "symmetric", "n_points")
 
 
 @dataclass(frozen=True)
@@ -35,6 +35,8 @@ class Bodies:
     margin : (N,) m. priority : (N,) gamma^s > 0 (Eq 7).
     control_points : (N, K, 2) body frame, m, NaN-padded to the largest K.
     drag_factor : (N,) mu (Eq 11). long_axis_yaw : (N,) body angle of the long axis, rad.
+    drag_symmetry : (N,) rad, the turn that leaves the footprint's drag unchanged
+        (:attr:`Shape.drag_symmetry`): pi a rectangle, pi/2 a square, 0 a circle (no preferred heading).
     symmetric : (N,) bool, pi-symmetric heading (rectangles, with ConvergenceParams).
     """
 
@@ -47,6 +49,7 @@ class Bodies:
     control_points: np.ndarray
     drag_factor: np.ndarray
     long_axis_yaw: np.ndarray
+    drag_symmetry: np.ndarray
     symmetric: np.ndarray
 
     def __len__(self) -> int:
@@ -69,23 +72,17 @@ class Bodies:
 
     @cached_property
     def packed(self) -> np.ndarray:
-        """(N, 16 + 2K) float64: every field in one array (columns :data:`PACKED_FIELDS`, then the
+        """(N, 17 + 2K) float64: every field in one array (columns :data:`PACKED_FIELDS`, then the
         control points, NaN-padded), what the compiled law reads."""
         n = len(self)
         k = self.control_points.shape[1]
-        out = np.empty((n, len(PACKED_FIELDS) + 2 * k))
-        out[:, 0:3] = self.pose
-        out[:, 3:6] = self.twist
-        out[:, 6] = self.kernel
-        out[:, 7:10] = self.shape_params
-        out[:, 10] = self.margin
-        out[:, 11] = self.priority
-        out[:, 12] = self.drag_factor
-        out[:, 13] = self.long_axis_yaw
-        out[:, 14] = self.symmetric
-        out[:, 15] = self.point_valid.sum(axis=1) if k else 0
-        out[:, 16:] = self.control_points.reshape(n, 2 * k)
-        return out
+        columns = np.column_stack((self.pose, self.twist, self.kernel, self.shape_params, self.margin,
+                                   self.priority, self.drag_factor, self.long_axis_yaw, self.drag_symmetry,
+                                   self.symmetric, self.point_valid.sum(axis=1) if k else np.zeros(n)))
+        if columns.shape != (n, len(PACKED_FIELDS)):  # the order above is PACKED_FIELDS'
+            raise AssertionError(f"Bodies.packed: {columns.shape[1]} columns for {len(PACKED_FIELDS)} fields")
+        return np.ascontiguousarray(np.concatenate((columns, self.control_points.reshape(n, 2 * k)), axis=1),
+                                    dtype=float)
 
     @classmethod
     def from_shapes(cls, shapes: Sequence[Shape], pose, twist=None, priority=None,
@@ -113,6 +110,7 @@ class Bodies:
             control_points=cps,
             drag_factor=np.array([s.drag_factor for s in shapes], float),
             long_axis_yaw=np.array([s.long_axis_yaw for s in shapes], float),
+            drag_symmetry=np.array([s.drag_symmetry for s in shapes], float),
             symmetric=np.array([symmetric_rectangles and s.pi_symmetric for s in shapes], bool),
         )
 

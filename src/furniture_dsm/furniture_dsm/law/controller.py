@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from .bodies import Bodies, Command
+from .bodies import PACKED_FIELDS, Bodies, Command
 from .jit import njit
 from .kinematics import (attractor_velocity, clip_kernel, control_point_weights, drag_blend, drag_heading,
                          rigid_body_fit, rigid_point_velocity, speed_scale, target_heading, turn_rate)
@@ -30,9 +30,13 @@ from .shapes import shape_field
 
 __all__ = ["compute_twists", "agent_twist", "pack_params", "warm_up"]
 
-# Columns of Bodies.packed (bodies.PACKED_FIELDS).
-X, Y, YAW, VX, VY, OMEGA, KERNEL, PA, PB, PC, MARGIN, PRIORITY, DRAG, LONG_AXIS, SYMMETRIC, NPOINTS = range(16)
-FIRST_POINT = 16
+# Columns of Bodies.packed, named from bodies.PACKED_FIELDS (plain ints: numba compiles them as constants).
+_COLUMN = {name: i for i, name in enumerate(PACKED_FIELDS)}
+X, Y, YAW, VX, VY, OMEGA = (_COLUMN[f] for f in ("x", "y", "yaw", "vx", "vy", "omega"))
+KERNEL, PA, PB, PC, MARGIN, PRIORITY = (_COLUMN[f] for f in ("kernel", "a", "b", "c", "margin", "priority"))
+DRAG, LONG_AXIS, DRAG_SYMMETRY = _COLUMN["drag_factor"], _COLUMN["long_axis_yaw"], _COLUMN["drag_symmetry"]
+SYMMETRIC, NPOINTS = _COLUMN["symmetric"], _COLUMN["n_points"]
+FIRST_POINT = len(PACKED_FIELDS)
 
 # Entries of the packed parameter vector (pack_params).
 (GAIN, GAMMA_FLOOR, WEIGHT_EPS, RATIO_MAX, TAIL, ANGULAR_GAIN, ALPHA, DRAG_K, MIN_SPEED, GAMMA_STOP, GAMMA_MIN,
@@ -188,7 +192,7 @@ def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_r
         phi_d = yaw
         if drag:
             a1 = drag_blend(distance, me[DRAG], prm[ALPHA], prm[DRAG_K])
-            phi_d = drag_heading(yaw, v0x, v0y, me[LONG_AXIS], prm[MIN_SPEED])
+            phi_d = drag_heading(yaw, v0x, v0y, me[LONG_AXIS], me[DRAG_SYMMETRY], prm[MIN_SPEED])
         omega0 = turn_rate(yaw, target_heading(yaw, goal[2], me[SYMMETRIC] != 0.0, phi_d, a1), prm[ANGULAR_GAIN])
         # Eq 10: the rigid-body velocities of the control points. A control point at the centre (a circle's)
         # is the point just modulated: it starts from the prior velocity, so it is modulated once (as in hdsm)

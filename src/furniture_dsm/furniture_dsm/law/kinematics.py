@@ -46,12 +46,19 @@ def drag_blend(distance, drag_factor, alpha, k):
 
 
 @njit
-def drag_heading(yaw, vx, vy, long_axis_yaw, min_speed):
-    """phi_d (Sec V-B): the heading that aligns the long axis with the motion ``(vx, vy)``, the
-    nearer of the two (a rectangle is pi-symmetric); ``yaw`` itself below ``min_speed``."""
-    if math.hypot(vx, vy) <= min_speed:
+def drag_heading(yaw, vx, vy, long_axis_yaw, symmetry, min_speed):
+    """phi_d (Sec V-B): the heading nearest ``yaw`` that aligns the long axis with the motion ``(vx, vy)``.
+
+    ``symmetry`` (rad) is the turn that leaves the footprint's drag unchanged: pi for a rectangle (the
+    nearer of two headings), pi/2 for a square (the nearest of four: an axis along the motion), 0 for
+    a circle, whose drag is the same at every heading (Sec V-A: "invariant to rotation"), so its drag
+    angle is zero where it stands and ``phi_d = yaw``. Also ``yaw`` below ``min_speed``
+    (docs/interpretation.md #34).
+    """
+    if symmetry <= 0.0 or math.hypot(vx, vy) <= min_speed:
         return yaw
-    return yaw + heading_error_kernel(yaw, math.atan2(vy, vx) - long_axis_yaw, True)
+    half = 0.5 * symmetry
+    return yaw + (half - (half - wrap(math.atan2(vy, vx) - long_axis_yaw - yaw)) % symmetry)
 
 
 @njit

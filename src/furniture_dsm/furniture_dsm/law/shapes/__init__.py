@@ -9,8 +9,8 @@ from __future__ import annotations
 import importlib
 import pkgutil
 
-from .base import (CONTROL_POINT_SPEC, MARGIN_SPEC, ObstacleField, Shape, obstacle_field, register, shape_class,
-                   shape_from_dict, shape_kinds)
+from .base import (CONTROL_POINT_SPEC, MARGIN_SPEC, ObstacleField, Shape, drag_symmetry_of, obstacle_field, register,
+                   shape_class, shape_from_dict, shape_kinds)
 from .rectangle import Rectangle  # registered first: the default kind
 from .circle import Circle  # noqa: I001 - registration order
 from .distance import box_vertices, footprint_distance, shapes_distance
@@ -26,4 +26,4 @@ SHAPES = shape_kinds()
 
 __all__ = ["Shape", "Rectangle", "Circle", "SHAPES", "register", "shape_class", "shape_kinds", "shape_from_dict",
            "ObstacleField", "obstacle_field", "shape_field", "KERNELS", "box_vertices", "footprint_distance",
-           "shapes_distance", "MARGIN_SPEC", "CONTROL_POINT_SPEC"]
+           "shapes_distance", "drag_symmetry_of", "MARGIN_SPEC", "CONTROL_POINT_SPEC"]

@@ -24,7 +24,7 @@ from ..jit import njit
 from .kernel import shape_field
 
 __all__ = ["Shape", "register", "shape_class", "shape_kinds", "shape_from_dict", "ObstacleField", "obstacle_field",
-           "MARGIN_SPEC", "CONTROL_POINT_SPEC"]
+           "drag_symmetry_of", "MARGIN_SPEC", "CONTROL_POINT_SPEC"]
 
 MARGIN_SPEC = Spec("margin", "float", None, "m", "clearance other agents' control points keep from this footprint "
                    "(Gamma = 1 on the footprint inflated by it)", ge=0.0)
@@ -53,6 +53,15 @@ def shape_class(kind: Any, source: str = "", path: str = "shape") -> type:
     if not isinstance(kind, str) or kind not in _REGISTRY:
         raise ConfigError(source, path, f"unknown shape {kind!r} (expected one of {', '.join(_REGISTRY)})")
     return _REGISTRY[kind]
+
+
+def drag_symmetry_of(half_extents, rounding) -> float:
+    """The drag symmetry (rad) of a rounded box with core ``half_extents`` (2,) and corner radius
+    ``rounding`` (m): pi with a long axis, pi/2 for a square, 0 for a circle (no core)."""
+    hx, hy = (float(v) for v in np.asarray(half_extents, float).reshape(2))
+    if hx != hy:
+        return math.pi
+    return math.pi / 2.0 if hx > 0.0 else 0.0
 
 
 def shape_from_dict(data: Mapping, source: str = "", prefix: str = "") -> "Shape":
@@ -232,6 +241,13 @@ class Shape(ABC):
         """mu = L / l, the longest over the shortest axis (Eq 11); 1 for a circle."""
         e = self.extents
         return float(e.max() / e.min())
+
+    @property
+    def drag_symmetry(self) -> float:
+        """The turn (rad) that leaves the footprint's virtual drag unchanged (Sec V-A): pi for a
+        rectangle (a long axis, two headings), pi/2 for a square (four), 0 for a circle (every
+        heading: no drag heading, docs/interpretation.md #34)."""
+        return drag_symmetry_of(self.half_extents, self.body_rounding)
 
     @property
     def long_axis_yaw(self) -> float:
