@@ -80,8 +80,12 @@ def test_ward_in_containers_of_four_converges_and_each_node_commands_its_own_bed
         assert "Traceback" not in text
         published.update({name: int(count) for name, count in STATS_LINE.findall(text)})
     # each node's own count: all recorded but the zero command of its shutdown, sent after the
-    # simulator ended the run
+    # simulator closed its bag. Exact by design: the simulator said the run ended, every agent stopped
+    # (one zero) and said how many commands it sent, and the bag stayed open until they were all in.
     assert published == {n: c + 1 for n, c in recorded.items()}
+    texts = [(logs / log).read_text() for log in containers]
+    assert sum(t.count("the run ended (converged): stopped after") for t in texts) == 10
+    assert not any("no odometry for" in t or re.search(r"watchdog_stops=[1-9]", t) for t in texts)  # no watchdog
     assert all(v > 100 for v in recorded.values())
     assert not processes_mentioning(str(bag))
 

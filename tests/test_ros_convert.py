@@ -265,3 +265,12 @@ def test_decode_checks_size_then_bytes_then_fields():
         rc.decode(serialize_message(msg), "goal", PoseStamped, "/b/goal",
                   lambda m: rc.goal_from_pose_stamped(m, "/b/goal"))
     assert err.value.field.startswith("pose")
+
+
+def test_run_status_texts():
+    from furniture_dsm.ros.run_status import RUNNING, ended_text, parse_run
+
+    assert parse_run(RUNNING) is None and parse_run(ended_text("converged")) == "converged"
+    for bad in ("", "ended: ", "done", "ENDED: converged"):
+        with pytest.raises(ValueError):
+            parse_run(bad)

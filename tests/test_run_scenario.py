@@ -24,7 +24,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 RUN_TIMEOUT_S = 120
 AGENTS = ("bed1", "bed2", "bed3")
-EXPECTED_TOPICS = {"/clock", "/markers", "/tf", "/diagnostics", "/scenario", "/params"} | {
+EXPECTED_TOPICS = {"/clock", "/markers", "/tf", "/diagnostics", "/scenario", "/params", "/furniture_sim/run"} | {
     f"/{a}/{t}" for a in AGENTS for t in ("odom", "cmd_vel", "description", "footprint")}
 
 
@@ -72,7 +72,9 @@ def test_bag_reads_back_with_rosbags(lockstep_run):
             elif conn.topic == "/bed1/odom":
                 assert (msg.header.frame_id, msg.child_frame_id) == ("map", "bed1/base_link")
     assert set(counts) == EXPECTED_TOPICS
-    assert counts["/bed1/odom"] == counts["/tf"] == counts["/clock"] == counts["/bed1/cmd_vel"]
+    # lockstep: every state answered once, then the agent's stop when the simulator said the run ended
+    assert counts["/bed1/odom"] == counts["/tf"] == counts["/clock"] == counts["/bed1/cmd_vel"] - 1
+    assert counts["/furniture_sim/run"] == 2  # running, ended
 
 
 def test_bag_reads_back_with_mcap(lockstep_run):

@@ -94,7 +94,7 @@ def trajectory_and_report(path):
     from .scenario import scenario_from_dict
 
     odom: dict[str, dict[int, tuple]] = defaultdict(dict)
-    last_cmd: dict[str, tuple[int, np.ndarray]] = {}
+    last_cmd: dict[str, dict[int, np.ndarray]] = defaultdict(dict)  # per body: log time -> the last command
     goals: dict[str, np.ndarray] = {}
     descriptions: dict[str, object] = {}
     scenario = None
@@ -119,7 +119,7 @@ def trajectory_and_report(path):
                     raise ValueError("non-finite odometry")
                 odom[name][_stamp_ns(msg.header.stamp)] = (pose, twist)
             elif leaf == "cmd_vel":
-                last_cmd[name] = (m.log_time_ns, np.array([msg.linear.x, msg.linear.y, msg.angular.z]))
+                last_cmd[name][m.log_time_ns] = np.array([msg.linear.x, msg.linear.y, msg.angular.z])
             elif leaf == "goal":
                 g = msg.pose
                 goals[name] = np.array([g.position.x, g.position.y, quaternion_yaw(g.orientation)])
@@ -160,8 +160,8 @@ def trajectory_and_report(path):
                 twist[k, j] = states[s][1]
             elif k + 1 < n_rows:
                 twist[k, j] = states[stamps[k + 1]][1]
-            elif n in last_cmd and last_cmd[n][0] == s:
-                twist[k, j] = body_to_map_twist(last_cmd[n][1], pose[k, j, 2])
+            elif s in last_cmd.get(n, {}):  # the answer to the last state (a stop after the run: 1 ns later)
+                twist[k, j] = body_to_map_twist(last_cmd[n][s], pose[k, j, 2])
     goal = np.array([goals.get(n, default_goal[n]) for n in names], float).reshape(n_bodies, 3)
     return Trajectory.from_footprints(footprints, names, goal, priority, controlled,
                                       np.asarray(stamps, float) / NS_PER_S, pose, twist), report

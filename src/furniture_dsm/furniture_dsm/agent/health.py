@@ -33,7 +33,7 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
-from ..health import ERROR, WARN, HealthStatus, summarize
+from ..health import ERROR, OK, WARN, HealthStatus, summarize
 
 __all__ = ["AgentHealth"]
 
@@ -92,13 +92,16 @@ class AgentHealth:
 
     def report(self, *, odometry_age_s: Optional[float], watchdog_stopped: bool, stale: Mapping[str, float],
                priority: float, base_priority: float, rejected: Optional[Mapping[str, int]] = None,
-               foreign: Optional[Mapping[str, int]] = None, restarts: int = 0) -> HealthStatus:
+               foreign: Optional[Mapping[str, int]] = None, restarts: int = 0, run_ended: Optional[str] = None,
+               run_commands: int = 0) -> HealthStatus:
         """The status of the period since the previous report (which starts a new one).
 
         ``odometry_age_s``: since the last own odometry (None: none yet); ``stale``: stale
         neighbour -> margin growth (m); ``priority``: the effective one, ``base_priority`` the
         configured one; ``rejected``: bad messages dropped since the start, by ``topic: field``;
-        ``foreign``: messages ignored since the start, by topic; ``restarts``: new runs since the start.
+        ``foreign``: messages ignored since the start, by topic; ``restarts``: new runs since the start;
+        ``run_ended``: why the simulator ended the run (None while it runs), ``run_commands``: the
+        commands sent in this run (the simulator waits for as many before it closes its bag).
         """
         rejected, foreign = dict(rejected or {}), dict(foreign or {})
         counts = (sum(rejected.values()), sum(foreign.values()), int(restarts))
@@ -106,7 +109,9 @@ class AgentHealth:
         self._last_counts = counts
         lat = np.asarray(self._latency_s) * 1e3
         problems = []
-        if watchdog_stopped:
+        if run_ended is not None:
+            problems.append((OK, f"the run ended ({run_ended}): stopped"))
+        elif watchdog_stopped:
             problems.append((ERROR, f"no odometry for {odometry_age_s or 0.0:.1f} s: stopped (watchdog)"))
         if self._errors:
             problems.append((ERROR, f"{self._errors} decisions failed (commanded zero)"))
@@ -156,6 +161,8 @@ class AgentHealth:
             ("foreign_total", str(counts[1])),
             *((f"foreign {k}", str(v)) for k, v in sorted(foreign.items())),
             ("restarts_total", str(counts[2])),
+            ("run", "running" if run_ended is None else f"ended: {run_ended}"),
+            ("run_commands", str(int(run_commands))),
         )
         self._latency_s.clear()
         self._state_age_s.clear()

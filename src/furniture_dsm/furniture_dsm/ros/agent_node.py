@@ -44,6 +44,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from diagnostic_msgs.msg import DiagnosticArray
+from std_msgs.msg import String
 from furniture_msgs.msg import AgentDescription
 
 
@@ -63,6 +64,7 @@ from .odometry import OdometryReader
 from .peers import PeerInbox
 from .qos import (COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, LATCHED_SUBSCRIPTION_QOS, ODOM_SUBSCRIPTION_QOS,
                   STATE_QOS)
+from .run_status import RUN_TOPIC, parse_run
 from .runtime import run_node
 
 __all__ = ["AgentNode", "main", "name_from_args"]
@@ -143,6 +145,8 @@ class AgentNode(Node):
         #: Per neighbour, the last valid description of every publisher heard, and the one taken.
         self.descriptions = Claimants()
         self._stopped = False
+        #: Why the simulator ended the run (its /furniture_sim/run), None while it runs.
+        self._run_ended: Optional[str] = None
         self._peer_subs: dict[str, list] = {}
         self._identified: list[IdentifiedSubscription] = []
         self._odom_readers: dict[str, OdometryReader] = {}  # per sender (N x N messages per step)
@@ -171,7 +175,7 @@ class AgentNode(Node):
                       "descriptions": 0, "rejected": {}, "foreign": {}, "repeated": 0, "resent": 0, "restarts": 0,
                       "cmd_vel_publishers_max": 0, "odom_publishers_max": 0, "last_stamp_ns": -1,
                       "horizon_max_s": 0.0, "compensated": 0,
-                      "horizon_sum_s": 0.0, "too_late": 0}
+                      "horizon_sum_s": 0.0, "too_late": 0, "run_commands": 0}
         self.last_decision = None
 
         n = self.agent_name
@@ -183,6 +187,7 @@ class AgentNode(Node):
         # odometry arrives raw with its publisher and is read by an OdometryReader (N x N per step)
         self._identify(Odometry, rc.agent_topic(n, "odom"), self._on_own_odom, source_time=True)
         self.create_subscription(PoseStamped, rc.agent_topic(n, "goal"), self._on_goal, STATE_QOS, raw=True)
+        self._identify(String, RUN_TOPIC, self._on_run, LATCHED_SUBSCRIPTION_QOS)
         self._watchdog = self.create_timer(self.config.period_s, self._on_watchdog)
         if self._inbox is not None:
             self._retry = self.create_timer(PEER_WAIT_FRACTION * self.config.period_s, self._try_answer)
@@ -347,6 +352,8 @@ class AgentNode(Node):
         elif kind == Responder.OLD:
             self.stats["duplicates"] += 1  # an older state than the one answered: keep the pose
             return
+        elif self._run_ended is not None:
+            return  # a state of the run that ended, taken after the simulator said so: not answered
         self.stats["last_stamp_ns"] = max(self.stats["last_stamp_ns"], stamp)
         self._pose, self._own_source_ns = pose, source_ns
         self.latency.observe(stamp, source_ns)
@@ -373,6 +380,8 @@ class AgentNode(Node):
         self.sent.reset()
         self._last_twist = None
         self._drained_for_ns = None
+        self._run_ended = None
+        self.stats["run_commands"] = 0
         self.stats["last_stamp_ns"] = stamp_ns
         if self._goal_held:
             self._goal = None  # hold the first pose of the new run
@@ -388,10 +397,10 @@ class AgentNode(Node):
         copy arriving after the step could be taken as the answer to the next state)."""
         self.stats["repeated"] += 1
         subscribers = self._cmd_pub.get_subscription_count()
-        if self._last_twist is not None and self.config.lockstep and subscribers > self._answer_subscribers:
-            self._cmd_pub.publish(rc.twist_msg(self._last_twist))
+        if (self._last_twist is not None and self.config.lockstep and subscribers > self._answer_subscribers
+                and self._run_ended is None):
+            self._publish_command(self._last_twist)
             self._answer_subscribers = subscribers
-            self.stats["published"] += 1
             self.stats["resent"] += 1
 
     def _on_peer_odom(self, name: str, data: bytes, gid: bytes) -> None:
@@ -509,9 +518,8 @@ class AgentNode(Node):
         elif self.responder.deferred:
             self._try_answer()
         elif not self._stopped and self.responder.odometry_stale(now, self.config.odom_timeout_s):
-            self._cmd_pub.publish(rc.twist_msg((0.0, 0.0, 0.0)))
+            self._publish_command(np.zeros(3))
             self.sent.sent(time.time_ns(), np.zeros(3))
-            self.stats["published"] += 1
             self.stats["watchdog_stops"] += 1
             self._stopped = True
             self.get_logger().warning(f"no odometry for {self.config.odom_timeout_s:g} s: stopping")
@@ -597,6 +605,10 @@ class AgentNode(Node):
         return self.latency.horizon_s(self._own_source_ns, now_ns), max(now_ns - self._own_source_ns, 0) / 1e9
 
     def _try_answer(self) -> None:
+        if self._run_ended is not None:  # nothing is answered once the simulator ended the run
+            if self._retry is not None:
+                self._retry.cancel()
+            return
         if self.responder.pending_ns is not None and too_late(self.config, self._state_age(time.time_ns())[0]):
             # the answer will be a stop whatever the neighbours say: do not read them (an overloaded
             # machine needs its CPU to catch up) and do not wait for them
@@ -647,11 +659,10 @@ class AgentNode(Node):
             self.get_logger().error(f"cannot compute a command, stopping:\n{traceback.format_exc()}",
                                     throttle_duration_sec=5.0)
             decision, twist = None, np.zeros(3)
-        self._cmd_pub.publish(rc.twist_msg(twist))
+        self._publish_command(twist)
         self.sent.sent(time.time_ns(), twist)
         self._last_twist = np.array(twist, float)
         self._answer_subscribers = self._cmd_pub.get_subscription_count()
-        self.stats["published"] += 1
         now = self._now_s()
         arrival_s = self.responder.pending_since_s
         self.responder.answered(now)
@@ -687,7 +698,8 @@ class AgentNode(Node):
                                     watchdog_stopped=self._stopped, stale=self.peers.stale,
                                     priority=self.urgency.priority, base_priority=self.config.priority,
                                     rejected=self.stats["rejected"], foreign=self.stats["foreign"],
-                                    restarts=self.stats["restarts"])
+                                    restarts=self.stats["restarts"], run_ended=self._run_ended,
+                                    run_commands=self.stats["run_commands"])
         self._diagnostics_pub.publish(diagnostic_array([status], self.get_clock().now().nanoseconds))
 
     def drain_peers(self) -> int:
@@ -704,12 +716,43 @@ class AgentNode(Node):
             inbox.destroy()
         super().destroy_node()
 
+    def _publish_command(self, twist) -> None:
+        """Send ``twist`` (body frame) on /<name>/cmd_vel and count it (``published``; ``run_commands``
+        for the run under way)."""
+        self._cmd_pub.publish(rc.twist_msg(twist))
+        self.stats["published"] += 1
+        self.stats["run_commands"] += 1
+
+    def _on_run(self, data: bytes, gid: bytes) -> None:
+        """/furniture_sim/run from the simulator (the node publishing this agent's odometry): once it
+        says the run ended, stop on purpose: one zero command, nothing answered any more, and the count
+        of this run's commands in /diagnostics at once (the simulator waits for them before it closes
+        its bag; :mod:`.run_status`)."""
+        odom_topic = rc.agent_topic(self.agent_name, "odom")
+        odom = self.odom_sources.bound(odom_topic)
+        node = self.graph.node_of(RUN_TOPIC, gid)
+        if odom is None or node is None or node != self.graph.node_of(odom_topic, odom):
+            return  # not this agent's simulator (or no run of it yet): nothing to stop
+        try:
+            ended = rc.decode(data, "run", String, RUN_TOPIC, lambda m: parse_run(m.data))
+        except (ConfigError, ValueError) as exc:
+            self._warn(f"{RUN_TOPIC}: data", f"ignoring {RUN_TOPIC}: {exc}")
+            return
+        if ended is None or self._run_ended is not None:
+            return
+        self._run_ended = ended
+        self._publish_command(np.zeros(3))
+        self.sent.sent(time.time_ns(), np.zeros(3))
+        self._last_twist = np.zeros(3)
+        self._stopped = True
+        self.get_logger().info(f"the run ended ({ended}): stopped after {self.stats['run_commands']} commands")
+        self._publish_diagnostics()
+
     def stop_command(self, timeout_s: float = 0.5) -> None:
         """Command zero (the node is shutting down: a bed without its controller stands still) and
         wait up to ``timeout_s`` for the simulator to acknowledge it."""
         try:
-            self._cmd_pub.publish(rc.twist_msg((0.0, 0.0, 0.0)))
-            self.stats["published"] += 1
+            self._publish_command(np.zeros(3))
         except Exception as exc:  # noqa: BLE001 - shutting down: the simulator's timeout covers the rest
             self.get_logger().warning(f"zero command at shutdown failed: {exc}")
             return

@@ -48,6 +48,8 @@ SIM_PARAMETERS: tuple[Spec, ...] = (
          read_only=True),
     Spec("exit_on_done", "bool", True, "-", "the node ends (main returns) when the run ends: converged, max_steps, "
          "standstill or timeout"),
+    Spec("end_drain_s", "float", 5.0, "s", "after the run ends, keep the bag open at most this long for the commands "
+         "every live agent says it sent (its /diagnostics run_commands)", ge=0.0),
     Spec("cmd_timeout_s", "float", 0.25, "s", "realtime: a command older than this counts as zero", gt=0.0),
     Spec("startup_timeout_s", "float", 60.0, "s", "wait at most this long for every agent to appear; 0: forever",
          ge=0.0),
@@ -96,6 +98,7 @@ class SimConfig:
     max_angular_acceleration: float = 0.0
     allow_teleop: tuple = ()
     source_timeout_s: float = 3.0
+    end_drain_s: float = 5.0
 
     @property
     def lockstep(self) -> bool:
@@ -242,4 +245,5 @@ def sim_config(values: Mapping[str, Any]) -> SimConfig:
         max_angular_acceleration=_acceleration(values, "max_angular_acceleration", mode,
                                                DEFAULT_ANGULAR_ACCELERATION),
         allow_teleop=_operators(values), source_timeout_s=_value(values, "source_timeout_s"),
+        end_drain_s=_value(values, "end_drain_s"),
     )

@@ -22,6 +22,7 @@ from std_msgs.msg import String
 from furniture_dsm.law import Params, params_to_dict
 from furniture_dsm.ros.convert import DESCRIPTION_TYPE, agent_topic
 from furniture_dsm.ros.diagnostics import DIAGNOSTICS_TOPIC
+from furniture_dsm.ros.run_status import RUN_TOPIC
 from furniture_dsm.ros.qos import CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, STATE_QOS, TF_QOS
 
 from ..bag import BagWriter, TopicQos
@@ -65,7 +66,8 @@ def body_topics(name: str) -> list[tuple[str, str, QoSProfile]]:
 
 def bag_topics(scenario: Scenario) -> list[tuple[str, str, QoSProfile]]:
     """Every recorded topic of a run of ``scenario``: ``(name, msgtype, the live QoS)``."""
-    topics = [(SCENARIO_TOPIC, "std_msgs/msg/String", LATCHED_QOS), (PARAMS_TOPIC, "std_msgs/msg/String", LATCHED_QOS)]
+    topics = [(SCENARIO_TOPIC, "std_msgs/msg/String", LATCHED_QOS), (PARAMS_TOPIC, "std_msgs/msg/String", LATCHED_QOS),
+              (RUN_TOPIC, "std_msgs/msg/String", LATCHED_QOS)]
     topics += [(agent_topic(a.name, "odom"), "nav_msgs/msg/Odometry", STATE_QOS) for a in scenario.agents]
     topics += [(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", CLOCK_QOS),
                (MARKERS_TOPIC, "visualization_msgs/msg/MarkerArray", STATE_QOS),

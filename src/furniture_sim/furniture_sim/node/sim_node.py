@@ -61,6 +61,7 @@ from furniture_dsm.ros.identity import IdentifiedSubscription, gid_text
 from furniture_dsm.ros.markers import SceneMarkers
 from furniture_dsm.ros.qos import (CLOCK_QOS, CMD_SUBSCRIPTION_QOS, DIAGNOSTICS_QOS, LATCHED_QOS,
                                    LATCHED_SUBSCRIPTION_QOS, ODOM_SUBSCRIPTION_QOS, STATE_QOS, TF_QOS)
+from furniture_dsm.ros.run_status import RUN_TOPIC, RUNNING, ended_text
 from furniture_dsm.ros.runtime import run_node
 from furniture_dsm.sources import Claimants, SourceTable
 
@@ -163,6 +164,12 @@ class SimNode(Node):
         self._markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, STATE_QOS)
         self._tf_pub = self.create_publisher(TFMessage, TF_TOPIC, TF_QOS)
         self._latched_pubs = []
+        self._run_pub = self.create_publisher(String, RUN_TOPIC, LATCHED_QOS)
+        #: The end of the run: commands received per (agent, publisher GID); each agent's count of the
+        #: commands it sent in the run, from its /diagnostics once the run ended (run_status).
+        self._cmd_received: dict[tuple[str, bytes], int] = {}
+        self._run_commands: dict[str, int] = {}
+        self._drained = False
         for topic, msg in ((SCENARIO_TOPIC, scenario_string(sc)), (PARAMS_TOPIC, params_string(cfg.params))):
             pub = self.create_publisher(String, topic, LATCHED_QOS)  # (recorded when the bag opened)
             pub.publish(msg)
@@ -333,6 +340,7 @@ class SimNode(Node):
         self.started_s = time.monotonic()
         self._last_progress_s = self.started_s
         self.get_logger().info(f"every agent is up: {self.config.mode} run starts")
+        self._say_run(RUNNING)
         self._publish_state()
         if not self.config.lockstep:
             self._tick_timer = self.create_timer(self.config.scenario.dt, self._on_tick)
@@ -405,7 +413,11 @@ class SimNode(Node):
         except ConfigError as exc:
             self._reject(f"{topic}: {exc.field}", f"dropping command: {exc}")
             return
-        self._record(topic, data)
+        # a command after the run ended (an agent's stop) is recorded 1 ns after the run's last state, so
+        # that replay takes the answer to that state as its twist, not the stop
+        self._record(topic, data, None if self.done is None else self.run.stamp_ns + 1)
+        if not operator:
+            self._cmd_received[(name, gid)] = self._cmd_received.get((name, gid), 0) + 1
         if self.started_s is None or self.done is not None:
             return
         st = self.run.stats[name]
@@ -591,6 +603,18 @@ class SimNode(Node):
 
     def _on_diagnostics(self, data: bytes) -> None:
         self._record(DIAGNOSTICS_TOPIC, data, 0 if self.started_s is None else None)
+        if self.done is not None and not self._drained:  # the agents' count of their commands
+            try:
+                statuses = rc.decode(data, "diagnostics", DiagnosticArray, DIAGNOSTICS_TOPIC).status
+            except ConfigError:
+                return
+            for status in statuses:
+                values = {kv.key: kv.value for kv in status.values}
+                if status.hardware_id in self.run.stats and values.get("run", "").startswith("ended"):
+                    try:
+                        self._run_commands[status.hardware_id] = int(values.get("run_commands", ""))
+                    except ValueError:
+                        continue
 
     def _publish_diagnostics(self) -> None:
         """/diagnostics: the simulator's health over the last period (:mod:`.health`)."""
@@ -662,6 +686,40 @@ class SimNode(Node):
         if self._tick_timer is not None:
             self._tick_timer.cancel()
         self.get_logger().info(self.summary())
+        if self.started_s is not None:
+            self._say_run(ended_text(self.done))
+            self._drain_timer = self.create_timer(READY_POLL_S, lambda: None)  # wakes the executor's done check
+        else:
+            self._drained = True
+
+    def _say_run(self, text: str) -> None:
+        """/furniture_sim/run (latched, recorded): ``running`` or ``ended: <reason>`` (run_status)."""
+        msg = String(data=text)
+        self._run_pub.publish(msg)
+        self._record(RUN_TOPIC, serialize_message(msg), None if self.started_s is not None else 0)
+
+    def drained(self) -> bool:
+        """The run has ended and every live agent's commands of the run are in (as many received from its
+        cmd_vel publisher as its /diagnostics says it sent), or ``end_drain_s`` has passed (said once,
+        naming the agents missing). An agent whose cmd_vel publisher left the graph is not waited for."""
+        if self._drained or self.done is None:
+            return self._drained
+        missing = []
+        for name in self.run.controlled:
+            topic = rc.agent_topic(name, "cmd_vel")
+            gid = self.cmd_sources.bound(topic)
+            if gid is None or gid not in self.graph.publisher_gids(topic):
+                continue
+            want = self._run_commands.get(name)
+            if want is None or self._cmd_received.get((name, gid), 0) < want:
+                missing.append(name)
+        if missing and time.monotonic() - self.ended_s < self.config.end_drain_s:
+            return False
+        if missing:
+            self.get_logger().warning(f"the run ended {self.config.end_drain_s:g} s ago and {', '.join(missing)} "
+                                      "did not confirm their commands: the bag may lack their last ones")
+        self._drained = True
+        return True
 
     def wall_s(self) -> float:
         """Wall time since the start (s; 0 before it), up to the end once ended."""
@@ -750,7 +808,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             node.get_logger().info(f"{why}: stopping")
 
     status, node = run_node(list(sys.argv if argv is None else argv), SimNode,
-                            done=lambda node: node.done is not None and node.config.exit_on_done,
+                            done=lambda node: node.done is not None and node.config.exit_on_done and node.drained(),
                             on_stop=stopped, cleanup=SimNode.close)
     if node is None:
         return status
