@@ -10,8 +10,17 @@ import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+# Property tests draw their examples from a fixed seed by default ("ci"): a fresh clone runs the
+# examples the last one ran, so a landing never depends on the draw. HYPOTHESIS_PROFILE=explore
+# draws new examples on every run (how the two fresh-clone failures of issue 21 were found and then
+# searched for again: 5 seeds over every property test, 60 over the rotation symmetry).
+settings.register_profile("ci", derandomize=True, database=None)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 

@@ -50,6 +50,7 @@ def test_container_exits_2_with_one_line(ros_domain, args, message):
     assert len(lines) == 1 and lines[0].startswith(message), res.stderr
 
 
+@pytest.mark.long
 def test_ward_in_containers_of_four_converges_and_each_node_commands_its_own_bed(repo_root, ros_domain, tmp_path):
     """The ward (10 beds, realtime) in three containers (4, 4, 2 agents): every bed converges, no
     overlap, and every /<name>/cmd_vel was published by that agent's own node alone (the
@@ -106,6 +107,7 @@ def _two_groups(tmp_path) -> tuple:
     return path, agents
 
 
+@pytest.mark.long
 def test_sigkill_of_a_container_kills_its_agents_the_others_arrive(ros_domain, tmp_path):
     """SIGKILL of one container (bed4..bed6): its three bodies are held still by the simulator at
     once, the other container's agents keep avoiding them and arrive; SIGTERM then stops the live

@@ -367,6 +367,7 @@ def test_an_agent_that_reads_its_odometry_late_compensates_then_stops(ros):
 # -- 4. dead processes ----------------------------------------------------------------------------------------
 
 
+@pytest.mark.long
 def test_kill_9_of_an_agent_body_held_others_arrive_restarted_agent_rejoins(ros, three_beds, tmp_path):
     # three_beds with bed2 moved to the room's far side: wherever it dies it must not stand across
     # bed1's or bed3's path or beside a goal, where a frozen bed blocks the others for good under
@@ -572,6 +573,7 @@ def _log_time(line: str) -> float:
     return float(line.split("] [", 1)[1].split("]", 1)[0])
 
 
+@pytest.mark.long
 def test_intruders_are_ignored_flagged_recorded_and_reported(ros, ros_domain, repo_root, three_beds, tmp_path):
     """Items 7-9 of issue 13, with real outside processes around a realtime run_scenario.sh run:
 
