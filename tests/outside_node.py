@@ -5,6 +5,7 @@ intruder's node would be). Run as a process of its own:
     python tests/outside_node.py ghost --name ghost --x 20 --y 20 --seconds 30
     python tests/outside_node.py description --name bed2 --priority 1000 --seconds 30    # a spoofed one
     python tests/outside_node.py description --name bed2 --pad-bytes 600000 --seconds 30  # a huge one
+    python tests/outside_node.py odom --node odom_spoofer --name bed2 --x 50 --y 50 --hz 20   # spoofed odometry
 
 Every publisher has rclpy's default QoS (reliable, volatile, depth 10) except descriptions and
 footprints, which are latched (transient local, depth 1) as the description topics are. It prints
@@ -50,7 +51,7 @@ def main(argv=None) -> int:
 
 def _run(argv) -> int:
     p = argparse.ArgumentParser()
-    p.add_argument("kind", choices=("twist", "ghost", "description"))
+    p.add_argument("kind", choices=("twist", "ghost", "description", "odom"))
     p.add_argument("--node", default="outsider")
     p.add_argument("--topic", default="/bed1/cmd_vel")
     p.add_argument("--name", default="ghost")
@@ -65,6 +66,21 @@ def _run(argv) -> int:
     rclpy.init()
     node = rclpy.create_node(args.node)
     end = time.monotonic() + args.seconds
+    if args.kind == "odom":  # another node's odometry of an existing body, stamped by the wall clock
+        pub = node.create_publisher(Odometry, f"/{args.name}/odom", 10)
+        msg = Odometry()
+        msg.header.frame_id = "map"
+        msg.child_frame_id = f"{args.name}/base_link"
+        msg.pose.pose.position.x, msg.pose.pose.position.y = args.x, args.y
+        msg.pose.pose.orientation.w = 1.0
+        print("ready", flush=True)
+        start = time.monotonic()
+        while time.monotonic() < end:
+            t = time.monotonic() - start
+            msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), int((t % 1.0) * 1e9)
+            pub.publish(msg)
+            time.sleep(1.0 / args.hz)
+        return 0
     if args.kind == "twist":
         pub = node.create_publisher(Twist, args.topic, 10)  # the stock default profile
         msg = Twist()

@@ -70,6 +70,7 @@ def three_beds(repo_root):
 
 
 def _agent(ros, name, **params):
+    params.setdefault("state_source", "/probe")  # the tests' stand-in simulator publishes the odometry
     overrides = [Parameter(k, value=v) for k, v in params.items()]
     return ros.add(AgentNode(name, context=ros.context, parameter_overrides=overrides))
 

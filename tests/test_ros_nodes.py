@@ -39,6 +39,7 @@ def ros(ros_domain):
 
 
 def _agent(ros, name, **params):
+    params.setdefault("state_source", "/probe")  # the tests' stand-in simulator publishes the odometry
     overrides = [Parameter(k, value=v) for k, v in params.items()]
     return ros.add(AgentNode(name, context=ros.context, parameter_overrides=overrides))
 
@@ -359,7 +360,7 @@ def test_sim_node_finds_a_scenario_by_name(ros, repo_root):
 
 def _fake_world(ros, agent, peer="bed2"):
     """A probe standing in for a simulator: bed1's and a neighbour's odometry, bed1's commands."""
-    probe = ros.node("world")
+    probe = ros.node("probe")
     desc = probe.create_publisher(AgentDescription, f"/{peer}/description", LATCHED_QOS)
     desc.publish(rc.description_msg(peer, Circle(0.3, 0.5), 1.0))
     odom1 = probe.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
@@ -398,7 +399,7 @@ def test_lockstep_answer_lost_before_the_simulator_matched_is_sent_again(ros, tm
     new subscriber matched since, sends the same answer again, and the run goes on."""
     scenario = _write_scenario(tmp_path / "s.yaml", [dict(name="bed1", **BED, start=[0.0, 0.0, 0.0],
                                                           goal=[0.5, 0.0, 0.0])])
-    agent = _agent(ros, "bed1", **BED, goal=[0.5, 0.0, 0.0], lockstep=True)
+    agent = _agent(ros, "bed1", **BED, state_source="/furniture_sim", goal=[0.5, 0.0, 0.0], lockstep=True)
     sim = ros.add(SimNode(context=ros.context, parameter_overrides=[
         Parameter("scenario", value=str(scenario)), Parameter("mode", value="lockstep")]))
     sim._cmd_subs["bed1"].destroy()  # no reader yet when state 0 goes out and is answered
@@ -424,7 +425,7 @@ def test_a_stock_teleop_node_matches_and_drives_only_when_allowed(ros, tmp_path)
     sim = ros.add(SimNode(context=ros.context, parameter_overrides=[
         Parameter("scenario", value=str(scenario)), Parameter("mode", value="realtime"),
         Parameter("allow_teleop", value="/teleop"), Parameter("exit_on_done", value=False)]))
-    _agent(ros, "bed1", **BED, goal=[8.0, 0.0, 0.0])
+    _agent(ros, "bed1", **BED, state_source="/furniture_sim", goal=[8.0, 0.0, 0.0])
     with OutsideNode("twist", "--node", "intruder", "--vx", 5.0, "--hz", 100, "--seconds", 60):
         assert ros.spin_until(lambda: sim.started_s is not None and sim.run.sim.pose[0, 0] > 0.5, 30.0)
         with OutsideNode("twist", "--node", "teleop", "--vx", -0.4, "--hz", 20, "--seconds", 60):

@@ -31,6 +31,7 @@ from ..errors import ConfigError
 from ..law import (ALGORITHMS, SHAPES, Bodies, Command, Params, Shape, advance_poses, body_to_map_twist,
                    check_algorithm, clip_twist, compute_twists, heading_error, law, load_params, map_to_body_twist,
                    shape_from_dict)
+from ..law.inputs import check_body, check_state
 from ..law.shapes import shape_class
 from ..law.urgency import effective_priority, initial_progress, update_progress
 from ..spec import Spec, check
@@ -118,6 +119,9 @@ AGENT_PARAMETERS: tuple[Spec, ...] = (
          "another one replaces it only once it has been silent this long or left the ROS graph (a restarted "
          "simulator), until then its messages are ignored as foreign (longer than the simulator's 2 s lockstep "
          "republish period)", gt=0.0),
+    Spec("state_source", "str", "/furniture_sim", "-", "the node (fully qualified) whose odometry the agent acts on, "
+         "its own and its neighbours': the simulator, or on real robots the relay of their localisation; odometry "
+         "from any other node is ignored, counted and reported"),
 )
 _SPECS = {p.name: p for p in AGENT_PARAMETERS}
 
@@ -144,6 +148,7 @@ class AgentConfig:
     latency_threshold_s: float = 0.1
     max_latency_s: float = 0.25
     latency_margin_speed_m_s: float = 0.5
+    state_source: str = "/furniture_sim"
 
     @property
     def urgency(self) -> bool:
@@ -209,6 +214,9 @@ def agent_config(values: Mapping[str, Any], params: Optional[Params] = None) -> 
             raise ConfigError(SOURCE, "params_file", str(exc)) from None
     algorithm = _value(values, "algorithm") or params.algorithm
     check_algorithm(algorithm, SOURCE, "algorithm")
+    check_body(footprint, priority, params.inputs, SOURCE)  # the law's input bounds: as a neighbour sees it
+    if goal is not None:
+        check_state(goal, (0.0, 0.0, 0.0), params.inputs, SOURCE, "goal.")
     return AgentConfig(name=name, footprint=footprint, priority=priority, goal=goal, algorithm=algorithm,
                        params=params, rate_hz=rate, lockstep=lockstep, odom_timeout_s=odom_timeout,
                        discovery_period_s=discovery, params_file=params_file, stale_after_s=stale_after,
@@ -216,7 +224,16 @@ def agent_config(values: Mapping[str, Any], params: Optional[Params] = None) -> 
                        latency_compensation=_value(values, "latency_compensation"),
                        latency_threshold_s=_value(values, "latency_threshold_s"),
                        max_latency_s=_value(values, "max_latency_s"),
-                       latency_margin_speed_m_s=_value(values, "latency_margin_speed_m_s"))
+                       latency_margin_speed_m_s=_value(values, "latency_margin_speed_m_s"),
+                       state_source=_state_source(_value(values, "state_source")))
+
+
+def _state_source(node: str) -> str:
+    """``state_source``: a fully qualified node name (``/furniture_sim``, ``/ward2/relay``)."""
+    if not re.fullmatch(r"(/[A-Za-z_][A-Za-z0-9_]*)+", node):
+        raise ConfigError(SOURCE, "state_source", f"must be a fully qualified node name such as /furniture_sim, "
+                                                  f"got {node!r}")
+    return node
 
 
 @dataclass
@@ -228,6 +245,9 @@ class Peer:
     stamp_ns: Optional[int] = None
     pose: Optional[np.ndarray] = None
     twist: Optional[np.ndarray] = None
+    #: Its odometry has a publisher that may be the state source (as the agent last looked): a peer
+    #: that never sent a state is waited for only then (a stranger's description alone stalls nobody).
+    sends_states: bool = True
 
     @property
     def complete(self) -> bool:
@@ -307,6 +327,18 @@ class PeerTable:
         self._update_lag(name, peer)
         return changed
 
+    def stateless(self) -> list[str]:
+        """Described peers that have not sent a state yet (sorted)."""
+        return sorted(n for n, p in self._peers.items() if p.footprint is not None and p.stamp_ns is None)
+
+    def expect_states(self, name: str, sends: bool) -> None:
+        """Whether ``name``'s odometry has a publisher that may be the state source (see
+        :attr:`Peer.sends_states`); a peer not known yet is added."""
+        peer = self._peers.setdefault(name, Peer())
+        if peer.sends_states != bool(sends):
+            peer.sends_states = bool(sends)
+            self._update_lag(name, peer)
+
     def observe(self, name: str, stamp_ns: int, pose, twist_map) -> bool:
         """Record a peer's odometry: pose [x, y, yaw] and map-frame twist [vx, vy, omega].
 
@@ -349,7 +381,7 @@ class PeerTable:
 
     @staticmethod
     def _lags(p: Peer, stamp_ns: int, since_ns: Optional[int]) -> bool:
-        if p.footprint is None:
+        if p.footprint is None or (p.stamp_ns is None and not p.sends_states):
             return False
         if p.stamp_ns is not None and p.stamp_ns >= stamp_ns:
             return False

@@ -58,6 +58,8 @@ class AgentHealth:
         self._latency_s: list[float] = []
         self._missed = 0
         self._errors = 0
+        self._bad_input = 0
+        self.bad_input_total = 0
         self._emergency_stop = False
         self._state_age_s: list[float] = []
         self._compensated = 0
@@ -68,12 +70,15 @@ class AgentHealth:
 
     def answered(self, latency_s: Optional[float], emergency_stop: bool = False, error: bool = False,
                  neighbours: Sequence[str] = (), state_age_s: Optional[float] = None, compensated: bool = False,
-                 too_late: bool = False) -> None:
+                 too_late: bool = False, bad_input: bool = False) -> None:
         """One answer: ``latency_s`` from its odometry's arrival (None: unknown), the decision's
         emergency stop, or a failed decision; ``neighbours``: the bodies it avoided;
         ``state_age_s``: the own state's age when answered, ``compensated`` / ``too_late``: what
-        the decision did about it."""
+        the decision did about it; ``bad_input``: the law stopped on a neighbour outside its bounds."""
         self._neighbours = tuple(neighbours)
+        if bad_input:
+            self._bad_input += 1
+            self.bad_input_total += 1
         if state_age_s is not None:
             self._state_age_s.append(float(state_age_s))
         self._compensated += bool(compensated)
@@ -115,6 +120,9 @@ class AgentHealth:
             problems.append((ERROR, f"no odometry for {odometry_age_s or 0.0:.1f} s: stopped (watchdog)"))
         if self._errors:
             problems.append((ERROR, f"{self._errors} decisions failed (commanded zero)"))
+        if self._bad_input:
+            problems.append((ERROR, f"{self._bad_input} answers stopped by the law's input check (a neighbour's "
+                                    "state or description outside params.inputs; bad_input)"))
         age_ms = np.asarray(self._state_age_s) * 1e3
         if self._too_late:
             problems.append((ERROR, f"{self._too_late} own states too old to act on (up to {age_ms.max():.0f} ms): "
@@ -155,6 +163,7 @@ class AgentHealth:
             ("missed_deadlines", str(self._missed)),
             ("missed_deadlines_total", str(self.missed_total)),
             ("errors_total", str(self.errors_total)),
+            ("bad_input_total", str(self.bad_input_total)),
             ("neighbours", ", ".join(self._neighbours)),
             ("rejected_total", str(counts[0])),
             *((f"rejected {k}", str(v)) for k, v in sorted(rejected.items())),
@@ -169,4 +178,5 @@ class AgentHealth:
         self._compensated = self._too_late = 0
         self._missed = 0
         self._errors = 0
+        self._bad_input = 0
         return HealthStatus(self.status_name, self.agent, level, message, values)

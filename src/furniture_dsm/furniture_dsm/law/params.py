@@ -119,7 +119,8 @@ class InputParams:
     max_linear_speed: float = _p(50.0, "m/s", "largest speed of a neighbour", gt=0.0)
     max_angular_speed: float = _p(50.0, "rad/s", "largest |omega| of a neighbour", gt=0.0)
     max_size: float = _p(100.0, "m", "largest footprint extent, margin or control-point arm of a neighbour", gt=0.0)
-    priority_range: float = _p(1.0e9, "-", "a neighbour's priority must lie in [1/this, this]", gt=1.0)
+    priority_range: float = _p(1.0e9, "-", "a neighbour's priority must lie in [1/this, this] (at least 10: a "
+                               "range below makes no sense for priorities that span decades, Eq 7)", ge=10.0)
 
 
 @dataclass(frozen=True)

@@ -54,11 +54,12 @@ from ..agent.core import (AGENT_PARAMETERS, DESCRIPTION_MIN_PERIOD_S, AgentConfi
 from ..agent.health import AgentHealth
 from ..errors import ConfigError, bounded
 from ..law.controller import warm_up
+from ..law.inputs import check_state
 from ..sources import FOREIGN, REBOUND, Claimants, SourceTable
 from . import convert as rc
 from . import parameters
 from .diagnostics import DIAGNOSTICS_PERIOD_S, DIAGNOSTICS_TOPIC, diagnostic_array
-from .graph import RESCAN_PERIODS, GraphWatcher, TopicList
+from .graph import RESCAN_PERIODS, UNKNOWN_NODE, GraphWatcher, TopicList
 from .identity import IdentifiedSubscription, gid_text, publisher_gid
 from .odometry import OdometryReader
 from .peers import PeerInbox
@@ -175,7 +176,8 @@ class AgentNode(Node):
                       "descriptions": 0, "rejected": {}, "foreign": {}, "repeated": 0, "resent": 0, "restarts": 0,
                       "cmd_vel_publishers_max": 0, "odom_publishers_max": 0, "last_stamp_ns": -1,
                       "horizon_max_s": 0.0, "compensated": 0,
-                      "horizon_sum_s": 0.0, "too_late": 0, "run_commands": 0}
+                      "horizon_sum_s": 0.0, "too_late": 0, "run_commands": 0, "unverified": 0,
+                      "bad_input": 0}
         self.last_decision = None
 
         n = self.agent_name
@@ -251,16 +253,17 @@ class AgentNode(Node):
             self.get_logger().warning(bounded(text) + (f" ({held} more like it in the last {WARNING_PERIOD_S:g} s)"
                                                        if held else ""))
 
-    def _foreign(self, topic: str, gid: bytes, what: str) -> None:
-        """A message of ``topic`` from another publisher than the one it is taken from: ignored, counted, warned."""
+    def _foreign(self, topic: str, gid: bytes, what: str, why: Optional[str] = None) -> None:
+        """A message of ``topic`` from another publisher than the one it is taken from: ignored, counted, warned
+        (``why``: the reason, default: the topic is taken from another publisher)."""
         foreign = self.stats["foreign"]
         foreign[topic] = foreign.get(topic, 0) + 1
         key = f"{topic}: foreign"
         if self._throttle.would_say(key, self._now_s()):
             node = self.graph.node_of(topic, gid) or "a node the graph does not know yet"
             bound = self.odom_sources.bound(topic) or self.descriptions.table.bound(topic)
-            self._say(key, f"ignoring {what} on {topic} from {node} (publisher {gid_text(gid)}): it is taken from "
-                           f"{self.graph.node_of(topic, bound) or 'its first publisher'}")
+            why = why or f"it is taken from {self.graph.node_of(topic, bound) or 'its first publisher'}"
+            self._say(key, f"ignoring {what} on {topic} from {node} (publisher {gid_text(gid)}): {why}")
 
     # -- parameters ----------------------------------------------------------------------------
 
@@ -324,9 +327,19 @@ class AgentNode(Node):
             if reader is None:
                 reader = self._odom_readers[name] = OdometryReader(name, topic)
             stamp, pose, twist = reader(data)
+            check_state(pose, twist, self.config.params.inputs, topic)  # the law's bounds, at the door
         except ConfigError as exc:
             self._warn(f"{topic}: {exc.field}", f"dropping odometry: {exc}")
             return None
+        if gid != self.odom_sources.bound(topic):  # a publisher not taken yet: is it the state source?
+            node = self.graph.node_of(topic, gid)
+            if node is None:  # the graph has not named it yet (a few ms after its first message): not yet
+                self.stats["unverified"] += 1
+                return None
+            if node != self.config.state_source:
+                self._foreign(topic, gid, "odometry", f"only {self.config.state_source}'s odometry is acted on "
+                                                      "(parameter state_source)")
+                return None
         verdict = self.odom_sources.check(topic, gid, self._now_s(), lambda: self.graph.publisher_gids(topic))
         if verdict == FOREIGN:
             self._foreign(topic, gid, "odometry")
@@ -428,7 +441,7 @@ class AgentNode(Node):
         topic = rc.agent_topic(name, "description")
         try:
             desc = rc.decode(data, "description", AgentDescription, topic,
-                             lambda m: rc.description_from_msg(m, name, topic))
+                             lambda m: rc.description_from_msg(m, name, topic, self.config.params.inputs))
         except ConfigError as exc:
             self._warn(f"{topic}: {exc.field}", f"ignoring description: {exc}")
             return
@@ -472,6 +485,7 @@ class AgentNode(Node):
             if chosen == bound:
                 return
         desc = self.descriptions.get(name, chosen)
+        self._expect_states(name)
         try:
             changed = self.peers.describe(name, desc.footprint, desc.priority, topic,
                                           replace=chosen != bound and bound is not None)
@@ -491,6 +505,12 @@ class AgentNode(Node):
                                            lambda d, g, n=name: self._on_peer_odom(n, d, g)))
         if self.responder.pending_ns is not None and not self._describing:
             self._try_answer()
+
+    def _expect_states(self, name: str) -> None:
+        """Tell the peer table whether ``name``'s odometry has a publisher that may be the state source
+        (named so, or not named by the graph yet): a described body with none is not waited for."""
+        nodes = self.graph.publishers(rc.agent_topic(name, "odom")).values()
+        self.peers.expect_states(name, any(n == self.config.state_source or UNKNOWN_NODE in n for n in nodes))
 
     def _set_goal(self, goal: np.ndarray) -> None:
         self._goal = goal
@@ -557,6 +577,8 @@ class AgentNode(Node):
             if other in self._peer_subs:
                 self._settle(other)
         self._drain_descriptions()
+        for other in self.peers.stateless():  # an odometry publisher may have come or gone since
+            self._expect_states(other)
         if self.graph.new_scan():
             self._check_publishers()
         if self.responder.pending_ns is not None:
@@ -649,6 +671,10 @@ class AgentNode(Node):
                                               self.config.max_latency_s)
             decision = decide(self.config, self._pose, self._goal, self.peers, self._own, stamp, horizon, predicted)
             twist = decision.twist_body
+            if decision.command.bad_input[0]:  # never a silent stop: every door checks the same bounds first
+                self.stats["bad_input"] += 1
+                self._say("bad input", "stopped by the law's input check: a neighbour's state or description is "
+                                       f"outside params.inputs (neighbours: {', '.join(decision.neighbours)})")
             if decision.too_late:
                 self.stats["too_late"] += 1
                 self._say("too late", f"own odometry {horizon:.2f} s old when answered (> max_latency_s "
@@ -672,7 +698,8 @@ class AgentNode(Node):
                              emergency_stop=decision is not None and bool(decision.command.emergency_stop[0]),
                              error=decision is None, neighbours=() if decision is None else decision.neighbours,
                              state_age_s=age, compensated=compensated,
-                             too_late=decision is not None and decision.too_late)
+                             too_late=decision is not None and decision.too_late,
+                             bad_input=decision is not None and bool(decision.command.bad_input[0]))
         self.stats["answers"] += 1
         if self.peers.stale:
             self.stats["stale_answers"] += 1

@@ -37,6 +37,7 @@ from tf2_msgs.msg import TFMessage
 
 from ..errors import ConfigError
 from ..law import Shape, quaternion_yaw, shape_from_dict
+from ..law.inputs import check_body
 from ..spec import MAX_QUOTED
 from .cdr import is_plain_little_endian, odometry_fields
 
@@ -391,8 +392,10 @@ def description_msg(name: str, footprint: Shape, priority: float, algorithm: str
     return msg
 
 
-def description_from_msg(msg, name: str, source: str = "description") -> Description:
-    """Validate an AgentDescription of agent ``name`` (an rclpy message, or a rosbags one from a bag).
+def description_from_msg(msg, name: str, source: str = "description", inputs=None) -> Description:
+    """Validate an AgentDescription of agent ``name`` (an rclpy message, or a rosbags one from a bag);
+    with ``inputs`` (:class:`~furniture_dsm.law.params.InputParams`) also against the law's input bounds
+    (:func:`furniture_dsm.law.inputs.check_body`: sizes, margin, control points, priority).
 
     Raises
     ------
@@ -424,7 +427,10 @@ def description_from_msg(msg, name: str, source: str = "description") -> Descrip
         raise ConfigError(source, "cmd_vel_publisher_gid", f"must be empty or {GID_BYTES} bytes, got {len(gid)}")
     shape = {"shape": str(msg.shape), **dict(zip(names, values)), "margin": float(msg.margin),
              "control_points": [[float(p.x), float(p.y)] for p in msg.control_points] or None}
-    return Description(shape_from_dict(shape, source), priority, algorithm, gid)
+    footprint = shape_from_dict(shape, source)
+    if inputs is not None:
+        check_body(footprint, priority, inputs, source)
+    return Description(footprint, priority, algorithm, gid)
 
 
 def footprint_polygon_msg(name: str, footprint: Shape, stamp_ns: int = 0) -> PolygonStamped:

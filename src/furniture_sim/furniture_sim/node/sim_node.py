@@ -75,6 +75,8 @@ from .start_gate import START, STARTUP_TIMEOUT, StartGate
 __all__ = ["SimNode", "main"]
 #: How often the start condition is checked while waiting for the agents (s).
 READY_POLL_S = 0.05
+#: Why a run never started: another node publishes a body's odometry (exit status 2).
+FOREIGN_ODOMETRY = "foreign_odometry"
 #: How often the graph is policed and the run's wall-time limits are checked (s).
 WATCH_PERIOD_S = 1.0
 #: The graph's topic list is scanned again at least this often (s), and at once when its nodes change
@@ -107,6 +109,8 @@ class SimNode(Node):
                          parameter_overrides=list(parameter_overrides or []))
         self.recorder: Optional[Recorder] = None
         self.done: Optional[str] = None
+        #: Why the run was refused before its start (one line), if it was.
+        self.refusal: Optional[str] = None
         self._closed = False
         try:
             self._setup()
@@ -329,11 +333,34 @@ class SimNode(Node):
             return
         decision = self.gate.poll(time.monotonic(), self.config.startup_timeout_s)
         if decision == START:
+            foreign = self._odometry_intruders()
+            if foreign is None:
+                return  # a publisher the graph has not named yet: look again at the next poll
+            if foreign:
+                self.refusal = (f"{foreign[0]}: another node publishes this body's odometry (only this simulator "
+                                f"may: the agents would be steered by it); refusing to start"
+                                + (f" ({len(foreign) - 1} more such topics)" if len(foreign) > 1 else ""))
+                self.get_logger().error(self.refusal)
+                self._finish(FOREIGN_ODOMETRY)
+                return
             self._start()
         elif decision == STARTUP_TIMEOUT:
             self.get_logger().error(f"agents did not come up within {self.config.startup_timeout_s:g} s: "
                                     f"{'; '.join(self.not_ready())}")
             self._finish(STARTUP_TIMEOUT)
+
+    def _odometry_intruders(self) -> Optional[list[str]]:
+        """``/<name>/odom: node, ...`` for every body whose odometry another node than this one publishes
+        (empty: none); None while the graph has not named some publisher of them yet."""
+        me, out = self.graph.own_name, []
+        for name in self.run.names:
+            topic = rc.agent_topic(name, "odom")
+            nodes = set(self.graph.publisher_nodes(topic)) - {me}
+            if any(UNKNOWN_NODE in n for n in nodes):
+                return None
+            if nodes:
+                out.append(f"{topic}: {', '.join(sorted(nodes))}")
+        return out
 
     def _start(self) -> None:
         self.destroy_timer(self._ready_timer)
@@ -474,7 +501,8 @@ class SimNode(Node):
             return
         self._record(topic, data, 0 if self.started_s is None else None)
         try:
-            desc = rc.description_from_msg(deserialize_message(data, AgentDescription), name, topic)
+            desc = rc.description_from_msg(deserialize_message(data, AgentDescription), name, topic,
+                                           self.config.params.inputs)
             if not desc.cmd_vel_gid:
                 raise ConfigError(topic, "cmd_vel_publisher_gid", "empty: the agent of a controlled body must "
                                   "announce its cmd_vel publisher; ignored")
@@ -800,7 +828,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``sim_node``.
 
     Exit status: 0 when the run ended (converged or not, or stopped by SIGINT/SIGTERM), 1 when the
-    agents never came up, 2 with one line ``error: ...`` for a bad parameter or scenario.
+    agents never came up, 2 with one line ``error: ...`` for a bad parameter or scenario, or when another node publishes a
+    body's odometry at the start (refused).
     """
 
     def stopped(node: SimNode, why: str) -> None:
@@ -812,6 +841,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                             on_stop=stopped, cleanup=SimNode.close)
     if node is None:
         return status
+    if node.refusal is not None:
+        print(f"error: {node.refusal}", file=sys.stderr)
+        return 2
     print(f"sim_node: {node.summary()}", file=sys.stderr)
     return 1 if node.done == STARTUP_TIMEOUT else 0
 

@@ -1,0 +1,165 @@
+"""Issue 22: no input is trusted by default. Outside processes are plain rclpy nodes (tests/outside_node.py)
+on the same machine and domain, started before the run or in the middle of it."""
+
+from __future__ import annotations
+
+import math
+import re
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from furniture_dsm.law import load_params
+from furniture_sim.replay import trajectory_from_bag
+from furniture_sim.scenario import load_scenario
+from furniture_sim.simulator import simulate
+from ros_helpers import OutsideNode, processes_mentioning
+
+pytestmark = [pytest.mark.ros]
+
+
+@pytest.fixture
+def three_beds(repo_root):
+    return repo_root / "config/scenarios/three_beds.yaml"
+
+
+def _run_script(repo_root: Path, scenario: Path, bag: Path, domain: int, *extra: str) -> tuple:
+    """run_scenario.sh in the background with its stdout/stderr collected line by line."""
+    proc = subprocess.Popen(["bash", str(repo_root / "scripts/run_scenario.sh"), str(scenario), "--bag", str(bag),
+                             "--domain-id", str(domain), *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    out: list[str] = []
+    err: list[str] = []
+    readers = [threading.Thread(target=lambda: out.extend(proc.stdout), daemon=True),
+               threading.Thread(target=lambda: err.extend(proc.stderr), daemon=True)]
+    for r in readers:
+        r.start()
+    return proc, out, err, readers
+
+
+def _wait_for(err: list, text: str, proc, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not any(text in line for line in err):
+        assert proc.poll() is None and time.monotonic() < deadline, "".join(err[-20:])
+        time.sleep(0.05)
+
+
+def test_odometry_spoofed_before_the_start_refuses_the_run(repo_root, ros_domain, three_beds, tmp_path):
+    """A node publishing /bed2/odom at (50, 50) before the run: the simulator refuses to start (exit 2,
+    one error line naming the topic and the node), every process stops, no bag is summarised."""
+    bag = tmp_path / "run"
+    with OutsideNode("odom", "--node", "odom_spoofer", "--name", "bed2", "--x", 50.0, "--y", 50.0, "--hz", 20,
+                     "--seconds", 120) as spoofer:
+        assert spoofer.proc.stdout.readline().strip() == "ready"
+        proc, out, err, readers = _run_script(repo_root, three_beds, bag, ros_domain, "--timeout", "60")
+        try:
+            proc.wait(timeout=120)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        for r in readers:
+            r.join(5)
+    assert proc.returncode == 2, "".join(err[-20:])
+    errors = [line for line in err if line.startswith("error:")]
+    assert len(errors) == 1, err
+    assert "/bed2/odom: /odom_spoofer" in errors[0] and "refusing to start" in errors[0], errors
+    assert not any("Traceback" in line for line in err)
+    assert "all: converged" not in "".join(out)
+    assert processes_mentioning(str(bag)) == {}
+
+
+@pytest.mark.long
+def test_odometry_spoofed_mid_run_is_ignored_and_every_bed_arrives(repo_root, ros_domain, three_beds, tmp_path):
+    """The same spoofer started once the run is under way: every agent ignores it (only the simulator's
+    odometry is acted on), names it and counts it; bed2 drives its own path (it drove 25.6 m for 6.0 m when
+    agents took the first publisher heard), every bed arrives, no overlap."""
+    bag = tmp_path / "run"
+    proc, out, err, readers = _run_script(repo_root, three_beds, bag, ros_domain, "--timeout", "100")
+    spoofer = None
+    try:
+        _wait_for(err, "run starts", proc, 90.0)
+        spoofer = OutsideNode("odom", "--node", "odom_spoofer", "--name", "bed2", "--x", 50.0, "--y", 50.0,
+                              "--hz", 20, "--seconds", 120)
+        proc.wait(timeout=150)
+    finally:
+        if spoofer is not None:
+            spoofer.stop()
+        if proc.poll() is None:
+            proc.kill()
+    for r in readers:
+        r.join(5)
+    summary = "".join(out)
+    assert proc.returncode == 0, "".join(err[-30:])
+    assert "all: converged 3/3, collisions: overlap no" in summary, summary
+    traj = trajectory_from_bag(bag)
+    j = list(traj.names).index("bed2")
+    xy = traj.pose[:, j, :2]
+    path = float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1)))
+    # the undisturbed path (in-process, the scenario's law) is 8.34 m for 6.02 m straight: three beds pass
+    # each other; a bed steered by the spoofer drove 25.6 m
+    alone = simulate(load_scenario(three_beds), load_params(), None).trajectory
+    undisturbed = float(np.sum(np.linalg.norm(np.diff(alone.pose[:, j, :2], axis=0), axis=1)))
+    assert path <= 1.05 * undisturbed, (path, undisturbed, math.dist(xy[0], traj.goal[j, :2]))
+    logs = bag.parent / "run.logs"
+    named = [line for f in logs.glob("bed*.log") for line in f.read_text().splitlines()
+             if re.search(r"ignoring odometry on /bed2/odom from /odom_spoofer .*state_source", line)]
+    assert named, "no agent named the spoofer"
+    assert re.search(r"foreign messages ignored by the agents: [1-9]\d*", summary), summary
+    assert "/odom_spoofer" in summary, summary
+
+
+@pytest.mark.long
+def test_an_absurd_description_is_dropped_named_and_every_bed_arrives(repo_root, ros_domain, three_beds, tmp_path):
+    """A ghost 1 km away whose description claims priority 1e10 (beyond params.inputs.priority_range): it
+    froze the swarm (the law's own check stopped every agent, 0/3 converged, "bad input dropped: 0"). Now
+    every agent drops the description at the door and names the field; every bed arrives."""
+    bag = tmp_path / "run"
+    with OutsideNode("ghost", "--node", "ghost_maker", "--name", "ghost", "--x", 1000.0, "--y", 0.0,
+                     "--priority", 1e10, "--seconds", 150) as ghost:
+        assert ghost.proc.stdout.readline().strip() == "ready"
+        proc, out, err, readers = _run_script(repo_root, three_beds, bag, ros_domain, "--timeout", "100")
+        try:
+            proc.wait(timeout=150)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        for r in readers:
+            r.join(5)
+    summary = "".join(out)
+    assert proc.returncode == 0, "".join(err[-30:])
+    assert "all: converged 3/3, collisions: overlap no" in summary, summary
+    drops = re.search(r"bad input dropped: (\d+) in all: simulator \d+, agents (\d+) \(bed1 (\d+), bed2 (\d+), "
+                      r"bed3 (\d+)\)", summary)
+    assert drops and all(int(g) >= 1 for g in drops.groups()[2:]), summary
+    logs = bag.parent / "run.logs"
+    for n in ("bed1", "bed2", "bed3"):
+        text = (logs / f"{n}.log").read_text()
+        assert re.search(r"ignoring description: /ghost/description: priority: 1e\+10 is outside", text), n
+        assert "input check" not in text  # the law never had to stop on it
+
+
+def test_a_description_without_odometry_does_not_stall_a_lockstep_run(repo_root, ros_domain, three_beds, tmp_path):
+    """A stranger's description and no odometry of it, from before the run: lockstep agents wait only for
+    bodies whose odometry has a publisher (it stalled step 0 for 18 s, "still waiting for bed1, bed2, bed3")."""
+    bag = tmp_path / "run"
+    with OutsideNode("description", "--node", "stranger_maker", "--name", "stranger", "--hz", 2,
+                     "--seconds", 150) as stranger:
+        assert stranger.proc.stdout.readline().strip() == "ready"
+        proc, out, err, readers = _run_script(repo_root, three_beds, bag, ros_domain, "--mode", "lockstep",
+                                              "--timeout", "100")
+        try:
+            proc.wait(timeout=150)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        for r in readers:
+            r.join(5)
+    assert proc.returncode == 0, "".join(err[-30:])
+    assert "all: converged 3/3" in "".join(out), "".join(out)
+    sim_log = (bag.parent / "run.logs" / "sim.log").read_text()
+    assert "still waiting" not in sim_log, sim_log[-2000:]
+    assert any("stranger" in f.read_text() for f in (bag.parent / "run.logs").glob("bed*.log"))  # it was seen
