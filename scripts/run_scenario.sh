@@ -180,7 +180,8 @@ for ((i = 0; i < ${#names[@]}; i += per_process)); do
     agent_logs+=("$log")
 done
 
-# Wait for the simulator to end the run. An agent process that dies before (a crash, kill -9) is
+# Wait for the simulator to end the run. An agent process that dies before the run started stops
+# everything at once (status 1). One that dies during the run (a crash, kill -9) is
 # reported at once: the simulator holds its body still (cmd_timeout_s), the others avoid it, and
 # the run goes on (a restarted agent rejoins), but it ends with status 1. A simulator that dies
 # (any status but 0) ends the run: every agent is stopped (each commands zero on SIGTERM, and on
@@ -193,6 +194,15 @@ while :; do
     wait -n -p done_pid "${waiting[@]}" || code=$?
     [ -n "$done_pid" ] || continue  # woken by a signal whose trap returned
     if [ "$done_pid" = "$sim_pid" ]; then status=$code; break; fi
+    if ! grep -q "run starts" "$logs/sim.log" 2>/dev/null; then
+        # before the start the run cannot go on without it: the simulator would wait for it until
+        # its start-up timeout and end with nothing to show
+        echo "run_scenario: agent ${agent_of[$done_pid]} (pid $done_pid) exited with status $code before the" \
+             "run started: stopping (log: ${log_of[$done_pid]})" >&2
+        stop_all
+        pids=()
+        exit 1
+    fi
     echo "run_scenario: agent ${agent_of[$done_pid]} (pid $done_pid) exited with status $code before the" \
          "run ended; the simulator holds its body still (log: ${log_of[$done_pid]})" >&2
     failed=1

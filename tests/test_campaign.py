@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+from io_faults import full_disk, listing
 
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import ALGORITHMS as DSM_ALGORITHMS
@@ -270,3 +271,116 @@ def test_default_campaign_is_the_compared_algorithms_on_the_paper_family():
     settings = CampaignSettings(scenes=evaluation_cli.parse_scenes(args.scenes))
     jobs, _ = make_jobs(settings, resolve_algorithms(args.algorithms), parse_agents(args.agents), int(args.scenarios))
     assert len(jobs) == 6 * 8 * 100 and {j.scenes for j in jobs} == {"paper"}
+
+
+# --- output and input files of the command line: one line, exit 2, nothing left behind ------------------------
+
+LEGACY_RESULTS = ("algorithm,n_agents,scenario,seed,converged,virtual_collision,overlap,relative_distance,steps,"
+                  "wall_time_s,converged_position,stopped_by,min_clearance_m,min_gamma\n"
+                  "hdsm,3,0,0,1,0,0,1.01987,233,0.0482412,1,converged,1.53936,2.17447\n")
+SMALL = ["--agents", "3", "--scenarios", "1", "--algorithms", "hdsm", "--max-steps", "5", "--workers", "1",
+         "--no-progress"]
+
+
+
+
+
+
+@pytest.fixture
+def no_campaign(monkeypatch):
+    """Make any simulation fail the test: bad files must be refused before the run."""
+    def run(*args, **kwargs):
+        raise AssertionError("the campaign ran although an output is bad")
+
+    monkeypatch.setattr(Campaign, "run", run)
+
+
+@pytest.mark.parametrize("name, content, problem", [
+    ("results.csv", b"\xff\xd8\xff\xe0 binary\n\x00\x01", "results.csv: not UTF-8 text (byte 0xff at offset 0): not a "
+                                                           "furniture-eval results file"),
+    ("results.csv", LEGACY_RESULTS.encode() + b"x" * 200_000 + b"\n",
+     "results.csv: unreadable CSV (field larger than field limit"),
+    ("timings.csv", b"\x89PNG\r\n\x1a\n", "timings.csv: not UTF-8 text (byte 0x89 at offset 0)"),
+    ("campaign.json", b"\xff\n", "campaign.json: unreadable campaign record"),
+])
+def test_report_only_on_an_unreadable_file_is_one_line_and_writes_nothing(tmp_path, capsys, name, content, problem):
+    out = tmp_path / "camp"
+    out.mkdir()
+    (out / "results.csv").write_text(LEGACY_RESULTS)
+    (out / name).write_bytes(content)
+    before = listing(out)
+    code, _, err = _cli(capsys, "--out", str(out), "--report-only")
+    assert code == 2 and err.count("\n") == 1, err
+    assert err.startswith(f"error: {out / problem.split(':')[0]}: ") and problem in err, err
+    assert listing(out) == before
+
+
+def test_a_results_file_cut_inside_a_character_keeps_its_complete_rows(tmp_path):
+    f = tmp_path / "results.csv"
+    f.write_bytes(LEGACY_RESULTS.encode() + "hdsm,3,1,0,1,0,0,1.0,2,0.1,1,conv€".encode()[:-2])
+    assert [r["scenario"] for r in read_rows(f)] == [0]
+
+
+@pytest.mark.parametrize("blocked, argv", [
+    ("fig9.png", SMALL),
+    ("summary.md", SMALL),
+    ("results.csv", SMALL),
+    ("campaign.json", [*SMALL, "--resume"]),
+    ("fig9.png", ["--report-only"]),
+    ("summary.md", ["--report-only"]),
+    ("fig6.png", ["--experiments"]),
+    ("experiments.md", ["--experiments"]),
+])
+def test_outputs_inside_out_are_checked_before_any_work(tmp_path, capsys, monkeypatch, no_campaign, blocked, argv):
+    """A file the command would write at its end is a directory: refused at once, nothing written."""
+    import furniture_sim.experiments as experiments
+
+    monkeypatch.setattr(experiments, "run_experiments", lambda *a: pytest.fail("the experiments ran"))
+    out = tmp_path / "camp"
+    (out / blocked).mkdir(parents=True)
+    if "--report-only" in argv:
+        (out / "results.csv").write_text(LEGACY_RESULTS)
+    before = listing(out)
+    code, stdout, err = _cli(capsys, "--out", str(out), *argv)
+    assert code == 2 and stdout == ""
+    assert err.splitlines() == [f"error: --out: {out / blocked}: is a directory"]
+    assert listing(out) == before
+
+
+def test_a_trajectories_file_in_the_way_is_refused_before_the_run(tmp_path, capsys, no_campaign):
+    out = tmp_path / "camp"
+    out.mkdir()
+    (out / "trajectories").write_text("")
+    code, _, err = _cli(capsys, "--out", str(out), *SMALL, "--save-trajectories")
+    assert code == 2 and err.splitlines() == [f"error: --out: {out / 'trajectories'}: not a directory"]
+    assert listing(out) == ["trajectories"]
+
+
+def test_a_full_disk_during_the_campaign_is_one_line_and_leaves_no_temporary_file(tmp_path, capsys, monkeypatch):
+    import errno
+
+    from furniture_sim.evaluation.store import Appender
+
+    def add(self, row, wall_time_s):
+        raise OSError(errno.ENOSPC, "No space left on device", str(self.store.results_path))
+
+    monkeypatch.setattr(Appender, "add", add)
+    out = tmp_path / "camp"
+    code, _, err = _cli(capsys, "--out", str(out), *SMALL)
+    assert code == 2
+    assert err.splitlines() == [f"error: {out / 'results.csv'}: No space left on device (rows so far kept in "
+                                f"{out / 'results.csv'})"]
+    assert listing(out) == ["campaign.json", "results.csv", "timings.csv"]
+
+
+def test_a_report_failing_at_the_end_is_one_line_and_keeps_the_rows(tmp_path, capsys, monkeypatch):
+    from matplotlib.figure import Figure
+
+    monkeypatch.setattr(Figure, "savefig", lambda self, path, **kw: full_disk(path))
+    out = tmp_path / "camp"
+    code, _, err = _cli(capsys, "--out", str(out), *SMALL)
+    assert code == 2
+    assert err.splitlines() == [f"error: --out: {out / 'fig9.png'}: cannot write (No space left on device) (every "
+                                f"row is in {out / 'results.csv'}; redraw with --report-only)"]
+    assert listing(out) == ["campaign.json", "results.csv", "timings.csv"]
+    assert len(read_rows(out / "results.csv")) == 1

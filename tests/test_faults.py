@@ -580,8 +580,9 @@ def test_intruders_are_ignored_flagged_recorded_and_reported(ros, ros_domain, re
 
     - an intruder drives /bed1/cmd_vel at 5 m/s, 100 Hz: ignored (not the publisher bed1's agent
       announced), counted, named in the summary and on /diagnostics; bed1 keeps its own path;
-    - a made-up body announces itself (/ghost description, footprint, odometry, far away): the agents
-      avoid it, the simulator flags it, records it and names it in the summary;
+    - a made-up body announces itself (/ghost description, footprint, odometry, far away): its odometry is
+      not the state source's (issue 22), so no agent acts on it (counted as foreign); the simulator flags
+      it, records it and names it in the summary;
     - a stranger re-describes bed2 with priority 1000: flagged as an outside description and ignored;
     - a 600 KB description of bed3, again and again: dropped unread by every node (no huge log line, no
       stall: the simulator keeps its rate and no agent's watchdog fires); the summary counts the drops of
@@ -630,9 +631,11 @@ def test_intruders_are_ignored_flagged_recorded_and_reported(ros, ros_domain, re
     assert ignored > 500  # 100 Hz for the whole run
     assert "outside descriptions of running agents (flagged, ignored): /bed2/description: /spoofer" in summary
     ghost = re.search(r"body not in the scenario: ghost, announced by /ghost_maker; recorded (\d+) descriptions, "
-                      r"(\d+) footprints, (\d+) odometries; avoided by bed1, bed2, bed3", summary)
+                      r"(\d+) footprints, (\d+) odometries; avoided by no agent", summary)
     assert ghost and int(ghost.group(1)) >= 1 and int(ghost.group(2)) >= 1 and int(ghost.group(3)) > 50, summary
-    assert "bodies avoided by the agents: bed1, bed2, bed3, ghost; every one is in the bag" in summary, summary
+    assert "bodies avoided by the agents: bed1, bed2, bed3; every one is in the bag" in summary, summary
+    assert re.search(r"foreign messages ignored by the agents: \d+ \(bed1 [1-9]\d*, bed2 [1-9]\d*, bed3 [1-9]\d*\)",
+                     summary), summary  # the ghost's odometry, from /ghost_maker
     drops = re.search(r"bad input dropped: (\d+) in all: simulator (\d+), agents (\d+) \(bed1 (\d+), bed2 (\d+), "
                       r"bed3 (\d+)\)", summary)
     assert drops, summary

@@ -65,3 +65,12 @@ def test_the_doors_check_exactly_what_the_law_accepts(body):
 def test_each_bound_names_its_field(field, call):
     with pytest.raises(ConfigError, match=rf"^s: {field}: "):
         call()
+
+
+@pytest.mark.parametrize("value", [1.0000001, 5.0])
+def test_a_priority_range_that_makes_no_sense_is_refused(value):
+    """inputs.priority_range: 1.0000001 was accepted and every neighbour then failed the law's check."""
+    from furniture_dsm.law import params_from_dict
+
+    with pytest.raises(ConfigError, match=r"inputs\.priority_range: must be >= 10"):
+        params_from_dict({"inputs": {"priority_range": value}}, "p.yaml")

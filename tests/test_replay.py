@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from io_faults import full_disk, listing
 from nav_msgs.msg import Odometry
 from rclpy.serialization import serialize_message
 from furniture_msgs.msg import AgentDescription
@@ -151,9 +152,8 @@ def test_a_bag_republished_over_a_live_run_takes_nothing_over(recorded, ros_doma
     assert sum(sum(per.values()) for per in ignored.values()) > 0
 
 
-def test_bag_without_scenario_is_read_from_descriptions(tmp_path):
-    """Agents' descriptions, odometry, commands and goals are enough (e.g. a bag of real robots)."""
-    bag = tmp_path / "bag"
+def _descriptions_bag(bag):
+    """A bag of two bodies without /scenario: descriptions, odometry, a goal, commands (5 steps)."""
     bed = Rectangle(2.0, 1.0, 0.9)
     chair = Circle(0.3, 0.2)
     with BagWriter(bag) as w:
@@ -171,6 +171,12 @@ def test_bag_without_scenario_is_read_from_descriptions(tmp_path):
             w.write("/chair/odom", stamp, serialize_message(rc.odometry_msg("chair", stamp, [0.0, 3.0, 0.0],
                                                                            [0.0, 0.0, 0.0])))
             w.write("/bed/cmd_vel", stamp, serialize_message(rc.twist_msg([1.0, 0.0, 0.0])))
+    return bag
+
+
+def test_bag_without_scenario_is_read_from_descriptions(tmp_path):
+    """Agents' descriptions, odometry, commands and goals are enough (e.g. a bag of real robots)."""
+    bag = _descriptions_bag(tmp_path / "bag")
     traj = trajectory_from_bag(bag)
     assert list(traj.names) == ["bed", "chair"]
     assert list(traj.kind) == ["rectangle", "circle"]
@@ -203,3 +209,95 @@ def test_empty_bag_directory_is_an_error(tmp_path, capsys):
     bag.mkdir()
     assert main([str(bag), "--npz", str(tmp_path / "x.npz")]) == 2
     assert capsys.readouterr().err.startswith("error: no .mcap file in bag directory")
+
+
+
+
+@pytest.fixture
+def outputs_dir(tmp_path, monkeypatch):
+    """A working directory holding a small bag and what stands in the way of outputs."""
+    import os
+
+    monkeypatch.chdir(tmp_path)
+    _descriptions_bag(tmp_path / "bag")
+    (tmp_path / "d.npz").mkdir()
+    (tmp_path / "file").write_text("")
+    os.mkfifo(tmp_path / "fifo.gif")
+    return tmp_path
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--npz", "d.npz"], "error: --npz: d.npz: is a directory"),
+    (["--png", "file/x.png"], "error: --png: file/x.png: file is not a directory"),
+    (["--npz", "run.npz", "--gif", "nowhere/run.gif"], "error: --gif: nowhere/run.gif: directory nowhere does not exist"),
+    (["--npz", "run.npz", "--png", "run.png", "--gif", "fifo.gif"], "error: --gif: fifo.gif: exists and is not a "
+                                                                     "regular file"),
+    (["--npz", "run.npz", "--gif", "run.png"], "error: --gif: run.png: must end in .gif"),
+])
+def test_bad_output_paths_exit_2_before_the_bag_is_read(outputs_dir, monkeypatch, capsys, argv, message):
+    """Every output is checked first: a bad --gif leaves no --npz, no --png and no hidden temporary file."""
+    import furniture_sim.replay as replay
+
+    def read(*args, **kwargs):
+        raise AssertionError("the bag was read although an output path is bad")
+
+    monkeypatch.setattr(replay, "trajectory_and_report", read)
+    before = listing(outputs_dir)
+    assert main(["bag", *argv]) == 2
+    out, err = capsys.readouterr()
+    assert err.splitlines() == [message] and out == ""
+    assert listing(outputs_dir) == before
+
+
+def test_outputs_are_written_and_leave_no_temporary_file(outputs_dir, capsys):
+    before = listing(outputs_dir)
+    assert main(["bag", "--npz", "run.npz", "--png", "run.png", "--gif", "run.gif"]) == 0
+    assert listing(outputs_dir) == sorted(before + ["run.gif", "run.npz", "run.png"])
+    assert len(Trajectory.load(outputs_dir / "run.npz").t) == 5
+
+
+@pytest.mark.parametrize("option, target, patch", [
+    ("--npz", "run.npz", "numpy"),
+    ("--png", "run.png", "savefig"),
+    ("--gif", "run.gif", "animation"),
+])
+def test_a_failed_write_is_one_line_and_leaves_no_temporary_file(outputs_dir, monkeypatch, capsys, option, target,
+                                                                 patch):
+    from pathlib import Path
+
+    import matplotlib.animation
+    from matplotlib.figure import Figure
+
+    import furniture_sim.simulator as simulator
+
+
+    if patch == "numpy":
+        monkeypatch.setattr(simulator.np, "savez_compressed", full_disk)
+    elif patch == "savefig":
+        monkeypatch.setattr(Figure, "savefig", lambda self, path, **kw: full_disk(path))
+    else:
+        def save(self, path, **kwargs):
+            self._draw_was_started = True  # (no "deleted without rendering" warning at exit)
+            full_disk(path)
+
+        monkeypatch.setattr(matplotlib.animation.Animation, "save", save)
+    before = listing(outputs_dir)
+    assert main(["bag", option, target]) == 2
+    assert capsys.readouterr().err.splitlines() == [f"error: {option}: {target}: cannot write (No space left on "
+                                                    "device)"]
+    assert listing(outputs_dir) == before
+
+
+def test_an_unreadable_bag_is_one_line(tmp_path, capsys):
+    (tmp_path / "dir_bag" / "run.mcap").mkdir(parents=True)
+    assert main([str(tmp_path / "dir_bag"), "--npz", str(tmp_path / "x.npz")]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: {tmp_path / 'dir_bag'}: cannot read bag ({tmp_path / 'dir_bag' / 'run.mcap'}: Is a directory)"]
+    binary = tmp_path / "binary_bag"
+    binary.mkdir()
+    (binary / "metadata.yaml").write_bytes(b"\xff\xfe\x00garbage")
+    (binary / "run.mcap").write_bytes(b"\x89MCAP0\r\n")
+    assert main([str(binary), "--npz", str(tmp_path / "x.npz")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and err.startswith(f"error: {binary}: ") and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["binary_bag", "dir_bag"]

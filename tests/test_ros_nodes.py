@@ -290,6 +290,18 @@ def test_agent_node_exits_2_with_one_line_for_a_bad_parameter(ros_domain):
     assert res.stderr.strip().splitlines() == ["error: parameter: width: must be > 0, got 0"]
 
 
+@pytest.mark.parametrize("module, args", [("furniture_dsm.ros.agent_node", ["-p", "name:=bed1", "-p", "lenght:=3"]),
+                                          ("furniture_sim.node.sim_node", ["-p", "scenario:=three_beds", "-p",
+                                                                           "timout_s:=5"])])
+def test_a_misspelt_parameter_is_an_error_not_a_default(ros_domain, module, args):
+    """-p lenght:=3 left the default length in silence (issue 22): now one line and exit 2."""
+    res = subprocess.run([sys.executable, "-m", module, "--ros-args", *args], capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 2, res.stderr
+    (line,) = res.stderr.strip().splitlines()
+    assert line.startswith(f"error: parameter: {args[-1].split(':=')[0]}: unknown parameter (expected one of ")
+
+
 def test_sim_node_exits_2_with_one_line_for_a_bad_scenario(ros_domain, tmp_path):
     bad = _write_scenario(tmp_path / "bad.yaml", [dict(name="b1", **{**BED, "length": -2.0}, start=[0, 0, 0])])
     res = subprocess.run([sys.executable, "-m", "furniture_sim.node.sim_node", "--ros-args", "-p", f"scenario:={bad}"],

@@ -4,6 +4,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import re
 import pytest
 import yaml
 
@@ -122,6 +123,17 @@ def _with(i, **changes):
     (_with(1, start=[0.5, 0.4, 0]), "agents[1].start", "overlaps agents[0]"),
     ({"agents": []}, "agents", "non-empty list"),
     ({"agents": [BED], "dt": 0}, "dt", "must be > 0"),
+    ({"agents": [BED], "dt": 1e6}, "dt", "must be <= 1, got 1000000.0"),
+    ({"agents": [BED], "dt": 1.0001}, "dt", "must be <= 1"),
+    ({"agents": [BED], "dt": -0.05}, "dt", "must be > 0"),
+    (_with(1, goal=[5.0, 0.9, 0.0]), "agents[1].goal",
+     "footprint of person at its goal overlaps agents[0] (bed1) at its goal"),
+    ({"agents": [BED, dict(BED, name="bed2", start=[0, 3, 0], goal=[5.0, 0.5, 1.0])]}, "agents[1].goal",
+     "footprint of bed2 at its goal overlaps agents[0] (bed1) at its goal"),
+    ({"agents": [BED, dict(PERSON, controlled=False, start=[5.0, 0.4, 0.0])]}, "agents[0].goal",
+     "footprint of bed1 at its goal overlaps agents[1] (person) (uncontrolled, it stays at its start)"),
+    ({"agents": [dict(PERSON, controlled=False, path=[[0, 3, 0], [5.2, 0.3, 6]]), BED]}, "agents[1].goal",
+     "footprint of bed1 at its goal overlaps agents[0] (person) at the end of its path"),
     ({"agents": [BED], "max_steps": 2.5}, "max_steps", "integer"),
     ({"agents": [BED], "algorithm": "orca2"}, "algorithm", "unknown algorithm"),
     ({"agents": [BED], "walls": []}, "walls", "unknown field"),
@@ -133,6 +145,39 @@ def test_bad_scenarios(data, field, problem):
     msg = str(e.value)
     assert msg.startswith(f"ward.yaml: {field}: "), msg
     assert problem in msg and "\n" not in msg
+
+
+def test_dt_bounds_are_inclusive_at_one_second():
+    assert scenario_from_dict({"agents": [BED], "dt": 1.0}).dt == 1.0
+    assert scenario_from_dict({"agents": [BED], "dt": 1e-4}).dt == 1e-4
+
+
+def test_goals_may_overlap_starts_and_an_uncontrolled_goal_field_is_not_where_it_rests():
+    """Only where agents end is compared: a goal on another agent's start (it moves away), a goal on the
+    start of a scripted walker who leaves, and two beds whose goals are 1 mm apart, are all valid."""
+    swap = {"agents": [BED, dict(BED, name="bed2", start=[5.0, 0.0, 1.0], goal=[0, 0, 0])]}
+    assert scenario_from_dict(swap).agents[1].goal == (0, 0, 0)
+    walker = dict(PERSON, controlled=False, start=[5.0, 0.0, 0.0], path=[[5.0, 0.0, 0.0], [5.0, 4.0, 4.0]])
+    assert scenario_from_dict({"agents": [BED, walker]}).agents[1].path[-1] == (5.0, 4.0, 4.0)
+    # a bed at goal yaw 1.0 rad: place the second beyond its footprint along its long axis, 1 mm clear
+    c, s_ = math.cos(1.0), math.sin(1.0)
+    beside = dict(BED, name="bed2", start=[0, 3, 0], goal=[5.0 + 2.001 * c, 2.001 * s_, 1.0])
+    assert len(scenario_from_dict({"agents": [BED, beside]}).agents) == 2
+    # an uncontrolled body's goal field is ignored (it never moves there): not compared
+    static = dict(PERSON, controlled=False, goal=[5.0, 0.0, 0.0])
+    assert scenario_from_dict({"agents": [BED, static]}).agents[1].controlled is False
+
+
+def test_overlapping_goals_in_a_file_name_the_file(tmp_path):
+    f = tmp_path / "ward.yaml"
+    f.write_text(yaml.safe_dump({"agents": [BED, dict(BED, name="bed2", start=[0, 3, 0])]}))
+    with pytest.raises(ConfigError) as e:
+        load_scenario(f)
+    assert str(e.value) == f"{f}: agents[1].goal: footprint of bed2 at its goal overlaps agents[0] (bed1) at its goal"
+    f.write_text("dt: 1.0e+6\nagents:\n  - {name: a, shape: circle, radius: 0.3, margin: 0.3, start: [0, 0, 0]}\n")
+    with pytest.raises(ConfigError) as e:
+        load_scenario(f)
+    assert str(e.value) == f"{f}: dt: must be <= 1, got 1000000.0"
 
 
 def test_shipped_scenarios_are_valid(repo_root):
@@ -179,3 +224,21 @@ def test_oversized_yaml_is_refused_before_parsing(tmp_path, monkeypatch):
     path.write_text("agents: []\n" + "# padding\n" * 20)
     with pytest.raises(ConfigError, match="file larger than"):
         load_scenario(path)
+
+
+@pytest.mark.parametrize("change, field", [
+    ({"priority": 1e-300}, "agents[0].priority"),
+    ({"priority": 1e10}, "agents[0].priority"),
+    ({"length": 300.0}, "agents[0].dimensions"),
+    ({"start": [2e4, 0.0, 0.0]}, "agents[0].start.position"),
+    ({"goal": [0.0, 0.0, 1e5]}, "agents[0].goal.yaw"),
+])
+def test_a_scenario_is_held_to_the_laws_input_bounds(change, field):
+    """The bounds the law holds a neighbour to (params.inputs) hold at the scenario's door: priority 1e-300
+    was accepted and ended converged=no with no message (issue 22)."""
+    from furniture_sim.scenario import scenario_from_dict
+
+    agent = {"name": "bed1", "shape": "rectangle", "length": 2.0, "width": 1.0, "margin": 0.9,
+             "start": [0.0, 0.0, 0.0], "goal": [6.0, 0.0, 0.0], **change}
+    with pytest.raises(ConfigError, match=rf"^s.yaml: {re.escape(field)}: "):
+        scenario_from_dict({"agents": [agent]}, "s.yaml")

@@ -1,10 +1,12 @@
 """furniture-simulate end to end: the trajectory format, the summary, the plot and bad input."""
 
+import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from io_faults import full_disk, listing
 import yaml
 
 from furniture_dsm.law import Params
@@ -59,6 +61,13 @@ def test_runs_and_writes_the_trajectory_format(scenario_file, tmp_path, capsys):
     (lambda d: d["agents"][0].update(start=[4, -0.4, 0]), "three.yaml: agents[1].start: footprint overlaps agents[0]"),
     (lambda d: d.update(algorithm="magic"), "three.yaml: algorithm: unknown algorithm 'magic'"),
     (lambda d: d["agents"][0].update(margin=float("nan")), "three.yaml: agents[0].margin: must be finite"),
+    (lambda d: d.update(dt=1000000), "three.yaml: dt: must be <= 1, got 1000000"),
+    (lambda d: d.update(dt=1.5), "three.yaml: dt: must be <= 1, got 1.5"),
+    (lambda d: d["agents"][1].update(goal=[4, 0.2, 0]),
+     "three.yaml: agents[1].goal: footprint of b at its goal overlaps agents[0] (a) at its goal"),
+    (lambda d: d["agents"][0].update(goal=[0, 3.5, 0]),
+     "three.yaml: agents[0].goal: footprint of a at its goal overlaps agents[2] (person) (uncontrolled, it stays "
+     "at its start)"),
 ])
 def test_bad_input_exits_2_with_one_line_and_no_output(tmp_path, edit, message):
     data = yaml.safe_load(yaml.safe_dump(THREE))
@@ -73,6 +82,102 @@ def test_bad_input_exits_2_with_one_line_and_no_output(tmp_path, edit, message):
     assert r.stderr.startswith(f"error: {message}")
     assert "Traceback" not in r.stderr and r.stdout == ""
     assert not out.exists() and list(tmp_path.iterdir()) == [f]
+
+
+
+
+@pytest.fixture
+def no_run(monkeypatch):
+    """Make any simulation fail the test: the outputs must be refused before the run."""
+    import furniture_sim.cli
+
+    def run(*args, **kwargs):
+        raise AssertionError("the run started although an output path is bad")
+
+    monkeypatch.setattr(furniture_sim.cli, "simulate", run)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--out", "d.npz"], "error: --out: d.npz: is a directory"),
+    (["--out", "file/x.npz"], "error: --out: file/x.npz: file is not a directory"),
+    (["--out", "file/a/x.npz"], "error: --out: file/a/x.npz: file is not a directory"),
+    (["--out", "t.npz", "--plot", "nowhere/t.png"], "error: --plot: nowhere/t.png: directory nowhere does not exist"),
+    (["--out", "t.npz", "--plot", "t.jpg"], "error: --plot: t.jpg: must end in .png"),
+    (["--out", "t.npz", "--plot", "p.png"], "error: --plot: p.png: is a directory"),
+    (["--out", "fifo.npz"], "error: --out: fifo.npz: exists and is not a regular file"),
+])
+def test_bad_output_paths_exit_2_before_the_run_and_write_nothing(scenario_file, tmp_path, monkeypatch, capsys,
+                                                                  no_run, argv, message):
+    """Every output is checked before the run: a bad --plot leaves no --out file (nor a hidden temporary)."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "d.npz").mkdir()
+    (tmp_path / "p.png").mkdir()
+    (tmp_path / "file").write_text("")
+    os.mkfifo(tmp_path / "fifo.npz")
+    before = listing(tmp_path)
+    assert main([scenario_file.name, *argv]) == 2
+    out, err = capsys.readouterr()
+    assert err.splitlines() == [message] and out == ""
+    assert listing(tmp_path) == before
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs Linux /proc")
+def test_an_unwritable_plot_directory_is_refused_before_the_run(scenario_file, tmp_path, capsys, no_run):
+    """/proc: no file can be created there, even by root (for whom os.access says yes)."""
+    out = tmp_path / "t.npz"
+    assert main([str(scenario_file), "--out", str(out), "--plot", "/proc/x.png"]) == 2
+    err = capsys.readouterr().err
+    assert err.splitlines() == ["error: --plot: /proc/x.png: cannot create a file in /proc (No such file or directory)"]
+    assert listing(tmp_path) == ["three.yaml"]
+
+
+def test_an_output_directory_as_a_process_exits_2_with_one_line(scenario_file, tmp_path):
+    """The entry point itself: one line, no traceback, nothing written (it used to fail after the run with
+    IsADirectoryError and leave .d.npz.tmp.npz behind)."""
+    (tmp_path / "d.npz").mkdir()
+    r = subprocess.run([sys.executable, "-m", "furniture_sim.cli", scenario_file.name, "--out", "d.npz", "--plot",
+                        "t.png"], capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.splitlines() == ["error: --out: d.npz: is a directory"]
+    assert listing(tmp_path) == ["d.npz", "three.yaml"] and listing(tmp_path / "d.npz") == []
+
+
+
+
+def test_a_write_failing_after_the_run_is_one_line_and_leaves_no_temporary_file(scenario_file, tmp_path,
+                                                                                monkeypatch, capsys):
+    import furniture_sim.simulator as simulator
+
+    monkeypatch.setattr(simulator.np, "savez_compressed", full_disk)
+    out = tmp_path / "t.npz"
+    assert main([str(scenario_file), "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.splitlines() == [f"error: --out: {out}: cannot write (No space left on device)"]
+    assert captured.out == ""
+    assert listing(tmp_path) == ["three.yaml"]
+
+
+def test_a_plot_failing_after_the_run_keeps_the_complete_trajectory_and_no_temporary(scenario_file, tmp_path,
+                                                                                     monkeypatch, capsys):
+    """The .npz written before is complete (written atomically); only the failed PNG is missing."""
+    from matplotlib.figure import Figure
+
+    monkeypatch.setattr(Figure, "savefig", lambda self, path, **kw: full_disk(path))
+    out, png = tmp_path / "t.npz", tmp_path / "t.png"
+    assert main([str(scenario_file), "--out", str(out), "--plot", str(png)]) == 2
+    assert capsys.readouterr().err.splitlines() == [f"error: --plot: {png}: cannot write (No space left on device)"]
+    assert listing(tmp_path) == ["t.npz", "three.yaml"]
+    assert len(Trajectory.load(out).t) > 1
+
+
+def test_an_unreadable_scenario_is_one_line(tmp_path, capsys):
+    (tmp_path / "dir.yaml").mkdir()
+    assert main([str(tmp_path / "dir.yaml")]) == 2
+    assert capsys.readouterr().err.splitlines() == [f"error: {tmp_path / 'dir.yaml'}: cannot read file (Is a directory)"]
+    (tmp_path / "bin.yaml").write_bytes(b"dt: 0.05\n\xff\xfe")
+    assert main([str(tmp_path / "bin.yaml")]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: {tmp_path / 'bin.yaml'}: not UTF-8 text (byte 0xff at offset 9)"]
 
 
 def test_bad_algorithm_option(scenario_file, capsys):

@@ -17,9 +17,15 @@ from furniture_dsm.law import load_params
 from furniture_sim.replay import trajectory_from_bag
 from furniture_sim.scenario import load_scenario
 from furniture_sim.simulator import simulate
-from ros_helpers import OutsideNode, processes_mentioning
+from ros_helpers import NodeProcess, OutsideNode, RosHarness, agent_overrides, processes_mentioning
 
 pytestmark = [pytest.mark.ros]
+
+
+@pytest.fixture
+def ros(ros_domain):
+    with RosHarness(ros_domain) as harness:
+        yield harness
 
 
 @pytest.fixture
@@ -27,8 +33,10 @@ def three_beds(repo_root):
     return repo_root / "config/scenarios/three_beds.yaml"
 
 
-def _run_script(repo_root: Path, scenario: Path, bag: Path, domain: int, *extra: str) -> tuple:
-    """run_scenario.sh in the background with its stdout/stderr collected line by line."""
+def _run(repo_root: Path, scenario: Path, bag: Path, domain: int, *extra: str, during=None,
+         timeout_s: float = 150.0) -> tuple:
+    """run_scenario.sh to its end: ``(status, stdout, stderr lines)``. ``during(proc, err)`` runs while it
+    does (``err`` fills line by line); the script is killed if it outlives ``timeout_s``."""
     proc = subprocess.Popen(["bash", str(repo_root / "scripts/run_scenario.sh"), str(scenario), "--bag", str(bag),
                              "--domain-id", str(domain), *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
@@ -38,7 +46,16 @@ def _run_script(repo_root: Path, scenario: Path, bag: Path, domain: int, *extra:
                threading.Thread(target=lambda: err.extend(proc.stderr), daemon=True)]
     for r in readers:
         r.start()
-    return proc, out, err, readers
+    try:
+        if during is not None:
+            during(proc, err)
+        proc.wait(timeout=timeout_s)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    for r in readers:
+        r.join(5)
+    return proc.returncode, "".join(out), err
 
 
 def _wait_for(err: list, text: str, proc, timeout_s: float) -> None:
@@ -55,20 +72,13 @@ def test_odometry_spoofed_before_the_start_refuses_the_run(repo_root, ros_domain
     with OutsideNode("odom", "--node", "odom_spoofer", "--name", "bed2", "--x", 50.0, "--y", 50.0, "--hz", 20,
                      "--seconds", 120) as spoofer:
         assert spoofer.proc.stdout.readline().strip() == "ready"
-        proc, out, err, readers = _run_script(repo_root, three_beds, bag, ros_domain, "--timeout", "60")
-        try:
-            proc.wait(timeout=120)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-        for r in readers:
-            r.join(5)
-    assert proc.returncode == 2, "".join(err[-20:])
+        status, out, err = _run(repo_root, three_beds, bag, ros_domain, "--timeout", "60")
+    assert status == 2, "".join(err[-20:])
     errors = [line for line in err if line.startswith("error:")]
     assert len(errors) == 1, err
     assert "/bed2/odom: /odom_spoofer" in errors[0] and "refusing to start" in errors[0], errors
     assert not any("Traceback" in line for line in err)
-    assert "all: converged" not in "".join(out)
+    assert "all: converged" not in out
     assert processes_mentioning(str(bag)) == {}
 
 
@@ -78,22 +88,20 @@ def test_odometry_spoofed_mid_run_is_ignored_and_every_bed_arrives(repo_root, ro
     odometry is acted on), names it and counts it; bed2 drives its own path (it drove 25.6 m for 6.0 m when
     agents took the first publisher heard), every bed arrives, no overlap."""
     bag = tmp_path / "run"
-    proc, out, err, readers = _run_script(repo_root, three_beds, bag, ros_domain, "--timeout", "100")
-    spoofer = None
-    try:
+    spoofers = []
+
+    def spoof_once_started(proc, err):
         _wait_for(err, "run starts", proc, 90.0)
-        spoofer = OutsideNode("odom", "--node", "odom_spoofer", "--name", "bed2", "--x", 50.0, "--y", 50.0,
-                              "--hz", 20, "--seconds", 120)
-        proc.wait(timeout=150)
+        spoofers.append(OutsideNode("odom", "--node", "odom_spoofer", "--name", "bed2", "--x", 50.0, "--y", 50.0,
+                                    "--hz", 20, "--seconds", 120))
+
+    try:
+        status, summary, err = _run(repo_root, three_beds, bag, ros_domain, "--timeout", "100",
+                                    during=spoof_once_started)
     finally:
-        if spoofer is not None:
+        for spoofer in spoofers:
             spoofer.stop()
-        if proc.poll() is None:
-            proc.kill()
-    for r in readers:
-        r.join(5)
-    summary = "".join(out)
-    assert proc.returncode == 0, "".join(err[-30:])
+    assert status == 0, "".join(err[-30:])
     assert "all: converged 3/3, collisions: overlap no" in summary, summary
     traj = trajectory_from_bag(bag)
     j = list(traj.names).index("bed2")
@@ -121,16 +129,8 @@ def test_an_absurd_description_is_dropped_named_and_every_bed_arrives(repo_root,
     with OutsideNode("ghost", "--node", "ghost_maker", "--name", "ghost", "--x", 1000.0, "--y", 0.0,
                      "--priority", 1e10, "--seconds", 150) as ghost:
         assert ghost.proc.stdout.readline().strip() == "ready"
-        proc, out, err, readers = _run_script(repo_root, three_beds, bag, ros_domain, "--timeout", "100")
-        try:
-            proc.wait(timeout=150)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-        for r in readers:
-            r.join(5)
-    summary = "".join(out)
-    assert proc.returncode == 0, "".join(err[-30:])
+        status, summary, err = _run(repo_root, three_beds, bag, ros_domain, "--timeout", "100")
+    assert status == 0, "".join(err[-30:])
     assert "all: converged 3/3, collisions: overlap no" in summary, summary
     drops = re.search(r"bad input dropped: (\d+) in all: simulator \d+, agents (\d+) \(bed1 (\d+), bed2 (\d+), "
                       r"bed3 (\d+)\)", summary)
@@ -142,24 +142,75 @@ def test_an_absurd_description_is_dropped_named_and_every_bed_arrives(repo_root,
         assert "input check" not in text  # the law never had to stop on it
 
 
-def test_a_description_without_odometry_does_not_stall_a_lockstep_run(repo_root, ros_domain, three_beds, tmp_path):
-    """A stranger's description and no odometry of it, from before the run: lockstep agents wait only for
-    bodies whose odometry has a publisher (it stalled step 0 for 18 s, "still waiting for bed1, bed2, bed3")."""
-    bag = tmp_path / "run"
+def test_a_description_without_odometry_does_not_stall_a_lockstep_run(ros, three_beds, tmp_path):
+    """A stranger's description and no odometry of it, known to every agent before a lockstep run starts:
+    the agents wait only for bodies whose odometry has a publisher (it stalled step 0 for as long as the
+    stranger was there: "still waiting for bed1, bed2, bed3"; 0 steps in 100 s)."""
+    from rclpy.parameter import Parameter
+
+    from furniture_dsm.ros.agent_node import AgentNode
+    from furniture_sim.node.sim_node import SimNode
+
+    scenario = load_scenario(three_beds)
+    agents = [ros.add(AgentNode(a.name, context=ros.context, parameter_overrides=agent_overrides(scenario, a.name, True)))
+              for a in scenario.agents if a.controlled]
     with OutsideNode("description", "--node", "stranger_maker", "--name", "stranger", "--hz", 2,
-                     "--seconds", 150) as stranger:
+                     "--seconds", 120) as stranger:
         assert stranger.proc.stdout.readline().strip() == "ready"
-        proc, out, err, readers = _run_script(repo_root, three_beds, bag, ros_domain, "--mode", "lockstep",
-                                              "--timeout", "100")
-        try:
-            proc.wait(timeout=150)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-        for r in readers:
-            r.join(5)
-    assert proc.returncode == 0, "".join(err[-30:])
-    assert "all: converged 3/3" in "".join(out), "".join(out)
-    sim_log = (bag.parent / "run.logs" / "sim.log").read_text()
-    assert "still waiting" not in sim_log, sim_log[-2000:]
-    assert any("stranger" in f.read_text() for f in (bag.parent / "run.logs").glob("bed*.log"))  # it was seen
+        assert ros.spin_until(lambda: all(a.peers.get("stranger") is not None
+                                          and a.peers.get("stranger").footprint is not None for a in agents), 30.0)
+        sim = ros.add(SimNode(context=ros.context, parameter_overrides=[
+            Parameter("scenario", value=str(three_beds)), Parameter("mode", value="lockstep")]))
+        assert ros.spin_until(lambda: sim.done is not None, 60.0), (sim.run.step_index, sim.run.waiting_for())
+    assert sim.done == "converged" and all(a.peers.get("stranger").pose is None for a in agents)
+
+def test_an_agent_dead_before_the_start_stops_the_script_at_once(repo_root, ros_domain, three_beds, tmp_path):
+    """An agent killed before the run starts: run_scenario.sh stops every process at once and exits 1 with one
+    line (it waited 60 s for the start-up timeout and ended "no /<name>/odom messages in the bag")."""
+    import os
+    import signal
+
+    bag = tmp_path / "run"
+
+    def kill_bed3_at_once(proc, err):
+        deadline = time.monotonic() + 30.0
+        victim = None
+        while victim is None:
+            assert time.monotonic() < deadline and proc.poll() is None, "".join(err[-20:])
+            victim = next((p for p, cmd in processes_mentioning("name:=bed3").items() if "agent_node" in cmd), None)
+            time.sleep(0.02)
+        os.kill(victim, signal.SIGKILL)
+
+    status, _, err = _run(repo_root, three_beds, bag, ros_domain, "--timeout", "60", during=kill_bed3_at_once,
+                          timeout_s=60.0)
+    assert status == 1, "".join(err[-20:])
+    assert not any("run starts" in line for line in err), "the run started before the kill: no test"
+    said = [line for line in err if "before the run started" in line]
+    assert len(said) == 1 and "agent bed3" in said[0] and "status 137" in said[0], err
+    assert processes_mentioning(str(bag)) == {}
+
+
+def test_an_agent_describing_another_body_than_the_scenario_stops_the_start(ros, three_beds):
+    """One body, one geometry: bed1's agent started by hand as a 0.4 m circle against three_beds' 2 x 1 m bed
+    (the neighbours avoided the circle, the simulator moved the rectangle: 0.059 m of clearance). The
+    simulator refuses to start: exit 2 and one line naming the topic and the field."""
+    from rclpy.parameter import Parameter
+
+    from furniture_dsm.ros.agent_node import AgentNode
+
+    scenario = load_scenario(three_beds)
+    for a in scenario.agents:
+        overrides = agent_overrides(scenario, a.name, False)
+        if a.name == "bed1":
+            overrides = [p for p in overrides if p.name not in ("shape", "length", "width", "control_points")]
+            overrides += [Parameter("shape", value="circle"), Parameter("radius", value=0.4)]
+        ros.add(AgentNode(a.name, context=ros.context, parameter_overrides=overrides))
+    with NodeProcess("furniture_sim.node.sim_node", {"scenario": three_beds, "mode": "realtime",
+                                                     "startup_timeout_s": 60.0}) as sim:
+        assert ros.spin_until(lambda: sim.proc.poll() is not None, 60.0), sim.log()
+        status = sim.wait(10.0)
+    assert status == 2, sim.log()
+    errors = [line for line in sim.lines if line.startswith("error:")]
+    assert len(errors) == 1 and errors[0].startswith("error: /bed1/description: footprint: agent bed1 describes "
+                                                     "circle"), sim.log()
+    assert "refusing to start" in errors[0] and not any("Traceback" in line for line in sim.lines)

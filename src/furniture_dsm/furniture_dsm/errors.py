@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
-__all__ = ["ConfigError", "MAX_YAML_BYTES", "parse_yaml", "read_yaml", "check_output_path", "bounded",
-           "MAX_LOGGED_CHARS"]
+__all__ = ["ConfigError", "MAX_YAML_BYTES", "parse_yaml", "read_yaml", "bounded", "MAX_LOGGED_CHARS"]
 
 #: A logged text (a warning about bad input, which may quote the input) is cut to this many characters.
 MAX_LOGGED_CHARS = 200
@@ -93,20 +91,6 @@ def read_yaml(path, name: str) -> Any:
     except UnicodeDecodeError as exc:
         raise ConfigError(name, "", f"not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start})") from None
     return parse_yaml(text, name)
-
-
-def check_output_path(path: Optional[str], suffix: str, option: str) -> Optional[Path]:
-    """``path`` as a Path if it ends in ``suffix`` and its directory exists (None stays None), else
-    :class:`ConfigError` naming the command-line ``option``. Checked before any work, so a bad output
-    path never costs a run."""
-    if path is None:
-        return None
-    p = Path(path)
-    if p.suffix != suffix:
-        raise ConfigError(option, "", f"{path}: must end in {suffix}")
-    if not p.parent.exists():
-        raise ConfigError(option, "", f"{path}: directory {p.parent} does not exist")
-    return p
 
 
 def bounded(text: str, limit: int = MAX_LOGGED_CHARS) -> str:

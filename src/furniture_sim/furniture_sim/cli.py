@@ -1,7 +1,10 @@
 """``furniture-simulate SCENARIO.yaml``: run a scenario in-process (no ROS) and summarise it.
 
 Exit status: 0 on a completed run (converged or not), 2 on bad input (one line
-``error: FILE: FIELD: PROBLEM``, no traceback, no output file left behind).
+``error: FILE: FIELD: PROBLEM``, no traceback, no output file left behind). Both outputs
+(``--out``, ``--plot``) are checked before the run (:func:`furniture_sim.outputs.check_output_file`:
+a bad ``--plot`` leaves no ``--out`` file); a write that fails after the run (a full disk) is one
+line ``error: OPTION: PATH: cannot write (REASON)`` and exit 2, with no temporary file left behind.
 """
 
 from __future__ import annotations
@@ -12,10 +15,11 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
-from furniture_dsm.errors import ConfigError, check_output_path
+from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import ALGORITHMS, check_algorithm, load_params
 
 from .metrics import compute_metrics
+from .outputs import check_output_file, error_line, writing
 from .scenario import load_scenario
 from .simulator import simulate
 
@@ -46,26 +50,33 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        params = load_params(args.params)
-        scenario = load_scenario(args.scenario)
-        algorithm = check_algorithm(args.algorithm, "--algorithm", "") if args.algorithm else scenario.algorithm
-        if args.max_steps is not None and args.max_steps < 1:
-            raise ConfigError("--max-steps", "", "must be >= 1")
-        out = check_output_path(args.out, ".npz", "--out")
-        plot = check_output_path(args.plot, ".png", "--plot")
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        return _main(args)
+    except (ConfigError, OSError, UnicodeDecodeError) as exc:  # OSError: whatever else the file system says
+        print(f"error: {error_line(exc)}", file=sys.stderr)
         return 2
+
+
+def _main(args) -> int:
+    params = load_params(args.params)
+    scenario = load_scenario(args.scenario, params.inputs)
+    algorithm = check_algorithm(args.algorithm, "--algorithm", "") if args.algorithm else scenario.algorithm
+    if args.max_steps is not None and args.max_steps < 1:
+        raise ConfigError("--max-steps", "", "must be >= 1")
+    # every output checked before the run: a bad --plot costs no run and leaves no --out file
+    out = check_output_file(args.out, "--out", ".npz")
+    plot = check_output_file(args.plot, "--plot", ".png")
     start = time.perf_counter()
     result = simulate(scenario, params, algorithm, max_steps=args.max_steps)
     wall = time.perf_counter() - start
     metrics = compute_metrics(result.trajectory, params)
     if out is not None:
-        result.trajectory.save(out)
+        with writing("--out", out):
+            result.trajectory.save(out)
     if plot is not None:
         from .plotting import plot_trajectory
 
-        plot_trajectory(result.trajectory, plot, title=f"{Path(args.scenario).name} - {algorithm}")
+        with writing("--plot", plot):
+            plot_trajectory(result.trajectory, plot, title=f"{Path(args.scenario).name} - {algorithm}")
     print(summary_line(f"{Path(args.scenario).name} [{algorithm}]", result, metrics) + f" wall={wall:.2f} s")
     return 0
 

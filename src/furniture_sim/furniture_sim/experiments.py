@@ -30,6 +30,7 @@ from .evaluation.provenance import code_hash, version_line
 from .families import (DragHeadingSweep, families_markdown, passive_push, run_drag_family, run_drag_heading_sweep,
                        run_priority_family, simulate_mixed)
 from .metrics import pair_clearance
+from .outputs import atomic_write
 from .plotting import save_atomically, trajectory_footprints
 from .scenario import Scenario, load_scenario
 from .simulator import Trajectory, simulate
@@ -46,6 +47,7 @@ __all__ = [
     "run_fig6",
     "run_fig7",
     "run_experiments",
+    "OUTPUT_FILES",
 ]
 
 #: Fig 6 setups: label -> scenario file in config/scenarios.
@@ -323,6 +325,10 @@ def _room_markdown(room: RoomResult) -> list:
     return lines
 
 
+#: The files :func:`run_experiments` writes into its directory.
+OUTPUT_FILES = ("fig6.png", "fig7.png", "drag_heading.png", "experiments.md")
+
+
 def run_experiments(params: Params, out: Path) -> str:
     """Run Fig 6 and Fig 7, write ``fig6.png``, ``fig7.png`` and ``experiments.md`` to ``out``.
 
@@ -339,9 +345,7 @@ def run_experiments(params: Params, out: Path) -> str:
     _plot_fig7(f7, out / "fig7.png")
     _plot_heading_sweep(sweep, out / "drag_heading.png")
     text = _markdown(f6, f7) + "\n".join(families_markdown(drag, pfam, sweep) + _room_markdown(room))
-    tmp = out / ".experiments.md.tmp"
-    tmp.write_text(text)
-    tmp.replace(out / "experiments.md")
+    atomic_write(out / "experiments.md", text)
     base, prio = list(FIG6_SCENARIOS)
     lines = [f"fig6 [{law}]: min distance bed-person {f6.min_person((law, base)):.3f} m ({base}), "
              f"{f6.min_person((law, prio)):.3f} m ({prio}), {f6.change(law):+.0f} %" for law in FIG6_ALGORITHMS]

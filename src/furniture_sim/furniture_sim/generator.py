@@ -51,7 +51,7 @@ from furniture_dsm.law import Rectangle, obstacle_field, wrap_angle
 from furniture_dsm.spec import check_number
 
 from .metric_kernels import cross_clearance
-from .scenario import DEFAULT_DT, DEFAULT_MAX_STEPS, Scenario, scenario_from_dict
+from .scenario import DEFAULT_DT, DEFAULT_MAX_STEPS, MAX_DT, Scenario, scenario_from_dict
 
 __all__ = [
     "DEFAULT_CLEARANCE_M",
@@ -88,7 +88,7 @@ class SceneConfig:
     margin_m : float, m. Bed margin (0.9).
     max_attempts : int, >= 1. Draws per agent before the set is redrawn (rounded up to a batch).
     max_restarts : int, >= 1. Redraws of the set before :func:`sample_poses` raises.
-    dt_s : float, s. Integration step written into the scenario (0.05).
+    dt_s : float, s, in (0, 1]. Integration step written into the scenario (0.05).
     max_steps : int. Step budget written into the scenario (1000, i.e. 50 s).
     """
 
@@ -107,8 +107,9 @@ class SceneConfig:
 
     def __post_init__(self):
         """Raise :class:`~furniture_dsm.errors.ConfigError` (a ValueError) on a field out of bounds."""
-        for name in ("area_x_m", "area_y_m", "length_m", "width_m", "dt_s"):
+        for name in ("area_x_m", "area_y_m", "length_m", "width_m"):
             check_number(getattr(self, name), type(self).__name__, name, gt=0.0)
+        check_number(self.dt_s, type(self).__name__, "dt_s", gt=0.0, le=MAX_DT)
         check_number(self.margin_m, type(self).__name__, "margin_m", ge=0.0)
         for name in ("max_attempts", "max_restarts", "max_steps"):
             check_number(getattr(self, name), type(self).__name__, name, ge=1, integer=True)

@@ -7,6 +7,7 @@ from typing import Optional
 
 import numpy as np
 
+from .outputs import atomic_output
 from .simulator import Trajectory
 
 __all__ = ["trajectory_footprints", "plot_trajectory", "save_atomically"]
@@ -28,11 +29,17 @@ def _figure(figsize=(8, 6.5)):
 
 
 def save_atomically(fig, path, **kwargs) -> Path:
-    """Save a figure through a temporary file, so a crash never leaves a half-written image."""
+    """Save a figure through a temporary file, so a crash never leaves a half-written image (nor the
+    temporary file: :func:`furniture_sim.outputs.atomic_output`). The format is ``format`` if given,
+    else ``path``'s suffix, else matplotlib's default (PNG)."""
+    import matplotlib
+
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
-    fig.savefig(tmp, **kwargs)
-    tmp.replace(path)
+    # the format given, else the suffix's, else matplotlib's default: never inferred from the temporary
+    # name, and with a format given matplotlib appends no extension to a name without one
+    fmt = kwargs.pop("format", None) or path.suffix[1:].lower() or matplotlib.rcParams["savefig.format"]
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, format=fmt, **kwargs)
     return path
 
 
@@ -67,6 +74,7 @@ def plot_trajectory(traj: Trajectory, path, title: Optional[str] = None, snapsho
     ax.grid(alpha=0.3)
     if title:
         ax.set_title(title, fontsize=10)
-    out = save_atomically(fig, path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return out
+    try:
+        return save_atomically(fig, path, dpi=110, bbox_inches="tight")
+    finally:
+        plt.close(fig)

@@ -10,7 +10,10 @@ body's odometry, from which :func:`trajectory_from_bag` rebuilds the exact traje
 (the ``.npz`` format of :class:`~furniture_sim.simulator.Trajectory`). A bag without ``/scenario`` is
 read from the agents' descriptions, odometry and goals instead.
 
-Exit status: 0 on success, 2 with one line ``error: ...`` on bad input.
+Exit status: 0 on success, 2 with one line ``error: ...`` on bad input. Every output path (``--png``,
+``--gif``, ``--npz``) is checked before the bag is read (:func:`furniture_sim.outputs.check_output_file`);
+each output is written atomically, and a failed write (a full disk) is one line too, with no
+temporary file left behind.
 """
 
 from __future__ import annotations
@@ -28,8 +31,9 @@ import numpy as np
 
 from furniture_dsm.law import body_to_map_twist
 from furniture_dsm.law import quaternion_yaw
-from furniture_dsm.errors import ConfigError, check_output_path, parse_yaml
+from furniture_dsm.errors import ConfigError, parse_yaml
 
+from .outputs import atomic_output, check_output_file, error_line, writing
 from .simulator import Trajectory
 
 __all__ = ["trajectory_from_bag", "trajectory_and_report", "params_from_bag", "animate_trajectory", "bag_messages",
@@ -185,7 +189,7 @@ def animate_trajectory(traj: Trajectory, path, fps: int = 10, max_frames: int = 
     """An animated GIF of the run: footprints, margins, trails and goals, at most ``max_frames`` frames.
 
     One frame every ``len(t) / max_frames`` steps (at least one step); the caption gives the
-    simulated time. Written through a temporary file, like the PNG plots.
+    simulated time. Written through a temporary file, like the PNG plots (removed if the write fails).
     """
     import matplotlib
 
@@ -235,11 +239,12 @@ def animate_trajectory(traj: Trajectory, path, fps: int = 10, max_frames: int = 
         caption.set_text(f"{title + ' - ' if title else ''}t = {traj.t[k]:.2f} s")
         return []
 
-    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
-    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
-    anim.save(tmp, writer=PillowWriter(fps=fps), dpi=72)
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        anim = FuncAnimation(fig, draw, frames=frames, blit=False)
+        with atomic_output(path) as tmp:
+            anim.save(tmp, writer=PillowWriter(fps=fps), dpi=72)
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -364,22 +369,38 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        bag = Path(args.bag)
-        if not bag.exists():
-            raise ConfigError(args.bag, "", "no such bag")
-        png = check_output_path(args.png, ".png", "--png")
-        gif = check_output_path(args.gif, ".gif", "--gif")
-        npz = check_output_path(args.npz, ".npz", "--npz")
-        if not (args.rate > 0 and math.isfinite(args.rate)):
-            raise ConfigError("--rate", "", f"must be > 0, got {args.rate:g}")
-        if not (args.delay >= 0 and math.isfinite(args.delay)):
-            raise ConfigError("--delay", "", f"must be >= 0, got {args.delay:g}")
-        if not (png or gif or npz or args.republish):
-            raise ConfigError("furniture-replay", "", "nothing to do: give --png, --gif, --npz or --republish")
-        traj, report = trajectory_and_report(bag) if (png or gif or npz) else (None, None)
-    except (ConfigError, ValueError, FileNotFoundError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        return _main(args)
+    except (ConfigError, OSError, UnicodeDecodeError) as exc:  # OSError: whatever else the file system says
+        print(f"error: {error_line(exc)}", file=sys.stderr)
         return 2
+
+
+def _main(args) -> int:
+    bag = Path(args.bag)
+    if not bag.exists():
+        raise ConfigError(args.bag, "", "no such bag")
+    # every output checked before the bag is read (a bad --gif costs nothing, and leaves no --npz)
+    png = check_output_file(args.png, "--png", ".png")
+    gif = check_output_file(args.gif, "--gif", ".gif")
+    npz = check_output_file(args.npz, "--npz", ".npz")
+    if not (args.rate > 0 and math.isfinite(args.rate)):
+        raise ConfigError("--rate", "", f"must be > 0, got {args.rate:g}")
+    if not (args.delay >= 0 and math.isfinite(args.delay)):
+        raise ConfigError("--delay", "", f"must be >= 0, got {args.delay:g}")
+    if not (png or gif or npz or args.republish):
+        raise ConfigError("furniture-replay", "", "nothing to do: give --png, --gif, --npz or --republish")
+    try:
+        traj, report = trajectory_and_report(bag) if (png or gif or npz) else (None, None)
+    except ConfigError:
+        raise
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(bag), "", f"unreadable bag ({error_line(exc)})") from None
+    except ValueError as exc:  # no odometry, no .mcap file: the message names the bag
+        raise ConfigError("", "", str(exc)) from None
+    except OSError as exc:
+        if exc.filename is None and exc.strerror is None:  # the reader's own message ("no .mcap file in ...")
+            raise ConfigError("", "", error_line(exc)) from None
+        raise ConfigError(str(bag), "", f"cannot read bag ({error_line(exc)})") from None
     if report is not None and not report.finalized:
         print(f"furniture-replay: {bag}: not finalized (the recorder was killed): recovered {report.message_count} "
               f"messages, {len(traj.t)} complete steps up to t = {traj.t[-1]:.2f} s; {report.truncated_bytes} bytes "
@@ -391,15 +412,18 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if report is not None and report.skipped_messages:
         print(f"furniture-replay: {bag}: {report.skipped_messages} corrupt messages skipped", file=sys.stderr)
     if npz:
-        traj.save(npz)
+        with writing("--npz", npz):
+            traj.save(npz)
         print(f"{npz}: {len(traj.t)} steps, {traj.n_agents} bodies")
     if png:
         from .plotting import plot_trajectory
 
-        plot_trajectory(traj, png, title=bag.name)
+        with writing("--png", png):
+            plot_trajectory(traj, png, title=bag.name)
         print(f"{png}")
     if gif:
-        animate_trajectory(traj, gif, title=bag.name)
+        with writing("--gif", gif):
+            animate_trajectory(traj, gif, title=bag.name)
         print(f"{gif}")
     if args.republish:
         import rclpy

@@ -2,7 +2,7 @@
 
 Schema (YAML; optional fields with their defaults)::
 
-    dt: 0.05                 # [s] integration step, > 0
+    dt: 0.05                 # [s] integration step, in (0, 1]
     max_steps: 1000          # steps before the run stops unconverged, >= 1
     algorithm: safe-hdsm     # hdsm | drag-hdsm | safe-hdsm
     agents:                  # at least one
@@ -20,7 +20,11 @@ Schema (YAML; optional fields with their defaults)::
         path: [[x, y, t], ...]  # only with controlled: false; piecewise-linear scripted motion, t [s] increasing
 
 Every field is checked; a problem raises :class:`~furniture_dsm.errors.ConfigError` with the file,
-the field (``agents[3].length``) and the problem. Start footprints must not overlap.
+the field (``agents[3].length``) and the problem. Start footprints must not overlap, nor goal
+footprints (true shapes, no margins; touching is allowed): a controlled agent's goal footprint
+must not overlap another controlled agent's goal footprint, nor an uncontrolled body where it
+rests (its start, or the end of its ``path``), since no law could bring it there. A start may
+overlap another agent's goal (the agents sort it out on the way).
 """
 
 from __future__ import annotations
@@ -36,21 +40,27 @@ import numpy as np
 from furniture_dsm.errors import ConfigError, read_yaml
 from furniture_dsm.law import LAWS, SHAPES, Shape, check_algorithm, shape_from_dict, shapes_distance
 from furniture_dsm.law.shapes import shape_class
+from furniture_dsm.law.inputs import check_body, check_state
+from furniture_dsm.law.params import InputParams
 from furniture_dsm.spec import Spec, check, check_mapping
 
 __all__ = ["AgentSpec", "Scenario", "load_scenario", "scenario_from_dict", "scenario_to_dict", "NAME_PATTERN",
-           "SCENARIO_FIELDS", "AGENT_FIELDS"]
+           "SCENARIO_FIELDS", "AGENT_FIELDS", "MAX_DT"]
 
 #: Agent names become ROS topic prefixes (``/<name>/odom``): ROS name rules.
 NAME_PATTERN = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 
 DEFAULT_DT = 0.05
+#: Largest integration step (s). At the speed limit (1 m/s) a bed already moves 1 m per step, more
+#: than its margin (0.9 m); a longer step carries it through margins, and through neighbours
+#: between two checks of the run.
+MAX_DT = 1.0
 DEFAULT_MAX_STEPS = 1000
 DEFAULT_ALGORITHM = "safe-hdsm"
 
 #: The top-level fields of a scenario file.
 SCENARIO_FIELDS = (
-    Spec("dt", "float", DEFAULT_DT, "s", "integration step", gt=0.0),
+    Spec("dt", "float", DEFAULT_DT, "s", "integration step", gt=0.0, le=MAX_DT),
     Spec("max_steps", "int", DEFAULT_MAX_STEPS, "-", "steps before the run stops unconverged", ge=1),
     Spec("algorithm", "str", DEFAULT_ALGORITHM, "-", "the control law: " + " | ".join(LAWS) + " (or recommended)"),
     Spec("agents", "floats", None, "-", "the agents (at least one)"),
@@ -174,8 +184,12 @@ def _agent(data, index, source) -> AgentSpec:
                      controlled=controlled, path=path)
 
 
-def scenario_from_dict(data: Any, source: str = "scenario") -> Scenario:
-    """Validate a (YAML-loaded) mapping into a :class:`Scenario`; raise :class:`ConfigError`."""
+def scenario_from_dict(data: Any, source: str = "scenario", inputs: Optional[InputParams] = None) -> Scenario:
+    """Validate a (YAML-loaded) mapping into a :class:`Scenario`; raise :class:`ConfigError`.
+
+    Every agent is also held to the law's input bounds (``inputs``: the run's ``params.inputs``;
+    default: the defaults), as its neighbours will hold its description and odometry
+    (:mod:`furniture_dsm.law.inputs`): a ``priority: 1e-300`` is refused here, not a silent stop later."""
     if not isinstance(data, Mapping):
         raise ConfigError(source, "(top level)", "must be a mapping with an 'agents' list")
     top = check_mapping([s for s in SCENARIO_FIELDS if s.name != "agents"],
@@ -190,28 +204,83 @@ def scenario_from_dict(data: Any, source: str = "scenario") -> Scenario:
         if a.name in seen:
             raise ConfigError(source, f"agents[{i}].name", f"duplicate name {a.name!r} (also agents[{seen[a.name]}])")
         seen[a.name] = i
-    _check_no_overlap(agents, source)
+    bounds = InputParams() if inputs is None else inputs
+    for i, a in enumerate(agents):
+        check_body(a.footprint, a.priority, bounds, source, f"agents[{i}].")
+        for field, pose in (("start", a.start), ("goal", a.goal), *((f"path[{k}]", (p[0], p[1], 0.0))
+                                                                     for k, p in enumerate(a.path or ()))):
+            check_state(pose, (0.0, 0.0, 0.0), bounds, source, f"agents[{i}].{field}.")
+    _check_starts_apart(agents, source)
+    _check_goals_apart(agents, source)
     return Scenario(agents=agents, dt=top["dt"], max_steps=top["max_steps"], algorithm=algorithm, source=source)
 
 
-def _check_no_overlap(agents: Sequence[AgentSpec], source: str) -> None:
+def _overlapping_pairs(footprints: Sequence[Shape], poses: np.ndarray, pairs: tuple) -> np.ndarray:
+    """Indices into ``pairs`` (two index arrays) of the pairs whose true footprints at ``poses`` overlap
+    (signed distance < 0: touching is not an overlap), in pair order."""
+    i, j = pairs
+    if len(i) == 0:
+        return np.zeros(0, int)
+    d = shapes_distance([footprints[k] for k in i], poses[i], [footprints[k] for k in j], poses[j])
+    return np.flatnonzero(d < 0.0)
+
+
+def _check_starts_apart(agents: Sequence[AgentSpec], source: str) -> None:
     n = len(agents)
     if n < 2:
         return
     i, j = np.triu_indices(n, 1)
-    fp = [a.footprint for a in agents]
     pose = np.array([a.start for a in agents], float)
-    d = shapes_distance([fp[k] for k in i], pose[i], [fp[k] for k in j], pose[j])
-    bad = np.flatnonzero(d < 0.0)
+    bad = _overlapping_pairs([a.footprint for a in agents], pose, (i, j))
     if bad.size:
         a, b = int(i[bad[0]]), int(j[bad[0]])
         raise ConfigError(source, f"agents[{b}].start", f"footprint overlaps agents[{a}] ({agents[a].name})")
 
 
-def load_scenario(path) -> Scenario:
-    """Load and validate a scenario YAML file (errors name the file as given)."""
+def _resting_pose(agent: AgentSpec) -> tuple:
+    """Where ``agent`` is meant to end: a controlled agent at its goal, an uncontrolled one at its start
+    or, when scripted, at the end of its path (heading unchanged)."""
+    if agent.controlled:
+        return agent.goal
+    if agent.path is not None:
+        return (agent.path[-1][0], agent.path[-1][1], agent.start[2])
+    return agent.start
+
+
+def _check_goals_apart(agents: Sequence[AgentSpec], source: str) -> None:
+    """No controlled agent's goal footprint overlaps another's, nor an uncontrolled body where it rests.
+
+    Two uncontrolled bodies are not compared (their starts are; their paths are theirs)."""
+    n = len(agents)
+    if n < 2:
+        return
+    i, j = np.triu_indices(n, 1)
+    controlled = np.array([a.controlled for a in agents], bool)
+    keep = controlled[i] | controlled[j]
+    i, j = i[keep], j[keep]
+    pose = np.array([_resting_pose(a) for a in agents], float)
+    bad = _overlapping_pairs([a.footprint for a in agents], pose, (i, j))
+    if not bad.size:
+        return
+    a, b = int(i[bad[0]]), int(j[bad[0]])
+    if not agents[b].controlled:  # name the goal to change: the controlled agent's
+        a, b = b, a
+    other = agents[a]
+    if other.controlled:
+        where = "at its goal"
+    elif other.path is not None:
+        where = "at the end of its path"
+    else:
+        where = "(uncontrolled, it stays at its start)"
+    raise ConfigError(source, f"agents[{b}].goal",
+                      f"footprint of {agents[b].name} at its goal overlaps agents[{a}] ({other.name}) {where}")
+
+
+def load_scenario(path, inputs: Optional[InputParams] = None) -> Scenario:
+    """Load and validate a scenario YAML file (errors name the file as given); ``inputs``: as
+    :func:`scenario_from_dict`."""
     data = read_yaml(path, str(path))
-    return scenario_from_dict(data, str(path))
+    return scenario_from_dict(data, str(path), inputs)
 
 
 def scenario_to_dict(scenario: Scenario) -> dict:

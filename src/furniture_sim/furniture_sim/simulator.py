@@ -23,6 +23,7 @@ from furniture_dsm.law import (Bodies, Command, Params, Shape, advance_poses, co
 from furniture_dsm.law import law as law_of
 from furniture_dsm.law.urgency import Progress, effective_priority, initial_progress, update_progress, urgency_level
 
+from .outputs import atomic_output
 from .scenario import Scenario
 
 __all__ = [
@@ -120,11 +121,11 @@ class Trajectory:
         return Bodies.from_shapes(self.footprints, self.pose[step], self.twist[step], self.priority, sym)
 
     def save(self, path) -> Path:
-        """Write the ``.npz`` atomically (a temporary file renamed into place: never half-written)."""
+        """Write the ``.npz`` atomically (a temporary file renamed into place: never half-written,
+        and the temporary file removed if the write fails: :func:`furniture_sim.outputs.atomic_output`)."""
         path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp.npz")
-        np.savez_compressed(tmp, **{k: getattr(self, k) for k in self.FIELDS})
-        tmp.replace(path)
+        with atomic_output(path) as tmp, open(tmp, "wb") as f:  # a file: numpy appends no ".npz" to its name
+            np.savez_compressed(f, **{k: getattr(self, k) for k in self.FIELDS})
         return path
 
     @classmethod

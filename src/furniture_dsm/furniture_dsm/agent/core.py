@@ -245,9 +245,11 @@ class Peer:
     stamp_ns: Optional[int] = None
     pose: Optional[np.ndarray] = None
     twist: Optional[np.ndarray] = None
-    #: Its odometry has a publisher that may be the state source (as the agent last looked): a peer
-    #: that never sent a state is waited for only then (a stranger's description alone stalls nobody).
+    #: Its odometry has a publisher that may be the state source (as the agent last looked), or it sent
+    #: a state once (in this run or an earlier one: after a restarted simulator it will again): a peer
+    #: without a state is waited for only then (a stranger's description alone stalls nobody).
     sends_states: bool = True
+    seen_state: bool = False
 
     @property
     def complete(self) -> bool:
@@ -353,6 +355,7 @@ class PeerTable:
         if peer.pose is None:
             self._static = None
         peer.stamp_ns, peer.pose, peer.twist = int(stamp_ns), np.asarray(pose, float), np.asarray(twist_map, float)
+        peer.seen_state = True
         self._update_lag(name, peer)
         return True
 
@@ -381,7 +384,7 @@ class PeerTable:
 
     @staticmethod
     def _lags(p: Peer, stamp_ns: int, since_ns: Optional[int]) -> bool:
-        if p.footprint is None or (p.stamp_ns is None and not p.sends_states):
+        if p.footprint is None or (p.stamp_ns is None and not (p.sends_states or p.seen_state)):
             return False
         if p.stamp_ns is not None and p.stamp_ns >= stamp_ns:
             return False

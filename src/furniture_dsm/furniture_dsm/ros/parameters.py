@@ -21,10 +21,13 @@ from typing import Sequence
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.parameter import Parameter
 
+from ..errors import ConfigError
 from ..spec import Spec
 
-__all__ = ["descriptor", "declare", "finish", "values", "plain"]
+__all__ = ["descriptor", "declare", "finish", "values", "plain", "STANDARD_PARAMETERS"]
 
+#: Parameters every rclpy node has or may be given (not the node's own).
+STANDARD_PARAMETERS = ("use_sim_time", "start_type_description_service")
 
 
 def descriptor(spec: Spec) -> ParameterDescriptor:
@@ -45,7 +48,19 @@ def descriptor(spec: Spec) -> ParameterDescriptor:
 
 def declare(node, specs: Sequence[Spec], defaults: dict | None = None) -> None:
     """Declare every spec on ``node`` with its description only (``defaults`` overrides some defaults);
-    validate the values, then call :func:`finish`."""
+    validate the values, then call :func:`finish`.
+
+    Raises
+    ------
+    ConfigError
+        ``parameter: NAME: unknown parameter ...`` for a value given (``-p``, a params file, overrides)
+        to a parameter the node does not have: a misspelt ``-p lenght:=3`` must not leave the default.
+    """
+    known = {spec.name for spec in specs}
+    unknown = sorted(n for n in getattr(node, "_parameter_overrides", {})
+                     if n not in known and n not in STANDARD_PARAMETERS and not n.startswith("qos_overrides."))
+    if unknown:
+        raise ConfigError("parameter", unknown[0], f"unknown parameter (expected one of {', '.join(sorted(known))})")
     for spec in specs:
         default = (defaults or {}).get(spec.name, spec.default)
         node.declare_parameter(spec.name, default, ParameterDescriptor(description=spec.describe(),

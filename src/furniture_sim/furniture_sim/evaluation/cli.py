@@ -12,13 +12,15 @@ sparser generator (``ours``) every law looks better than on the paper's scenes, 
 on it would overstate our lead over the paper. ``ours`` stays available as a separate, easier result.
 
 Exit status: 0 done; 1 a simulation failed; 2 bad input (one line ``error: ...`` per problem,
-nothing written); 130 interrupted (the rows written so far are kept: continue with ``--resume``).
+nothing written), or a file that cannot be read or written (a results.csv that is not text, a
+full disk: one line, the rows written so far kept); 130 interrupted (the rows written so far are
+kept: continue with ``--resume``). The output directory and every file the command will write
+into it are checked before any work (:mod:`furniture_sim.outputs`).
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import shlex
 import sys
 import tempfile
@@ -28,6 +30,7 @@ from typing import Optional, Sequence
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import load_params
 
+from ..outputs import atomic_write, check_output_dir, check_output_file, error_line, writing
 from .algorithms import ALIASES, DEFAULT_ALGORITHMS, REGISTRY, resolve_algorithms
 from .executors import parse_executor
 from .jobs import CampaignSettings, make_jobs, parse_agents
@@ -94,21 +97,23 @@ def _int(text: str, option: str, minimum: int) -> int:
     return value
 
 
-def _check_out_dir(path: Path) -> None:
-    """Raise :class:`ConfigError` unless ``path`` is, or can become, a writable directory (nothing is created)."""
-    if path.exists() and not path.is_dir():
-        raise ConfigError("--out", "", f"{path}: not a directory")
-    probe = path
-    while not probe.exists():
-        probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
-        raise ConfigError("--out", "", f"{path}: not writable ({probe} is not a writable directory)")
+#: The files a campaign writes into ``--out`` (besides ``trajectories/``), and those of ``--report-only``.
+CAMPAIGN_FILES = ("results.csv", "timings.csv", "campaign.json", "fig9.png", "summary.md")
+REPORT_FILES = ("fig9.png", "summary.md")
+
+
+def _check_out_files(out: Path, names: Sequence[str]) -> None:
+    """Raise :class:`ConfigError` unless each file ``names`` of an existing ``out`` can be written (none is a
+    directory or a special file): checked before any work, so a campaign never fails at its end."""
+    if out.is_dir():
+        for name in names:
+            check_output_file(out / name, "--out")
 
 
 def _make_out_dir(path: Path) -> None:
     try:
         path.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=path):
+        with tempfile.TemporaryFile(dir=path):
             pass
     except OSError as exc:
         raise ConfigError("--out", "", f"{path}: cannot write ({exc.strerror or exc})") from None
@@ -123,17 +128,19 @@ def _list_algorithms() -> str:
 
 def _report(campaign: Campaign, command: str) -> None:
     from .fig9 import plot_fig9, summary_markdown
-    from .store import atomic_write
 
     rows = campaign.store.rows()
     if not rows:
         return
     meta = campaign.load_meta()
-    plot_fig9(rows, campaign.out / "fig9.png")
+    timings = campaign.store.timings()
+    with writing("--out", campaign.out / "fig9.png"):
+        plot_fig9(rows, campaign.out / "fig9.png")
     text = summary_markdown(rows, command=command, sessions=meta.get("sessions", []),
-                            fingerprint=meta.get("fingerprint", {}), timings=campaign.store.timings(),
+                            fingerprint=meta.get("fingerprint", {}), timings=timings,
                             descriptions=meta.get("scenes", {}))
-    atomic_write(campaign.out / "summary.md", text)
+    with writing("--out", campaign.out / "summary.md"):
+        atomic_write(campaign.out / "summary.md", text)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -147,22 +154,26 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(_list_algorithms())
         return 0
     try:
-        out = Path(args.out)
-        _check_out_dir(out)
+        out = check_output_dir(args.out, "--out")
         params = load_params(args.params)
         if args.experiments:
-            from ..experiments import run_experiments
+            from ..experiments import OUTPUT_FILES, run_experiments
 
+            _check_out_files(out, OUTPUT_FILES)
             _make_out_dir(out)
             print(run_experiments(params, out))
             return 0
         if args.report_only:
+            _check_out_files(out, REPORT_FILES)
             campaign = Campaign(out, CampaignSettings(params=params))
             if not campaign.store.rows():
                 raise ConfigError("--report-only", "", f"no results in {campaign.results_path}")
             _report(campaign, campaign.last_command() or command)
             print(f"wrote {out / 'fig9.png'}, {out / 'summary.md'}")
             return 0
+        _check_out_files(out, CAMPAIGN_FILES)
+        if args.save_trajectories and (out / "trajectories").exists():
+            check_output_dir(out / "trajectories", "--out")
         agents = parse_agents(args.agents)
         algorithms = resolve_algorithms(args.algorithms)
         scenarios = _int(args.scenarios, "--scenarios", 1)
@@ -180,8 +191,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             raise ConfigError("--algorithms", "", "no algorithm can run any of these scenes")
         executor.check()
         _make_out_dir(out)
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except (ConfigError, OSError, UnicodeDecodeError) as exc:  # OSError: whatever else the file system says
+        print(f"error: {error_line(exc)}", file=sys.stderr)
         return 2
     except SceneFileErrors as exc:
         for e in exc.errors:
@@ -189,8 +200,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 2
     for line in left_out:
         print(f"note: {line}", file=sys.stderr)
-    campaign.prepare(overwrite=args.overwrite)
     try:
+        campaign.prepare(overwrite=args.overwrite)
         outcome = campaign.run(jobs, executor, save_trajectories=args.save_trajectories,
                                progress=not args.no_progress, command=command)
     except KeyboardInterrupt:
@@ -198,13 +209,21 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"\ninterrupted: {n} rows kept in {campaign.results_path}; continue with --resume", file=sys.stderr)
         return EXIT_INTERRUPTED
     except ConfigError as exc:  # the executor could not start (an unreachable scheduler): nothing ran
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {error_line(exc)}", file=sys.stderr)
+        return 2
+    except (OSError, UnicodeDecodeError) as exc:  # writing the results (a full disk): not the simulations' fault
+        print(f"error: {error_line(exc)} (rows so far kept in {campaign.results_path})", file=sys.stderr)
         return 2
     except Exception as exc:  # noqa: BLE001 - a failed simulation: one line, rows so far kept
-        print(f"error: simulation failed: {type(exc).__name__}: {exc} (rows so far kept in "
-              f"{campaign.results_path})", file=sys.stderr)
+        print(f"error: simulation failed: {type(exc).__name__}: {' '.join(str(exc).split())} (rows so far kept "
+              f"in {campaign.results_path})", file=sys.stderr)
         return 1
-    _report(campaign, command)
+    try:
+        _report(campaign, command)
+    except (ConfigError, OSError, UnicodeDecodeError) as exc:
+        print(f"error: {error_line(exc)} (every row is in {campaign.results_path}; redraw with --report-only)",
+              file=sys.stderr)
+        return 2
     print(f"{outcome['ran']} simulations run, {outcome['skipped']} already done, {outcome['wall_s']:.1f} s; "
           f"wrote {campaign.results_path}, {out / 'fig9.png'}, {out / 'summary.md'}")
     return 0

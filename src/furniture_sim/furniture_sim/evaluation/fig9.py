@@ -209,9 +209,10 @@ def plot_fig9(rows: Sequence[dict], path, title: Optional[str] = None) -> Path:
     axes[2, 0].set_ylabel("virtual collision rate [%]")
     fig.suptitle(title or "Fig 9 reproduction, per scene family", fontsize=11)
     fig.tight_layout()
-    out = save_atomically(fig, path, dpi=110)
-    plt.close(fig)
-    return out
+    try:
+        return save_atomically(fig, path, dpi=110)
+    finally:
+        plt.close(fig)
 
 
 def _distinct(sessions: Sequence[dict], key: str) -> str:

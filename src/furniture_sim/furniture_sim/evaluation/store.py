@@ -21,6 +21,8 @@ import numpy as np
 
 from furniture_dsm.errors import ConfigError
 
+from ..outputs import atomic_write
+
 __all__ = ["COLUMNS", "TIMING_COLUMNS", "KEY_COLUMNS", "row_key", "format_value", "read_rows", "read_timings",
            "atomic_write", "ResultStore"]
 
@@ -55,12 +57,6 @@ def format_value(value) -> str:
     return str(value)
 
 
-def atomic_write(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file renamed into place (never half-written)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
 
 
 def _typed(raw: Mapping, columns: Sequence[str]) -> dict:
@@ -81,9 +77,24 @@ def _read(path: Path, columns: Sequence[str]) -> list[dict]:
     path = Path(path)
     if not path.exists():
         return []
-    text = path.read_text()
-    complete = text if text.endswith("\n") else text[: text.rfind("\n") + 1]
-    reader = csv.DictReader(io.StringIO(complete))
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(str(path), "", f"cannot read file ({exc.strerror or exc})") from None
+    complete = data if data.endswith(b"\n") else data[: data.rfind(b"\n") + 1]  # a last line cut short: dropped
+    try:
+        text = complete.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(path), "", f"not UTF-8 text (byte 0x{complete[exc.start]:02x} at offset {exc.start}): "
+                                         "not a furniture-eval results file") from None
+    reader = csv.DictReader(io.StringIO(text))
+    try:
+        return _rows(reader, columns, path)
+    except csv.Error as exc:  # a NUL byte, a field beyond csv's limit
+        raise ConfigError(str(path), "", f"unreadable CSV ({exc}): not a furniture-eval results file") from None
+
+
+def _rows(reader: csv.DictReader, columns: Sequence[str], path: Path) -> list[dict]:
     if reader.fieldnames is None:
         return []
     missing = [c for c in columns if c not in reader.fieldnames and c not in _LEGACY]
@@ -188,8 +199,8 @@ class Appender:
         self.store = store
 
     def __enter__(self) -> "Appender":
-        self._results = self.store.results_path.open("a", newline="")
-        self._timings = self.store.timings_path.open("a", newline="")
+        self._results = self.store.results_path.open("a", newline="", encoding="utf-8")
+        self._timings = self.store.timings_path.open("a", newline="", encoding="utf-8")
         for fh, columns in ((self._results, COLUMNS), (self._timings, TIMING_COLUMNS)):
             if fh.tell() == 0:
                 csv.writer(fh, lineterminator="\n").writerow(columns)

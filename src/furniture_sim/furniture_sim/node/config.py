@@ -226,7 +226,7 @@ def sim_config(values: Mapping[str, Any]) -> SimConfig:
         raise ConfigError(SOURCE, "params_file", str(exc)) from None
     scenario_path = str(resolve_scenario(_value(values, "scenario")) if _value(values, "scenario")
                         else default_scenario_path())
-    scenario = load_scenario(scenario_path)
+    scenario = load_scenario(scenario_path, params.inputs)
     if not any(a.controlled for a in scenario.agents):
         raise ConfigError(scenario_path, "agents", "no controlled agent to simulate")
     trajectory_file = _output(values, "trajectory_file")

@@ -75,8 +75,9 @@ from .start_gate import START, STARTUP_TIMEOUT, StartGate
 __all__ = ["SimNode", "main"]
 #: How often the start condition is checked while waiting for the agents (s).
 READY_POLL_S = 0.05
-#: Why a run never started: another node publishes a body's odometry (exit status 2).
-FOREIGN_ODOMETRY = "foreign_odometry"
+#: Why a run never started (exit status 2): another node publishes a body's odometry, or an agent
+#: describes another body than the scenario's (:attr:`SimNode.refusal` says which).
+REFUSED = "refused"
 #: How often the graph is policed and the run's wall-time limits are checked (s).
 WATCH_PERIOD_S = 1.0
 #: The graph's topic list is scanned again at least this often (s), and at once when its nodes change
@@ -340,14 +341,19 @@ class SimNode(Node):
                 self.refusal = (f"{foreign[0]}: another node publishes this body's odometry (only this simulator "
                                 f"may: the agents would be steered by it); refusing to start"
                                 + (f" ({len(foreign) - 1} more such topics)" if len(foreign) > 1 else ""))
-                self.get_logger().error(self.refusal)
-                self._finish(FOREIGN_ODOMETRY)
+                self._refuse(self.refusal)
                 return
             self._start()
         elif decision == STARTUP_TIMEOUT:
             self.get_logger().error(f"agents did not come up within {self.config.startup_timeout_s:g} s: "
                                     f"{'; '.join(self.not_ready())}")
             self._finish(STARTUP_TIMEOUT)
+
+    def _refuse(self, why: str) -> None:
+        """End before the start, for ``why`` (one line; main() prints it and exits 2)."""
+        self.refusal = why
+        self.get_logger().error(why)
+        self._finish(REFUSED)
 
     def _odometry_intruders(self) -> Optional[list[str]]:
         """``/<name>/odom: node, ...`` for every body whose odometry another node than this one publishes
@@ -548,7 +554,14 @@ class SimNode(Node):
                            else f"the old one's {gid_text(old_cmd)} silent {silent_s:.1f} s or gone from the graph")
                     self.get_logger().warning(f"agent {name}: its commands now come from {gid_text(cmd_gid)} "
                                               f"({self._node_of(topic, chosen)}; {why})")
-            if desc.footprint != self.config.scenario.agent(name).footprint:
+            body = self.config.scenario.agent(name).footprint
+            if desc.footprint != body and self.started_s is None and self.done is None:
+                # one body, one geometry: the neighbours would avoid the described one, this simulator
+                # would move the scenario's
+                self._refuse(f"{topic}: footprint: agent {name} describes {desc.footprint.describe()}, the scenario "
+                             f"{body.describe()}: refusing to start (start the agent with the scenario's geometry)")
+                return
+            if desc.footprint != body:
                 self._reject(f"{topic}: footprint", f"agent {name} describes its footprint unlike the "
                              f"scenario ({desc.footprint}); the simulation keeps the scenario's")
             held = self._held.pop(name, {}).get(cmd_gid)
