@@ -3,6 +3,7 @@
 #
 #   scripts/run_scenario.sh [SCENARIO] [--bag DIR] [--mode realtime|lockstep] [--timeout S] [--params FILE]
 #                           [--domain-id N] [--agents-per-process K] [--secure KEYSTORE]
+#                           [--allow-operator NODE]...
 #
 # SCENARIO     scenario YAML file, or a name: ward is config/scenarios/ward.yaml (or an installed
 #              share/furniture_sim/config/scenarios/ward.yaml); default: ward, else three_beds
@@ -18,6 +19,10 @@
 #              agent NAME in /furniture/NAME (scripts/make_keystore.py makes such a keystore); checked
 #              first: where the middleware cannot do it (the PyPI wheels: docs/security.md), exit 2 with
 #              one line saying why, before anything is written
+# --allow-operator NODE  a fully qualified node (e.g. /teleop_twist_keyboard) that may drive the beds on
+#              /<name>/cmd_vel besides their agents (repeatable; the simulator's allow_teleop): its commands
+#              replace the agent's while they come (raw control: they do not pass through the law); it is
+#              reported as an allowed operator, not as a foreign publisher
 #
 # Starts sim_node and one agent_node per controlled agent (or one agent_container per K agents) with
 # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own (102..230, held by a lock file for the run, so concurrent runs never
@@ -42,7 +47,7 @@ PY="${PYTHON:-python}"
 usage() { sed -n '2,18s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"; }
 die() { echo "error: $*" >&2; exit 2; }
 
-scenario="" bag="" mode="realtime" timeout_s="300" params="" domain="" per_process="1" keystore=""
+scenario="" bag="" mode="realtime" timeout_s="300" params="" domain="" per_process="1" keystore="" operators=""
 while [ $# -gt 0 ]; do
     case "$1" in
         -h|--help) usage; exit 0 ;;
@@ -53,6 +58,10 @@ while [ $# -gt 0 ]; do
         --domain-id) [ $# -ge 2 ] || die "--domain-id: missing N"; domain="$2"; shift 2 ;;
         --agents-per-process) [ $# -ge 2 ] || die "--agents-per-process: missing K"; per_process="$2"; shift 2 ;;
         --secure) [ $# -ge 2 ] || die "--secure: missing KEYSTORE"; keystore="$2"; shift 2 ;;
+        --allow-operator) [ $# -ge 2 ] || die "--allow-operator: missing NODE"
+            [[ "$2" =~ ^(/[A-Za-z_][A-Za-z0-9_]*)+$ ]] \
+                || die "--allow-operator: must be a fully qualified node name such as /teleop, got '$2'"
+            operators="${operators:+$operators,}$2"; shift 2 ;;
         --*) die "$1: unknown option (see --help)" ;;
         *) [ -z "$scenario" ] || die "$1: only one SCENARIO"; scenario="$1"; shift ;;
     esac
@@ -155,6 +164,7 @@ echo "run_scenario: $(basename "$scenario"), ${#names[@]} agents (${names[*]}), 
 sim_args=(--ros-args -p "scenario:=$scenario" -p "mode:=$mode" -p "bag:=$bag" -p "timeout_s:=$timeout_s"
           -p "stats_file:=$logs/stats.json" -p "trajectory_file:=$logs/trajectory.npz")
 [ -n "$params" ] && sim_args+=(-p "params_file:=$params")
+[ -n "$operators" ] && sim_args+=(-p "allow_teleop:=$operators")
 sim_args+=("${sim_enclave[@]}")
 "$PY" -m furniture_sim.node.sim_node "${sim_args[@]}" > >(tee "$logs/sim.log" >&2) 2>&1 &
 sim_pid=$!

@@ -446,6 +446,10 @@ def test_a_stock_teleop_node_matches_and_drives_only_when_allowed(ros, tmp_path)
             assert ros.spin_until(lambda: sim.run.stats["bed1"].operator > 20, 20.0)
             x_operated = sim.run.sim.pose[0, 0]
             assert ros.spin_until(lambda: sim.run.sim.pose[0, 0] < x_operated - 0.2, 10.0)  # backwards, as told
+            # the graph policed with both present: the intruder is foreign, the allowed operator is not (INFO)
+            assert ros.spin_until(lambda: "/intruder" in sim.foreign_publishers.get("/bed1/cmd_vel", ())
+                                  and "/teleop" in sim._operators_said.get("/bed1/cmd_vel", ()), 10.0)
+            assert "/teleop" not in sim.foreign_publishers["/bed1/cmd_vel"]
         assert ros.spin_until(lambda: sim.run.sim.pose[0, 0] > x_operated, 20.0)  # the agent drives again
     speeds = np.hypot(*sim.run.trajectory().twist[:, 0, :2].T)
     assert speeds.max() <= sim.config.params.limits.max_linear_speed + 1e-9  # 5 m/s never applied

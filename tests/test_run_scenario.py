@@ -124,6 +124,8 @@ def test_unknown_scenario_name_exits_2_with_one_line(repo_root, tmp_path):
     (["--timeout", "soon"], "error: --timeout: must be a number of seconds >= 0, got 'soon'"),
     (["--frobnicate"], "error: --frobnicate: unknown option (see --help)"),
     (["--domain-id", "300"], "error: --domain-id: must be an integer in 0..232, got '300'"),
+    (["--allow-operator", "teleop"],
+     "error: --allow-operator: must be a fully qualified node name such as /teleop, got 'teleop'"),
 ])
 def test_bad_option_exits_2_with_one_line(repo_root, args, message):
     res = subprocess.run([*_script(repo_root), *args], capture_output=True, text=True, timeout=60)

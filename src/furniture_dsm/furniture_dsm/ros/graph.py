@@ -183,15 +183,20 @@ class GraphWatcher:
                 present.add(other)
         return present
 
-    def police(self, topic: str, owner: Optional[str] = None, expected: int = 1) -> Optional[str]:
+    def police(self, topic: str, owner: Optional[str] = None, expected: int = 1,
+               allowed: Iterable[str] = ()) -> Optional[str]:
         """Count ``topic``'s publishers; return a warning when there are more than ``expected``.
 
         ``owner``: the fully qualified node that may publish on it; the others are recorded as
         foreign. None: the owner is unknown (every node is named in the warning, none recorded).
+        ``allowed``: nodes that may publish on it too (operators): neither counted against ``expected``
+        nor foreign.
         """
-        nodes = self.publisher_nodes(topic)
+        every = self.publisher_nodes(topic)
+        self.publishers_max[topic] = max(self.publishers_max.get(topic, 0), len(every))
+        allowed = set(allowed)
+        nodes = [x for x in every if x not in allowed]
         n = len(nodes)
-        self.publishers_max[topic] = max(self.publishers_max.get(topic, 0), n)
         if n <= expected:
             return None
         if owner is not None:

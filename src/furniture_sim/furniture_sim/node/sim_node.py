@@ -65,6 +65,7 @@ from furniture_dsm.ros.run_status import RUN_TOPIC, RUNNING, ended_text
 from furniture_dsm.ros.runtime import run_node
 from furniture_dsm.sources import Claimants, SourceTable
 
+from ..outputs import atomic_write
 from .config import ANY_OPERATOR, SIM_PARAMETERS, SimConfig, sim_config
 from .core import SimRun
 from .health import SimHealth
@@ -142,6 +143,7 @@ class SimNode(Node):
         self._identified: list[IdentifiedSubscription] = []
         self._cmd_subs: dict[str, IdentifiedSubscription] = {}
         self._operators: dict[bytes, Optional[str]] = {}  # cmd_vel GID -> node name, as the graph tells
+        self._operators_said: dict[str, set] = {}  # cmd_vel topic -> allowed operator nodes logged
         # commands ignored (neither the agent nor an allowed operator) and descriptions of a controlled
         # agent from another publisher than its agent: topic -> {GID: count} (named by ignored_commands
         # and outside_descriptions, once the graph knows the nodes)
@@ -687,8 +689,17 @@ class SimNode(Node):
             else:
                 topics += [(rc.agent_topic(n, "description"), me), (rc.agent_topic(n, "footprint"), me)]
             topics.append((rc.agent_topic(n, "odom"), me))
+        operators = set(self.config.allow_teleop)
         for topic, owner in topics:
-            warning = self.graph.police(topic, owner)
+            allowed = ()
+            if operators and topic.endswith("/cmd_vel"):  # an allowed operator is no intruder: said once, INFO
+                nodes = set(self.graph.publisher_nodes(topic)) - {owner}
+                allowed = nodes if ANY_OPERATOR in operators else nodes & operators
+                for node in sorted(allowed - self._operators_said.get(topic, set())):
+                    self.get_logger().info(f"operator {node} publishes on {topic} (allowed: its commands replace the "
+                                           "agent's while they come, raw control)")
+                    self._operators_said.setdefault(topic, set()).add(node)
+            warning = self.graph.police(topic, owner, allowed=allowed)
             if warning is not None:
                 self._warn(f"{topic}: publishers", warning)
 
@@ -830,11 +841,8 @@ class SimNode(Node):
             return
         if self.config.trajectory_file and run.rows:
             run.trajectory().save(self.config.trajectory_file)
-        if self.config.stats_file:
-            path = Path(self.config.stats_file)
-            tmp = path.with_name(f".{path.name}.tmp")
-            tmp.write_text(json.dumps(self.timing(), indent=2, allow_nan=True))
-            tmp.replace(path)
+        if self.config.stats_file:  # through a temporary removed on every path (outputs.atomic_output)
+            atomic_write(self.config.stats_file, json.dumps(self.timing(), indent=2, allow_nan=True))
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
