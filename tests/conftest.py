@@ -121,3 +121,18 @@ def ros_domain(monkeypatch):
         yield domain_id
     finally:
         release_domain(lock)
+
+
+@pytest.fixture
+def ros(ros_domain):
+    """A :class:`ros_helpers.RosHarness` on this test's own domain (test modules may define their own)."""
+    from ros_helpers import RosHarness
+
+    with RosHarness(ros_domain) as harness:
+        yield harness
+
+
+@pytest.fixture
+def three_beds(repo_root):
+    """config/scenarios/three_beds.yaml."""
+    return repo_root / "config/scenarios/three_beds.yaml"

@@ -66,21 +66,8 @@ def _run(argv) -> int:
     rclpy.init()
     node = rclpy.create_node(args.node)
     end = time.monotonic() + args.seconds
-    if args.kind == "odom":  # another node's odometry of an existing body, stamped by the wall clock
-        pub = node.create_publisher(Odometry, f"/{args.name}/odom", 10)
-        msg = Odometry()
-        msg.header.frame_id = "map"
-        msg.child_frame_id = f"{args.name}/base_link"
-        msg.pose.pose.position.x, msg.pose.pose.position.y = args.x, args.y
-        msg.pose.pose.orientation.w = 1.0
-        print("ready", flush=True)
-        start = time.monotonic()
-        while time.monotonic() < end:
-            t = time.monotonic() - start
-            msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), int((t % 1.0) * 1e9)
-            pub.publish(msg)
-            time.sleep(1.0 / args.hz)
-        return 0
+    if args.kind == "odom":  # another node's odometry of an existing body
+        return _publish_odometry(node, args.name, args.x, args.y, args.hz, end)
     if args.kind == "twist":
         pub = node.create_publisher(Twist, args.topic, 10)  # the stock default profile
         msg = Twist()
@@ -105,11 +92,16 @@ def _run(argv) -> int:
     poly.polygon.points = [Point32(x=0.3 * math.cos(a / 8 * math.pi), y=0.3 * math.sin(a / 8 * math.pi))
                            for a in range(16)]
     footprint.publish(poly)
-    odom = node.create_publisher(Odometry, f"/{args.name}/odom", 10)
+    return _publish_odometry(node, args.name, args.x, args.y, 20.0, end)
+
+
+def _publish_odometry(node, name: str, x: float, y: float, hz: float, end: float) -> int:
+    """``/<name>/odom`` at (x, y), stamped from 0 by the wall clock, at ``hz`` until ``end`` (monotonic s)."""
+    odom = node.create_publisher(Odometry, f"/{name}/odom", 10)
     msg = Odometry()
     msg.header.frame_id = "map"
-    msg.child_frame_id = f"{args.name}/base_link"
-    msg.pose.pose.position.x, msg.pose.pose.position.y = args.x, args.y
+    msg.child_frame_id = f"{name}/base_link"
+    msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
     msg.pose.pose.orientation.w = 1.0
     print("ready", flush=True)
     start = time.monotonic()
@@ -117,7 +109,7 @@ def _run(argv) -> int:
         t = time.monotonic() - start
         msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), int((t % 1.0) * 1e9)
         odom.publish(msg)
-        time.sleep(1.0 / 20.0)
+        time.sleep(1.0 / hz)
     return 0
 
 

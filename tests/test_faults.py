@@ -58,17 +58,6 @@ NS = 1_000_000_000
 MAX_LOSS_S = 1.0
 
 
-@pytest.fixture
-def ros(ros_domain):
-    with RosHarness(ros_domain) as harness:
-        yield harness
-
-
-@pytest.fixture
-def three_beds(repo_root):
-    return repo_root / "config/scenarios/three_beds.yaml"
-
-
 def _agent(ros, name, **params):
     params.setdefault("state_source", "/probe")  # the tests' stand-in simulator publishes the odometry
     overrides = [Parameter(k, value=v) for k, v in params.items()]

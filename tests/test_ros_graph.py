@@ -10,15 +10,8 @@ from std_msgs.msg import Int32, String
 from furniture_dsm.ros.graph import GraphWatcher, node_name
 from furniture_dsm.ros.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
 
-from ros_helpers import RosHarness
 
 pytestmark = pytest.mark.ros
-
-
-@pytest.fixture
-def ros(ros_domain):
-    with RosHarness(ros_domain) as harness:
-        yield harness
 
 
 def test_node_name():

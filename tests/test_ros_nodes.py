@@ -25,17 +25,11 @@ from furniture_dsm.law import Circle, Rectangle
 from furniture_sim.bag import read_bag
 from furniture_sim.node.sim_node import SimNode
 
-from ros_helpers import RosHarness, start_run
+from ros_helpers import start_run
 
 pytestmark = pytest.mark.ros
 
 BED = dict(shape="rectangle", length=2.0, width=1.0, margin=0.9)
-
-
-@pytest.fixture
-def ros(ros_domain):
-    with RosHarness(ros_domain) as harness:
-        yield harness
 
 
 def _agent(ros, name, **params):

@@ -17,20 +17,9 @@ from furniture_dsm.law import load_params
 from furniture_sim.replay import trajectory_from_bag
 from furniture_sim.scenario import load_scenario
 from furniture_sim.simulator import simulate
-from ros_helpers import NodeProcess, OutsideNode, RosHarness, agent_overrides, processes_mentioning
+from ros_helpers import NodeProcess, OutsideNode, agent_overrides, processes_mentioning
 
 pytestmark = [pytest.mark.ros]
-
-
-@pytest.fixture
-def ros(ros_domain):
-    with RosHarness(ros_domain) as harness:
-        yield harness
-
-
-@pytest.fixture
-def three_beds(repo_root):
-    return repo_root / "config/scenarios/three_beds.yaml"
 
 
 def _run(repo_root: Path, scenario: Path, bag: Path, domain: int, *extra: str, during=None,
