@@ -65,7 +65,8 @@ def test_odometry_spoofed_before_the_start_refuses_the_run(repo_root, ros_domain
     assert status == 2, "".join(err[-20:])
     errors = [line for line in err if line.startswith("error:")]
     assert len(errors) == 1, err
-    assert "/bed2/odom: /odom_spoofer" in errors[0] and "refusing to start" in errors[0], errors
+    # refused at the start, or within the first seconds (as the middleware discovers the spoofer)
+    assert "/bed2/odom: /odom_spoofer" in errors[0] and re.search(r"refusing to (start|go on)", errors[0]), errors
     assert not any("Traceback" in line for line in err)
     assert "all: converged" not in out
     assert processes_mentioning(str(bag)) == {}

@@ -56,7 +56,7 @@ from furniture_dsm.errors import ConfigError, bounded
 from furniture_dsm.ros import convert as rc
 from furniture_dsm.ros import parameters
 from furniture_dsm.ros.diagnostics import DIAGNOSTICS_PERIOD_S, DIAGNOSTICS_TOPIC, diagnostic_array
-from furniture_dsm.ros.graph import UNKNOWN_NODE, GraphWatcher, TopicList
+from furniture_dsm.ros.graph import GRAPH_SETTLE_S, UNKNOWN_NODE, GraphWatcher, TopicList
 from furniture_dsm.ros.identity import IdentifiedSubscription, gid_text
 from furniture_dsm.ros.markers import SceneMarkers
 from furniture_dsm.ros.qos import (CLOCK_QOS, CMD_SUBSCRIPTION_QOS, DIAGNOSTICS_QOS, LATCHED_QOS,
@@ -133,7 +133,7 @@ class SimNode(Node):
                           max_steps=cfg.max_steps, stop_when_still=cfg.stop_when_still, limits=cfg.limits)
         self.started_s: Optional[float] = None
         self.ended_s: Optional[float] = None
-        created_s = time.monotonic()
+        created_s = self._created_s = time.monotonic()
         self._markers = SceneMarkers(sc.names, [a.footprint for a in sc.agents], [a.controlled for a in sc.agents])
         #: Who each controlled agent is: its description's publisher (among those heard) and the cmd_vel
         #: publisher it announced.
@@ -336,16 +336,10 @@ class SimNode(Node):
             return
         decision = self.gate.poll(time.monotonic(), self.config.startup_timeout_s)
         if decision == START:
-            foreign = self._odometry_intruders()
-            if foreign is None:
+            if self._refuse_odometry_intruders() is None:
                 return  # a publisher the graph has not named yet: look again at the next poll
-            if foreign:
-                self.refusal = (f"{foreign[0]}: another node publishes this body's odometry (only this simulator "
-                                f"may: the agents would be steered by it); refusing to start"
-                                + (f" ({len(foreign) - 1} more such topics)" if len(foreign) > 1 else ""))
-                self._refuse(self.refusal)
-                return
-            self._start()
+            if self.done is None:
+                self._start()
         elif decision == STARTUP_TIMEOUT:
             self.get_logger().error(f"agents did not come up within {self.config.startup_timeout_s:g} s: "
                                     f"{'; '.join(self.not_ready())}")
@@ -356,6 +350,20 @@ class SimNode(Node):
         self.refusal = why
         self.get_logger().error(why)
         self._finish(REFUSED)
+
+    def _refuse_odometry_intruders(self) -> Optional[bool]:
+        """Refuse the run (exit 2, one line) if another node publishes a body's odometry: True if refused,
+        False if not, None while the graph has not named some publisher yet. Asked at the start and, as
+        the middleware discovers the endpoints of nodes that were there before this one up to a few
+        seconds late, at every watch during this node's first GRAPH_SETTLE_S (the agents ignore such a
+        publisher meanwhile: they act only on their state source's odometry)."""
+        foreign = self._odometry_intruders()
+        if not foreign:
+            return None if foreign is None else False
+        self._refuse(f"{foreign[0]}: another node publishes this body's odometry (only this simulator may: the "
+                     f"agents would be steered by it); refusing to {'go on' if self.started_s else 'start'}"
+                     + (f" ({len(foreign) - 1} more such topics)" if len(foreign) > 1 else ""))
+        return True
 
     def _odometry_intruders(self) -> Optional[list[str]]:
         """``/<name>/odom: node, ...`` for every body whose odometry another node than this one publishes
@@ -710,6 +718,8 @@ class SimNode(Node):
         self._review_claims()
         self.find_ghosts()
         if self.started_s is None:
+            return
+        if now - self._created_s < GRAPH_SETTLE_S and self._refuse_odometry_intruders():
             return
         if self.graph.new_scan():
             self.check_publishers()
