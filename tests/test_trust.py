@@ -56,18 +56,23 @@ def _wait_for(err: list, text: str, proc, timeout_s: float) -> None:
 
 def test_odometry_spoofed_before_the_start_refuses_the_run(repo_root, ros_domain, three_beds, tmp_path):
     """A node publishing /bed2/odom at (50, 50) before the run: the simulator refuses to start (exit 2,
-    one error line naming the topic and the node), every process stops, no bag is summarised."""
+    one error line naming the topic and the node), every process stops, no bag is summarised. Where the
+    middleware discovers the spoofer only after the start (once in 5 fresh-clone runs: 0.9 s after it),
+    the run goes on as with a spoofer started mid-run: every bed arrives, the agents ignore and name it."""
     bag = tmp_path / "run"
     with OutsideNode("odom", "--node", "odom_spoofer", "--name", "bed2", "--x", 50.0, "--y", 50.0, "--hz", 20,
                      "--seconds", 120) as spoofer:
         assert spoofer.proc.stdout.readline().strip() == "ready"
         status, out, err = _run(repo_root, three_beds, bag, ros_domain, "--timeout", "60")
+    assert not any("Traceback" in line for line in err)
+    if status == 0:  # discovered after the start: ignored by every agent instead
+        assert "all: converged 3/3, collisions: overlap no" in out, out
+        assert "/odom_spoofer" in out and re.search(r"foreign messages ignored by the agents: [1-9]", out), out
+        return
     assert status == 2, "".join(err[-20:])
     errors = [line for line in err if line.startswith("error:")]
     assert len(errors) == 1, err
-    # refused at the start, or within the first seconds (as the middleware discovers the spoofer)
-    assert "/bed2/odom: /odom_spoofer" in errors[0] and re.search(r"refusing to (start|go on)", errors[0]), errors
-    assert not any("Traceback" in line for line in err)
+    assert "/bed2/odom: /odom_spoofer" in errors[0] and "refusing to start" in errors[0], errors
     assert "all: converged" not in out
     assert processes_mentioning(str(bag)) == {}
 

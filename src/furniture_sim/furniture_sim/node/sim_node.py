@@ -56,7 +56,7 @@ from furniture_dsm.errors import ConfigError, bounded
 from furniture_dsm.ros import convert as rc
 from furniture_dsm.ros import parameters
 from furniture_dsm.ros.diagnostics import DIAGNOSTICS_PERIOD_S, DIAGNOSTICS_TOPIC, diagnostic_array
-from furniture_dsm.ros.graph import GRAPH_SETTLE_S, UNKNOWN_NODE, GraphWatcher, TopicList
+from furniture_dsm.ros.graph import UNKNOWN_NODE, GraphWatcher, TopicList
 from furniture_dsm.ros.identity import IdentifiedSubscription, gid_text
 from furniture_dsm.ros.markers import SceneMarkers
 from furniture_dsm.ros.qos import (CLOCK_QOS, CMD_SUBSCRIPTION_QOS, DIAGNOSTICS_QOS, LATCHED_QOS,
@@ -133,7 +133,7 @@ class SimNode(Node):
                           max_steps=cfg.max_steps, stop_when_still=cfg.stop_when_still, limits=cfg.limits)
         self.started_s: Optional[float] = None
         self.ended_s: Optional[float] = None
-        created_s = self._created_s = time.monotonic()
+        created_s = time.monotonic()
         self._markers = SceneMarkers(sc.names, [a.footprint for a in sc.agents], [a.controlled for a in sc.agents])
         #: Who each controlled agent is: its description's publisher (among those heard) and the cmd_vel
         #: publisher it announced.
@@ -353,15 +353,15 @@ class SimNode(Node):
 
     def _refuse_odometry_intruders(self) -> Optional[bool]:
         """Refuse the run (exit 2, one line) if another node publishes a body's odometry: True if refused,
-        False if not, None while the graph has not named some publisher yet. Asked at the start and, as
-        the middleware discovers the endpoints of nodes that were there before this one up to a few
-        seconds late, at every watch during this node's first GRAPH_SETTLE_S (the agents ignore such a
-        publisher meanwhile: they act only on their state source's odometry)."""
+        False if not, None while the graph has not named some publisher yet. Asked at the start; the
+        middleware may discover a node that was there before only later (seen: 0.9 s after a start 1 s
+        after this node): then, as for one that appears during the run, the agents ignore it (they act
+        only on their state source's odometry) and the simulator polices it."""
         foreign = self._odometry_intruders()
         if not foreign:
             return None if foreign is None else False
         self._refuse(f"{foreign[0]}: another node publishes this body's odometry (only this simulator may: the "
-                     f"agents would be steered by it); refusing to {'go on' if self.started_s else 'start'}"
+                     "agents would be steered by it); refusing to start"
                      + (f" ({len(foreign) - 1} more such topics)" if len(foreign) > 1 else ""))
         return True
 
@@ -718,8 +718,6 @@ class SimNode(Node):
         self._review_claims()
         self.find_ghosts()
         if self.started_s is None:
-            return
-        if now - self._created_s < GRAPH_SETTLE_S and self._refuse_odometry_intruders():
             return
         if self.graph.new_scan():
             self.check_publishers()
