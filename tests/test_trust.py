@@ -4,7 +4,9 @@ on the same machine and domain, started before the run or in the middle of it.""
 from __future__ import annotations
 
 import math
+import os
 import re
+import signal
 import subprocess
 import threading
 import time
@@ -28,7 +30,7 @@ def _run(repo_root: Path, scenario: Path, bag: Path, domain: int, *extra: str, d
     does (``err`` fills line by line); the script is killed if it outlives ``timeout_s``."""
     proc = subprocess.Popen(["bash", str(repo_root / "scripts/run_scenario.sh"), str(scenario), "--bag", str(bag),
                              "--domain-id", str(domain), *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True, start_new_session=True)
     out: list[str] = []
     err: list[str] = []
     readers = [threading.Thread(target=lambda: out.extend(proc.stdout), daemon=True),
@@ -40,8 +42,9 @@ def _run(repo_root: Path, scenario: Path, bag: Path, domain: int, *extra: str, d
             during(proc, err)
         proc.wait(timeout=timeout_s)
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        if proc.poll() is None:  # the script and every process it started (none may outlive the test)
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
     for r in readers:
         r.join(5)
     return proc.returncode, "".join(out), err
@@ -162,9 +165,6 @@ def test_a_description_without_odometry_does_not_stall_a_lockstep_run(ros, three
 def test_an_agent_dead_before_the_start_stops_the_script_at_once(repo_root, ros_domain, three_beds, tmp_path):
     """An agent killed before the run starts: run_scenario.sh stops every process at once and exits 1 with one
     line (it waited 60 s for the start-up timeout and ended "no /<name>/odom messages in the bag")."""
-    import os
-    import signal
-
     bag = tmp_path / "run"
 
     def kill_bed3_at_once(proc, err):
@@ -172,7 +172,8 @@ def test_an_agent_dead_before_the_start_stops_the_script_at_once(repo_root, ros_
         victim = None
         while victim is None:
             assert time.monotonic() < deadline and proc.poll() is None, "".join(err[-20:])
-            victim = next((p for p, cmd in processes_mentioning("name:=bed3").items() if "agent_node" in cmd), None)
+            victim = next((p for p, cmd in processes_mentioning(str(bag)).items()  # this run's, no other's
+                           if "agent_node" in cmd and "name:=bed3" in cmd), None)
             time.sleep(0.02)
         os.kill(victim, signal.SIGKILL)
 

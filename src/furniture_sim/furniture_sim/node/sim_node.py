@@ -336,8 +336,7 @@ class SimNode(Node):
             return
         decision = self.gate.poll(time.monotonic(), self.config.startup_timeout_s)
         if decision == START:
-            if self._refuse_odometry_intruders() is None:
-                return  # a publisher the graph has not named yet: look again at the next poll
+            self._refuse_odometry_intruders()
             if self.done is None:
                 self._start()
         elif decision == STARTUP_TIMEOUT:
@@ -351,29 +350,27 @@ class SimNode(Node):
         self.get_logger().error(why)
         self._finish(REFUSED)
 
-    def _refuse_odometry_intruders(self) -> Optional[bool]:
-        """Refuse the run (exit 2, one line) if another node publishes a body's odometry: True if refused,
-        False if not, None while the graph has not named some publisher yet. Asked at the start; the
-        middleware may discover a node that was there before only later (seen: 0.9 s after a start 1 s
-        after this node): then, as for one that appears during the run, the agents ignore it (they act
-        only on their state source's odometry) and the simulator polices it."""
+    def _refuse_odometry_intruders(self) -> bool:
+        """Refuse the run (exit 2, one line) if another node publishes a body's odometry; True if refused.
+        Asked at the start. The middleware may discover a node that was there before only later (seen:
+        0.9 s after a start 1 s after this node), or not name its node for a long time (seen: over 100 s):
+        then, as for one that appears during the run, the agents ignore it (they act only on odometry of
+        their state source's, a node the graph names) and the simulator polices it."""
         foreign = self._odometry_intruders()
         if not foreign:
-            return None if foreign is None else False
+            return False
         self._refuse(f"{foreign[0]}: another node publishes this body's odometry (only this simulator may: the "
                      "agents would be steered by it); refusing to start"
                      + (f" ({len(foreign) - 1} more such topics)" if len(foreign) > 1 else ""))
         return True
 
-    def _odometry_intruders(self) -> Optional[list[str]]:
-        """``/<name>/odom: node, ...`` for every body whose odometry another node than this one publishes
-        (empty: none); None while the graph has not named some publisher of them yet."""
+    def _odometry_intruders(self) -> list[str]:
+        """``/<name>/odom: node, ...`` for every body whose odometry another named node than this one
+        publishes (a publisher the graph has not named yet is not counted: see the caller)."""
         me, out = self.graph.own_name, []
         for name in self.run.names:
             topic = rc.agent_topic(name, "odom")
-            nodes = set(self.graph.publisher_nodes(topic)) - {me}
-            if any(UNKNOWN_NODE in n for n in nodes):
-                return None
+            nodes = {n for n in self.graph.publisher_nodes(topic) if UNKNOWN_NODE not in n} - {me}
             if nodes:
                 out.append(f"{topic}: {', '.join(sorted(nodes))}")
         return out
