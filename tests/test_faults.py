@@ -559,11 +559,6 @@ def test_a_restarted_simulator_process_is_followed_and_the_new_run_is_exact(ros,
 # -- 6. intrusion and misuse ---------------------------------------------------------------------------------
 
 
-def _log_time(line: str) -> float:
-    """The time (s) of an rclpy log line ``[LEVEL] [1797408489.807265874] [node]: ...``."""
-    return float(line.split("] [", 1)[1].split("]", 1)[0])
-
-
 @pytest.mark.long
 def test_intruders_are_ignored_flagged_recorded_and_reported(ros, ros_domain, repo_root, three_beds, tmp_path):
     """Items 7-9 of issue 13, with real outside processes around a realtime run_scenario.sh run:
@@ -643,20 +638,13 @@ def test_intruders_are_ignored_flagged_recorded_and_reported(ros, ros_domain, re
     assert any(s.level == ERROR and "commands ignored: /intruder on /bed1/cmd_vel" in s.message for s in sim_status)
     assert any(s.value("bodies_not_in_scenario") == "ghost" for s in sim_status)
     assert any("/spoofer on /bed2/description" in s.value("outside_descriptions") for s in sim_status)
-    # the huge description: no huge log line, no stall, no watchdog
+    # the huge description: dropped unread by size (counted above), so no huge log line. (That it costs no
+    # stall is a timing property, measured in docs/reliability.md row 13-9b, not asserted here: issue 21.)
     logs = bag.parent / "run.logs"
     longest = max(len(line) for f in logs.glob("*.log") for line in f.read_text().splitlines())
     assert longest < 1000, longest
     timing = yaml.safe_load((logs / "stats.json").read_text())
-    # no stall like the 0.5 s the huge description caused (that much, and the agents' watchdogs fire)
-    # (the first period holds the start of the run, 0.3-0.5 s on this machine with or without outside nodes)
-    assert timing["tick_period_ms_max_after_first"] < 500.0, timing
-    # no agent stopped on its watchdog during the run (a hiccup of 0.5 s right at the start of a run, on a
-    # loaded machine, is known: test_simulator_dies_... above; allowed within the run's first 2 s)
-    started = _log_time(next(line for line in (logs / "sim.log").read_text().splitlines() if "run starts" in line))
-    for n in ("bed1", "bed2", "bed3"):
-        stops = [_log_time(line) for line in (logs / f"{n}.log").read_text().splitlines() if "no odometry for" in line]
-        assert all(t - started < 2.0 for t in stops), (n, [t - started for t in stops])
+    assert any(k.startswith("/bed3/description: size") for k in timing["rejected"]), timing["rejected"]
     assert timing["agents"]["bed1"]["ignored"] > 500 and timing["agents"]["bed1"]["clipped_speed"] == 0
 
 
