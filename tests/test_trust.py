@@ -106,10 +106,11 @@ def test_odometry_spoofed_mid_run_is_ignored_and_every_bed_arrives(repo_root, ro
     xy = traj.pose[:, j, :2]
     path = float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1)))
     # the undisturbed path (in-process, the scenario's law) is 8.34 m for 6.02 m straight: three beds pass
-    # each other; a bed steered by the spoofer drove 25.6 m
+    # each other; a bed steered by the spoofer drove 25.6 m. Realtime runs differ from in-process ones (the
+    # acceleration limits, answer timing): 8.2-9.1 m seen, so 15 % as in the intruders test
     alone = simulate(load_scenario(three_beds), load_params(), None).trajectory
     undisturbed = float(np.sum(np.linalg.norm(np.diff(alone.pose[:, j, :2], axis=0), axis=1)))
-    assert path <= 1.05 * undisturbed, (path, undisturbed, math.dist(xy[0], traj.goal[j, :2]))
+    assert path <= 1.15 * undisturbed, (path, undisturbed, math.dist(xy[0], traj.goal[j, :2]))
     logs = bag.parent / "run.logs"
     named = [line for f in logs.glob("bed*.log") for line in f.read_text().splitlines()
              if re.search(r"ignoring odometry on /bed2/odom from /odom_spoofer .*state_source", line)]
