@@ -3,7 +3,7 @@
 #
 #   scripts/run_scenario.sh [SCENARIO] [--bag DIR] [--mode realtime|lockstep] [--timeout S] [--params FILE]
 #                           [--domain-id N] [--agents-per-process K] [--secure KEYSTORE]
-#                           [--allow-operator NODE]...
+#                           [--allow-operator NODE]... [--raw-operator]
 #
 # SCENARIO     scenario YAML file, or a name: ward is config/scenarios/ward.yaml (or an installed
 #              share/furniture_sim/config/scenarios/ward.yaml); default: ward, else three_beds
@@ -19,10 +19,14 @@
 #              agent NAME in /furniture/NAME (scripts/make_keystore.py makes such a keystore); checked
 #              first: where the middleware cannot do it (the PyPI wheels: docs/security.md), exit 2 with
 #              one line saying why, before anything is written
-# --allow-operator NODE  a fully qualified node (e.g. /teleop_twist_keyboard) that may drive the beds on
-#              /<name>/cmd_vel besides their agents (repeatable; the simulator's allow_teleop): its commands
-#              replace the agent's while they come (raw control: they do not pass through the law); it is
-#              reported as an allowed operator, not as a foreign publisher
+# --allow-operator NODE  a fully qualified node (e.g. /teleop_twist_keyboard) that may steer the beds
+#              (repeatable). Shared control (default): it publishes on /<name>/operator/cmd_vel, the bed's
+#              agent aims where that twist leads and the law still avoids every neighbour and keeps the
+#              margins (the agents' operators parameter). Reported as an operator (INFO), not as a
+#              foreign publisher
+# --raw-operator  the operators drive the beds directly on /<name>/cmd_vel instead: their commands
+#              replace the agent's while they come and do not pass through the law (the simulator's
+#              allow_teleop; no avoidance: for tests of the simulator, not for wards with people)
 #
 # Starts sim_node and one agent_node per controlled agent (or one agent_container per K agents) with
 # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own (102..230, held by a lock file for the run, so concurrent runs never
@@ -44,10 +48,10 @@ fi
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 PY="${PYTHON:-python}"
 
-usage() { sed -n '2,18s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"; }
+usage() { sed -n '2,/^# Starts/{/^# Starts/d; s/^# \{0,1\}//p}' "${BASH_SOURCE[0]}"; }
 die() { echo "error: $*" >&2; exit 2; }
 
-scenario="" bag="" mode="realtime" timeout_s="300" params="" domain="" per_process="1" keystore="" operators=""
+scenario="" bag="" mode="realtime" timeout_s="300" params="" domain="" per_process="1" keystore="" operators="" raw_operator=0
 while [ $# -gt 0 ]; do
     case "$1" in
         -h|--help) usage; exit 0 ;;
@@ -62,10 +66,12 @@ while [ $# -gt 0 ]; do
             [[ "$2" =~ ^(/[A-Za-z_][A-Za-z0-9_]*)+$ ]] \
                 || die "--allow-operator: must be a fully qualified node name such as /teleop, got '$2'"
             operators="${operators:+$operators,}$2"; shift 2 ;;
+        --raw-operator) raw_operator=1; shift ;;
         --*) die "$1: unknown option (see --help)" ;;
         *) [ -z "$scenario" ] || die "$1: only one SCENARIO"; scenario="$1"; shift ;;
     esac
 done
+[ "$raw_operator" = 1 ] && [ -z "$operators" ] && die "--raw-operator: needs --allow-operator NODE"
 case "$mode" in realtime|lockstep) ;; *) die "--mode: must be realtime or lockstep, got '$mode'" ;; esac
 [[ "$timeout_s" =~ ^[0-9]+([.][0-9]+)?$ ]] || die "--timeout: must be a number of seconds >= 0, got '$timeout_s'"
 [[ "$per_process" =~ ^[0-9]+$ ]] && [ "$per_process" -ge 1 ] \
@@ -164,7 +170,12 @@ echo "run_scenario: $(basename "$scenario"), ${#names[@]} agents (${names[*]}), 
 sim_args=(--ros-args -p "scenario:=$scenario" -p "mode:=$mode" -p "bag:=$bag" -p "timeout_s:=$timeout_s"
           -p "stats_file:=$logs/stats.json" -p "trajectory_file:=$logs/trajectory.npz")
 [ -n "$params" ] && sim_args+=(-p "params_file:=$params")
-[ -n "$operators" ] && sim_args+=(-p "allow_teleop:=$operators")
+agent_operator_args=()
+if [ -n "$operators" ] && [ "$raw_operator" = 1 ]; then
+    sim_args+=(-p "allow_teleop:=$operators")
+elif [ -n "$operators" ]; then
+    agent_operator_args=(-p "operators:=$operators")
+fi
 sim_args+=("${sim_enclave[@]}")
 "$PY" -m furniture_sim.node.sim_node "${sim_args[@]}" > >(tee "$logs/sim.log" >&2) 2>&1 &
 sim_pid=$!
@@ -178,11 +189,11 @@ for ((i = 0; i < ${#names[@]}; i += per_process)); do
         [ -n "$keystore" ] && agent_enclave=(--enclave "/furniture/${group[0]}")
         log="$logs/${group[0]}.log"
         "$PY" -m furniture_dsm.ros.agent_node --ros-args -p "name:=${group[0]}" --params-file "$logs/agents.yaml" \
-            "${agent_enclave[@]}" >"$log" 2>&1 &
+            "${agent_operator_args[@]}" "${agent_enclave[@]}" >"$log" 2>&1 &
     else  # one container for the group: its log is named after its first and last agent
         log="$logs/${group[0]}..${group[-1]}.log"
         "$PY" -m furniture_dsm.ros.agent_container "${group[@]}" --ros-args --params-file "$logs/agents.yaml" \
-            >"$log" 2>&1 &
+            "${agent_operator_args[@]}" >"$log" 2>&1 &
     fi
     pids+=("$!")
     agent_of[$!]="${group[*]}"

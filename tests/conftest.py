@@ -18,8 +18,10 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 # examples the last one ran, so a landing never depends on the draw. HYPOTHESIS_PROFILE=explore
 # draws new examples on every run (how the two fresh-clone failures of issue 21 were found and then
 # searched for again: 5 seeds over every property test, 60 over the rotation symmetry).
-settings.register_profile("ci", derandomize=True, database=None)
-settings.register_profile("explore", derandomize=False)
+# No deadline in either: hypothesis's per-example deadline (200 ms) is a wall-clock assertion, and the
+# first example of a test pays for loading the compiled kernels on a loaded machine.
+settings.register_profile("ci", derandomize=True, database=None, deadline=None)
+settings.register_profile("explore", derandomize=False, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 REPO_ROOT = Path(__file__).resolve().parents[1]

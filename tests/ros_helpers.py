@@ -18,7 +18,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from furniture_dsm.ros.agent_node import AgentNode
-from furniture_sim.scenario import load_scenario
+from furniture_dsm.scenario import load_scenario
 from furniture_sim.node.sim_node import SimNode
 
 DEFAULT_TIMEOUT_S = 30.0

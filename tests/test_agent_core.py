@@ -179,7 +179,7 @@ def test_realtime_force_answers_without_waiting_and_only_a_pending_state():
 
 
 def _snapshot_case():
-    from furniture_sim.scenario import scenario_from_dict
+    from furniture_dsm.scenario import scenario_from_dict
     from furniture_sim.simulator import Simulation
 
     agents = [dict(name=f"b{i}", shape="rectangle", length=2.0, width=1.0, margin=0.9, priority=1.0 + i,

@@ -9,7 +9,7 @@ from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import (ALGORITHMS, LAWS, Bodies, Circle, Params, Rectangle, compute_twists, law, resolve_law,
                                wrap_angle)
 from furniture_dsm.law.laws import INITIAL_POINTS, STOP_EMERGENCY, STOP_NONE, STOP_ONE_SIDED
-from furniture_sim.scenario import scenario_from_dict
+from furniture_dsm.scenario import scenario_from_dict
 from furniture_sim.simulator import simulate
 
 P = Params()

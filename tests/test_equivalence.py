@@ -16,7 +16,7 @@ import yaml
 
 from furniture_dsm.law import load_params
 from furniture_sim.replay import trajectory_from_bag
-from furniture_sim.scenario import load_scenario
+from furniture_dsm.scenario import load_scenario
 from furniture_sim.simulator import Trajectory, simulate
 
 from ros_helpers import RosHarness, start_run

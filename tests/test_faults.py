@@ -44,7 +44,7 @@ from furniture_sim.bag import read_bag, recorded_topics
 from furniture_sim.metrics import compute_metrics
 from furniture_sim.replay import main as replay_main
 from furniture_sim.replay import trajectory_and_report
-from furniture_sim.scenario import load_scenario
+from furniture_dsm.scenario import load_scenario
 from furniture_sim.node.sim_node import SimNode
 
 from ros_helpers import (NodeProcess, RosHarness, agent_overrides, agent_process, plan_agents, processes_mentioning,

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from furniture_dsm.law import Circle, Params, Rectangle, footprint_distance, obstacle_field, points_to_map
 from furniture_sim.metric_kernels import clearance_series, cross_clearance, gamma_series, run_extremes
 from furniture_sim.metrics import GammaProbe, compute_metrics, control_point_gamma, pair_clearance, point_inputs
-from furniture_sim.scenario import scenario_from_dict
+from furniture_dsm.scenario import scenario_from_dict
 from furniture_sim.simulator import Trajectory
 
 SHAPES = [Rectangle(2.0, 1.0, 0.9), Circle(0.3, 0.5), Rectangle(1.2, 0.6, 0.4, control_points=((0.3, 0.1),)),

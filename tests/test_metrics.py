@@ -7,7 +7,7 @@ import pytest
 
 from furniture_dsm.law import Params
 from furniture_sim.metrics import compute_metrics, pair_clearance
-from furniture_sim.scenario import scenario_from_dict
+from furniture_dsm.scenario import scenario_from_dict
 from furniture_sim.simulator import Trajectory
 
 PARAMS = Params()

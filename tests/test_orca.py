@@ -12,7 +12,7 @@ from furniture_dsm.law import Params  # noqa: E402
 from furniture_sim.metrics import compute_metrics  # noqa: E402
 from furniture_sim.evaluation.orca import (OrcaParams, enclosing_radius, heading_rate, margin_padding,  # noqa: E402
                                            simulate_orca)
-from furniture_sim.scenario import scenario_from_dict  # noqa: E402
+from furniture_dsm.scenario import scenario_from_dict  # noqa: E402
 
 PARAMS = Params()
 BED = Rectangle(2.0, 1.0, 0.9)

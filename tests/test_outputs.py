@@ -149,7 +149,7 @@ def test_writers_of_the_tools_leave_nothing_when_the_write_fails(tmp_path, monke
     from furniture_dsm.law import Params
     from furniture_sim import simulator
     from furniture_sim.plotting import save_atomically
-    from furniture_sim.scenario import scenario_from_dict
+    from furniture_dsm.scenario import scenario_from_dict
 
 
     sc = scenario_from_dict({"max_steps": 2, "agents": [dict(name="a", shape="circle", radius=0.3, margin=0.3,
@@ -186,7 +186,7 @@ def test_writing_and_error_line_make_one_line():
 
 def test_the_simulator_trajectory_still_round_trips(tmp_path):
     from furniture_dsm.law import Params
-    from furniture_sim.scenario import scenario_from_dict
+    from furniture_dsm.scenario import scenario_from_dict
     from furniture_sim.simulator import Trajectory, simulate
 
     sc = scenario_from_dict({"max_steps": 3, "agents": [dict(name="a", shape="circle", radius=0.3, margin=0.3,
@@ -207,7 +207,7 @@ def test_a_name_without_suffix_is_written_exactly_there(tmp_path):
 
     from furniture_dsm.law import Params
     from furniture_sim.plotting import save_atomically
-    from furniture_sim.scenario import scenario_from_dict
+    from furniture_dsm.scenario import scenario_from_dict
     from furniture_sim.simulator import Trajectory, simulate
 
     sc = scenario_from_dict({"max_steps": 2, "agents": [dict(name="a", shape="circle", radius=0.3, margin=0.3,

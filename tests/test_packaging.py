@@ -277,7 +277,7 @@ def test_scenario_names_resolve_in_an_installed_share(colcon_install, tmp_path):
     """Without the repository's config/ (FURNITURE_DSM_CONFIG_DIR elsewhere), `ward` is the installed one."""
     env = dict(os.environ, FURNITURE_DSM_CONFIG_DIR=str(tmp_path),
                AMENT_PREFIX_PATH=f"{colcon_install / 'furniture_sim'}{os.pathsep}{sys.prefix}")
-    script = "from furniture_sim.node.config import resolve_scenario; print(resolve_scenario('ward'))"
+    script = "from furniture_dsm.scenario import resolve_scenario; print(resolve_scenario('ward'))"
     proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert Path(proc.stdout.strip()) == (colcon_install / "furniture_sim" / "share" / "furniture_sim" / "config"

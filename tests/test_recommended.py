@@ -10,7 +10,7 @@ from furniture_dsm.law import RECOMMENDED_ALGORITHM, Params, check_algorithm
 from furniture_sim.experiments import run_fig6, run_room
 from furniture_sim.generator import random_scenario
 from furniture_sim.metrics import compute_metrics
-from furniture_sim.scenario import scenario_from_dict
+from furniture_dsm.scenario import scenario_from_dict
 from furniture_sim.simulator import Simulation, simulate
 
 P = Params()

@@ -121,7 +121,7 @@ def test_a_bag_republished_over_a_live_run_takes_nothing_over(recorded, ros_doma
     ignored, counted and named, and the run is the in-process one to 1e-9. Before, the agents answered
     replayed states and the simulator took replayed commands as answers."""
     from furniture_dsm.law import load_params
-    from furniture_sim.scenario import load_scenario
+    from furniture_dsm.scenario import load_scenario
     from furniture_sim.simulator import simulate
 
     bag, _ = recorded

@@ -71,7 +71,7 @@ def test_lockstep_run_converges_records_and_stops(ros, repo_root, tmp_path):
 def test_lockstep_agent_restarted_mid_run_rejoins(ros, repo_root):
     """The simulator sends a state again when an agent has not answered it; the run stays exact."""
     from furniture_dsm.law import load_params
-    from furniture_sim.scenario import load_scenario
+    from furniture_dsm.scenario import load_scenario
     from furniture_sim.simulator import simulate
 
     from ros_helpers import agent_overrides
@@ -454,6 +454,42 @@ def test_a_stock_teleop_node_matches_and_drives_only_when_allowed(ros, tmp_path)
     # publisher is obeyed as an operator only once it is known to be one): at most its first second's
     assert set(ignored) <= {"/intruder", "/teleop"} and ignored.get("/teleop", 0) <= 20
     assert sim.timing()["agents"]["bed1"]["operator"] == st.operator
+
+
+def test_shared_control_the_operator_steers_and_the_law_keeps_the_margins(ros, tmp_path):
+    """Shared control (agent parameter ``operators``): an outside teleop node publishes 0.5 m/s ahead on
+    /bed1/operator/cmd_vel, straight at bed2 resting 2 m ahead (raw, 8 s of it would drive bed1 4 m, through
+    bed2). bed1 goes the operator's way (slowed by the modulation, about 0.2 m/s head-on), not its goal's (behind it), and the law keeps every control point
+    out of bed2's margin; an intruder on the same topic is ignored and counted; once the operator is silent,
+    bed1 heads for its goal again."""
+    from ros_helpers import OutsideNode
+    from furniture_sim.metrics import compute_metrics
+
+    scenario = _write_scenario(tmp_path / "s.yaml", [
+        dict(name="bed1", **BED, start=[0.0, 0.0, 0.0], goal=[-6.0, 0.0, 0.0]),
+        dict(name="bed2", **BED, start=[4.0, 0.0, 0.0], goal=[4.0, 0.0, 0.0])], max_steps=100000)
+    sim = ros.add(SimNode(context=ros.context, parameter_overrides=[
+        Parameter("scenario", value=str(scenario)), Parameter("mode", value="realtime"),
+        Parameter("exit_on_done", value=False)]))
+    bed1 = _agent(ros, "bed1", **BED, state_source="/furniture_sim", goal=[-6.0, 0.0, 0.0], operators="/teleop")
+    _agent(ros, "bed2", **BED, state_source="/furniture_sim", goal=[4.0, 0.0, 0.0])
+    with OutsideNode("twist", "--node", "teleop", "--topic", "/bed1/operator/cmd_vel", "--vx", 0.5, "--hz", 20,
+                     "--seconds", 8), \
+            OutsideNode("twist", "--node", "intruder", "--topic", "/bed1/operator/cmd_vel", "--vx", -1.0, "--hz", 20,
+                        "--seconds", 8):
+        assert ros.spin_until(lambda: sim.started_s is not None and bed1.operator.node == "/teleop", 30.0), \
+            sim.not_ready()
+        x_start = sim.run.sim.pose[0, 0]
+        assert ros.spin_until(lambda: sim.run.sim.pose[0, 0] > x_start + 0.5, 10.0)  # the operator's way
+        assert ros.spin_until(lambda: not bed1.operator.steering(bed1._now_s()), 15.0)
+        x_far = sim.run.sim.pose[0, 0]
+    assert ros.spin_until(lambda: sim.run.sim.pose[0, 0] < x_far - 0.3, 20.0)  # its goal again
+    m = compute_metrics(sim.run.trajectory(), sim.config.params)
+    assert m.min_clearance > 0.0 and not m.virtual_collision, (m.min_clearance, m.min_gamma)
+    assert bed1.stats["operator_commands"] > 50
+    assert bed1.stats["foreign"].get("/bed1/operator/cmd_vel", 0) > 20  # the intruder's: ignored
+    # the operator never drove the bed itself: the simulator obeyed bed1's agent alone
+    assert sim.run.stats["bed1"].operator == 0 and not sim.ignored_commands.get("/bed1/cmd_vel")
 
 
 def test_an_agent_takes_a_neighbours_description_from_its_agent_not_from_a_stranger(ros):

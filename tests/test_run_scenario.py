@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -37,7 +38,8 @@ def lockstep_run(repo_root, tmp_path_factory):
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     bag = tmp_path_factory.mktemp("run") / "three_beds"
     res = subprocess.run([*_script(repo_root), str(repo_root / "config/scenarios/three_beds.yaml"), "--mode",
-                          "lockstep", "--bag", str(bag), "--timeout", "100"], capture_output=True, text=True,
+                          "lockstep", "--bag", str(bag), "--timeout", "100", "--allow-operator", "/teleop"],
+                         capture_output=True, text=True,
                          timeout=RUN_TIMEOUT_S)
     return res, bag
 
@@ -52,6 +54,16 @@ def test_run_converges_and_prints_a_summary(lockstep_run):
     assert any(line.startswith("all: converged 3/3, collisions: overlap no") for line in lines)
     assert Path(f"{bag}.png").stat().st_size > 10_000
     assert "ROS_DOMAIN_ID=" in res.stderr
+
+
+def test_an_allowed_operator_gets_shared_control_of_every_bed(lockstep_run):
+    """--allow-operator without --raw-operator: the agents take the operator (shared control), the simulator
+    does not (its allow_teleop stays empty: no raw control)."""
+    _, bag = lockstep_run
+    logs = Path(f"{bag}.logs")
+    for name in AGENTS:
+        assert f"shared control by /teleop on /{name}/operator/cmd_vel" in (logs / f"{name}.log").read_text()
+    assert json.loads((logs / "stats.json").read_text())["allow_teleop"] == []
 
 
 def test_no_process_is_left_behind(lockstep_run):
@@ -126,6 +138,7 @@ def test_unknown_scenario_name_exits_2_with_one_line(repo_root, tmp_path):
     (["--domain-id", "300"], "error: --domain-id: must be an integer in 0..232, got '300'"),
     (["--allow-operator", "teleop"],
      "error: --allow-operator: must be a fully qualified node name such as /teleop, got 'teleop'"),
+    (["--raw-operator"], "error: --raw-operator: needs --allow-operator NODE"),
 ])
 def test_bad_option_exits_2_with_one_line(repo_root, args, message):
     res = subprocess.run([*_script(repo_root), *args], capture_output=True, text=True, timeout=60)

@@ -10,7 +10,7 @@ import yaml
 
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import Params, load_params, params_from_dict, params_to_dict
-from furniture_sim.scenario import load_scenario, scenario_from_dict, scenario_to_dict
+from furniture_dsm.scenario import load_scenario, scenario_from_dict, scenario_to_dict
 
 BED = dict(name="bed1", shape="rectangle", length=2.0, width=1.0, margin=0.9, start=[0, 0, 0], goal=[5, 0, 1.0])
 PERSON = dict(name="person", shape="circle", radius=0.3, margin=0.6, start=[0, 3, 0])
@@ -236,7 +236,7 @@ def test_oversized_yaml_is_refused_before_parsing(tmp_path, monkeypatch):
 def test_a_scenario_is_held_to_the_laws_input_bounds(change, field):
     """The bounds the law holds a neighbour to (params.inputs) hold at the scenario's door: priority 1e-300
     was accepted and ended converged=no with no message (issue 22)."""
-    from furniture_sim.scenario import scenario_from_dict
+    from furniture_dsm.scenario import scenario_from_dict
 
     agent = {"name": "bed1", "shape": "rectangle", "length": 2.0, "width": 1.0, "margin": 0.9,
              "start": [0.0, 0.0, 0.0], "goal": [6.0, 0.0, 0.0], **change}

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from furniture_dsm.law import map_to_body_twist
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import load_params
-from furniture_sim.scenario import load_scenario, scenario_from_dict
+from furniture_dsm.scenario import load_scenario, scenario_from_dict
 from furniture_sim.node.config import SIM_PARAMETERS, sim_config
 from furniture_sim.node.core import CommandLimits, SimRun, limit_command
 from furniture_sim.simulator import simulate

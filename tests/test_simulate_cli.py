@@ -12,7 +12,7 @@ import yaml
 from furniture_dsm.law import Params
 from furniture_sim.cli import main
 from furniture_sim.metrics import compute_metrics
-from furniture_sim.scenario import scenario_from_dict
+from furniture_dsm.scenario import scenario_from_dict
 from furniture_sim.simulator import Simulation, Trajectory, simulate
 
 THREE = {
@@ -236,7 +236,7 @@ def test_stop_when_still_is_a_true_fixed_point():
 def test_a_scenario_without_controlled_bodies_runs_its_scripts(law):
     """Regression (issue 13): simulate() raised IndexError when no body was controlled (safe and yield)."""
     from furniture_dsm.law import Params
-    from furniture_sim.scenario import scenario_from_dict
+    from furniture_dsm.scenario import scenario_from_dict
     from furniture_sim.simulator import simulate
 
     sc = scenario_from_dict({"agents": [
@@ -254,7 +254,7 @@ def test_yield_hdsm_at_rest_is_not_a_fixed_point_while_urgency_rises():
     import numpy as np
 
     from furniture_dsm.law import Params
-    from furniture_sim.scenario import scenario_from_dict
+    from furniture_dsm.scenario import scenario_from_dict
     from furniture_sim.simulator import Simulation
 
     sc = scenario_from_dict({"agents": [dict(name="a", shape="rectangle", length=2, width=1, margin=0.9,

@@ -17,7 +17,7 @@ import pytest
 
 from furniture_dsm.law import load_params
 from furniture_sim.replay import trajectory_from_bag
-from furniture_sim.scenario import load_scenario
+from furniture_dsm.scenario import load_scenario
 from furniture_sim.simulator import simulate
 from ros_helpers import NodeProcess, OutsideNode, agent_overrides, processes_mentioning
 
@@ -185,6 +185,49 @@ def test_an_agent_dead_before_the_start_stops_the_script_at_once(repo_root, ros_
     said = [line for line in err if "before the run started" in line]
     assert len(said) == 1 and "agent bed3" in said[0] and "status 137" in said[0], err
     assert processes_mentioning(str(bag)) == {}
+
+
+def test_agents_started_by_hand_with_scenario_take_their_body_from_it_and_the_run_converges(ros, three_beds):
+    """One body, one geometry without copying it: agents started by hand with only ``name`` and ``scenario``
+    (``agent_node --ros-args -p name:=bed1 -p scenario:=three_beds``) take their footprint, margin, control
+    points, priority, goal, algorithm and rate from the scenario; the simulator of that scenario starts (no
+    refusal) and every bed arrives."""
+    from rclpy.parameter import Parameter
+
+    from furniture_dsm.ros.agent_node import AgentNode
+
+    scenario = load_scenario(three_beds)
+    agents = {a.name: ros.add(AgentNode(a.name, context=ros.context,
+                                        parameter_overrides=[Parameter("scenario", value="three_beds")]))
+              for a in scenario.agents if a.controlled}
+    for a in scenario.agents:
+        if a.controlled:
+            cfg = agents[a.name].config
+            assert (cfg.footprint, cfg.priority, cfg.goal) == (a.footprint, a.priority, tuple(a.goal)), a.name
+            assert cfg.algorithm == scenario.algorithm and cfg.rate_hz == pytest.approx(1.0 / scenario.dt)
+    with NodeProcess("furniture_sim.node.sim_node", {"scenario": three_beds, "mode": "realtime",
+                                                     "startup_timeout_s": 60.0}) as sim:
+        assert ros.spin_until(lambda: sim.proc.poll() is not None, 120.0), sim.log()
+        status = sim.wait(10.0)
+    assert status == 0 and "converged" in sim.log() and "REFUSED" not in sim.log(), sim.log()
+
+
+def test_a_scenario_given_to_an_agent_is_overridden_by_its_own_parameters_and_checked(ros, three_beds):
+    """``scenario`` gives defaults: a parameter given too wins (and the simulator then judges the body); a
+    name the scenario does not have, or a scenario that does not exist, is one line."""
+    from rclpy.parameter import Parameter
+
+    from furniture_dsm.errors import ConfigError
+    from furniture_dsm.ros.agent_node import AgentNode
+
+    bed1 = ros.add(AgentNode("bed1", context=ros.context, parameter_overrides=[
+        Parameter("scenario", value=str(three_beds)), Parameter("margin", value=0.3)]))
+    assert bed1.config.footprint.margin == 0.3 and bed1.config.goal == (6.0, 0.5, 0.0)
+    with pytest.raises(ConfigError, match=r"^parameter: scenario: .*three_beds.yaml: name: 'chair9' is not a "
+                                          r"controlled agent of the scenario \(its agents: bed1, bed2, bed3\)$"):
+        AgentNode("chair9", context=ros.context, parameter_overrides=[Parameter("scenario", value="three_beds")])
+    with pytest.raises(ConfigError, match=r"^parameter: scenario: 'no_such_ward': no such file"):
+        AgentNode("bed1", context=ros.context, parameter_overrides=[Parameter("scenario", value="no_such_ward")])
 
 
 def test_an_agent_describing_another_body_than_the_scenario_stops_the_start(ros, three_beds):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from furniture_sim.scenario import load_scenario
+from furniture_dsm.scenario import load_scenario
 from furniture_sim.ward import BAY_SPACING_M, ward_scenario, ward_scenario_dict
 
 

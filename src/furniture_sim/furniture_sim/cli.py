@@ -20,7 +20,7 @@ from furniture_dsm.law import ALGORITHMS, check_algorithm, load_params
 
 from .metrics import compute_metrics
 from .outputs import check_output_file, error_line, writing
-from .scenario import load_scenario
+from furniture_dsm.scenario import load_scenario
 from .simulator import simulate
 
 __all__ = ["main", "summary_line"]

@@ -32,7 +32,7 @@ from .families import (DragHeadingSweep, families_markdown, passive_push, run_dr
 from .metrics import pair_clearance
 from .outputs import atomic_write
 from .plotting import save_atomically, trajectory_footprints
-from .scenario import Scenario, load_scenario
+from furniture_dsm.scenario import Scenario, load_scenario
 from .simulator import Trajectory, simulate
 
 __all__ = [

@@ -29,7 +29,7 @@ import numpy as np
 from furniture_dsm.law import Params
 
 from .metrics import compute_metrics, pair_clearance
-from .scenario import Scenario, scenario_from_dict
+from furniture_dsm.scenario import Scenario, scenario_from_dict
 from .simulator import Simulation, Trajectory, simulate
 
 __all__ = ["PASSIVE_KINDS", "drag_family", "priority_family", "DragFamily", "DragHeadingSweep", "PriorityFamily",

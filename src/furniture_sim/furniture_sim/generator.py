@@ -51,7 +51,7 @@ from furniture_dsm.law import Rectangle, obstacle_field, wrap_angle
 from furniture_dsm.spec import check_number
 
 from .metric_kernels import cross_clearance
-from .scenario import DEFAULT_DT, DEFAULT_MAX_STEPS, MAX_DT, Scenario, scenario_from_dict
+from furniture_dsm.scenario import DEFAULT_DT, DEFAULT_MAX_STEPS, MAX_DT, Scenario, scenario_from_dict
 
 __all__ = [
     "DEFAULT_CLEARANCE_M",
@@ -295,7 +295,7 @@ def sample_poses(rng: np.random.Generator, n: int, config: SceneConfig) -> np.nd
 
 def random_scenario_dict(seed: int, n_agents: int, index: int, config: SceneConfig = GeneratorConfig(),
                          algorithm: str = "safe-hdsm") -> dict:
-    """The scenario mapping (the YAML schema of :mod:`furniture_sim.scenario`) of one random scenario
+    """The scenario mapping (the YAML schema of :mod:`furniture_dsm.scenario`) of one random scenario
     of ``config``'s family (default ``ours``).
 
     Starts are drawn first, then goals, from :func:`scenario_rng` ``(seed, n_agents, index)``.

@@ -32,7 +32,7 @@ from .metrics import pair_clearance
 from .node.config import DEFAULT_ANGULAR_ACCELERATION, DEFAULT_LINEAR_ACCELERATION
 from .node.core import CommandLimits, SimRun
 from .run_support import agent_parameters
-from .scenario import Scenario
+from furniture_dsm.scenario import Scenario
 from .simulator import Trajectory
 
 __all__ = ["LatencyRun", "delayed_run"]

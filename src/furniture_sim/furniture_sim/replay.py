@@ -95,7 +95,7 @@ def trajectory_and_report(path):
     from furniture_dsm.ros.convert import description_from_msg
 
     from .bag import deserialize
-    from .scenario import scenario_from_dict
+    from furniture_dsm.scenario import scenario_from_dict
 
     odom: dict[str, dict[int, tuple]] = defaultdict(dict)
     last_cmd: dict[str, dict[int, np.ndarray]] = defaultdict(dict)  # per body: log time -> the last command

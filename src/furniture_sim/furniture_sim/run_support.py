@@ -5,7 +5,7 @@
     python -m furniture_sim.run_support secure KEYSTORE NAME ...
 
 ``plan`` finds the scenario (a file, or a name such as ``ward``:
-:func:`furniture_sim.node.config.resolve_scenario`), validates it (exit 2, one line
+:func:`furniture_dsm.scenario.resolve_scenario`), validates it (exit 2, one line
 ``error: FILE: FIELD: PROBLEM``), writes a ROS 2 parameters file with one section per controlled
 agent (``/<name>/agent``: footprint, priority, goal, algorithm, lockstep) and prints the controlled
 agents' names, one per line.
@@ -38,16 +38,13 @@ __all__ = ["agent_parameters", "plan", "summary", "diagnostics_lines", "integrit
 
 def agent_parameters(scenario, *, lockstep: bool, params_file: str = "") -> dict:
     """The ROS 2 parameters file (as a dict) of the scenario's controlled agents."""
+    from furniture_dsm.scenario import agent_node_parameters
+
     out = {}
     for a in scenario.agents:
         if not a.controlled:
             continue
-        f = a.footprint
-        d = f.to_dict()
-        p = {"name": a.name, **{k: v for k, v in d.items() if k != "control_points"}, "priority": float(a.priority),
-             "control_points": [float(v) for xy in f.control_points for v in xy],
-             "goal": [float(v) for v in a.goal], "algorithm": scenario.algorithm, "lockstep": bool(lockstep),
-             "rate": 1.0 / scenario.dt}
+        p = {"name": a.name, **agent_node_parameters(scenario, a.name), "lockstep": bool(lockstep)}
         if params_file:
             p["params_file"] = str(Path(params_file).resolve())
         out[f"/{a.name}/agent"] = {"ros__parameters": p}
@@ -56,8 +53,8 @@ def agent_parameters(scenario, *, lockstep: bool, params_file: str = "") -> dict
 
 def plan(scenario_path: str, params_out: str, mode: str, params_file: str = "") -> list[str]:
     """Validate the scenario, write the agents' parameters file, return the controlled names."""
-    from .node.config import resolve_scenario
-    from .scenario import load_scenario
+    from furniture_dsm.scenario import resolve_scenario
+    from furniture_dsm.scenario import load_scenario
 
     if mode not in ("realtime", "lockstep"):
         raise ConfigError("--mode", "", f"must be realtime or lockstep, got {mode!r}")

@@ -24,7 +24,7 @@ from furniture_dsm.law import law as law_of
 from furniture_dsm.law.urgency import Progress, effective_priority, initial_progress, update_progress, urgency_level
 
 from .outputs import atomic_output
-from .scenario import Scenario
+from furniture_dsm.scenario import Scenario
 
 __all__ = [
     "Trajectory",

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from .scenario import DEFAULT_DT, Scenario, scenario_from_dict
+from furniture_dsm.scenario import DEFAULT_DT, Scenario, scenario_from_dict
 
 __all__ = ["BAY_SPACING_M", "ROW_Y_M", "SHIFT_BAYS", "ward_scenario_dict", "ward_scenario"]
 

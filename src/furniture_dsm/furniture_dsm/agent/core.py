@@ -34,12 +34,15 @@ from ..law import (ALGORITHMS, SHAPES, Bodies, Command, Params, Shape, advance_p
 from ..law.inputs import check_body, check_state
 from ..law.shapes import shape_class
 from ..law.urgency import effective_priority, initial_progress, update_progress
+from ..scenario import agent_node_parameters, load_scenario, resolve_scenario
 from ..spec import Spec, check
+from .operator import parse_operators
 
 __all__ = [
     "AGENT_PARAMETERS",
     "AgentConfig",
     "agent_config",
+    "scenario_defaults",
     "Peer",
     "PeerTable",
     "Responder",
@@ -81,6 +84,10 @@ def _shape_dimensions() -> tuple[Spec, ...]:
 AGENT_PARAMETERS: tuple[Spec, ...] = (
     Spec("name", "str", "", "-", f"agent name, {NAME_PATTERN_TEXT}; its topics are /<name>/...; "
          "empty: the last component of the node namespace", read_only=True),
+    Spec("scenario", "str", "", "-", "a scenario file or name (ward, three_beds): the agent of this name takes its "
+         "body (shape, size, margin, control points), priority, goal, algorithm and rate from it, as run_scenario.sh "
+         "gives them; parameters given too override them (and the simulator refuses to start on a body unlike its "
+         "own). Empty: the parameters alone", read_only=True),
     Spec("shape", "str", "rectangle", "-", f"footprint shape: {' | '.join(SHAPES)}", choices=SHAPES),
     *_shape_dimensions(),
     Spec("margin", "float", 0.9, "m", "clearance other agents' control points keep from this footprint", ge=0.0),
@@ -122,6 +129,13 @@ AGENT_PARAMETERS: tuple[Spec, ...] = (
     Spec("state_source", "str", "/furniture_sim", "-", "the node (fully qualified) whose odometry the agent acts on, "
          "its own and its neighbours': the simulator, or on real robots the relay of their localisation; odometry "
          "from any other node is ignored, counted and reported"),
+    Spec("operators", "str", "", "-", "shared control: who may steer this agent on /<name>/operator/cmd_vel "
+         "(geometry_msgs/Twist, body frame): empty: nobody (the topic is not subscribed); '*': any node; else fully "
+         "qualified node names, comma-separated (e.g. /teleop_twist_keyboard). While an operator's twist is younger "
+         "than operator_timeout_s the agent aims at the virtual goal that twist leads to instead of its goal: the "
+         "law still avoids every neighbour and keeps the margins (furniture_dsm.agent.operator)", read_only=True),
+    Spec("operator_timeout_s", "float", 0.5, "s", "an operator silent this long gives the agent back to its goal",
+         gt=0.0),
 )
 _SPECS = {p.name: p for p in AGENT_PARAMETERS}
 
@@ -149,6 +163,8 @@ class AgentConfig:
     max_latency_s: float = 0.25
     latency_margin_speed_m_s: float = 0.5
     state_source: str = "/furniture_sim"
+    operators: tuple = ()
+    operator_timeout_s: float = 0.5
 
     @property
     def urgency(self) -> bool:
@@ -225,7 +241,17 @@ def agent_config(values: Mapping[str, Any], params: Optional[Params] = None) -> 
                        latency_threshold_s=_value(values, "latency_threshold_s"),
                        max_latency_s=_value(values, "max_latency_s"),
                        latency_margin_speed_m_s=_value(values, "latency_margin_speed_m_s"),
-                       state_source=_state_source(_value(values, "state_source")))
+                       state_source=_state_source(_value(values, "state_source")),
+                       operators=parse_operators(_value(values, "operators"), SOURCE, "operators"),
+                       operator_timeout_s=_value(values, "operator_timeout_s"))
+
+
+def scenario_defaults(value: str, name: str) -> dict:
+    """The parameters agent ``name`` takes from scenario ``value`` (a file, or a name such as ``ward``):
+    :func:`furniture_dsm.scenario.agent_node_parameters`. Raises :class:`ConfigError` (one line: the
+    file and field of a bad scenario, or ``parameter: scenario: ...`` for an agent it does not have)."""
+    path = resolve_scenario(value, SOURCE, "scenario")
+    return agent_node_parameters(load_scenario(path), name, f"{SOURCE}: scenario: {path}")
 
 
 def _state_source(node: str) -> str:

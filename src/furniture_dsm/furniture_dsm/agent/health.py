@@ -98,7 +98,7 @@ class AgentHealth:
     def report(self, *, odometry_age_s: Optional[float], watchdog_stopped: bool, stale: Mapping[str, float],
                priority: float, base_priority: float, rejected: Optional[Mapping[str, int]] = None,
                foreign: Optional[Mapping[str, int]] = None, restarts: int = 0, run_ended: Optional[str] = None,
-               run_commands: int = 0) -> HealthStatus:
+               run_commands: int = 0, operator: Optional[str] = None, operator_commands: int = 0) -> HealthStatus:
         """The status of the period since the previous report (which starts a new one).
 
         ``odometry_age_s``: since the last own odometry (None: none yet); ``stale``: stale
@@ -106,7 +106,9 @@ class AgentHealth:
         configured one; ``rejected``: bad messages dropped since the start, by ``topic: field``;
         ``foreign``: messages ignored since the start, by topic; ``restarts``: new runs since the start;
         ``run_ended``: why the simulator ended the run (None while it runs), ``run_commands``: the
-        commands sent in this run (the simulator waits for as many before it closes its bag).
+        commands sent in this run (the simulator waits for as many before it closes its bag);
+        ``operator``: the node steering the agent now (shared control, None: its goal),
+        ``operator_commands``: operator twists taken since the start.
         """
         rejected, foreign = dict(rejected or {}), dict(foreign or {})
         counts = (sum(rejected.values()), sum(foreign.values()), int(restarts))
@@ -118,6 +120,8 @@ class AgentHealth:
             problems.append((OK, f"the run ended ({run_ended}): stopped"))
         elif watchdog_stopped:
             problems.append((ERROR, f"no odometry for {odometry_age_s or 0.0:.1f} s: stopped (watchdog)"))
+        if operator is not None:
+            problems.append((OK, f"shared control: operator {operator} steers (the law keeps the margins)"))
         if self._errors:
             problems.append((ERROR, f"{self._errors} decisions failed (commanded zero)"))
         if self._bad_input:
@@ -172,6 +176,8 @@ class AgentHealth:
             ("restarts_total", str(counts[2])),
             ("run", "running" if run_ended is None else f"ended: {run_ended}"),
             ("run_commands", str(int(run_commands))),
+            ("operator", operator or "none"),
+            ("operator_commands", str(int(operator_commands))),
         )
         self._latency_s.clear()
         self._state_age_s.clear()

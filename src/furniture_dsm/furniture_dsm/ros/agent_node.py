@@ -12,7 +12,8 @@ Topics of agent ``<name>``:
   the ROS default QoS: reliable, volatile, depth 10); the description carries the GID of the
   cmd_vel publisher, the only one the simulator obeys;
 - subscribes ``/<name>/odom`` (nav_msgs/Odometry), ``/<name>/goal`` (geometry_msgs/PoseStamped in
-  ``map``) and, for every other agent found in the ROS graph (a ``/<other>/description`` with a
+  ``map``), with ``operators`` set ``/<name>/operator/cmd_vel`` (geometry_msgs/Twist, body frame: shared
+  control, :mod:`furniture_dsm.agent.operator`) and, for every other agent found in the ROS graph (a ``/<other>/description`` with a
   publisher), its description and then its odometry. No central list: agents that appear are
   subscribed; an agent is dropped once neither its description nor its odometry has a publisher.
   Realtime, the neighbours' odometry and descriptions are read when the agent answers (and the
@@ -50,8 +51,9 @@ from furniture_msgs.msg import AgentDescription
 
 from ..agent.core import (AGENT_PARAMETERS, DESCRIPTION_MIN_PERIOD_S, AgentConfig, CommandHistory, LatencyClock,
                           PeerTable, Responder, UrgencyTracker, WarningThrottle, agent_config, decide,
-                          latency_compensated, own_bodies, too_late)
+                          latency_compensated, own_bodies, scenario_defaults, too_late)
 from ..agent.health import AgentHealth
+from ..agent.operator import ANY_OPERATOR, OperatorInput
 from ..errors import ConfigError, bounded
 from ..law.controller import warm_up
 from ..law.inputs import check_state
@@ -64,13 +66,15 @@ from .identity import IdentifiedSubscription, gid_text, publisher_gid
 from .odometry import OdometryReader
 from .peers import PeerInbox
 from .qos import (COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, LATCHED_SUBSCRIPTION_QOS, ODOM_SUBSCRIPTION_QOS,
-                  STATE_QOS)
+                  OPERATOR_SUBSCRIPTION_QOS, STATE_QOS)
 from .run_status import RUN_TOPIC, parse_run
 from .runtime import run_node
 
 __all__ = ["AgentNode", "main", "name_from_args"]
 #: At most one warning per kind of bad input (topic and field) per this period (s).
 WARNING_PERIOD_S = 5.0
+#: Where an operator steers the agent (shared control, parameter ``operators``): ``/<name>/operator/cmd_vel``.
+OPERATOR_TOPIC = "operator/cmd_vel"
 #: Realtime: while a state waits for its neighbours' states, look for them every this fraction of
 #: the control period (5 ms at 20 Hz; the simulator publishes a step's odometries within a few ms).
 PEER_WAIT_FRACTION = 0.1
@@ -117,7 +121,12 @@ class AgentNode(Node):
     # -- wiring ------------------------------------------------------------------------------
 
     def _setup(self, name: Optional[str]) -> None:
-        parameters.declare(self, AGENT_PARAMETERS, {"name": name} if name else None)
+        defaults = {"name": name} if name else {}
+        given = getattr(self, "_parameter_overrides", {})
+        if "scenario" in given and given["scenario"].value:  # the body from the scenario, unless given too
+            own = name or (given["name"].value if "name" in given else "") or self.get_namespace().strip("/")
+            defaults.update(scenario_defaults(str(given["scenario"].value), own.split("/")[-1]))
+        parameters.declare(self, AGENT_PARAMETERS, defaults or None)
         values = self._parameter_values()
         if not values["name"]:
             values["name"] = self.get_namespace().strip("/").split("/")[-1]
@@ -177,7 +186,7 @@ class AgentNode(Node):
                       "cmd_vel_publishers_max": 0, "odom_publishers_max": 0, "last_stamp_ns": -1,
                       "horizon_max_s": 0.0, "compensated": 0,
                       "horizon_sum_s": 0.0, "too_late": 0, "run_commands": 0, "unverified": 0,
-                      "bad_input": 0}
+                      "bad_input": 0, "operator_commands": 0}
         self.last_decision = None
 
         n = self.agent_name
@@ -190,6 +199,11 @@ class AgentNode(Node):
         self._identify(Odometry, rc.agent_topic(n, "odom"), self._on_own_odom, source_time=True)
         self.create_subscription(PoseStamped, rc.agent_topic(n, "goal"), self._on_goal, STATE_QOS, raw=True)
         self._identify(String, RUN_TOPIC, self._on_run, LATCHED_SUBSCRIPTION_QOS)
+        #: Shared control: the operator's twist, while it comes, sets the goal the law aims at.
+        self.operator = OperatorInput(cfg.operator_timeout_s)
+        if cfg.operators:
+            self._identify(Twist, rc.agent_topic(n, OPERATOR_TOPIC), self._on_operator,
+                           OPERATOR_SUBSCRIPTION_QOS)
         self._watchdog = self.create_timer(self.config.period_s, self._on_watchdog)
         if self._inbox is not None:
             self._retry = self.create_timer(PEER_WAIT_FRACTION * self.config.period_s, self._try_answer)
@@ -205,7 +219,9 @@ class AgentNode(Node):
         self.get_logger().info(
             f"agent {n}: {self.config.footprint.describe()}, priority {self.config.priority:g}, "
             f"{self.config.algorithm}, {'lockstep' if self.config.lockstep else 'realtime'} at {self.config.rate_hz:g} Hz"
-            f", cmd_vel publisher {gid_text(self.cmd_vel_gid)}")
+            f", cmd_vel publisher {gid_text(self.cmd_vel_gid)}"
+            + (f"; shared control by {', '.join(cfg.operators)} on {rc.agent_topic(n, OPERATOR_TOPIC)}"
+               if cfg.operators else ""))
 
     def _identify(self, msg_type, topic: str, callback, qos=ODOM_SUBSCRIPTION_QOS,
                   source_time: bool = False) -> IdentifiedSubscription:
@@ -297,6 +313,7 @@ class AgentNode(Node):
         self.peers.stale_speed_m_s = new.params.limits.max_linear_speed
         self.peers.rewind_after_s = new.period_s
         self.odom_sources.timeout_s = new.source_timeout_s
+        self.operator.timeout_s = new.operator_timeout_s
         self.sent.keep_ns = int((new.max_latency_s + new.period_s) * 1e9)  # the latency parameters are read per answer
         if new.rate_hz != old.rate_hz:
             self.responder.period_s = new.period_s
@@ -527,6 +544,29 @@ class AgentNode(Node):
         self._set_goal(goal)
         self.get_logger().info(f"new goal {np.round(self._goal, 3).tolist()}")
 
+    def _on_operator(self, data: bytes, gid: bytes) -> None:
+        """Shared control (:mod:`furniture_dsm.agent.operator`): a twist of an allowed operator steers."""
+        topic = rc.agent_topic(self.agent_name, OPERATOR_TOPIC)
+        node = self.graph.node_of(topic, gid)
+        if node is None and ANY_OPERATOR not in self.config.operators:
+            self.stats["unverified"] += 1  # the graph names a new publisher a little after its first message
+            return
+        if ANY_OPERATOR not in self.config.operators and node not in self.config.operators:
+            self._foreign(topic, gid, "an operator's twist", f"operators are {', '.join(self.config.operators)}")
+            return
+        try:
+            twist = rc.decode(data, "cmd_vel", Twist, topic, rc.twist_body)
+            if not np.all(np.isfinite(twist)):
+                raise ConfigError(topic, "twist", f"must be finite, got {twist.tolist()}")
+        except ConfigError as exc:
+            self._warn(f"{topic}: {exc.field}", f"ignoring operator command: {exc}")
+            return
+        self.stats["operator_commands"] += 1
+        if self.operator.command(twist, node or "an operator", self._now_s()):
+            self.get_logger().info(f"shared control: operator {node or gid_text(gid)} steers {self.agent_name} "
+                                   f"(the law keeps the margins; back to the goal after "
+                                   f"{self.config.operator_timeout_s:g} s of silence)")
+
     def _on_watchdog(self) -> None:
         now = self._now_s()
         last_own = self.responder.last_own_s
@@ -669,7 +709,8 @@ class AgentNode(Node):
             if compensated:
                 predicted = self.sent.predict(self._pose, self._own_source_ns, now_ns, self.latency.rate,
                                               self.config.max_latency_s)
-            decision = decide(self.config, self._pose, self._goal, self.peers, self._own, stamp, horizon, predicted)
+            goal = self.operator.goal(self._pose, self._goal, self.config.params, self._now_s())
+            decision = decide(self.config, self._pose, goal, self.peers, self._own, stamp, horizon, predicted)
             twist = decision.twist_body
             if decision.command.bad_input[0]:  # never a silent stop: every door checks the same bounds first
                 self.stats["bad_input"] += 1
@@ -726,7 +767,9 @@ class AgentNode(Node):
                                     priority=self.urgency.priority, base_priority=self.config.priority,
                                     rejected=self.stats["rejected"], foreign=self.stats["foreign"],
                                     restarts=self.stats["restarts"], run_ended=self._run_ended,
-                                    run_commands=self.stats["run_commands"])
+                                    run_commands=self.stats["run_commands"],
+                                    operator=self.operator.node if self.operator.steering(self._now_s()) else None,
+                                    operator_commands=self.stats["operator_commands"])
         self._diagnostics_pub.publish(diagnostic_array([status], self.get_clock().now().nanoseconds))
 
     def drain_peers(self) -> int:

@@ -83,7 +83,7 @@ DESCRIPTION_TYPE = "furniture_msgs/msg/AgentDescription"
 #: The wire protocol version this build speaks (``AgentDescription.PROTOCOL_VERSION``).
 PROTOCOL_VERSION = AgentDescription.PROTOCOL_VERSION
 #: The per-agent topics, relative to ``/<name>/``.
-AGENT_TOPICS = ("description", "footprint", "odom", "goal", "cmd_vel")
+AGENT_TOPICS = ("description", "footprint", "odom", "goal", "cmd_vel", "operator/cmd_vel")
 NS_PER_S = 1_000_000_000
 
 

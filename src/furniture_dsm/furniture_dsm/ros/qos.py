@@ -19,7 +19,8 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["LATCHED_QOS", "LATCHED_SUBSCRIPTION_QOS", "STATE_QOS", "ODOM_SUBSCRIPTION_QOS", "COMMAND_QOS", "CMD_SUBSCRIPTION_QOS", "CLOCK_QOS",
+__all__ = ["LATCHED_QOS", "LATCHED_SUBSCRIPTION_QOS", "STATE_QOS", "ODOM_SUBSCRIPTION_QOS", "COMMAND_QOS", "CMD_SUBSCRIPTION_QOS",
+           "OPERATOR_SUBSCRIPTION_QOS", "CLOCK_QOS",
            "TF_QOS", "DIAGNOSTICS_QOS", "DEFAULT_DEPTH"]
 
 #: rclpy's (and rclcpp's) default history depth, ``create_publisher(..., 10)``.
@@ -45,6 +46,9 @@ COMMAND_QOS = _profile(DEFAULT_DEPTH, ReliabilityPolicy.RELIABLE, DurabilityPoli
 #: The simulator's cmd_vel subscriptions: the same; depth 10 keeps a command superseded before the
 #: simulator took it (an overloaded machine) for the record.
 CMD_SUBSCRIPTION_QOS = COMMAND_QOS
+#: An agent's operator subscription (shared control): best effort, so that reliable and best-effort
+#: operators (teleop_twist_keyboard, joystick drivers) both match.
+OPERATOR_SUBSCRIPTION_QOS = ODOM_SUBSCRIPTION_QOS
 #: /clock.
 CLOCK_QOS = _profile(DEFAULT_DEPTH, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
 #: /tf: as tf2_ros' TransformBroadcaster (DynamicBroadcasterQoS), so tf2 listeners and RViz match.

@@ -19,7 +19,7 @@ from furniture_dsm.law import ALGORITHMS as DSM_ALGORITHMS
 from furniture_dsm.law import RECOMMENDED_ALGORITHM
 
 from ..generator import scenario_rng
-from ..scenario import Scenario
+from furniture_dsm.scenario import Scenario
 from ..simulator import SimResult, simulate
 from .orca import ORCA_DESCRIPTION, ORCA_MARGIN_DESCRIPTION, PERTURBATION_STREAM, simulate_orca
 

@@ -35,7 +35,7 @@ from furniture_dsm.spec import check_number
 from furniture_dsm.law import Params
 
 from ..metrics import GammaProbe
-from ..scenario import Scenario
+from furniture_dsm.scenario import Scenario
 from ..simulator import SimResult, Trajectory, scenario_bodies
 
 __all__ = [

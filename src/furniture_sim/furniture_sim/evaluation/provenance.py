@@ -26,7 +26,8 @@ __all__ = ["RESULT_SOURCES", "code_hash", "fingerprint", "version_line", "machin
 
 #: Source files whose code decides a job's result, per package (the whole control law is hashed too).
 RESULT_SOURCES = (
-    ("furniture_sim", ("scenario.py", "simulator.py", "metrics.py", "metric_kernels.py", "generator.py")),
+    ("furniture_dsm", ("scenario.py",)),
+    ("furniture_sim", ("simulator.py", "metrics.py", "metric_kernels.py", "generator.py")),
     ("furniture_sim.evaluation", ("algorithms.py", "jobs.py", "orca.py", "scenes.py", "store.py")),
 )
 

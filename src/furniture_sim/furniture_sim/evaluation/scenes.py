@@ -26,7 +26,7 @@ from typing import Iterator, Mapping, Optional
 from furniture_dsm.errors import ConfigError, read_yaml
 
 from ..generator import FAMILIES, SceneConfig, random_scenario, scene_config
-from ..scenario import Scenario, scenario_from_dict, scenario_to_dict
+from furniture_dsm.scenario import Scenario, scenario_from_dict, scenario_to_dict
 
 __all__ = ["SceneSource", "GeneratedScenes", "DirectoryScenes", "SceneFileErrors", "parse_scenes", "DEFAULT_SCENES",
            "scenario_of", "SCENE_SUFFIXES"]

@@ -7,20 +7,19 @@ into a frozen :class:`SimConfig`; a bad value raises :class:`~furniture_dsm.erro
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+from furniture_dsm.agent.operator import ANY_OPERATOR, parse_operators
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.law import Params, config_dir, load_params
+from furniture_dsm.law import Params, load_params
+from furniture_dsm.scenario import Scenario, default_scenario_path, load_scenario, resolve_scenario
 from furniture_dsm.spec import Spec, check
 
-from ..scenario import Scenario, load_scenario
 from .core import CommandLimits
 
-__all__ = ["MODES", "SIM_PARAMETERS", "SimConfig", "sim_config", "default_scenario_path", "resolve_scenario",
-           "scenario_dirs", "scenario_names", "AUTO_ACCELERATION",
+__all__ = ["MODES", "SIM_PARAMETERS", "SimConfig", "sim_config", "AUTO_ACCELERATION",
            "DEFAULT_LINEAR_ACCELERATION", "DEFAULT_ANGULAR_ACCELERATION", "ANY_OPERATOR"]
 
 MODES = ("realtime", "lockstep")
@@ -64,7 +63,8 @@ SIM_PARAMETERS: tuple[Spec, ...] = (
     Spec("allow_teleop", "str", "", "-", "who besides a bed's own agent may drive it on /<name>/cmd_vel: empty: "
          "nobody (every other publisher is ignored and reported); '*': any publisher; else fully qualified node "
          "names, comma-separated (e.g. /teleop_twist_keyboard). An operator's command, while it is younger than "
-         "cmd_timeout_s, replaces the agent's"),
+         "cmd_timeout_s, replaces the agent's: raw control, no avoidance (shared control, the default of "
+         "run_scenario.sh --allow-operator, is the agents' operators parameter instead)"),
     Spec("source_timeout_s", "float", 3.0, "s", "a bed's agent is replaced by a new one (its new description, "
          "announcing another cmd_vel publisher) only once the old one has been silent this long or left the ROS "
          "graph (a restarted agent); until then the new description is flagged as an outside one", gt=0.0),
@@ -112,54 +112,6 @@ class SimConfig:
                              self.max_angular_acceleration)
 
 
-def scenario_dirs() -> list[Path]:
-    """Where scenario names are looked up, in order: the repository's (or ``$FURNITURE_DSM_CONFIG_DIR``'s)
-    ``scenarios/``, then ``share/furniture_sim/config/scenarios`` of an installed furniture_sim."""
-    dirs = [config_dir() / "scenarios"]
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        dirs.append(Path(get_package_share_directory("furniture_sim")) / "config" / "scenarios")
-    except (ImportError, LookupError, ValueError, OSError):  # not installed, or no AMENT_PREFIX_PATH
-        pass
-    return dirs
-
-
-def scenario_names() -> list[str]:
-    """Every scenario name that :func:`resolve_scenario` finds, sorted."""
-    return sorted({p.stem for d in scenario_dirs() if d.is_dir() for p in d.glob("*.yaml")})
-
-
-def resolve_scenario(value: str, source: str = SOURCE, field: str = "scenario") -> Path:
-    """The scenario file of ``value``: a path to a file, or a name (``ward``, ``ward.yaml``) looked up
-    in :func:`scenario_dirs`.
-
-    Raises
-    ------
-    ConfigError
-        ``source: field: ...`` when ``value`` is neither an existing file nor a known name. A path
-        (with a ``/``) that does not exist is left to the scenario loader, which says so.
-    """
-    path = Path(value).expanduser()
-    if path.is_file() or "/" in value:
-        return path
-    stem = path.stem if path.suffix in (".yaml", ".yml") else value
-    for d in scenario_dirs():
-        candidate = d / f"{stem}.yaml"
-        if candidate.is_file():
-            return candidate
-    raise ConfigError(source, field, f"{value!r}: no such file, and no scenario of that name (known: "
-                      f"{', '.join(scenario_names()) or 'none'}; in {', '.join(map(str, scenario_dirs()))})")
-
-
-def default_scenario_path() -> Path:
-    """The ``ward`` scenario if there is one, else ``three_beds``."""
-    try:
-        return resolve_scenario("ward")
-    except ConfigError:
-        return resolve_scenario("three_beds")
-
-
 def _value(values, key):
     return check(_SPECS[key], values.get(key, _SPECS[key].default), SOURCE, key)
 
@@ -188,23 +140,8 @@ def _acceleration(values, key, mode: str, default: float) -> float:
     return v
 
 
-#: ``allow_teleop`` value: any publisher may drive the beds.
-ANY_OPERATOR = "*"
-_NODE_NAME = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")
-
-
 def _operators(values) -> tuple:
-    text = _value(values, "allow_teleop").strip()
-    if not text:
-        return ()
-    if text == ANY_OPERATOR:
-        return (ANY_OPERATOR,)
-    names = tuple(n.strip() for n in text.split(","))
-    for n in names:
-        if not _NODE_NAME.fullmatch(n):
-            raise ConfigError(SOURCE, "allow_teleop", f"must be empty, '*' or fully qualified node names "
-                              f"(/name or /namespace/name), comma-separated, got {n!r}")
-    return names
+    return parse_operators(_value(values, "allow_teleop"), SOURCE, "allow_teleop")
 
 
 def sim_config(values: Mapping[str, Any]) -> SimConfig:

@@ -34,7 +34,7 @@ import numpy as np
 
 from furniture_dsm.law import Command, Params, body_to_map_twist
 
-from ..scenario import Scenario
+from furniture_dsm.scenario import Scenario
 from ..simulator import Simulation, Trajectory, converged_mask
 
 __all__ = ["SimRun", "ReplyStats", "CommandLimits", "limit_command"]

@@ -26,7 +26,7 @@ from furniture_dsm.ros.run_status import RUN_TOPIC
 from furniture_dsm.ros.qos import CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, STATE_QOS, TF_QOS
 
 from ..bag import BagWriter, TopicQos
-from ..scenario import Scenario, scenario_to_dict
+from furniture_dsm.scenario import Scenario, scenario_to_dict
 
 __all__ = ["Recorder", "bag_topics", "body_topics", "topic_qos", "qos_profile", "scenario_string", "params_string",
            "SCENARIO_TOPIC", "PARAMS_TOPIC", "CLOCK_TOPIC", "MARKERS_TOPIC", "TF_TOPIC"]

@@ -37,14 +37,15 @@ from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
-from furniture_dsm.errors import ConfigError, read_yaml
-from furniture_dsm.law import LAWS, SHAPES, Shape, check_algorithm, shape_from_dict, shapes_distance
-from furniture_dsm.law.shapes import shape_class
-from furniture_dsm.law.inputs import check_body, check_state
-from furniture_dsm.law.params import InputParams
-from furniture_dsm.spec import Spec, check, check_mapping
+from .errors import ConfigError, read_yaml
+from .law import LAWS, SHAPES, Shape, check_algorithm, config_dir, shape_from_dict, shapes_distance
+from .law.shapes import shape_class
+from .law.inputs import check_body, check_state
+from .law.params import InputParams
+from .spec import Spec, check, check_mapping
 
 __all__ = ["AgentSpec", "Scenario", "load_scenario", "scenario_from_dict", "scenario_to_dict", "NAME_PATTERN",
+           "scenario_dirs", "scenario_names", "resolve_scenario", "default_scenario_path", "agent_node_parameters",
            "SCENARIO_FIELDS", "AGENT_FIELDS", "MAX_DT"]
 
 #: Agent names become ROS topic prefixes (``/<name>/odom``): ROS name rules.
@@ -293,3 +294,71 @@ def scenario_to_dict(scenario: Scenario) -> dict:
             d["path"] = [list(p) for p in a.path]
         agents.append(d)
     return {"dt": scenario.dt, "max_steps": scenario.max_steps, "algorithm": scenario.algorithm, "agents": agents}
+
+
+def scenario_dirs() -> list[Path]:
+    """Where scenario names are looked up, in order: the repository's (or ``$FURNITURE_DSM_CONFIG_DIR``'s)
+    ``scenarios/``, then ``share/furniture_sim/config/scenarios`` of an installed furniture_sim."""
+    dirs = [config_dir() / "scenarios"]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        dirs.append(Path(get_package_share_directory("furniture_sim")) / "config" / "scenarios")
+    except (ImportError, LookupError, ValueError, OSError):  # not installed, or no AMENT_PREFIX_PATH
+        pass
+    return dirs
+
+
+def scenario_names() -> list[str]:
+    """Every scenario name that :func:`resolve_scenario` finds, sorted."""
+    return sorted({p.stem for d in scenario_dirs() if d.is_dir() for p in d.glob("*.yaml")})
+
+
+def resolve_scenario(value: str, source: str = "parameter", field: str = "scenario") -> Path:
+    """The scenario file of ``value``: a path to a file, or a name (``ward``, ``ward.yaml``) looked up
+    in :func:`scenario_dirs`.
+
+    Raises
+    ------
+    ConfigError
+        ``source: field: ...`` when ``value`` is neither an existing file nor a known name. A path
+        (with a ``/``) that does not exist is left to the scenario loader, which says so.
+    """
+    path = Path(value).expanduser()
+    if path.is_file() or "/" in value:
+        return path
+    stem = path.stem if path.suffix in (".yaml", ".yml") else value
+    for d in scenario_dirs():
+        candidate = d / f"{stem}.yaml"
+        if candidate.is_file():
+            return candidate
+    raise ConfigError(source, field, f"{value!r}: no such file, and no scenario of that name (known: "
+                      f"{', '.join(scenario_names()) or 'none'}; in {', '.join(map(str, scenario_dirs()))})")
+
+
+def default_scenario_path() -> Path:
+    """The ``ward`` scenario if there is one, else ``three_beds``."""
+    try:
+        return resolve_scenario("ward")
+    except ConfigError:
+        return resolve_scenario("three_beds")
+
+
+def agent_node_parameters(scenario: Scenario, name: str, source: str = "scenario") -> dict:
+    """The agent node parameters of the controlled agent ``name`` of ``scenario``: its body (shape,
+    dimensions, margin, control points), priority, goal, the scenario's algorithm and its rate (1/dt),
+    as the agent takes them (``agent_node -p scenario:=...``; ``run_scenario.sh``'s parameters file).
+
+    Raises
+    ------
+    ConfigError
+        ``source: name: ...`` when the scenario has no controlled agent of that name.
+    """
+    agent = next((a for a in scenario.agents if a.name == name), None)
+    if agent is None or not agent.controlled:
+        known = ", ".join(a.name for a in scenario.agents if a.controlled) or "none"
+        raise ConfigError(source, "name", f"{name!r} is not a controlled agent of the scenario (its agents: {known})")
+    d = agent.footprint.to_dict()
+    return {**{k: v for k, v in d.items() if k != "control_points"}, "priority": float(agent.priority),
+            "control_points": [float(v) for xy in agent.footprint.control_points for v in xy],
+            "goal": [float(v) for v in agent.goal], "algorithm": scenario.algorithm, "rate": 1.0 / scenario.dt}
