@@ -30,6 +30,7 @@ from pathlib import Path
 #: (module, class or None, attribute, category); missing ones are skipped (other code versions).
 TIMED = (
     ("furniture_dsm.ros.agent_node", "AgentNode", "_on_peer_odom", "peer odometry callbacks"),
+    ("furniture_dsm.ros.agent_node", "AgentNode", "_ward_state", "ward state (the neighbours' states)"),
     ("furniture_dsm.ros.agent_node", "AgentNode", "_on_own_odom", "own odometry callback"),
     ("furniture_dsm.ros.agent_node", "AgentNode", "_on_peer_description", "peer descriptions"),
     ("furniture_dsm.ros.agent_node", "AgentNode", "_try_answer", "answering (responder, urgency, health)"),
@@ -40,7 +41,7 @@ TIMED = (
     ("furniture_dsm.ros.agent_node", None, "decide", "snapshot and limits (decide)"),
     ("furniture_dsm.agent.core", None, "compute_twists", "control law (compute_twists)"),
     ("furniture_dsm.ros.convert", None, "odometry_checked_cdr", "odometry parsing and checks"),
-    ("furniture_dsm.ros.peers", "PeerInbox", "drain", "peer odometry callbacks"),
+    ("furniture_dsm.ros.peers", "PeerInbox", "drain", "ward state (the neighbours' states)"),
     ("furniture_dsm.ros.peers", "PeerInbox", "take_all", "peer odometry callbacks"),
 )
 PUBLISH_CATEGORY = "publishing: {}"

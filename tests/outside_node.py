@@ -6,6 +6,7 @@ intruder's node would be). Run as a process of its own:
     python tests/outside_node.py description --name bed2 --priority 1000 --seconds 30    # a spoofed one
     python tests/outside_node.py description --name bed2 --pad-bytes 600000 --seconds 30  # a huge one
     python tests/outside_node.py odom --node odom_spoofer --name bed2 --x 50 --y 50 --hz 20   # spoofed odometry
+    python tests/outside_node.py ward --node ward_spoofer --name bed2 --x 50 --y 50 --hz 20   # a spoofed ward state
 
 Every publisher has rclpy's default QoS (reliable, volatile, depth 10) except descriptions and
 footprints, which are latched (transient local, depth 1) as the description topics are. It prints
@@ -20,7 +21,7 @@ import sys
 import time
 
 import rclpy
-from furniture_msgs.msg import AgentDescription
+from furniture_msgs.msg import AgentDescription, WardState
 from geometry_msgs.msg import Point, Point32, PolygonStamped, Twist
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -51,7 +52,7 @@ def main(argv=None) -> int:
 
 def _run(argv) -> int:
     p = argparse.ArgumentParser()
-    p.add_argument("kind", choices=("twist", "ghost", "description", "odom"))
+    p.add_argument("kind", choices=("twist", "ghost", "description", "odom", "ward"))
     p.add_argument("--node", default="outsider")
     p.add_argument("--topic", default="/bed1/cmd_vel")
     p.add_argument("--name", default="ghost")
@@ -68,6 +69,8 @@ def _run(argv) -> int:
     end = time.monotonic() + args.seconds
     if args.kind == "odom":  # another node's odometry of an existing body
         return _publish_odometry(node, args.name, args.x, args.y, args.hz, end)
+    if args.kind == "ward":  # another node's ward state: the body --name at (x, y), and a phantom "wall" body
+        return _publish_ward(node, args.name, args.x, args.y, args.hz, end)
     if args.kind == "twist":
         pub = node.create_publisher(Twist, args.topic, 10)  # the stock default profile
         msg = Twist()
@@ -109,6 +112,25 @@ def _publish_odometry(node, name: str, x: float, y: float, hz: float, end: float
         t = time.monotonic() - start
         msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), int((t % 1.0) * 1e9)
         odom.publish(msg)
+        time.sleep(1.0 / hz)
+    return 0
+
+
+def _publish_ward(node, name: str, x: float, y: float, hz: float, end: float) -> int:
+    """``/ward/state`` holding ``name`` at (x, y), at rest, stamped by the wall clock from 0, at ``hz``."""
+    pub = node.create_publisher(WardState, "/ward/state", 10)
+    msg = WardState()
+    msg.header.frame_id = "map"
+    msg.names = [name]
+    msg.x, msg.y, msg.yaw, msg.vx, msg.vy, msg.omega = [x], [y], [0.0], [0.0], [0.0], [0.0]
+    print("ready", flush=True)
+    start = time.monotonic()
+    while time.monotonic() < end:
+        t = time.monotonic() - start
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), int((t % 1.0) * 1e9)
+        msg.stamps_ns = [int(t * 1e9)]
+        msg.tick += 1
+        pub.publish(msg)
         time.sleep(1.0 / hz)
     return 0
 

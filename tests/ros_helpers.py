@@ -214,3 +214,47 @@ class OutsideNode:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+class FakeWard:
+    """A stand-in state source's ward state (``/ward/state``, furniture_msgs/WardState) on ``node``:
+    ``publish(stamp_ns, {name: (pose, twist_map)})`` sends one tick of those bodies."""
+
+    def __init__(self, node: Node):
+        from furniture_dsm.ros.qos import STATE_QOS
+        from furniture_dsm.ros.ward_state import WARD_STATE_TOPIC
+        from furniture_msgs.msg import WardState
+
+        self.pub = node.create_publisher(WardState, WARD_STATE_TOPIC, STATE_QOS)
+        self.tick = 0
+
+    def publish(self, stamp_ns: int, bodies: dict) -> None:
+        import numpy as np
+
+        from furniture_dsm.ros.ward_state import ward_state_msg
+
+        names = sorted(bodies)
+        pose = np.array([bodies[n][0] for n in names], float).reshape(-1, 3)
+        twist = np.array([bodies[n][1] for n in names], float).reshape(-1, 3)
+        self.pub.publish(ward_state_msg(stamp_ns, self.tick, names, np.full(len(names), stamp_ns), pose, twist))
+        self.tick += 1
+
+    def get_subscription_count(self) -> int:
+        return self.pub.get_subscription_count()
+
+
+class PeerOdometry:
+    """``publish(odometry_msg(peer, ...))`` sent as a stand-in state source's ward state of that one body
+    (the agents take their neighbours' states from the ward state alone)."""
+
+    def __init__(self, ward: FakeWard):
+        self.ward = ward
+
+    def publish(self, msg) -> None:
+        from furniture_dsm.ros import convert as rc
+
+        stamp, pose, twist = rc.odometry_state(msg)
+        self.ward.publish(stamp, {msg.child_frame_id.split("/")[0]: (pose, twist)})
+
+    def get_subscription_count(self) -> int:
+        return self.ward.get_subscription_count()

@@ -180,10 +180,12 @@ def test_run_scenario_bad_params_file_exits_2_and_writes_nothing(repo_root, thre
 
 
 def _bed1_and_bed2(probe):
-    """The probe's publishers of /bed1/odom, /bed2/odom and /bed2/description, bed2 described as a
-    2 m x 1 m bed of priority 1."""
+    """The probe's publishers of /bed1/odom, bed2's state (in the ward state) and /bed2/description, bed2
+    described as a 2 m x 1 m bed of priority 1."""
+    from ros_helpers import FakeWard, PeerOdometry
+
     odom1 = probe.node.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
-    odom2 = probe.node.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
+    odom2 = PeerOdometry(FakeWard(probe.node))
     desc2 = probe.node.create_publisher(AgentDescription, "/bed2/description", LATCHED_QOS)
     desc2.publish(rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 1.0))
     return odom1, odom2, desc2
@@ -243,7 +245,7 @@ def test_bad_messages_are_dropped_and_commands_stay_finite_and_bounded(ros):
     before = agent.peers.get("bed2").pose.copy()
     bad_peer = rc.odometry_msg("bed2", stamp[0] + 100_000_000, [float("nan"), 0.0, 0.0], [0.0] * 3)
     n = step(peer=bad_peer)
-    assert ros.spin_until(lambda: agent.stats["rejected"].get("/bed2/odom: pose", 0) == 1, 10.0)
+    assert ros.spin_until(lambda: agent.stats["rejected"].get("/ward/state: bed2.position", 0) == 1, 10.0)
     np.testing.assert_array_equal(agent.peers.get("bed2").pose, before)
 
     # descriptions of another protocol version, frame or shape, bad dimensions, another footprint: dropped;
@@ -565,9 +567,9 @@ def test_intruders_are_ignored_flagged_recorded_and_reported(ros, ros_domain, re
 
     - an intruder drives /bed1/cmd_vel at 5 m/s, 100 Hz: ignored (not the publisher bed1's agent
       announced), counted, named in the summary and on /diagnostics; bed1 keeps its own path;
-    - a made-up body announces itself (/ghost description, footprint, odometry, far away): its odometry is
-      not the state source's (issue 22), so no agent acts on it (counted as foreign); the simulator flags
-      it, records it and names it in the summary;
+    - a made-up body announces itself (/ghost description, footprint, odometry, far away): it is not in
+      the state source's ward state (issues 22, 23), so no agent acts on it; the simulator flags it,
+      records it and names it in the summary;
     - a stranger re-describes bed2 with priority 1000: flagged as an outside description and ignored;
     - a 600 KB description of bed3, again and again: dropped unread by every node (no huge log line, no
       stall: the simulator keeps its rate and no agent's watchdog fires); the summary counts the drops of
@@ -619,8 +621,8 @@ def test_intruders_are_ignored_flagged_recorded_and_reported(ros, ros_domain, re
                       r"(\d+) footprints, (\d+) odometries; avoided by no agent", summary)
     assert ghost and int(ghost.group(1)) >= 1 and int(ghost.group(2)) >= 1 and int(ghost.group(3)) > 50, summary
     assert "bodies avoided by the agents: bed1, bed2, bed3; every one is in the bag" in summary, summary
-    assert re.search(r"foreign messages ignored by the agents: \d+ \(bed1 [1-9]\d*, bed2 [1-9]\d*, bed3 [1-9]\d*\)",
-                     summary), summary  # the ghost's odometry, from /ghost_maker
+    # (the ghost's odometry is not even read: the agents take their neighbours from the ward state alone)
+    assert re.search(r"foreign messages ignored by the agents: \d+ \(bed1 \d+, bed2 \d+, bed3 \d+\)", summary), summary
     drops = re.search(r"bad input dropped: (\d+) in all: simulator (\d+), agents (\d+) \(bed1 (\d+), bed2 (\d+), "
                       r"bed3 (\d+)\)", summary)
     assert drops, summary
@@ -675,14 +677,19 @@ def test_yield_hdsm_stalled_agent_publishes_its_urgency_and_neighbours_accept_it
     other = _agent(ros, "bed2", **BED, goal=[0.0, 30.0, 0.0], lockstep=True, discovery_period_s=0.1)
     up = stalled.config.params.urgency
     probe = Probe(ros, cmd=["bed1"])
+    from ros_helpers import FakeWard
+
     odom1 = probe.node.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
     odom2 = probe.node.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
+    ward = FakeWard(probe.node)
     assert ros.spin_until(lambda: all(a.peers.get(b) is not None and a.peers.get(b).footprint is not None
                                       for a, b in ((stalled, "bed2"), (other, "bed1")))
-                          and odom1.get_subscription_count() >= 2 and odom2.get_subscription_count() >= 2)
+                          and odom1.get_subscription_count() >= 1 and odom2.get_subscription_count() >= 1
+                          and ward.get_subscription_count() >= 2)
     steps = int((up.stall_delay_s + up.ramp_s) / 0.05) + 10
     for k in range(steps):  # bed1 never moves: it is blocked
         n = len(probe.cmds["bed1"])
+        ward.publish(k * 50_000_000, {"bed1": ([0.0, 0.0, 0.0], [0.0] * 3), "bed2": ([0.0, 30.0, 0.0], [0.0] * 3)})
         odom2.publish(rc.odometry_msg("bed2", k * 50_000_000, [0.0, 30.0, 0.0], [0.0] * 3))
         odom1.publish(rc.odometry_msg("bed1", k * 50_000_000, [0.0, 0.0, 0.0], [0.0] * 3))
         assert ros.spin_until(lambda n=n: len(probe.cmds["bed1"]) > n, 10.0)
@@ -696,6 +703,7 @@ def test_yield_hdsm_stalled_agent_publishes_its_urgency_and_neighbours_accept_it
     assert ros.spin_until(lambda: goal.get_subscription_count() > 0, 10.0)
     goal.publish(rc.pose_stamped_msg([1.0, 0.0, 0.0]))  # a new goal: urgency reset
     assert ros.spin_until(lambda: stalled.urgency.priority == 2.0, 10.0)
+    ward.publish(steps * 50_000_000, {"bed1": ([0.0, 0.0, 0.0], [0.0] * 3), "bed2": ([0.0, 30.0, 0.0], [0.0] * 3)})
     odom2.publish(rc.odometry_msg("bed2", steps * 50_000_000, [0.0, 30.0, 0.0], [0.0] * 3))
     odom1.publish(rc.odometry_msg("bed1", steps * 50_000_000, [0.0, 0.0, 0.0], [0.0] * 3))
     assert ros.spin_until(lambda: other.peers.get("bed1").priority == 2.0, 10.0)  # back to base at once

@@ -13,7 +13,7 @@ import yaml
 from geometry_msgs.msg import PolygonStamped, PoseStamped, Twist
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
-from furniture_msgs.msg import AgentDescription
+from furniture_msgs.msg import AgentDescription, WardState
 from visualization_msgs.msg import Marker, MarkerArray
 
 from furniture_dsm.ros import convert as rc
@@ -25,7 +25,7 @@ from furniture_dsm.law import Circle, Rectangle
 from furniture_sim.bag import read_bag
 from furniture_sim.node.sim_node import SimNode
 
-from ros_helpers import start_run
+from ros_helpers import FakeWard, PeerOdometry, start_run
 
 pytestmark = pytest.mark.ros
 
@@ -125,9 +125,10 @@ def test_agents_discover_each_other_and_notice_one_leaving(ros):
 
 
 def test_realtime_neighbours_cost_the_executor_nothing_and_a_new_priority_is_still_taken(ros):
-    """Realtime: a neighbour's description and odometry are read from the inbox (ros/peers.py), so
-    the agent's wait set does not grow with its neighbours (each entry costs every wake-up, see
-    docs/scale.md); a description republished with a new priority is taken within a discovery period."""
+    """Realtime: the neighbours' descriptions and the ward state are read from the inbox (ros/peers.py),
+    so the agent's wait set does not grow with its neighbours (each entry costs every wake-up, see
+    docs/scale.md), and no neighbour's odometry is subscribed at all (their states come in the ward
+    state); a description republished with a new priority is taken within a discovery period."""
     a = _agent(ros, "alpha", **BED, discovery_period_s=0.1)
     before = (len(list(a.subscriptions)), len(list(a.waitables)))
     others = [ros.node(f"n{k}_agent") for k in range(3)]
@@ -137,24 +138,26 @@ def test_realtime_neighbours_cost_the_executor_nothing_and_a_new_priority_is_sti
         pub.publish(rc.description_msg(f"n{k}", Circle(0.3, 0.5), 1.0))
     assert ros.spin_until(lambda: all(a.peers.get(f"n{k}") is not None and a.peers.get(f"n{k}").footprint
                                       is not None for k in range(3)), 10.0)
-    assert ros.spin_until(lambda: all(o.get_subscription_count() > 0 for o in odoms), 10.0)  # odometry followed
+    assert not ros.spin_until(lambda: any(o.get_subscription_count() > 0 for o in odoms), 1.0)  # not N x N
     assert (len(list(a.subscriptions)), len(list(a.waitables))) == before
     pubs[1].publish(rc.description_msg("n1", Circle(0.3, 0.5), 7.0))
     assert ros.spin_until(lambda: a.peers.get("n1").priority == 7.0, 5.0)
 
 
-def test_a_body_is_avoided_while_its_odometry_is_published(ros):
-    """Its agent process died, its odometry still comes: it stays a neighbour."""
+def test_a_body_is_avoided_while_the_ward_state_holds_it(ros):
+    """Its agent process died, the ward state still holds it: it stays a neighbour; once the ward state
+    no longer holds it either, it is dropped."""
     a = _agent(ros, "alpha", **BED, discovery_period_s=0.1)
-    desc_node, odom_node = ros.node("beta_agent"), ros.node("beta_driver")
+    desc_node, ward = ros.node("beta_agent"), FakeWard(ros.node("probe"))
     desc = desc_node.create_publisher(AgentDescription, "/beta/description", LATCHED_QOS)
     desc.publish(rc.description_msg("beta", Circle(0.3, 0.5), 1.0))
-    odom = odom_node.create_publisher(Odometry, "/beta/odom", STATE_QOS)
     assert ros.spin_until(lambda: a.peers.get("beta") is not None and a.peers.get("beta").footprint is not None
-                          and odom.get_subscription_count() > 0, 10.0)
+                          and ward.get_subscription_count() > 0, 10.0)
+    ward.publish(0, {"alpha": ([0.0, 0.0, 0.0], [0.0] * 3), "beta": ([3.0, 0.0, 0.0], [0.0] * 3)})
+    assert ros.spin_until(lambda: a.peers.get("beta").pose is not None, 10.0)
     ros.remove(desc_node)
     assert not ros.spin_until(lambda: "beta" not in a.peers, 1.0)
-    ros.remove(odom_node)
+    ward.publish(50_000_000, {"alpha": ([0.0, 0.0, 0.0], [0.0] * 3)})
     assert ros.spin_until(lambda: "beta" not in a.peers, 10.0)
 
 
@@ -180,12 +183,12 @@ def test_cmd_vel_is_body_frame_finite_and_bounded(ros):
     probe = ros.node("probe")
     probe.create_subscription(Twist, "/bed1/cmd_vel", cmds.append, COMMAND_QOS)
     odom1 = probe.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
-    odom2 = probe.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
+    ward = FakeWard(probe)
     assert ros.spin_until(lambda: agent.peers.get("bed2") is not None and agent.peers.get("bed2").footprint
-                          is not None and odom2.get_subscription_count() >= 2, 10.0)
+                          is not None and ward.get_subscription_count() >= 2, 10.0)
     # heading +y (yaw pi/2), goal straight ahead, the neighbour far behind (moving away from it is
     # never modulated): full speed along body +x
-    odom2.publish(rc.odometry_msg("bed2", 0, [0.0, -40.0, 0.0], [0.0, 0.0, 0.0]))
+    ward.publish(0, {"bed2": ([0.0, -40.0, 0.0], [0.0, 0.0, 0.0])})
     odom1.publish(rc.odometry_msg("bed1", 0, [0.0, 0.0, math.pi / 2], [0.0, 0.0, 0.0]))
     assert ros.spin_until(lambda: len(cmds) == 1, 10.0)
     assert cmds[0].linear.x == pytest.approx(1.0)
@@ -194,7 +197,7 @@ def test_cmd_vel_is_body_frame_finite_and_bounded(ros):
     for k in range(1, 30):
         p2 = rng.uniform(-1.0, 1.0, 3)
         v2 = rng.uniform(-5.0, 5.0, 3)
-        odom2.publish(rc.odometry_msg("bed2", k, p2, v2))
+        ward.publish(k, {"bed2": (p2, v2)})
         odom1.publish(rc.odometry_msg("bed1", k, rng.uniform(-1.0, 1.0, 3), [0.0, 0.0, 0.0]))
         assert ros.spin_until(lambda: len(cmds) == k + 1, 10.0)
     lim = agent.config.params.limits
@@ -212,12 +215,12 @@ def test_lockstep_agent_waits_for_every_neighbour_state(ros):
     probe = ros.node("probe")
     probe.create_subscription(Twist, "/bed1/cmd_vel", cmds.append, COMMAND_QOS)
     odom1 = probe.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
-    odom2 = probe.create_publisher(Odometry, "/bed2/odom", STATE_QOS)
+    ward = FakeWard(probe)
     assert ros.spin_until(lambda: agent.peers.get("bed2") is not None and agent.peers.get("bed2").footprint
-                          is not None and odom2.get_subscription_count() >= 2, 10.0)
+                          is not None and ward.get_subscription_count() >= 2, 10.0)
     odom1.publish(rc.odometry_msg("bed1", 7, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]))
-    assert not ros.spin_until(lambda: len(cmds) > 0, 0.5)  # bed2's state of stamp 7 is missing
-    odom2.publish(rc.odometry_msg("bed2", 7, [0.0, 5.0, 0.0], [0.0, 0.0, 0.0]))
+    assert not ros.spin_until(lambda: len(cmds) > 0, 0.5)  # the ward state of stamp 7 (bed2's) is missing
+    ward.publish(7, {"bed1": ([0.0, 0.0, 0.0], [0.0] * 3), "bed2": ([0.0, 5.0, 0.0], [0.0, 0.0, 0.0])})
     assert ros.spin_until(lambda: len(cmds) == 1, 10.0)
     odom1.publish(rc.odometry_msg("bed1", 7, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]))  # the same state again
     assert not ros.spin_until(lambda: len(cmds) > 1, 0.3)
@@ -341,6 +344,7 @@ def test_realtime_command_older_than_timeout_counts_as_zero(ros, tmp_path):
                                     cmd_vel_gid=publisher_gid(cmd)))
     odoms = []
     probe.create_subscription(Odometry, "/bed1/odom", lambda m: odoms.append(rc.odometry_state(m)), STATE_QOS)
+    probe.create_subscription(WardState, "/ward/state", lambda m: None, STATE_QOS)
     assert ros.spin_until(lambda: sim.started_s is not None, 20.0), sim.not_ready()
     cmd.publish(rc.twist_msg([0.5, 0.0, 0.0]))
     assert ros.spin_until(lambda: any(o[2][0] == pytest.approx(0.5) for o in odoms), 5.0)
@@ -365,12 +369,13 @@ def test_sim_node_finds_a_scenario_by_name(ros, repo_root):
 
 
 def _fake_world(ros, agent, peer="bed2"):
-    """A probe standing in for a simulator: bed1's and a neighbour's odometry, bed1's commands."""
+    """A probe standing in for a simulator: bed1's odometry, a neighbour's state (its ward state), bed1's
+    commands."""
     probe = ros.node("probe")
     desc = probe.create_publisher(AgentDescription, f"/{peer}/description", LATCHED_QOS)
     desc.publish(rc.description_msg(peer, Circle(0.3, 0.5), 1.0))
     odom1 = probe.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
-    odom2 = probe.create_publisher(Odometry, f"/{peer}/odom", STATE_QOS)
+    odom2 = PeerOdometry(FakeWard(probe))
     cmds = []
     probe.create_subscription(Twist, "/bed1/cmd_vel", cmds.append, COMMAND_QOS)
     assert ros.spin_until(lambda: agent.peers.get(peer) is not None and agent.peers.get(peer).footprint is not None

@@ -25,7 +25,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 RUN_TIMEOUT_S = 120
 AGENTS = ("bed1", "bed2", "bed3")
-EXPECTED_TOPICS = {"/clock", "/markers", "/tf", "/diagnostics", "/scenario", "/params", "/furniture_sim/run"} | {
+EXPECTED_TOPICS = {"/clock", "/markers", "/tf", "/diagnostics", "/scenario", "/params", "/furniture_sim/run",
+                   "/ward/state"} | {
     f"/{a}/{t}" for a in AGENTS for t in ("odom", "cmd_vel", "description", "footprint")}
 
 

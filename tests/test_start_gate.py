@@ -12,26 +12,31 @@ class Graph:
         self.cmd = {}
         self.described = set()
         self.odom_subs = {}
+        self.ward_subs = 0
 
 
 def _gate(graph, timeout_s=10.0, created_s=100.0):
-    return StartGate(["bed1", "bed2"], ["bed1", "bed2", "nurse"],
+    return StartGate(["bed1", "bed2"],
                      cmd_publishers=lambda n: graph.cmd.get(n, 0), described=lambda n: n in graph.described,
-                     odom_subscribers=lambda n: graph.odom_subs.get(n, 0), startup_timeout_s=timeout_s,
-                     created_s=created_s)
+                     odom_subscribers=lambda n: graph.odom_subs.get(n, 0), ward_subscribers=lambda: graph.ward_subs,
+                     startup_timeout_s=timeout_s, created_s=created_s)
 
 
-def test_waits_for_every_agent_then_every_odometry_subscription():
+def test_waits_for_every_agent_then_its_odometry_and_the_ward_state_subscriptions():
+    """Each agent takes its own state from its odometry and its neighbours' (the nurse's too) from the
+    ward state: the start waits for both subscriptions of every agent, not for N x N odometries."""
     g = Graph()
     gate = _gate(g)
     assert gate.missing() == ["bed1 (no /bed1/cmd_vel publisher)", "bed2 (no /bed2/cmd_vel publisher)"]
     g.cmd = {"bed1": 1, "bed2": 1}
     assert gate.missing() == ["bed1 (no description)", "bed2 (no description)"]
     g.described = {"bed1", "bed2"}
-    g.odom_subs = {"bed1": 2, "bed2": 1}
-    assert gate.missing() == ["/bed2/odom (1/2 agents)", "/nurse/odom (0/2 agents)"]
+    g.odom_subs = {"bed1": 1}
+    g.ward_subs = 1
+    assert gate.missing() == ["/bed2/odom (not subscribed by bed2)", "/ward/state (1/2 agents)"]
     assert gate.poll(101.0) is None
-    g.odom_subs = {"bed1": 2, "bed2": 2, "nurse": 3}  # a third subscriber (a probe) is fine
+    g.odom_subs = {"bed1": 1, "bed2": 2}  # a second subscriber (a probe) is fine
+    g.ward_subs = 3
     assert gate.missing() == []
     assert gate.poll(101.0) == START
     assert gate.poll(200.0) is None  # opened once

@@ -39,6 +39,7 @@ setup(
         "console_scripts": [
             "agent_node = furniture_dsm.ros.agent_node:main",
             "agent_container = furniture_dsm.ros.agent_container:main",
+            "ward_relay = furniture_dsm.ros.ward_relay:main",
         ],
     },
 )

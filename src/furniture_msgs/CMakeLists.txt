@@ -10,6 +10,7 @@ find_package(std_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/AgentDescription.msg"
+  "msg/WardState.msg"
   DEPENDENCIES geometry_msgs std_msgs
 )
 

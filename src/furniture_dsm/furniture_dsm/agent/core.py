@@ -129,6 +129,9 @@ AGENT_PARAMETERS: tuple[Spec, ...] = (
     Spec("state_source", "str", "/furniture_sim", "-", "the node (fully qualified) whose odometry the agent acts on, "
          "its own and its neighbours': the simulator, or on real robots the relay of their localisation; odometry "
          "from any other node is ignored, counted and reported"),
+    Spec("odom_source", "str", "", "-", "the node (fully qualified) whose /<name>/odom is the agent's own state; "
+         "empty: state_source. On robots with their own localisation: the localisation node, with "
+         "state_source the ward_relay gathering every robot's odometry into the ward state"),
     Spec("operators", "str", "", "-", "shared control: who may steer this agent on /<name>/operator/cmd_vel "
          "(geometry_msgs/Twist, body frame): empty: nobody (the topic is not subscribed); '*': any node; else fully "
          "qualified node names, comma-separated (e.g. /teleop_twist_keyboard). While an operator's twist is younger "
@@ -163,6 +166,7 @@ class AgentConfig:
     max_latency_s: float = 0.25
     latency_margin_speed_m_s: float = 0.5
     state_source: str = "/furniture_sim"
+    odom_source: str = ""
     operators: tuple = ()
     operator_timeout_s: float = 0.5
 
@@ -170,6 +174,11 @@ class AgentConfig:
     def urgency(self) -> bool:
         """The agent raises its published priority when it makes no progress (yield-hdsm)."""
         return law(self.algorithm).urgency
+
+    @property
+    def own_odom_source(self) -> str:
+        """The node whose ``/<name>/odom`` the agent acts on: ``odom_source``, else ``state_source``."""
+        return self.odom_source or self.state_source
 
     @property
     def period_s(self) -> float:
@@ -242,6 +251,8 @@ def agent_config(values: Mapping[str, Any], params: Optional[Params] = None) -> 
                        max_latency_s=_value(values, "max_latency_s"),
                        latency_margin_speed_m_s=_value(values, "latency_margin_speed_m_s"),
                        state_source=_state_source(_value(values, "state_source")),
+                       odom_source=_state_source(_value(values, "odom_source"), "odom_source")
+                       if _value(values, "odom_source") else "",
                        operators=parse_operators(_value(values, "operators"), SOURCE, "operators"),
                        operator_timeout_s=_value(values, "operator_timeout_s"))
 
@@ -254,11 +265,10 @@ def scenario_defaults(value: str, name: str) -> dict:
     return agent_node_parameters(load_scenario(path), name, f"{SOURCE}: scenario: {path}")
 
 
-def _state_source(node: str) -> str:
-    """``state_source``: a fully qualified node name (``/furniture_sim``, ``/ward2/relay``)."""
+def _state_source(node: str, field: str = "state_source") -> str:
+    """``state_source``, ``odom_source``: a fully qualified node name (``/furniture_sim``, ``/ward2/relay``)."""
     if not re.fullmatch(r"(/[A-Za-z_][A-Za-z0-9_]*)+", node):
-        raise ConfigError(SOURCE, "state_source", f"must be a fully qualified node name such as /furniture_sim, "
-                                                  f"got {node!r}")
+        raise ConfigError(SOURCE, field, f"must be a fully qualified node name such as /furniture_sim, got {node!r}")
     return node
 
 
@@ -271,7 +281,7 @@ class Peer:
     stamp_ns: Optional[int] = None
     pose: Optional[np.ndarray] = None
     twist: Optional[np.ndarray] = None
-    #: Its odometry has a publisher that may be the state source (as the agent last looked), or it sent
+    #: The ward state holds it (as the agent last looked), or it sent
     #: a state once (in this run or an earlier one: after a restarted simulator it will again): a peer
     #: without a state is waited for only then (a stranger's description alone stalls nobody).
     sends_states: bool = True
@@ -298,8 +308,12 @@ class PeerTable:
     """
 
     def __init__(self, symmetric_rectangles: bool = True, *, stale_after_s: float = math.inf,
-                 stale_speed_m_s: float = 1.0, stale_margin_max_m: float = 1.0, rewind_after_s: float = math.inf):
+                 stale_speed_m_s: float = 1.0, stale_margin_max_m: float = 1.0, rewind_after_s: float = math.inf,
+                 wait_for_descriptions: bool = False):
         self._peers: dict[str, Peer] = {}
+        #: Lockstep: a body known to send states (in the ward state) but not described yet lags too, so
+        #: that no state is answered before every neighbour is known (the in-process run knows them all).
+        self.wait_for_descriptions = bool(wait_for_descriptions)
         #: A peer state older than the known one by more than this (s) means its clock went back
         #: (a restarted simulator, a reset /clock): it replaces the known one.
         self.rewind_after_s = float(rewind_after_s)
@@ -360,8 +374,9 @@ class PeerTable:
         return sorted(n for n, p in self._peers.items() if p.footprint is not None and p.stamp_ns is None)
 
     def expect_states(self, name: str, sends: bool) -> None:
-        """Whether ``name``'s odometry has a publisher that may be the state source (see
-        :attr:`Peer.sends_states`); a peer not known yet is added."""
+        """Whether ``name`` sends states (the ward state holds it; see :attr:`Peer.sends_states`); a peer
+        not known yet is added (undescribed: not an obstacle, but waited for under
+        ``wait_for_descriptions``)."""
         peer = self._peers.setdefault(name, Peer())
         if peer.sends_states != bool(sends):
             peer.sends_states = bool(sends)
@@ -408,9 +423,10 @@ class PeerTable:
         self._lag.discard(name)
         return self._peers.pop(name, None) is not None
 
-    @staticmethod
-    def _lags(p: Peer, stamp_ns: int, since_ns: Optional[int]) -> bool:
-        if p.footprint is None or (p.stamp_ns is None and not (p.sends_states or p.seen_state)):
+    def _lags(self, p: Peer, stamp_ns: int, since_ns: Optional[int]) -> bool:
+        if p.footprint is None:
+            return self.wait_for_descriptions and p.sends_states and since_ns is None
+        if p.stamp_ns is None and not (p.sends_states or p.seen_state):
             return False
         if p.stamp_ns is not None and p.stamp_ns >= stamp_ns:
             return False

@@ -13,18 +13,19 @@ Topics of agent ``<name>``:
   cmd_vel publisher, the only one the simulator obeys;
 - subscribes ``/<name>/odom`` (nav_msgs/Odometry), ``/<name>/goal`` (geometry_msgs/PoseStamped in
   ``map``), with ``operators`` set ``/<name>/operator/cmd_vel`` (geometry_msgs/Twist, body frame: shared
-  control, :mod:`furniture_dsm.agent.operator`) and, for every other agent found in the ROS graph (a ``/<other>/description`` with a
-  publisher), its description and then its odometry. No central list: agents that appear are
-  subscribed; an agent is dropped once neither its description nor its odometry has a publisher.
-  Realtime, the neighbours' odometry and descriptions are read when the agent answers (and the
+  control, :mod:`furniture_dsm.agent.operator`), ``/ward/state`` (furniture_msgs/WardState: every body's
+  state at one tick, :mod:`.ward_state`; the neighbours' states come from it alone) and, for every other agent found in the ROS graph (a ``/<other>/description`` with a
+  publisher), its description. No central list: agents that appear are subscribed; an agent is
+  dropped once its description has no publisher and the ward state no longer holds it.
+  Realtime, the ward state and the descriptions are read when the agent answers (and the
   descriptions every discovery period; :mod:`.peers`: one wake-up per control period, not one per
   message, and a wait set that does not grow with the neighbours); lockstep, one callback per message.
   Realtime, an own state answered late is compensated, and one too old is answered with zero
   (docs/latency.md).
-  Each odometry and description is taken from one publisher (:mod:`furniture_dsm.sources`): the
-  messages of any other are ignored, counted and reported; a new publisher replaces a silent or
-  departed one (a restarted simulator: the agent then starts over, as it does when its clock goes
-  back).
+  The own odometry and the ward state are taken from the state source's publisher alone, each
+  description from one publisher (:mod:`furniture_dsm.sources`): the messages of any other are
+  ignored, counted and reported; a new publisher replaces a silent or departed one (a restarted
+  simulator: the agent then starts over, as it does when its clock goes back).
 
 The node only wires; the logic is in :mod:`furniture_dsm.agent` and the message conversion in
 :mod:`furniture_dsm.ros.convert`. It never spins itself: ``main()`` does.
@@ -46,7 +47,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import String
-from furniture_msgs.msg import AgentDescription
+from furniture_msgs.msg import AgentDescription, WardState
 
 
 from ..agent.core import (AGENT_PARAMETERS, DESCRIPTION_MIN_PERIOD_S, AgentConfig, CommandHistory, LatencyClock,
@@ -61,13 +62,14 @@ from ..sources import FOREIGN, REBOUND, Claimants, SourceTable
 from . import convert as rc
 from . import parameters
 from .diagnostics import DIAGNOSTICS_PERIOD_S, DIAGNOSTICS_TOPIC, diagnostic_array
-from .graph import RESCAN_PERIODS, UNKNOWN_NODE, GraphWatcher, TopicList
+from .graph import RESCAN_PERIODS, GraphWatcher, TopicList
 from .identity import IdentifiedSubscription, gid_text, publisher_gid
 from .odometry import OdometryReader
 from .peers import PeerInbox
 from .qos import (COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, LATCHED_SUBSCRIPTION_QOS, ODOM_SUBSCRIPTION_QOS,
                   OPERATOR_SUBSCRIPTION_QOS, STATE_QOS)
 from .run_status import RUN_TOPIC, parse_run
+from .ward_state import WARD_STATE_TOPIC, ward_state_arrays
 from .runtime import run_node
 
 __all__ = ["AgentNode", "main", "name_from_args"]
@@ -139,7 +141,8 @@ class AgentNode(Node):
         cfg = self.config
         self.peers = PeerTable(cfg.params.convergence.symmetric_rectangle_heading, stale_after_s=cfg.stale_after_s,
                                stale_speed_m_s=cfg.params.limits.max_linear_speed,
-                               stale_margin_max_m=cfg.stale_margin_max_m, rewind_after_s=cfg.period_s)
+                               stale_margin_max_m=cfg.stale_margin_max_m, rewind_after_s=cfg.period_s,
+                               wait_for_descriptions=cfg.lockstep)
         self.responder = Responder(cfg.lockstep, cfg.period_s)
         self.urgency = UrgencyTracker(cfg.priority, cfg.params, self._symmetric(cfg), cfg.urgency)
         self._own = own_bodies(cfg, np.zeros(3))
@@ -159,9 +162,13 @@ class AgentNode(Node):
         self._run_ended: Optional[str] = None
         self._peer_subs: dict[str, list] = {}
         self._identified: list[IdentifiedSubscription] = []
-        self._odom_readers: dict[str, OdometryReader] = {}  # per sender (N x N messages per step)
-        # realtime: the neighbours' odometry is read when answering (PeerInbox), and while a state
-        # waits for its neighbours a timer looks again every PEER_WAIT_FRACTION of a period;
+        self._odom_reader: Optional[OdometryReader] = None  # the own odometry's
+        #: The bodies of the last ward state taken (None before the first): a described neighbour
+        #: missing from it sends no state and is not waited for.
+        self._ward_names: Optional[frozenset] = None
+        self._last_ward = None  # the last ward state taken: a neighbour described later takes its state from it
+        # realtime: the ward state is read when answering (PeerInbox), and while a state waits for
+        # its neighbours a timer looks again every PEER_WAIT_FRACTION of a period;
         # lockstep (deterministic, not a scale setting): one callback per message
         self._inbox: Optional[PeerInbox] = None if cfg.lockstep else PeerInbox(self.get_namespace(), self.context)
         self._retry = None
@@ -183,10 +190,10 @@ class AgentNode(Node):
         self.stats = {"answers": 0, "odom": 0, "peer_odom": 0, "duplicates": 0, "deferred": 0, "forced": 0,
                       "errors": 0, "published": 0, "watchdog_stops": 0, "out_of_order": 0, "stale_answers": 0,
                       "descriptions": 0, "rejected": {}, "foreign": {}, "repeated": 0, "resent": 0, "restarts": 0,
-                      "cmd_vel_publishers_max": 0, "odom_publishers_max": 0, "last_stamp_ns": -1,
+                      "cmd_vel_publishers_max": 0, "odom_publishers_max": 0, "ward_state_publishers_max": 0, "last_stamp_ns": -1,
                       "horizon_max_s": 0.0, "compensated": 0,
                       "horizon_sum_s": 0.0, "too_late": 0, "run_commands": 0, "unverified": 0,
-                      "bad_input": 0, "operator_commands": 0}
+                      "bad_input": 0, "operator_commands": 0, "ward_states": 0}
         self.last_decision = None
 
         n = self.agent_name
@@ -199,6 +206,8 @@ class AgentNode(Node):
         self._identify(Odometry, rc.agent_topic(n, "odom"), self._on_own_odom, source_time=True)
         self.create_subscription(PoseStamped, rc.agent_topic(n, "goal"), self._on_goal, STATE_QOS, raw=True)
         self._identify(String, RUN_TOPIC, self._on_run, LATCHED_SUBSCRIPTION_QOS)
+        if self._inbox is None:  # lockstep: one callback per ward state; realtime: the inbox holds it
+            self._identify(WardState, WARD_STATE_TOPIC, self._on_ward_state)
         #: Shared control: the operator's twist, while it comes, sets the goal the law aims at.
         self.operator = OperatorInput(cfg.operator_timeout_s)
         if cfg.operators:
@@ -335,33 +344,42 @@ class AgentNode(Node):
         return time.monotonic()
 
     def _odometry(self, name: str, data: bytes, gid: bytes) -> Optional[tuple]:
-        """A checked odometry of ``name`` from its one publisher: ``(stamp, pose, twist, rebound)``, or
-        None (dropped: too large, bad, or from a foreign publisher)."""
+        """The agent's own odometry, checked and from its one publisher: ``(stamp, pose, twist, rebound)``,
+        or None (dropped: too large, bad, or from a foreign publisher)."""
         topic = rc.agent_topic(name, "odom")
         try:
             rc.check_size(data, "odom", topic)
-            reader = self._odom_readers.get(name)
-            if reader is None:
-                reader = self._odom_readers[name] = OdometryReader(name, topic)
-            stamp, pose, twist = reader(data)
+            if self._odom_reader is None:
+                self._odom_reader = OdometryReader(name, topic)
+            stamp, pose, twist = self._odom_reader(data)
             check_state(pose, twist, self.config.params.inputs, topic)  # the law's bounds, at the door
         except ConfigError as exc:
             self._warn(f"{topic}: {exc.field}", f"dropping odometry: {exc}")
             return None
-        if gid != self.odom_sources.bound(topic):  # a publisher not taken yet: is it the state source?
+        verdict = self._from_state_source(topic, gid, "odometry", self.config.own_odom_source)
+        if verdict is None:
+            return None
+        return stamp, pose, twist, verdict == REBOUND
+
+    def _from_state_source(self, topic: str, gid: bytes, what: str, source: Optional[str] = None) -> Optional[str]:
+        """Whether a message of ``topic`` (the own odometry, the ward state) comes from the publisher of
+        node ``source`` (default: the state source): the :mod:`furniture_dsm.sources` verdict, or None
+        (dropped: foreign, or from a publisher the graph has not named yet)."""
+        source = source or self.config.state_source
+        if gid != self.odom_sources.bound(topic):  # a publisher not taken yet: is it the source?
             node = self.graph.node_of(topic, gid)
             if node is None:  # the graph has not named it yet (a few ms after its first message): not yet
                 self.stats["unverified"] += 1
                 return None
-            if node != self.config.state_source:
-                self._foreign(topic, gid, "odometry", f"only {self.config.state_source}'s odometry is acted on "
-                                                      "(parameter state_source)")
+            if node != source:
+                field = "odom_source" if source != self.config.state_source else "state_source"
+                self._foreign(topic, gid, what, f"only {source}'s are acted on (parameter {field})")
                 return None
         verdict = self.odom_sources.check(topic, gid, self._now_s(), lambda: self.graph.publisher_gids(topic))
         if verdict == FOREIGN:
-            self._foreign(topic, gid, "odometry")
+            self._foreign(topic, gid, what)
             return None
-        return stamp, pose, twist, verdict == REBOUND
+        return verdict
 
     def _on_own_odom(self, data: bytes, gid: bytes, source_ns: int) -> None:
         got = self._odometry(self.agent_name, data, gid)
@@ -410,6 +428,7 @@ class AgentNode(Node):
         self.sent.reset()
         self._last_twist = None
         self._drained_for_ns = None
+        self._last_ward = None
         self._run_ended = None
         self.stats["run_commands"] = 0
         self.stats["last_stamp_ns"] = stamp_ns
@@ -433,26 +452,52 @@ class AgentNode(Node):
             self._answer_subscribers = subscribers
             self.stats["resent"] += 1
 
-    def _on_peer_odom(self, name: str, data: bytes, gid: bytes) -> None:
-        """Lockstep: a neighbour's odometry, one callback per message."""
-        if self._peer_state(name, data, gid) and self.responder.pending_ns is not None:
+    def _on_ward_state(self, data: bytes, gid: bytes) -> None:
+        """Lockstep: a ward state, one callback per message."""
+        if self._ward_state(data, gid) and self.responder.pending_ns is not None:
             self._try_answer()
 
-    def _peer_state(self, name: str, data: bytes, gid: bytes) -> bool:
-        """Read and record a neighbour's odometry; False if it was dropped (bad, foreign or out of order)."""
-        got = self._odometry(name, data, gid)
-        if got is None:
+    def _ward_state(self, data: bytes, gid: bytes) -> bool:
+        """Read a ward state (every body's state at one tick) and record the described neighbours' states;
+        False if it was dropped (too large, malformed, foreign). A body outside the law's input bounds is
+        dropped alone, with its name and field."""
+        topic = WARD_STATE_TOPIC
+        try:
+            ward = rc.decode(data, "ward_state", WardState, topic,
+                             lambda m: ward_state_arrays(m, self.config.params.inputs, topic))
+        except ConfigError as exc:
+            self._warn(f"{topic}: {exc.field}", f"dropping the ward state: {exc}")
             return False
-        stamp, pose, twist, rebound = got
-        self.stats["peer_odom"] += 1
+        verdict = self._from_state_source(topic, gid, "the ward state")
+        if verdict is None:
+            return False
+        self.stats["ward_states"] += 1
+        for name, exc in ward.dropped:
+            if name != self.agent_name:
+                self._warn(f"{topic}: {exc.field}", f"dropping {name}'s state: {exc}")
+        if verdict == REBOUND:
+            self.get_logger().info(f"the ward state now comes from another publisher ({gid_text(gid)})")
+        self._last_ward = ward
+        names = frozenset(ward.names)
+        if names != self._ward_names:
+            self._ward_names = names
+            for other in sorted(set(self.peers.names()) | (names - {self.agent_name})):
+                self._expect_states(other)
+        rebound = verdict == REBOUND
+        for i, name in enumerate(ward.names):
+            if name == self.agent_name or self.peers.get(name) is None or self.peers.get(name).footprint is None:
+                continue  # the own state comes from the own odometry; an undescribed body is not a neighbour yet
+            self._observe(name, ward, i, rebound)
+        return True
+
+    def _observe(self, name: str, ward, i: int, rebound: bool = False) -> None:
+        """Record body ``i`` of ward state ``ward`` as neighbour ``name``'s state."""
         if rebound:
             self.peers.clear_state(name)
-            self.get_logger().info(f"neighbour {name}: its odometry now comes from another publisher "
-                                   f"({gid_text(gid)})")
-        if not self.peers.observe(name, stamp, pose, twist):
+        if self.peers.observe(name, int(ward.stamps_ns[i]), ward.pose[i], ward.twist[i]):
+            self.stats["peer_odom"] += 1
+        elif not rebound:
             self.stats["out_of_order"] += 1
-            return False
-        return True
 
     def _on_peer_description(self, name: str, data: bytes, gid: bytes) -> None:
         topic = rc.agent_topic(name, "description")
@@ -512,22 +557,16 @@ class AgentNode(Node):
         if changed:
             self.get_logger().info(f"neighbour {name}: {desc.footprint.kind}, margin {desc.footprint.margin:g} m, "
                                    f"priority {desc.priority:g}", throttle_duration_sec=1.0)
-        subs = self._peer_subs.get(name)
-        if subs is not None and len(subs) == 1:  # description known: now follow its odometry
-            if self._inbox is not None:  # realtime: read when answering
-                self._inbox.add(name)
-                subs.append(None)
-            else:
-                subs.append(self._identify(Odometry, rc.agent_topic(name, "odom"),
-                                           lambda d, g, n=name: self._on_peer_odom(n, d, g)))
+        ward = self._last_ward
+        if ward is not None and self.peers.get(name).pose is None and name in ward.names:
+            self._observe(name, ward, ward.names.index(name))  # its state came before its description
         if self.responder.pending_ns is not None and not self._describing:
             self._try_answer()
 
     def _expect_states(self, name: str) -> None:
-        """Tell the peer table whether ``name``'s odometry has a publisher that may be the state source
-        (named so, or not named by the graph yet): a described body with none is not waited for."""
-        nodes = self.graph.publishers(rc.agent_topic(name, "odom")).values()
-        self.peers.expect_states(name, any(n == self.config.state_source or UNKNOWN_NODE in n for n in nodes))
+        """Tell the peer table whether ``name`` sends states: it is in the last ward state (or none has come
+        yet): a described body the ward state does not hold (a stranger's description) is not waited for."""
+        self.peers.expect_states(name, self._ward_names is None or name in self._ward_names)
 
     def _set_goal(self, goal: np.ndarray) -> None:
         self._goal = goal
@@ -606,9 +645,7 @@ class AgentNode(Node):
             else:
                 for sub in subs:
                     self._unidentify(sub)
-            self._odom_readers.pop(other, None)
             self.descriptions.forget(other, rc.agent_topic(other, "description"))
-            self.odom_sources.forget(rc.agent_topic(other, "odom"))
             if self.peers.forget(other):
                 self.get_logger().info(f"neighbour {other} left")
         for other in self.descriptions.unsettled():
@@ -635,23 +672,23 @@ class AgentNode(Node):
             self._describing = False
 
     def _publishing(self, name: str) -> Optional[bool]:
-        """True if a followed neighbour's description or odometry has a publisher matched with this
-        agent's subscriptions (a local count); None (ask the graph) when none is matched."""
+        """True if a followed neighbour's description has a publisher matched with this agent's
+        subscription (a local count), or the last ward state holds it (a body whose agent died is
+        still there, and still avoided); None (ask the graph) otherwise."""
         subs = self._peer_subs.get(name)
         if not subs:
             return None
-        count = subs[0].get_publisher_count()
-        if self._inbox is not None:
-            count += self._inbox.publisher_count(name)
-        elif len(subs) > 1:
-            count += subs[1].get_publisher_count()
-        return True if count > 0 else None
+        if self._ward_names is not None and name in self._ward_names:
+            return True
+        return True if subs[0].get_publisher_count() > 0 else None
 
     def _check_publishers(self) -> None:
-        """Report more than one publisher on the own cmd_vel (another node drives this body) or odom."""
+        """Report more than one publisher on the own cmd_vel (another node drives this body), odom or the
+        ward state."""
         n = self.agent_name
         for topic, key, owner in ((rc.agent_topic(n, "cmd_vel"), "cmd_vel_publishers_max", self.graph.own_name),
-                                  (rc.agent_topic(n, "odom"), "odom_publishers_max", None)):
+                                  (rc.agent_topic(n, "odom"), "odom_publishers_max", None),
+                                  (WARD_STATE_TOPIC, "ward_state_publishers_max", self.config.state_source)):
             warning = self.graph.police(topic, owner)
             self.stats[key] = self.graph.publishers_max[topic]
             if warning is not None:
@@ -677,15 +714,15 @@ class AgentNode(Node):
             self.responder.force()
         elif self._inbox is not None:
             pending = self.responder.pending_ns
-            waiting = None if pending is None or pending != self._drained_for_ns else self.peers.last_lagging(pending)
-            if waiting is not None:
-                # looking again for the same state: only the neighbours it waits for can change that
-                self._inbox.drain(self._peer_state, only=waiting)
-            else:
-                self._drain_descriptions()
-                self._inbox.drain(self._peer_state)
+            if pending is None or pending != self._drained_for_ns:
+                self._drain_descriptions()  # looking again for the same state: only the ward state can change
                 self._drained_for_ns = pending
-        if self._pose is None or self._goal is None or not self.responder.ready(self.peers, self._now_s()):
+            self._inbox.drain(self._ward_state)
+        pending = self.responder.pending_ns
+        ward_behind = (self.config.lockstep and pending is not None
+                       and (self._last_ward is None or self._last_ward.stamp_ns < pending))
+        if (ward_behind  # lockstep: the neighbours of this state come in its ward state, published with it
+                or self._pose is None or self._goal is None or not self.responder.ready(self.peers, self._now_s())):
             if self._retry is not None:
                 if self.responder.pending_ns is None:
                     self._retry.cancel()
@@ -775,7 +812,7 @@ class AgentNode(Node):
     def drain_peers(self) -> int:
         """Realtime: record every neighbour odometry waiting in the inbox (e.g. before the counters
         are reported); returns how many."""
-        return 0 if self._inbox is None else self._inbox.drain(self._peer_state)
+        return 0 if self._inbox is None else self._inbox.drain(self._ward_state)
 
     def destroy_node(self) -> None:
         for sub in list(getattr(self, "_identified", ())):

@@ -1,17 +1,16 @@
-"""The neighbours' odometry and descriptions of one agent, read when the agent looks, not one
-callback per message.
+"""The neighbours' states (the ward state) and descriptions of one agent, read when the agent looks,
+not one callback per message.
 
-At N agents every agent receives N - 1 neighbour odometries per step. Delivered as callbacks,
-each one wakes the agent's executor thread and runs Python (measured in docs/scale.md: on a
-loaded 2-core machine a wake-up costs far more than the few microseconds the callback's own code
-takes). A :class:`PeerInbox` holds those subscriptions on a node of its own that no executor
-spins (``/<name>/agent_inbox``: no parameter services, no /rosout), so the middleware queues the
-messages (the subscription's history, :data:`~furniture_dsm.ros.qos.ODOM_SUBSCRIPTION_QOS`) and
-nothing runs until the agent calls :meth:`PeerInbox.drain` from one of its own callbacks: when
-its own odometry arrives, and while it waits for the neighbours of that state. Each agent still
-decides alone from its own subscriptions. Every message comes with its publisher's GID
-(:class:`~furniture_dsm.ros.identity.IdentifiedSubscription`), so that the agent takes each
-neighbour's odometry from one publisher (:mod:`furniture_dsm.sources`).
+The neighbours' states come in one message per tick, ``/ward/state``
+(:mod:`furniture_dsm.ros.ward_state`; before, N - 1 odometries per step, each a wake-up of the
+executor). A :class:`PeerInbox` holds that subscription on a node of its own that no executor spins
+(``/<name>/agent_inbox``: no parameter services, no /rosout), so the middleware queues the messages
+(the subscription's history, :data:`~furniture_dsm.ros.qos.ODOM_SUBSCRIPTION_QOS`) and nothing runs
+until the agent calls :meth:`PeerInbox.drain` from one of its own callbacks: when its own odometry
+arrives, and while it waits for the neighbours of that state. Each agent still decides alone from
+its own subscriptions. Every message comes with its publisher's GID
+(:class:`~furniture_dsm.ros.identity.IdentifiedSubscription`), so that the agent takes the ward state
+from its state source alone (:mod:`furniture_dsm.sources`).
 
 The neighbours' descriptions (latched, rarely changing) are held here too and read by
 :meth:`PeerInbox.drain_descriptions` at every answer and every discovery period: a subscription
@@ -22,14 +21,14 @@ agents K (N - 1).
 
 from __future__ import annotations
 
-from typing import Callable, Iterable, Optional
+from typing import Callable
 
-from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
 from .convert import agent_topic
 from .identity import IdentifiedSubscription
-from furniture_msgs.msg import AgentDescription
+from .ward_state import WARD_STATE_TOPIC
+from furniture_msgs.msg import AgentDescription, WardState
 
 from .qos import LATCHED_SUBSCRIPTION_QOS, ODOM_SUBSCRIPTION_QOS
 
@@ -40,7 +39,7 @@ INBOX_NODE = "agent_inbox"
 
 
 class PeerInbox:
-    """Raw odometry subscriptions of an agent's neighbours, polled (see the module docstring).
+    """The raw ward-state and description subscriptions of an agent, polled (see the module docstring).
 
     Parameters
     ----------
@@ -50,17 +49,8 @@ class PeerInbox:
     def __init__(self, namespace: str, context=None):
         self._node = Node(INBOX_NODE, namespace=namespace, context=context, enable_rosout=False,
                           start_parameter_services=False)
-        self._subs: dict = {}
         self._descriptions: dict = {}
-
-    def __contains__(self, name: str) -> bool:
-        return name in self._subs
-
-    def add(self, name: str) -> None:
-        """Subscribe to ``/<name>/odom`` (raw bytes and publisher GIDs)."""
-        if name not in self._subs:
-            self._subs[name] = IdentifiedSubscription(self._node, Odometry, agent_topic(name, "odom"),
-                                                      ODOM_SUBSCRIPTION_QOS, _never)
+        self._ward = IdentifiedSubscription(self._node, WardState, WARD_STATE_TOPIC, ODOM_SUBSCRIPTION_QOS, _never)
 
     def add_description(self, name: str) -> IdentifiedSubscription:
         """Subscribe to ``/<name>/description`` (latched; raw bytes and publisher GIDs); returns the
@@ -71,22 +61,14 @@ class PeerInbox:
         return self._descriptions[name]
 
     def remove(self, name: str) -> None:
-        """Drop the subscriptions of a neighbour that left."""
-        for subs in (self._subs, self._descriptions):
-            sub = subs.pop(name, None)
-            if sub is not None:
-                sub.destroy()
+        """Drop the description subscription of a neighbour that left."""
+        sub = self._descriptions.pop(name, None)
+        if sub is not None:
+            sub.destroy()
 
-    def publisher_count(self, name: str) -> int:
-        """Publishers matched with ``/<name>/odom`` (0 if not subscribed)."""
-        sub = self._subs.get(name)
-        return 0 if sub is None else sub.get_publisher_count()
-
-    def drain(self, handle: Callable[[str, bytes, bytes], object], only: Optional[Iterable[str]] = None) -> int:
-        """Take every message that arrived, oldest first per neighbour: ``handle(name, data, gid)``
-        for each; returns how many. ``only``: just these neighbours' (the others' stay queued)."""
-        subs = self._subs.items() if only is None else [(n, self._subs[n]) for n in only if n in self._subs]
-        return _take(subs, handle)
+    def drain(self, handle: Callable[[bytes, bytes], object]) -> int:
+        """Take every ward state that arrived, oldest first: ``handle(data, gid)`` for each; returns how many."""
+        return _take([(None, self._ward)], lambda _name, data, gid: handle(data, gid))
 
     def drain_descriptions(self, handle: Callable[[str, bytes, bytes], object]) -> int:
         """Take every description that arrived: ``handle(name, data, gid)`` for each; returns how many."""
@@ -94,9 +76,8 @@ class PeerInbox:
 
     def destroy(self) -> None:
         """Destroy the inbox node and its subscriptions."""
-        for sub in (*self._subs.values(), *self._descriptions.values()):
+        for sub in (self._ward, *self._descriptions.values()):
             sub.destroy()
-        self._subs.clear()
         self._descriptions.clear()
         self._node.destroy_node()
 

@@ -60,6 +60,9 @@ SIM_PARAMETERS: tuple[Spec, ...] = (
          f"towards rest is not limited); 0: no limit; -1: "
          f"{DEFAULT_LINEAR_ACCELERATION:g} in realtime, none in lockstep (which then reproduces furniture-simulate)"
          "; >= 0 or -1"),
+    Spec("ward_state", "bool", True, "-", "publish /ward/state (every body's state per tick: the agents take their "
+         "neighbours from it); false: the robots' own localisation is gathered by furniture_dsm's ward_relay "
+         "instead, from the /<name>/odom this node publishes as their drivers would"),
     Spec("allow_teleop", "str", "", "-", "who besides a bed's own agent may drive it on /<name>/cmd_vel: empty: "
          "nobody (every other publisher is ignored and reported); '*': any publisher; else fully qualified node "
          "names, comma-separated (e.g. /teleop_twist_keyboard). An operator's command, while it is younger than "
@@ -97,6 +100,7 @@ class SimConfig:
     max_linear_acceleration: float = 0.0
     max_angular_acceleration: float = 0.0
     allow_teleop: tuple = ()
+    ward_state: bool = True
     source_timeout_s: float = 3.0
     end_drain_s: float = 5.0
 
@@ -181,6 +185,6 @@ def sim_config(values: Mapping[str, Any]) -> SimConfig:
         max_linear_acceleration=_acceleration(values, "max_linear_acceleration", mode, DEFAULT_LINEAR_ACCELERATION),
         max_angular_acceleration=_acceleration(values, "max_angular_acceleration", mode,
                                                DEFAULT_ANGULAR_ACCELERATION),
-        allow_teleop=_operators(values), source_timeout_s=_value(values, "source_timeout_s"),
+        allow_teleop=_operators(values), ward_state=_value(values, "ward_state"), source_timeout_s=_value(values, "source_timeout_s"),
         end_drain_s=_value(values, "end_drain_s"),
     )

@@ -23,6 +23,7 @@ from furniture_dsm.law import Params, params_to_dict
 from furniture_dsm.ros.convert import DESCRIPTION_TYPE, agent_topic
 from furniture_dsm.ros.diagnostics import DIAGNOSTICS_TOPIC
 from furniture_dsm.ros.run_status import RUN_TOPIC
+from furniture_dsm.ros.ward_state import WARD_STATE_TOPIC, WARD_STATE_TYPE
 from furniture_dsm.ros.qos import CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, STATE_QOS, TF_QOS
 
 from ..bag import BagWriter, TopicQos
@@ -69,7 +70,8 @@ def bag_topics(scenario: Scenario) -> list[tuple[str, str, QoSProfile]]:
     topics = [(SCENARIO_TOPIC, "std_msgs/msg/String", LATCHED_QOS), (PARAMS_TOPIC, "std_msgs/msg/String", LATCHED_QOS),
               (RUN_TOPIC, "std_msgs/msg/String", LATCHED_QOS)]
     topics += [(agent_topic(a.name, "odom"), "nav_msgs/msg/Odometry", STATE_QOS) for a in scenario.agents]
-    topics += [(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", CLOCK_QOS),
+    topics += [(WARD_STATE_TOPIC, WARD_STATE_TYPE, STATE_QOS),
+               (CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", CLOCK_QOS),
                (MARKERS_TOPIC, "visualization_msgs/msg/MarkerArray", STATE_QOS),
                (TF_TOPIC, "tf2_msgs/msg/TFMessage", TF_QOS),
                (DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS)]

@@ -45,7 +45,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message, serialize_message
 from diagnostic_msgs.msg import DiagnosticArray
-from furniture_msgs.msg import AgentDescription
+from furniture_msgs.msg import AgentDescription, WardState
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
@@ -63,6 +63,7 @@ from furniture_dsm.ros.qos import (CLOCK_QOS, CMD_SUBSCRIPTION_QOS, DIAGNOSTICS_
                                    LATCHED_SUBSCRIPTION_QOS, ODOM_SUBSCRIPTION_QOS, STATE_QOS, TF_QOS)
 from furniture_dsm.ros.run_status import RUN_TOPIC, RUNNING, ended_text
 from furniture_dsm.ros.runtime import run_node
+from furniture_dsm.ros.ward_state import WARD_STATE_TOPIC, ward_state_msg
 from furniture_dsm.sources import Claimants, SourceTable
 
 from ..outputs import atomic_write
@@ -155,6 +156,7 @@ class SimNode(Node):
         self._last_progress_s = created_s
         self._last_warning_s = created_s
         self._state_odoms: list = []
+        self._state_ward: bytes = b""
         self._tick_timer = None
         self._tick_times: list[float] = []
         self._throttle = WarningThrottle(WARNING_PERIOD_S)
@@ -162,11 +164,13 @@ class SimNode(Node):
         self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE, TopicList(rescan_s=GRAPH_RESCAN_S))
         #: Bad input dropped, by ``topic: field``.
         self.rejected: dict[str, int] = {}
-        self.published = {"odom": 0, "clock": 0, "markers": 0, "tf": 0, "diagnostics": 0}
+        self.published = {"odom": 0, "ward_state": 0, "clock": 0, "markers": 0, "tf": 0, "diagnostics": 0}
         self.recorder = Recorder(Path(cfg.bag) if cfg.bag else None, sc, cfg.params)
 
         self._odom_pub = {a.name: self.create_publisher(Odometry, rc.agent_topic(a.name, "odom"), STATE_QOS)
                           for a in sc.agents}
+        #: Shared perception: every body's state in one message per tick (furniture_dsm.ros.ward_state).
+        self._ward_pub = self.create_publisher(WardState, WARD_STATE_TOPIC, STATE_QOS)
         self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
         self._markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, STATE_QOS)
         self._tf_pub = self.create_publisher(TFMessage, TF_TOPIC, TF_QOS)
@@ -189,10 +193,11 @@ class SimNode(Node):
                 self._subscribe_agent(a.name)
             else:
                 self._speak_for(a)
-        self.gate = StartGate(self.run.controlled, self.run.names,
+        self.gate = StartGate(self.run.controlled,
                               cmd_publishers=lambda n: self._cmd_subs[n].get_publisher_count(),
                               described=lambda n: self.cmd_sources.bound(rc.agent_topic(n, "cmd_vel")) is not None,
                               odom_subscribers=lambda n: self._odom_pub[n].get_subscription_count(),
+                              ward_subscribers=self._ward_subscribers,
                               startup_timeout_s=cfg.startup_timeout_s, created_s=created_s)
         self._ready_timer = self.create_timer(READY_POLL_S, self._check_ready)
         self.create_timer(WATCH_PERIOD_S, self._watch)
@@ -389,8 +394,17 @@ class SimNode(Node):
 
     def _publish_state(self) -> None:
         stamp, pose, twist = self.run.state()
-        # serialize first, then publish in a tight loop: an agent answers only once it has every
-        # neighbour's state, so the spread of these publications adds to every agent's latency
+        # the ward state first: an agent answers once it has its own state and its neighbours' of that
+        # stamp, and the neighbours' are in this one message
+        names = self.run.names
+        ward = serialize_message(ward_state_msg(stamp, self.run.step_index, names, np.full(len(names), stamp),
+                                                pose, twist))
+        self._state_ward = ward
+        if self.config.ward_state:
+            self._ward_pub.publish(ward)
+            self.published["ward_state"] += 1
+        # serialize first, then publish in a tight loop: the spread of these publications adds to every
+        # agent's latency
         odoms = [serialize_message(rc.odometry_msg(name, stamp, pose[i], twist[i]))
                  for i, name in enumerate(self.run.names)]
         self._state_odoms = odoms
@@ -400,6 +414,8 @@ class SimNode(Node):
             sent_s[name] = time.monotonic()
         self.published["odom"] += len(odoms)
         self.published["clock"] += 1
+        if self.config.ward_state:
+            self._record(WARD_STATE_TOPIC, ward, stamp)
         for name, data in zip(self.run.names, odoms):
             self._record(rc.agent_topic(name, "odom"), data, stamp)
         clock = serialize_message(rc.clock_msg(stamp))
@@ -423,6 +439,12 @@ class SimNode(Node):
             self._finish(reason)
         else:
             self._publish_state()
+
+    def _ward_subscribers(self) -> int:
+        """Subscriptions of the ward state (the relay's when this node does not publish it; 0 if none)."""
+        if self.config.ward_state:
+            return self._ward_pub.get_subscription_count()
+        return self.count_subscribers(WARD_STATE_TOPIC)
 
     def _on_tick(self) -> None:
         now = time.monotonic()
@@ -682,7 +704,7 @@ class SimNode(Node):
     def check_publishers(self) -> None:
         """Misuse on the graph: a cmd_vel with more than one publisher (someone else tries to drive the
         body; its commands are ignored, see :meth:`_on_cmd`), an odometry with a publisher other than
-        this simulator (spoofed states), a description or footprint of a body from another node than
+        this simulator (spoofed states; the ward state too), a description or footprint of a body from another node than
         its agent (or, for a body nobody controls, this simulator). Counted and warned."""
         me = self.graph.own_name
         topics = []
@@ -694,6 +716,8 @@ class SimNode(Node):
             else:
                 topics += [(rc.agent_topic(n, "description"), me), (rc.agent_topic(n, "footprint"), me)]
             topics.append((rc.agent_topic(n, "odom"), me))
+        if self.config.ward_state:
+            topics.append((WARD_STATE_TOPIC, me))  # spoofed ward states: the agents ignore them, the run says so
         operators = set(self.config.allow_teleop)
         for topic, owner in topics:
             allowed = ()
@@ -725,6 +749,8 @@ class SimNode(Node):
             # an agent that (re)started after the state went out never saw it, or an answer was lost
             # (sent before this node matched its publisher): send the state again; an agent that
             # answered it answers again with the same command (counted as a duplicate); not recorded twice
+            if self.config.ward_state:
+                self._ward_pub.publish(self._state_ward)
             for name, data in zip(self.run.names, self._state_odoms):
                 self._odom_pub[name].publish(data)
             if now - self._last_warning_s > STALL_WARN_S:

@@ -1,8 +1,9 @@
 """When a run starts: every controlled agent up and subscribed, or the startup timeout.
 
 An agent is up once its ``cmd_vel`` has a publisher and its description arrived; the run starts
-when, moreover, every body's odometry is subscribed by every controlled agent (so that nobody
-misses state 0). Pure: the node passes in what the graph says, as functions.
+when, moreover, every controlled agent's own odometry is subscribed and the ward state has as many
+subscriptions as there are controlled agents (so that nobody misses state 0: an agent takes its own
+state from its odometry, its neighbours' from the ward state). Pure: the node passes in what the graph says, as functions.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 from typing import Callable, Optional, Sequence
 
 from furniture_dsm.ros.convert import agent_topic
+from furniture_dsm.ros.ward_state import WARD_STATE_TOPIC
 
 __all__ = ["StartGate", "START", "STARTUP_TIMEOUT"]
 
@@ -24,19 +26,19 @@ class StartGate:
     Parameters
     ----------
     controlled : the controlled agents' names.
-    bodies : every body's name (its odometry must be subscribed by every controlled agent).
     cmd_publishers : ``name -> number of publishers on /<name>/cmd_vel``.
     described : ``name -> whether /<name>/description arrived``.
     odom_subscribers : ``name -> number of subscriptions of /<name>/odom``.
+    ward_subscribers : ``() -> number of subscriptions of the ward state``.
     startup_timeout_s : give up after this long (s of wall time); 0: never.
     created_s : when the node was created (wall clock, s).
     """
 
-    def __init__(self, controlled: Sequence[str], bodies: Sequence[str], *, cmd_publishers: Callable[[str], int],
+    def __init__(self, controlled: Sequence[str], *, cmd_publishers: Callable[[str], int],
                  described: Callable[[str], bool], odom_subscribers: Callable[[str], int],
-                 startup_timeout_s: float, created_s: float):
+                 ward_subscribers: Callable[[], int], startup_timeout_s: float, created_s: float):
         self.controlled = list(controlled)
-        self.bodies = list(bodies)
+        self._ward_subscribers = ward_subscribers
         self._cmd_publishers = cmd_publishers
         self._described = described
         self._odom_subscribers = odom_subscribers
@@ -54,11 +56,12 @@ class StartGate:
             elif not self._described(name):
                 out.append(f"{name} (no description)")
         if not out:
-            n = len(self.controlled)
-            for name in self.bodies:
-                subs = self._odom_subscribers(name)
-                if subs < n:
-                    out.append(f"{agent_topic(name, 'odom')} ({subs}/{n} agents)")
+            for name in self.controlled:
+                if self._odom_subscribers(name) == 0:
+                    out.append(f"{agent_topic(name, 'odom')} (not subscribed by {name})")
+            n, subs = len(self.controlled), self._ward_subscribers()
+            if subs < n:
+                out.append(f"{WARD_STATE_TOPIC} ({subs}/{n} agents)")
         return out
 
     def poll(self, now_s: float, timeout_s: Optional[float] = None) -> Optional[str]:

@@ -1,0 +1,119 @@
+"""The ward state: every body's pose and twist at one tick, one message (furniture_msgs/WardState).
+
+Shared perception, as Crazyswarm2's server broadcasts every robot's pose on one topic: the state
+source (the simulator, or :mod:`furniture_dsm.ros.ward_relay` on real robots) publishes one
+``/ward/state`` per tick, and every agent takes its neighbours from it, still deciding alone. An
+agent among N then receives one message per tick instead of N - 1 odometries (docs/scale.md).
+
+The message is a struct of arrays: :func:`ward_state_arrays` reads it without a Python object per
+body (a ``float64[]`` arrives as one buffer), and checks each body against the law's input bounds
+(``params.inputs``), dropping the bodies that fail, not the message.
+"""
+
+from __future__ import annotations
+
+import array
+from dataclasses import dataclass
+
+import numpy as np
+from furniture_msgs.msg import WardState
+
+from ..errors import ConfigError
+from ..law.inputs import check_state
+from ..law.params import InputParams
+from ..scenario import NAME_PATTERN
+from .convert import MAP_FRAME, ns_to_stamp, stamp_to_ns
+
+__all__ = ["WARD_STATE_TOPIC", "WARD_STATE_TYPE", "WardSnapshot", "ward_state_msg", "ward_state_arrays",
+           "MAX_WARD_BODIES"]
+
+#: Where the state source publishes the ward state.
+WARD_STATE_TOPIC = "/ward/state"
+WARD_STATE_TYPE = "furniture_msgs/msg/WardState"
+#: A ward state with more bodies is refused unread (a bound on the message, as every message has).
+MAX_WARD_BODIES = 10_000
+
+
+@dataclass(frozen=True)
+class WardSnapshot:
+    """A ward state as arrays: ``tick``; ``stamp_ns`` (header); per body (N): ``names``, ``stamps_ns``
+    (N,) int64 ns, ``pose`` (N, 3) [x, y, yaw] m, m, rad in map, ``twist`` (N, 3) [vx, vy, omega] m/s,
+    m/s, rad/s in map. ``dropped``: ``(name, ConfigError)`` of the bodies left out (outside the law's
+    input bounds)."""
+
+    tick: int
+    stamp_ns: int
+    names: tuple
+    stamps_ns: np.ndarray
+    pose: np.ndarray
+    twist: np.ndarray
+    dropped: tuple = ()
+
+
+def ward_state_msg(stamp_ns: int, tick: int, names, stamps_ns, pose, twist_map) -> WardState:
+    """furniture_msgs/WardState of N bodies: ``names`` (N,), ``stamps_ns`` (N,) ns, ``pose`` (N, 3) map,
+    ``twist_map`` (N, 3) map frame (m/s, m/s, rad/s). Exact: float64 values go out unchanged."""
+    pose = np.ascontiguousarray(pose, dtype=np.float64).reshape(-1, 3)
+    twist = np.ascontiguousarray(twist_map, dtype=np.float64).reshape(-1, 3)
+    msg = WardState()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = MAP_FRAME
+    msg.tick = int(tick)
+    msg.names = list(names)
+    msg.stamps_ns = array.array("q", np.ascontiguousarray(stamps_ns, dtype=np.int64).tobytes())
+    for field, column in (("x", pose[:, 0]), ("y", pose[:, 1]), ("yaw", pose[:, 2]), ("vx", twist[:, 0]),
+                          ("vy", twist[:, 1]), ("omega", twist[:, 2])):
+        setattr(msg, field, array.array("d", np.ascontiguousarray(column).tobytes()))
+    return msg
+
+
+def _column(values, n: int, field: str, source: str, dtype) -> np.ndarray:
+    out = np.frombuffer(values, dtype=dtype) if isinstance(values, array.array) else np.asarray(values, dtype)
+    if out.shape != (n,):
+        raise ConfigError(source, field, f"has {out.size} entries for {n} names")
+    return out
+
+
+def ward_state_arrays(msg: WardState, inputs: InputParams, source: str = WARD_STATE_TOPIC) -> WardSnapshot:
+    """The arrays of a ward state, checked.
+
+    Raises
+    ------
+    ConfigError
+        ``source: FIELD: PROBLEM`` for a message that is wrong as a whole (a frame other than
+        ``map``, arrays of unequal length, a bad or repeated name, more than :data:`MAX_WARD_BODIES`
+        bodies); a body outside the law's input bounds is only left out (``WardSnapshot.dropped``).
+    """
+    frame = msg.header.frame_id
+    if frame not in ("", MAP_FRAME):
+        raise ConfigError(source, "header.frame_id", f"must be {MAP_FRAME!r}, got {frame!r}")
+    names = tuple(msg.names)
+    n = len(names)
+    if n > MAX_WARD_BODIES:
+        raise ConfigError(source, "names", f"{n} bodies (at most {MAX_WARD_BODIES})")
+    if len(set(names)) != n:
+        raise ConfigError(source, "names", "a name is repeated")
+    for name in names:
+        if not NAME_PATTERN.match(name):
+            raise ConfigError(source, "names", f"{name[:40]!r} is not an agent name")
+    stamps = _column(msg.stamps_ns, n, "stamps_ns", source, np.int64)
+    pose = np.column_stack([_column(getattr(msg, f), n, f, source, np.float64) for f in ("x", "y", "yaw")])
+    twist = np.column_stack([_column(getattr(msg, f), n, f, source, np.float64) for f in ("vx", "vy", "omega")])
+    pose, twist = pose.reshape(n, 3), twist.reshape(n, 3)
+    # the law's input bounds, vectorised; the message of a failing body comes from check_state itself
+    with np.errstate(invalid="ignore"):
+        ok = (np.all(np.isfinite(pose), axis=1) & np.all(np.isfinite(twist), axis=1)
+              & (np.abs(pose[:, 0]) <= inputs.max_abs_position) & (np.abs(pose[:, 1]) <= inputs.max_abs_position)
+              & (np.abs(pose[:, 2]) <= inputs.max_abs_yaw)
+              & (np.hypot(twist[:, 0], twist[:, 1]) <= inputs.max_linear_speed)
+              & (np.abs(twist[:, 2]) <= inputs.max_angular_speed))
+    dropped = []
+    if not ok.all():
+        for i in np.flatnonzero(~ok):
+            try:
+                check_state(pose[i], twist[i], inputs, source, f"{names[i]}.")
+            except ConfigError as exc:
+                dropped.append((names[i], exc))
+        names = tuple(nm for nm, keep in zip(names, ok) if keep)
+        stamps, pose, twist = stamps[ok], pose[ok], twist[ok]
+    return WardSnapshot(int(msg.tick), stamp_to_ns(msg.header.stamp), names, stamps, pose, twist, tuple(dropped))

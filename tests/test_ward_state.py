@@ -1,0 +1,163 @@
+"""Shared perception (issue 23): the ward state, one message per tick (furniture_dsm.ros.ward_state), its
+relay for robots with their own localisation (furniture_dsm.ros.ward_relay), and its integrity."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message, serialize_message
+
+from furniture_dsm.errors import ConfigError
+from furniture_dsm.law import load_params
+from furniture_dsm.ros.ward_state import WARD_STATE_TOPIC, ward_state_arrays, ward_state_msg
+from furniture_msgs.msg import WardState
+
+INPUTS = load_params().inputs
+
+finite = st.floats(-1e3, 1e3, allow_nan=False)
+
+
+@given(n=st.integers(0, 40), data=st.data())
+def test_a_ward_state_reads_back_exactly(n, data):
+    """float64 values go out and come back bit for bit (the lockstep ROS run equals the in-process run to
+    1e-9 m): the struct of arrays is read back as arrays."""
+    pose = data.draw(hnp.arrays(float, (n, 3), elements=st.floats(-100, 100)))
+    twist = data.draw(hnp.arrays(float, (n, 3), elements=st.floats(-0.5, 0.5)))
+    stamps = data.draw(hnp.arrays(np.int64, (n,), elements=st.integers(0, 2**62)))
+    names = [f"b{i}" for i in range(n)]
+    msg = deserialize_message(serialize_message(ward_state_msg(123, 7, names, stamps, pose, twist)), WardState)
+    got = ward_state_arrays(msg, INPUTS)
+    assert (got.tick, got.stamp_ns, got.names) == (7, 123, tuple(names))
+    assert np.array_equal(got.pose, pose) and np.array_equal(got.twist, twist)
+    assert np.array_equal(got.stamps_ns, stamps) and got.dropped == ()
+
+
+def test_a_body_outside_the_laws_bounds_is_dropped_alone_with_its_name_and_field():
+    pose = np.array([[0.0, 0.0, 0.0], [2e4, 0.0, 0.0], [1.0, 1.0, np.nan], [3.0, 0.0, 0.0]])
+    twist = np.zeros((4, 3))
+    twist[3, 0] = 80.0
+    msg = ward_state_msg(0, 0, ["a", "far", "nan", "fast"], np.zeros(4), pose, twist)
+    got = ward_state_arrays(msg, INPUTS)
+    assert got.names == ("a",) and got.pose.shape == (1, 3)
+    assert [(n, e.field) for n, e in got.dropped] == [("far", "far.position"), ("nan", "nan.yaw"),
+                                                       ("fast", "fast.twist")]
+    assert str(got.dropped[0][1]).startswith("/ward/state: far.position: (20000, 0) m is beyond params.inputs")
+
+
+@pytest.mark.parametrize("change, field", [
+    (lambda m: setattr(m.header, "frame_id", "odom"), "header.frame_id"),
+    (lambda m: setattr(m, "names", ["a", "a"]), "names"),
+    (lambda m: setattr(m, "names", ["a", "bad name"]), "names"),
+    (lambda m: setattr(m, "vy", [0.0]), "vy"),
+    (lambda m: setattr(m, "stamps_ns", [0, 0, 0]), "stamps_ns"),
+])
+def test_a_malformed_ward_state_is_one_line_naming_the_field(change, field):
+    msg = ward_state_msg(0, 0, ["a", "b"], np.zeros(2), np.zeros((2, 3)), np.zeros((2, 3)))
+    change(msg)
+    with pytest.raises(ConfigError) as err:
+        ward_state_arrays(msg, INPUTS)
+    assert err.value.field == field and "\n" not in str(err.value)
+
+
+# -- over ROS ----------------------------------------------------------------------------------------------
+
+
+def test_the_simulator_publishes_one_ward_state_per_tick_and_agents_subscribe_no_neighbour_odometry(ros, three_beds):
+    """Lockstep three_beds: one /ward/state per step (every body, the step's stamp and tick), recorded in
+    the bag; no agent subscribes to another body's odometry (N subscriptions of odometry, not N x N)."""
+    from furniture_sim.bag import read_bag
+    from ros_helpers import start_run
+
+    got = []
+    probe = ros.node("listener")
+    from furniture_dsm.ros.qos import ODOM_SUBSCRIPTION_QOS
+    probe.create_subscription(WardState, WARD_STATE_TOPIC, lambda m: got.append(ward_state_arrays(m, INPUTS)),
+                              ODOM_SUBSCRIPTION_QOS)
+    sim, agents = start_run(ros, three_beds)
+    assert ros.spin_until(lambda: sim.started_s is not None, 60.0), sim.not_ready()
+    for name in ("bed1", "bed2", "bed3"):
+        assert sim._odom_pub[name].get_subscription_count() == 1  # its own agent's alone
+    assert ros.spin_until(lambda: sim.done is not None, 60.0)
+    assert sim.done == "converged"
+    rows = sim.run.rows
+    assert sim.published["ward_state"] >= rows
+    traj = sim.run.trajectory()
+    ticks = {w.tick: w for w in got}
+    for k in (0, rows // 2, rows - 1):
+        w = ticks[k]
+        assert w.names == ("bed1", "bed2", "bed3") and np.array_equal(w.pose, traj.pose[k])
+        assert np.all(w.stamps_ns == w.stamp_ns)
+    for a in agents.values():
+        assert a.stats["ward_states"] >= rows and a.stats["foreign"] == {}
+
+
+@pytest.mark.slow
+def test_a_relay_of_the_robots_own_odometry_feeds_the_agents_and_the_ward_converges(repo_root, ros_domain,
+                                                                                      three_beds, tmp_path):
+    """Robots with their own localisation: the simulator publishes no ward state (standing in for the
+    robots' drivers, only their /<name>/odom), ward_relay gathers it into /ward/state, and the agents
+    (state_source:=/ward_relay, odom_source:=/furniture_sim) converge as in the normal run, no overlap."""
+    from furniture_sim.bag import read_bag
+    from furniture_sim.metrics import compute_metrics
+    from furniture_sim.replay import trajectory_from_bag
+    from ros_helpers import NodeProcess, plan_agents
+
+    params = tmp_path / "agents.yaml"
+    names = plan_agents(three_beds, params)
+    extra = {"state_source": "/ward_relay", "odom_source": "/furniture_sim"}
+    bag = tmp_path / "bag"
+    with NodeProcess("furniture_dsm.ros.ward_relay", {"scenario": "three_beds"}) as relay, \
+            NodeProcess("furniture_sim.node.sim_node", {"scenario": three_beds, "mode": "realtime", "bag": bag,
+                                                        "ward_state": False, "startup_timeout_s": 60.0}) as sim:
+        agents = [NodeProcess("furniture_dsm.ros.agent_node", {"name": n, **extra}, ["--params-file", str(params)])
+                  for n in names]
+        try:
+            status = sim.wait(120.0)
+        finally:
+            for a in agents:
+                a.stop()
+        relay_log = relay.log(200)
+    assert status == 0, sim.log()
+    assert "converged=3/3" in sim.log(200), sim.log()
+    m = compute_metrics(trajectory_from_bag(bag), load_params())
+    assert m.min_clearance > 0.0 and not m.virtual_collision
+    assert "relaying 3 bodies' odometry" in relay_log
+    assert not any(msg.topic == WARD_STATE_TOPIC for msg in read_bag(bag))  # the simulator sent none
+
+
+@pytest.mark.long
+def test_a_spoofed_ward_state_is_ignored_named_counted_and_every_bed_arrives(repo_root, ros_domain, three_beds,
+                                                                            tmp_path):
+    """An outside node publishes its own /ward/state from before the start, placing bed2 at (50, 50) (every
+    agent believing it would lose bed2 and drive into it): each agent takes the ward state only from its
+    state source (the simulator's publisher), so the spoofer's are ignored and counted by every agent
+    (summary, /diagnostics), the simulator names the foreign publisher, every bed arrives, no overlap."""
+    from furniture_sim.metrics import compute_metrics
+    from furniture_sim.replay import trajectory_from_bag
+    from ros_helpers import OutsideNode
+    from test_trust import _run
+
+    bag = tmp_path / "run"
+    with OutsideNode("ward", "--node", "ward_spoofer", "--name", "bed2", "--x", 50.0, "--y", 50.0, "--hz", 20,
+                     "--seconds", 150):
+        status, summary, err = _run(repo_root, three_beds, bag, ros_domain, "--timeout", "100")
+    assert status == 0, "".join(err[-30:])
+    assert "all: converged 3/3, collisions: overlap no" in summary, summary
+    m = compute_metrics(trajectory_from_bag(bag), load_params())
+    assert m.min_clearance > 0.0 and not m.virtual_collision
+    assert re.search(r"foreign messages ignored by the agents: \d+ \(bed1 [1-9]\d*, bed2 [1-9]\d*, bed3 [1-9]\d*\)",
+                     summary), summary
+    assert "/ward_spoofer" in summary, summary  # the simulator's foreign publishers
+    logs = bag.parent / "run.logs"
+    named = [line for f in logs.glob("bed*.log") for line in f.read_text().splitlines()
+             if "ignoring the ward state on /ward/state from /ward_spoofer" in line]
+    assert len({line.split("]")[2] for line in named}) == 3, named  # every agent named it
+    stats = json.loads((logs / "stats.json").read_text())
+    assert "/ward_spoofer" in stats["foreign_publishers"]["/ward/state"]
