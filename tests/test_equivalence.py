@@ -1,9 +1,9 @@
 """Lockstep over ROS gives the in-process simulator's trajectories (within 1e-9 m).
 
-The ROS run is the full path: sim_node publishes odometry (pose, twist in the body frame), every
-agent_node decides from its own and its neighbours' odometry with ``compute_twists``, sends a
-body-frame Twist, sim_node integrates; the trajectory is read back from the recorded bag and from
-sim_node's own ``.npz``.
+The ROS run is the full path: sim_node publishes each agent's odometry (pose, twist in the body frame)
+and the ward state (every body, map frame), every agent_node decides from its own odometry and its
+neighbours' ward-state entries with ``compute_twists``, sends a body-frame Twist, sim_node integrates;
+the trajectory is read back from the recorded bag and from sim_node's own ``.npz``.
 """
 
 from __future__ import annotations
@@ -65,3 +65,25 @@ def test_lockstep_ros_equals_in_process(ros_domain, scenario_path, tmp_path):
         assert diff["pose"] <= TOLERANCE_M, diff
         assert diff["twist"] <= TOLERANCE_M, diff
         assert diff["t"] <= 1e-9 and diff["goal"] == 0.0, diff
+
+
+@pytest.mark.long
+def test_lockstep_ros_equals_in_process_at_100_beds_in_containers(repo_root, ros_domain, tmp_path):
+    """The ward of 100 beds, lockstep, in ten containers of 10 agents (run_scenario.sh), for 40 steps: every
+    agent takes its 99 neighbours from the ward state, and the run is the in-process run to 1e-9 m."""
+    import subprocess
+
+    from furniture_sim.ward import ward_scenario_dict
+
+    path = tmp_path / "ward100.yaml"
+    path.write_text(yaml.safe_dump(ward_scenario_dict(100, max_steps=40), sort_keys=False))
+    bag = tmp_path / "bag"
+    res = subprocess.run(["bash", str(repo_root / "scripts" / "run_scenario.sh"), str(path), "--mode", "lockstep",
+                          "--agents-per-process", "10", "--bag", str(bag), "--domain-id", str(ros_domain),
+                          "--timeout", "400"], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    reference = simulate(load_scenario(path), load_params()).trajectory
+    traj = trajectory_from_bag(bag)
+    assert traj.pose.shape == reference.pose.shape == (41, 100, 3)
+    diff = _max_diff(traj, reference)
+    assert diff["pose"] <= TOLERANCE_M and diff["twist"] <= TOLERANCE_M, diff

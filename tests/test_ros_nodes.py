@@ -63,8 +63,9 @@ def test_lockstep_run_converges_records_and_stops(ros, repo_root, tmp_path):
         assert counts[f"/{name}/odom"] == rows
         assert counts[f"/{name}/cmd_vel"] == rows
         assert counts[f"/{name}/description"] == counts[f"/{name}/footprint"] == 1
-    for topic in ("/clock", "/markers", "/tf"):
+    for topic in ("/clock", "/tf", "/ward/state"):
         assert counts[topic] == rows
+    assert counts["/markers"] == -(-rows // sim.config.marker_every)  # every marker_every-th state
     assert counts["/scenario"] == counts["/params"] == 1
 
 

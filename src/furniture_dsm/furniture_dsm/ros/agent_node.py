@@ -45,6 +45,7 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import String
 from furniture_msgs.msg import AgentDescription, WardState
@@ -463,8 +464,12 @@ class AgentNode(Node):
         dropped alone, with its name and field."""
         topic = WARD_STATE_TOPIC
         try:
-            ward = rc.decode(data, "ward_state", WardState, topic,
-                             lambda m: ward_state_arrays(m, self.config.params.inputs, topic))
+            rc.check_size(data, "ward_state", topic)
+            try:
+                msg = deserialize_message(data, WardState)
+            except Exception as exc:  # noqa: BLE001 - malformed bytes: the sender's fault
+                raise ConfigError(topic, "malformed", f"not a valid WardState ({type(exc).__name__})") from None
+            ward = ward_state_arrays(msg, self.config.params.inputs, topic)
         except ConfigError as exc:
             self._warn(f"{topic}: {exc.field}", f"dropping the ward state: {exc}")
             return False

@@ -13,6 +13,7 @@ body (a ``float64[]`` arrives as one buffer), and checks each body against the l
 from __future__ import annotations
 
 import array
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,6 +68,20 @@ def ward_state_msg(stamp_ns: int, tick: int, names, stamps_ns, pose, twist_map) 
     return msg
 
 
+@functools.lru_cache(maxsize=16)
+def _check_names(names: tuple, source: str) -> None:
+    """Raise :class:`ConfigError` for too many, repeated or invalid names; a ward's names are the same
+    tick after tick, so the answer is remembered (exceptions are not)."""
+    n = len(names)
+    if n > MAX_WARD_BODIES:
+        raise ConfigError(source, "names", f"{n} bodies (at most {MAX_WARD_BODIES})")
+    if len(set(names)) != n:
+        raise ConfigError(source, "names", "a name is repeated")
+    for name in names:
+        if not NAME_PATTERN.match(name):
+            raise ConfigError(source, "names", f"{name[:40]!r} is not an agent name")
+
+
 def _column(values, n: int, field: str, source: str, dtype) -> np.ndarray:
     out = np.frombuffer(values, dtype=dtype) if isinstance(values, array.array) else np.asarray(values, dtype)
     if out.shape != (n,):
@@ -89,24 +104,19 @@ def ward_state_arrays(msg: WardState, inputs: InputParams, source: str = WARD_ST
         raise ConfigError(source, "header.frame_id", f"must be {MAP_FRAME!r}, got {frame!r}")
     names = tuple(msg.names)
     n = len(names)
-    if n > MAX_WARD_BODIES:
-        raise ConfigError(source, "names", f"{n} bodies (at most {MAX_WARD_BODIES})")
-    if len(set(names)) != n:
-        raise ConfigError(source, "names", "a name is repeated")
-    for name in names:
-        if not NAME_PATTERN.match(name):
-            raise ConfigError(source, "names", f"{name[:40]!r} is not an agent name")
+    _check_names(names, source)
     stamps = _column(msg.stamps_ns, n, "stamps_ns", source, np.int64)
-    pose = np.column_stack([_column(getattr(msg, f), n, f, source, np.float64) for f in ("x", "y", "yaw")])
-    twist = np.column_stack([_column(getattr(msg, f), n, f, source, np.float64) for f in ("vx", "vy", "omega")])
-    pose, twist = pose.reshape(n, 3), twist.reshape(n, 3)
-    # the law's input bounds, vectorised; the message of a failing body comes from check_state itself
+    state = np.empty((6, n))
+    for row, f in enumerate(("x", "y", "yaw", "vx", "vy", "omega")):
+        state[row] = _column(getattr(msg, f), n, f, source, np.float64)
+    pose, twist = state[:3].T, state[3:].T
+    # the law's input bounds, vectorised (NaN fails every comparison); the message of a failing body
+    # comes from check_state itself
+    bound = np.abs(state)
     with np.errstate(invalid="ignore"):
-        ok = (np.all(np.isfinite(pose), axis=1) & np.all(np.isfinite(twist), axis=1)
-              & (np.abs(pose[:, 0]) <= inputs.max_abs_position) & (np.abs(pose[:, 1]) <= inputs.max_abs_position)
-              & (np.abs(pose[:, 2]) <= inputs.max_abs_yaw)
-              & (np.hypot(twist[:, 0], twist[:, 1]) <= inputs.max_linear_speed)
-              & (np.abs(twist[:, 2]) <= inputs.max_angular_speed))
+        ok = ((np.maximum(bound[0], bound[1]) <= inputs.max_abs_position) & (bound[2] <= inputs.max_abs_yaw)
+              & (state[3] ** 2 + state[4] ** 2 <= inputs.max_linear_speed ** 2)
+              & (bound[5] <= inputs.max_angular_speed))
     dropped = []
     if not ok.all():
         for i in np.flatnonzero(~ok):

@@ -54,7 +54,8 @@ SIM_PARAMETERS: tuple[Spec, ...] = (
          ge=0.0),
     Spec("stop_when_still", "bool", True, "-", "lockstep: end when every body is exactly at rest (a fixed point), "
          "as furniture-simulate does", read_only=True),
-    Spec("marker_every", "int", 1, "-", "publish /markers every this many steps", ge=1),
+    Spec("marker_every", "int", 4, "-", "publish /markers every this many steps (4: 5 Hz at 20 Hz, enough to watch; "
+         "building them every step took over half of the simulator's CPU at 30 beds)", ge=1),
     Spec("max_linear_acceleration", "float", AUTO_ACCELERATION, "m/s^2",
          f"the velocity vector of a body may change by at most this per second beyond braking along it (braking "
          f"towards rest is not limited); 0: no limit; -1: "
