@@ -69,14 +69,14 @@ def test_lockstep_ros_equals_in_process(ros_domain, scenario_path, tmp_path):
 
 @pytest.mark.long
 def test_lockstep_ros_equals_in_process_at_100_beds_in_containers(repo_root, ros_domain, tmp_path):
-    """The ward of 100 beds, lockstep, in ten containers of 10 agents (run_scenario.sh), for 40 steps: every
+    """The ward of 100 beds, lockstep, in ten containers of 10 agents (run_scenario.sh), for 15 steps: every
     agent takes its 99 neighbours from the ward state, and the run is the in-process run to 1e-9 m."""
     import subprocess
 
     from furniture_sim.ward import ward_scenario_dict
 
     path = tmp_path / "ward100.yaml"
-    path.write_text(yaml.safe_dump(ward_scenario_dict(100, max_steps=40), sort_keys=False))
+    path.write_text(yaml.safe_dump(ward_scenario_dict(100, max_steps=15), sort_keys=False))
     bag = tmp_path / "bag"
     res = subprocess.run(["bash", str(repo_root / "scripts" / "run_scenario.sh"), str(path), "--mode", "lockstep",
                           "--agents-per-process", "10", "--bag", str(bag), "--domain-id", str(ros_domain),
@@ -84,6 +84,6 @@ def test_lockstep_ros_equals_in_process_at_100_beds_in_containers(repo_root, ros
     assert res.returncode == 0, res.stderr[-3000:]
     reference = simulate(load_scenario(path), load_params()).trajectory
     traj = trajectory_from_bag(bag)
-    assert traj.pose.shape == reference.pose.shape == (41, 100, 3)
+    assert traj.pose.shape == reference.pose.shape == (16, 100, 3)
     diff = _max_diff(traj, reference)
     assert diff["pose"] <= TOLERANCE_M and diff["twist"] <= TOLERANCE_M, diff

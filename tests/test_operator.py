@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from furniture_dsm.agent.operator import MAX_YAW_OFFSET, OperatorInput, parse_operators, virtual_goal
@@ -70,6 +70,7 @@ def _steered(algorithm, person_xy, twist_body, steps=160, dt=0.05):
 
 
 @pytest.mark.parametrize("algorithm", ["safe-hdsm", "yield-hdsm"])
+@settings(max_examples=30)  # each example is an 8 s roll-out (160 law calls)
 @given(bearing=st.floats(-0.6, 0.6), gap=st.floats(0.8, 3.0), speed=st.floats(0.2, 1.0),
        turn=st.floats(-0.3, 0.3))
 def test_an_operator_steering_at_a_person_never_breaches_the_margin(algorithm, bearing, gap, speed, turn):

@@ -187,6 +187,7 @@ def test_an_agent_dead_before_the_start_stops_the_script_at_once(repo_root, ros_
     assert processes_mentioning(str(bag)) == {}
 
 
+@pytest.mark.long
 def test_agents_started_by_hand_with_scenario_take_their_body_from_it_and_the_run_converges(ros, three_beds):
     """One body, one geometry without copying it: agents started by hand with only ``name`` and ``scenario``
     (``agent_node --ros-args -p name:=bed1 -p scenario:=three_beds``) take their footprint, margin, control

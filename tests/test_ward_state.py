@@ -98,7 +98,7 @@ def test_the_simulator_publishes_one_ward_state_per_tick_and_agents_subscribe_no
         assert a.stats["ward_states"] >= rows and a.stats["foreign"] == {}
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_a_relay_of_the_robots_own_odometry_feeds_the_agents_and_the_ward_converges(repo_root, ros_domain,
                                                                                       three_beds, tmp_path):
     """Robots with their own localisation: the simulator publishes no ward state (standing in for the
