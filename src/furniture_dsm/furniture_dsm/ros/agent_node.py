@@ -45,7 +45,6 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.serialization import deserialize_message
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import String
 from furniture_msgs.msg import AgentDescription, WardState
@@ -463,18 +462,14 @@ class AgentNode(Node):
         False if it was dropped (too large, malformed, foreign). A body outside the law's input bounds is
         dropped alone, with its name and field."""
         topic = WARD_STATE_TOPIC
-        try:
-            rc.check_size(data, "ward_state", topic)
-            try:
-                msg = deserialize_message(data, WardState)
-            except Exception as exc:  # noqa: BLE001 - malformed bytes: the sender's fault
-                raise ConfigError(topic, "malformed", f"not a valid WardState ({type(exc).__name__})") from None
-            ward = ward_state_arrays(msg, self.config.params.inputs, topic)
-        except ConfigError as exc:
-            self._warn(f"{topic}: {exc.field}", f"dropping the ward state: {exc}")
-            return False
+        # who sent it first (a GID lookup): a foreign publisher's ward states are not even parsed
         verdict = self._from_state_source(topic, gid, "the ward state")
         if verdict is None:
+            return False
+        try:
+            ward = ward_state_arrays(rc.decode(data, "ward_state", WardState, topic), self.config.params.inputs, topic)
+        except ConfigError as exc:
+            self._warn(f"{topic}: {exc.field}", f"dropping the ward state: {exc}")
             return False
         self.stats["ward_states"] += 1
         for name, exc in ward.dropped:
@@ -490,7 +485,8 @@ class AgentNode(Node):
                 self._expect_states(other)
         rebound = verdict == REBOUND
         for i, name in enumerate(ward.names):
-            if name == self.agent_name or self.peers.get(name) is None or self.peers.get(name).footprint is None:
+            peer = self.peers.get(name)
+            if name == self.agent_name or peer is None or peer.footprint is None:
                 continue  # the own state comes from the own odometry; an undescribed body is not a neighbour yet
             self._observe(name, ward, i, rebound)
         return True

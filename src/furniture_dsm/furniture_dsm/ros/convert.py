@@ -32,6 +32,7 @@ from builtin_interfaces.msg import Time
 from furniture_msgs.msg import AgentDescription
 from geometry_msgs.msg import Point, Point32, PolygonStamped, PoseStamped, Quaternion, TransformStamped, Twist
 from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from tf2_msgs.msg import TFMessage
 
@@ -196,8 +197,6 @@ def odometry_state_cdr(data: bytes) -> tuple[int, np.ndarray, np.ndarray]:
     Nothing is checked: see :func:`odometry_checked_cdr`.
     """
     if not is_plain_little_endian(data):
-        from rclpy.serialization import deserialize_message
-
         return odometry_state(deserialize_message(data, Odometry))
     f = odometry_fields(data)
     pose, twist = _state(*f.pose, *f.twist)
@@ -218,7 +217,6 @@ def odometry_checked_cdr(data: bytes, name: str, source: str = "odom") -> tuple[
     """
     try:
         if not is_plain_little_endian(data):
-            from rclpy.serialization import deserialize_message
 
             msg = deserialize_message(data, Odometry)
             stamp = stamp_to_ns(msg.header.stamp)
@@ -346,7 +344,6 @@ def decode(data: bytes, kind: str, msg_type, source: str, convert=None):
         are not such a message (or that the converter cannot read at all): every fault is the sender's.
     """
     check_size(data, kind, source)
-    from rclpy.serialization import deserialize_message
     try:
         msg = deserialize_message(data, msg_type)
         return msg if convert is None else convert(msg)
