@@ -1,4 +1,5 @@
-"""furniture_dsm.ros.cdr: the raw-CDR Odometry reader equals rclpy's deserialization."""
+"""furniture_dsm.ros.cdr: the raw-CDR Odometry reader equals rclpy's deserialization; the Twist writer its
+serialization."""
 
 from __future__ import annotations
 
@@ -8,10 +9,12 @@ import struct
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 
-from furniture_dsm.ros.cdr import is_plain_little_endian, odometry_fields
+from furniture_dsm.ros.cdr import is_plain_little_endian, odometry_fields, twist_cdr
+from furniture_dsm.ros.convert import twist_msg
 
 finite = st.floats(-1e6, 1e6, allow_nan=False)
 frame = st.text(st.characters(min_codepoint=33, max_codepoint=126), max_size=40)
@@ -45,3 +48,14 @@ def test_too_short_bytes_raise():
         odometry_fields(data[: len(data) // 2])
     assert not is_plain_little_endian(b"\x00\x00" + data[2:])  # big-endian encapsulation
     assert math.isfinite(odometry_fields(data).pose[0])
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.tuples(*[st.floats(allow_nan=True, allow_infinity=True)] * 3))
+def test_twist_bytes_are_rclpy_s_serialization(twist):
+    data = twist_cdr(twist)
+    assert data == serialize_message(twist_msg(twist))  # byte for byte what the message object gives
+    msg = deserialize_message(data, Twist)
+    got = (msg.linear.x, msg.linear.y, msg.angular.z)
+    assert all(a == b or (math.isnan(a) and math.isnan(b)) for a, b in zip(got, twist))
+    assert (msg.linear.z, msg.angular.x, msg.angular.y) == (0.0, 0.0, 0.0)

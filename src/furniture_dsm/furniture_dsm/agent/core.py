@@ -320,7 +320,8 @@ class PeerTable:
         #: Peers whose clock went back, with how often.
         self.rewinds: dict[str, int] = {}
         self._symmetric = symmetric_rectangles
-        self._static: Optional[tuple[tuple, Bodies]] = None
+        #: (names, peers, footprints snapshot) of the complete peers, in name order; None: to rebuild
+        self._static: Optional[tuple[list, list, Bodies]] = None
         self.stale_after_s = float(stale_after_s)
         self.stale_speed_m_s = float(stale_speed_m_s)
         self.stale_margin_max_m = float(stale_margin_max_m)
@@ -475,38 +476,34 @@ class PeerTable:
         ``stamp_ns``: the time of the snapshot (the agent's own state); peers older than
         ``stale_after_s`` at that time are stale (see the class docstring). None: no staleness.
         """
-        names = sorted(n for n, p in self._peers.items() if p.complete)
-        key = tuple(names)
-        if self._static is None or self._static[0] != key:
+        if self._static is None:  # the set of complete peers or a footprint/priority changed since
+            names = sorted(n for n, p in self._peers.items() if p.complete)
             peers = [self._peers[n] for n in names]
             static = Bodies.from_shapes([p.footprint for p in peers], np.zeros((len(peers), 3)),
-                                            priority=[p.priority for p in peers],
-                                            symmetric_rectangles=self._symmetric)
-            self._static = (key, static)
-        static = self._static[1]
+                                        priority=[p.priority for p in peers], symmetric_rectangles=self._symmetric)
+            static.packed  # noqa: B018 - packed once: each snapshot copies it and writes the states
+            self._static = (names, peers, static)
+        names, peers, static = self._static
+        names = list(names)
         self.stale = {}
         if not names:
             return names, static
-        peers = [self._peers[n] for n in names]
         pose = np.array([p.pose for p in peers])
         twist = np.array([p.twist for p in peers])
         if stamp_ns is None:
             return names, static.replace_state(pose=pose, twist=twist)
-        margin = None
-        for i, (n, p) in enumerate(zip(names, peers)):
-            age_s = (stamp_ns - p.stamp_ns) / NS_PER_S
-            if age_s <= self.stale_after_s:
-                continue
-            speed = max(self.stale_speed_m_s, math.hypot(p.twist[0], p.twist[1]))
-            growth = min(age_s * speed, self.stale_margin_max_m)
-            if margin is None:
-                margin = static.margin.copy()
+        age_s = (stamp_ns - np.fromiter((p.stamp_ns for p in peers), np.int64, len(peers))) / NS_PER_S
+        old = np.flatnonzero(age_s > self.stale_after_s)
+        if len(old) == 0:
+            return names, static.replace_state(pose=pose, twist=twist)
+        margin = static.margin.copy()
+        for i in old.tolist():
+            speed = max(self.stale_speed_m_s, math.hypot(twist[i, 0], twist[i, 1]))
+            growth = min(float(age_s[i]) * speed, self.stale_margin_max_m)
             margin[i] += growth
             twist[i] = 0.0
-            self.stale[n] = growth
-        if margin is None:
-            return names, static.replace_state(pose=pose, twist=twist)
-        return names, dataclasses.replace(static, pose=pose, twist=twist, margin=margin)
+            self.stale[names[i]] = growth
+        return names, static.replace(pose=pose, twist=twist, margin=margin)
 
 
 class WarningThrottle:

@@ -76,13 +76,13 @@ class Bodies:
         control points, NaN-padded), what the compiled law reads."""
         n = len(self)
         k = self.control_points.shape[1]
-        columns = np.column_stack((self.pose, self.twist, self.kernel, self.shape_params, self.margin,
-                                   self.priority, self.drag_factor, self.long_axis_yaw, self.drag_symmetry,
-                                   self.symmetric, self.point_valid.sum(axis=1) if k else np.zeros(n)))
-        if columns.shape != (n, len(PACKED_FIELDS)):  # the order above is PACKED_FIELDS'
-            raise AssertionError(f"Bodies.packed: {columns.shape[1]} columns for {len(PACKED_FIELDS)} fields")
-        return np.ascontiguousarray(np.concatenate((columns, self.control_points.reshape(n, 2 * k)), axis=1),
-                                    dtype=float)
+        out = np.empty((n, len(PACKED_FIELDS) + 2 * k))
+        for name, (start, stop) in _COLUMNS.items():
+            value = getattr(self, name)
+            out[:, start:stop] = value.reshape(n, stop - start)
+        out[:, _N_POINTS] = self.point_valid.sum(axis=1) if k else 0.0
+        out[:, len(PACKED_FIELDS):] = self.control_points.reshape(n, 2 * k)
+        return out
 
     @classmethod
     def from_shapes(cls, shapes: Sequence[Shape], pose, twist=None, priority=None,
@@ -115,7 +115,7 @@ class Bodies:
         )
 
     def _fields(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return {name: getattr(self, name) for name in _FIELD_NAMES}
 
     def take(self, index) -> "Bodies":
         """The bodies at ``index`` (an int array or a boolean mask), as a new snapshot."""
@@ -128,16 +128,50 @@ class Bodies:
             if k not in f:
                 raise TypeError(f"Bodies has no field {k!r}")
             f[k] = np.asarray(v, float) if k not in ("kernel", "symmetric") else np.asarray(v)
-        return Bodies(**f)
+        out = Bodies(**f)
+        if all(k in _COLUMNS for k in changes) and out.pose.shape[0] == len(self):
+            # a state change (a neighbour table's footprints, the agent's own body, the simulator's
+            # bodies, each step): the packed array is built once, then copied and its changed columns
+            # written, not rebuilt
+            packed = self.packed.copy()
+            n = len(packed)
+            for k in changes:
+                start, stop = _COLUMNS[k]
+                packed[:, start:stop] = f[k].reshape(n, stop - start)
+            out.__dict__["packed"] = packed
+        return out
 
     def replace_state(self, pose=None, twist=None) -> "Bodies":
-        """The same bodies with another pose and/or twist."""
-        changes = {}
-        if pose is not None:
-            changes["pose"] = pose
-        if twist is not None:
-            changes["twist"] = twist
-        return self.replace(**changes)
+        """The same bodies with another pose and/or twist ((N, 3) each, map frame).
+
+        What every control period does (a neighbour table's snapshot, the agent's own body, the
+        simulator's step): the footprints are shared, not copied, and the packed array is copied with
+        its state columns written, not rebuilt."""
+        n = len(self)
+        packed = self.packed.copy()
+        state = dict(self.__dict__)
+        for name, value in (("pose", pose), ("twist", twist)):
+            if value is not None:
+                value = np.asarray(value, float).reshape(n, 3)
+                start, stop = _COLUMNS[name]
+                packed[:, start:stop] = value
+                state[name] = value
+        state["packed"] = packed
+        out = object.__new__(Bodies)
+        out.__dict__.update(state)  # a frozen dataclass: its fields set as __init__ would, unchecked
+        return out
+
+
+_FIELD_NAMES = tuple(f.name for f in fields(Bodies))
+_WIDTH = {"pose": 3, "twist": 3, "shape_params": 3}
+#: (start, stop) columns of :attr:`Bodies.packed` holding each field (all but the control points).
+_COLUMNS = {}
+for _name in ("pose", "twist", "kernel", "shape_params", "margin", "priority", "drag_factor", "long_axis_yaw",
+              "drag_symmetry", "symmetric"):
+    _start = PACKED_FIELDS.index({"pose": "x", "twist": "vx", "shape_params": "a"}.get(_name, _name))
+    _COLUMNS[_name] = (_start, _start + _WIDTH.get(_name, 1))
+_N_POINTS = PACKED_FIELDS.index("n_points")
+del _name, _start
 
 
 @dataclass(frozen=True)

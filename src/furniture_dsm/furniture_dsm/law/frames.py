@@ -110,6 +110,9 @@ def body_to_map_twist(twist_body, yaw):
 def map_to_body_twist(twist_map, yaw):
     """``[vx, vy, omega]`` in the map frame to the body frame."""
     t = np.asarray(twist_map, float)
+    if t.ndim == 1 and np.ndim(yaw) == 0:  # one agent's command, every control period: no array stacking
+        c, s = math.cos(yaw), math.sin(yaw)
+        return np.array((c * t[0] + s * t[1], -s * t[0] + c * t[1], t[2]))
     c, s = np.cos(yaw), np.sin(yaw)
     return np.stack((c * t[..., 0] + s * t[..., 1], -s * t[..., 0] + c * t[..., 1], t[..., 2]), axis=-1)
 

@@ -60,6 +60,7 @@ from ..law.controller import warm_up
 from ..law.inputs import check_state
 from ..sources import FOREIGN, REBOUND, Claimants, SourceTable
 from . import convert as rc
+from .cdr import twist_cdr
 from . import parameters
 from .diagnostics import DIAGNOSTICS_PERIOD_S, DIAGNOSTICS_TOPIC, diagnostic_array
 from .graph import RESCAN_PERIODS, GraphWatcher, TopicList
@@ -826,8 +827,9 @@ class AgentNode(Node):
 
     def _publish_command(self, twist) -> None:
         """Send ``twist`` (body frame) on /<name>/cmd_vel and count it (``published``; ``run_commands``
-        for the run under way)."""
-        self._cmd_pub.publish(rc.twist_msg(twist))
+        for the run under way). Written as CDR bytes (:func:`~furniture_dsm.ros.cdr.twist_cdr`): every period,
+        without a message object."""
+        self._cmd_pub.publish(twist_cdr(twist))
         self.stats["published"] += 1
         self.stats["run_commands"] += 1
 

@@ -1,4 +1,5 @@
-"""A raw-CDR reader for ``nav_msgs/Odometry``: the few fields an agent needs, at their offsets.
+"""Raw CDR: a reader for ``nav_msgs/Odometry`` (the few fields an agent needs, at their offsets) and a
+writer for ``geometry_msgs/Twist`` (the agent's command).
 
 Every agent receives N odometries per step; reading them from the serialized bytes of a raw
 subscription costs a tenth of ``deserialize_message`` plus conversion. Only plain little-endian
@@ -16,7 +17,7 @@ from __future__ import annotations
 import struct
 from typing import NamedTuple
 
-__all__ = ["LITTLE_ENDIAN_CDR", "OdometryFields", "is_plain_little_endian", "odometry_fields"]
+__all__ = ["LITTLE_ENDIAN_CDR", "OdometryFields", "is_plain_little_endian", "odometry_fields", "twist_cdr"]
 
 #: Encapsulation of little-endian plain CDR.
 LITTLE_ENDIAN_CDR = b"\x00\x01"
@@ -26,6 +27,8 @@ _STAMP_AND_LEN = struct.Struct("<iII")
 _U32 = struct.Struct("<I")
 _POSE = struct.Struct("<7d")
 _TWIST = struct.Struct("<6d")
+#: A geometry_msgs/Twist as plain little-endian CDR: the encapsulation header, then linear and angular (6 float64).
+_TWIST_MESSAGE = struct.Struct("<2s2x6d")
 _COVARIANCE_BYTES = 36 * 8
 
 
@@ -69,3 +72,11 @@ def odometry_fields(data: bytes) -> OdometryFields:
     p += _POSE.size + _COVARIANCE_BYTES
     bx, by, _bz, _wx, _wy, wz = _TWIST.unpack_from(body, p)
     return OdometryFields(sec * NS_PER_S + nanosec, frame, child, (x, y, qx, qy, qz, qw), (bx, by, wz))
+
+
+def twist_cdr(twist_body) -> bytes:
+    """A serialized ``geometry_msgs/Twist`` (little-endian plain CDR) of ``[vx, vy, omega]`` (body frame,
+    m/s and rad/s; linear z and angular x, y zero): what an agent publishes every control period,
+    written without building a message object (``Publisher.publish`` takes the bytes as they are)."""
+    vx, vy, w = (float(v) for v in twist_body)
+    return _TWIST_MESSAGE.pack(LITTLE_ENDIAN_CDR, vx, vy, 0.0, 0.0, 0.0, w)
