@@ -40,3 +40,5 @@ convergence:
   position_tolerance: 0.1       # [m]
   yaw_tolerance: 0.1            # [rad]
   symmetric_rectangle_heading: true  # a rectangle may arrive at goal yaw or goal yaw + pi
+perception:                     # not in the paper (docs/interpretation.md #36)
+  range_m: 0.0                  # [m] neighbours whose centre is farther are left out of the law; 0: unlimited (the paper)

@@ -1,4 +1,4 @@
-"""What culling far neighbours would do to the law (on demand, not CI; docs/scale.md, "Culling").
+"""What a sensing range (``perception.range_m``) does to the law (on demand, not CI; docs/scale.md, "Sensing range").
 
 Culling (an agent ignoring neighbours whose centre is farther than R) is the cut that would divide
 the N x N odometry traffic of a large ward; it departs from the paper, whose fusion gives every
@@ -22,12 +22,16 @@ The defaults reproduce the table in docs/scale.md (about a minute on 2 cores).
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from furniture_dsm.law import load_params
+from furniture_dsm.law.params import PerceptionParams
+from furniture_dsm.law.perception import in_range
 from furniture_sim.doc_tables import write_between_markers
 from furniture_sim.generator import random_scenario, scene_config
 from furniture_sim.metrics import compute_metrics
@@ -38,17 +42,16 @@ BEGIN, END = "<!-- culling-study:begin -->", "<!-- culling-study:end -->"
 
 
 def run(scenario, params, radius: float):
-    """The scenario with neighbours beyond ``radius`` (m, centre to centre; inf: none culled) ignored:
-    ``(metrics, mean fraction of neighbours seen)``."""
-    sim = Simulation(scenario, params)
-    base = sim._visible.copy()
+    """The scenario with neighbours beyond ``radius`` (m, centre to centre; inf: none culled) left out,
+    as ``perception.range_m`` does: ``(metrics, mean fraction of neighbours seen)``."""
+    culled = dataclasses.replace(params, perception=PerceptionParams(range_m=0.0 if math.isinf(radius) else radius))
+    sim = Simulation(scenario, culled)
     ctrl = sim._ctrl_idx
     times, poses, twists, seen = [], [], [], []
     step = 0
     while True:
-        d = np.hypot(*(sim.pose[ctrl, None, :2] - sim.pose[None, :, :2]).transpose(2, 0, 1))
-        sim._visible = base & (d <= radius)
-        seen.append(sim._visible.sum() / max(base.sum(), 1))
+        visible = sim._visible & in_range(sim.pose[ctrl], sim.pose, culled.perception.range_m)
+        seen.append(visible.sum() / max(sim._visible.sum(), 1))
         cmd = sim.commands()
         twist = sim.full_twist(cmd)
         times.append(sim.t)

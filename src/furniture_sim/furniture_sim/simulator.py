@@ -22,6 +22,8 @@ from furniture_dsm.law import (Bodies, Command, Params, Shape, advance_poses, co
                                shape_from_dict)
 from furniture_dsm.law import law as law_of
 from furniture_dsm.law.urgency import Progress, effective_priority, initial_progress, update_progress, urgency_level
+from furniture_dsm.law.perception import bounding_radius
+from furniture_dsm.errors import ConfigError
 
 from .outputs import atomic_output
 from furniture_dsm.scenario import Scenario
@@ -199,6 +201,7 @@ class Simulation:
         n = len(scenario.agents)
         # decentralised: agent i sees every other agent as an obstacle, never itself
         self._visible = ~np.eye(n, dtype=bool)[self._ctrl_idx]
+        self._check_range(params.perception.range_m)
         self.t = 0.0
         self.pose = self.bodies.pose.copy()
         self.twist = np.zeros((n, 3))
@@ -206,6 +209,19 @@ class Simulation:
         self.base_priority = self.bodies.priority.copy()
         self.progress = initial_progress(n) if self.law.urgency else None
         self._apply_scripts()
+
+    def _check_range(self, range_m: float) -> None:
+        """A sensing range (``perception.range_m``, law.perception) must reach every neighbour that can touch:
+        at least the centre distance at which the scene's two largest footprints can touch; a shorter one would
+        leave out a neighbour in contact."""
+        if range_m <= 0.0 or len(self.bodies) < 2:
+            return
+        b = self.bodies
+        touch = float(np.sort(bounding_radius(b.shape_params))[-2:].sum())
+        if range_m < touch:
+            raise ConfigError("params", "perception.range_m",
+                              f"{range_m:g} m is shorter than {touch:.2f} m, the centre distance at which two of this "
+                              "scene's footprints can touch: a neighbour in contact would be left out")
 
     def _apply_scripts(self):
         for i in self.scripted:

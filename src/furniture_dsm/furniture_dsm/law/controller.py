@@ -25,6 +25,7 @@ from .kinematics import (attractor_velocity, clip_kernel, control_point_weights,
 from .laws import INITIAL_POINTS, STOP_EMERGENCY, STOP_ONE_SIDED, law as law_of
 from .modulation import modulate_point
 from .params import Params
+from .perception import in_range
 from .safety import critical_gamma, one_sided_stop, priority_factor, safety_push
 from .shapes import shape_field
 
@@ -313,7 +314,9 @@ def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Pa
     agents : Bodies (n): the agents to command (their own pose, footprint, priority).
     goals : (n, 3) goal poses [x, y, yaw] (m, m, rad), map frame.
     obstacles : Bodies (m): everything the agents may see (the swarm, or one agent's neighbours).
-    visible : (n, m) bool: obstacle j is a neighbour of agent i (False for the agent itself).
+    visible : (n, m) bool: obstacle j is a neighbour of agent i (False for the agent itself); with
+        ``params.perception.range_m`` > 0, only those whose centre is within that range too
+        (:func:`~furniture_dsm.law.perception.in_range`, not in the paper).
     params : Params. algorithm : a law's name in :data:`~furniture_dsm.law.laws.LAWS` or a
         :class:`~furniture_dsm.law.laws.Law` (default ``params.algorithm``).
 
@@ -325,6 +328,8 @@ def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Pa
     n, m = len(agents), len(obstacles)
     goals = np.ascontiguousarray(goals, dtype=float).reshape(n, 3)
     visible = np.ascontiguousarray(visible, dtype=np.bool_).reshape(n, m)
+    if params.perception.range_m > 0.0:  # a sensing range (not in the paper; off by default): law.perception
+        visible = visible & in_range(agents.pose, obstacles.pose, params.perception.range_m)
     twist = np.empty((n, 3))
     stop = np.empty(n, np.bool_)
     active = np.empty(n, np.bool_)
@@ -353,4 +358,5 @@ def warm_up() -> None:
     heading_error(0.0, 1.0, True)
     heading_error(np.zeros(2), np.ones(2), np.array([True, False]))
     wrap_angle(np.zeros(2))
+    in_range(np.zeros((1, 3)), np.ones((2, 3)), 1.0)
     obstacle_field(np.zeros((1, 2)), np.ones((1, 2)), np.zeros(1), np.ones((1, 3)))

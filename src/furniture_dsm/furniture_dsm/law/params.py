@@ -30,6 +30,7 @@ __all__ = [
     "LimitParams",
     "InputParams",
     "ConvergenceParams",
+    "PerceptionParams",
     "Params",
     "param_specs",
     "load_params",
@@ -142,6 +143,15 @@ class ConvergenceParams:
 
 
 @dataclass(frozen=True)
+class PerceptionParams:
+    """Which neighbours the law takes into account (not in the paper: docs/interpretation.md #36)."""
+
+    range_m: float = _p(0.0, "m", "neighbours whose centre is farther than this from the agent's centre are left "
+                        "out of the law (a sensing range); 0: unlimited, every neighbour counts, as in the paper",
+                        ge=0.0)
+
+
+@dataclass(frozen=True)
 class Params:
     """All parameters of the control law.
 
@@ -157,6 +167,7 @@ class Params:
     limits: LimitParams = field(default_factory=LimitParams)
     inputs: InputParams = field(default_factory=InputParams)
     convergence: ConvergenceParams = field(default_factory=ConvergenceParams)
+    perception: PerceptionParams = field(default_factory=PerceptionParams)
 
     def with_algorithm(self, algorithm: str) -> "Params":
         """A copy with another algorithm (validated; ``recommended`` resolves)."""
