@@ -3,7 +3,7 @@
 #
 #   scripts/run_scenario.sh [SCENARIO] [--bag DIR] [--mode realtime|lockstep] [--timeout S] [--params FILE]
 #                           [--domain-id N] [--agents-per-process K] [--secure KEYSTORE]
-#                           [--allow-operator NODE]... [--raw-operator]
+#                           [--allow-operator NODE]... [--raw-operator] [--no-preload]
 #
 # SCENARIO     scenario YAML file, or a name: ward is config/scenarios/ward.yaml (or an installed
 #              share/furniture_sim/config/scenarios/ward.yaml); default: ward, else three_beds
@@ -27,6 +27,9 @@
 # --raw-operator  the operators drive the beds directly on /<name>/cmd_vel instead: their commands
 #              replace the agent's while they come and do not pass through the law (the simulator's
 #              allow_teleop; no avoidance: for tests of the simulator, not for wards with people)
+# --no-preload start every agent process the ordinary way (python -m ...agent_node) instead of forking
+#              it from a preloaded server (furniture_dsm.ros.preload: the same processes, each up in
+#              0.15 s of CPU instead of 1.5 s; docs/scale.md "Start-up")
 #
 # Starts sim_node and one agent_node per controlled agent (or one agent_container per K agents) with
 # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own (102..230, held by a lock file for the run, so concurrent runs never
@@ -52,6 +55,7 @@ usage() { sed -n '2,/^# Starts/{/^# Starts/d; s/^# \{0,1\}//p}' "${BASH_SOURCE[0
 die() { echo "error: $*" >&2; exit 2; }
 
 scenario="" bag="" mode="realtime" timeout_s="300" params="" domain="" per_process="1" keystore="" operators="" raw_operator=0
+preload=1
 while [ $# -gt 0 ]; do
     case "$1" in
         -h|--help) usage; exit 0 ;;
@@ -67,6 +71,7 @@ while [ $# -gt 0 ]; do
                 || die "--allow-operator: must be a fully qualified node name such as /teleop, got '$2'"
             operators="${operators:+$operators,}$2"; shift 2 ;;
         --raw-operator) raw_operator=1; shift ;;
+        --no-preload) preload=0; shift ;;
         --*) die "$1: unknown option (see --help)" ;;
         *) [ -z "$scenario" ] || die "$1: only one SCENARIO"; scenario="$1"; shift ;;
     esac
@@ -125,7 +130,16 @@ done
 export ROS_DOMAIN_ID
 
 pids=()
+preload_pid="" sockdir=""
 stopping=0
+stop_preloader() {
+    # after the agents: a server stopped first would stop its agents before they command zero
+    [ -n "$preload_pid" ] || return 0
+    kill -TERM "$preload_pid" 2>/dev/null || true
+    wait "$preload_pid" 2>/dev/null || true
+    preload_pid=""
+    [ -z "$sockdir" ] || rm -rf "$sockdir"
+}
 stop_all() {
     # SIGTERM every child, wait up to 10 s, then SIGKILL what is left.
     local pid t
@@ -142,6 +156,7 @@ stop_all() {
             kill -KILL "$pid" 2>/dev/null || true
         fi
     done
+    stop_preloader
     wait 2>/dev/null || true
 }
 on_exit() { trap - EXIT INT TERM; stop_all; }
@@ -180,6 +195,34 @@ sim_args+=("${sim_enclave[@]}")
 "$PY" -m furniture_sim.node.sim_node "${sim_args[@]}" > >(tee "$logs/sim.log" >&2) 2>&1 &
 sim_pid=$!
 pids+=("$sim_pid")
+# The agent processes are forked by a preloaded server (each still a process of its own, with its
+# own node; furniture_dsm.ros.spawn stands in for it here): 30 agents come up in seconds, not in the
+# half minute 30 Python processes loading numba and the compiled law take on 2 cores.
+launch=("$PY" -m)
+if [ "$preload" = 1 ]; then
+    sockdir="$(mktemp -d "${TMPDIR:-/tmp}/fdsm-XXXXXX")"
+    "$PY" -m furniture_dsm.ros.preload "$sockdir/preload.sock" 2>"$logs/preload.log" &
+    preload_pid=$!
+    for ((t = 0; t < 600; t++)); do
+        [ -S "$sockdir/preload.sock" ] && break
+        kill -0 "$preload_pid" 2>/dev/null || break
+        sleep 0.1
+    done
+    if [ -S "$sockdir/preload.sock" ]; then
+        export FURNITURE_PRELOAD_SOCKET="$sockdir/preload.sock"
+        launch=("$PY" -m furniture_dsm.ros.spawn)
+    else
+        echo "run_scenario: the preload server did not start (see $logs/preload.log): agents start the ordinary way" >&2
+        stop_preloader
+    fi
+fi
+# The agents start once the simulator's node is up: on 2 cores, 30 agents starting beside it would
+# leave it a fifteenth of the CPU for its own start (the run cannot start before it anyway).
+for ((t = 0; t < 600; t++)); do
+    grep -q "; waiting for " "$logs/sim.log" 2>/dev/null && break
+    kill -0 "$sim_pid" 2>/dev/null || break
+    sleep 0.1
+done
 declare -A agent_of=() log_of=()
 agent_logs=()
 for ((i = 0; i < ${#names[@]}; i += per_process)); do
@@ -188,11 +231,11 @@ for ((i = 0; i < ${#names[@]}; i += per_process)); do
         agent_enclave=()
         [ -n "$keystore" ] && agent_enclave=(--enclave "/furniture/${group[0]}")
         log="$logs/${group[0]}.log"
-        "$PY" -m furniture_dsm.ros.agent_node --ros-args -p "name:=${group[0]}" --params-file "$logs/agents.yaml" \
+        "${launch[@]}" furniture_dsm.ros.agent_node --ros-args -p "name:=${group[0]}" --params-file "$logs/agents.yaml" \
             "${agent_operator_args[@]}" "${agent_enclave[@]}" >"$log" 2>&1 &
     else  # one container for the group: its log is named after its first and last agent
         log="$logs/${group[0]}..${group[-1]}.log"
-        "$PY" -m furniture_dsm.ros.agent_container "${group[@]}" --ros-args --params-file "$logs/agents.yaml" \
+        "${launch[@]}" furniture_dsm.ros.agent_container "${group[@]}" --ros-args --params-file "$logs/agents.yaml" \
             "${agent_operator_args[@]}" >"$log" 2>&1 &
     fi
     pids+=("$!")

@@ -68,8 +68,15 @@ def test_an_allowed_operator_gets_shared_control_of_every_bed(lockstep_run):
 
 
 def test_no_process_is_left_behind(lockstep_run):
+    """Neither the processes started with the bag's path nor the preload server and the agents it forked
+    (their command line is the server's, which names its socket)."""
     _, bag = lockstep_run
     assert processes_mentioning(str(bag)) == {}
+    log = (Path(f"{bag}.logs") / "preload.log").read_text()
+    socket_path = log.split("ready after", 1)[1].split(", ", 1)[1].split(")", 1)[0]
+    assert socket_path.endswith("preload.sock") and processes_mentioning(socket_path) == {}
+    assert f"SIGTERM: stopping; {len(AGENTS)} agent process(es) started" in log  # every agent was forked by it
+    assert not Path(socket_path).exists()
 
 
 def test_bag_reads_back_with_rosbags(lockstep_run):

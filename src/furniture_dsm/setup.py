@@ -40,6 +40,8 @@ setup(
             "agent_node = furniture_dsm.ros.agent_node:main",
             "agent_container = furniture_dsm.ros.agent_container:main",
             "ward_relay = furniture_dsm.ros.ward_relay:main",
+            "agent_preload = furniture_dsm.ros.preload:main",
+            "agent_spawn = furniture_dsm.ros.spawn:main",
         ],
     },
 )

@@ -6,15 +6,19 @@ processes. No rclpy here: processes are started with ``python -m`` and watched t
 - :class:`RunProcesses` starts ``sim_node`` and the agents of a planned scenario
   (``furniture_sim.run_support plan`` writes the agents' parameters file) in the environment
   given (ROS_DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), waits for the run to start,
-  samples CPU and memory of every process, and stops everything (SIGTERM, then SIGKILL).
+  samples CPU and memory of every process, and stops everything (SIGTERM, then SIGKILL). The
+  agent processes are forked by a preloaded server (:mod:`furniture_dsm.ros.preload`, each agent
+  still a process of its own) unless ``preload=False``.
 - :func:`cpu_seconds`, :func:`rss_mib`, :func:`thread_cpu`: what ``/proc`` says of a process.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
+import tempfile
 import sys
 import time
 from dataclasses import dataclass, field
@@ -28,6 +32,15 @@ CLK_TCK = os.sysconf("SC_CLK_TCK")
 STOP_TIMEOUT_S = 20.0
 #: The simulator's log line when the run starts.
 STARTED_LINE = "run starts"
+#: The simulator's log line when its node is up (then the agents start: on 2 cores, 30 agents starting
+#: beside it would leave it a fifteenth of the CPU for its own start).
+READY_LINE = "; waiting for "
+#: How long the simulator may take to be up before the agents start anyway (s).
+SIM_READY_TIMEOUT_S = 60.0
+#: How long the preload server may take to be ready (s) before the agents start the ordinary way.
+PRELOAD_READY_TIMEOUT_S = 60.0
+# the names furniture_dsm.ros.spawn reads (not imported: no furniture_dsm import here)
+_SOCKET_ENV, _PID_FILE_ENV = "FURNITURE_PRELOAD_SOCKET", "FURNITURE_AGENT_PID_FILE"
 
 
 def _stat_fields(path: Path) -> Optional[list]:
@@ -101,7 +114,10 @@ class RunProcesses:
         ``furniture_dsm.ros.agent_container`` with that many agents each.
     sim_params : more ``-p key:=value`` of the simulator (e.g. ``timeout_s``, ``bag``).
     wrap : process label -> words that replace ``-m`` in its command line (e.g. a timing wrapper
-        script and its output: ``python SCRIPT OUT MODULE ARGS...``).
+        script and its output: ``python SCRIPT OUT MODULE ARGS...``); a wrapped process starts the
+        ordinary way.
+    preload : fork the agent processes from a preloaded server (furniture_dsm.ros.preload): the same
+        processes, up in a fraction of the time; False: each starts the ordinary way.
     """
 
     scenario: Path
@@ -113,6 +129,7 @@ class RunProcesses:
     sim_params: Mapping[str, object] = field(default_factory=dict)
     wrap: Mapping[str, Sequence[str]] = field(default_factory=dict)
     python: str = sys.executable
+    preload: bool = True
 
     def __post_init__(self):
         self.logs = Path(self.logs)
@@ -123,6 +140,9 @@ class RunProcesses:
         #: process label -> the agents it runs
         self.groups: dict[str, list[str]] = {}
         self._files: list = []
+        #: the preload server, and the private directory of its socket
+        self.preloader: Optional[subprocess.Popen] = None
+        self._socket_dir: Optional[str] = None
 
     # -- start --------------------------------------------------------------------------------
 
@@ -144,25 +164,61 @@ class RunProcesses:
         return [self.python, "-m", "furniture_dsm.ros.agent_container", *group, "--ros-args",
                 "--params-file", str(self.agents_file)]
 
+    def _start_preloader(self) -> Optional[str]:
+        """Start the preload server and wait until it is ready; its socket, or None (agents start the
+        ordinary way; said in ``preload.log``)."""
+        self._socket_dir = tempfile.mkdtemp(prefix="fdsm-")  # private (0700), and short: a socket path has 108 bytes
+        path = os.path.join(self._socket_dir, "preload.sock")
+        log = self._open_log("preload")
+        self.preloader = subprocess.Popen([self.python, "-m", "furniture_dsm.ros.preload", path],
+                                          stdout=subprocess.DEVNULL, stderr=log, env=dict(self.env))
+        deadline = time.monotonic() + PRELOAD_READY_TIMEOUT_S
+        while time.monotonic() < deadline and self.preloader.poll() is None:
+            if os.path.exists(path):
+                return path
+            time.sleep(0.05)
+        log.write(f"processes: the preload server was not ready after {PRELOAD_READY_TIMEOUT_S:g} s: agents start "
+                  "the ordinary way\n")
+        log.flush()
+        return None
+
+    def agent_pid(self, label: str) -> Optional[int]:
+        """The pid of the agent process ``label`` (forked by the preload server: not its stand-in's)."""
+        p = self.procs.get(label)
+        if p is None:
+            return None
+        try:
+            return int((self.logs / f"{label}.pid").read_text())
+        except (OSError, ValueError):
+            return p.pid
+
     def agent_groups(self) -> list[list[str]]:
         """The agents of each agent process, in start order."""
         return agent_groups(self.names, self.per_process)
 
     def start(self) -> None:
-        """Start the simulator, then the agent processes."""
+        """Start the simulator (and the preload server), then the agent processes once it is up."""
         args = [self.python, "-m", "furniture_sim.node.sim_node", "--ros-args", "-p", f"scenario:={self.scenario}",
                 "-p", "mode:=realtime"]
         for k, v in self.sim_params.items():
             args += ["-p", f"{k}:={v}"]
         self.sim = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=self._open_log("sim"), env=dict(self.env))
         self.procs["sim_node"] = self.sim
+        socket_path = self._start_preloader() if self.preload else None
+        deadline = time.monotonic() + SIM_READY_TIMEOUT_S
+        while READY_LINE not in self.sim_log() and self.sim.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
         for group in self.agent_groups():
             label = self.label(group)
             cmd = self.agent_command(group)
+            env = dict(self.env)
             if label in self.wrap:
                 cmd = [cmd[0], *self.wrap[label], *cmd[2:]]
+            elif socket_path is not None:  # python -m spawn MODULE ARGS: forked by the server
+                cmd = [cmd[0], "-m", "furniture_dsm.ros.spawn", *cmd[2:]]
+                env.update({_SOCKET_ENV: socket_path, _PID_FILE_ENV: str(self.logs / f"{label}.pid")})
             self.procs[label] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL,
-                                                 stderr=self._open_log(label), env=dict(self.env))
+                                                 stderr=self._open_log(label), env=env)
             self.groups[label] = list(group)
 
     def sim_log(self) -> str:
@@ -189,7 +245,8 @@ class RunProcesses:
         for label, p in self.procs.items():
             if p.poll() is not None:
                 continue
-            c, r = cpu_seconds(p.pid), rss_mib(p.pid)
+            pid = self.agent_pid(label)
+            c, r = cpu_seconds(pid), rss_mib(pid)
             if c is not None and r is not None:
                 out[label] = Sample(t, c, r)
         return out
@@ -207,6 +264,7 @@ class RunProcesses:
         if labels is None:
             status = self.stop([k for k in self.procs if k != "sim_node"], sig)
             status.update(self.stop(["sim_node"], sig))
+            self._stop_preloader()
             return status
         status: dict[str, object] = {}
         for label in labels:
@@ -225,9 +283,19 @@ class RunProcesses:
                 status[label] = "killed"
         return status
 
+    def _stop_preloader(self) -> None:
+        p = self.preloader
+        if p is not None and p.poll() is None:
+            p.terminate()
+            try:
+                p.wait(timeout=STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=STOP_TIMEOUT_S)
+
     def close(self) -> None:
         """Kill what is left and close the logs."""
-        for p in self.procs.values():
+        for p in [*self.procs.values(), *([self.preloader] if self.preloader is not None else [])]:
             if p.poll() is None:
                 p.kill()
                 try:
@@ -237,6 +305,9 @@ class RunProcesses:
         for f in self._files:
             f.close()
         self._files.clear()
+        if self._socket_dir is not None:
+            shutil.rmtree(self._socket_dir, ignore_errors=True)
+            self._socket_dir = None
 
     def __enter__(self) -> "RunProcesses":
         self.start()

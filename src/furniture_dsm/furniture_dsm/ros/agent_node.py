@@ -56,6 +56,7 @@ from ..agent.core import (AGENT_PARAMETERS, DESCRIPTION_MIN_PERIOD_S, AgentConfi
 from ..agent.health import AgentHealth
 from ..agent.operator import ANY_OPERATOR, OperatorInput
 from ..errors import ConfigError, bounded
+from ..scenario import NAME_PATTERN
 from ..law.controller import warm_up
 from ..law.inputs import check_state
 from ..sources import FOREIGN, REBOUND, Claimants, SourceTable
@@ -111,7 +112,9 @@ class AgentNode(Node):
     def __init__(self, name: Optional[str] = None, *, context=None,
                  parameter_overrides: Optional[Sequence[Parameter]] = None, cli_args=None,
                  topics: Optional[TopicList] = None):
-        namespace = f"/{name}" if name and rc.agent_of_topic(f"/{name}/x", "x") else None
+        # an invalid name is not made a namespace (rclpy would raise its own traceback): _setup's check
+        # of the name parameter gives the one-line error
+        namespace = f"/{name}" if name and NAME_PATTERN.match(name) else None
         super().__init__("agent", namespace=namespace, context=context, cli_args=cli_args,
                          parameter_overrides=list(parameter_overrides or []))
         self._topics = topics
