@@ -9,7 +9,8 @@ intruder's node would be). Run as a process of its own:
     python tests/outside_node.py ward --node ward_spoofer --name bed2 --x 50 --y 50 --hz 20   # a spoofed ward state
 
 Every publisher has rclpy's default QoS (reliable, volatile, depth 10) except descriptions and
-footprints, which are latched (transient local, depth 1) as the description topics are. It prints
+footprints, which are latched (transient local, depth 1) as the description topics are (a description
+goes out on /<name>/description and on /ward/descriptions, as an agent's does). It prints
 ``ready`` once its publishers have been created, and publishes until ``--seconds`` have passed.
 """
 
@@ -80,14 +81,18 @@ def _run(argv) -> int:
             pub.publish(msg)
             time.sleep(1.0 / args.hz)
         return 0
-    desc = node.create_publisher(AgentDescription, f"/{args.name}/description", LATCHED)
+    # on the body's own topic and on the shared one the agents read (as an agent publishes its own)
+    descs = [node.create_publisher(AgentDescription, topic, LATCHED)
+             for topic in (f"/{args.name}/description", "/ward/descriptions")]
     description = _description(args.name, 0.3, args.priority, args.pad_bytes)
-    desc.publish(description)
+    for desc in descs:
+        desc.publish(description)
     if args.kind == "description":  # again and again, at --hz
         print("ready", flush=True)
         while time.monotonic() < end:
             time.sleep(1.0 / args.hz)
-            desc.publish(description)
+            for desc in descs:
+                desc.publish(description)
         return 0
     footprint = node.create_publisher(PolygonStamped, f"/{args.name}/footprint", LATCHED)
     poly = PolygonStamped()

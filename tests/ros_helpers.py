@@ -258,3 +258,25 @@ class PeerOdometry:
 
     def get_subscription_count(self) -> int:
         return self.ward.get_subscription_count()
+
+
+class Describer:
+    """A hand-made description of body ``name``, published as an agent publishes its own: on
+    ``/<name>/description`` (where the graph shows the agent) and on ``/ward/descriptions`` (where the
+    agents read it), both latched."""
+
+    def __init__(self, node: Node, name: str):
+        from furniture_dsm.ros.convert import WARD_DESCRIPTIONS_TOPIC, agent_topic
+        from furniture_dsm.ros.qos import LATCHED_QOS
+        from furniture_msgs.msg import AgentDescription
+
+        self.publishers = [node.create_publisher(AgentDescription, topic, LATCHED_QOS)
+                           for topic in (agent_topic(name, "description"), WARD_DESCRIPTIONS_TOPIC)]
+
+    def publish(self, msg) -> None:
+        for pub in self.publishers:
+            pub.publish(msg)
+
+    def get_subscription_count(self) -> int:
+        """The readers of /ward/descriptions matched."""
+        return self.publishers[1].get_subscription_count()

@@ -180,14 +180,18 @@ def test_run_scenario_bad_params_file_exits_2_and_writes_nothing(repo_root, thre
 
 
 def _bed1_and_bed2(probe):
-    """The probe's publishers of /bed1/odom, bed2's state (in the ward state) and /bed2/description, bed2
-    described as a 2 m x 1 m bed of priority 1."""
+    """The probe's publishers of /bed1/odom, bed2's state (in the ward state) and bed2's description (on
+    /bed2/description, where the graph shows bed2, and on /ward/descriptions, where the agents read it: the
+    one returned), bed2 described as a 2 m x 1 m bed of priority 1."""
     from ros_helpers import FakeWard, PeerOdometry
 
     odom1 = probe.node.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
     odom2 = PeerOdometry(FakeWard(probe.node))
-    desc2 = probe.node.create_publisher(AgentDescription, "/bed2/description", LATCHED_QOS)
-    desc2.publish(rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 1.0))
+    own = probe.node.create_publisher(AgentDescription, "/bed2/description", LATCHED_QOS)
+    desc2 = probe.node.create_publisher(AgentDescription, rc.WARD_DESCRIPTIONS_TOPIC, LATCHED_QOS)
+    for pub in (own, desc2):
+        pub.publish(rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 1.0))
+    probe.keep = getattr(probe, "keep", []) + [own]
     return odom1, odom2, desc2
 
 
@@ -256,12 +260,14 @@ def test_bad_messages_are_dropped_and_commands_stay_finite_and_bounded(ros):
             setattr(msg, key, value)
         return msg
 
-    for msg, key in ((bad_description(protocol_version=rc.PROTOCOL_VERSION + 1), "/bed2/description: protocol_version"),
-                     (bad_description(dimensions=[-2.0, 1.0]), "/bed2/description: length"),
-                     (bad_description(header=rc.description_msg("bed9", Rectangle(2.0, 1.0, 0.9), 1.0).header),
-                      "/bed2/description: header.frame_id"),
-                     (bad_description(shape="hexagon"), "/bed2/description: shape"),
-                     (rc.description_msg("bed2", Rectangle(3.0, 1.0, 0.9), 1.0), "/bed2/description: footprint")):
+    nameless = bad_description()
+    nameless.header.frame_id = "base_link"  # whose? (the shared topic names the body by its frame)
+    for msg, key in ((bad_description(protocol_version=rc.PROTOCOL_VERSION + 1),
+                      "/ward/descriptions[bed2]: protocol_version"),
+                     (bad_description(dimensions=[-2.0, 1.0]), "/ward/descriptions[bed2]: length"),
+                     (nameless, "/ward/descriptions: header.frame_id"),
+                     (bad_description(shape="hexagon"), "/ward/descriptions[bed2]: shape"),
+                     (rc.description_msg("bed2", Rectangle(3.0, 1.0, 0.9), 1.0), "/ward/descriptions[bed2]: footprint")):
         count = agent.stats["rejected"].get(key, 0)
         desc2.publish(msg)
         assert ros.spin_until(lambda key=key, count=count: agent.stats["rejected"].get(key, 0) > count, 10.0), key

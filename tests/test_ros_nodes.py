@@ -25,7 +25,7 @@ from furniture_dsm.law import Circle, Rectangle
 from furniture_sim.bag import read_bag
 from furniture_sim.node.sim_node import SimNode
 
-from ros_helpers import FakeWard, PeerOdometry, start_run
+from ros_helpers import Describer, FakeWard, PeerOdometry, start_run
 
 pytestmark = pytest.mark.ros
 
@@ -133,7 +133,7 @@ def test_realtime_neighbours_cost_the_executor_nothing_and_a_new_priority_is_sti
     a = _agent(ros, "alpha", **BED, discovery_period_s=0.1)
     before = (len(list(a.subscriptions)), len(list(a.waitables)))
     others = [ros.node(f"n{k}_agent") for k in range(3)]
-    pubs = [n.create_publisher(AgentDescription, f"/n{k}/description", LATCHED_QOS) for k, n in enumerate(others)]
+    pubs = [Describer(n, f"n{k}") for k, n in enumerate(others)]
     odoms = [n.create_publisher(Odometry, f"/n{k}/odom", STATE_QOS) for k, n in enumerate(others)]
     for k, pub in enumerate(pubs):
         pub.publish(rc.description_msg(f"n{k}", Circle(0.3, 0.5), 1.0))
@@ -150,7 +150,7 @@ def test_a_body_is_avoided_while_the_ward_state_holds_it(ros):
     no longer holds it either, it is dropped."""
     a = _agent(ros, "alpha", **BED, discovery_period_s=0.1)
     desc_node, ward = ros.node("beta_agent"), FakeWard(ros.node("probe"))
-    desc = desc_node.create_publisher(AgentDescription, "/beta/description", LATCHED_QOS)
+    desc = Describer(desc_node, "beta")
     desc.publish(rc.description_msg("beta", Circle(0.3, 0.5), 1.0))
     assert ros.spin_until(lambda: a.peers.get("beta") is not None and a.peers.get("beta").footprint is not None
                           and ward.get_subscription_count() > 0, 10.0)
@@ -339,7 +339,7 @@ def test_realtime_command_older_than_timeout_counts_as_zero(ros, tmp_path):
         Parameter("cmd_timeout_s", value=0.2), Parameter("startup_timeout_s", value=20.0),
         Parameter("max_linear_acceleration", value=0.0)]))  # the command applies at once
     probe = ros.node("bed1_fake")  # stands in for the agent: one command, then silence
-    desc = probe.create_publisher(AgentDescription, "/bed1/description", LATCHED_QOS)
+    desc = Describer(probe, "bed1")
     cmd = probe.create_publisher(Twist, "/bed1/cmd_vel", COMMAND_QOS)
     desc.publish(rc.description_msg("bed1", sim.config.scenario.agent("bed1").footprint, 1.0,
                                     cmd_vel_gid=publisher_gid(cmd)))
@@ -373,7 +373,7 @@ def _fake_world(ros, agent, peer="bed2"):
     """A probe standing in for a simulator: bed1's odometry, a neighbour's state (its ward state), bed1's
     commands."""
     probe = ros.node("probe")
-    desc = probe.create_publisher(AgentDescription, f"/{peer}/description", LATCHED_QOS)
+    desc = Describer(probe, peer)
     desc.publish(rc.description_msg(peer, Circle(0.3, 0.5), 1.0))
     odom1 = probe.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
     odom2 = PeerOdometry(FakeWard(probe))
@@ -505,8 +505,11 @@ def test_an_agent_takes_a_neighbours_description_from_its_agent_not_from_a_stran
     stuck and any later priority was obeyed."""
     bed1 = _agent(ros, "bed1", **BED, discovery_period_s=0.1)
     stranger = ros.node("stranger")
-    spoof = stranger.create_publisher(AgentDescription, "/bed2/description", LATCHED_QOS)
-    spoof.publish(rc.description_msg("bed2", Circle(0.1, 0.0), 1000.0))
+    # where the graph shows bed2, and where the agents read descriptions
+    shown = stranger.create_publisher(AgentDescription, "/bed2/description", LATCHED_QOS)
+    spoof = stranger.create_publisher(AgentDescription, rc.WARD_DESCRIPTIONS_TOPIC, LATCHED_QOS)
+    for pub in (shown, spoof):
+        pub.publish(rc.description_msg("bed2", Circle(0.1, 0.0), 1000.0))
     assert ros.spin_until(lambda: bed1.peers.get("bed2") is not None and bed1.peers.get("bed2").priority == 1000.0,
                           10.0)
     _agent(ros, "bed2", **BED, priority=2.0, discovery_period_s=0.1)
@@ -514,5 +517,5 @@ def test_an_agent_takes_a_neighbours_description_from_its_agent_not_from_a_stran
     assert bed1.peers.get("bed2").priority == 2.0
     for _ in range(3):
         spoof.publish(rc.description_msg("bed2", Circle(0.1, 0.0), 1000.0))
-    assert ros.spin_until(lambda: bed1.stats["foreign"].get("/bed2/description", 0) >= 3, 10.0)
+    assert ros.spin_until(lambda: bed1.stats["foreign"].get("/ward/descriptions[bed2]", 0) >= 3, 10.0)
     assert bed1.peers.get("bed2").priority == 2.0 and bed1.peers.get("bed2").footprint.kind == "rectangle"

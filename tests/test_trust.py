@@ -137,7 +137,7 @@ def test_an_absurd_description_is_dropped_named_and_every_bed_arrives(repo_root,
     logs = bag.parent / "run.logs"
     for n in ("bed1", "bed2", "bed3"):
         text = (logs / f"{n}.log").read_text()
-        assert re.search(r"ignoring description: /ghost/description: priority: 1e\+10 is outside", text), n
+        assert re.search(r"ignoring description: /ward/descriptions\[ghost\]: priority: 1e\+10 is outside", text), n
         assert "input check" not in text  # the law never had to stop on it
 
 

@@ -69,7 +69,7 @@ from .identity import IdentifiedSubscription, gid_text, publisher_gid
 from .odometry import OdometryReader
 from .peers import PeerInbox
 from .qos import (COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, LATCHED_SUBSCRIPTION_QOS, ODOM_SUBSCRIPTION_QOS,
-                  OPERATOR_SUBSCRIPTION_QOS, STATE_QOS)
+                  OPERATOR_SUBSCRIPTION_QOS, STATE_QOS, WARD_DESCRIPTIONS_SUBSCRIPTION_QOS, ward_descriptions_qos)
 from .run_status import RUN_TOPIC, parse_run
 from .ward_state import WARD_STATE_TOPIC, ward_state_arrays
 from .runtime import run_node
@@ -164,7 +164,9 @@ class AgentNode(Node):
         self._stopped = False
         #: Why the simulator ended the run (its /furniture_sim/run), None while it runs.
         self._run_ended: Optional[str] = None
-        self._peer_subs: dict[str, list] = {}
+        #: The neighbours followed: present in the graph (a /<x>/description with a publisher) or still sending
+        #: states; their descriptions come on /ward/descriptions (rc.WARD_DESCRIPTIONS_TOPIC).
+        self._followed: set[str] = set()
         self._identified: list[IdentifiedSubscription] = []
         self._odom_reader: Optional[OdometryReader] = None  # the own odometry's
         #: The bodies of the last ward state taken (None before the first): a described neighbour
@@ -202,6 +204,9 @@ class AgentNode(Node):
 
         n = self.agent_name
         self._desc_pub = self.create_publisher(AgentDescription, rc.agent_topic(n, "description"), LATCHED_QOS)
+        # the same description on the shared topic, the one the neighbours read (O(N) endpoints in the ward)
+        self._ward_desc_pub = self.create_publisher(AgentDescription, rc.WARD_DESCRIPTIONS_TOPIC,
+                                                    ward_descriptions_qos(1))
         self._footprint_pub = self.create_publisher(PolygonStamped, rc.agent_topic(n, "footprint"), LATCHED_QOS)
         self._cmd_pub = self.create_publisher(Twist, rc.agent_topic(n, "cmd_vel"), COMMAND_QOS)
         #: The GID of this agent's cmd_vel publisher, announced in its description.
@@ -210,8 +215,10 @@ class AgentNode(Node):
         self._identify(Odometry, rc.agent_topic(n, "odom"), self._on_own_odom, source_time=True)
         self.create_subscription(PoseStamped, rc.agent_topic(n, "goal"), self._on_goal, STATE_QOS, raw=True)
         self._identify(String, RUN_TOPIC, self._on_run, LATCHED_SUBSCRIPTION_QOS)
-        if self._inbox is None:  # lockstep: one callback per ward state; realtime: the inbox holds it
+        if self._inbox is None:  # lockstep: one callback per ward state and description; realtime: the inbox
             self._identify(WardState, WARD_STATE_TOPIC, self._on_ward_state)
+            self._identify(AgentDescription, rc.WARD_DESCRIPTIONS_TOPIC, self._on_shared_description,
+                           WARD_DESCRIPTIONS_SUBSCRIPTION_QOS)
         #: Shared control: the operator's twist, while it comes, sets the goal the law aims at.
         self.operator = OperatorInput(cfg.operator_timeout_s)
         if cfg.operators:
@@ -262,8 +269,10 @@ class AgentNode(Node):
         """The latched description (with ``priority``: default the current effective one)."""
         priority = self.urgency.priority if priority is None else float(priority)
         stamp_ns = max(0, self.stats["last_stamp_ns"])  # the latest state's (simulated) time
-        self._desc_pub.publish(rc.description_msg(self.agent_name, self.config.footprint, priority,
-                                                  self.config.algorithm, stamp_ns, self.cmd_vel_gid))
+        msg = rc.description_msg(self.agent_name, self.config.footprint, priority, self.config.algorithm, stamp_ns,
+                                 self.cmd_vel_gid)
+        self._desc_pub.publish(msg)
+        self._ward_desc_pub.publish(msg)
         self._published_priority = priority
         self.stats["descriptions"] += 1
         if footprint:
@@ -282,12 +291,15 @@ class AgentNode(Node):
             self.get_logger().warning(bounded(text) + (f" ({held} more like it in the last {WARNING_PERIOD_S:g} s)"
                                                        if held else ""))
 
-    def _foreign(self, topic: str, gid: bytes, what: str, why: Optional[str] = None) -> None:
-        """A message of ``topic`` from another publisher than the one it is taken from: ignored, counted, warned
-        (``why``: the reason, default: the topic is taken from another publisher)."""
+    def _foreign(self, topic: str, gid: bytes, what: str, why: Optional[str] = None,
+                 count_as: Optional[str] = None) -> None:
+        """A message of ``topic`` from another publisher than the one it is taken from: ignored, counted (under
+        ``count_as``, default the topic), warned (``why``: the reason, default: the topic is taken from another
+        publisher)."""
         foreign = self.stats["foreign"]
-        foreign[topic] = foreign.get(topic, 0) + 1
-        key = f"{topic}: foreign"
+        counted = count_as or topic
+        foreign[counted] = foreign.get(counted, 0) + 1
+        key = f"{counted}: foreign"
         if self._throttle.would_say(key, self._now_s()):
             node = self.graph.node_of(topic, gid) or "a node the graph does not know yet"
             bound = self.odom_sources.bound(topic) or self.descriptions.table.bound(topic)
@@ -504,24 +516,39 @@ class AgentNode(Node):
         elif not rebound:
             self.stats["out_of_order"] += 1
 
-    def _on_peer_description(self, name: str, data: bytes, gid: bytes) -> None:
-        topic = rc.agent_topic(name, "description")
+    @staticmethod
+    def _description_key(name: str) -> str:
+        """How ``name``'s description is named in tables, counters and warnings: ``/ward/descriptions[name]``."""
+        return f"{rc.WARD_DESCRIPTIONS_TOPIC}[{name}]"
+
+    def _on_shared_description(self, data: bytes, gid: bytes) -> None:
+        """A description on /ward/descriptions: whose it is says its header.frame_id; whether its publisher
+        may say so, :meth:`_settle` (the same check as for a description of its own topic)."""
+        topic = rc.WARD_DESCRIPTIONS_TOPIC
+        key = topic
         try:
-            desc = rc.decode(data, "description", AgentDescription, topic,
-                             lambda m: rc.description_from_msg(m, name, topic, self.config.params.inputs))
+            def parse(m):
+                nonlocal key
+                name = rc.description_name(m, topic)
+                key = self._description_key(name)
+                return name, rc.description_from_msg(m, name, key, self.config.params.inputs)
+
+            name, desc = rc.decode(data, "description", AgentDescription, topic, parse)
         except ConfigError as exc:
-            self._warn(f"{topic}: {exc.field}", f"ignoring description: {exc}")
+            self._warn(f"{key}: {exc.field}", f"ignoring description: {exc}")
             return
+        if name == self.agent_name:
+            return  # its own (or a stranger's claim to be it: the simulator polices its cmd_vel)
         self.descriptions.add(name, gid, desc)
-        self._settle(name, arrived=gid)
+        if name in self._followed:  # else settled when the graph shows it (_discover)
+            self._settle(name, arrived=gid)
 
     def _verified(self, name: str, gid: bytes) -> bool:
         """The publisher ``gid`` of ``name``'s description is who it should be: the node the convention
         gives ``name``'s agent (``/<name>/agent``), announcing a cmd_vel publisher the graph shows for
         that node; or the node that publishes ``name``'s odometry (the simulator, for a body nobody
         controls). Unknown to the graph yet: not verified."""
-        topic = rc.agent_topic(name, "description")
-        node = self.graph.node_of(topic, gid)
+        node = self.graph.node_of(rc.WARD_DESCRIPTIONS_TOPIC, gid)
         if node is None:
             return False
         desc = self.descriptions.get(name, gid)
@@ -535,11 +562,11 @@ class AgentNode(Node):
     def _settle(self, name: str, arrived: Optional[bytes] = None) -> None:
         """Take ``name``'s description from the publisher :func:`furniture_dsm.sources.choose` picks among
         those heard; the one that just ``arrived``, if another, is foreign (ignored, counted, warned)."""
-        topic = rc.agent_topic(name, "description")
+        topic, key = rc.WARD_DESCRIPTIONS_TOPIC, self._description_key(name)
         now = self._now_s()
         chosen, bound, verified = self.descriptions.settle(
-            name, topic, now, lambda g: self._verified(name, g),
-            lambda: self.descriptions.table.replaceable(topic, now, lambda: self.graph.publisher_gids(topic)))
+            name, key, now, lambda g: self._verified(name, g),
+            lambda: self.descriptions.table.replaceable(key, now, lambda: self.graph.publisher_gids(topic)))
         if chosen is None:
             return
         if chosen != bound and bound is not None:
@@ -548,16 +575,17 @@ class AgentNode(Node):
                 f"({'verified' if verified else 'the previous publisher is gone'}), not from "
                 f"{self.graph.node_of(topic, bound) or gid_text(bound)}")
         if arrived is not None and arrived != chosen:
-            self._foreign(topic, arrived, "a description")
+            self._foreign(topic, arrived, f"a description of {name}",
+                          f"{name}'s is taken from {self.graph.node_of(topic, chosen) or 'its first publisher'}", key)
             if chosen == bound:
                 return
         desc = self.descriptions.get(name, chosen)
         self._expect_states(name)
         try:
-            changed = self.peers.describe(name, desc.footprint, desc.priority, topic,
+            changed = self.peers.describe(name, desc.footprint, desc.priority, key,
                                           replace=chosen != bound and bound is not None)
         except ConfigError as exc:
-            self._warn(f"{topic}: {exc.field}", f"ignoring description: {exc}")
+            self._warn(f"{key}: {exc.field}", f"ignoring description: {exc}")
             return
         if changed:
             self.get_logger().info(f"neighbour {name}: {desc.footprint.kind}, margin {desc.footprint.margin:g} m, "
@@ -635,28 +663,21 @@ class AgentNode(Node):
         neither its description nor its odometry has a publisher any more: a body whose agent
         process died but whose odometry is still reported is still there, and still avoided.
         """
-        alive = self.graph.agents(known=self._peer_subs, exclude=self.agent_name, publishing=self._publishing)
-        for other in sorted(alive - set(self._peer_subs)):
-            if self._inbox is not None:  # realtime: read when answering and at every discovery period
-                self._peer_subs[other] = [self._inbox.add_description(other)]
-            else:
-                self._peer_subs[other] = [self._identify(
-                    AgentDescription, rc.agent_topic(other, "description"),
-                    lambda d, g, n=other: self._on_peer_description(n, d, g), LATCHED_SUBSCRIPTION_QOS)]
-        for other in sorted(set(self._peer_subs) - alive):
-            subs = self._peer_subs.pop(other)
-            if self._inbox is not None:
-                self._inbox.remove(other)
-            else:
-                for sub in subs:
-                    self._unidentify(sub)
-            self.descriptions.forget(other, rc.agent_topic(other, "description"))
+        self._drain_descriptions()  # first: a neighbour that just appeared may have described itself already
+        alive = self.graph.agents(known=self._followed, exclude=self.agent_name, publishing=self._publishing)
+        for other in sorted(self._followed - alive):
+            self._followed.discard(other)
+            self.descriptions.forget(other, self._description_key(other))
             if self.peers.forget(other):
                 self.get_logger().info(f"neighbour {other} left")
+        for other in sorted(alive - self._followed):
+            self._followed.add(other)
+            for gid in self.descriptions.gids(other):  # what it (and anyone else) said before the graph showed it
+                self._settle(other, arrived=gid)
         for other in self.descriptions.unsettled():
             # descriptions from several publishers, or from one not verified yet (the graph learns
             # node names late): settled again, e.g. a stranger's before the agent's, or a restarted agent
-            if other in self._peer_subs:
+            if other in self._followed:
                 self._settle(other)
         self._drain_descriptions()
         for other in self.peers.stateless():  # an odometry publisher may have come or gone since
@@ -672,20 +693,18 @@ class AgentNode(Node):
             return
         self._describing = True
         try:
-            self._inbox.drain_descriptions(self._on_peer_description)
+            self._inbox.drain_descriptions(self._on_shared_description)
         finally:
             self._describing = False
 
     def _publishing(self, name: str) -> Optional[bool]:
-        """True if a followed neighbour's description has a publisher matched with this agent's
-        subscription (a local count), or the last ward state holds it (a body whose agent died is
-        still there, and still avoided); None (ask the graph) otherwise."""
-        subs = self._peer_subs.get(name)
-        if not subs:
+        """True if the last ward state holds a followed neighbour (a body whose agent died is still there,
+        and still avoided); None (ask the graph) otherwise."""
+        if name not in self._followed:
             return None
         if self._ward_names is not None and name in self._ward_names:
             return True
-        return True if subs[0].get_publisher_count() > 0 else None
+        return None
 
     def _check_publishers(self) -> None:
         """Report more than one publisher on the own cmd_vel (another node drives this body), odom or the

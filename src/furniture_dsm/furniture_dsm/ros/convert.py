@@ -40,6 +40,7 @@ from ..errors import ConfigError
 from ..law import Shape, quaternion_yaw, shape_from_dict
 from ..law.inputs import check_body
 from ..spec import MAX_QUOTED
+from ..scenario import NAME_PATTERN
 from .cdr import is_plain_little_endian, odometry_fields
 
 __all__ = [
@@ -48,6 +49,8 @@ __all__ = [
     "DESCRIPTION_TYPE",
     "PROTOCOL_VERSION",
     "body_frame",
+    "WARD_DESCRIPTIONS_TOPIC",
+    "description_name",
     "agent_topic",
     "agent_of_topic",
     "ns_to_stamp",
@@ -91,6 +94,31 @@ NS_PER_S = 1_000_000_000
 def body_frame(name: str) -> str:
     """The body frame of agent ``name``: ``<name>/base_link``."""
     return f"{name}/base_link"
+
+
+#: The one topic every description is published on too, and the one agents read them from: each agent
+#: its own, the simulator those of the bodies nobody controls (O(N) endpoints in the ward, not the
+#: N x N of one subscription per neighbour's /<name>/description; docs/scale.md "Descriptions").
+#: Whose a description is: its header.frame_id (<name>/base_link); whether its publisher may say so:
+#: the same check as on /<name>/description (the publisher's node, by GID).
+WARD_DESCRIPTIONS_TOPIC = "/ward/descriptions"
+_BODY_FRAME_SUFFIX = "/base_link"
+
+
+def description_name(msg, source: str = WARD_DESCRIPTIONS_TOPIC) -> str:
+    """The body an ``AgentDescription`` describes, from its ``header.frame_id`` (``<name>/base_link``).
+
+    Raises
+    ------
+    ConfigError
+        ``source: header.frame_id: ...`` when it is not the body frame of an agent name.
+    """
+    frame = str(msg.header.frame_id)
+    name = frame[: -len(_BODY_FRAME_SUFFIX)] if frame.endswith(_BODY_FRAME_SUFFIX) else ""
+    if not NAME_PATTERN.match(name):
+        raise ConfigError(source, "header.frame_id", f"must be <name>/base_link of an agent name, got "
+                          f"{frame[:MAX_QUOTED]!r}")
+    return name
 
 
 def agent_topic(name: str, topic: str) -> str:

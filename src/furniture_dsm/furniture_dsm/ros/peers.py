@@ -12,11 +12,10 @@ its own subscriptions. Every message comes with its publisher's GID
 (:class:`~furniture_dsm.ros.identity.IdentifiedSubscription`), so that the agent takes the ward state
 from its state source alone (:mod:`furniture_dsm.sources`).
 
-The neighbours' descriptions (latched, rarely changing) are held here too and read by
-:meth:`PeerInbox.drain_descriptions` at every answer and every discovery period: a subscription
-in the executor's wait set costs every wake-up of the executor about 7 us whether or not it has
-a message (measured in docs/scale.md), and an agent among N has N - 1 of them; a container of K
-agents K (N - 1).
+The neighbours' descriptions (latched, rarely changing) come on one topic,
+``/ward/descriptions`` (:data:`~furniture_dsm.ros.convert.WARD_DESCRIPTIONS_TOPIC`: one subscription
+instead of N - 1, which at 100 beds took 15 s of discovery, docs/scale.md), held here too and read
+by :meth:`PeerInbox.drain_descriptions` at every answer and every discovery period.
 """
 
 from __future__ import annotations
@@ -25,12 +24,12 @@ from typing import Callable
 
 from rclpy.node import Node
 
-from .convert import agent_topic
+from .convert import WARD_DESCRIPTIONS_TOPIC
 from .identity import IdentifiedSubscription
 from .ward_state import WARD_STATE_TOPIC
 from furniture_msgs.msg import AgentDescription, WardState
 
-from .qos import LATCHED_SUBSCRIPTION_QOS, ODOM_SUBSCRIPTION_QOS
+from .qos import ODOM_SUBSCRIPTION_QOS, WARD_DESCRIPTIONS_SUBSCRIPTION_QOS
 
 __all__ = ["PeerInbox", "INBOX_NODE"]
 
@@ -39,7 +38,7 @@ INBOX_NODE = "agent_inbox"
 
 
 class PeerInbox:
-    """The raw ward-state and description subscriptions of an agent, polled (see the module docstring).
+    """The raw ward-state and descriptions subscriptions of an agent, polled (see the module docstring).
 
     Parameters
     ----------
@@ -49,47 +48,31 @@ class PeerInbox:
     def __init__(self, namespace: str, context=None):
         self._node = Node(INBOX_NODE, namespace=namespace, context=context, enable_rosout=False,
                           start_parameter_services=False)
-        self._descriptions: dict = {}
         self._ward = IdentifiedSubscription(self._node, WardState, WARD_STATE_TOPIC, ODOM_SUBSCRIPTION_QOS, _never)
-
-    def add_description(self, name: str) -> IdentifiedSubscription:
-        """Subscribe to ``/<name>/description`` (latched; raw bytes and publisher GIDs); returns the
-        subscription (for its publisher count)."""
-        if name not in self._descriptions:
-            self._descriptions[name] = IdentifiedSubscription(
-                self._node, AgentDescription, agent_topic(name, "description"), LATCHED_SUBSCRIPTION_QOS, _never)
-        return self._descriptions[name]
-
-    def remove(self, name: str) -> None:
-        """Drop the description subscription of a neighbour that left."""
-        sub = self._descriptions.pop(name, None)
-        if sub is not None:
-            sub.destroy()
+        self._descriptions = IdentifiedSubscription(self._node, AgentDescription, WARD_DESCRIPTIONS_TOPIC,
+                                                    WARD_DESCRIPTIONS_SUBSCRIPTION_QOS, _never)
 
     def drain(self, handle: Callable[[bytes, bytes], object]) -> int:
         """Take every ward state that arrived, oldest first: ``handle(data, gid)`` for each; returns how many."""
-        return _take([(None, self._ward)], lambda _name, data, gid: handle(data, gid))
+        return _take(self._ward, handle)
 
-    def drain_descriptions(self, handle: Callable[[str, bytes, bytes], object]) -> int:
-        """Take every description that arrived: ``handle(name, data, gid)`` for each; returns how many."""
-        return _take(list(self._descriptions.items()), handle)
+    def drain_descriptions(self, handle: Callable[[bytes, bytes], object]) -> int:
+        """Take every description that arrived, oldest first: ``handle(data, gid)`` for each; returns how many."""
+        return _take(self._descriptions, handle)
 
     def destroy(self) -> None:
         """Destroy the inbox node and its subscriptions."""
-        for sub in (self._ward, *self._descriptions.values()):
+        for sub in (self._ward, self._descriptions):
             sub.destroy()
-        self._descriptions.clear()
         self._node.destroy_node()
 
 
-def _take(subs, handle: Callable[[str, bytes, bytes], object]) -> int:
-    """``handle(name, data, gid)`` for every message waiting on ``subs`` (``(name, subscription)``
-    pairs, each subscription's messages oldest first); returns how many."""
+def _take(sub, handle: Callable[[bytes, bytes], object]) -> int:
+    """``handle(data, gid)`` for every message waiting on ``sub``, oldest first; returns how many."""
     count = 0
-    for name, sub in subs:
-        for data, gid, _ in sub.take_data():
-            handle(name, data, gid)
-            count += 1
+    for data, gid, _ in sub.take_data():
+        handle(data, gid)
+        count += 1
     return count
 
 

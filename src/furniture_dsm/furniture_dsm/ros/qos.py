@@ -21,7 +21,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 __all__ = ["LATCHED_QOS", "LATCHED_SUBSCRIPTION_QOS", "STATE_QOS", "ODOM_SUBSCRIPTION_QOS", "COMMAND_QOS", "CMD_SUBSCRIPTION_QOS",
            "OPERATOR_SUBSCRIPTION_QOS", "CLOCK_QOS",
-           "TF_QOS", "DIAGNOSTICS_QOS", "DEFAULT_DEPTH"]
+           "TF_QOS", "DIAGNOSTICS_QOS", "DEFAULT_DEPTH", "WARD_DESCRIPTIONS_DEPTH", "WARD_DESCRIPTIONS_SUBSCRIPTION_QOS",
+           "ward_descriptions_qos"]
 
 #: rclpy's (and rclcpp's) default history depth, ``create_publisher(..., 10)``.
 DEFAULT_DEPTH = 10
@@ -55,3 +56,15 @@ CLOCK_QOS = _profile(DEFAULT_DEPTH, ReliabilityPolicy.RELIABLE, DurabilityPolicy
 TF_QOS = _profile(100, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
 #: /diagnostics: as diagnostic_updater publishes it.
 DIAGNOSTICS_QOS = _profile(DEFAULT_DEPTH, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
+#: /ward/descriptions holds every body's description in one history (a keyless topic): a reader's
+#: depth must hold the burst of a ward joining at once (every writer's latched sample) and the
+#: yield-hdsm republishing between two reads. 1024 descriptions: about 0.3 MB at most.
+WARD_DESCRIPTIONS_DEPTH = 1024
+WARD_DESCRIPTIONS_SUBSCRIPTION_QOS = _profile(WARD_DESCRIPTIONS_DEPTH, ReliabilityPolicy.RELIABLE,
+                                              DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def ward_descriptions_qos(bodies: int = 1) -> QoSProfile:
+    """The profile of a writer on /ward/descriptions speaking for ``bodies`` bodies (an agent 1, the
+    simulator those nobody controls): latched, depth ``bodies``, so that a late reader gets each one's last."""
+    return _profile(max(1, int(bodies)), ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)

@@ -59,7 +59,7 @@ from furniture_dsm.ros.diagnostics import DIAGNOSTICS_PERIOD_S, DIAGNOSTICS_TOPI
 from furniture_dsm.ros.graph import UNKNOWN_NODE, GraphWatcher, TopicList
 from furniture_dsm.ros.identity import IdentifiedSubscription, gid_text
 from furniture_dsm.ros.markers import SceneMarkers
-from furniture_dsm.ros.qos import (CLOCK_QOS, CMD_SUBSCRIPTION_QOS, DIAGNOSTICS_QOS, LATCHED_QOS,
+from furniture_dsm.ros.qos import (ward_descriptions_qos, CLOCK_QOS, CMD_SUBSCRIPTION_QOS, DIAGNOSTICS_QOS, LATCHED_QOS,
                                    LATCHED_SUBSCRIPTION_QOS, ODOM_SUBSCRIPTION_QOS, STATE_QOS, TF_QOS)
 from furniture_dsm.ros.run_status import RUN_TOPIC, RUNNING, ended_text
 from furniture_dsm.ros.runtime import run_node
@@ -188,6 +188,11 @@ class SimNode(Node):
         self.health = SimHealth(f"{self.graph.own_name}: simulator", sc.dt, not cfg.lockstep)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, DIAGNOSTICS_QOS, raw=True)
+        uncontrolled = [a for a in sc.agents if not a.controlled]
+        # the bodies nobody controls, described on /ward/descriptions too (where the agents read them):
+        # one writer, latched with a depth of one per body, so that a late agent gets every one
+        self._ward_desc_pub = (self.create_publisher(AgentDescription, rc.WARD_DESCRIPTIONS_TOPIC,
+                                                     ward_descriptions_qos(len(uncontrolled))) if uncontrolled else None)
         for a in sc.agents:
             if a.controlled:
                 self._subscribe_agent(a.name)
@@ -250,6 +255,7 @@ class SimNode(Node):
             pub.publish(data)
             self._latched_pubs.append(pub)
             self._record(topic, data, 0)
+        self._ward_desc_pub.publish(desc)
 
     def _validate_parameters(self, changed: list[Parameter]) -> SetParametersResult:
         values = parameters.values(self, SIM_PARAMETERS)
