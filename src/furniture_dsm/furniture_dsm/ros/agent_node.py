@@ -77,6 +77,8 @@ from .runtime import run_node
 __all__ = ["AgentNode", "main", "name_from_args"]
 #: At most one warning per kind of bad input (topic and field) per this period (s).
 WARNING_PERIOD_S = 5.0
+#: At most one "neighbour X: ..." line per this many seconds (s); the others are counted in it.
+NEIGHBOUR_LOG_PERIOD_S = 1.0
 #: Where an operator steers the agent (shared control, parameter ``operators``): ``/<name>/operator/cmd_vel``.
 OPERATOR_TOPIC = "operator/cmd_vel"
 #: Realtime: while a state waits for its neighbours' states, look for them every this fraction of
@@ -186,6 +188,7 @@ class AgentNode(Node):
         #: The publisher every odometry is taken from (the simulator), and every neighbour's description.
         self.odom_sources = SourceTable(cfg.source_timeout_s)
         self._throttle = WarningThrottle(WARNING_PERIOD_S)
+        self._neighbour_log = WarningThrottle(NEIGHBOUR_LOG_PERIOD_S)
         self._published_priority = cfg.priority
         self._description_stamp_ns: Optional[int] = None
         #: Counters for tests and diagnostics: ``rejected`` counts dropped bad messages by
@@ -588,8 +591,14 @@ class AgentNode(Node):
             self._warn(f"{key}: {exc.field}", f"ignoring description: {exc}")
             return
         if changed:
-            self.get_logger().info(f"neighbour {name}: {desc.footprint.kind}, margin {desc.footprint.margin:g} m, "
-                                   f"priority {desc.priority:g}", throttle_duration_sec=1.0)
+            # throttled here, before rclpy's logger: every call of it, held back or not, inspects the stack
+            # to find its caller (a millisecond; 10 agents of a container hearing 100 neighbours: seconds)
+            held = self._neighbour_log("described", self._now_s())
+            if held is not None:
+                self.get_logger().info(f"neighbour {name}: {desc.footprint.kind}, margin {desc.footprint.margin:g} m, "
+                                       f"priority {desc.priority:g}"
+                                       + (f" ({held} more neighbours described in the last "
+                                          f"{NEIGHBOUR_LOG_PERIOD_S:g} s)" if held else ""))
         ward = self._last_ward
         if ward is not None and self.peers.get(name).pose is None and name in ward.names:
             self._observe(name, ward, ward.names.index(name))  # its state came before its description

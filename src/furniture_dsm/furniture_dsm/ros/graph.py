@@ -32,6 +32,10 @@ UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 GRAPH_SETTLE_S = 5.0
 #: :meth:`GraphWatcher.node_of` remembers at most this many publishers (then starts over).
 NODE_CACHE_MAX = 100_000
+#: A topic's publishers are asked of the graph at most this often (s) by :meth:`GraphWatcher.node_of`: on
+#: /ward/descriptions (one publisher per body) a ward joining at once would otherwise ask once per
+#: description heard, each answer a hundred endpoints long at 100 beds.
+NODE_QUERY_PERIOD_S = 0.05
 #: A :class:`TopicList` of an agent rescans at least every this many of its discovery periods (2 s
 #: at the default 0.5 s: a body announced by a node already in the graph is avoided that late at most).
 RESCAN_PERIODS = 4
@@ -67,6 +71,23 @@ class TopicList:
         self._changed_at: Optional[float] = None
         self._nodes: Optional[list] = None
         self._topics: list = []
+        #: (topic, publisher GID) -> its node, once the graph named it; topic -> when last asked
+        #: (GraphWatcher.node_of): shared by the agents of a container, as the graph is
+        self.node_of: dict[tuple, str] = {}
+        self.asked: dict[str, float] = {}
+        self._counts: dict[str, int] = {}
+        self._counted_generation = -1
+
+    def publisher_count(self, node, topic: str) -> int:
+        """``node.count_publishers(topic)``, asked once per scan of the topic list (a departed agent is
+        seen at the next scan: within ``rescan_s``)."""
+        if self._counted_generation != self.generation:
+            self._counts.clear()
+            self._counted_generation = self.generation
+        count = self._counts.get(topic)
+        if count is None:
+            count = self._counts[topic] = node.count_publishers(topic)
+        return count
 
     def get(self, node) -> list:
         now = time.monotonic()
@@ -108,8 +129,8 @@ class GraphWatcher:
         self.topics = topics or TopicList()
         self.publishers_max: dict[str, int] = {}
         self.foreign_publishers: dict[str, set] = {}
-        self._node_of: dict[tuple, str] = {}  # (topic, publisher GID) -> its node, once the graph named it
         self._seen_generation = -1  # the topic list's generation when new_scan() last said True
+
 
     @property
     def own_name(self) -> str:
@@ -146,18 +167,22 @@ class GraphWatcher:
         middleware learns an endpoint's node a little after the endpoint itself: until then it names
         it :data:`UNKNOWN_NODE`). Once named, the answer is remembered, also after the publisher left."""
         key = (topic, bytes(gid))
-        node = self._node_of.get(key)
+        known = self.topics.node_of
+        node = known.get(key)
         if node is not None:
             return node
-        node = self.publishers(topic).get(key[1])
-        if node is None or UNKNOWN_NODE in node:
-            return None
-        # an endpoint belongs to one node for life: remembered, as the query walks the whole graph
-        # (1.7 ms per description at 100 agents, docs/scale.md)
-        if len(self._node_of) >= NODE_CACHE_MAX:
-            self._node_of.clear()
-        self._node_of[key] = node
-        return node
+        now = time.monotonic()
+        if now - self.topics.asked.get(topic, -NODE_QUERY_PERIOD_S) < NODE_QUERY_PERIOD_S:
+            return None  # asked a moment ago (by this agent or another of its container): not named yet
+        self.topics.asked[topic] = now
+        # an endpoint belongs to one node for life: every one the graph names is remembered, as the
+        # query walks the whole graph (1.7 ms per description at 100 agents, docs/scale.md)
+        if len(known) >= NODE_CACHE_MAX:
+            known.clear()
+        for g, name in self.publishers(topic).items():
+            if UNKNOWN_NODE not in name:
+                known[(topic, g)] = name
+        return known.get(key)
 
     def agents(self, known: Iterable[str] = (), exclude: Optional[str] = None,
                publishing: Optional[Callable[[str], Optional[bool]]] = None) -> set[str]:
@@ -175,11 +200,11 @@ class GraphWatcher:
             if other is None or other == exclude or self.description_type not in types:
                 continue
             answer = publishing(other) if publishing is not None else None
-            if answer if answer is not None else self.count_publishers(topic) > 0:
+            if answer if answer is not None else self.topics.publisher_count(self._node, topic) > 0:
                 present.add(other)
         for other in set(known) - present - {exclude}:
             answer = publishing(other) if publishing is not None else None
-            if answer if answer is not None else self.count_publishers(agent_topic(other, "odom")) > 0:
+            if answer if answer is not None else self.topics.publisher_count(self._node, agent_topic(other, "odom")) > 0:
                 present.add(other)
         return present
 
