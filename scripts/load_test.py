@@ -14,6 +14,9 @@ and one row gives: realtime factor (simulated time / wall time of the run), miss
 agent (CPU time over the run and mean RSS of the agent processes, divided by their agents), the
 simulator's CPU, the whole run's CPU, converged beds, overlaps and the smallest clearance between
 true footprints (from the simulator's trajectory), and the 1-minute load average before the run.
+Every row is run ``--repeat`` times (default 3) and reported as the median run (by realtime factor),
+with the range of the realtime factor and of the missed deadlines over the runs, and the start-up
+time (from the start of the processes to the simulator's "every agent is up", median).
 ``--extra N:K:RATE`` adds rows at another rate. ``--markdown FILE`` writes the table into FILE
 between the lines ``<!-- load_test table -->`` and ``<!-- /load_test table -->`` (appended if
 absent). Progress goes to stderr.
@@ -412,17 +415,40 @@ def table_row(n: int, per_process: int, rate: float, run_timeout_s: float, work:
     return row
 
 
+def median_row(runs: list) -> dict:
+    """The median run of a row (by realtime factor; the lower middle one for an even count), with the
+    range of the realtime factor and missed deadlines and the median start-up over ``runs``."""
+    ordered = sorted(runs, key=lambda r: r["realtime"])
+    row = dict(ordered[(len(ordered) - 1) // 2])
+    row.update(runs=len(runs), realtime_range=(ordered[0]["realtime"], ordered[-1]["realtime"]),
+               missed_range=(min(r["missed_pct"] for r in runs), max(r["missed_pct"] for r in runs)),
+               startup_s=float(np.median([r["startup_s"] for r in runs])),
+               overlap=any(r["overlap"] for r in runs), converged_min=min(r["converged"] for r in runs),
+               crashed={k: v for r in runs for k, v in r["crashed"].items()})
+    return row
+
+
 def _row_text(r: dict) -> str:
     mode = "1 process per agent" if r["per_process"] == 1 else f"containers of {r['per_process']}"
+    if "runs" in r and r["runs"] > 1:
+        lo, hi = r["realtime_range"]
+        mlo, mhi = r["missed_range"]
+        return (f"| {r['n']} | {mode} | {r['rate_hz']:g} | {100 * r['realtime']:.0f} % ({100 * lo:.0f}-{100 * hi:.0f}) | "
+                f"{r['missed_pct']:.2f} % ({mlo:.2f}-{mhi:.2f}) | {r['startup_s']:.0f} | "
+                f"{r['agent_cpu']:.1f} | {r['agent_rss_mib']:.0f} | {r['sim_cpu']:.0f} | {r['total_cpu']:.0f} | "
+                f"{r['converged']}/{r['n']} (min {r['converged_min']}) | {'yes' if r['overlap'] else 'no'} | "
+                f"{r['min_clearance']:.2f} | {r['load']:.2f} |" + (f" crashed: {r['crashed']}" if r["crashed"] else ""))
     return (f"| {r['n']} | {mode} | {r['rate_hz']:g} | {100 * r['realtime']:.0f} % | {r['missed_pct']:.2f} % | "
+            f"{r['startup_s']:.0f} | "
             f"{r['agent_cpu']:.1f} | {r['agent_rss_mib']:.0f} | {r['sim_cpu']:.0f} | {r['total_cpu']:.0f} | "
             f"{r['converged']}/{r['n']} | {'yes' if r['overlap'] else 'no'} | {r['min_clearance']:.2f} | "
             f"{r['load']:.2f} |" + (f" crashed: {r['crashed']}" if r["crashed"] else ""))
 
 
-TABLE_HEADER = ("| N | agents | Hz | realtime (sim / wall) | missed deadlines | CPU % per agent | RSS MB per agent | "
-                "simulator CPU % | all CPU % | converged | overlap | min clearance (m) | load before |\n"
-                "| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: |")
+TABLE_HEADER = ("| N | agents | Hz | realtime (sim / wall), median (range) | missed deadlines, median (range) | up (s) | "
+                "CPU % per agent | RSS MB per agent | simulator CPU % | all CPU % | converged | overlap | "
+                "min clearance (m) | load before |\n"
+                "| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: |")
 
 
 def table_markdown(rows: list) -> str:
@@ -442,6 +468,7 @@ def table_main() -> int:
     ap.add_argument("--rate", type=float, default=20.0, help="Hz")
     ap.add_argument("--extra", action="append", default=[], help="one more row N:K:RATE (repeatable)")
     ap.add_argument("--run-timeout", type=float, default=120.0, help="wall s after the start at which a run ends")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per row, reported as the median run (default 3)")
     ap.add_argument("--markdown", help="write the table into this file (between its markers)")
     ap.add_argument("--json", help="write the rows here")
     ap.add_argument("--keep", action="store_true", help="keep the runs' files (printed)")
@@ -454,7 +481,10 @@ def table_main() -> int:
     rows = []
     try:
         for i, (n, k, rate) in enumerate(runs):
-            rows.append(table_row(n, k, rate, args.run_timeout, work / f"run{i}_n{n}_k{k}"))
+            repeats = [table_row(n, k, rate, args.run_timeout, work / f"run{i}_n{n}_k{k}_{j}")
+                       for j in range(max(1, args.repeat))]
+            rows.append(median_row(repeats))
+            _progress(f"N={n} K={k}: median of {len(repeats)}: {_row_text(rows[-1])}")
             if args.json:
                 Path(args.json).write_text(json.dumps(rows, indent=2))
     finally:

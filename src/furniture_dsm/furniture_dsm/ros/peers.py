@@ -23,6 +23,8 @@ from __future__ import annotations
 from typing import Callable
 
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.type_description_service import START_TYPE_DESCRIPTION_SERVICE_PARAM
 
 from .convert import WARD_DESCRIPTIONS_TOPIC
 from .identity import IdentifiedSubscription
@@ -46,8 +48,11 @@ class PeerInbox:
     """
 
     def __init__(self, namespace: str, context=None):
+        # no services at all (parameters, type descriptions): every endpoint of every agent is discovered
+        # by every participant, which is what a ward starting at once waits for
         self._node = Node(INBOX_NODE, namespace=namespace, context=context, enable_rosout=False,
-                          start_parameter_services=False)
+                          start_parameter_services=False,
+                          parameter_overrides=[Parameter(START_TYPE_DESCRIPTION_SERVICE_PARAM, value=False)])
         self._ward = IdentifiedSubscription(self._node, WardState, WARD_STATE_TOPIC, ODOM_SUBSCRIPTION_QOS, _never)
         self._descriptions = IdentifiedSubscription(self._node, AgentDescription, WARD_DESCRIPTIONS_TOPIC,
                                                     WARD_DESCRIPTIONS_SUBSCRIPTION_QOS, _never)
