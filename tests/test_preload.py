@@ -65,6 +65,16 @@ def _spawn(path, args, tmp_path, name="client", **kw):
                             stderr=subprocess.STDOUT, env=env, **kw)
 
 
+def _agent_up(path, name, tmp_path, *params):
+    """A stand-in started for agent ``name``, once its forked agent is up: ``(stand-in, agent pid)``."""
+    client = _spawn(path, [AGENT, "--ros-args", "-p", f"name:={name}", *params], tmp_path)
+    pid_file = tmp_path / "client.pid"
+    assert _wait(lambda: pid_file.exists() and pid_file.read_text().strip(), 30.0)
+    agent = int(pid_file.read_text())
+    assert _wait(lambda: f"agent {name}:" in (tmp_path / "client.log").read_text(), 30.0)
+    return client, agent
+
+
 def test_a_bad_parameter_is_the_agent_s_one_line_error_and_exit_status(server, tmp_path):
     _proc, path, _log = server
     client = _spawn(path, [AGENT, "--ros-args", "-p", "name:=1bed"], tmp_path)
@@ -95,11 +105,7 @@ def test_the_agent_is_the_server_s_child_and_stops_on_the_stand_in_s_sigterm(ser
 
 def test_a_stand_in_killed_outright_takes_its_agent_with_it(server, tmp_path):
     _proc, path, _log = server
-    client = _spawn(path, [AGENT, "--ros-args", "-p", "name:=bed2"], tmp_path)
-    pid_file = tmp_path / "client.pid"
-    assert _wait(lambda: pid_file.exists() and pid_file.read_text().strip(), 30.0)
-    agent = int(pid_file.read_text())
-    assert _wait(lambda: "agent bed2:" in (tmp_path / "client.log").read_text(), 30.0)
+    client, agent = _agent_up(path, "bed2", tmp_path)
     client.kill()
     client.wait(timeout=10)
     assert _wait(lambda: not _alive(agent), 15.0), "the agent outlived its stand-in"
@@ -142,11 +148,7 @@ def test_without_a_server_the_stand_in_becomes_the_agent(ros_domain, tmp_path):
 
 def test_the_server_stops_its_agents_when_stopped(server, tmp_path):
     proc, path, log = server
-    client = _spawn(path, [AGENT, "--ros-args", "-p", "name:=bed4"], tmp_path)
-    pid_file = tmp_path / "client.pid"
-    assert _wait(lambda: pid_file.exists() and pid_file.read_text().strip(), 30.0)
-    agent = int(pid_file.read_text())
-    assert _wait(lambda: "agent bed4:" in (tmp_path / "client.log").read_text(), 30.0)
+    client, agent = _agent_up(path, "bed4", tmp_path)
     proc.terminate()
     assert proc.wait(timeout=30) == 0
     assert not _alive(agent) and not path.exists()
