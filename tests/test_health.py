@@ -76,15 +76,24 @@ def _sim_report(h, now, **kw):
 def test_simulator_rate_clipping_foreign_publishers_and_state():
     h = SimHealth("/furniture_sim: simulator", 0.05, realtime=True)
     s = _sim_report(h, 10.0, started=False, waiting_for=["bed1 (no description)"])
-    assert (s.level, s.value("state")) == (WARN, "waiting") and "bed1 (no description)" in s.message
+    assert (s.level, s.value("state")) == (OK, "waiting")  # starting up is information, not a problem
+    assert s.message == "starting: waiting for 1 agent(s): bed1 (no description)"
+    s = SimHealth("x", 0.05, realtime=True).report(0.0, step_index=0, started=False, done=None, foreign_publishers={},
+                                                  waiting_for=[f"bed{i} (no description)" for i in range(30)],
+                                                  interventions={})
+    assert s.level == OK and s.message.endswith("bed2 (no description); 27 more") and len(s.message) < 200
     s = _sim_report(h, 11.0, step_index=20)
     assert s.level == OK and s.value("rate_hz") == "20.00" and s.value("nominal_rate_hz") == "20"
     s = _sim_report(h, 12.0, step_index=30, interventions={"clipped_speed": 4})
-    assert s.level == WARN and s.message == "step rate 10.0 Hz below 20 Hz; 4 commands clipped or zeroed"
-    s = _sim_report(h, 13.0, step_index=50, interventions={"clipped_speed": 4},
+    assert s.level == WARN and s.message == "step rate 10.0 Hz below 20 Hz; 4 commands limited (speed, acceleration)"
+    s = _sim_report(h, 12.5, step_index=40, interventions={"clipped_speed": 6})
+    assert s.level == OK and s.message == "2 commands limited (speed, acceleration)"  # the plant's limits: information
+    s = _sim_report(h, 12.6, step_index=42, interventions={"clipped_speed": 6, "non_finite": 1})
+    assert s.level == WARN and s.message == "1 non-finite commands zeroed"  # an agent's fault: look
+    s = _sim_report(h, 13.0, step_index=50, interventions={"clipped_speed": 6, "non_finite": 1},
                     foreign_publishers={"/bed1/cmd_vel": {"/intruder"}})
     assert s.level == ERROR and s.message == "foreign publishers: /intruder" and s.value("clipped_commands") == "0"
-    assert s.value("clipped_commands_total") == "4" and s.value("clipped_speed_total") == "4"
+    assert s.value("clipped_commands_total") == "7" and s.value("clipped_speed_total") == "6"
     assert _sim_report(h, 14.0, step_index=50, done="converged").value("state") == "ended (converged)"
 
 
@@ -106,3 +115,23 @@ def test_diagnostic_array_round_trip_through_rclpy_and_rosbags():
 def test_levels():
     assert worst([]) == OK and worst([OK, ERROR, WARN]) == ERROR
     assert summarize([]) == (OK, "ok") and summarize([(WARN, "a"), (ERROR, "b")]) == (ERROR, "b; a")
+
+
+def test_the_run_summary_names_the_main_cause_of_each_worst_level_with_counts():
+    """The summary's diagnostics lines: the worst level, in how many reports, and the problem reported most
+    often at that level (numbers aside), not merely the first one."""
+    from furniture_sim.run_support import diagnostics_summary
+
+    def st(name, level, message):
+        return HealthStatus(name, "x", level, message, ())
+
+    lines = diagnostics_summary([
+        st("/bed1/agent: health", WARN, "emergency stop"),
+        st("/bed1/agent: health", WARN, "1 missed deadlines (50 ms); emergency stop"),
+        st("/bed1/agent: health", WARN, "3 missed deadlines (50 ms)"),
+        st("/bed1/agent: health", OK, "ok"),
+        st("/sim: simulator", OK, "starting: waiting for 3 agent(s): a; b; c"),
+        st("/sim: simulator", OK, "ok"),
+    ])
+    assert lines[1:] == ["  /bed1/agent: health: WARN (3/4): 3 missed deadlines (50 ms) (the main cause in 2 of them)",
+                         "  /sim: simulator: OK (2/2)"]

@@ -49,3 +49,23 @@ def test_startup_timeout_and_a_changed_timeout():
     assert gate.poll(110.5) == STARTUP_TIMEOUT
     assert gate.poll(110.5, timeout_s=0.0) is None  # 0: wait forever
     assert gate.poll(1e6) is None
+
+
+def test_the_simulator_loads_its_step_kernels_before_the_start(ros_domain):
+    """The kernels of a step (the convergence test's heading error among them) are loaded when the
+    simulator node is made, not on the run's first tick: loaded there they took 0.75 s, longer than the
+    agents' 0.5 s odometry timeout, and every agent's watchdog stopped it right after the start. In a
+    fresh process (this one has loaded them long ago): none before the node, loaded after it."""
+    import subprocess
+    import sys
+
+    code = ("import rclpy\nfrom rclpy.parameter import Parameter\nfrom furniture_dsm.law import frames\n"
+            "from furniture_sim.node.sim_node import SimNode\n"
+            "before = len(frames._heading_error_ufunc.types)\nrclpy.init()\n"
+            "node = SimNode(parameter_overrides=[Parameter('scenario', value='three_beds'), "
+            "Parameter('mode', value='realtime')])\n"
+            "print(before, len(frames._heading_error_ufunc.types))\nnode.destroy_node()\nrclpy.shutdown()\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    before, after = map(int, out.stdout.split())
+    assert before == 0 and after >= 1

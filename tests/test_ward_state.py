@@ -16,7 +16,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import load_params
-from furniture_dsm.ros.ward_state import WARD_STATE_TOPIC, ward_state_arrays, ward_state_msg
+from furniture_dsm.ros.ward_state import WARD_STATE_TOPIC, ward_state_arrays, ward_state_from_cdr, ward_state_msg
 from furniture_msgs.msg import WardState
 
 INPUTS = load_params().inputs
@@ -64,6 +64,55 @@ def test_a_malformed_ward_state_is_one_line_naming_the_field(change, field):
     with pytest.raises(ConfigError) as err:
         ward_state_arrays(msg, INPUTS)
     assert err.value.field == field and "\n" not in str(err.value)
+
+
+def _same(a, b) -> bool:
+    return ((a.tick, a.stamp_ns, a.names) == (b.tick, b.stamp_ns, b.names)
+            and np.array_equal(a.pose, b.pose, equal_nan=True) and np.array_equal(a.twist, b.twist, equal_nan=True)
+            and np.array_equal(a.stamps_ns, b.stamps_ns)
+            and [(n, str(e)) for n, e in a.dropped] == [(n, str(e)) for n, e in b.dropped])
+
+
+name = st.from_regex(r"[A-Za-z][A-Za-z0-9_]{0,12}", fullmatch=True)
+value = st.floats(allow_nan=True, allow_infinity=True)
+
+
+@given(names=st.lists(name, max_size=30, unique=True), data=st.data(), frame=st.sampled_from(["map", "", "odom", "é"]))
+def test_the_bytes_reader_is_rclpy_s_deserialization_to_the_bit(names, data, frame):
+    """The agents read the ward state from its CDR bytes (furniture_dsm.ros.cdr.ward_state_fields): the same
+    snapshot, the same dropped bodies and the same errors as through rclpy's message object, whatever the
+    values (NaN, inf, beyond the law's bounds), the names and the frame."""
+    n = len(names)
+    pose = data.draw(hnp.arrays(float, (n, 3), elements=value))
+    twist = data.draw(hnp.arrays(float, (n, 3), elements=value))
+    stamps = data.draw(hnp.arrays(np.int64, (n,), elements=st.integers(-2**63, 2**63 - 1)))
+    msg = ward_state_msg(data.draw(st.integers(0, 2**62)), data.draw(st.integers(0, 2**64 - 1)), names, stamps,
+                         pose, twist)
+    msg.header.frame_id = frame
+    if data.draw(st.booleans()) and n:  # arrays of unequal length
+        msg.vy = msg.vy[:-1]
+    raw = serialize_message(msg)
+    try:
+        want = ward_state_arrays(deserialize_message(raw, WardState), INPUTS)
+    except ConfigError as exc:
+        with pytest.raises(ConfigError) as err:
+            ward_state_from_cdr(raw, INPUTS)
+        assert str(err.value) == str(exc)
+    else:
+        assert _same(ward_state_from_cdr(raw, INPUTS), want)
+
+
+@given(st.data())
+def test_truncated_or_garbled_bytes_are_one_malformed_line(data):
+    msg = ward_state_msg(5, 3, ["a", "b", "c"], np.arange(3), np.ones((3, 3)), np.zeros((3, 3)))
+    raw = bytearray(serialize_message(msg))
+    cut = data.draw(st.integers(5, len(raw) - 1))
+    garbled = bytes(raw[:cut]) if data.draw(st.booleans()) else bytes(
+        b ^ data.draw(st.integers(0, 255)) if i >= 4 and data.draw(st.booleans()) else b for i, b in enumerate(raw))
+    try:
+        ward_state_from_cdr(garbled, INPUTS)
+    except ConfigError as err:
+        assert "\n" not in str(err) and str(err).startswith("/ward/state: ")
 
 
 # -- over ROS ----------------------------------------------------------------------------------------------

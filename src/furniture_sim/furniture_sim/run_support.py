@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import math
 import sys
 from pathlib import Path
@@ -128,32 +129,43 @@ def check_security(keystore: str, names: Sequence[str], timeout_s: float = 60.0)
 
 
 def diagnostics_lines(bag: str) -> list[str]:
-    """What every node reported on ``/diagnostics`` during the run: per status, the worst level seen,
-    for how many reports, and the first message at that level."""
-    from furniture_dsm.health import LEVEL_NAMES, OK
+    """What every node reported on ``/diagnostics`` during the run (:func:`diagnostics_summary` of the bag's)."""
     from furniture_dsm.ros.diagnostics import DIAGNOSTICS_TOPIC, health_from_status
 
     from .bag import deserialize, read_bag
 
-    worst: dict[str, tuple[int, str]] = {}
+    return diagnostics_summary(health_from_status(raw) for m in read_bag(bag) if m.topic == DIAGNOSTICS_TOPIC
+                               for raw in deserialize(m.msgtype, m.cdr).status)
+
+
+def diagnostics_summary(statuses) -> list[str]:
+    """Per status name of ``statuses`` (HealthStatus, in the order reported): the worst level seen, for how
+    many reports, and its main cause: the problem at that level reported most often (numbers aside), as
+    last reported, with in how many of those reports it was the main one when not in all of them."""
+    from furniture_dsm.health import LEVEL_NAMES, OK
+    from furniture_dsm.ros.diagnostics import DIAGNOSTICS_TOPIC
+
     counts: dict[str, dict[int, int]] = {}
-    for m in read_bag(bag):
-        if m.topic != DIAGNOSTICS_TOPIC:
-            continue
-        for raw in deserialize(m.msgtype, m.cdr).status:
-            s = health_from_status(raw)
-            counts.setdefault(s.name, {}).setdefault(s.level, 0)
-            counts[s.name][s.level] += 1
-            if s.name not in worst or s.level > worst[s.name][0]:
-                worst[s.name] = (s.level, s.message)
-    if not worst:
+    causes: dict[str, dict[int, dict[str, list]]] = {}  # name -> level -> cause -> [count, last text]
+    for s in statuses:
+        counts.setdefault(s.name, {}).setdefault(s.level, 0)
+        counts[s.name][s.level] += 1
+        first = s.message.split("; ")[0]  # the worst problem of a report comes first (health.summarize)
+        entry = causes.setdefault(s.name, {}).setdefault(s.level, {}).setdefault(re.sub(r"\d+(\.\d+)?", "#", first),
+                                                                               [0, first])
+        entry[0] += 1
+        entry[1] = first
+    if not counts:
         return []
     lines = [f"diagnostics ({DIAGNOSTICS_TOPIC}, 1 Hz; the worst level each node reported, in how many of its "
-             "reports, and why; docs/ros.md):"]
-    for name in sorted(worst):
-        level, message = worst[name]
+             "reports, and its main cause; docs/ros.md):"]
+    for name in sorted(counts):
+        level = max(counts[name])
         n, total = counts[name][level], sum(counts[name].values())
-        why = "" if level == OK else f": {message}"
+        why = ""
+        if level != OK:
+            k, text = max(causes[name][level].values(), key=lambda e: e[0])
+            why = f": {text}" + (f" (the main cause in {k} of them)" if k < n else "")
         lines.append(f"  {name}: {LEVEL_NAMES.get(level, level)} ({n}/{total}){why}")
     return lines
 

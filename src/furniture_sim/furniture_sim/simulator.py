@@ -22,6 +22,7 @@ from furniture_dsm.law import (Bodies, Command, Params, Shape, advance_poses, co
                                shape_from_dict)
 from furniture_dsm.law import law as law_of
 from furniture_dsm.law.urgency import Progress, effective_priority, initial_progress, update_progress, urgency_level
+from furniture_dsm.law.controller import warm_up as warm_law
 from furniture_dsm.law.perception import bounding_radius
 from furniture_dsm.errors import ConfigError
 
@@ -57,6 +58,15 @@ def converged_mask(pose, goal, symmetric, params: Params):
         pose[..., 0] - goal[..., 0], pose[..., 1] - goal[..., 1])
     yaw_err = np.abs(heading_error(pose[..., 2], goal[..., 2], symmetric))
     return (dist <= c.position_tolerance) & (yaw_err <= c.yaw_tolerance)
+
+
+def warm_up(params: Params) -> None:
+    """Load every compiled kernel a step uses (the law's, the convergence test's, the integration's) now:
+    loaded on the first tick of a run instead, they took 0.75 s (measured), longer than an agent's
+    odometry timeout (0.5 s), and every agent stopped right after the start."""
+    warm_law()
+    converged_mask(np.zeros((2, 3)), np.ones((2, 3)), np.array([True, False]), params)
+    integrate(np.zeros((2, 3)), np.ones((2, 3)), 0.05)
 
 
 def scenario_bodies(scenario: Scenario, params: Params) -> Bodies:

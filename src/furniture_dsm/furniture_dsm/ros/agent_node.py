@@ -71,7 +71,7 @@ from .peers import PeerInbox
 from .qos import (COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, LATCHED_SUBSCRIPTION_QOS, ODOM_SUBSCRIPTION_QOS,
                   OPERATOR_SUBSCRIPTION_QOS, STATE_QOS, WARD_DESCRIPTIONS_SUBSCRIPTION_QOS, ward_descriptions_qos)
 from .run_status import RUN_TOPIC, parse_run
-from .ward_state import WARD_STATE_TOPIC, ward_state_arrays
+from .ward_state import WARD_STATE_TOPIC, ward_state_from_cdr
 from .runtime import run_node
 
 __all__ = ["AgentNode", "main", "name_from_args"]
@@ -486,7 +486,7 @@ class AgentNode(Node):
         if verdict is None:
             return False
         try:
-            ward = ward_state_arrays(rc.decode(data, "ward_state", WardState, topic), self.config.params.inputs, topic)
+            ward = ward_state_from_cdr(data, self.config.params.inputs, topic)
         except ConfigError as exc:
             self._warn(f"{topic}: {exc.field}", f"dropping the ward state: {exc}")
             return False

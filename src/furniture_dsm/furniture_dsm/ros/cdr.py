@@ -1,5 +1,6 @@
-"""Raw CDR: a reader for ``nav_msgs/Odometry`` (the few fields an agent needs, at their offsets) and a
-writer for ``geometry_msgs/Twist`` (the agent's command).
+"""Raw CDR: readers for ``nav_msgs/Odometry`` (the few fields an agent needs, at their offsets) and
+``furniture_msgs/WardState`` (its arrays straight from the buffer), and a writer for
+``geometry_msgs/Twist`` (the agent's command).
 
 Every agent receives N odometries per step; reading them from the serialized bytes of a raw
 subscription costs a tenth of ``deserialize_message`` plus conversion. Only plain little-endian
@@ -17,7 +18,10 @@ from __future__ import annotations
 import struct
 from typing import NamedTuple
 
-__all__ = ["LITTLE_ENDIAN_CDR", "OdometryFields", "is_plain_little_endian", "odometry_fields", "twist_cdr"]
+import numpy as np
+
+__all__ = ["LITTLE_ENDIAN_CDR", "OdometryFields", "WardStateFields", "is_plain_little_endian", "odometry_fields",
+           "twist_cdr", "ward_state_fields"]
 
 #: Encapsulation of little-endian plain CDR.
 LITTLE_ENDIAN_CDR = b"\x00\x01"
@@ -80,3 +84,86 @@ def twist_cdr(twist_body) -> bytes:
     written without building a message object (``Publisher.publish`` takes the bytes as they are)."""
     vx, vy, w = (float(v) for v in twist_body)
     return _TWIST_MESSAGE.pack(LITTLE_ENDIAN_CDR, vx, vy, 0.0, 0.0, 0.0, w)
+
+
+class WardStateFields(NamedTuple):
+    """The fields of a serialized ``furniture_msgs/WardState``: ``stamp_ns`` (header, int ns),
+    ``frame_id`` (bytes, undecoded), ``tick``, ``names`` (tuple of str), ``stamps_ns`` (N,) int64 and
+    ``columns``: the six float64 arrays x, y, yaw, vx, vy, omega as sent: a (6, N) array when all six
+    have N values (one view), else a tuple of six (their lengths unchecked). Read-only views of the buffer."""
+
+    stamp_ns: int
+    frame_id: bytes
+    tick: int
+    names: tuple
+    stamps_ns: np.ndarray
+    columns: tuple
+
+
+_U64 = struct.Struct("<Q")
+#: The bytes of the last names sequence read and its names (one ward, one process: read once).
+_LAST_NAMES: list = [b"", ()]
+_WARD_COLUMNS = 6
+
+
+def _sequence(body, p: int, itemsize: int, dtype) -> tuple:
+    """A CDR sequence of fixed-size numbers at offset ``p``: ``(array, next offset)``."""
+    (n,) = _U32.unpack_from(body, _align(p, 4))
+    p = _align(_align(p, 4) + 4, itemsize) if n else _align(p, 4) + 4
+    end = p + n * itemsize
+    if end > len(body):
+        raise ValueError(f"a sequence of {n} items runs past the end of the message")
+    return np.frombuffer(body, dtype=dtype, count=n, offset=p), end
+
+
+def ward_state_fields(data: bytes, max_bodies: int) -> WardStateFields:
+    """Read :class:`WardStateFields` from a little-endian CDR ``furniture_msgs/WardState``: the
+    arrays without a message object (rclpy's deserialization builds one, a list of N strings and six
+    array objects: half of an agent's cost of reading it at 10 bodies).
+
+    Raises ``ValueError`` (or ``struct.error``) on bytes that are not such a message: too short, a
+    string without its NUL or not UTF-8, more than ``max_bodies`` names.
+    """
+    body = memoryview(data)[ENCAPSULATION_BYTES:]
+    sec, nanosec, frame_len = _STAMP_AND_LEN.unpack_from(body, 0)
+    if frame_len == 0 or 12 + frame_len > len(body) or body[12 + frame_len - 1] != 0:
+        raise ValueError("header.frame_id is not a string")
+    frame = bytes(body[12:12 + frame_len - 1])
+    p = _align(12 + frame_len, 8)
+    (tick,) = _U64.unpack_from(body, p)
+    p = _align(p + 8, 4)
+    start = p
+    blob, known = _LAST_NAMES
+    if blob and body[p:p + len(blob)] == blob:
+        # the names of a ward are the same tick after tick: the same bytes (their count first) read the same
+        names, p = known, p + len(blob)
+    else:
+        (count,) = _U32.unpack_from(body, p)
+        if count > max_bodies:
+            raise ValueError(f"{count} names (at most {max_bodies})")
+        p += 4
+        parsed = []
+        for _ in range(count):
+            p = _align(p, 4)
+            (length,) = _U32.unpack_from(body, p)
+            end = p + 4 + length
+            if length == 0 or end > len(body) or body[end - 1] != 0:
+                raise ValueError("a name is not a string")
+            parsed.append(bytes(body[p + 4:end - 1]).decode("utf-8"))
+            p = end
+        names = tuple(parsed)
+        _LAST_NAMES[:] = [bytes(body[start:p]), names]
+    stamps, p = _sequence(body, p, 8, "<i8")
+    n = len(stamps)
+    stride = 8 * (n + 1)  # a column of n float64: its count, 4 bytes of padding, its values
+    if n and p % 8 == 0 and p + _WARD_COLUMNS * stride <= len(body):
+        counts = np.frombuffer(body, "<u4", count=_WARD_COLUMNS * stride // 4, offset=p)[::stride // 4]
+        if (counts == n).all():  # six columns of n values: one (6, n) view of the buffer
+            block = np.frombuffer(body, "<f8", count=_WARD_COLUMNS * (n + 1), offset=p)
+            return WardStateFields(sec * NS_PER_S + nanosec, frame, tick, names, stamps,
+                                   block.reshape(_WARD_COLUMNS, n + 1)[:, 1:])
+    columns = []
+    for _ in range(_WARD_COLUMNS):
+        column, p = _sequence(body, p, 8, "<f8")
+        columns.append(column)
+    return WardStateFields(sec * NS_PER_S + nanosec, frame, tick, names, stamps, tuple(columns))

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import array
 import functools
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,9 +24,11 @@ from ..errors import ConfigError
 from ..law.inputs import check_state
 from ..law.params import InputParams
 from ..scenario import NAME_PATTERN
-from .convert import MAP_FRAME, ns_to_stamp, stamp_to_ns
+from .cdr import is_plain_little_endian, ward_state_fields
+from .convert import MAP_FRAME, check_size, decode, ns_to_stamp, stamp_to_ns
 
 __all__ = ["WARD_STATE_TOPIC", "WARD_STATE_TYPE", "WardSnapshot", "ward_state_msg", "ward_state_arrays",
+           "ward_state_from_cdr",
            "MAX_WARD_BODIES"]
 
 #: Where the state source publishes the ward state.
@@ -84,6 +87,7 @@ def _check_names(names: tuple, source: str) -> None:
 
 def _column(values, n: int, field: str, source: str, dtype) -> np.ndarray:
     out = np.frombuffer(values, dtype=dtype) if isinstance(values, array.array) else np.asarray(values, dtype)
+    out = out.copy() if out.base is not None and not out.flags.writeable else out  # not a view of the bytes
     if out.shape != (n,):
         raise ConfigError(source, field, f"has {out.size} entries for {n} names")
     return out
@@ -99,21 +103,56 @@ def ward_state_arrays(msg: WardState, inputs: InputParams, source: str = WARD_ST
         ``map``, arrays of unequal length, a bad or repeated name, more than :data:`MAX_WARD_BODIES`
         bodies); a body outside the law's input bounds is only left out (``WardSnapshot.dropped``).
     """
-    frame = msg.header.frame_id
+    return _snapshot(msg.header.frame_id, tuple(msg.names), msg.stamps_ns,
+                     [getattr(msg, f) for f in _COLUMNS], int(msg.tick), stamp_to_ns(msg.header.stamp), inputs, source)
+
+
+def ward_state_from_cdr(data: bytes, inputs: InputParams, source: str = WARD_STATE_TOPIC) -> WardSnapshot:
+    """:func:`ward_state_arrays` of a serialized ward state, read from its bytes (:func:`~furniture_dsm.ros.cdr.
+    ward_state_fields`) when they are plain little-endian CDR (what rmw_fastrtps sends), else through rclpy's
+    deserialization. The same checks, the same snapshot, to the bit (tested).
+
+    Raises
+    ------
+    ConfigError
+        As :func:`ward_state_arrays`, and ``source: size: ...`` / ``source: malformed: ...`` (as
+        :func:`~furniture_dsm.ros.convert.decode`) for bytes too large or not a WardState.
+    """
+    if not is_plain_little_endian(data):
+        return ward_state_arrays(decode(data, "ward_state", WardState, source), inputs, source)
+    check_size(data, "ward_state", source)
+    try:
+        f = ward_state_fields(data, MAX_WARD_BODIES)
+        frame = f.frame_id.decode("utf-8")
+    except (ValueError, struct.error, IndexError) as exc:
+        if "names (at most" in str(exc):
+            raise ConfigError(source, "names", f"{exc}") from None
+        raise ConfigError(source, "malformed", f"not a valid WardState ({type(exc).__name__})") from None
+    return _snapshot(frame, f.names, f.stamps_ns, f.columns, f.tick, f.stamp_ns, inputs, source)
+
+
+_COLUMNS = ("x", "y", "yaw", "vx", "vy", "omega")
+
+
+def _snapshot(frame: str, names: tuple, stamps_ns, columns, tick: int, stamp_ns: int, inputs: InputParams,
+              source: str) -> WardSnapshot:
+    """The checked snapshot of a ward state's fields (``columns``: the six arrays x .. omega as sent)."""
     if frame not in ("", MAP_FRAME):
         raise ConfigError(source, "header.frame_id", f"must be {MAP_FRAME!r}, got {frame!r}")
-    names = tuple(msg.names)
     n = len(names)
     _check_names(names, source)
-    stamps = _column(msg.stamps_ns, n, "stamps_ns", source, np.int64)
-    state = np.empty((6, n))
-    for row, f in enumerate(("x", "y", "yaw", "vx", "vy", "omega")):
-        state[row] = _column(getattr(msg, f), n, f, source, np.float64)
+    stamps = _column(stamps_ns, n, "stamps_ns", source, np.int64)
+    if isinstance(columns, np.ndarray) and columns.shape == (6, n):  # read from the bytes in one piece
+        state = np.array(columns, dtype=np.float64)
+    else:
+        state = np.empty((6, n))
+        for row, (f, values) in enumerate(zip(_COLUMNS, columns)):
+            state[row] = _column(values, n, f, source, np.float64)
     pose, twist = state[:3].T, state[3:].T
     # the law's input bounds, vectorised (NaN fails every comparison); the message of a failing body
     # comes from check_state itself
     bound = np.abs(state)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN and inf fail the bounds, silently
         ok = ((np.maximum(bound[0], bound[1]) <= inputs.max_abs_position) & (bound[2] <= inputs.max_abs_yaw)
               & (state[3] ** 2 + state[4] ** 2 <= inputs.max_linear_speed ** 2)
               & (bound[5] <= inputs.max_angular_speed))
@@ -126,4 +165,4 @@ def ward_state_arrays(msg: WardState, inputs: InputParams, source: str = WARD_ST
                 dropped.append((names[i], exc))
         names = tuple(nm for nm, keep in zip(names, ok) if keep)
         stamps, pose, twist = stamps[ok], pose[ok], twist[ok]
-    return WardSnapshot(int(msg.tick), stamp_to_ns(msg.header.stamp), names, stamps, pose, twist, tuple(dropped))
+    return WardSnapshot(int(tick), int(stamp_ns), names, stamps, pose, twist, tuple(dropped))

@@ -19,12 +19,14 @@ from __future__ import annotations
 
 from typing import Mapping, Optional, Sequence
 
-from furniture_dsm.health import ERROR, WARN, HealthStatus, summarize
+from furniture_dsm.health import ERROR, OK, WARN, HealthStatus, summarize
 
 __all__ = ["SimHealth", "RATE_WARN_FRACTION"]
 
 #: Realtime: a step rate below this fraction of 1/dt over a period is a warning.
 RATE_WARN_FRACTION = 0.9
+#: While starting, the report names this many of the agents waited for (and counts the rest).
+WAITING_SHOWN = 3
 
 
 class SimHealth:
@@ -42,6 +44,7 @@ class SimHealth:
         self.realtime = bool(realtime)
         self._last = None  # (time_s, step_index, interventions) at the previous report
         self._ignored_total = 0
+        self._last_non_finite = 0
 
     def report(self, now_s: float, *, step_index: int, started: bool, done: str | None,
                waiting_for: Sequence[str], interventions: Mapping[str, int],
@@ -70,14 +73,27 @@ class SimHealth:
         problems = []
         if not started and done is None:
             state = "waiting"
-            problems.append((WARN, f"waiting for {'; '.join(waiting_for)}"))
+            # starting up is not a problem (OK: information); not starting in time is (the simulator then
+            # ends the run at ERROR: "agents did not come up")
+            shown = "; ".join(waiting_for[:WAITING_SHOWN])
+            more = len(waiting_for) - WAITING_SHOWN
+            problems.append((OK, f"starting: waiting for {len(waiting_for)} agent(s): {shown}"
+                                 + (f"; {more} more" if more > 0 else "")))
         else:
             state = "running" if done is None else f"ended ({done})"
             if (self.realtime and done is None and rate is not None
                     and rate < RATE_WARN_FRACTION * self.nominal_hz):
                 problems.append((WARN, f"step rate {rate:.1f} Hz below {self.nominal_hz:g} Hz"))
         if new:
-            problems.append((WARN, f"{new} commands clipped or zeroed"))
+            # speed and acceleration limits are the plant's, applied every step (information); a non-finite
+            # command zeroed is an agent's fault (a user must look)
+            bad = interventions.get("non_finite", 0) - self._last_non_finite
+            limited = new - bad
+            if limited:
+                problems.append((OK, f"{limited} commands limited (speed, acceleration)"))
+            if bad:
+                problems.append((WARN, f"{bad} non-finite commands zeroed"))
+        self._last_non_finite = interventions.get("non_finite", 0)
         foreign = sorted({n for names in foreign_publishers.values() for n in names})
         if foreign:
             problems.append((ERROR, f"foreign publishers: {', '.join(foreign)}"))

@@ -63,6 +63,7 @@ from furniture_dsm.ros.qos import (ward_descriptions_qos, CLOCK_QOS, CMD_SUBSCRI
                                    LATCHED_SUBSCRIPTION_QOS, ODOM_SUBSCRIPTION_QOS, STATE_QOS, TF_QOS)
 from furniture_dsm.ros.run_status import RUN_TOPIC, RUNNING, ended_text
 from furniture_dsm.ros.runtime import run_node
+from furniture_sim.simulator import warm_up as warm_up_simulation
 from furniture_dsm.ros.ward_state import WARD_STATE_TOPIC, ward_state_msg
 from furniture_dsm.sources import Claimants, SourceTable
 
@@ -212,6 +213,8 @@ class SimNode(Node):
             f"{Path(cfg.scenario_path).name}: {len(sc.agents)} bodies ({len(self.run.controlled)} controlled), "
             f"dt {sc.dt:g} s, {cfg.mode}; waiting for {', '.join(self.run.controlled)}"
             + (f"; recording {cfg.bag}" if cfg.bag else ""))
+        # the kernels of a step loaded now, while the agents come up, not on the run's first tick
+        warm_up_simulation(cfg.params)
 
     def _identify(self, msg_type, topic: str, callback, qos) -> IdentifiedSubscription:
         """A subscription whose callback gets ``(data, publisher GID)``."""
