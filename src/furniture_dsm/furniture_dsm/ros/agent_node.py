@@ -72,7 +72,7 @@ from .qos import (COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, LATCHED_SUBSCRIPTIO
                   OPERATOR_SUBSCRIPTION_QOS, STATE_QOS, WARD_DESCRIPTIONS_SUBSCRIPTION_QOS, ward_descriptions_qos)
 from .run_status import RUN_TOPIC, parse_run
 from .ward_state import WARD_STATE_TOPIC, ward_state_from_cdr
-from .runtime import run_node
+from .runtime import node_help, run_node
 
 __all__ = ["AgentNode", "main", "name_from_args"]
 #: At most one warning per kind of bad input (topic and field) per this period (s).
@@ -931,6 +931,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     Ends cleanly on SIGINT/SIGTERM (exit 0) after commanding zero.
     """
     argv = list(sys.argv if argv is None else argv)
+    text = node_help(argv, "agent_node", "[--ros-args -p name:=NAME [-p scenario:=ward] [-p KEY:=VALUE ...]]",
+                     "One piece of furniture: its own rclpy node, deciding its velocity with safe-HDSM from its "
+                     "neighbours (/ward/state, /ward/descriptions) and publishing /<name>/cmd_vel (docs/ros.md).",
+                     AGENT_PARAMETERS)
+    if text is not None:
+        print(text)
+        return 0
 
     def stopped(node: AgentNode, why: str) -> None:
         node.stop_command()

@@ -27,7 +27,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..errors import ConfigError
 
-__all__ = ["StopSignals", "init", "make_executor", "spin_until", "run_node", "run_nodes", "EXECUTOR_ENV",
+__all__ = ["node_help", "StopSignals", "init", "make_executor", "spin_until", "run_node", "run_nodes", "EXECUTOR_ENV",
            "EXIT_CONFIG_ERROR"]
 
 #: Exit status of a node process given a bad parameter (after one line ``error: ...``).
@@ -195,3 +195,21 @@ def run_node(argv: Optional[Sequence[str]], make_node: Callable[[], NodeT], *,
                               on_stop=None if on_stop is None else lambda ns, why: on_stop(ns[0], why),
                               cleanup=None if cleanup is None else lambda ns: cleanup(ns[0]))
     return status, (nodes[0] if nodes else None)
+
+
+def node_help(argv: Sequence[str], prog: str, usage: str, summary: str, specs) -> Optional[str]:
+    """The ``--help`` text of a node executable when ``argv`` asks for it (``-h`` or ``--help`` before any
+    ``--ros-args``), else None: its usage, what it does and every parameter from its specs (name, type,
+    default, unit, meaning, bounds), so that asking never starts a node."""
+    args = list(argv[1:])
+    own = args[: args.index("--ros-args")] if "--ros-args" in args else args
+    if "-h" not in own and "--help" not in own:
+        return None
+    lines = [f"usage: {prog} {usage}", "", summary.strip(), "",
+             "parameters (--ros-args -p NAME:=VALUE, or --params-file FILE; ros2 param get/set while it runs):"]
+    for spec in specs:
+        default = "" if spec.default is None else repr(spec.default)
+        flags = ", read-only" if spec.read_only else ""
+        lines.append(f"  {spec.name} ({spec.kind}{', default ' + default if default else ''}{flags}): "
+                     f"{spec.describe()}")
+    return "\n".join(lines)

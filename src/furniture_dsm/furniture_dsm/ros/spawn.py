@@ -73,6 +73,9 @@ def request_bytes(module: str, args: list) -> bytes:
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] in (["-h"], ["--help"]):
+        print(f"usage: agent_spawn MODULE [ARGS ...]   (MODULE: {' | '.join(ALLOWED_MODULES)})\n\n{__doc__.strip()}")
+        return 0
     if not argv or argv[0] not in ALLOWED_MODULES:
         print(f"error: spawn: module: must be one of {', '.join(ALLOWED_MODULES)}, got "
               f"{argv[0] if argv else 'nothing'!r}", file=sys.stderr)
