@@ -29,7 +29,7 @@ from ..agent.core import AGENT_PARAMETERS, NAME_PATTERN_TEXT
 from ..errors import ConfigError
 from .agent_node import AgentNode
 from .graph import RESCAN_PERIODS, TopicList
-from .runtime import EXIT_CONFIG_ERROR, node_help, run_nodes
+from .runtime import EXIT_CONFIG_ERROR, answer_help, run_nodes
 
 __all__ = ["main", "names_from_args", "STOP_ACK_TIMEOUT_S"]
 
@@ -78,12 +78,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``agent_container``; exit 2 with one line ``error: ...`` for a bad argument
     or parameter, 0 after SIGINT/SIGTERM."""
     argv = list(sys.argv if argv is None else argv)
-    text = node_help(argv, "agent_container", "NAME [NAME ...] [--ros-args --params-file FILE ...]",
-                     "Several agents in one process: one agent node per NAME on one executor, each deciding from "
-                     "its own subscriptions (docs/scale.md, composition). Each node takes the agent_node "
-                     "parameters below, under its own namespace /<NAME>/agent.", AGENT_PARAMETERS)
-    if text is not None:
-        print(text)
+    if answer_help(argv, "agent_container", "NAME [NAME ...] [--ros-args --params-file FILE ...]",
+                   "Several agents in one process: one agent node per NAME on one executor, each deciding from "
+                   "its own subscriptions (docs/scale.md, composition). Each node takes the agent_node "
+                   "parameters below, under its own namespace /<NAME>/agent.", AGENT_PARAMETERS):
         return 0
     try:
         names = names_from_args(argv)

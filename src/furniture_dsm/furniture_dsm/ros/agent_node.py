@@ -72,7 +72,7 @@ from .qos import (COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, LATCHED_SUBSCRIPTIO
                   OPERATOR_SUBSCRIPTION_QOS, STATE_QOS, WARD_DESCRIPTIONS_SUBSCRIPTION_QOS, ward_descriptions_qos)
 from .run_status import RUN_TOPIC, parse_run
 from .ward_state import WARD_STATE_TOPIC, ward_state_from_cdr
-from .runtime import node_help, run_node
+from .runtime import answer_help, run_node
 
 __all__ = ["AgentNode", "main", "name_from_args"]
 #: At most one warning per kind of bad input (topic and field) per this period (s).
@@ -688,7 +688,6 @@ class AgentNode(Node):
             # node names late): settled again, e.g. a stranger's before the agent's, or a restarted agent
             if other in self._followed:
                 self._settle(other)
-        self._drain_descriptions()
         for other in self.peers.stateless():  # an odometry publisher may have come or gone since
             self._expect_states(other)
         if self.graph.new_scan():
@@ -709,11 +708,8 @@ class AgentNode(Node):
     def _publishing(self, name: str) -> Optional[bool]:
         """True if the last ward state holds a followed neighbour (a body whose agent died is still there,
         and still avoided); None (ask the graph) otherwise."""
-        if name not in self._followed:
-            return None
-        if self._ward_names is not None and name in self._ward_names:
-            return True
-        return None
+        in_ward = name in self._followed and self._ward_names is not None and name in self._ward_names
+        return True if in_ward else None
 
     def _check_publishers(self) -> None:
         """Report more than one publisher on the own cmd_vel (another node drives this body), odom or the
@@ -931,12 +927,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     Ends cleanly on SIGINT/SIGTERM (exit 0) after commanding zero.
     """
     argv = list(sys.argv if argv is None else argv)
-    text = node_help(argv, "agent_node", "[--ros-args -p name:=NAME [-p scenario:=ward] [-p KEY:=VALUE ...]]",
-                     "One piece of furniture: its own rclpy node, deciding its velocity with safe-HDSM from its "
-                     "neighbours (/ward/state, /ward/descriptions) and publishing /<name>/cmd_vel (docs/ros.md).",
-                     AGENT_PARAMETERS)
-    if text is not None:
-        print(text)
+    if answer_help(argv, "agent_node", "[--ros-args -p name:=NAME [-p scenario:=ward] [-p KEY:=VALUE ...]]",
+                   "One piece of furniture: its own rclpy node, deciding its velocity with safe-HDSM from its "
+                   "neighbours (/ward/state, /ward/descriptions) and publishing /<name>/cmd_vel (docs/ros.md).",
+                   AGENT_PARAMETERS):
         return 0
 
     def stopped(node: AgentNode, why: str) -> None:

@@ -131,7 +131,6 @@ class GraphWatcher:
         self.foreign_publishers: dict[str, set] = {}
         self._seen_generation = -1  # the topic list's generation when new_scan() last said True
 
-
     @property
     def own_name(self) -> str:
         """This node's fully qualified name."""

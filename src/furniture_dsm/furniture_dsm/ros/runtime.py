@@ -27,7 +27,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..errors import ConfigError
 
-__all__ = ["node_help", "StopSignals", "init", "make_executor", "spin_until", "run_node", "run_nodes", "EXECUTOR_ENV",
+__all__ = ["answer_help", "node_help", "StopSignals", "init", "make_executor", "spin_until", "run_node", "run_nodes", "EXECUTOR_ENV",
            "EXIT_CONFIG_ERROR"]
 
 #: Exit status of a node process given a bad parameter (after one line ``error: ...``).
@@ -213,3 +213,11 @@ def node_help(argv: Sequence[str], prog: str, usage: str, summary: str, specs) -
         lines.append(f"  {spec.name} ({spec.kind}{', default ' + default if default else ''}{flags}): "
                      f"{spec.describe()}")
     return "\n".join(lines)
+
+
+def answer_help(argv: Sequence[str], prog: str, usage: str, summary: str, specs) -> bool:
+    """Print :func:`node_help`'s text and return True when ``argv`` asks for it (the caller exits 0)."""
+    text = node_help(argv, prog, usage, summary, specs)
+    if text is not None:
+        print(text)
+    return text is not None

@@ -45,7 +45,7 @@ from .graph import GraphWatcher, TopicList
 from .identity import IdentifiedSubscription, gid_text
 from .odometry import OdometryReader
 from .qos import DIAGNOSTICS_QOS, ODOM_SUBSCRIPTION_QOS, STATE_QOS
-from .runtime import node_help, run_node
+from .runtime import answer_help, run_node
 from .ward_state import WARD_STATE_TOPIC, ward_state_msg
 
 __all__ = ["WardRelay", "RELAY_PARAMETERS", "main"]
@@ -201,11 +201,9 @@ class WardRelay(Node):
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``ward_relay``; exit 2 with one line for a bad parameter."""
     argv = list(sys.argv if argv is None else argv)
-    text = node_help(argv, "ward_relay", "[--ros-args -p names:=[...] | -p scenario:=ward ...]",
-                     "Robots with their own localisation: every /<name>/odom gathered into one /ward/state per "
-                     "period, the message the agents read (docs/ros.md).", RELAY_PARAMETERS)
-    if text is not None:
-        print(text)
+    if answer_help(argv, "ward_relay", "[--ros-args -p names:=[...] | -p scenario:=ward ...]",
+                   "Robots with their own localisation: every /<name>/odom gathered into one /ward/state per "
+                   "period, the message the agents read (docs/ros.md).", RELAY_PARAMETERS):
         return 0
     status, _node = run_node(argv, lambda: WardRelay())
     return status

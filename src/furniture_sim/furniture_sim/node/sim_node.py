@@ -62,7 +62,7 @@ from furniture_dsm.ros.markers import SceneMarkers
 from furniture_dsm.ros.qos import (ward_descriptions_qos, CLOCK_QOS, CMD_SUBSCRIPTION_QOS, DIAGNOSTICS_QOS, LATCHED_QOS,
                                    LATCHED_SUBSCRIPTION_QOS, ODOM_SUBSCRIPTION_QOS, STATE_QOS, TF_QOS)
 from furniture_dsm.ros.run_status import RUN_TOPIC, RUNNING, ended_text
-from furniture_dsm.ros.runtime import node_help, run_node
+from furniture_dsm.ros.runtime import answer_help, run_node
 from furniture_sim.simulator import warm_up as warm_up_simulation
 from furniture_dsm.ros.ward_state import WARD_STATE_TOPIC, ward_state_msg
 from furniture_dsm.sources import Claimants, SourceTable
@@ -894,12 +894,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """
 
     argv = list(sys.argv if argv is None else argv)
-    text = node_help(argv, "sim_node", "--ros-args -p scenario:=FILE|NAME [-p mode:=realtime|lockstep] [-p bag:=DIR] ...",
-                     "The kinematic simulator of a scenario over ROS 2: integrates every holonomic body from its "
-                     "agent's /<name>/cmd_vel, publishes /ward/state, /<name>/odom, /tf, /clock, /markers and "
-                     "/diagnostics, and records an MCAP bag (docs/ros.md).", SIM_PARAMETERS)
-    if text is not None:
-        print(text)
+    if answer_help(argv, "sim_node", "--ros-args -p scenario:=FILE|NAME [-p mode:=realtime|lockstep] [-p bag:=DIR] ...",
+                   "The kinematic simulator of a scenario over ROS 2: integrates every holonomic body from its "
+                   "agent's /<name>/cmd_vel, publishes /ward/state, /<name>/odom, /tf, /clock, /markers and "
+                   "/diagnostics, and records an MCAP bag (docs/ros.md).", SIM_PARAMETERS):
         return 0
 
     def stopped(node: SimNode, why: str) -> None:
