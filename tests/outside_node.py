@@ -64,9 +64,11 @@ def _run(argv) -> int:
     p.add_argument("--priority", type=float, default=1.0)
     p.add_argument("--pad-bytes", type=int, default=0)
     p.add_argument("--seconds", type=float, default=30.0)
+    p.add_argument("--as-agent", action="store_true",
+                   help="description: be node /<name>/agent announcing a cmd_vel publisher of its own (verified)")
     args = p.parse_args(argv)
     rclpy.init()
-    node = rclpy.create_node(args.node)
+    node = rclpy.create_node("agent", namespace=f"/{args.name}") if args.as_agent else rclpy.create_node(args.node)
     end = time.monotonic() + args.seconds
     if args.kind == "odom":  # another node's odometry of an existing body
         return _publish_odometry(node, args.name, args.x, args.y, args.hz, end)
@@ -85,6 +87,10 @@ def _run(argv) -> int:
     descs = [node.create_publisher(AgentDescription, topic, LATCHED)
              for topic in (f"/{args.name}/description", "/ward/descriptions")]
     description = _description(args.name, 0.3, args.priority, args.pad_bytes)
+    if args.as_agent:
+        from furniture_dsm.ros.identity import publisher_gid
+
+        description.cmd_vel_publisher_gid = publisher_gid(node.create_publisher(Twist, f"/{args.name}/cmd_vel", 10))
     for desc in descs:
         desc.publish(description)
     if args.kind == "description":  # again and again, at --hz

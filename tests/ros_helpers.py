@@ -43,9 +43,14 @@ class RosHarness:
         self.nodes.remove(node)
         node.destroy_node()
 
-    def node(self, name: str) -> Node:
+    def node(self, name: str, namespace: str = "") -> Node:
         """A plain probe node in this context."""
-        return self.add(Node(name, context=self.context))
+        return self.add(Node(name, namespace=namespace, context=self.context))
+
+    def agent_node(self, name: str) -> Node:
+        """A plain node named as ``name``'s agent (``/<name>/agent``): descriptions it publishes
+        through a :class:`Describer` are verified."""
+        return self.node("agent", namespace=f"/{name}")
 
     def spin_until(self, condition: Callable[[], bool], timeout_s: float = DEFAULT_TIMEOUT_S) -> bool:
         """Spin until ``condition()`` is true (True) or ``timeout_s`` passes (False)."""
@@ -263,17 +268,29 @@ class PeerOdometry:
 class Describer:
     """A hand-made description of body ``name``, published as an agent publishes its own: on
     ``/<name>/description`` (where the graph shows the agent) and on ``/ward/descriptions`` (where the
-    agents read it), both latched."""
+    agents read it), both latched.
+
+    The agents take a description only from a verified publisher: ``node`` must be ``name``'s agent
+    (:meth:`RosHarness.agent_node`; a description without a cmd_vel publisher GID then announces this
+    node's own ``/<name>/cmd_vel`` publisher) or the agents' state source."""
 
     def __init__(self, node: Node, name: str):
         from furniture_dsm.ros.convert import WARD_DESCRIPTIONS_TOPIC, agent_topic
-        from furniture_dsm.ros.qos import LATCHED_QOS
+        from furniture_dsm.ros.qos import COMMAND_QOS, LATCHED_QOS
         from furniture_msgs.msg import AgentDescription
+        from geometry_msgs.msg import Twist
 
         self.publishers = [node.create_publisher(AgentDescription, topic, LATCHED_QOS)
                            for topic in (agent_topic(name, "description"), WARD_DESCRIPTIONS_TOPIC)]
+        self.cmd_vel = None
+        if node.get_fully_qualified_name() == f"/{name}/agent":
+            self.cmd_vel = node.create_publisher(Twist, agent_topic(name, "cmd_vel"), COMMAND_QOS)
 
     def publish(self, msg) -> None:
+        from furniture_dsm.ros.identity import publisher_gid
+
+        if self.cmd_vel is not None and not bytes(msg.cmd_vel_publisher_gid):
+            msg.cmd_vel_publisher_gid = publisher_gid(self.cmd_vel)
         for pub in self.publishers:
             pub.publish(msg)
 

@@ -384,3 +384,46 @@ def test_a_report_failing_at_the_end_is_one_line_and_keeps_the_rows(tmp_path, ca
                                 f"row is in {out / 'results.csv'}; redraw with --report-only)"]
     assert listing(out) == ["campaign.json", "results.csv", "timings.csv"]
     assert len(read_rows(out / "results.csv")) == 1
+
+
+def test_the_progress_bar_counts_runs_and_its_eta_weighs_them_by_n():
+    """Issue 25: ``71/120 73%`` (weighted by N, unsaid) read as a wrong count; the percentage now counts
+    runs, and the ETA alone weighs the runs by their N."""
+    import io
+
+    from furniture_sim.evaluation.runner import Progress
+
+    out = io.StringIO()
+    bar = Progress(total_weight=3 + 10, count=2, stream=out)
+    bar.update(3.0)  # the small scene first: half the runs, 3/13 of the work
+    first = out.getvalue().splitlines()[-1]
+    assert "1/2 runs  50%" in first and first.startswith("[" + "#" * 15 + " " * 15 + "]"), first
+    bar.update(10.0)
+    assert "2/2 runs 100%" in out.getvalue().splitlines()[-1]
+
+
+def test_fig9_keeps_coinciding_curves_visible_and_fits_the_d_bar_axis(repo_root):
+    """Issue 25: four curves at 100 % hid each other and the D-bar axis ran to 2.75 for data under 1.35.
+    Now each algorithm has its own marker and a sideways shift, and the D-bar axis fits its boxes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from furniture_sim.evaluation.fig9 import _panels
+    from furniture_sim.evaluation.store import read_rows
+
+    rows = [r for r in read_rows(repo_root / "docs/campaign/results.csv")
+            if r["scenes"] == "ours" and r["n_agents"] in (3, 4)]
+    fig, axes = plt.subplots(3, 1)
+    try:
+        low, high = _panels(axes, rows, with_paper=False)
+        lines = {ln.get_label(): ln for ln in axes[2].get_lines() if not ln.get_label().startswith("_")}
+        zero = [ln for ln in lines.values() if not any(ln.get_ydata())]  # e.g. safe-, yield-hdsm, orca-margin
+        assert len(zero) >= 2
+        assert len({tuple(ln.get_xdata()) for ln in zero}) == len(zero)  # side by side, not on top
+        assert len({ln.get_marker() for ln in lines.values()}) == len(lines)
+        dbar = np.concatenate([[r["relative_distance"] for r in rows if np.isfinite(r["relative_distance"])]])
+        assert np.percentile(dbar, 50) > low and high < 1.5 * np.percentile(dbar, 99)
+    finally:
+        plt.close(fig)

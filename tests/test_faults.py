@@ -617,7 +617,7 @@ def test_intruders_are_ignored_flagged_recorded_and_reported(ros, ros_domain, re
     assert "all: converged 3/3" in summary, summary
     # bed1 drove its own path (the intruder once made it 29.8 m for 6.0 m straight)
     row = next(line.split() for line in summary.splitlines() if line.startswith("bed1 "))
-    assert row[1] == "yes" and float(row[2]) < 1.15 * 8.85, row  # in-process: 8.85 m
+    assert row[1] == "yes" and float(row[2]) < 1.15 * 8.85, summary  # in-process: 8.85 m
     assert re.search(r"commands ignored \(neither the bed's agent nor an allowed operator\): \d+ "
                      r"\(/bed1/cmd_vel: /intruder x\d+\)", summary), summary
     ignored = int(re.search(r"/bed1/cmd_vel: /intruder x(\d+)", summary).group(1))

@@ -82,19 +82,23 @@ def test_simulator_rate_clipping_foreign_publishers_and_state():
                                                   waiting_for=[f"bed{i} (no description)" for i in range(30)],
                                                   interventions={})
     assert s.level == OK and s.message.endswith("bed2 (no description); 27 more") and len(s.message) < 200
-    s = _sim_report(h, 11.0, step_index=20)
+    # started 0.1 s before this report: the period began while waiting, so it says nothing of the rate
+    # (a ward run's summary read "WARN (1/21): step rate 4.1 Hz below 20 Hz" for its start)
+    s = _sim_report(h, 11.0, step_index=2)
+    assert s.level == OK and s.value("rate_hz") == "none"
+    s = _sim_report(h, 11.5, step_index=12)
     assert s.level == OK and s.value("rate_hz") == "20.00" and s.value("nominal_rate_hz") == "20"
-    s = _sim_report(h, 12.0, step_index=30, interventions={"clipped_speed": 4})
+    s = _sim_report(h, 12.0, step_index=17, interventions={"clipped_speed": 4})
     assert s.level == WARN and s.message == "step rate 10.0 Hz below 20 Hz; 4 commands limited (speed, acceleration)"
-    s = _sim_report(h, 12.5, step_index=40, interventions={"clipped_speed": 6})
+    s = _sim_report(h, 12.5, step_index=27, interventions={"clipped_speed": 6})
     assert s.level == OK and s.message == "2 commands limited (speed, acceleration)"  # the plant's limits: information
-    s = _sim_report(h, 12.6, step_index=42, interventions={"clipped_speed": 6, "non_finite": 1})
+    s = _sim_report(h, 12.6, step_index=29, interventions={"clipped_speed": 6, "non_finite": 1})
     assert s.level == WARN and s.message == "1 non-finite commands zeroed"  # an agent's fault: look
-    s = _sim_report(h, 13.0, step_index=50, interventions={"clipped_speed": 6, "non_finite": 1},
+    s = _sim_report(h, 13.0, step_index=37, interventions={"clipped_speed": 6, "non_finite": 1},
                     foreign_publishers={"/bed1/cmd_vel": {"/intruder"}})
     assert s.level == ERROR and s.message == "foreign publishers: /intruder" and s.value("clipped_commands") == "0"
     assert s.value("clipped_commands_total") == "7" and s.value("clipped_speed_total") == "6"
-    assert _sim_report(h, 14.0, step_index=50, done="converged").value("state") == "ended (converged)"
+    assert _sim_report(h, 14.0, step_index=37, done="converged").value("state") == "ended (converged)"
 
 
 def test_lockstep_rate_is_reported_not_judged():

@@ -161,3 +161,20 @@ def test_inside_margin_names_where_the_scene_itself_is_a_virtual_collision(start
     agents = [_bed("a", (0, 0, 0), (6, 0, 0)), _bed("b", (0, start_y, 0), (6, goal_y, 0))]
     traj = _traj(agents, [[(0, 0, 0), (0, start_y, 0)]])
     assert inside_margin(traj, PARAMS) == expected
+
+
+def test_a_scripted_body_counts_its_whole_path_and_never_as_converged():
+    """Issue 25: a walking person (no agent) showed `(static) 0.00 m` in the ROS summary: a body nobody
+    controls was "at its goal" from step 0, so its path stopped there. It has no goal: its whole path counts,
+    and it stays out of every convergence count and of Eq 17."""
+    from furniture_sim.simulator import simulate
+
+    sc = scenario_from_dict({"dt": 0.05, "max_steps": 200, "agents": [
+        dict(name="bed", shape="rectangle", length=2, width=1, margin=0.9, start=[0, 0, 0], goal=[3, 0, 0]),
+        dict(name="nurse", shape="circle", radius=0.3, margin=0.5, start=[0, 6, 0], controlled=False,
+             path=[[0, 6, 0], [4, 6, 4]])]})
+    traj = simulate(sc, Params()).trajectory
+    m = compute_metrics(traj, Params())
+    walked = np.linalg.norm(np.diff(traj.pose[:, 1, :2], axis=0), axis=-1).sum()
+    assert walked > 3.0 and m.path_length[1] == pytest.approx(walked)  # (the run ends when the bed arrives)
+    assert m.relative_distance == pytest.approx(m.path_length[0] / m.straight_distance[0])

@@ -132,7 +132,7 @@ def test_realtime_neighbours_cost_the_executor_nothing_and_a_new_priority_is_sti
     state); a description republished with a new priority is taken within a discovery period."""
     a = _agent(ros, "alpha", **BED, discovery_period_s=0.1)
     before = (len(list(a.subscriptions)), len(list(a.waitables)))
-    others = [ros.node(f"n{k}_agent") for k in range(3)]
+    others = [ros.agent_node(f"n{k}") for k in range(3)]
     pubs = [Describer(n, f"n{k}") for k, n in enumerate(others)]
     odoms = [n.create_publisher(Odometry, f"/n{k}/odom", STATE_QOS) for k, n in enumerate(others)]
     for k, pub in enumerate(pubs):
@@ -149,7 +149,7 @@ def test_a_body_is_avoided_while_the_ward_state_holds_it(ros):
     """Its agent process died, the ward state still holds it: it stays a neighbour; once the ward state
     no longer holds it either, it is dropped."""
     a = _agent(ros, "alpha", **BED, discovery_period_s=0.1)
-    desc_node, ward = ros.node("beta_agent"), FakeWard(ros.node("probe"))
+    desc_node, ward = ros.agent_node("beta"), FakeWard(ros.node("probe"))
     desc = Describer(desc_node, "beta")
     desc.publish(rc.description_msg("beta", Circle(0.3, 0.5), 1.0))
     assert ros.spin_until(lambda: a.peers.get("beta") is not None and a.peers.get("beta").footprint is not None
@@ -499,10 +499,11 @@ def test_shared_control_the_operator_steers_and_the_law_keeps_the_margins(ros, t
 
 
 def test_an_agent_takes_a_neighbours_description_from_its_agent_not_from_a_stranger(ros):
-    """A stranger describes bed2 (a small circle with priority 1000) before bed2's agent is up: bed1 takes
-    it, for want of another, then bed2's own (its node /bed2/agent, announcing a cmd_vel publisher of its
-    own) at once; the stranger's are then ignored and counted. Before, the first description's footprint
-    stuck and any later priority was obeyed."""
+    """A stranger describes bed2 (a small circle with priority 1000) before bed2's agent is up: bed1 does
+    not take it (an unverified publisher: bed2 stays undescribed, and bed1's first answer waits), then
+    takes bed2's own (its node /bed2/agent, announcing a cmd_vel publisher of its own) at once; the
+    stranger's are then ignored and counted. Before, bed1 took the stranger's for want of another, and
+    drove around a spoofed circle until the graph named bed2's node (a CI run: bed1's path 11.6 m, not 8.9)."""
     bed1 = _agent(ros, "bed1", **BED, discovery_period_s=0.1)
     stranger = ros.node("stranger")
     # where the graph shows bed2, and where the agents read descriptions
@@ -510,8 +511,17 @@ def test_an_agent_takes_a_neighbours_description_from_its_agent_not_from_a_stran
     spoof = stranger.create_publisher(AgentDescription, rc.WARD_DESCRIPTIONS_TOPIC, LATCHED_QOS)
     for pub in (shown, spoof):
         pub.publish(rc.description_msg("bed2", Circle(0.1, 0.0), 1000.0))
-    assert ros.spin_until(lambda: bed1.peers.get("bed2") is not None and bed1.peers.get("bed2").priority == 1000.0,
-                          10.0)
+    assert ros.spin_until(lambda: bed1.stats["unverified"] >= 5, 10.0)  # heard, settled again and again
+    assert bed1.peers.get("bed2") is None or bed1.peers.get("bed2").footprint is None
+    # bed2 in the ward state, undescribed: bed1's first answer waits for its description
+    probe, cmds = ros.node("probe"), []
+    ward, odom1 = FakeWard(probe), probe.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
+    probe.create_subscription(Twist, "/bed1/cmd_vel", cmds.append, COMMAND_QOS)
+    assert ros.spin_until(lambda: ward.get_subscription_count() > 0 and odom1.get_subscription_count() > 0, 10.0)
+    ward.publish(0, {"bed1": ([0.0, 0.0, 0.0], [0.0] * 3), "bed2": ([3.0, 0.0, 0.0], [0.0] * 3)})
+    odom1.publish(rc.odometry_msg("bed1", 0, [0.0, 0.0, 0.0], [0.0] * 3))
+    ros.spin_until(lambda: False, 0.5)
+    assert all(c.linear.x == c.linear.y == c.angular.z == 0.0 for c in cmds)  # waited, or a forced stop
     _agent(ros, "bed2", **BED, priority=2.0, discovery_period_s=0.1)
     assert ros.spin_until(lambda: bed1.peers.get("bed2").footprint == Rectangle(2.0, 1.0, 0.9), 10.0)
     assert bed1.peers.get("bed2").priority == 2.0

@@ -20,6 +20,7 @@ from furniture_sim.bag import read_bag
 from furniture_sim.replay import trajectory_from_bag
 from furniture_sim.simulator import Trajectory
 from ros_helpers import processes_mentioning
+from test_readme import readme_run_summary, summary_kinds
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -54,6 +55,13 @@ def test_run_converges_and_prints_a_summary(lockstep_run):
     assert all(r[1] == "yes" for r in rows.values())  # converged
     assert any(line.startswith("all: converged 3/3, collisions: overlap no") for line in lines)
     assert Path(f"{bag}.png").stat().st_size > 10_000
+    # the README's sample summary is this summary's shape: the same kinds of line in the same order and
+    # the same table header (issue 25: it had drifted from the real one)
+    sample = readme_run_summary()
+    summary = lines[next(i for i, line in enumerate(lines) if line.startswith("run: ")):]
+    assert summary_kinds(summary) == summary_kinds(sample), (summary, sample)
+    assert next(line for line in summary if line.startswith("agent ")) == next(
+        line for line in sample if line.startswith("agent "))
     assert "ROS_DOMAIN_ID=" in res.stderr
 
 

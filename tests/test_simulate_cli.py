@@ -38,6 +38,8 @@ def test_runs_and_writes_the_trajectory_format(scenario_file, tmp_path, capsys):
     assert main([str(scenario_file), "--out", str(out), "--plot", str(png)]) == 0
     line = capsys.readouterr().out.strip()
     assert line.startswith("three.yaml [safe-hdsm]: steps=") and "converged=yes" in line and "min_clearance=" in line
+    # the person is no agent: not counted as converged (issue 25), said instead
+    assert "converged=yes (2/2 agents; 1 uncontrolled bodies)" in line and "\n" not in line
     traj = Trajectory.load(out)
     t, n = len(traj.t), 3
     assert traj.pose.shape == (t, n, 3) and traj.twist.shape == (t, n, 3)
@@ -266,3 +268,22 @@ def test_yield_hdsm_at_rest_is_not_a_fixed_point_while_urgency_rises():
         sim.advance(still)
     assert sim.at_fixed_point(still)  # at its highest urgency nothing can change any more
     assert Simulation(sc, Params(), "safe-hdsm").at_fixed_point(still)
+
+
+@pytest.mark.parametrize("where, agents, note", [
+    ("start", [dict(start=[-4, 0, 0], goal=[4, 0.5, 0]), dict(start=[-1.9, 0, 0], goal=[-4, 3, 0])],
+     "the scene starts inside a margin"),
+    ("goal", [dict(start=[-4, 0, 0], goal=[4, 0, 0]), dict(start=[4, 4, 0], goal=[4, 1.2, 0])],
+     "the scene's goals lie inside a margin"),
+])
+def test_a_scene_starting_or_ending_inside_a_margin_is_said(tmp_path, capsys, where, agents, note):
+    """Issue 25: virtual collisions the scene itself puts in (a start or a goal inside another bed's margin)
+    are named as the scene's, on a note line after the summary; a clean scene has no note."""
+    bed = dict(shape="rectangle", length=2, width=1, margin=0.9)
+    f = tmp_path / "s.yaml"
+    f.write_text(yaml.safe_dump({"dt": 0.05, "max_steps": 400, "agents": [
+        dict(name=f"b{k}", **bed, **a) for k, a in enumerate(agents)]}))
+    assert main([str(f)]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 2 and lines[1].startswith(f"note: {note}"), lines
+    assert "wall=" in lines[0]

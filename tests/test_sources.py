@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from furniture_dsm.sources import ACCEPT, FIRST, FOREIGN, REBOUND, SourceTable, choose
+from furniture_dsm.sources import ACCEPT, FIRST, FOREIGN, REBOUND, Claimants, SourceTable, choose
 
 A, B, C = b"a" * 16, b"b" * 16, b"c" * 16
 
@@ -67,3 +67,19 @@ def test_choose_prefers_a_verified_publisher_at_once():
     assert choose(A, [A, B, C], lambda g: True, lambda: True) == C
     assert choose(B, [A, B, C], lambda g: g in (B, C), lambda: True) == C  # an unverified A never
     assert choose(A, [], lambda g: True, never) == A
+
+
+def test_choose_verified_only_never_takes_an_unverified_publisher():
+    """What the agents ask (``unverified=False``): a stranger heard first is not taken while the graph
+    has not named the agent; the agent's own is, at once; the bound one stays as before."""
+    never = lambda: False  # noqa: E731
+    assert choose(None, [A, B], lambda g: False, never, unverified=False) is None
+    assert choose(None, [A, B], lambda g: g == B, never, unverified=False) == B
+    assert choose(B, [A, B], lambda g: g == B, lambda: True, unverified=False) == B  # the stranger never
+    assert choose(B, [A, B, C], lambda g: g in (B, C), lambda: True, unverified=False) == C
+    claims = Claimants()
+    claims.add("bed2", A, "spoofed")
+    assert claims.settle("bed2", "t", 0.0, lambda g: False, never, unverified=False) == (None, None, False)
+    assert claims.unsettled() == ["bed2"]  # settled again later
+    claims.add("bed2", B, "own")
+    assert claims.settle("bed2", "t", 0.1, lambda g: g == B, never, unverified=False) == (B, None, True)

@@ -144,7 +144,9 @@ def test_an_absurd_description_is_dropped_named_and_every_bed_arrives(repo_root,
 def test_a_description_without_odometry_does_not_stall_a_lockstep_run(ros, three_beds, tmp_path):
     """A stranger's description and no odometry of it, known to every agent before a lockstep run starts:
     the agents wait only for bodies whose odometry has a publisher (it stalled step 0 for as long as the
-    stranger was there: "still waiting for bed1, bed2, bed3"; 0 steps in 100 s)."""
+    stranger was there: "still waiting for bed1, bed2, bed3"; 0 steps in 100 s). The stranger is node
+    /stranger/agent announcing a cmd_vel publisher of its own, so the agents do take its description
+    (an unverified one they would not take at all)."""
     from rclpy.parameter import Parameter
 
     from furniture_dsm.ros.agent_node import AgentNode
@@ -153,8 +155,7 @@ def test_a_description_without_odometry_does_not_stall_a_lockstep_run(ros, three
     scenario = load_scenario(three_beds)
     agents = [ros.add(AgentNode(a.name, context=ros.context, parameter_overrides=agent_overrides(scenario, a.name, True)))
               for a in scenario.agents if a.controlled]
-    with OutsideNode("description", "--node", "stranger_maker", "--name", "stranger", "--hz", 2,
-                     "--seconds", 120) as stranger:
+    with OutsideNode("description", "--as-agent", "--name", "stranger", "--hz", 2, "--seconds", 120) as stranger:
         assert stranger.proc.stdout.readline().strip() == "ready"
         assert ros.spin_until(lambda: all(a.peers.get("stranger") is not None
                                           and a.peers.get("stranger").footprint is not None for a in agents), 30.0)

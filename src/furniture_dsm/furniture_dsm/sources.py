@@ -6,13 +6,15 @@ node takes each topic it depends on from one publisher, identified by its GID
 
 - the simulator takes ``/<name>/cmd_vel`` from the publisher the agent announced in its
   description, and ``/<name>/description`` from the first agent that described ``<name>``;
-- an agent takes its own and every neighbour's odometry, and every neighbour's description, from
-  the first publisher it heard.
+- an agent takes its own odometry and the ward state from the state source's publisher, and every
+  neighbour's description from a *verified* publisher only.
 
 Descriptions say who a body is, and anyone may publish one first: for them :func:`choose` prefers a
 *verified* publisher (the node the naming convention gives the body's agent, announcing a cmd_vel
-publisher the graph shows for that node; or the node that publishes the body's odometry, which is
-how the simulator speaks for bodies nobody controls) over an unverified one, at once.
+publisher the graph shows for that node; or the node that speaks for bodies nobody controls) over an
+unverified one, at once. The agents never take an unverified one (``unverified=False``): a
+stranger's description heard before the agent's own would shape the neighbour until the graph named
+the agent's node (a spoofed circle for a bed, issue 23's CI failure); the neighbour waits instead.
 
 A different publisher replaces the bound one (a *rebind*: the bound process was restarted) only
 once the bound one has been silent for ``timeout_s`` or has left the ROS graph, and then only
@@ -136,16 +138,19 @@ class SourceTable:
 
 
 def choose(bound: Optional[bytes], candidates: Sequence[bytes], verified: Callable[[bytes], bool],
-           replaceable: Callable[[], bool]) -> Optional[bytes]:
+           replaceable: Callable[[], bool], unverified: bool = True) -> Optional[bytes]:
     """The publisher a description is taken from, among ``candidates`` (the GIDs heard, first heard
     first), given the one taken so far (``bound``, None: none yet).
 
     A verified candidate (``verified(gid)``) is preferred: it replaces an unverified bound one at once.
     The bound one is kept against others of its own standing until ``replaceable()`` (it has gone
     silent or left the graph, see :meth:`SourceTable.replaceable`); then the newest other takes over.
-    Without a bound one: the first verified, else the first heard.
+    Without a bound one: the first verified, else the first heard. ``unverified=False``: an
+    unverified candidate is never taken (without a verified one: ``bound``, None before any).
     """
     candidates = list(dict.fromkeys(bytes(g) for g in candidates))
+    if not unverified:
+        candidates = [g for g in candidates if verified(g)]
     if not candidates:
         return bound
     good = [g for g in candidates if verified(g)]
@@ -199,14 +204,14 @@ class Claimants:
         self.table.forget(topic)
 
     def settle(self, name: str, topic: str, now_s: float, verified: Callable[[bytes], bool],
-               replaceable: Callable[[], bool]) -> tuple[Optional[bytes], Optional[bytes], bool]:
+               replaceable: Callable[[], bool], unverified: bool = True) -> tuple[Optional[bytes], Optional[bytes], bool]:
         """Choose who describes ``name`` (published on ``topic``): ``(chosen, previous, verified)``;
-        chosen is None before anyone described it, previous the one taken before (equal to chosen
-        when nothing changed)."""
+        chosen is None before anyone (``unverified=False``: anyone verified) described it, previous
+        the one taken before (equal to chosen when nothing changed)."""
         claims = self._claims.get(name, {})
         previous = self.table.bound(topic)
         good = {g for g in claims if verified(g)}
-        chosen = choose(previous, list(claims), good.__contains__, replaceable)
+        chosen = choose(previous, list(claims), good.__contains__, replaceable, unverified)
         if chosen is None:
             return None, previous, False
         if len(claims) == 1 and chosen in good:

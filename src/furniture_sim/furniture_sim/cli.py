@@ -18,7 +18,7 @@ from typing import Optional, Sequence
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import ALGORITHMS, check_algorithm, load_params
 
-from .metrics import compute_metrics
+from .metrics import compute_metrics, inside_margin
 from .outputs import check_output_file, error_line, writing
 from furniture_dsm.scenario import load_scenario
 from .simulator import simulate
@@ -26,14 +26,28 @@ from .simulator import simulate
 __all__ = ["main", "summary_line"]
 
 
-def summary_line(name: str, result, metrics) -> str:
-    """The one-line summary printed after a run."""
-    return (
+#: What the summary adds when the scene itself puts a control point inside a margin (``inside_margin``).
+_INSIDE_MARGIN_NOTE = {
+    "start": "the scene starts inside a margin: virtual collisions from its first step are the scene's, not the law's",
+    "goal": "the scene's goals lie inside a margin: no law converges to them without a virtual collision",
+    "start+goal": "the scene starts and ends inside a margin: its virtual collisions are the scene's, not the law's",
+}
+
+
+def summary_line(name: str, result, metrics, inside: str = "") -> str:
+    """The summary printed after a run: one line, and a ``note:`` line when the scene starts or ends
+    inside a margin (``inside``: :func:`furniture_sim.metrics.inside_margin`). Convergence counts the
+    controlled agents only (a scripted person or a table has no goal of its own to reach)."""
+    controlled = result.trajectory.controlled
+    arrived = metrics.agent_converged[controlled]
+    line = (
         f"{name}: steps={result.steps} converged={'yes' if metrics.converged else 'no'} "
-        f"({int(metrics.agent_converged.sum())}/{len(metrics.agent_converged)} agents) "
+        f"({int(arrived.sum())}/{len(arrived)} agents"
+        + (f"; {int((~controlled).sum())} uncontrolled bodies" if not controlled.all() else "") + ") "
         f"min_clearance={metrics.min_clearance:.3f} m virtual_collisions={metrics.virtual_collision_steps} "
         f"overlap={'yes' if metrics.overlap else 'no'} ended_by={result.stopped_by}"
     )
+    return line if not inside else f"{line}\nnote: {_INSIDE_MARGIN_NOTE[inside]}"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -69,6 +83,7 @@ def _main(args) -> int:
     result = simulate(scenario, params, algorithm, max_steps=args.max_steps)
     wall = time.perf_counter() - start
     metrics = compute_metrics(result.trajectory, params)
+    inside = inside_margin(result.trajectory, params)
     if out is not None:
         with writing("--out", out):
             result.trajectory.save(out)
@@ -77,7 +92,8 @@ def _main(args) -> int:
 
         with writing("--plot", plot):
             plot_trajectory(result.trajectory, plot, title=f"{Path(args.scenario).name} - {algorithm}")
-    print(summary_line(f"{Path(args.scenario).name} [{algorithm}]", result, metrics) + f" wall={wall:.2f} s")
+    line, *notes = summary_line(f"{Path(args.scenario).name} [{algorithm}]", result, metrics, inside).split("\n")
+    print("\n".join([f"{line} wall={wall:.2f} s", *notes]))
     return 0
 
 

@@ -29,7 +29,8 @@ class RunMetrics:
     converged : every controlled agent ends within tolerance of its goal.
     agent_converged : (N,) bool at the last step (uncontrolled agents: True).
     convergence_step : (N,) int, first step from which the agent stays converged (-1: never).
-    path_length : (N,) m, centre path length until the agent's convergence (or the end).
+    path_length : (N,) m, centre path length until the agent's convergence (or the end; a body
+        nobody controls: the whole run).
     straight_distance : (N,) m, start-to-goal distance.
     relative_distance : float, Eq 17 over controlled agents with a straight distance above the
         position tolerance (NaN if none).
@@ -134,7 +135,8 @@ def compute_metrics(traj: Trajectory, params: Params) -> RunMetrics:
     stays = np.flip(np.logical_and.accumulate(np.flip(at_goal, 0), axis=0), 0)
     conv_step = np.where(stays.any(0), stays.argmax(0), -1)
     steps = np.linalg.norm(np.diff(traj.pose[..., :2], axis=0), axis=-1)  # (T-1, N)
-    upto = np.where(conv_step >= 0, conv_step, len(traj.t) - 1)
+    # a body nobody controls has no goal to reach: its whole path counts (a scripted person walks on)
+    upto = np.where(traj.controlled & (conv_step >= 0), conv_step, len(traj.t) - 1)
     mask = np.arange(steps.shape[0])[:, None] < upto[None]
     path = (steps * mask).sum(0)
     straight = np.hypot(traj.pose[0, :, 0] - traj.goal[:, 0], traj.pose[0, :, 1] - traj.goal[:, 1])

@@ -159,7 +159,7 @@ def diagnostics_summary(statuses) -> list[str]:
         return []
     lines = [f"diagnostics ({DIAGNOSTICS_TOPIC}, 1 Hz; the worst level each node reported, in how many of its "
              "reports, and its main cause; docs/ros.md):"]
-    for name in sorted(counts):
+    for name in sorted(counts, key=_natural):
         level = max(counts[name])
         n, total = counts[name][level], sum(counts[name].values())
         why = ""
@@ -204,12 +204,12 @@ def integrity_lines(bag: str, timing: dict) -> list[str]:
     agents = _agent_reports(bag)
     sim_rejected = sum(timing.get("rejected", {}).values())
     agent_rejected = sum(a["rejected"] for a in agents.values())
-    per_agent = ", ".join(f"{n} {a['rejected']}" for n, a in sorted(agents.items())) or "none reported"
+    per_agent = ", ".join(f"{n} {agents[n]['rejected']}" for n in sorted(agents, key=_natural)) or "none reported"
     lines = [f"bad input dropped: {sim_rejected + agent_rejected} in all: simulator {sim_rejected}, agents "
              f"{agent_rejected} ({per_agent})"]
     foreign = sum(a["foreign"] for a in agents.values())
-    restarts = {n: a["restarts"] for n, a in sorted(agents.items()) if a["restarts"]}
-    per_agent = ", ".join(f"{n} {a['foreign']}" for n, a in sorted(agents.items())) or "none reported"
+    restarts = {n: agents[n]["restarts"] for n in sorted(agents, key=_natural) if agents[n]["restarts"]}
+    per_agent = ", ".join(f"{n} {agents[n]['foreign']}" for n in sorted(agents, key=_natural)) or "none reported"
     line = f"foreign messages ignored by the agents: {foreign} ({per_agent})"
     if restarts:
         line += "; restarts (a new run seen): " + ", ".join(f"{n} {c}" for n, c in restarts.items())
@@ -234,10 +234,15 @@ def integrity_lines(bag: str, timing: dict) -> list[str]:
                      f"avoided by {', '.join(avoided) or 'no agent'}")
     recorded = {t.name for t in recorded_topics(bag)}
     avoided_all = set().union(*(a["neighbours"] for a in agents.values())) if agents else set()
-    missing = sorted(n for n in avoided_all if f"/{n}/odom" not in recorded)
-    lines.append(f"bodies avoided by the agents: {', '.join(sorted(avoided_all)) or 'none'}; "
+    missing = sorted((n for n in avoided_all if f"/{n}/odom" not in recorded), key=_natural)
+    lines.append(f"bodies avoided by the agents: {', '.join(sorted(avoided_all, key=_natural)) or 'none'}; "
                  + (f"NOT in the bag: {', '.join(missing)}" if missing else "every one is in the bag"))
     return lines
+
+
+def _natural(name: str) -> tuple:
+    """Sort key for names with numbers: bed2 before bed10."""
+    return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", str(name)))
 
 
 def _fmt(v: float, digits: int = 3) -> str:
@@ -268,8 +273,8 @@ def summary(bag: str, png: Optional[str] = None, stats: Optional[str] = None) ->
         cols += f" {'lat_p50_ms':>10} {'lat_p95_ms':>10} {'lat_max_ms':>10} {'missed':>6}"
     lines.append(cols)
     for i, name in enumerate(traj.names):
-        if not traj.controlled[i]:
-            conv = "(static)"
+        if not traj.controlled[i]:  # not an agent: no goal of its own, not in the convergence count
+            conv = "scripted" if m.path_length[i] > 0.0 else "static"
         else:
             conv = "yes" if m.agent_converged[i] else "no"
         row = (f"{str(name):<12} {conv:>9} {m.path_length[i]:>8.2f} {m.straight_distance[i]:>10.2f} "

@@ -311,8 +311,9 @@ class PeerTable:
                  stale_speed_m_s: float = 1.0, stale_margin_max_m: float = 1.0, rewind_after_s: float = math.inf,
                  wait_for_descriptions: bool = False):
         self._peers: dict[str, Peer] = {}
-        #: Lockstep: a body known to send states (in the ward state) but not described yet lags too, so
-        #: that no state is answered before every neighbour is known (the in-process run knows them all).
+        #: A body known to send states (in the ward state) but not described yet lags too, so that no
+        #: first state is answered (every state, in lockstep) before every neighbour is known: the
+        #: in-process run knows them all, and a realtime start must not drive into an unknown shape.
         self.wait_for_descriptions = bool(wait_for_descriptions)
         #: A peer state older than the known one by more than this (s) means its clock went back
         #: (a restarted simulator, a reset /clock): it replaces the known one.

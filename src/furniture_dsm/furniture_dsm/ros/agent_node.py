@@ -148,7 +148,7 @@ class AgentNode(Node):
         self.peers = PeerTable(cfg.params.convergence.symmetric_rectangle_heading, stale_after_s=cfg.stale_after_s,
                                stale_speed_m_s=cfg.params.limits.max_linear_speed,
                                stale_margin_max_m=cfg.stale_margin_max_m, rewind_after_s=cfg.period_s,
-                               wait_for_descriptions=cfg.lockstep)
+                               wait_for_descriptions=True)
         self.responder = Responder(cfg.lockstep, cfg.period_s)
         self.urgency = UrgencyTracker(cfg.priority, cfg.params, self._symmetric(cfg), cfg.urgency)
         self._own = own_bodies(cfg, np.zeros(3))
@@ -549,8 +549,9 @@ class AgentNode(Node):
     def _verified(self, name: str, gid: bytes) -> bool:
         """The publisher ``gid`` of ``name``'s description is who it should be: the node the convention
         gives ``name``'s agent (``/<name>/agent``), announcing a cmd_vel publisher the graph shows for
-        that node; or the node that publishes ``name``'s odometry (the simulator, for a body nobody
-        controls). Unknown to the graph yet: not verified."""
+        that node; the state source (the simulator speaks for the bodies nobody controls); or the one
+        node that publishes ``/<name>/odom`` (e.g. a person tracker beside the relay). Unknown to the
+        graph yet: not verified, and not taken (:meth:`_settle`)."""
         node = self.graph.node_of(rc.WARD_DESCRIPTIONS_TOPIC, gid)
         if node is None:
             return False
@@ -558,19 +559,23 @@ class AgentNode(Node):
         if (node == f"/{name}/agent" and desc.cmd_vel_gid
                 and self.graph.node_of(rc.agent_topic(name, "cmd_vel"), desc.cmd_vel_gid) == node):
             return True
-        odom_topic = rc.agent_topic(name, "odom")
-        odom = self.odom_sources.bound(odom_topic)
-        return odom is not None and self.graph.node_of(odom_topic, odom) == node
+        if node == self.config.state_source:
+            return True
+        return set(self.graph.publishers(rc.agent_topic(name, "odom")).values()) == {node}
 
     def _settle(self, name: str, arrived: Optional[bytes] = None) -> None:
-        """Take ``name``'s description from the publisher :func:`furniture_dsm.sources.choose` picks among
-        those heard; the one that just ``arrived``, if another, is foreign (ignored, counted, warned)."""
+        """Take ``name``'s description from the verified publisher :func:`furniture_dsm.sources.choose`
+        picks among those heard; the one that just ``arrived``, if another, is foreign (ignored, counted,
+        warned). Never from an unverified one: until the graph names a verified publisher the neighbour
+        stays undescribed (settled again at every discovery period), and a first answer waits for it."""
         topic, key = rc.WARD_DESCRIPTIONS_TOPIC, self._description_key(name)
         now = self._now_s()
         chosen, bound, verified = self.descriptions.settle(
             name, key, now, lambda g: self._verified(name, g),
-            lambda: self.descriptions.table.replaceable(key, now, lambda: self.graph.publisher_gids(topic)))
+            lambda: self.descriptions.table.replaceable(key, now, lambda: self.graph.publisher_gids(topic)),
+            unverified=False)
         if chosen is None:
+            self.stats["unverified"] += 1
             return
         if chosen != bound and bound is not None:
             self.get_logger().warning(

@@ -56,8 +56,18 @@ DIFF_POINTS = 10.0
 _COLOURS = {"hdsm": "tab:blue", "soft-hdsm": "tab:olive", "drag-hdsm": "tab:orange", "safe-hdsm": "tab:green", "orca": "tab:purple",
             "orca-margin": "tab:brown"}
 _SPARE_COLOURS = ("tab:red", "tab:pink", "tab:cyan", "tab:gray")
-#: The D-bar axis ends a little above this percentile of the largest box (outliers beyond are cut off).
+#: Fixed markers too: curves that coincide (four at 100 %, three at 0 %) stay told apart.
+_MARKERS = {"hdsm": "o", "soft-hdsm": "v", "drag-hdsm": "s", "safe-hdsm": "D", "yield-hdsm": "^", "orca": "P",
+            "orca-margin": "X"}
+_SPARE_MARKERS = ("<", ">", "h", "*")
+#: The rate curves are shifted sideways by this fraction of their box offset (the boxes' own spread),
+#: so that equal values at one N sit side by side instead of on top of each other.
+_CURVE_OFFSET = 0.6
+#: The D-bar axis spans this percentile range of the boxes (outliers beyond are cut off)...
 _DBAR_YLIM_PERCENTILE = 95
+_DBAR_YLOW_PERCENTILE = 1
+#: ...with this much room (fraction of the span) above and below.
+_DBAR_YPAD = 0.08
 
 
 @dataclass(frozen=True)
@@ -128,14 +138,32 @@ def _colours(algorithms: Sequence[str]) -> dict[str, str]:
     return {a: _COLOURS.get(a) or next(spare) for a in algorithms}
 
 
-def _panels(axes, rows: Sequence[dict], with_paper: bool) -> float:
+def _markers(algorithms: Sequence[str]) -> dict[str, str]:
+    spare = iter(_SPARE_MARKERS * (1 + len(algorithms)))
+    return {a: _MARKERS.get(a) or next(spare) for a in algorithms}
+
+
+def _dbar_range(cells, paper_dbar) -> tuple[float, float]:
+    """The D-bar axis that fits its boxes and the paper's medians drawn beside them (NaN, NaN if none)."""
+    boxes = [c.dbar for c in cells.values() if c.dbar.size]
+    if not boxes:
+        return float("nan"), float("nan")
+    medians = [m for d in paper_dbar.values() for m in d.values()]
+    high = max([*(np.percentile(d, _DBAR_YLIM_PERCENTILE) for d in boxes), *(float(d.max()) for d in boxes
+                if d.size < 5), *medians])
+    low = min([*(np.percentile(d, _DBAR_YLOW_PERCENTILE) for d in boxes), *medians])
+    pad = _DBAR_YPAD * max(high - low, 1e-3)
+    return low - pad, high + pad
+
+
+def _panels(axes, rows: Sequence[dict], with_paper: bool) -> tuple[float, float]:
     """Fig 9's three panels (D-bar boxes, convergence, virtual collisions vs N) of one family on ``axes``;
-    returns the top of the D-bar axis that shows its boxes (NaN if none)."""
+    returns the range of the D-bar axis that shows its boxes (NaN, NaN if none)."""
     ax_d, ax_c, ax_x = axes
     cells = aggregate(rows)
     algs = _ordered(a for a, _ in cells)
     ns = sorted({n for _, n in cells})
-    col = _colours(algs)
+    col, mark = _colours(algs), _markers(algs)
     width = 0.8 / max(len(algs), 1)
     paper_dbar = PAPER_DBAR_MEDIAN if with_paper else {}
     for k, a in enumerate(algs):
@@ -155,11 +183,13 @@ def _panels(axes, rows: Sequence[dict], with_paper: bool) -> float:
                 ax_d.plot(n + offset, med, "*", color=col[a], markeredgecolor="black", markersize=11,
                           label=f"{a} (paper median)" if n == min(paper_dbar[a]) else None)
         xs = [n for n in ns if (a, n) in cells]
-        ax_c.plot(xs, [cells[(a, n)].convergence for n in xs], "o-", color=col[a], label=a)
-        ax_x.plot(xs, [cells[(a, n)].virtual_collisions for n in xs], "o-", color=col[a], label=a)
+        shifted = [n + _CURVE_OFFSET * offset for n in xs]
+        style = dict(color=col[a], marker=mark[a], markersize=5, linewidth=1.2, label=a)
+        ax_c.plot(shifted, [cells[(a, n)].convergence for n in xs], "-", **style)
+        ax_x.plot(shifted, [cells[(a, n)].virtual_collisions for n in xs], "-", **style)
         ov = [cells[(a, n)].overlaps for n in xs]
         if any(ov):
-            ax_x.plot(xs, ov, ":", marker=".", color=col[a], label=f"{a} (footprint overlap)")
+            ax_x.plot(shifted, ov, ":", marker=".", color=col[a], label=f"{a} (footprint overlap)")
         for ax, metric in ((ax_c, "convergence"), (ax_x, "collisions")):
             paper = PAPER[metric].get(a) if with_paper else None
             px = sorted(n for n in (paper or {}) if n in ns)
@@ -173,18 +203,17 @@ def _panels(axes, rows: Sequence[dict], with_paper: bool) -> float:
     ax_x.set_xticks(ns)
     ax_x.set_xlabel("number of agents N")
     # a few wandering runs must not flatten every box: clip the axis, not the data
-    spread = [np.percentile(c.dbar, _DBAR_YLIM_PERCENTILE) for c in cells.values() if c.dbar.size]
-    medians = [m for d in paper_dbar.values() for m in d.values()]
-    return max([*spread, *medians]) * 1.1 if spread else float("nan")
+    return _dbar_range(cells, paper_dbar)
 
 
 def plot_fig9(rows: Sequence[dict], path, title: Optional[str] = None) -> Path:
     """Draw Fig 9 to ``path``: a column of three panels (D-bar boxes, convergence, virtual collisions
     vs N) per scene family.
 
-    Our results are solid (boxes, lines with dots); beside the ``paper`` family, the paper's curves
-    dashed with crosses in the same colour, its D-bar medians stars. Overlap rates are dotted where
-    any is non-zero.
+    Our results are solid (boxes; lines with a marker of each algorithm's own, shifted sideways a
+    little per algorithm so that equal rates stay visible); beside the ``paper`` family, the paper's
+    curves dashed with crosses in the same colour, its D-bar medians stars. Overlap rates are dotted
+    where any is non-zero. The D-bar axis fits the boxes (1st to 95th percentile) and the stars.
     """
     import matplotlib
 
@@ -196,14 +225,15 @@ def plot_fig9(rows: Sequence[dict], path, title: Optional[str] = None) -> Path:
     families = by_family(rows)
     fig, axes = plt.subplots(3, len(families), figsize=(9 * len(families), 11), sharex="col", sharey="row",
                              squeeze=False)
-    tops = []
+    ranges = []
     for k, (family, family_rows) in enumerate(families.items()):
-        tops.append(_panels(axes[:, k], family_rows, with_paper=family == PAPER_SCENES))
+        ranges.append(_panels(axes[:, k], family_rows, with_paper=family == PAPER_SCENES))
         runs = sorted({c.runs for c in aggregate(family_rows).values()})
         note = "; dashed: paper" if family == PAPER_SCENES else ""
         axes[0, k].set_title(f"scenes '{family}' ({'/'.join(map(str, runs))} per point{note})", fontsize=10)
-    if any(math.isfinite(t) for t in tops):  # one scale per row, so the families compare at a glance
-        axes[0, 0].set_ylim(top=max(t for t in tops if math.isfinite(t)))
+    ranges = [r for r in ranges if math.isfinite(r[0])]
+    if ranges:  # one scale per row, so the families compare at a glance
+        axes[0, 0].set_ylim(min(r[0] for r in ranges), max(r[1] for r in ranges))
     axes[0, 0].set_ylabel("relative distance D-bar (Eq 17)")
     axes[1, 0].set_ylabel("convergence rate [%]")
     axes[2, 0].set_ylabel("virtual collision rate [%]")

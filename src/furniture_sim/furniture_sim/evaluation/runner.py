@@ -29,10 +29,12 @@ __all__ = ["Campaign", "Progress"]
 
 
 class Progress:
-    """A progress bar with ETA on a stream; ETA weighs jobs by N (cost grows with the number of beds).
+    """A progress bar with ETA on a stream: the bar and the percentage count runs (``71/120 runs, 59 %``);
+    the ETA weighs each run by its N (``weight``: the cost grows with the number of beds, so the last,
+    largest scenes would otherwise come as a surprise).
 
     On a terminal the bar is redrawn in place; otherwise a line is printed every ``LINE_EVERY``
-    of the work, so logs stay short.
+    of the runs, so logs stay short.
     """
 
     WIDTH = 30
@@ -56,11 +58,12 @@ class Progress:
     def update(self, weight: float) -> None:
         self.done += 1
         self.done_weight += weight
-        frac = min(self.done_weight / self.total, 1.0)
+        frac = min(self.done / max(self.count, 1), 1.0)
+        work = min(self.done_weight / self.total, 1.0)
         elapsed = time.perf_counter() - self.start
-        eta = elapsed * (1.0 - frac) / frac if frac > 0 else float("nan")
+        eta = elapsed * (1.0 - work) / work if work > 0 else float("nan")
         bar = "#" * int(round(frac * self.WIDTH))
-        text = (f"[{bar:<{self.WIDTH}}] {self.done}/{self.count} {100 * frac:3.0f}% "
+        text = (f"[{bar:<{self.WIDTH}}] {self.done}/{self.count} runs {100 * frac:3.0f}% "
                 f"elapsed {self._clock(elapsed)} ETA {self._clock(eta) if math.isfinite(eta) else '?'}")
         if self.tty:
             self.stream.write("\r" + text)

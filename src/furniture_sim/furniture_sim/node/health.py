@@ -69,7 +69,9 @@ class SimHealth:
         if self._last is not None and now_s > self._last[0]:
             rate = (step_index - self._last[1]) / (now_s - self._last[0])
             new = total - self._last[2]
-        self._last = (now_s, step_index, total)
+        # the step rate is measured between two reports of a running simulation: a period that began
+        # while it waited for its agents (a run that started 0.2 s before this report) is no slow rate
+        self._last = (now_s, step_index, total) if started or done is not None else None
         problems = []
         if not started and done is None:
             state = "waiting"
