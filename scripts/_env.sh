@@ -7,11 +7,12 @@
 #   RMW_IMPLEMENTATION=rmw_fastrtps_cpp.
 # - Sets ROS_DOMAIN_ID only if it is unset or empty, to a value in 1..100
 #   derived from the shell's pid, so that concurrent runs do not talk to each other.
-# - Creates or refreshes <repo>/.venv from scripts/requirements*.txt, installs
-#   both Python packages editable (no deps) and builds the interface packages
-#   (src/furniture_msgs, and the tf2_msgs stand-in where none is importable) with
-#   colcon into the venv (scripts/build_interfaces.py), and compiles the
-#   control-law kernels into their cache. A stamp file in .venv holds a hash
+# - Creates or refreshes <repo>/.venv from scripts/requirements*.txt (with uv,
+#   itself installed from PyPI into the venv; pip where uv cannot be had),
+#   installs both Python packages editable (no deps) and builds the interface
+#   packages (src/furniture_msgs, and the tf2_msgs stand-in where none is
+#   importable) with colcon into the venv (scripts/build_interfaces.py) while the
+#   control-law kernels compile into their cache. A stamp file in .venv holds a hash
 #   of the inputs; while it matches, nothing is installed and nothing is printed.
 #   `rm -rf .venv` forces a clean rebuild. FURNITURE_PYTHON picks the base
 #   interpreter (default: python3).
@@ -44,11 +45,11 @@ _furniture_env_main() {
         mkdir -p "$venv" || return 1
         if command -v flock >/dev/null 2>&1; then
             (
-                flock -w 900 9 || { echo "_env.sh: timed out waiting for $venv/.lock" >&2; exit 1; }
+                flock -w 900 9 || { echo "_env.sh: timed out waiting for $venv/.furniture_env.lock" >&2; exit 1; }
                 if [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ]; then
                     _furniture_env_install "$repo_root" "$venv" "$stamp" "$want"
                 fi
-            ) 9>"$venv/.lock" || return 1
+            ) 9>"$venv/.furniture_env.lock" || return 1
         else
             _furniture_env_install "$repo_root" "$venv" "$stamp" "$want" || return 1
         fi
@@ -96,32 +97,66 @@ _furniture_env_pip() {
     return "$rc"
 }
 
+# The installer: uv (one wheel from PyPI, bootstrapped into the venv by pip, about 3 s) installs the
+# requirements in about 17 s where pip took 150-200 s (pip's resolver and its bytecode pass over
+# numpy, scipy and matplotlib); pip does it where uv cannot be had (FURNITURE_INSTALLER=pip forces it).
+UV_VERSION=0.13.15
+_furniture_env_installer() {
+    local venv="$1"
+    if [ "${FURNITURE_INSTALLER:-uv}" = "uv" ]; then
+        if [ -x "$venv/bin/uv" ] || _furniture_env_pip "$venv" install -q "uv==$UV_VERSION"; then
+            echo uv
+            return 0
+        fi
+        echo "_env.sh: uv $UV_VERSION could not be installed: installing with pip (slower)" >&2
+    fi
+    echo pip
+}
+
+_furniture_env_packages() {
+    local venv="$1" installer="$2"
+    shift 2
+    if [ "$installer" = uv ]; then
+        "$venv/bin/uv" pip install -q --python "$venv/bin/python" "$@"
+    else
+        _furniture_env_pip "$venv" install -q "$@"
+    fi
+}
+
 _furniture_env_install() {
-    local repo_root="$1" venv="$2" stamp="$3" want="$4" t0=$SECONDS
+    local repo_root="$1" venv="$2" stamp="$3" want="$4" t0=$SECONDS installer kernels rc=0
     rm -f "$stamp"
     if ! "$venv/bin/python" -c '' >/dev/null 2>&1; then
         echo "_env.sh: creating $venv" >&2
-        find "$venv" -mindepth 1 -maxdepth 1 ! -name .lock -exec rm -rf {} + || return 1
+        find "$venv" -mindepth 1 -maxdepth 1 ! -name .furniture_env.lock -exec rm -rf {} + || return 1
         hash -r 2>/dev/null || true
         "${FURNITURE_PYTHON:-python3}" -m venv "$venv" || return 1
     else
         echo "_env.sh: refreshing $venv" >&2
     fi
-    _furniture_env_pip "$venv" install -q -r "$repo_root/scripts/requirements.txt" || return 1
-    _furniture_env_pip "$venv" install -q --no-deps -r "$repo_root/scripts/requirements-nodeps.txt" || return 1
+    installer="$(_furniture_env_installer "$venv")"
+    _furniture_env_packages "$venv" "$installer" -r "$repo_root/scripts/requirements.txt" || return 1
+    _furniture_env_packages "$venv" "$installer" --no-deps -r "$repo_root/scripts/requirements-nodeps.txt" || return 1
     # --use-pep517: a PEP 660 editable install, so pip writes the console
     # scripts to .venv/bin (legacy `setup.py develop` would follow setup.cfg's
-    # script_dir, which is meant for colcon).
-    _furniture_env_pip "$venv" install -q --no-deps --no-build-isolation --use-pep517 \
-        -e "$repo_root/src/furniture_dsm" -e "$repo_root/src/furniture_sim" || return 1
-    # the interface packages (furniture_msgs, the tf2_msgs stand-in), colcon-built into the venv
-    # (about 12 s); then the control-law kernels compiled into their cache once, so that processes
-    # started together (ten agent nodes) load them instead of each compiling them. One after the
-    # other: side by side on two cores they took 45 s instead of 20.
-    "$venv/bin/python" "$repo_root/scripts/build_interfaces.py" "$venv" || return 1
-    "$venv/bin/python" -m furniture_dsm.law || return 1
+    # script_dir, which is meant for colcon). uv always installs editables that way.
+    if [ "$installer" = uv ]; then
+        _furniture_env_packages "$venv" uv --no-deps --no-build-isolation \
+            -e "$repo_root/src/furniture_dsm" -e "$repo_root/src/furniture_sim" || return 1
+    else
+        _furniture_env_pip "$venv" install -q --no-deps --no-build-isolation --use-pep517 \
+            -e "$repo_root/src/furniture_dsm" -e "$repo_root/src/furniture_sim" || return 1
+    fi
+    # the control-law kernels compiled into their cache once (so that processes started together,
+    # ten agent nodes, load them instead of each compiling them), while colcon builds the interface
+    # packages (furniture_msgs, the tf2_msgs stand-in) into the venv: the two overlap on two cores
+    "$venv/bin/python" -m furniture_dsm.law &
+    kernels=$!
+    "$venv/bin/python" "$repo_root/scripts/build_interfaces.py" "$venv" || rc=1
+    wait "$kernels" || rc=1
+    [ "$rc" = 0 ] || return 1
     printf '%s\n' "$want" >"$stamp" || return 1
-    echo "_env.sh: $venv ready in $(( SECONDS - t0 )) s" >&2
+    echo "_env.sh: $venv ready in $(( SECONDS - t0 )) s ($installer)" >&2
 }
 
 _furniture_env_main || return 1 2>/dev/null || exit 1

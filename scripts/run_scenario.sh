@@ -152,7 +152,10 @@ stop_all() {
     done
     for pid in "${pids[@]}"; do
         if kill -0 "$pid" 2>/dev/null; then
-            echo "run_scenario: process $pid did not stop: SIGKILL" >&2
+            local who="process $pid"
+            [ "$pid" = "${sim_pid:-}" ] && who="sim_node (pid $pid)"
+            [ -n "${agent_of[$pid]:-}" ] && who="agent ${agent_of[$pid]} (pid $pid)"
+            echo "run_scenario: $who did not stop within 10 s of SIGTERM: SIGKILL (its log: $logs)" >&2
             kill -KILL "$pid" 2>/dev/null || true
         fi
     done
