@@ -36,8 +36,8 @@ from furniture_dsm.errors import ConfigError, parse_yaml
 from .outputs import atomic_output, check_output_file, error_line, writing
 from .simulator import Trajectory
 
-__all__ = ["trajectory_from_bag", "trajectory_and_report", "params_from_bag", "animate_trajectory", "bag_messages",
-           "republish", "main"]
+__all__ = ["trajectory_from_bag", "trajectory_and_report", "load_bag_trajectory", "params_from_bag",
+           "animate_trajectory", "bag_messages", "republish", "main"]
 
 NS_PER_S = 1_000_000_000
 
@@ -169,6 +169,24 @@ def trajectory_and_report(path):
     goal = np.array([goals.get(n, default_goal[n]) for n in names], float).reshape(n_bodies, 3)
     return Trajectory.from_footprints(footprints, names, goal, priority, controlled,
                                       np.asarray(stamps, float) / NS_PER_S, pose, twist), report
+
+
+def load_bag_trajectory(bag: Path):
+    """:func:`trajectory_and_report` for a command-line tool: every failure to read the bag (no
+    ``.mcap`` file, no odometry, unreadable or undecodable bytes) as one-line :class:`ConfigError`
+    naming the bag (furniture-replay, furniture-field)."""
+    try:
+        return trajectory_and_report(bag)
+    except ConfigError:
+        raise
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(bag), "", f"unreadable bag ({error_line(exc)})") from None
+    except ValueError as exc:  # no odometry, no .mcap file: the message names the bag
+        raise ConfigError("", "", str(exc)) from None
+    except OSError as exc:
+        if exc.filename is None and exc.strerror is None:  # the reader's own message ("no .mcap file in ...")
+            raise ConfigError("", "", error_line(exc)) from None
+        raise ConfigError(str(bag), "", f"cannot read bag ({error_line(exc)})") from None
 
 
 def params_from_bag(path):
@@ -389,18 +407,7 @@ def _main(args) -> int:
         raise ConfigError("--delay", "", f"must be >= 0, got {args.delay:g}")
     if not (png or gif or npz or args.republish):
         raise ConfigError("furniture-replay", "", "nothing to do: give --png, --gif, --npz or --republish")
-    try:
-        traj, report = trajectory_and_report(bag) if (png or gif or npz) else (None, None)
-    except ConfigError:
-        raise
-    except UnicodeDecodeError as exc:
-        raise ConfigError(str(bag), "", f"unreadable bag ({error_line(exc)})") from None
-    except ValueError as exc:  # no odometry, no .mcap file: the message names the bag
-        raise ConfigError("", "", str(exc)) from None
-    except OSError as exc:
-        if exc.filename is None and exc.strerror is None:  # the reader's own message ("no .mcap file in ...")
-            raise ConfigError("", "", error_line(exc)) from None
-        raise ConfigError(str(bag), "", f"cannot read bag ({error_line(exc)})") from None
+    traj, report = load_bag_trajectory(bag) if (png or gif or npz) else (None, None)
     if report is not None and not report.finalized:
         print(f"furniture-replay: {bag}: not finalized (the recorder was killed): recovered {report.message_count} "
               f"messages, {len(traj.t)} complete steps up to t = {traj.t[-1]:.2f} s; {report.truncated_bytes} bytes "
