@@ -36,6 +36,7 @@ CONSOLE_SCRIPTS = {
         "furniture-simulate": "furniture_sim.cli:main",
         "furniture-eval": "furniture_sim.evaluation.cli:main",
         "furniture-replay": "furniture_sim.replay:main",
+        "furniture-field": "furniture_sim.field:main",
     },
 }
 
