@@ -1,8 +1,8 @@
 """``furniture-field SCENARIO --agent NAME --png FILE``: the field of the law around one agent at one instant.
 
-    furniture-field three_beds --agent bed1 --png field.png                      # the scene at its start
-    furniture-field three_beds --agent bed1 --png field.png --bag out/runs/b --time 3.5   # a recorded run
-    furniture-field ward --agent bed4 --png f.png --field agent --extent -2 8 -3 4 --grid 120
+    furniture-field three_beds --agent bed1 --png out/field.png                       # the scene at its start
+    furniture-field three_beds --agent bed1 --png out/field.png --bag out/runs/three --time 3.5  # a recorded run
+    furniture-field ward --agent bed4 --png out/ward_bed4.png --field agent --extent -2 8 -3 4 --grid 120
 
 For the agent ``NAME`` and the instant (the scenario at its start poses, or a bag's state at time
 T), the picture shows each neighbour's footprint, its Gamma level sets as the agent's law sees it
