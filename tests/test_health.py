@@ -36,13 +36,24 @@ def test_agent_problems_are_rated_and_worst_first():
     h.answered(0.2, emergency_stop=True)  # late: a missed deadline
     s = _agent_report(h, stale={"bed2": 0.3}, priority=2.5)
     assert s.level == WARN
-    assert s.message == ("stale neighbours: bed2; emergency stop; urgency: priority raised to 2.5 (base 1); "
-                         "1 missed deadlines (50 ms)")
+    # the law's own behaviours (the safety module's stop, yield-hdsm's urgency) are information, after
+    # what a user must look at (issue 25: a WARN line must mean something to act on)
+    assert s.message == ("stale neighbours: bed2; 1 missed deadlines (50 ms) of 1 answers; emergency stop "
+                         "(the safety module); urgency: priority raised to 2.5 (base 1)")
     assert s.value("stale_neighbours") == "bed2 (+0.30 m)" and s.value("emergency_stop") == "true"
+    h.answered(0.0, emergency_stop=True)
+    assert _agent_report(h, priority=2.5).level == OK  # stopping and yielding: the law at work
+    for late in [0.2] + [0.01] * 19:  # one late answer in a second (20 Hz): a hiccup, said at OK
+        h.answered(late)
+    s = _agent_report(h)
+    assert s.level == OK and s.message == "1 missed deadlines (50 ms) of 20 answers"
+    for late in [0.2, 0.2] + [0.01] * 18:  # two: more than 5 %, WARN
+        h.answered(late)
+    assert _agent_report(h).level == WARN
     h.answered(None, error=True)
     s = _agent_report(h, odometry_age_s=0.7, watchdog_stopped=True)
     assert s.level == ERROR and s.message.startswith("no odometry for 0.7 s: stopped (watchdog); 1 decisions failed")
-    assert s.value("missed_deadlines_total") == "1" and s.value("errors_total") == "1"
+    assert s.value("missed_deadlines_total") == "4" and s.value("errors_total") == "1"
 
 
 def test_late_states_are_reported_compensated_then_too_late():

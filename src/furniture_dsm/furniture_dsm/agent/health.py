@@ -5,13 +5,16 @@ What is reported, and when it is not OK:
 - odometry watchdog: the age of the own odometry (s); ERROR while the watchdog holds the agent
   stopped (no odometry for ``odom_timeout_s``).
 - stale neighbours: those avoided with a grown margin in the last decision; WARN.
-- emergency stop: the control law's emergency stop in the last decision; WARN.
+- emergency stop: the control law's emergency stop in the last decision; OK (information: the
+  safety module doing its job, Eq 15-16; nothing for a user to do).
 - urgency: the effective priority against the configured one (yield-hdsm raises it while the
-  agent makes no progress); WARN while raised.
+  agent makes no progress); OK (information: the law's own behaviour).
 - control latency: from the arrival of an own odometry to the command answering it (ms, mean and
   max over the period).
 - missed deadlines (realtime): answers later than one control period after their odometry arrived;
-  WARN when any fell in the period (the total since the start is reported too). In lockstep the
+  WARN when more than :data:`MISSED_WARN_FRACTION` of the period's answers missed it (one late
+  answer in a second is a busy machine's hiccup: reported at OK; the total since the start is
+  reported too). In lockstep the
   simulator waits for every answer: there is no deadline.
 - state age (realtime): how old the own odometry answered was when answered (ms, max over the
   period; docs/latency.md); WARN when the latency was compensated (older than
@@ -35,7 +38,10 @@ import numpy as np
 
 from ..health import ERROR, OK, WARN, HealthStatus, summarize
 
-__all__ = ["AgentHealth"]
+__all__ = ["AgentHealth", "MISSED_WARN_FRACTION"]
+
+#: More than this fraction of a report period's answers late: WARN (at 20 Hz, 2 of 20 in a second).
+MISSED_WARN_FRACTION = 0.05
 
 
 class AgentHealth:
@@ -137,11 +143,13 @@ class AgentHealth:
         if stale:
             problems.append((WARN, f"stale neighbours: {', '.join(sorted(stale))}"))
         if self._emergency_stop:
-            problems.append((WARN, "emergency stop"))
+            problems.append((OK, "emergency stop (the safety module)"))
         if priority > base_priority:
-            problems.append((WARN, f"urgency: priority raised to {priority:g} (base {base_priority:g})"))
+            problems.append((OK, f"urgency: priority raised to {priority:g} (base {base_priority:g})"))
         if self._missed:
-            problems.append((WARN, f"{self._missed} missed deadlines ({self.deadline_s * 1e3:g} ms)"))
+            level = WARN if self._missed > MISSED_WARN_FRACTION * max(len(self._latency_s), 1) else OK
+            problems.append((level, f"{self._missed} missed deadlines ({self.deadline_s * 1e3:g} ms) "
+                                    f"of {len(self._latency_s)} answers"))
         if new_rejected:
             problems.append((WARN, f"{new_rejected} bad messages dropped"))
         if new_foreign:
