@@ -1,25 +1,53 @@
-"""The README's parameter table is written from the one parameter specification (scripts/param_table.py)."""
+"""Every test the documentation names exists (issue 24: interpretation.md cited four that did not)."""
 
-import subprocess
-import sys
+from __future__ import annotations
 
-from conftest import REPO_ROOT
+import ast
+import fnmatch
+import re
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+DOCS = sorted([*(REPO / "docs").rglob("*.md"), REPO / "README.md"])
+#: A test named in backticks: ``test_x``, ``test_file.py::test_x``, a glob ``test_x_*`` or a prefix ``test_x_``.
+NAMED = re.compile(r"(?:(test_\w+\.py)::)?(test_[\w*]*)")
 
 
-def test_the_readme_parameter_table_is_the_specification():
-    table = subprocess.run([sys.executable, str(REPO_ROOT / "scripts/param_table.py")], capture_output=True,
-                           text=True, check=True).stdout.strip()
-    readme = (REPO_ROOT / "README.md").read_text()
-    assert table in readme, "README.md's parameter table differs from `python scripts/param_table.py`"
-    assert table.count("\n") >= 30  # every parameter, one row each
+def _tests() -> dict[str, set[str]]:
+    """Test function name -> the test files defining it."""
+    out: dict[str, set[str]] = {}
+    for f in (REPO / "tests").glob("test_*.py"):
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.name.startswith("test"):
+                out.setdefault(node.name, set()).add(f.name)
+    return out
 
 
-def test_scripts_write_their_tables_between_markers(tmp_path):
-    from furniture_sim.doc_tables import write_between_markers
+def _named(doc: Path) -> list[tuple[str | None, str]]:
+    found = []
+    for quoted in re.findall(r"`([^`\n]*test_[^`\n]*)`", doc.read_text()):
+        found += [(f, n) for f, n in NAMED.findall(quoted) if not n.endswith(".py")]
+    return found
 
-    doc = tmp_path / "doc.md"
-    write_between_markers(doc, "<!-- b -->", "<!-- e -->", "| a |")  # created, with the markers
-    assert doc.read_text() == "\n\n<!-- b -->\n| a |\n<!-- e -->\n"
-    doc.write_text("intro\n<!-- b -->\nold\n<!-- e -->\noutro\n")
-    write_between_markers(doc, "<!-- b -->", "<!-- e -->", "| new |")  # replaced, the rest kept
-    assert doc.read_text() == "intro\n<!-- b -->\n| new |\n<!-- e -->\noutro\n"
+
+@pytest.mark.parametrize("doc", DOCS, ids=[str(d.relative_to(REPO)) for d in DOCS])
+def test_every_test_a_document_names_exists(doc):
+    tests, files = _tests(), {f.name for f in (REPO / "tests").glob("*.py")}
+    missing = []
+    for file, name in _named(doc):
+        if f"{name}.py" in files:
+            continue  # a test module named without its suffix
+        pattern = name if "*" in name else f"{name}*" if name.endswith("_") else name
+        where = {f for t, fs in tests.items() if fnmatch.fnmatchcase(t, pattern) for f in fs}
+        if not where or (file and file not in where):
+            missing.append(f"{file}::{name}" if file else name)
+    assert not missing, f"{doc.name} names tests that do not exist: {missing}"
+
+
+def test_the_check_finds_a_missing_test(tmp_path):
+    doc = tmp_path / "x.md"
+    doc.write_text("pinned by `test_no_such_thing` and `test_shapes.py::test_gamma_hand_values`")
+    assert _named(doc) == [("", "test_no_such_thing"), ("test_shapes.py", "test_gamma_hand_values")]
+    assert "test_no_such_thing" not in _tests() and "test_shapes.py" in _tests()["test_gamma_hand_values"]

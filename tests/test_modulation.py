@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from furniture_dsm.law import Circle, Rectangle
@@ -96,6 +96,22 @@ def test_fusion_weight_favours_the_closest():
     assert fusion_weight(0.5, P.weight_epsilon) == pytest.approx(1e12)  # Gamma - 1 floored
 
 
+def test_combine_is_the_weighted_mean_vector_of_the_per_obstacle_velocities():
+    """Interpretation #8, the fusion rule: the per-obstacle modulated velocities averaged as vectors with
+    weights (Gamma - 1)^-2, normalised; not the direction of that mean with the weighted mean magnitude
+    restored (tried and dropped: it amplified asymmetries into jitter at the goals)."""
+    point, v = [0.0, 0.0], [1.0, 0.4]
+    a, b = (UNIT_CIRCLE, (1.6, 0.3, 0.0)), (UNIT_CIRCLE, (-0.4, -2.2, 0.0))
+    each = [mod(v, point, [o]) for o in (a, b)]
+    gammas = [o[0].field(np.array([point]), o[1]).gamma[0] for o in (a, b)]
+    w = np.array([fusion_weight(g, P.weight_epsilon) for g in gammas])
+    expect = (w[0] * each[0] + w[1] * each[1]) / w.sum()
+    fused = mod(v, point, [a, b])
+    np.testing.assert_allclose(fused, expect, rtol=0, atol=1e-12)
+    restored = expect / np.linalg.norm(expect) * (w @ [np.linalg.norm(e) for e in each]) / w.sum()
+    assert np.linalg.norm(fused - restored) > 1e-3  # the case tells the two rules apart
+
+
 def test_modulate_point_without_obstacles_is_identity():
     assert np.allclose(mod([0.3, -0.2], [0.0, 0.0], []), [0.3, -0.2])
 
@@ -127,8 +143,9 @@ def test_impenetrability_eq8(angle, yaw, vx, vy, ox, oy, ratio, x2, y2, yaw2):
             hi = mid
     point = hi * d
     second = (UNIT_CIRCLE, (x2, y2, yaw2))
-    if UNIT_CIRCLE.gamma(np.array([point]), second[1])[0] <= 1.0 + 1e-6:  # both touch the point: ill-posed
-        return
+    # both touch the point: ill-posed (not a silent pass: hypothesis discards the example, and fails the
+    # test if it had to discard too many)
+    assume(UNIT_CIRCLE.gamma(np.array([point]), second[1])[0] > 1.0 + 1e-6)
     f = BED.field(np.array([point]), pose)
     n = f.normal[0]
     twist = np.array([[ox, oy, 0.0], [-oy, ox, 0.3]])

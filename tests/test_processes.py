@@ -2,6 +2,7 @@
 
 import os
 import threading
+from pathlib import Path
 
 from furniture_sim.processes import RunProcesses, agent_groups, cpu_seconds, rss_mib, thread_cpu
 
@@ -22,5 +23,6 @@ def test_proc_readings_of_this_process():
     assert cpu_seconds(os.getpid()) > 0.0
     assert 1.0 < rss_mib(os.getpid()) < 100_000
     threads = thread_cpu(os.getpid())
-    assert sum(threads.values()) > 0.0 and threads  # by thread name
+    # by thread name: this process's main thread is named as the process (/proc/self/comm)
+    assert sum(threads.values()) > 0.0 and (Path("/proc/self/comm").read_text().strip() in threads), threads
     assert cpu_seconds(2 ** 22 + 12345) is None and rss_mib(2 ** 22 + 12345) is None

@@ -109,4 +109,5 @@ def test_one_sided_stop_stops_when_constraints_conflict():
     assert vx == pytest.approx(0.0, abs=1e-12) and vy >= -1e-12 and not stopped
     rows = np.array([_row((1.0, 0.0)), _row((-0.6, 0.8)), _row((-0.6, -0.8))])  # only v = 0 satisfies all
     vx, vy, w, stopped = one_sided_stop(-1.0, 0.2, 0.2, rows, 3, 4, 1.0)
-    assert (vx, vy, w) == (0.0, 0.0, 0.0) and stopped or np.hypot(vx, vy) < 1e-9
+    # (it read `... and stopped or |v| < 1e-9`: true for any non-stopped answer with v = 0, whatever w)
+    assert stopped and (vx, vy, w) == (0.0, 0.0, 0.0)
