@@ -1,5 +1,6 @@
-# Parameters of the control law (furniture_dsm.params.Params). Values of the paper, Sec VII, and
-# ../shared/spec-notes.md. Every field is validated on load; units in brackets.
+# Parameters of the control law (furniture_dsm.params.Params). Values of the paper, Sec VII, and of
+# the team's reading notes on it (kept with the paper, outside this repository; docs/interpretation.md
+# says where each value comes from). Every field is validated on load; units in brackets.
 algorithm: safe-hdsm            # hdsm | drag-hdsm | safe-hdsm | yield-hdsm (recommended)
 modulation:                     # Eq 2-5, 7
   linear_gain: 1.0              # [1/s] f(x) = -k (x - x_a) (Eq 1, 9)

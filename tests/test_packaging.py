@@ -325,3 +325,18 @@ def test_env_sh_is_silent_when_current(repo_root, tmp_path, env_overrides, expec
     else:
         assert domain == expected_domain
     assert Path(python).parent == repo_root / ".venv" / "bin"
+
+
+def test_one_version_everywhere():
+    """Issue 24: ``__version__`` said 0.2.0 (and provenance recorded it) while setup.py and package.xml
+    said 0.1.0. Every package's setup.py, package.xml and ``__version__`` now agree."""
+    import furniture_dsm
+    import furniture_sim
+
+    want = furniture_dsm.__version__
+    assert furniture_sim.__version__ == want
+    for pkg in ("furniture_dsm", "furniture_sim", "furniture_msgs"):
+        xml = ET.parse(REPO / "src" / pkg / "package.xml").getroot()
+        assert xml.findtext("version") == want, pkg
+    for pkg in PACKAGES:
+        assert re.search(rf'version="{re.escape(want)}"', (REPO / "src" / pkg / "setup.py").read_text()), pkg

@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>furniture_dsm</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>Decentralized collision avoidance for mobile furniture by dynamical-system modulation.</description>
   <maintainer email="furniture_dsm@example.com">furniture_dsm team</maintainer>
   <license>Apache-2.0</license>

@@ -25,7 +25,7 @@ if params_files:
 
 setup(
     name=PACKAGE_NAME,
-    version="0.1.0",
+    version="0.2.0",
     packages=find_packages(exclude=["test", "tests"]),
     data_files=data_files,
     install_requires=["setuptools"],

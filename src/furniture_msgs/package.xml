@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>furniture_msgs</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>Messages of the furniture_dsm agents: the agent description (footprint, margin, control points, priority, control law, protocol version).</description>
   <maintainer email="furniture_dsm@example.com">furniture_dsm team</maintainer>
   <license>Apache-2.0</license>

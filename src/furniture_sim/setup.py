@@ -29,7 +29,7 @@ if view_files:  # the RViz config and the Foxglove layout (docs/ros.md)
 
 setup(
     name=PACKAGE_NAME,
-    version="0.1.0",
+    version="0.2.0",
     packages=find_packages(exclude=["test", "tests"]),
     data_files=data_files,
     install_requires=["setuptools"],
