@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from furniture_dsm.law import Bodies, Params, heading_error
+from furniture_dsm.law import Bodies, Params
+from furniture_dsm.law.arrival import arrived
 
 from .metric_kernels import clearance_series, gamma_series, run_extremes
 from .simulator import Trajectory
@@ -126,9 +127,7 @@ def compute_metrics(traj: Trajectory, params: Params) -> RunMetrics:
     c = params.convergence
     b = traj.bodies(params)
     sym = b.symmetric
-    dist = np.hypot(traj.pose[..., 0] - traj.goal[:, 0], traj.pose[..., 1] - traj.goal[:, 1])  # (T, N)
-    yaw_err = np.abs(heading_error(traj.pose[..., 2], traj.goal[None, :, 2], sym[None]))
-    at_goal = (dist <= c.position_tolerance) & (yaw_err <= c.yaw_tolerance)
+    at_goal = arrived(traj.pose, traj.goal[None], sym[None], c)  # (T, N)
     at_goal |= ~traj.controlled[None]
     agent_converged = at_goal[-1]
     # first step from which the agent stays at its goal

@@ -18,9 +18,10 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from furniture_dsm.law import (Bodies, Command, Params, Shape, advance_poses, compute_twists, heading_error,
+from furniture_dsm.law import (Bodies, Command, Params, Shape, advance_poses, compute_twists,
                                shape_from_dict)
 from furniture_dsm.law import law as law_of
+from furniture_dsm.law.arrival import arrived
 from furniture_dsm.law.urgency import Progress, effective_priority, initial_progress, update_progress, urgency_level
 from furniture_dsm.law.controller import warm_up as warm_law
 from furniture_dsm.law.perception import bounding_radius
@@ -47,17 +48,10 @@ def integrate(pose, twist, dt: float):
 
 
 def converged_mask(pose, goal, symmetric, params: Params):
-    """(N,) bool: centre within ``position_tolerance`` and heading within ``yaw_tolerance`` of the goal.
-
-    ``symmetric`` (N,) marks pi-symmetric rectangles (goal yaw or goal yaw + pi both count).
-    """
-    c = params.convergence
-    pose = np.asarray(pose, float)
-    goal = np.asarray(goal, float)
-    dist = np.hypot(*(pose[..., :2] - goal[..., :2]).T).T if pose.ndim == 2 else np.hypot(
-        pose[..., 0] - goal[..., 0], pose[..., 1] - goal[..., 1])
-    yaw_err = np.abs(heading_error(pose[..., 2], goal[..., 2], symmetric))
-    return (dist <= c.position_tolerance) & (yaw_err <= c.yaw_tolerance)
+    """(N,) bool: which bodies have arrived (:func:`furniture_dsm.law.arrival.arrived`: centre within
+    ``position_tolerance`` and heading within ``yaw_tolerance`` of the goal; ``symmetric`` (N,) marks
+    pi-symmetric rectangles, goal yaw or goal yaw + pi both count)."""
+    return np.asarray(arrived(pose, goal, symmetric, params.convergence), bool)
 
 
 def warm_up(params: Params) -> None:

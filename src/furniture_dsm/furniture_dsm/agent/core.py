@@ -29,8 +29,9 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..law import (ALGORITHMS, SHAPES, Bodies, Command, Params, Shape, advance_poses, body_to_map_twist,
-                   check_algorithm, clip_twist, compute_twists, heading_error, law, load_params, map_to_body_twist,
+                   check_algorithm, clip_twist, compute_twists, law, load_params, map_to_body_twist,
                    shape_from_dict)
+from ..law.arrival import arrived_kernel
 from ..law.inputs import check_body, check_state
 from ..law.shapes import shape_class
 from ..law.urgency import effective_priority, initial_progress, update_progress
@@ -564,11 +565,11 @@ class UrgencyTracker:
         return float(effective_priority([self.base], self.state, self.params.urgency)[0])
 
     def converged(self, pose, goal) -> bool:
-        """At the goal, as :func:`furniture_sim.simulator.converged_mask` decides."""
+        """At the goal (:func:`furniture_dsm.law.arrival.arrived_kernel`, as everywhere)."""
         c = self.params.convergence
-        dist = math.hypot(pose[0] - goal[0], pose[1] - goal[1])
-        return bool(dist <= c.position_tolerance
-                    and abs(heading_error(pose[2], goal[2], self.symmetric)) <= c.yaw_tolerance)
+        return bool(arrived_kernel(float(pose[0]), float(pose[1]), float(pose[2]), float(goal[0]), float(goal[1]),
+                                   float(goal[2]), bool(self.symmetric), c.position_tolerance, c.yaw_tolerance,
+                                   False))
 
     def update(self, stamp_ns: int, pose, goal) -> None:
         """Count state ``stamp_ns`` (pose, goal: (3,) map) into the progress."""

@@ -343,6 +343,7 @@ def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Pa
 def warm_up() -> None:
     """Run every law, and the helpers that callers use per step, once on a small scene: compiles (cold
     cache) or loads (warm) every kernel, so that a node's first control period is not the one that pays."""
+    from .arrival import arrived, arrived_kernel
     from .frames import heading_error, wrap_angle
     from .kinematics import clip_twist
     from .laws import LAWS
@@ -360,3 +361,5 @@ def warm_up() -> None:
     wrap_angle(np.zeros(2))
     in_range(np.zeros((1, 3)), np.ones((2, 3)), 1.0)
     obstacle_field(np.zeros((1, 2)), np.ones((1, 2)), np.zeros(1), np.ones((1, 3)))
+    arrived(np.zeros((2, 3)), np.ones((2, 3)), np.array([True, False]), Params().convergence)
+    arrived_kernel(0.0, 0.0, 0.0, 1.0, 1.0, 1.0, True, 0.1, 0.1, False)

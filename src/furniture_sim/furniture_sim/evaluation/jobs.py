@@ -16,6 +16,7 @@ import numpy as np
 
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import Params
+from furniture_dsm.law.arrival import arrived
 
 from ..generator import GeneratorConfig
 from ..metrics import compute_metrics, inside_margin
@@ -127,8 +128,9 @@ def run_job(job: Job, settings: CampaignSettings) -> tuple[dict, float, Trajecto
     wall = time.perf_counter() - start
     traj = result.trajectory
     m = compute_metrics(traj, settings.params)
-    final_dist = np.hypot(traj.pose[-1, :, 0] - traj.goal[:, 0], traj.pose[-1, :, 1] - traj.goal[:, 1])
-    converged_position = bool(np.all(final_dist[traj.controlled] <= settings.params.convergence.position_tolerance))
+    c = traj.controlled
+    converged_position = bool(np.all(arrived(traj.pose[-1][c], traj.goal[c], False, settings.params.convergence,
+                                             position_only=True)))
     row = dict(
         scenes=job.scenes, algorithm=job.algorithm, n_agents=job.n_agents, scenario=job.scenario, seed=job.seed,
         converged=m.converged, virtual_collision=m.virtual_collision, overlap=m.overlap,

@@ -29,6 +29,7 @@ from typing import Optional
 import numpy as np
 
 from furniture_dsm.law import Shape
+from furniture_dsm.law.arrival import arrived_kernel
 from furniture_dsm.law.frames import heading_error_kernel, wrap
 from furniture_dsm.law.jit import njit, vectorize
 from furniture_dsm.spec import check_number
@@ -136,12 +137,11 @@ def heading_rate(yaw, goal_yaw, symmetric, max_angular: float, dt: float):
 
 @njit
 def _at_goals(pose, goal, symmetric, position_tolerance, yaw_tolerance):
-    """Every agent within the position and heading tolerances of its goal (the simulator's
-    :func:`~furniture_sim.simulator.converged_mask`, compiled for ORCA's step loop)."""
+    """Every agent at its goal (:func:`furniture_dsm.law.arrival.arrived_kernel`, as everywhere), in
+    ORCA's compiled step loop."""
     for i in range(pose.shape[0]):
-        if math.hypot(pose[i, 0] - goal[i, 0], pose[i, 1] - goal[i, 1]) > position_tolerance:
-            return False
-        if abs(heading_error_kernel(pose[i, 2], goal[i, 2], symmetric[i])) > yaw_tolerance:
+        if not arrived_kernel(pose[i, 0], pose[i, 1], pose[i, 2], goal[i, 0], goal[i, 1], goal[i, 2], symmetric[i],
+                              position_tolerance, yaw_tolerance, False):
             return False
     return True
 
