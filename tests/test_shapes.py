@@ -213,3 +213,57 @@ def test_distance_is_symmetric_and_matches_sampling(x, y, ya, yb):
         pa, pb = BED.outline(a), BED.outline(b)
         sampled = np.min(np.linalg.norm(pa[:, None] - pb[None], axis=-1))
         assert sampled >= d - 1e-9
+
+
+# -- Eq 4's basis on thin footprints (issue 24) ---------------------------------------------------------
+
+
+def test_a_footprint_too_thin_for_its_length_is_refused_with_the_margin_it_needs():
+    """A 10 x 0.2 m plank without margin has r . n = 0.02 at the end of its long side, below the 0.05
+    floor of det E: the floor would shrink there a velocity the field should leave unchanged (by 60 %).
+    Refused, naming the margin that makes it acceptable; that margin is accepted."""
+    from furniture_dsm.errors import ConfigError
+    from furniture_dsm.law import Params
+    from furniture_dsm.law.inputs import check_body
+    from furniture_dsm.scenario import scenario_from_dict
+
+    plank = dict(name="plank", shape="rectangle", length=10, width=0.2, margin=0.0, start=[0, 5, 0],
+                 controlled=False)
+    bed = dict(name="bed", shape="rectangle", length=2, width=1, margin=0.9, start=[0, 0, 0], goal=[3, 0, 0])
+    with pytest.raises(ConfigError) as err:
+        scenario_from_dict({"agents": [bed, plank]}, "room.yaml")
+    assert (err.value.source, err.value.field) == ("room.yaml", "agents[1].margin")
+    assert "r . n falls to 0.020" in err.value.problem and "a margin of at least 0.151 m" in err.value.problem
+    inputs = Params().inputs
+    check_body(Rectangle(10.0, 0.2, 0.151), 1.0, inputs, "x")  # the margin it names is enough
+    check_body(Rectangle(2.0, 1.0, 0.0), 1.0, inputs, "x")  # a bed without margin is fine (0.45)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(0.1, 12.0), st.floats(0.05, 3.0), st.floats(0.0, 1.5), st.floats(-np.pi, np.pi),
+       st.floats(1.0, 3.0), st.floats(-2.0, 2.0), st.floats(-2.0, 2.0))
+def test_on_and_outside_every_accepted_footprint_the_basis_is_exact(length, width, margin, angle, level, vx, vy):
+    """For every footprint the loader accepts, det E = r . n >= the floor on its inflated boundary and
+    outside it, so the modulation's inversion is exact there: with delta = 0 it returns the velocity it
+    was given (before, a plank's boundary shrank it by up to 60 %)."""
+    from furniture_dsm.errors import ConfigError
+    from furniture_dsm.law.modulation import MIN_BASIS_DETERMINANT, modulate
+
+    from furniture_dsm.law import Params
+    from furniture_dsm.law.inputs import check_body
+
+    shape = Rectangle(length, width, margin)
+    try:
+        check_body(shape, 1.0, Params().inputs, "x")
+    except ConfigError:
+        return  # refused: covered above
+    d = np.array([np.cos(angle), np.sin(angle)])
+    lo, hi = 0.0, 50.0  # the point along the ray where Gamma = level
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if shape.gamma(np.array([mid * d]), (0.0, 0.0, 0.0))[0] < level else (lo, mid)
+    f = shape.field(np.array([hi * d]), (0.0, 0.0, 0.0))
+    r, n = f.reference[0], f.normal[0]
+    assert r @ n >= MIN_BASIS_DETERMINANT - 1e-9
+    out = modulate(vx, vy, 0.0, 0.0, n[0], n[1], r[0], r[1], 0.0, False)
+    np.testing.assert_allclose(out, (vx, vy), rtol=0, atol=1e-12)

@@ -256,3 +256,45 @@ def test_an_agent_describing_another_body_than_the_scenario_stops_the_start(ros,
     assert len(errors) == 1 and errors[0].startswith("error: /bed1/description: footprint: agent bed1 describes "
                                                      "circle"), sim.log()
     assert "refusing to start" in errors[0] and not any("Traceback" in line for line in sim.lines)
+
+
+def test_a_bed_description_pushed_out_by_a_strangers_flood_comes_again(ros, three_beds):
+    """A latched description is sent once, and a reader's history (depth 10) is shared by every writer of
+    the topic: a stranger re-describing bed1 more than 10 times before the simulator read its topic pushed
+    bed1's own description out, and the run waited for it until the start-up timeout (a CI run, on a loaded
+    machine). Each agent now sends its description again every DESCRIPTION_REPEAT_S until its first ward
+    state; the simulator records it once."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from furniture_dsm.ros import convert as rc
+    from furniture_dsm.ros.agent_node import DESCRIPTION_REPEAT_S, AgentNode
+    from furniture_dsm.ros.qos import LATCHED_QOS
+    from furniture_msgs.msg import AgentDescription
+    from furniture_sim.node.sim_node import SimNode
+
+    scenario = load_scenario(three_beds)
+    sim = SimNode(context=ros.context, parameter_overrides=[Parameter("scenario", value=str(three_beds)),
+                                                             Parameter("mode", value="lockstep")])
+    held = SingleThreadedExecutor(context=ros.context)  # the simulator's: not spun while the flood comes
+    held.add_node(sim)
+    try:
+        agent = ros.add(AgentNode("bed1", context=ros.context,
+                                  parameter_overrides=agent_overrides(scenario, "bed1", True)))
+        stranger = ros.node("stranger").create_publisher(AgentDescription, "/bed1/description", LATCHED_QOS)
+        assert ros.spin_until(lambda: stranger.get_subscription_count() >= 1, 10.0)
+        bogus = rc.description_msg("bed1", scenario.agent("bed1").footprint, 1.0)  # no cmd_vel publisher: refused
+        repeats = agent.stats["description_repeats"]
+        for _ in range(15):  # more than the reader's history holds
+            stranger.publish(bogus)
+        assert ros.spin_until(lambda: agent.stats["description_repeats"] > repeats, 3 * DESCRIPTION_REPEAT_S)
+        deadline = time.monotonic() + 10.0
+        while sim.cmd_sources.bound("/bed1/cmd_vel") is None and time.monotonic() < deadline:
+            held.spin_once(timeout_sec=0.05)
+            ros.executor.spin_once(timeout_sec=0.0)
+        assert sim.cmd_sources.bound("/bed1/cmd_vel") == agent.cmd_vel_gid, sim.not_ready()
+    finally:
+        held.remove_node(sim)
+        sim.close()
+        sim.destroy_node()
+        held.shutdown()

@@ -23,11 +23,12 @@ from .jit import njit
 from .kinematics import (attractor_velocity, clip_kernel, control_point_weights, drag_blend, drag_heading,
                          rigid_body_fit, rigid_point_velocity, speed_scale, target_heading, turn_rate)
 from .laws import INITIAL_POINTS, STOP_EMERGENCY, STOP_ONE_SIDED, law as law_of
-from .modulation import modulate_point
+from .modulation import MIN_BASIS_DETERMINANT, modulate_point
 from .params import Params
 from .perception import in_range
 from .safety import critical_gamma, one_sided_stop, priority_factor, safety_push
 from .shapes import shape_field
+from .shapes.base import basis_determinant_min
 
 __all__ = ["compute_twists", "agent_twist", "pack_params", "warm_up"]
 
@@ -70,7 +71,9 @@ def plausible(body, prm):
           and math.hypot(body[VX], body[VY]) <= prm[IN_SPEED] and abs(body[OMEGA]) <= prm[IN_OMEGA]
           and 0.0 <= body[PA] <= size and 0.0 <= body[PB] <= size and 0.0 <= body[PC] <= size
           and 0.0 <= body[MARGIN] <= size and body[PA] + body[PB] + body[PC] + body[MARGIN] > 0.0
-          and 1.0 / prm[IN_PRIORITY] <= body[PRIORITY] <= prm[IN_PRIORITY])
+          and 1.0 / prm[IN_PRIORITY] <= body[PRIORITY] <= prm[IN_PRIORITY]
+          # Eq 4's basis stays exact on and outside the footprint (not too thin for its length)
+          and basis_determinant_min(body[PA], body[PB], body[PC] + body[MARGIN]) >= MIN_BASIS_DETERMINANT)
     if not ok:
         return False
     for c in range(FIRST_POINT, body.shape[0]):

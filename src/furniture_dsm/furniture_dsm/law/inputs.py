@@ -18,14 +18,16 @@ import numpy as np
 from ..errors import ConfigError
 from .params import InputParams
 from .shapes import Shape
+from .shapes.base import basis_problem
 
 __all__ = ["check_body", "check_state"]
 
 
 def check_body(footprint: Shape, priority: float, inputs: InputParams, source: str, prefix: str = "") -> None:
     """Raise :class:`ConfigError` ``source: <prefix>FIELD: PROBLEM`` when ``footprint`` or ``priority`` is
-    outside ``inputs``: a size (dimension, margin, control-point arm, m) beyond ``max_size``, or a
-    priority outside ``[1 / priority_range, priority_range]``."""
+    outside ``inputs``: a size (dimension, margin, control-point arm, m) beyond ``max_size``, a footprint
+    too thin for its length (:func:`~furniture_dsm.law.shapes.base.basis_problem`), or a priority
+    outside ``[1 / priority_range, priority_range]``."""
     size = inputs.max_size
     params = np.asarray(footprint.kernel_params, float)
     if not (np.all(np.isfinite(params)) and np.all(params >= 0.0) and np.all(params <= size)):
@@ -37,6 +39,9 @@ def check_body(footprint: Shape, priority: float, inputs: InputParams, source: s
         raise ConfigError(source, f"{prefix}margin", f"{margin:g} m is beyond params.inputs.max_size ({size:g} m)")
     if not float(params.sum()) + margin > 0.0:
         raise ConfigError(source, f"{prefix}dimensions", "a footprint of zero size with no margin")
+    problem = basis_problem(footprint)  # too thin for its length: Eq 4's floor would act on its boundary
+    if problem is not None:
+        raise ConfigError(source, f"{prefix}margin", problem)
     arms = np.asarray(footprint.control_points_array, float)
     if arms.size and not (np.all(np.isfinite(arms)) and np.max(np.abs(arms)) <= size):
         raise ConfigError(source, f"{prefix}control_points", f"a control point beyond params.inputs.max_size "

@@ -14,9 +14,12 @@ from .jit import njit
 __all__ = ["MIN_BASIS_DETERMINANT", "eigenvalue_delta", "approaching_velocity", "modulate", "fusion_weight",
            "modulate_point"]
 
-#: Floor of det E = r . n (Eq 4). On and outside the inflated footprints it is >= 0.5 for any
-#: footprint we accept (a 3:1 rectangle has ~0.6 at its flattest corner); it only falls below deep
-#: inside a rectangle's core, on its long axis, where the repulsion would overflow.
+#: Floor of det E = r . n (Eq 4). On and outside the inflated footprint r . n is at least
+#: :attr:`~furniture_dsm.law.shapes.Shape.basis_determinant_min` (the flattest point: the end of a
+#: flat side), and no footprint whose minimum is below this floor is accepted (a 10 x 0.2 m plank
+#: without margin has 0.02: refused, with the margin that would make it acceptable). So the floor
+#: only acts inside a footprint, deep in a long core, where the basis degenerates and the repulsion
+#: would overflow; outside, the inversion is exact (a modulation with delta = 0 is the identity).
 MIN_BASIS_DETERMINANT = 0.05
 
 

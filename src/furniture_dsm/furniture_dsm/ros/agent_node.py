@@ -79,6 +79,11 @@ __all__ = ["AgentNode", "main", "name_from_args"]
 WARNING_PERIOD_S = 5.0
 #: At most one "neighbour X: ..." line per this many seconds (s); the others are counted in it.
 NEIGHBOUR_LOG_PERIOD_S = 1.0
+#: Until its first ward state (the simulator took every agent and started), the description is sent
+#: again this often (s). Sent once, a latched sample can be lost: a reader's history is shared by every
+#: writer of the topic, so a stranger re-describing the bed 10 times before the simulator read it
+#: pushed the bed's own out, and the simulator waited for it until its start-up timeout (a CI run).
+DESCRIPTION_REPEAT_S = 1.0
 #: Where an operator steers the agent (shared control, parameter ``operators``): ``/<name>/operator/cmd_vel``.
 OPERATOR_TOPIC = "operator/cmd_vel"
 #: Realtime: while a state waits for its neighbours' states, look for them every this fraction of
@@ -202,7 +207,7 @@ class AgentNode(Node):
                       "cmd_vel_publishers_max": 0, "odom_publishers_max": 0, "ward_state_publishers_max": 0, "last_stamp_ns": -1,
                       "horizon_max_s": 0.0, "compensated": 0,
                       "horizon_sum_s": 0.0, "too_late": 0, "run_commands": 0, "unverified": 0,
-                      "bad_input": 0, "operator_commands": 0, "ward_states": 0}
+                      "bad_input": 0, "operator_commands": 0, "ward_states": 0, "description_repeats": 0}
         self.last_decision = None
 
         n = self.agent_name
@@ -238,6 +243,7 @@ class AgentNode(Node):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._publish_description()
+        self._repeat_description = self.create_timer(DESCRIPTION_REPEAT_S, self._on_repeat_description)
         self._discover()
         self.get_logger().info(
             f"agent {n}: {self.config.footprint.describe()}, priority {self.config.priority:g}, "
@@ -245,6 +251,18 @@ class AgentNode(Node):
             f", cmd_vel publisher {gid_text(self.cmd_vel_gid)}"
             + (f"; shared control by {', '.join(cfg.operators)} on {rc.agent_topic(n, OPERATOR_TOPIC)}"
                if cfg.operators else ""))
+
+    def _on_repeat_description(self) -> None:
+        """Send the description again until the first ward state came (:data:`DESCRIPTION_REPEAT_S`)."""
+        if self._last_ward is not None:
+            self._repeat_description.cancel()
+            return
+        priority = self._published_priority
+        msg = rc.description_msg(self.agent_name, self.config.footprint, priority, self.config.algorithm,
+                                 max(0, self.stats["last_stamp_ns"]), self.cmd_vel_gid)
+        self._desc_pub.publish(msg)
+        self._ward_desc_pub.publish(msg)
+        self.stats["description_repeats"] += 1
 
     def _identify(self, msg_type, topic: str, callback, qos=ODOM_SUBSCRIPTION_QOS,
                   source_time: bool = False) -> IdentifiedSubscription:

@@ -137,6 +137,8 @@ class SimNode(Node):
         self.ended_s: Optional[float] = None
         created_s = time.monotonic()
         self._markers = SceneMarkers(sc.names, [a.footprint for a in sc.agents], [a.controlled for a in sc.agents])
+        #: topic -> {publisher GID: the last description recorded from it}
+        self._recorded_descriptions: dict[str, dict[bytes, bytes]] = {}
         #: Who each controlled agent is: its description's publisher (among those heard) and the cmd_vel
         #: publisher it announced.
         self.descriptions = Claimants()
@@ -543,7 +545,10 @@ class SimNode(Node):
         except ConfigError as exc:
             self._reject(f"{topic}: size", f"agent {name}: {exc}")
             return
-        self._record(topic, data, 0 if self.started_s is None else None)
+        seen = self._recorded_descriptions.setdefault(topic, {})
+        if seen.get(bytes(gid)) != data:  # an agent repeats its description until the start: recorded once
+            seen[bytes(gid)] = bytes(data)
+            self._record(topic, data, 0 if self.started_s is None else None)
         try:
             desc = rc.description_from_msg(deserialize_message(data, AgentDescription), name, topic,
                                            self.config.params.inputs)

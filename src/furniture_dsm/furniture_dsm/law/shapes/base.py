@@ -24,7 +24,7 @@ from ..jit import njit
 from .kernel import shape_field
 
 __all__ = ["Shape", "register", "shape_class", "shape_kinds", "shape_from_dict", "ObstacleField", "obstacle_field",
-           "drag_symmetry_of", "MARGIN_SPEC", "CONTROL_POINT_SPEC"]
+           "drag_symmetry_of", "MARGIN_SPEC", "CONTROL_POINT_SPEC", "basis_determinant_min", "basis_problem"]
 
 MARGIN_SPEC = Spec("margin", "float", None, "m", "clearance other agents' control points keep from this footprint "
                    "(Gamma = 1 on the footprint inflated by it)", ge=0.0)
@@ -62,6 +62,38 @@ def drag_symmetry_of(half_extents, rounding) -> float:
     if hx != hy:
         return math.pi
     return math.pi / 2.0 if hx > 0.0 else 0.0
+
+
+@njit
+def basis_determinant_min(hx, hy, rounding):
+    """The smallest r . n (det E of Eq 4) on and outside a rounded box with core half extents ``hx``,
+    ``hy`` and corner ``rounding`` (body rounding + margin, m): at the end of a flat side, where r
+    leans furthest from n; outward and round the corners r turns toward n. 1 for a circle, 0 for a
+    footprint of no size."""
+    long_side = math.hypot(hx, hy + rounding)
+    short_side = math.hypot(hx + rounding, hy)
+    if long_side == 0.0 or short_side == 0.0:
+        return 0.0
+    return min((hy + rounding) / long_side, (hx + rounding) / short_side)
+
+
+def basis_problem(shape: "Shape") -> str | None:
+    """Why ``shape`` is too thin for its length, or None: its basis determinant falls below the
+    modulation's floor (:data:`~furniture_dsm.law.modulation.MIN_BASIS_DETERMINANT`) on its own
+    boundary, where the floor would damp velocities the field should leave unchanged. Names the
+    smallest margin that makes it acceptable."""
+    from ..modulation import MIN_BASIS_DETERMINANT as floor
+
+    hx, hy = (float(v) for v in shape.half_extents)
+    have = basis_determinant_min(hx, hy, float(shape.rounding))
+    if have >= floor:
+        return None
+    # on the long side: (h_short + rounding) / hypot(h_long, h_short + rounding) >= floor
+    need = floor / math.sqrt(1.0 - floor * floor) * max(hx, hy) - min(hx, hy) - shape.body_rounding
+    size = " x ".join(f"{v:g}" for v in shape.size)
+    return (f"{shape.margin:g} m is too small for a {size} m {shape.kind}: Eq 4's basis determinant r . n falls "
+            f"to {have:.3f} at the end of its long side, below the floor {floor:g}, and would damp velocities "
+            f"there; give it a margin of at least {math.ceil(need * 1000.0) / 1000.0:g} m")
 
 
 def shape_from_dict(data: Mapping, source: str = "", prefix: str = "") -> "Shape":
