@@ -38,6 +38,20 @@ class Bodies:
     drag_symmetry : (N,) rad, the turn that leaves the footprint's drag unchanged
         (:attr:`Shape.drag_symmetry`): pi a rectangle, pi/2 a square, 0 a circle (no preferred heading).
     symmetric : (N,) bool, pi-symmetric heading (rectangles, with ConvergenceParams).
+
+    Examples
+    --------
+    Built from footprints (:meth:`from_shapes`), at rest unless a ``twist`` is given:
+
+    >>> from furniture_dsm.law import Bodies, Circle, Rectangle
+    >>> bodies = Bodies.from_shapes([Rectangle(2.0, 1.0, 0.9), Circle(0.3, 0.6)],
+    ...                             pose=[[0.0, 0.0, 0.0], [2.5, 1.5, 0.0]], priority=[1.0, 1000.0])
+    >>> len(bodies), bodies.pose.shape, bodies.control_points.shape  # N, (N, 3), (N, K, 2)
+    (2, (2, 3), (2, 2, 2))
+    >>> bodies.control_points[1].tolist()  # a circle's one control point, then NaN padding
+    [[0.0, 0.0], [nan, nan]]
+    >>> bodies.take([1]).priority.tolist()  # the person alone, e.g. as one agent's neighbour
+    [1000.0]
     """
 
     pose: np.ndarray

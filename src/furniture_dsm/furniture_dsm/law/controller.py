@@ -323,6 +323,21 @@ def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Pa
     Returns
     -------
     Command, with ``twist`` (n, 3) in the map frame, bounded by ``params.limits``, never NaN.
+
+    Examples
+    --------
+    A bed heading for a goal 5 m ahead, with a person (priority 1000) standing beside its path:
+
+    >>> from furniture_dsm.law import Bodies, Circle, Rectangle, compute_twists, load_params
+    >>> bed = Bodies.from_shapes([Rectangle(2.0, 1.0, 0.9)], pose=[[0.0, 0.0, 0.0]])
+    >>> person = Bodies.from_shapes([Circle(0.3, 0.6)], pose=[[2.5, 1.5, 0.0]], priority=[1000.0])
+    >>> cmd = compute_twists(bed, [[5.0, 0.0, 0.0]], person, visible=[[True]], params=load_params())
+    >>> cmd.twist.round(3).tolist()  # [vx, vy, omega], map frame: it veers away at the speed limit
+    [[0.259, -0.966, -1.0]]
+    >>> bool(cmd.safety_active[0]), bool(cmd.emergency_stop[0])  # the safety module pushed; no stop
+    (True, False)
+    >>> compute_twists(bed, [[5.0, 0.0, 0.0]], person, [[False]], load_params()).twist.tolist()  # unseen
+    [[1.0, 0.0, 0.0]]
     """
     stages = law_of(params.algorithm if algorithm is None else algorithm)
     n, m = len(agents), len(obstacles)

@@ -268,6 +268,17 @@ def load_params(path: str | os.PathLike | None = None) -> Params:
     ------
     ConfigError
         Unreadable file, invalid YAML, or any invalid field.
+
+    Examples
+    --------
+    >>> from furniture_dsm.law import load_params
+    >>> params = load_params()  # the shipped config/params.yaml
+    >>> params.algorithm, params.limits.max_linear_speed, params.safety.gamma_stop
+    ('safe-hdsm', 1.0, 1.1)
+    >>> load_params("no/such/params.yaml")
+    Traceback (most recent call last):
+        ...
+    furniture_dsm.errors.ConfigError: no/such/params.yaml: cannot read file (No such file or directory)
     """
     p = Path(path) if path is not None else default_params_path()
     name = p.name if path is None else str(path)
