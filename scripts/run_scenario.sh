@@ -3,7 +3,7 @@
 #
 #   scripts/run_scenario.sh [SCENARIO] [--bag DIR] [--mode realtime|lockstep] [--timeout S] [--params FILE]
 #                           [--domain-id N] [--agents-per-process K] [--secure KEYSTORE]
-#                           [--allow-operator NODE]... [--raw-operator] [--no-preload]
+#                           [--allow-operator NODE]... [--raw-operator] [--no-preload] [--foxglove [PORT]]
 #
 # SCENARIO     scenario YAML file, or a name: ward is config/scenarios/ward.yaml (or an installed
 #              share/furniture_sim/config/scenarios/ward.yaml); default: ward, else three_beds
@@ -30,6 +30,9 @@
 # --no-preload start every agent process the ordinary way (python -m ...agent_node) instead of forking
 #              it from a preloaded server (furniture_dsm.ros.preload: the same processes, each up in
 #              0.15 s of CPU instead of 1.5 s; docs/scale.md "Start-up")
+# --foxglove [PORT]  serve the run live to Foxglove (foxglove_live, a bridge process that only subscribes:
+#              every topic with its ROS 2 schema) on ws://127.0.0.1:PORT (default 8765; 0: any free port);
+#              in Foxglove: Open connection -> Foxglove WebSocket. A port in use: exit 2 with one line
 #
 # Starts sim_node and one agent_node per controlled agent (or one agent_container per K agents) with
 # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own (102..230, held by a lock file for the run, so concurrent runs never
@@ -50,12 +53,14 @@ if [ -f "$here/_env.sh" ]; then
 fi
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 PY="${PYTHON:-python}"
+# The live view binds this machine only, as discovery stays on it (foxglove_live's host parameter).
+FOXGLOVE_HOST=127.0.0.1
 
 usage() { sed -n '2,/^# Starts/{/^# Starts/d; s/^# \{0,1\}//p}' "${BASH_SOURCE[0]}"; }
 die() { echo "error: $*" >&2; exit 2; }
 
 scenario="" bag="" mode="realtime" timeout_s="300" params="" domain="" per_process="1" keystore="" operators="" raw_operator=0
-preload=1
+preload=1 foxglove_port=""
 while [ $# -gt 0 ]; do
     case "$1" in
         -h|--help) usage; exit 0 ;;
@@ -72,6 +77,8 @@ while [ $# -gt 0 ]; do
             operators="${operators:+$operators,}$2"; shift 2 ;;
         --raw-operator) raw_operator=1; shift ;;
         --no-preload) preload=0; shift ;;
+        --foxglove) foxglove_port=8765  # the Foxglove app's default connection; PORT is optional
+            if [ $# -ge 2 ] && [[ "$2" =~ ^[0-9]+$ ]]; then foxglove_port="$2"; shift 2; else shift; fi ;;
         --*) die "$1: unknown option (see --help)" ;;
         *) [ -z "$scenario" ] || die "$1: only one SCENARIO"; scenario="$1"; shift ;;
     esac
@@ -83,6 +90,9 @@ case "$mode" in realtime|lockstep) ;; *) die "--mode: must be realtime or lockst
     || die "--agents-per-process: must be an integer >= 1, got '$per_process'"
 [ -z "$keystore" ] || [ "$per_process" = 1 ] \
     || die "--secure with --agents-per-process $per_process: a container is one DDS participant with one enclave, not one per agent; use one process per agent"
+if [ -n "$foxglove_port" ]; then
+    [ "$foxglove_port" -le 65535 ] || die "--foxglove: must be a TCP port in 0..65535, got '$foxglove_port'"
+fi
 if [ -n "$domain" ]; then
     [[ "$domain" =~ ^[0-9]+$ ]] && [ "$domain" -le 232 ] || die "--domain-id: must be an integer in 0..232, got '$domain'"
 fi
@@ -105,6 +115,9 @@ plan_args=(plan "$scenario" --params-out "$plan_file" --mode "$mode")
 [ -n "$params" ] && plan_args+=(--params "$params")
 names_text="$("$PY" -m furniture_sim.run_support "${plan_args[@]}")" || { rc=$?; rm -f "$plan_file"; exit "$rc"; }
 mapfile -t names <<<"$names_text"
+if [ -n "$foxglove_port" ]; then  # a port in use: one line and exit 2 before anything is written
+    "$PY" -m furniture_sim.run_support port "$FOXGLOVE_HOST" "$foxglove_port" || { rc=$?; rm -f "$plan_file"; exit "$rc"; }
+fi
 sim_enclave=() agent_enclave=()
 if [ -n "$keystore" ]; then
     # DDS security: checked by creating a node with it enforced (one line and exit 2 if it cannot run)
@@ -130,7 +143,7 @@ done
 export ROS_DOMAIN_ID
 
 pids=()
-preload_pid="" sockdir=""
+preload_pid="" sockdir="" bridge_pid=""
 stopping=0
 stop_preloader() {
     # after the agents: a server stopped first would stop its agents before they command zero
@@ -141,16 +154,19 @@ stop_preloader() {
     [ -z "$sockdir" ] || rm -rf "$sockdir"
 }
 stop_all() {
-    # SIGTERM every child, wait up to 10 s, then SIGKILL what is left.
+    # SIGTERM every child (the live view's bridge too), wait up to 10 s, then SIGKILL what is left.
     local pid t
-    for pid in "${pids[@]}"; do kill -TERM "$pid" 2>/dev/null || true; done
+    local all=("${pids[@]}")
+    [ -z "$bridge_pid" ] || all+=("$bridge_pid")
+    for pid in "${all[@]}"; do kill -TERM "$pid" 2>/dev/null || true; done
     for ((t = 0; t < 100; t++)); do
         local alive=0
-        for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && alive=1; done
+        for pid in "${all[@]}"; do kill -0 "$pid" 2>/dev/null && alive=1; done
         [ "$alive" = 0 ] && break
         sleep 0.1
     done
-    for pid in "${pids[@]}"; do
+    bridge_pid=""
+    for pid in "${all[@]}"; do
         if kill -0 "$pid" 2>/dev/null; then
             echo "run_scenario: process $pid did not stop: SIGKILL" >&2
             kill -KILL "$pid" 2>/dev/null || true
@@ -182,6 +198,27 @@ summarise() {
 
 echo "run_scenario: $(basename "$scenario"), ${#names[@]} agents (${names[*]}), $mode," \
      "$per_process per process, ROS_DOMAIN_ID=$ROS_DOMAIN_ID, bag $bag" >&2
+if [ -n "$foxglove_port" ]; then
+    # The live view first, so that it sees the run from its start: a process of its own that only
+    # subscribes (never holding the simulator up), niced so that on a busy machine the run comes first.
+    nice -n 10 "$PY" -m furniture_sim.node.foxglove_bridge --ros-args -p "host:=$FOXGLOVE_HOST" \
+        -p "port:=$foxglove_port" >"$logs/foxglove.log" 2>&1 &
+    bridge_pid=$!
+    url=""
+    for ((t = 0; t < 300; t++)); do
+        url="$(grep -o -m 1 "serving ws://[^ ]*" "$logs/foxglove.log" 2>/dev/null | cut -d' ' -f2)" || true
+        [ -n "$url" ] && break
+        kill -0 "$bridge_pid" 2>/dev/null || break
+        sleep 0.1
+    done
+    if [ -z "$url" ]; then  # e.g. the port was taken since it was checked: its one line, exit 2
+        grep -m 1 "^error:" "$logs/foxglove.log" >&2 \
+            || echo "error: --foxglove: the live view did not start (log: $logs/foxglove.log)" >&2
+        exit 2
+    fi
+    echo "run_scenario: live view on $url (open in Foxglove: Open connection -> Foxglove WebSocket -> $url;" \
+         "layout: Layouts > Import from file config/furniture.foxglove.json)" >&2
+fi
 sim_args=(--ros-args -p "scenario:=$scenario" -p "mode:=$mode" -p "bag:=$bag" -p "timeout_s:=$timeout_s"
           -p "stats_file:=$logs/stats.json" -p "trajectory_file:=$logs/trajectory.npz")
 [ -n "$params" ] && sim_args+=(-p "params_file:=$params")

@@ -12,6 +12,7 @@ import pytest
 from furniture_dsm.agent.core import AGENT_PARAMETERS
 from furniture_dsm.ros.ward_relay import RELAY_PARAMETERS
 from furniture_sim.node.config import SIM_PARAMETERS
+from furniture_sim.node.foxglove_bridge import BRIDGE_PARAMETERS
 
 
 @pytest.mark.parametrize("module, specs", [
@@ -19,6 +20,7 @@ from furniture_sim.node.config import SIM_PARAMETERS
     ("furniture_dsm.ros.agent_container", AGENT_PARAMETERS),
     ("furniture_dsm.ros.ward_relay", RELAY_PARAMETERS),
     ("furniture_sim.node.sim_node", SIM_PARAMETERS),
+    ("furniture_sim.node.foxglove_bridge", BRIDGE_PARAMETERS),
     ("furniture_dsm.ros.spawn", ()),
     ("furniture_dsm.ros.preload", ()),
 ])

@@ -33,6 +33,7 @@ CONSOLE_SCRIPTS = {
     },
     "furniture_sim": {
         "sim_node": "furniture_sim.node.sim_node:main",
+        "foxglove_live": "furniture_sim.node.foxglove_bridge:main",
         "furniture-simulate": "furniture_sim.cli:main",
         "furniture-eval": "furniture_sim.evaluation.cli:main",
         "furniture-replay": "furniture_sim.replay:main",
@@ -40,7 +41,7 @@ CONSOLE_SCRIPTS = {
 }
 
 #: Import names whose rosdep key is not ``python3-<name>``.
-ROSDEP_KEY_OF_IMPORT = {"yaml": "python3-yaml", "PIL": "python3-pil"}
+ROSDEP_KEY_OF_IMPORT = {"yaml": "python3-yaml", "PIL": "python3-pil", "foxglove": "python3-foxglove-sdk"}
 
 
 def _ament_packages() -> set:

@@ -23,6 +23,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-mcap</exec_depend>
   <exec_depend>python3-distributed</exec_depend>
+  <exec_depend>python3-foxglove-sdk</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-pyrvo</exec_depend>
   <exec_depend>python3-rosbags</exec_depend>

@@ -42,6 +42,7 @@ setup(
     entry_points={
         "console_scripts": [
             "sim_node = furniture_sim.node.sim_node:main",
+            "foxglove_live = furniture_sim.node.foxglove_bridge:main",
             "furniture-simulate = furniture_sim.cli:main",
             "furniture-eval = furniture_sim.evaluation.cli:main",
             "furniture-replay = furniture_sim.replay:main",

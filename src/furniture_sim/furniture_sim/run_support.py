@@ -3,6 +3,7 @@
     python -m furniture_sim.run_support plan SCENARIO --params-out FILE [--mode realtime|lockstep]
     python -m furniture_sim.run_support summary BAG [--png FILE] [--stats FILE]
     python -m furniture_sim.run_support secure KEYSTORE NAME ...
+    python -m furniture_sim.run_support port HOST PORT
 
 ``plan`` finds the scenario (a file, or a name such as ``ward``:
 :func:`furniture_dsm.scenario.resolve_scenario`), validates it (exit 2, one line
@@ -12,6 +13,9 @@ agents' names, one per line.
 
 ``secure`` checks that DDS security (SROS2) can run the simulator and the agents NAME with the
 keystore (exit 2 with one line saying why not: :func:`check_security`).
+
+``port`` checks that the live view (``--foxglove PORT``) can serve on HOST:PORT before anything is
+started or written (exit 2 with one line when the port is in use: :func:`check_port`).
 
 ``summary`` rebuilds the trajectory from the bag (:func:`furniture_sim.replay.trajectory_from_bag`),
 measures it with :func:`furniture_sim.metrics.compute_metrics` (the parameters recorded in the bag),
@@ -34,7 +38,7 @@ import yaml
 from furniture_dsm.errors import ConfigError
 
 __all__ = ["agent_parameters", "plan", "summary", "diagnostics_lines", "integrity_lines", "check_security",
-           "agent_enclave", "SIM_ENCLAVE", "main"]
+           "agent_enclave", "SIM_ENCLAVE", "check_port", "main"]
 
 
 def agent_parameters(scenario, *, lockstep: bool, params_file: str = "") -> dict:
@@ -302,6 +306,32 @@ def summary(bag: str, png: Optional[str] = None, stats: Optional[str] = None) ->
     return "\n".join(lines)
 
 
+def check_port(host: str, port: int) -> None:
+    """That a server can listen on ``host:port`` (TCP) now: bound and released at once, with
+    SO_REUSEADDR as the Foxglove server binds (a port in TIME_WAIT is free). Port 0 (any) always can.
+
+    Raises
+    ------
+    ConfigError
+        ``--foxglove: PORT: ...``, one line: in use, or the address cannot be bound.
+    """
+    import errno
+    import socket
+
+    if not 0 <= int(port) <= 65535:
+        raise ConfigError("--foxglove", str(port), "must be a TCP port in 0..65535")
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((host, int(port)))
+            sock.listen(1)
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                raise ConfigError("--foxglove", str(port), f"in use on {host} (another live view or server?); "
+                                  "choose another port: --foxglove PORT") from None
+            raise ConfigError("--foxglove", str(port), f"cannot listen on {host}: {exc.strerror}") from None
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m furniture_sim.run_support", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -313,6 +343,9 @@ def _parser() -> argparse.ArgumentParser:
     se = sub.add_parser("secure", help="check that DDS security can run the agents NAMES with KEYSTORE")
     se.add_argument("keystore")
     se.add_argument("names", nargs="*")
+    po = sub.add_parser("port", help="check that the live view can serve on HOST:PORT (not in use)")
+    po.add_argument("host")
+    po.add_argument("port", type=int)
     su = sub.add_parser("summary", help="summarise a recorded run")
     su.add_argument("bag")
     su.add_argument("--png")
@@ -327,6 +360,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             print("\n".join(plan(args.scenario, args.params_out, args.mode, args.params)))
         elif args.command == "secure":
             check_security(args.keystore, args.names)
+        elif args.command == "port":
+            check_port(args.host, args.port)
         else:
             print(summary(args.bag, args.png, args.stats))
     except (ConfigError, ValueError, FileNotFoundError) as exc:
