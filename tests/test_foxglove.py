@@ -29,8 +29,8 @@ from furniture_dsm.errors import ConfigError
 from furniture_dsm.ros import convert as rc
 from furniture_dsm.ros.qos import STATE_QOS
 from furniture_sim.bag.types import message_definition
-from furniture_sim.node.foxglove_bridge import (LATCHED_QOS, VOLATILE_QOS, FoxgloveBridge, bridge_config,
-                                               subscription_qos)
+from furniture_sim.node.foxglove_bridge import (DEFAULT_PORT, LATCHED_QOS, VOLATILE_QOS, FoxgloveBridge,
+                                               bridge_config, subscription_qos)
 from furniture_sim.run_support import check_port
 from ros_helpers import processes_mentioning, start_run
 
@@ -41,7 +41,9 @@ HEADER = struct.Struct("<BIQ")
 UNKNOWN_CHANNEL = "Unknown channel ID: "
 TIMEOUT_S = 30.0
 TYPES = {"/tf": "tf2_msgs/msg/TFMessage", "/markers": "visualization_msgs/msg/MarkerArray",
-         "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/ward/state": "furniture_msgs/msg/WardState"}
+         "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/ward/state": "furniture_msgs/msg/WardState",
+         "/ward/descriptions": "furniture_msgs/msg/AgentDescription", "/clock": "rosgraph_msgs/msg/Clock",
+         "/scenario": "std_msgs/msg/String", "/rosout": "rcl_interfaces/msg/Log"}
 BODY_TYPES = {"odom": "nav_msgs/msg/Odometry", "footprint": "geometry_msgs/msg/PolygonStamped",
               "description": "furniture_msgs/msg/AgentDescription"}
 
@@ -231,7 +233,8 @@ def test_the_client_sees_every_channel_and_the_simulators_odometry_byte_for_byte
             channel = client.topics()[topic]
             assert (channel["encoding"], channel["schemaEncoding"], channel["schemaName"]) == ("cdr", "ros2msg",
                                                                                               msgtype), topic
-            assert channel["schema"] == message_definition(msgtype) and "\nMSG: " in channel["schema"], topic
+            assert channel["schema"] == message_definition(msgtype), topic
+        assert "\nMSG: std_msgs/Header\n" in client.topics()["/bed1/odom"]["schema"]  # with its dependencies
         assert bridge.bridged["/bed1/odom"].subscription is None  # nobody watching: not subscribed
         odom = client.subscribe("/bed1/odom")
         assert client.wait_for(lambda: len(client.payloads(odom)) >= 10)
@@ -326,8 +329,9 @@ def test_run_scenario_serves_the_run_live(repo_root, tmp_path):
             proc.kill()
             proc.communicate()
     assert proc.returncode == 0, err[-3000:]
-    assert f"run_scenario: live view on ws://127.0.0.1:{port} (open in Foxglove: Open connection -> Foxglove " \
-           "WebSocket" in err
+    (sample,) = [line for line in (repo_root / "README.md").read_text().splitlines()
+                 if line.startswith("# run_scenario: live view on ")]
+    assert sample.removeprefix("# ").replace(f":{DEFAULT_PORT}", f":{port}") in err.splitlines()  # the README's line
     assert "all: converged 3/3" in out
     log = (Path(f"{bag}.logs") / "foxglove.log").read_text()
     assert "SIGTERM: stopping; forwarded" in log and "Traceback" not in log
