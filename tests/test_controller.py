@@ -320,3 +320,25 @@ def test_the_moving_frame_keeps_only_the_approaching_part_of_a_neighbours_veloci
     assert np.allclose(cmd((0.0, 0.8)), 0.0, atol=1e-12)  # sliding past: not dragged along
     assert np.allclose(cmd((0.5, 0.0)), 0.0, atol=1e-12)  # leaving: not pulled
     assert np.allclose(cmd((-0.5, 0.8))[:2], cmd((-0.5, 0.0))[:2])  # only the approach counts
+
+
+def test_every_packed_parameter_unpacks_by_name():
+    """Issue 24: the 26 packed law parameters were a positional array and a separate positional tuple of
+    index names (its tail out of group order), which no test checked. One declaration now: each index
+    constant, looked up by name, reads back the Params field it names, for non-default values too."""
+    from furniture_dsm.law import controller, params_from_dict, params_to_dict
+
+    d = params_to_dict(Params())
+    rng = np.random.default_rng(5)
+    for group, fields in d.items():  # every float field a distinct value, to catch a swapped pair
+        if isinstance(fields, dict):
+            for k, v in fields.items():
+                if isinstance(v, float) and not isinstance(v, bool):
+                    fields[k] = v * (1.0 + rng.uniform(0.01, 0.5))
+    p = params_from_dict(d, "test")
+    packed = controller.pack_params(p)
+    assert len(packed) == len(controller.PACKED_PARAMS) and len(set(controller.PACKED_PARAMS)) == len(packed)
+    for i, (name, path) in enumerate(controller.PACKED_PARAMS):
+        group, field = path.split(".")
+        assert getattr(controller, name) == i, name
+        assert packed[getattr(controller, name)] == float(getattr(getattr(p, group), field)), name

@@ -30,7 +30,7 @@ from .safety import critical_gamma, one_sided_stop, priority_factor, safety_push
 from .shapes import shape_field
 from .shapes.base import basis_determinant_min
 
-__all__ = ["compute_twists", "agent_twist", "pack_params", "warm_up"]
+__all__ = ["compute_twists", "agent_twist", "pack_params", "PACKED_PARAMS", "warm_up"]
 
 # Columns of Bodies.packed, named from bodies.PACKED_FIELDS (plain ints: numba compiles them as constants).
 _COLUMN = {name: i for i, name in enumerate(PACKED_FIELDS)}
@@ -40,22 +40,42 @@ DRAG, LONG_AXIS, DRAG_SYMMETRY = _COLUMN["drag_factor"], _COLUMN["long_axis_yaw"
 SYMMETRIC, NPOINTS = _COLUMN["symmetric"], _COLUMN["n_points"]
 FIRST_POINT = len(PACKED_FIELDS)
 
-# Entries of the packed parameter vector (pack_params).
-(GAIN, GAMMA_FLOOR, WEIGHT_EPS, RATIO_MAX, TAIL, ANGULAR_GAIN, ALPHA, DRAG_K, MIN_SPEED, GAMMA_STOP, GAMMA_MIN,
- GAMMA_MAX, D_C, GAIN_MAX, GAIN_DECADE, ITERATIONS, VMAX, WMAX, IN_POSITION, IN_SPEED, IN_OMEGA, IN_SIZE,
- IN_PRIORITY, TOLERANCE, APPROACH_RATE, IN_YAW) = range(26)
+#: The packed parameter vector the compiled law reads, declared once: each entry's index name and where
+#: its value is in :class:`Params` (``group.field``). :func:`pack_params` packs it, the index constants
+#: below are looked up here by name (plain ints: numba compiles them as constants), and
+#: ``tests/test_controller.py`` unpacks every entry by name.
+PACKED_PARAMS: tuple[tuple[str, str], ...] = (
+    ("GAIN", "modulation.linear_gain"), ("GAMMA_FLOOR", "modulation.gamma_floor"),
+    ("WEIGHT_EPS", "modulation.weight_epsilon"), ("RATIO_MAX", "modulation.priority_exponent_max"),
+    ("TAIL", "modulation.tail_effect"), ("ANGULAR_GAIN", "drag.angular_gain"), ("ALPHA", "drag.alpha"),
+    ("DRAG_K", "drag.k"), ("MIN_SPEED", "drag.min_speed_for_heading"), ("GAMMA_STOP", "safety.gamma_stop"),
+    ("GAMMA_MIN", "safety.gamma_min"), ("GAMMA_MAX", "safety.gamma_max"), ("D_C", "safety.d_c"),
+    ("GAIN_MAX", "safety.priority_gain_max"), ("GAIN_DECADE", "safety.priority_gain_per_decade"),
+    ("ITERATIONS", "urgency.stop_projection_iterations"), ("VMAX", "limits.max_linear_speed"),
+    ("WMAX", "limits.max_angular_speed"), ("IN_POSITION", "inputs.max_abs_position"),
+    ("IN_SPEED", "inputs.max_linear_speed"), ("IN_OMEGA", "inputs.max_angular_speed"), ("IN_SIZE", "inputs.max_size"),
+    ("IN_PRIORITY", "inputs.priority_range"), ("TOLERANCE", "convergence.position_tolerance"),
+    ("APPROACH_RATE", "safety.stop_approach_rate"), ("IN_YAW", "inputs.max_abs_yaw"),
+)
+_PARAM = {name: i for i, (name, _) in enumerate(PACKED_PARAMS)}
+GAIN, GAMMA_FLOOR, WEIGHT_EPS, RATIO_MAX, TAIL = (_PARAM[n] for n in ("GAIN", "GAMMA_FLOOR", "WEIGHT_EPS",
+                                                                     "RATIO_MAX", "TAIL"))
+ANGULAR_GAIN, ALPHA, DRAG_K, MIN_SPEED = (_PARAM[n] for n in ("ANGULAR_GAIN", "ALPHA", "DRAG_K", "MIN_SPEED"))
+GAMMA_STOP, GAMMA_MIN, GAMMA_MAX, D_C = (_PARAM[n] for n in ("GAMMA_STOP", "GAMMA_MIN", "GAMMA_MAX", "D_C"))
+GAIN_MAX, GAIN_DECADE, ITERATIONS, APPROACH_RATE = (_PARAM[n] for n in ("GAIN_MAX", "GAIN_DECADE", "ITERATIONS",
+                                                                       "APPROACH_RATE"))
+VMAX, WMAX, TOLERANCE = (_PARAM[n] for n in ("VMAX", "WMAX", "TOLERANCE"))
+IN_POSITION, IN_SPEED, IN_OMEGA, IN_SIZE, IN_PRIORITY, IN_YAW = (_PARAM[n] for n in (
+    "IN_POSITION", "IN_SPEED", "IN_OMEGA", "IN_SIZE", "IN_PRIORITY", "IN_YAW"))
 
 
 def pack_params(params: Params) -> np.ndarray:
-    """The numbers the compiled law reads, as one float64 vector (indices: the constants above)."""
-    m, d, s, u, lim, inp = params.modulation, params.drag, params.safety, params.urgency, params.limits, params.inputs
-    conv = params.convergence
-    return np.array([m.linear_gain, m.gamma_floor, m.weight_epsilon, m.priority_exponent_max, float(m.tail_effect),
-                     d.angular_gain, d.alpha, d.k, d.min_speed_for_heading, s.gamma_stop, s.gamma_min, s.gamma_max,
-                     s.d_c, s.priority_gain_max, s.priority_gain_per_decade, float(u.stop_projection_iterations),
-                     lim.max_linear_speed, lim.max_angular_speed, inp.max_abs_position, inp.max_linear_speed,
-                     inp.max_angular_speed, inp.max_size, inp.priority_range, conv.position_tolerance,
-                     s.stop_approach_rate, inp.max_abs_yaw], float)
+    """The numbers the compiled law reads, as one float64 vector (:data:`PACKED_PARAMS`, in its order)."""
+    values = []
+    for _, path in PACKED_PARAMS:
+        group, name = path.split(".")
+        values.append(float(getattr(getattr(params, group), name)))
+    return np.array(values, float)
 
 
 @njit
@@ -92,22 +112,10 @@ def _field_of(kernel, px, py, body, cos_yaw, sin_yaw):
 
 
 @njit
-def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_rule, centre_moving_frame, out):
-    """The command of one agent (Sec II-VI): writes ``out[:3] = (vx, vy, omega)`` (map frame).
-
-    Parameters
-    ----------
-    me : (F,) the agent's packed row (Bodies.packed). goal : (3,) [x, y, yaw], map.
-    obstacles : (M, F') packed rows of everything it may see; ``visible`` (M,) bool.
-    prm : :func:`pack_params`. initial, drag, safety, stop_rule, centre_moving_frame : the law's stages (Law.flags).
-
-    Returns ``(emergency_stop, safety_active, min_gamma, bad_input)``; with bad input the command is
-    zero and ``min_gamma`` NaN (unknown).
-    """
-    x, y, yaw = me[X], me[Y], me[YAW]
-    c, s = math.cos(yaw), math.sin(yaw)
-    vmax = prm[VMAX]
-    # control points: arm_i = x_i - x_c in the map frame
+def control_points(me, c, s):
+    """The agent's control points (Sec II-A): ``(arm, body_points, k)``: ``arm`` (K, 2) the first ``k``
+    rows ``x_i - x_c`` in the map frame (m), ``body_points`` (K, 2) the same in the body frame; ``c, s``
+    the cosine and sine of its yaw. Padding (NaN) rows of the packed row are skipped."""
     kmax = (me.shape[0] - FIRST_POINT) // 2
     arm = np.empty((kmax, 2))
     body_pts = np.empty((kmax, 2))
@@ -122,24 +130,36 @@ def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_r
         arm[k, 0] = c * bx - s * by
         arm[k, 1] = s * bx + c * by
         k += 1
-    n_pts = 1 + k
-    # the visible neighbours; any implausible one: stop (never ignored)
+    return arm, body_pts, k
+
+
+@njit
+def visible_neighbours(obstacles, visible, prm):
+    """The indices of the visible neighbours in a canonical order (by position: x, then y), so that the
+    sums over them, and the command to the last bit, do not depend on how the caller numbered them (the
+    swarm, a node's name order); ``(indices, True)`` if any visible one is implausible (the agent stops:
+    a neighbour is never ignored)."""
     m = obstacles.shape[0]
     idx = np.empty(m, np.int64)
     count = 0
     for j in range(m):
         if visible[j]:
             if not plausible(obstacles[j], prm):
-                out[0] = out[1] = out[2] = 0.0
-                return True, False, np.nan, True
+                return idx[:0], True
             idx[count] = j
             count += 1
-    # a canonical order of the neighbours (by position), so that the sums over them, and the command to
-    # the last bit, do not depend on how the caller numbered them (the swarm, a node's name order)
     idx = idx[:count]
     idx = idx[np.argsort(obstacles[idx, Y], kind="mergesort")]
     idx = idx[np.argsort(obstacles[idx, X], kind="mergesort")]
-    # Sec II-B: Gamma, n, r of every neighbour at the centre and at every control point
+    return idx, False
+
+
+@njit
+def neighbour_fields(x, y, arm, n_pts, me_priority, obstacles, idx):
+    """Sec II-B for every neighbour ``idx`` at the centre (row 0) and each control point (rows 1..):
+    ``gamma`` (P, Q), ``normal`` and ``reference`` (P, Q, 2), and per neighbour its linear ``velocity``
+    (Q, 2) and the priority ``ratio`` p_self / p_other (Q,) of Eq 7."""
+    count = idx.shape[0]
     gamma = np.empty((n_pts, count))
     normal = np.empty((n_pts, count, 2))
     reference = np.empty((n_pts, count, 2))
@@ -160,8 +180,15 @@ def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_r
             reference[p, q, 1] = ry
         velocity[q, 0] = o[VX]
         velocity[q, 1] = o[VY]
-        ratio[q] = me[PRIORITY] / o[PRIORITY]
-    # Eq 6 weights of the control points, from the smallest Gamma at each
+        ratio[q] = me_priority / o[PRIORITY]
+    return gamma, normal, reference, velocity, ratio
+
+
+@njit
+def point_weights(gamma, n_pts, k, eps):
+    """Eq 6's weights of the ``k`` control points from the smallest Gamma at each, and that smallest
+    Gamma over the control points (inf without neighbours): ``(weights, min_gamma)``."""
+    count = gamma.shape[1]
     gmin_pt = np.full(n_pts, np.inf)
     for p in range(n_pts):
         for q in range(count):
@@ -170,107 +197,168 @@ def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_r
     for p in range(1, n_pts):
         min_gamma = min(min_gamma, gmin_pt[p])
     weights = np.empty(max(k, 1))
-    control_point_weights(gmin_pt[1:], k, prm[WEIGHT_EPS], weights)
+    control_point_weights(gmin_pt[1:], k, eps, weights)
+    return weights, min_gamma
 
-    tail = prm[TAIL] != 0.0
-    floor, rmax, eps = prm[GAMMA_FLOOR], prm[RATIO_MAX], prm[WEIGHT_EPS]
+
+@njit
+def initial_velocities(me, goal, arm, body_pts, k, fields, prm, initial, drag, centre_moving_frame):
+    """The control points' velocities before their modulation, and the prior turn rate: ``(u, omega0)``,
+    ``u`` (K, 2) m/s. hdsm (Sec II-C): each point's own attractor, that point at the goal pose (Eq 1),
+    omega0 = 0. Otherwise Eq 9 at the centre, modulated there (Eq 2) around the neighbours as they stand
+    (their velocities enter once, at the control points: docs/interpretation.md #25), the heading of
+    Eq 11-12 (with ``drag``), and the rigid-body velocities of the points (Eq 10). ``fields``: the
+    :func:`neighbour_fields` tuple."""
+    gamma, normal, reference, velocity, ratio = fields
+    x, y, yaw = me[X], me[Y], me[YAW]
+    vmax = prm[VMAX]
+    count = gamma.shape[1]
     u = np.empty((max(k, 1), 2))
-    distance = math.hypot(goal[0] - x, goal[1] - y)
     if initial == INITIAL_POINTS:
-        # Sec II-C: each control point follows its own attractor, that point at the goal pose (Eq 1)
         cg, sg = math.cos(goal[2]), math.sin(goal[2])
         for i in range(k):
             gx = goal[0] + cg * body_pts[i, 0] - sg * body_pts[i, 1]
             gy = goal[1] + sg * body_pts[i, 0] + cg * body_pts[i, 1]
             u[i, 0], u[i, 1] = attractor_velocity(x + arm[i, 0], y + arm[i, 1], gx, gy, prm[GAIN], vmax)
-        omega0 = 0.0
-    else:
-        # Eq 9: initial kinematics at the centre, modulated there (Eq 2) around the neighbours as they stand:
-        # their velocities enter once, at the control points below (docs/interpretation.md #25)
-        px0, py0 = attractor_velocity(x, y, goal[0], goal[1], prm[GAIN], vmax)
-        still = velocity if centre_moving_frame else np.zeros_like(velocity)
-        v0x, v0y = modulate_point(px0, py0, gamma[0], normal[0], reference[0], still, ratio, count, floor, rmax,
-                                  eps, tail)
-        # Eq 11-12: the heading; Eq 9: the turn rate toward it
-        a1 = 0.0
-        phi_d = yaw
-        if drag:
-            a1 = drag_blend(distance, me[DRAG], prm[ALPHA], prm[DRAG_K])
-            phi_d = drag_heading(yaw, v0x, v0y, me[LONG_AXIS], me[DRAG_SYMMETRY], prm[MIN_SPEED])
-        omega0 = turn_rate(yaw, target_heading(yaw, goal[2], me[SYMMETRIC] != 0.0, phi_d, a1), prm[ANGULAR_GAIN])
-        # Eq 10: the rigid-body velocities of the control points. A control point at the centre (a circle's)
-        # is the point just modulated: it starts from the prior velocity, so it is modulated once (as in hdsm)
-        for i in range(k):
-            if arm[i, 0] == 0.0 and arm[i, 1] == 0.0 and not centre_moving_frame:
-                u[i, 0], u[i, 1] = px0, py0
-            else:
-                u[i, 0], u[i, 1] = rigid_point_velocity(v0x, v0y, omega0, arm[i, 0], arm[i, 1])
-    # Eq 3: each control point's velocity modulated, then the rigid-body fit (Eq 6)
+        return u, 0.0
+    px0, py0 = attractor_velocity(x, y, goal[0], goal[1], prm[GAIN], vmax)
+    still = velocity if centre_moving_frame else np.zeros_like(velocity)
+    v0x, v0y = modulate_point(px0, py0, gamma[0], normal[0], reference[0], still, ratio, count, prm[GAMMA_FLOOR],
+                              prm[RATIO_MAX], prm[WEIGHT_EPS], prm[TAIL] != 0.0)
+    a1 = 0.0
+    phi_d = yaw
+    if drag:
+        distance = math.hypot(goal[0] - x, goal[1] - y)
+        a1 = drag_blend(distance, me[DRAG], prm[ALPHA], prm[DRAG_K])
+        phi_d = drag_heading(yaw, v0x, v0y, me[LONG_AXIS], me[DRAG_SYMMETRY], prm[MIN_SPEED])
+    omega0 = turn_rate(yaw, target_heading(yaw, goal[2], me[SYMMETRIC] != 0.0, phi_d, a1), prm[ANGULAR_GAIN])
+    # a control point at the centre (a circle's) is the point just modulated: it starts from the prior
+    # velocity, so it is modulated once (as in hdsm)
+    for i in range(k):
+        if arm[i, 0] == 0.0 and arm[i, 1] == 0.0 and not centre_moving_frame:
+            u[i, 0], u[i, 1] = px0, py0
+        else:
+            u[i, 0], u[i, 1] = rigid_point_velocity(v0x, v0y, omega0, arm[i, 0], arm[i, 1])
+    return u, omega0
+
+
+@njit
+def modulated_fit(u, arm, k, weights, omega0, fields, prm):
+    """Eq 3 at each control point (its velocity ``u[i]`` modulated around every neighbour, fused), then
+    the rigid-body fit of Eq 6: ``(vx, vy, omega)``."""
+    gamma, normal, reference, velocity, ratio = fields
+    count = gamma.shape[1]
     for i in range(k):
         u[i, 0], u[i, 1] = modulate_point(u[i, 0], u[i, 1], gamma[1 + i], normal[1 + i], reference[1 + i], velocity,
-                                          ratio, count, floor, rmax, eps, tail)
-    vx, vy, omega = rigid_body_fit(arm, u, weights, k, omega0)
+                                          ratio, count, prm[GAMMA_FLOOR], prm[RATIO_MAX], prm[WEIGHT_EPS],
+                                          prm[TAIL] != 0.0)
+    return rigid_body_fit(arm, u, weights, k, omega0)
 
+
+@njit
+def safety_stage(me, goal, obstacles, idx, gamma, normal, arm, weights, n_pts, prm):
+    """The safety module (Eq 13-16): ``(dvx, dvy, domega, active)``, the push added to the command.
+    Eq 13's d is the distance to the goal region (within the position tolerance the agent has arrived
+    and Gamma_c is Gamma_min): a neighbour resting at its own goal does not push an arrived agent out of
+    its region (docs/interpretation.md #27)."""
+    count = idx.shape[0]
+    factor = np.empty(count)
+    for q in range(count):
+        factor[q] = priority_factor(me[PRIORITY], obstacles[idx[q], PRIORITY], prm[GAIN_DECADE], prm[GAIN_MAX])
+    distance = math.hypot(goal[0] - me[X], goal[1] - me[Y])
+    gc = critical_gamma(max(distance - prm[TOLERANCE], 0.0), prm[GAMMA_MIN], prm[GAMMA_MAX], prm[D_C])
+    return safety_push(gamma, normal, factor, count, n_pts, gc, arm, weights, prm[GAMMA_FLOOR], prm[WEIGHT_EPS])
+
+
+@njit
+def stop_constraints(me, obstacles, idx, gamma, normal, arm, k, c, s, stop_rule, prm):
+    """The stop stage's constraints (Sec VI, docs/interpretation.md #22, #26): ``(rows, n_rows)``, each
+    row ``[n_x, n_y, arm x n, allowed]`` for :func:`~furniture_dsm.law.safety.one_sided_stop`. Pairs that
+    could reach the stop zone within the speed limits are constrained: the zone is approached no faster
+    than ``rate (Gamma - Gamma_stop)``, and inside it not at all. One-sided: the agent's own control
+    points near a neighbour's zone; both rules: its own inflated footprint near a neighbour's control
+    point (the body's point there may not move onto it)."""
+    gs, rate = prm[GAMMA_STOP], prm[APPROACH_RATE]
+    x, y = me[X], me[Y]
+    count = idx.shape[0]
+    reach = math.hypot(me[PA], me[PB]) + me[PC]  # the body's reach (m): the metric of omega
+    band = gs + (prm[VMAX] + prm[WMAX] * (reach + me[MARGIN])) / rate
+    rows = np.empty((k * count + count * (obstacles.shape[1] - FIRST_POINT) // 2, 4))
+    n_rows = 0
+    if stop_rule == STOP_ONE_SIDED:
+        for i in range(k):  # own control point i near neighbour q's stop zone: (v + omega J arm_i) . n
+            for q in range(count):
+                g = gamma[1 + i, q]
+                if g <= band:
+                    nx, ny = normal[1 + i, q, 0], normal[1 + i, q, 1]
+                    rows[n_rows, 0] = nx
+                    rows[n_rows, 1] = ny
+                    rows[n_rows, 2] = arm[i, 0] * ny - arm[i, 1] * nx
+                    rows[n_rows, 3] = rate * max(g - gs, 0.0)
+                    n_rows += 1
+    kernel = int(me[KERNEL])
+    reach_me = reach + me[MARGIN] + (band - 1.0)
+    for q in range(count):
+        o = obstacles[idx[q]]
+        oc, osn = math.cos(o[YAW]), math.sin(o[YAW])
+        for t in range((o.shape[0] - FIRST_POINT) // 2):
+            bx = o[FIRST_POINT + 2 * t]
+            by = o[FIRST_POINT + 2 * t + 1]
+            if math.isnan(bx):
+                continue
+            px = o[X] + oc * bx - osn * by
+            py = o[Y] + osn * bx + oc * by
+            if math.hypot(px - x, py - y) > reach_me:
+                continue  # too far to reach the stop zone within the speed limits
+            g, _, nx, ny, _, _ = _field_of(kernel, px, py, me, c, s)
+            if g <= band:
+                rows[n_rows, 0] = -nx
+                rows[n_rows, 1] = -ny
+                rows[n_rows, 2] = -((px - x) * ny - (py - y) * nx)
+                rows[n_rows, 3] = rate * max(g - gs, 0.0)
+                n_rows += 1
+    return rows, n_rows
+
+
+@njit
+def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_rule, centre_moving_frame, out):
+    """The command of one agent (Sec II-VI): writes ``out[:3] = (vx, vy, omega)`` (map frame), composing
+    the stages above in the order the paper gives them.
+
+    Parameters
+    ----------
+    me : (F,) the agent's packed row (Bodies.packed). goal : (3,) [x, y, yaw], map.
+    obstacles : (M, F') packed rows of everything it may see; ``visible`` (M,) bool.
+    prm : :func:`pack_params`. initial, drag, safety, stop_rule, centre_moving_frame : the law's stages (Law.flags).
+
+    Returns ``(emergency_stop, safety_active, min_gamma, bad_input)``; with bad input the command is
+    zero and ``min_gamma`` NaN (unknown).
+    """
+    c, s = math.cos(me[YAW]), math.sin(me[YAW])
+    vmax = prm[VMAX]
+    arm, body_pts, k = control_points(me, c, s)
+    n_pts = 1 + k
+    idx, bad = visible_neighbours(obstacles, visible, prm)
+    if bad:
+        out[0] = out[1] = out[2] = 0.0
+        return True, False, np.nan, True
+    fields = neighbour_fields(me[X], me[Y], arm, n_pts, me[PRIORITY], obstacles, idx)
+    gamma, normal = fields[0], fields[1]
+    weights, min_gamma = point_weights(gamma, n_pts, k, prm[WEIGHT_EPS])
+    u, omega0 = initial_velocities(me, goal, arm, body_pts, k, fields, prm, initial, drag, centre_moving_frame)
+    vx, vy, omega = modulated_fit(u, arm, k, weights, omega0, fields, prm)
     active = False
     stop = False
     if safety:
-        factor = np.empty(count)
-        for q in range(count):
-            factor[q] = priority_factor(me[PRIORITY], obstacles[idx[q], PRIORITY], prm[GAIN_DECADE], prm[GAIN_MAX])
-        # Eq 13 with d the distance to the goal region (within the position tolerance the agent has
-        # arrived and Gamma_c is Gamma_min): a neighbour resting at its own goal does not push an arrived
-        # agent out of its region (docs/interpretation.md #27)
-        gc = critical_gamma(max(distance - prm[TOLERANCE], 0.0), prm[GAMMA_MIN], prm[GAMMA_MAX], prm[D_C])
-        dvx, dvy, dw, active = safety_push(gamma, normal, factor, count, n_pts, gc, arm, weights, floor, eps)
+        dvx, dvy, dw, active = safety_stage(me, goal, obstacles, idx, gamma, normal, arm, weights, n_pts, prm)
         vx += dvx
         vy += dvy
         omega += dw
     if stop_rule != 0:
-        gs = prm[GAMMA_STOP]
-        rate = prm[APPROACH_RATE]
-        reach = math.hypot(me[PA], me[PB]) + me[PC]  # the body's reach (m): the metric of omega
-        # pairs that could reach the stop zone within the speed limits are constrained: the zone is
-        # approached no faster than rate (Gamma - Gamma_stop), and inside it not at all
-        band = gs + (vmax + prm[WMAX] * (reach + me[MARGIN])) / rate
-        rows = np.empty((k * count + count * (obstacles.shape[1] - FIRST_POINT) // 2, 4))
-        n_rows = 0
-        if stop_rule == STOP_EMERGENCY:
-            stop = min_gamma <= gs  # Sec VI as printed: one's own control point in the stop zone
-        elif stop_rule == STOP_ONE_SIDED:
-            for i in range(k):  # own control point i near neighbour q's stop zone: (v + omega J arm_i) . n
-                for q in range(count):
-                    g = gamma[1 + i, q]
-                    if g <= band:
-                        nx, ny = normal[1 + i, q, 0], normal[1 + i, q, 1]
-                        rows[n_rows, 0] = nx
-                        rows[n_rows, 1] = ny
-                        rows[n_rows, 2] = arm[i, 0] * ny - arm[i, 1] * nx
-                        rows[n_rows, 3] = rate * max(g - gs, 0.0)
-                        n_rows += 1
-        # neighbour-side (#22): one's own inflated footprint near a neighbour's control point: the body's
-        # point there may not move onto it
-        kernel = int(me[KERNEL])
-        reach_me = reach + me[MARGIN] + (band - 1.0)
-        for q in range(count):
-            o = obstacles[idx[q]]
-            oc, osn = math.cos(o[YAW]), math.sin(o[YAW])
-            for t in range((o.shape[0] - FIRST_POINT) // 2):
-                bx = o[FIRST_POINT + 2 * t]
-                by = o[FIRST_POINT + 2 * t + 1]
-                if math.isnan(bx):
-                    continue
-                px = o[X] + oc * bx - osn * by
-                py = o[Y] + osn * bx + oc * by
-                if math.hypot(px - x, py - y) > reach_me:
-                    continue  # too far to reach the stop zone within the speed limits
-                g, _, nx, ny, _, _ = _field_of(kernel, px, py, me, c, s)
-                if g <= band:
-                    rows[n_rows, 0] = -nx
-                    rows[n_rows, 1] = -ny
-                    rows[n_rows, 2] = -((px - x) * ny - (py - y) * nx)
-                    rows[n_rows, 3] = rate * max(g - gs, 0.0)
-                    n_rows += 1
+        stop = stop_rule == STOP_EMERGENCY and min_gamma <= prm[GAMMA_STOP]  # Sec VI as printed
+        rows, n_rows = stop_constraints(me, obstacles, idx, gamma, normal, arm, k, c, s, stop_rule, prm)
         if n_rows > 0:
+            reach = math.hypot(me[PA], me[PB]) + me[PC]
             vx, vy, omega, stopped = one_sided_stop(vx, vy, omega, rows, n_rows, int(prm[ITERATIONS]), reach)
             stop = stop or stopped
             # the limits by one common factor: clipping omega alone would undo the projection
