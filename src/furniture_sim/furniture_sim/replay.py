@@ -92,10 +92,27 @@ def trajectory_and_report(path):
     ValueError
         The bag holds no odometry.
     """
-    from furniture_dsm.ros.convert import description_from_msg
+    odom, last_cmd, goals, descriptions, scenario, report = _collect(path)
+    if not odom:
+        raise ValueError(f"{path}: no /<name>/odom messages in the bag")
+    names, footprints, priority, controlled, default_goal = _bodies(odom, last_cmd, descriptions, scenario)
+    if not names or any(n not in odom for n in names):
+        missing = [n for n in names if n not in odom] or ["every body"]
+        raise ValueError(f"{path}: no odometry for {', '.join(missing)}")
+    stamps = sorted(set.intersection(*(set(odom[n]) for n in names)))
+    pose, twist = _rows(odom, last_cmd, names, controlled, stamps)
+    goal = np.array([goals.get(n, default_goal[n]) for n in names], float).reshape(len(names), 3)
+    return Trajectory.from_footprints(footprints, names, goal, priority, controlled,
+                                      np.asarray(stamps, float) / NS_PER_S, pose, twist), report
+
+
+def _collect(path):
+    """The bag's odometry (name -> stamp ns -> (pose, map twist)), last commands (name -> log time ns ->
+    body twist), goals, descriptions and scenario, and the read report (corrupt messages skipped and
+    counted, never a traceback or a NaN in the trajectory)."""
+    from furniture_dsm.scenario import scenario_from_dict
 
     from .bag import deserialize
-    from furniture_dsm.scenario import scenario_from_dict
 
     odom: dict[str, dict[int, tuple]] = defaultdict(dict)
     last_cmd: dict[str, dict[int, np.ndarray]] = defaultdict(dict)  # per body: log time -> the last command
@@ -111,7 +128,7 @@ def trajectory_and_report(path):
             continue
         if name is None or leaf not in ("odom", "cmd_vel", "goal", "description"):
             continue
-        try:  # a corrupt message is skipped and counted, never a traceback or a NaN in the trajectory
+        try:
             msg = deserialize(m.msgtype, m.cdr, m.definition)
             if leaf == "odom":
                 p = msg.pose.pose
@@ -131,28 +148,28 @@ def trajectory_and_report(path):
                 descriptions[name] = msg
         except Exception:  # noqa: BLE001 - any decoding failure of recorded bytes means a corrupt message
             report.skipped_messages += 1
-    if not odom:
-        raise ValueError(f"{path}: no /<name>/odom messages in the bag")
+    return odom, last_cmd, goals, descriptions, scenario, report
 
+
+def _bodies(odom, last_cmd, descriptions, scenario):
+    """``(names, footprints, priorities, controlled, default goals)``: the scenario's bodies, or without
+    one those with odometry and a description (controlled: those commanded; goal: the last pose)."""
     if scenario is not None:
         names = scenario.names
         specs = {a.name: a for a in scenario.agents}
-        footprints = [specs[n].footprint for n in names]
-        priority = [specs[n].priority for n in names]
-        controlled = [specs[n].controlled for n in names]
-        default_goal = {n: np.asarray(specs[n].goal, float) for n in names}
-    else:
-        names = sorted(n for n in odom if n in descriptions)
-        parsed = [description_from_msg(descriptions[n], n, f"/{n}/description") for n in names]
-        footprints = [d.footprint for d in parsed]
-        priority = [d.priority for d in parsed]
-        controlled = [n in last_cmd for n in names]
-        default_goal = {n: odom[n][max(odom[n])][0] for n in names}
-    if not names or any(n not in odom for n in names):
-        missing = [n for n in names if n not in odom] or ["every body"]
-        raise ValueError(f"{path}: no odometry for {', '.join(missing)}")
+        return (names, [specs[n].footprint for n in names], [specs[n].priority for n in names],
+                [specs[n].controlled for n in names], {n: np.asarray(specs[n].goal, float) for n in names})
+    from furniture_dsm.ros.convert import description_from_msg
 
-    stamps = sorted(set.intersection(*(set(odom[n]) for n in names)))
+    names = sorted(n for n in odom if n in descriptions)
+    parsed = [description_from_msg(descriptions[n], n, f"/{n}/description") for n in names]
+    return (names, [d.footprint for d in parsed], [d.priority for d in parsed], [n in last_cmd for n in names],
+            {n: odom[n][max(odom[n])][0] for n in names})
+
+
+def _rows(odom, last_cmd, names, controlled, stamps) -> tuple[np.ndarray, np.ndarray]:
+    """``pose``, ``twist`` (T, N, 3): row k the state of stamp k and the twist applied from it (see
+    :func:`trajectory_and_report`)."""
     n_rows, n_bodies = len(stamps), len(names)
     pose = np.zeros((n_rows, n_bodies, 3))
     twist = np.zeros((n_rows, n_bodies, 3))
@@ -166,9 +183,7 @@ def trajectory_and_report(path):
                 twist[k, j] = states[stamps[k + 1]][1]
             elif s in last_cmd.get(n, {}):  # the answer to the last state (a stop after the run: 1 ns later)
                 twist[k, j] = body_to_map_twist(last_cmd[n][s], pose[k, j, 2])
-    goal = np.array([goals.get(n, default_goal[n]) for n in names], float).reshape(n_bodies, 3)
-    return Trajectory.from_footprints(footprints, names, goal, priority, controlled,
-                                      np.asarray(stamps, float) / NS_PER_S, pose, twist), report
+    return pose, twist
 
 
 def load_bag_trajectory(bag: Path):

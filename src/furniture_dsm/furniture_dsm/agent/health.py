@@ -118,9 +118,34 @@ class AgentHealth:
         """
         rejected, foreign = dict(rejected or {}), dict(foreign or {})
         counts = (sum(rejected.values()), sum(foreign.values()), int(restarts))
-        new_rejected, new_foreign, new_restarts = (c - p for c, p in zip(counts, self._last_counts))
+        new = tuple(c - p for c, p in zip(counts, self._last_counts))
         self._last_counts = counts
-        lat = np.asarray(self._latency_s) * 1e3
+        problems = self._problems(odometry_age_s, watchdog_stopped, stale, priority, base_priority, run_ended,
+                                  operator, new, foreign)
+        level, message = summarize(problems)
+        values = (*self._values(odometry_age_s, watchdog_stopped, stale, priority, base_priority),
+                  ("rejected_total", str(counts[0])),
+                  *((f"rejected {k}", str(v)) for k, v in sorted(rejected.items())),
+                  ("foreign_total", str(counts[1])),
+                  *((f"foreign {k}", str(v)) for k, v in sorted(foreign.items())),
+                  ("restarts_total", str(counts[2])),
+                  ("run", "running" if run_ended is None else f"ended: {run_ended}"),
+                  ("run_commands", str(int(run_commands))),
+                  ("operator", operator or "none"),
+                  ("operator_commands", str(int(operator_commands))))
+        self._latency_s.clear()
+        self._state_age_s.clear()
+        self._compensated = self._too_late = 0
+        self._missed = 0
+        self._errors = 0
+        self._bad_input = 0
+        return HealthStatus(self.status_name, self.agent, level, message, values)
+
+    def _problems(self, odometry_age_s, watchdog_stopped, stale, priority, base_priority, run_ended, operator,
+                  new: tuple, foreign: Mapping[str, int]) -> list:
+        """The period's ``(level, text)`` findings, in the order the message lists them (see the module);
+        ``new``: the bad, foreign and restart counts of this period."""
+        new_rejected, new_foreign, new_restarts = new
         problems = []
         if run_ended is not None:
             problems.append((OK, f"the run ended ({run_ended}): stopped"))
@@ -157,8 +182,13 @@ class AgentHealth:
                                    f"({', '.join(sorted(foreign))})"))
         if new_restarts:
             problems.append((WARN, "restarted: a new run (the clock went back or a new simulator)"))
-        level, message = summarize(problems)
-        values = (
+        return problems
+
+    def _values(self, odometry_age_s, watchdog_stopped, stale, priority, base_priority) -> tuple:
+        """The period's key-value pairs about the answers (the counters since the start follow them)."""
+        lat = np.asarray(self._latency_s) * 1e3
+        age_ms = np.asarray(self._state_age_s) * 1e3
+        return (
             ("odometry_age_s", "none" if odometry_age_s is None else f"{odometry_age_s:.3f}"),
             ("watchdog_stopped", str(bool(watchdog_stopped)).lower()),
             ("stale_neighbours", ", ".join(f"{n} (+{g:.2f} m)" for n, g in sorted(stale.items()))),
@@ -177,20 +207,4 @@ class AgentHealth:
             ("errors_total", str(self.errors_total)),
             ("bad_input_total", str(self.bad_input_total)),
             ("neighbours", ", ".join(self._neighbours)),
-            ("rejected_total", str(counts[0])),
-            *((f"rejected {k}", str(v)) for k, v in sorted(rejected.items())),
-            ("foreign_total", str(counts[1])),
-            *((f"foreign {k}", str(v)) for k, v in sorted(foreign.items())),
-            ("restarts_total", str(counts[2])),
-            ("run", "running" if run_ended is None else f"ended: {run_ended}"),
-            ("run_commands", str(int(run_commands))),
-            ("operator", operator or "none"),
-            ("operator_commands", str(int(operator_commands))),
         )
-        self._latency_s.clear()
-        self._state_age_s.clear()
-        self._compensated = self._too_late = 0
-        self._missed = 0
-        self._errors = 0
-        self._bad_input = 0
-        return HealthStatus(self.status_name, self.agent, level, message, values)
