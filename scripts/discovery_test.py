@@ -79,7 +79,7 @@ DOMAIN_RANGE = range(200, 231)
 DOMAIN_LOCK_DIR = Path(os.environ.get("TMPDIR", "/tmp")) / "furniture_dsm_domains"
 #: The agents' description type is furniture_msgs/AgentDescription; a String stands in (same QoS).
 DESCRIPTION_TYPE = "std_msgs/msg/String"
-#: The agents' default discovery_period_s (agent/core.py): how often the graph is scanned.
+#: The agents' default discovery_period_s (agent/config.py): how often the graph is scanned.
 SCAN_PERIOD_S = 0.5
 #: Environment variable marking every process of one run, to find strays after the run.
 MARKER_ENV = "FURNITURE_DISCOVERY_TEST_RUN"

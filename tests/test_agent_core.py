@@ -1,4 +1,5 @@
-"""furniture_dsm.agent.core: the agent's parameters, neighbour table, answering rule and decision."""
+"""furniture_dsm.agent: the agent's parameters, neighbour table, answering rule and decision (config,
+neighbours, responder, progress, throttle, decision), and the compatibility module agent.core."""
 
 from __future__ import annotations
 
@@ -7,8 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from furniture_dsm.agent.core import (AGENT_PARAMETERS, PeerTable, Responder, UrgencyTracker, WarningThrottle,
-                                      agent_config, decide, own_bodies)
+from furniture_dsm.agent.config import AGENT_PARAMETERS, agent_config
+from furniture_dsm.agent.decision import decide, own_bodies
+from furniture_dsm.agent.neighbours import PeerTable
+from furniture_dsm.agent.progress import UrgencyTracker
+from furniture_dsm.agent.responder import Responder
+from furniture_dsm.agent.throttle import WarningThrottle
 from furniture_dsm.law import Circle, Rectangle, map_to_body_twist
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import load_params
@@ -434,3 +439,22 @@ def test_responder_reset_takes_the_next_state_as_the_first():
     r.reset()
     assert r.last_answered_ns is None and r.own_state(0, 1.0, [0.0, 0.0, 0.0])  # ... until the reset
     assert r.ready(PeerTable()) and r.answered(1.0) == 0
+
+
+def test_agent_core_still_exports_every_name_it_held_before_the_split():
+    """agent/core.py was split by concept (issue 24); older imports from it get the same objects."""
+    import importlib
+
+    import furniture_dsm.agent.core as core
+
+    homes = {"config": ["AGENT_PARAMETERS", "AgentConfig", "agent_config", "scenario_defaults",
+                        "DESCRIPTION_MIN_PERIOD_S", "NAME_PATTERN_TEXT", "NS_PER_S", "SOURCE", "_state_source"],
+             "neighbours": ["Peer", "PeerTable"], "responder": ["Responder"], "progress": ["UrgencyTracker"],
+             "throttle": ["WarningThrottle"], "latency": ["LatencyClock", "CommandHistory"],
+             "decision": ["Decision", "own_bodies", "predict", "latency_compensated", "too_late", "decide"]}
+    for module, names in homes.items():
+        home = importlib.import_module(f"furniture_dsm.agent.{module}")
+        for name in names:
+            assert getattr(core, name) is getattr(home, name), (module, name)
+    assert sorted(core.__all__) == sorted(n for names in homes.values() for n in names
+                                          if n not in ("NS_PER_S", "SOURCE", "_state_source", "own_bodies"))

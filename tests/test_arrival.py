@@ -44,7 +44,7 @@ coords = st.floats(-0.3, 0.3)
 def test_every_caller_decides_alike(rows):
     """The ufunc over a trajectory, the kernel per body, the simulator's mask, the agents' urgency
     tracker, ORCA's loop and the metrics give the same answer for the same bodies."""
-    from furniture_dsm.agent.core import UrgencyTracker
+    from furniture_dsm.agent.progress import UrgencyTracker
     from furniture_sim.evaluation.orca import _at_goals
     from furniture_sim.simulator import converged_mask
 

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from furniture_dsm.agent.core import AGENT_PARAMETERS
+from furniture_dsm.agent.config import AGENT_PARAMETERS
 from furniture_dsm.ros.ward_relay import RELAY_PARAMETERS
 from furniture_sim.node.config import SIM_PARAMETERS
 from furniture_sim.node.foxglove_bridge import BRIDGE_PARAMETERS

@@ -14,8 +14,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from furniture_dsm.agent.core import (CommandHistory, LatencyClock, PeerTable, agent_config, decide,
-                                      latency_compensated, own_bodies, predict, too_late)
+from furniture_dsm.agent.config import agent_config
+from furniture_dsm.agent.decision import decide, latency_compensated, own_bodies, predict, too_late
+from furniture_dsm.agent.latency import CommandHistory, LatencyClock
+from furniture_dsm.agent.neighbours import PeerTable
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import Rectangle, advance_poses, body_to_map_twist, load_params
 from furniture_sim.generator import random_scenario, scene_config

@@ -11,7 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from furniture_dsm.agent.core import PeerTable, agent_config, decide, own_bodies
+from furniture_dsm.agent.config import agent_config
+from furniture_dsm.agent.decision import decide, own_bodies
+from furniture_dsm.agent.neighbours import PeerTable
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import Bodies, Rectangle, compute_twists, load_params, params_from_dict
 from furniture_dsm.law.params import PerceptionParams

@@ -3,9 +3,9 @@
 An overloaded machine makes every agent answer late and seldom: on 2 cores with 25 agents per
 process, each answered one state in 4-5, a quarter of a second or more after it was published,
 and beds collided. :func:`delayed_run` reproduces that in one process and deterministically, with
-the agents' real decision code (:func:`furniture_dsm.agent.core.decide` with the node's
-:class:`~furniture_dsm.agent.core.PeerTable`, :class:`~furniture_dsm.agent.core.CommandHistory`
-and :class:`~furniture_dsm.agent.core.UrgencyTracker`) and the ROS simulator's logic
+the agents' real decision code (:func:`furniture_dsm.agent.decision.decide` with the node's
+:class:`~furniture_dsm.agent.neighbours.PeerTable`, :class:`~furniture_dsm.agent.latency.CommandHistory`
+and :class:`~furniture_dsm.agent.progress.UrgencyTracker`) and the ROS simulator's logic
 (:class:`~furniture_sim.node.core.SimRun`, realtime, its command timeout and acceleration limits):
 
 - state k is published at wall time ``k dt``; agent ``i`` answers it only if
@@ -24,8 +24,11 @@ from typing import Optional
 
 import numpy as np
 
-from furniture_dsm.agent.core import (CommandHistory, PeerTable, UrgencyTracker, agent_config, decide,
-                                      latency_compensated, own_bodies)
+from furniture_dsm.agent.config import agent_config
+from furniture_dsm.agent.decision import decide, latency_compensated, own_bodies
+from furniture_dsm.agent.latency import CommandHistory
+from furniture_dsm.agent.neighbours import PeerTable
+from furniture_dsm.agent.progress import UrgencyTracker
 from furniture_dsm.law import Params
 
 from .metrics import pair_clearance

@@ -293,7 +293,7 @@ class Simulation:
 
     def set_goal(self, i: int, goal) -> None:
         """A new goal for body ``i``; under a law with urgency its progress starts over, as the agent's
-        does (:class:`furniture_dsm.agent.core.UrgencyTracker`)."""
+        does (:class:`furniture_dsm.agent.progress.UrgencyTracker`)."""
         self.goals[i] = np.asarray(goal, float)
         if self.progress is not None:
             best, stalled = self.progress.best_distance.copy(), self.progress.stalled_s.copy()

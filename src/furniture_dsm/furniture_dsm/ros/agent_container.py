@@ -25,7 +25,7 @@ from typing import Optional, Sequence
 
 from rclpy.utilities import remove_ros_args
 
-from ..agent.core import AGENT_PARAMETERS, NAME_PATTERN_TEXT
+from ..agent.config import AGENT_PARAMETERS, NAME_PATTERN_TEXT
 from ..errors import ConfigError
 from .agent_node import AgentNode
 from .graph import RESCAN_PERIODS, TopicList

@@ -1,7 +1,7 @@
 """``agent_node``: one piece of furniture, deciding its own motion from what it hears (ROS 2).
 
 Run: ``ros2 run furniture_dsm agent_node --ros-args -p name:=bed1 -p goal:="[4.0, 2.0, 0.0]"``
-(parameters in :data:`furniture_dsm.agent.core.AGENT_PARAMETERS`; ``-p name:=X`` also puts the
+(parameters in :data:`furniture_dsm.agent.config.AGENT_PARAMETERS`; ``-p name:=X`` also puts the
 node in namespace ``/X``, so several agents never share a node name).
 
 Topics of agent ``<name>``:
@@ -50,11 +50,15 @@ from std_msgs.msg import String
 from furniture_msgs.msg import AgentDescription, WardState
 
 
-from ..agent.core import (AGENT_PARAMETERS, DESCRIPTION_MIN_PERIOD_S, AgentConfig, CommandHistory, LatencyClock,
-                          PeerTable, Responder, UrgencyTracker, WarningThrottle, agent_config, decide,
-                          latency_compensated, own_bodies, scenario_defaults, too_late)
+from ..agent.config import AGENT_PARAMETERS, DESCRIPTION_MIN_PERIOD_S, AgentConfig, agent_config, scenario_defaults
+from ..agent.decision import decide, latency_compensated, own_bodies, too_late
 from ..agent.health import AgentHealth
+from ..agent.latency import CommandHistory, LatencyClock
+from ..agent.neighbours import PeerTable
 from ..agent.operator import ANY_OPERATOR, OperatorInput
+from ..agent.progress import UrgencyTracker
+from ..agent.responder import Responder
+from ..agent.throttle import WarningThrottle
 from ..errors import ConfigError, bounded
 from ..scenario import NAME_PATTERN
 from ..law.controller import warm_up
@@ -101,7 +105,7 @@ def name_from_args(argv: Sequence[str]) -> Optional[str]:
 
 
 class AgentNode(Node):
-    """One agent: parameters, publishers, subscriptions and timers around :mod:`furniture_dsm.agent.core`.
+    """One agent: parameters, publishers, subscriptions and timers around :mod:`furniture_dsm.agent`.
 
     Parameters
     ----------

@@ -1,7 +1,7 @@
 """Node parameters from the shared specification: descriptors with descriptions and ranges.
 
 Each node declares its parameters from :class:`~furniture_dsm.spec.Spec` objects (the agent's
-:data:`~furniture_dsm.agent.core.AGENT_PARAMETERS`, the simulator's ``SIM_PARAMETERS``): the
+:data:`~furniture_dsm.agent.config.AGENT_PARAMETERS`, the simulator's ``SIM_PARAMETERS``): the
 description carries the unit, meaning and bounds, numbers get a ROS range (``ros2 param describe``
 shows it), and read-only parameters are marked so.
 

@@ -30,7 +30,7 @@ from furniture_msgs.msg import WardState
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
-from ..agent.core import WarningThrottle
+from ..agent.throttle import WarningThrottle
 from ..errors import ConfigError, bounded
 from ..health import OK, WARN, HealthStatus
 from ..law import load_params

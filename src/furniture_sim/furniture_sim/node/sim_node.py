@@ -51,7 +51,7 @@ from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
-from furniture_dsm.agent.core import WarningThrottle
+from furniture_dsm.agent.throttle import WarningThrottle
 from furniture_dsm.errors import ConfigError, bounded
 from furniture_dsm.ros import convert as rc
 from furniture_dsm.ros import parameters
