@@ -458,3 +458,27 @@ def test_agent_core_still_exports_every_name_it_held_before_the_split():
             assert getattr(core, name) is getattr(home, name), (module, name)
     assert sorted(core.__all__) == sorted(n for names in homes.values() for n in names
                                           if n not in ("NS_PER_S", "SOURCE", "_state_source", "own_bodies"))
+
+
+def test_each_per_agent_field_is_declared_once():
+    """Issue 24: margin had four declarations with three defaults (required in scenarios, none in the shapes'
+    spec, 0.0 in the Shape dataclass, 0.9 for the agent node), priority two, and AgentConfig repeated the
+    specs' defaults. Now one Spec each, shared by the agent's parameters and the scenario's fields (which
+    only make margin required: a scene gives every body field), no default in the dataclasses."""
+    import dataclasses
+
+    from furniture_dsm.agent.config import AGENT_PARAMETERS, AgentConfig
+    from furniture_dsm.law import Circle, Rectangle
+    from furniture_dsm.law.bodies import PRIORITY_SPEC
+    from furniture_dsm.law.shapes.base import MARGIN_SPEC
+    from furniture_dsm.scenario import AGENT_FIELDS, AgentSpec
+
+    agent = {s.name: s for s in AGENT_PARAMETERS}
+    scene = {s.name: s for s in AGENT_FIELDS}
+    assert agent["margin"] is MARGIN_SPEC and agent["priority"] is PRIORITY_SPEC
+    assert scene["priority"] is PRIORITY_SPEC
+    assert scene["margin"] == dataclasses.replace(MARGIN_SPEC, default=None)
+    assert AgentSpec.__dataclass_fields__["priority"].default == PRIORITY_SPEC.default
+    for cls in (Rectangle, Circle):
+        assert cls.__dataclass_fields__["margin"].default is dataclasses.MISSING
+    assert all(f.default is dataclasses.MISSING for f in dataclasses.fields(AgentConfig))

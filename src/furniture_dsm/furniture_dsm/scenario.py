@@ -29,6 +29,7 @@ overlap another agent's goal (the agents sort it out on the way).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from dataclasses import dataclass, field
@@ -39,7 +40,9 @@ import numpy as np
 
 from .errors import ConfigError, read_yaml
 from .law import LAWS, SHAPES, Shape, check_algorithm, config_dir, shape_from_dict, shapes_distance
+from .law.bodies import PRIORITY_SPEC
 from .law.shapes import shape_class
+from .law.shapes.base import MARGIN_SPEC
 from .law.inputs import check_body, check_state
 from .law.params import InputParams
 from .spec import Spec, check, check_mapping
@@ -70,8 +73,8 @@ SCENARIO_FIELDS = (
 AGENT_FIELDS = (
     Spec("name", "str", None, "-", "unique; letters, digits, '_' (it prefixes the agent's ROS topics)"),
     Spec("shape", "str", None, "-", "footprint kind: " + " | ".join(SHAPES), choices=SHAPES),
-    Spec("margin", "float", None, "m", "clearance other agents' control points keep from this footprint", ge=0.0),
-    Spec("priority", "float", 1.0, "-", "priority gamma^s (Eq 7); people get more", gt=0.0),
+    dataclasses.replace(MARGIN_SPEC, default=None),  # required here: a scene gives every body field
+    PRIORITY_SPEC,
     Spec("start", "vector", None, "m, m, rad", "start pose [x, y, yaw], map frame", length=3),
     Spec("goal", "vector", None, "m, m, rad", "goal pose [x, y, yaw]; default: start (a passive agent)", length=3,
          optional=True),
@@ -92,7 +95,7 @@ class AgentSpec:
     footprint: Shape
     start: tuple
     goal: tuple
-    priority: float = 1.0
+    priority: float = PRIORITY_SPEC.default
     controlled: bool = True
     path: Optional[tuple] = None
 

@@ -19,8 +19,10 @@ from typing import Any, Mapping, Optional
 
 from ..errors import ConfigError
 from ..law import ALGORITHMS, SHAPES, Params, Shape, check_algorithm, law, load_params, shape_from_dict
+from ..law.bodies import PRIORITY_SPEC
 from ..law.inputs import check_body, check_state
 from ..law.shapes import shape_class
+from ..law.shapes.base import MARGIN_SPEC
 from ..scenario import agent_node_parameters, load_scenario, resolve_scenario
 from ..spec import Spec, check
 from .operator import parse_operators
@@ -66,11 +68,11 @@ AGENT_PARAMETERS: tuple[Spec, ...] = (
          "own). Empty: the parameters alone", read_only=True),
     Spec("shape", "str", "rectangle", "-", f"footprint shape: {' | '.join(SHAPES)}", choices=SHAPES),
     *_shape_dimensions(),
-    Spec("margin", "float", 0.9, "m", "clearance other agents' control points keep from this footprint", ge=0.0),
+    MARGIN_SPEC,
     Spec("control_points", "floats", None, "m", "body-frame control points as a flat list [x0, y0, x1, y1, ...]; "
          "unset: the shape's default (a rectangle two at +-0.2 length on its long axis, a circle one at its centre)",
          optional=True),
-    Spec("priority", "float", 1.0, "-", "priority gamma^s of Eq 7; higher keeps its course, others yield", gt=0.0),
+    PRIORITY_SPEC,
     Spec("algorithm", "str", "", "-", f"control law: {' | '.join(ALGORITHMS)}; empty: the params file's"),
     Spec("goal", "floats", None, "m, m, rad", "goal pose [x, y, yaw] in map; unset: hold the first pose received; "
          "also set at run time on /<name>/goal", optional=True),
@@ -121,7 +123,8 @@ _SPECS = {p.name: p for p in AGENT_PARAMETERS}
 
 @dataclass(frozen=True)
 class AgentConfig:
-    """Validated agent parameters (see :data:`AGENT_PARAMETERS`)."""
+    """Validated agent parameters (see :data:`AGENT_PARAMETERS`). No field has a default of its own: every
+    value comes from :func:`agent_config`, whose defaults are the specs' (one declaration each)."""
 
     name: str
     footprint: Shape
@@ -133,18 +136,18 @@ class AgentConfig:
     lockstep: bool
     odom_timeout_s: float
     discovery_period_s: float
-    params_file: str = ""
-    stale_after_s: float = 0.2
-    stale_margin_max_m: float = 1.0
-    source_timeout_s: float = 3.0
-    latency_compensation: bool = True
-    latency_threshold_s: float = 0.1
-    max_latency_s: float = 0.25
-    latency_margin_speed_m_s: float = 0.5
-    state_source: str = "/furniture_sim"
-    odom_source: str = ""
-    operators: tuple = ()
-    operator_timeout_s: float = 0.5
+    params_file: str
+    stale_after_s: float
+    stale_margin_max_m: float
+    source_timeout_s: float
+    latency_compensation: bool
+    latency_threshold_s: float
+    max_latency_s: float
+    latency_margin_speed_m_s: float
+    state_source: str
+    odom_source: str
+    operators: tuple
+    operator_timeout_s: float
 
     @property
     def urgency(self) -> bool:

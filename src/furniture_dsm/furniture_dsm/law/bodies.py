@@ -13,9 +13,14 @@ from typing import Sequence
 
 import numpy as np
 
+from ..spec import Spec
 from .shapes import Shape
 
-__all__ = ["Bodies", "Command", "PACKED_FIELDS"]
+__all__ = ["Bodies", "Command", "PACKED_FIELDS", "PRIORITY_SPEC"]
+
+#: A body's priority, declared once for every door (scenario files, the agent's parameters, descriptions).
+PRIORITY_SPEC = Spec("priority", "float", 1.0, "-", "priority gamma^s of Eq 7: higher keeps its course, others "
+                     "yield (people get more)", gt=0.0)
 
 #: Columns of :attr:`Bodies.packed` before the control points (x0, y0, x1, y1, ...).
 PACKED_FIELDS = ("x", "y", "yaw", "vx", "vy", "omega", "kernel", "a", "b", "c", "margin", "priority",

@@ -26,7 +26,10 @@ from .kernel import shape_field
 __all__ = ["Shape", "register", "shape_class", "shape_kinds", "shape_from_dict", "ObstacleField", "obstacle_field",
            "drag_symmetry_of", "MARGIN_SPEC", "CONTROL_POINT_SPEC", "basis_determinant_min", "basis_problem"]
 
-MARGIN_SPEC = Spec("margin", "float", None, "m", "clearance other agents' control points keep from this footprint "
+#: The margin of a body, declared once for every door (scenario files, the agent's parameters, descriptions);
+#: its default is the default body's (a 2 x 1 m bed, like the dimensions' defaults), which the agent node
+#: uses; a scenario file and a description give every body field explicitly (a missing one is an error).
+MARGIN_SPEC = Spec("margin", "float", 0.9, "m", "clearance other agents' control points keep from this footprint "
                    "(Gamma = 1 on the footprint inflated by it)", ge=0.0)
 CONTROL_POINT_SPEC = Spec("control_points", "vector", None, "m", "a control point [x, y] in the body frame", length=2)
 

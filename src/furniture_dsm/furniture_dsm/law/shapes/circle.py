@@ -24,7 +24,7 @@ class Circle(Shape):
     pi_symmetric = False
 
     radius: float
-    margin: float = 0.0
+    margin: float
     control_points: tuple = ()
 
     def __post_init__(self):

@@ -30,7 +30,7 @@ class Rectangle(Shape):
 
     length: float
     width: float
-    margin: float = 0.0
+    margin: float
     control_points: tuple = ()
 
     def __post_init__(self):
