@@ -604,7 +604,8 @@ def markdown_table(results: list[dict]) -> str:
             u = r.get("until_failure")
             seen = (f"in {u['s']:g} s: {u['bytes'] / 1e6:.1f} MB, {u['packets']} pkts" if u else "")
             drops = f"{u['udp_rcvbuf_drops']}" if u else ""
-            rows.append(f"| {r['n']} | {r['mode']} | FAILED: {r.get('error', '?')} | {seen} | {drops} | | | | | {load} |")
+            rows.append(f"| {r['n']} | {r['mode']} | FAILED: {r.get('error', '?')} | {seen} | {drops} "
+                        f"| | | | | {load} |")
             continue
         server = f" (+ {r['server_discovery_cpu_s']:.2f})" if r.get("server_discovery_cpu_s") is not None else ""
         rows.append(

@@ -179,8 +179,9 @@ def _run(args, work: Path) -> int:
     logs.mkdir()
     sim_log = (logs / "sim.log").open("w")
     sim = subprocess.Popen(
-        [py, "-m", "furniture_sim.node.sim_node", "--ros-args", "-p", f"scenario:={scenario_path}", "-p", "mode:=realtime",
-         "-p", f"timeout_s:={args.duration + SIM_GRACE_S}", "-p", f"stats_file:={stats_file}", "-p", f"bag:={bag}",
+        [py, "-m", "furniture_sim.node.sim_node", "--ros-args", "-p", f"scenario:={scenario_path}",
+         "-p", "mode:=realtime", "-p", f"timeout_s:={args.duration + SIM_GRACE_S}",
+         "-p", f"stats_file:={stats_file}", "-p", f"bag:={bag}",
          "-p", f"startup_timeout_s:={START_TIMEOUT_S}"], stderr=sim_log, stdout=subprocess.DEVNULL, env=env)
     agents = {}
     for n in names:
@@ -260,7 +261,7 @@ def _report(args, names, samples, crashed, stats_file, bag, logs, goals_sent, st
             odom_times.setdefault(m.topic, []).append(m.log_time_ns)
     steps = stats.get("steps", 0)
     t_end = max((s[-1][0] for s in samples.values() if s), default=0.0)
-    rows, drifts, cpus = [], {}, {}
+    drifts, cpus = {}, {}
     for name, s in samples.items():
         if len(s) < 3:
             continue
@@ -317,8 +318,10 @@ def _report(args, names, samples, crashed, stats_file, bag, logs, goals_sent, st
           + (f"; bag finalized {it.report.finalized}" if it.report.exhausted else "")
           + (f"; no exit stats from {missing_stats}" if missing_stats else ""))
     print(f"deadlines: {missed} missed of {steps * len(names)} agent-steps; sim ticks mean "
-          f"{stats.get('tick_period_ms_mean') or float('nan'):.2f} ms, max {stats.get('tick_period_ms_max') or float('nan'):.1f} ms, "
-          f"late (> 1.5 dt) {stats.get('late_ticks')}; reply latency p95 max over agents {p95:.1f} ms, max {lmax:.1f} ms")
+          f"{stats.get('tick_period_ms_mean') or float('nan'):.2f} ms, "
+          f"max {stats.get('tick_period_ms_max') or float('nan'):.1f} ms, "
+          f"late (> 1.5 dt) {stats.get('late_ticks')}; reply latency p95 max over agents {p95:.1f} ms, "
+          f"max {lmax:.1f} ms")
     flat = all(abs(d[2]) <= FLAT_LIMIT for d in drifts.values()) and len(drifts) == len(names) + 1
     no_drops = all(v == 0 for v in drops.values()) and not missing_stats
     ok = not crashed and flat and no_drops and stats.get("ended_by") == "shutdown"
@@ -433,7 +436,8 @@ def _row_text(r: dict) -> str:
     if "runs" in r and r["runs"] > 1:
         lo, hi = r["realtime_range"]
         mlo, mhi = r["missed_range"]
-        return (f"| {r['n']} | {mode} | {r['rate_hz']:g} | {100 * r['realtime']:.0f} % ({100 * lo:.0f}-{100 * hi:.0f}) | "
+        return (f"| {r['n']} | {mode} | {r['rate_hz']:g} | "
+                f"{100 * r['realtime']:.0f} % ({100 * lo:.0f}-{100 * hi:.0f}) | "
                 f"{r['missed_pct']:.2f} % ({mlo:.2f}-{mhi:.2f}) | {r['startup_s']:.0f} | "
                 f"{r['agent_cpu']:.1f} | {r['agent_rss_mib']:.0f} | {r['sim_cpu']:.0f} | {r['total_cpu']:.0f} | "
                 f"{r['converged']}/{r['n']} (min {r['converged_min']}) | {'yes' if r['overlap'] else 'no'} | "
@@ -445,7 +449,8 @@ def _row_text(r: dict) -> str:
             f"{r['load']:.2f} |" + (f" crashed: {r['crashed']}" if r["crashed"] else ""))
 
 
-TABLE_HEADER = ("| N | agents | Hz | realtime (sim / wall), median (range) | missed deadlines, median (range) | up (s) | "
+TABLE_HEADER = ("| N | agents | Hz | realtime (sim / wall), median (range) | missed deadlines, median (range) | "
+                "up (s) | "
                 "CPU % per agent | RSS MB per agent | simulator CPU % | all CPU % | converged | overlap | "
                 "min clearance (m) | load before |\n"
                 "| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: |")

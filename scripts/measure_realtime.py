@@ -69,7 +69,8 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=30.0, help="wall seconds of the measured run (default 30)")
     ap.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID (default: 150 + pid %% 50)")
     ap.add_argument("--json", help="also write the measurements here")
-    ap.add_argument("--keep", action="store_true", help="keep the run's bag and logs (printed) instead of deleting them")
+    ap.add_argument("--keep", action="store_true",
+                    help="keep the run's bag and logs (printed) instead of deleting them")
     args = ap.parse_args()
 
     work = Path(tempfile.mkdtemp(prefix="furniture_measure_"))

@@ -28,7 +28,8 @@ def table() -> str:
     for name, spec in param_specs():
         unit = "–" if spec.unit in ("-", "") else spec.unit
         bounds = spec.bounds_text.replace("|", "\\|") or "–"
-        rows.append(f"| `{name}` | {_value(spec.default)} | {unit} | {bounds} | {spec.doc.replace('|', chr(92) + '|')} |")
+        rows.append(f"| `{name}` | {_value(spec.default)} | {unit} | {bounds} "
+                    f"| {spec.doc.replace('|', chr(92) + '|')} |")
     return "\n".join(rows)
 
 

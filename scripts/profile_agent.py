@@ -7,7 +7,8 @@ Runs the ward of ``--agents`` beds (:mod:`furniture_sim.ward`, the recommended l
 20 Hz, the simulator recording a bag as run_scenario.sh does) with one process per agent (or
 containers of ``--per-process``), in a ROS_DOMAIN_ID of its own (localhost discovery). One
 agent process (the middle one) runs under ``scripts/timed_agent.py``: CPU timers of the calling
-thread around its callbacks, the control law, the odometry parsing and every publish. Over ``--window`` s, from ``--settle`` s after the start:
+thread around its callbacks, the control law, the odometry parsing and every publish. Over ``--window`` s,
+from ``--settle`` s after the start:
 
 - CPU of every process (``/proc/<pid>/stat``) and of every thread of the timed one (the Python
   main thread runs the executor and every callback; Fast DDS's own threads are named ``dds.*``);
@@ -124,7 +125,8 @@ def _profile(args, work: Path) -> int:
     total = main_thread + dds + other_threads
     answers = cats.get(DECISION, (0.0, 0))[1]
     agents_cpu = {lbl: pct(s1[lbl].cpu_s - s0[lbl].cpu_s) for lbl in s1 if lbl in s0 and lbl != "sim_node"}
-    sim_cpu = pct(s1["sim_node"].cpu_s - s0["sim_node"].cpu_s) if "sim_node" in s1 and "sim_node" in s0 else float("nan")
+    sim_cpu = (pct(s1["sim_node"].cpu_s - s0["sim_node"].cpu_s) if "sim_node" in s1 and "sim_node" in s0
+               else float("nan"))
     per = len(rp.groups[target])
     title = (f"{args.label + ': ' if args.label else ''}ward of {args.agents} beds, {k} agent(s) per process, realtime "
              f"{args.rate:g} Hz; timed process {target} ({per} agent(s), {answers} answers in {wall:.1f} s); "
@@ -136,7 +138,8 @@ def _profile(args, work: Path) -> int:
 
     def row(name, v, calls=None):
         per_call = f"{1e4 * v * wall / calls:.1f}" if calls else ""
-        lines.append(f"| {name} | {v:.2f} | {100 * v / total:.0f} % | {calls if calls is not None else ''} | {per_call} |")
+        lines.append(f"| {name} | {v:.2f} | {100 * v / total:.0f} % | {calls if calls is not None else ''} "
+                     f"| {per_call} |")
 
     for name, (v, calls) in sorted(cats.items(), key=lambda kv: -kv[1][0]):
         if calls:

@@ -10,6 +10,13 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 # shellcheck source=scripts/_env.sh
 source scripts/_env.sh
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST  # (also set by _env.sh) discovery never leaves this host
+# Lint before the tests (scripts/ruff.toml: pycodestyle and pyflakes, lines up to 120 characters);
+# any finding stops the run here with ruff's output and its non-zero status.
+if [ -x "$VIRTUAL_ENV/bin/ruff" ]; then
+    "$VIRTUAL_ENV/bin/ruff" check --quiet --config scripts/ruff.toml src tests scripts
+else
+    echo "test.sh: ruff is not installed in $VIRTUAL_ENV (scripts/requirements.txt); skipping the lint" >&2
+fi
 # No top-level pytest.ini is allowed, so the config lives in tests/ and the
 # rootdir is pinned to the repo root (testpaths = tests, .pytest_cache here).
 tier=(-m "not long")

@@ -191,7 +191,8 @@ def test_commands_are_finite_and_within_limits(rows, algorithm):
 
 @settings(max_examples=100, deadline=None)
 @given(scene, st.sampled_from(list(ALGORITHMS)), st.floats(-np.pi, np.pi), st.floats(-5, 5), st.floats(-5, 5))
-@example([(0.0, 1.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, False, 0.01)], "drag-hdsm", -3.0, 1.0, 0.0)  # a fresh clone's failure
+# a fresh clone's failure:
+@example([(0.0, 1.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, False, 0.01)], "drag-hdsm", -3.0, 1.0, 0.0)
 def test_rigid_motion_of_the_scene_rotates_the_commands(rows, algorithm, theta, tx, ty):
     """Symmetry: rotating and translating the whole scene rotates v and leaves omega unchanged, for every agent.
 
@@ -214,7 +215,8 @@ def test_rigid_motion_of_the_scene_rotates_the_commands(rows, algorithm, theta, 
         return q
 
     tw = bodies.twist.copy()
-    tw[:, 0], tw[:, 1] = c * bodies.twist[:, 0] - s * bodies.twist[:, 1], s * bodies.twist[:, 0] + c * bodies.twist[:, 1]
+    tw[:, 0], tw[:, 1] = (c * bodies.twist[:, 0] - s * bodies.twist[:, 1],
+                          s * bodies.twist[:, 0] + c * bodies.twist[:, 1])
     moved = bodies.replace_state(pose=move(bodies.pose), twist=tw)
     a = compute_twists(bodies, goals, bodies, vis, P, algorithm).twist
     b = compute_twists(moved, move(goals), moved, vis, P, algorithm).twist
@@ -273,11 +275,11 @@ def test_one_nan_obstacle_no_longer_disables_avoidance():
     me = Bodies.from_shapes([BED], [[0.0, 0.0, 0.0]])
     others = Bodies.from_shapes([BED, PERSON], [[3.2, 0.0, 0.0], [np.nan, 0.0, 0.0]])
     goal = np.array([[10.0, 0.0, 0.0]])
-    for law in ALGORITHMS:
-        cmd = compute_twists(me, goal, others, np.ones((1, 2), bool), P, law)
-        assert cmd.bad_input[0] and np.all(cmd.twist == 0.0), law
-        ok = compute_twists(me, goal, others.take(np.array([0])), np.ones((1, 1), bool), P, law)
-        assert not ok.bad_input[0] and ok.twist[0, 0] < 0.6, law  # the valid bed alone is avoided
+    for algorithm in ALGORITHMS:
+        cmd = compute_twists(me, goal, others, np.ones((1, 2), bool), P, algorithm)
+        assert cmd.bad_input[0] and np.all(cmd.twist == 0.0), algorithm
+        ok = compute_twists(me, goal, others.take(np.array([0])), np.ones((1, 1), bool), P, algorithm)
+        assert not ok.bad_input[0] and ok.twist[0, 0] < 0.6, algorithm  # the valid bed alone is avoided
     hidden = compute_twists(me, goal, others, np.array([[True, False]]), P, "safe-hdsm")
     assert not hidden.bad_input[0]  # an invisible body does not matter
 

@@ -27,7 +27,6 @@ from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import NonSeekingReader, make_reader
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
-from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from furniture_msgs.msg import AgentDescription
 from diagnostic_msgs.msg import DiagnosticArray
@@ -267,7 +266,8 @@ def test_bad_messages_are_dropped_and_commands_stay_finite_and_bounded(ros):
                      (bad_description(dimensions=[-2.0, 1.0]), "/ward/descriptions[bed2]: length"),
                      (nameless, "/ward/descriptions: header.frame_id"),
                      (bad_description(shape="hexagon"), "/ward/descriptions[bed2]: shape"),
-                     (rc.description_msg("bed2", Rectangle(3.0, 1.0, 0.9), 1.0), "/ward/descriptions[bed2]: footprint")):
+                     (rc.description_msg("bed2", Rectangle(3.0, 1.0, 0.9), 1.0),
+                      "/ward/descriptions[bed2]: footprint")):
         count = agent.stats["rejected"].get(key, 0)
         desc2.publish(msg)
         assert ros.spin_until(lambda key=key, count=count: agent.stats["rejected"].get(key, 0) > count, 10.0), key

@@ -216,8 +216,9 @@ def test_a_port_in_use_exits_2_with_one_line(ros_domain):
 
 @pytest.mark.ros
 def test_the_client_sees_every_channel_and_the_simulators_odometry_byte_for_byte(ros, tmp_path):
-    bridge = ros.add(FoxgloveBridge(context=ros.context, parameter_overrides=[Parameter("port", value=0),
-                                                                                Parameter("graph_period_s", value=0.2)]))
+    bridge = ros.add(FoxgloveBridge(context=ros.context,
+                                    parameter_overrides=[Parameter("port", value=0),
+                                                         Parameter("graph_period_s", value=0.2)]))
     sent = {}  # what the simulator published on /bed1/odom: stamp (ns) -> CDR bytes
     probe = ros.node("probe")
     probe.create_subscription(Odometry, "/bed1/odom", lambda d: sent.setdefault(_stamp_ns(d), d),
@@ -261,8 +262,9 @@ def _stamp_ns(data: bytes) -> int:
 
 @pytest.mark.ros
 def test_latched_topics_reach_each_new_client_and_departed_topics_are_withdrawn(ros, tmp_path):
-    bridge = ros.add(FoxgloveBridge(context=ros.context, parameter_overrides=[Parameter("port", value=0),
-                                                                                Parameter("graph_period_s", value=0.2)]))
+    bridge = ros.add(FoxgloveBridge(context=ros.context,
+                                    parameter_overrides=[Parameter("port", value=0),
+                                                         Parameter("graph_period_s", value=0.2)]))
     _sim, agents = start_run(ros, _scenario(tmp_path / "s.yaml"), mode="realtime")
     with spinning(ros):
         first = Client(bridge.url)

@@ -7,7 +7,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from furniture_dsm.law import body_to_map_twist, heading_error, map_to_body_twist, points_to_map, quaternion_yaw, wrap_angle
+from furniture_dsm.law import (body_to_map_twist, heading_error, map_to_body_twist, points_to_map, quaternion_yaw,
+                               wrap_angle)
 from furniture_dsm.law.frames import heading_error_kernel, wrap
 
 

@@ -1,6 +1,5 @@
 """law.inputs: the law's input bounds at every door agree with the law's own check (plausible)."""
 
-import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st

@@ -1,4 +1,5 @@
-"""The ORCA baseline (furniture_sim.evaluation.orca): discs, heading control, determinism, the shared trajectory format."""
+"""The ORCA baseline (furniture_sim.evaluation.orca): discs, heading control, determinism, the shared trajectory
+format."""
 
 import math
 

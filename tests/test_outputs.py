@@ -176,7 +176,8 @@ def test_writing_and_error_line_make_one_line():
     assert str(e.value) == "--out: out/t.npz: cannot write (No space left on device)"
     assert error_line(e.value) == str(e.value)
     assert error_line(PermissionError(errno.EACCES, "Permission denied", "/x/y")) == "/x/y: Permission denied"
-    assert error_line(OSError(errno.EXDEV, "Invalid cross-device link", "a", None, "b")) == "a: b: Invalid cross-device link"
+    assert (error_line(OSError(errno.EXDEV, "Invalid cross-device link", "a", None, "b"))
+            == "a: b: Invalid cross-device link")
     with pytest.raises(UnicodeDecodeError) as u:
         b"ok\xff".decode("utf-8")
     assert error_line(u.value) == "not utf-8 text (byte 0xff at offset 2)"

@@ -229,7 +229,8 @@ def outputs_dir(tmp_path, monkeypatch):
 @pytest.mark.parametrize("argv, message", [
     (["--npz", "d.npz"], "error: --npz: d.npz: is a directory"),
     (["--png", "file/x.png"], "error: --png: file/x.png: file is not a directory"),
-    (["--npz", "run.npz", "--gif", "nowhere/run.gif"], "error: --gif: nowhere/run.gif: directory nowhere does not exist"),
+    (["--npz", "run.npz", "--gif", "nowhere/run.gif"], "error: --gif: nowhere/run.gif: directory nowhere does not "
+                                                        "exist"),
     (["--npz", "run.npz", "--png", "run.png", "--gif", "fifo.gif"], "error: --gif: fifo.gif: exists and is not a "
                                                                      "regular file"),
     (["--npz", "run.npz", "--gif", "run.png"], "error: --gif: run.png: must end in .gif"),
@@ -263,8 +264,6 @@ def test_outputs_are_written_and_leave_no_temporary_file(outputs_dir, capsys):
 ])
 def test_a_failed_write_is_one_line_and_leaves_no_temporary_file(outputs_dir, monkeypatch, capsys, option, target,
                                                                  patch):
-    from pathlib import Path
-
     import matplotlib.animation
     from matplotlib.figure import Figure
 

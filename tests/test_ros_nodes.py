@@ -465,9 +465,9 @@ def test_a_stock_teleop_node_matches_and_drives_only_when_allowed(ros, tmp_path)
 def test_shared_control_the_operator_steers_and_the_law_keeps_the_margins(ros, tmp_path):
     """Shared control (agent parameter ``operators``): an outside teleop node publishes 0.5 m/s ahead on
     /bed1/operator/cmd_vel, straight at bed2 resting 2 m ahead (raw, 8 s of it would drive bed1 4 m, through
-    bed2). bed1 goes the operator's way (slowed by the modulation, about 0.2 m/s head-on), not its goal's (behind it), and the law keeps every control point
-    out of bed2's margin; an intruder on the same topic is ignored and counted; once the operator is silent,
-    bed1 heads for its goal again."""
+    bed2). bed1 goes the operator's way (slowed by the modulation, about 0.2 m/s head-on), not its goal's (behind
+    it), and the law keeps every control point out of bed2's margin; an intruder on the same topic is ignored
+    and counted; once the operator is silent, bed1 heads for its goal again."""
     from ros_helpers import OutsideNode
     from furniture_sim.metrics import compute_metrics
 

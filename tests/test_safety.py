@@ -1,7 +1,5 @@
 """law.safety: Eq 13-16, the priority-aware module and the stops, one kernel at a time."""
 
-import math
-
 import numpy as np
 import pytest
 

@@ -1,7 +1,6 @@
 """Scenario and parameter files: the schema, defaults, and one-line errors for every kind of bad input."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 import re

@@ -75,7 +75,8 @@ def test_cli_evaluates_a_directory(scene_dir, tmp_path, capsys):
     assert "note: orca: my_scenes/assistive_room.yaml left out: agents not controlled (person)" in err
     rows = read_rows(out / "results.csv")
     mine = [r for r in rows if r["scenes"] == "my_scenes"]
-    assert {r["scene_file"] for r in mine if r["algorithm"] == "safe-hdsm"} == set(DirectoryScenes.load(scene_dir).files)
+    assert ({r["scene_file"] for r in mine if r["algorithm"] == "safe-hdsm"}
+            == set(DirectoryScenes.load(scene_dir).files))
     assert {(r["scene_file"], r["n_agents"]) for r in mine} >= {("circles.yml", 2), ("assistive_room.yaml", 7)}
     assert {r["scenes"] for r in rows} == {"ours", "my_scenes"}
     summary = (out / "summary.md").read_text()

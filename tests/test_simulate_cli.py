@@ -11,9 +11,8 @@ import yaml
 
 from furniture_dsm.law import Params
 from furniture_sim.cli import main
-from furniture_sim.metrics import compute_metrics
 from furniture_dsm.scenario import scenario_from_dict
-from furniture_sim.simulator import Simulation, Trajectory, simulate
+from furniture_sim.simulator import Trajectory, simulate
 
 THREE = {
     "dt": 0.05,
@@ -175,7 +174,8 @@ def test_a_plot_failing_after_the_run_keeps_the_complete_trajectory_and_no_tempo
 def test_an_unreadable_scenario_is_one_line(tmp_path, capsys):
     (tmp_path / "dir.yaml").mkdir()
     assert main([str(tmp_path / "dir.yaml")]) == 2
-    assert capsys.readouterr().err.splitlines() == [f"error: {tmp_path / 'dir.yaml'}: cannot read file (Is a directory)"]
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: {tmp_path / 'dir.yaml'}: cannot read file (Is a directory)"]
     (tmp_path / "bin.yaml").write_bytes(b"dt: 0.05\n\xff\xfe")
     assert main([str(tmp_path / "bin.yaml")]) == 2
     assert capsys.readouterr().err.splitlines() == [
@@ -199,7 +199,7 @@ def test_two_phase_step_is_order_independent():
     p = Params()
     sc = scenario_from_dict(THREE)
     rev = dict(THREE, agents=THREE["agents"][::-1])
-    a = simulate(scenario_from_dict(THREE), p).trajectory
+    a = simulate(sc, p).trajectory
     b = simulate(scenario_from_dict(rev), p).trajectory
     assert np.allclose(a.pose, b.pose[:, ::-1], atol=1e-12)
 

@@ -153,7 +153,8 @@ def test_a_description_without_odometry_does_not_stall_a_lockstep_run(ros, three
     from furniture_sim.node.sim_node import SimNode
 
     scenario = load_scenario(three_beds)
-    agents = [ros.add(AgentNode(a.name, context=ros.context, parameter_overrides=agent_overrides(scenario, a.name, True)))
+    agents = [ros.add(AgentNode(a.name, context=ros.context,
+                                parameter_overrides=agent_overrides(scenario, a.name, True)))
               for a in scenario.agents if a.controlled]
     with OutsideNode("description", "--as-agent", "--name", "stranger", "--hz", 2, "--seconds", 120) as stranger:
         assert stranger.proc.stdout.readline().strip() == "ready"

@@ -11,7 +11,6 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
-from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message, serialize_message
 
 from furniture_dsm.errors import ConfigError
@@ -121,7 +120,6 @@ def test_truncated_or_garbled_bytes_are_one_malformed_line(data):
 def test_the_simulator_publishes_one_ward_state_per_tick_and_agents_subscribe_no_neighbour_odometry(ros, three_beds):
     """Lockstep three_beds: one /ward/state per step (every body, the step's stamp and tick), recorded in
     the bag; no agent subscribes to another body's odometry (N subscriptions of odometry, not N x N)."""
-    from furniture_sim.bag import read_bag
     from ros_helpers import start_run
 
     got = []

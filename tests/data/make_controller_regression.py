@@ -144,8 +144,8 @@ def scenes():
 
 def pack_bodies(bodies: Bodies) -> np.ndarray:
     """(N, 15 + 2K): pose, twist, shape_params (the rounded box: hx, hy, body rounding), margin, priority,
-    control_points (K, 2 flattened), drag_factor, long_axis_yaw, symmetric (0/1), drag_symmetry: the inverse of the test's
-    ``unpack_bodies`` (every footprint here is a rounded box, kernel 0)."""
+    control_points (K, 2 flattened), drag_factor, long_axis_yaw, symmetric (0/1), drag_symmetry: the inverse of the
+    test's ``unpack_bodies`` (every footprint here is a rounded box, kernel 0)."""
     n = len(bodies)
     cols = [bodies.pose, bodies.twist, bodies.shape_params, bodies.margin[:, None],
             bodies.priority[:, None], bodies.control_points.reshape(n, 2 * bodies.control_points.shape[1]),

@@ -204,7 +204,8 @@ class Claimants:
         self.table.forget(topic)
 
     def settle(self, name: str, topic: str, now_s: float, verified: Callable[[bytes], bool],
-               replaceable: Callable[[], bool], unverified: bool = True) -> tuple[Optional[bytes], Optional[bytes], bool]:
+               replaceable: Callable[[], bool],
+               unverified: bool = True) -> tuple[Optional[bytes], Optional[bytes], bool]:
         """Choose who describes ``name`` (published on ``topic``): ``(chosen, previous, verified)``;
         chosen is None before anyone (``unverified=False``: anyone verified) described it, previous
         the one taken before (equal to chosen when nothing changed)."""

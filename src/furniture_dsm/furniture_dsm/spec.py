@@ -152,7 +152,9 @@ def check_mapping(specs: Sequence[Spec], data: Any, source: str, prefix: str = "
     Unknown keys, missing ``required`` keys and invalid values raise :class:`ConfigError` with the
     dotted path (``prefix.name``).
     """
-    where = (lambda name: f"{prefix}.{name}" if prefix else name)
+    def where(name: str) -> str:
+        return f"{prefix}.{name}" if prefix else name
+
     if data is None:
         data = {}
     if not isinstance(data, Mapping):

@@ -235,8 +235,8 @@ def run_extremes(pose, half_extents, rounding, radius, control_points, n_points,
             sin_yaw[i] = math.sin(pose[t, i, 2])
         for i in range(n):
             for j in range(i + 1, n):
-                bound = (math.hypot(pose[t, i, 0] - pose[t, j, 0], pose[t, i, 1] - pose[t, j, 1]) - radius[i] - radius[j]
-                         - _BOUND_SLACK)
+                bound = (math.hypot(pose[t, i, 0] - pose[t, j, 0], pose[t, i, 1] - pose[t, j, 1])
+                         - radius[i] - radius[j] - _BOUND_SLACK)
                 if bound < agent_min_clearance[i] or bound < agent_min_clearance[j]:
                     d = box_distance(pose[t, i], half_extents[i], rounding[i], pose[t, j], half_extents[j],
                                      rounding[j], signs, va, vb)

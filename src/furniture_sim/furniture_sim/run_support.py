@@ -233,7 +233,8 @@ def integrity_lines(bag: str, timing: dict) -> list[str]:
     ghosts = timing.get("ghosts", {})
     for name, g in sorted(ghosts.items()):
         avoided = sorted(n for n, a in agents.items() if name in a["neighbours"])
-        lines.append(f"body not in the scenario: {name}, announced by {', '.join(g['publishers']) or 'a node the graph never named'}; recorded "
+        lines.append(f"body not in the scenario: {name}, "
+                     f"announced by {', '.join(g['publishers']) or 'a node the graph never named'}; recorded "
                      f"{g['description']} descriptions, {g['footprint']} footprints, {g['odom']} odometries; "
                      f"avoided by {', '.join(avoided) or 'no agent'}")
     recorded = {t.name for t in recorded_topics(bag)}

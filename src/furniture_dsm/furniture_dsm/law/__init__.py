@@ -13,8 +13,8 @@ Which module holds which equation: ``docs/architecture.md``.
 
 from .bodies import Bodies, Command
 from .controller import compute_twists
-from .frames import (advance_poses, body_to_map_twist, heading_error, map_to_body_twist, points_to_map, quaternion_yaw, rotate,
-                     wrap_angle)
+from .frames import (advance_poses, body_to_map_twist, heading_error, map_to_body_twist, points_to_map, quaternion_yaw,
+                     rotate, wrap_angle)
 from .kinematics import clip_twist
 from .laws import ALGORITHMS, LAWS, RECOMMENDED_ALGORITHM, Law, law, resolve_law
 from .params import Params, check_algorithm, config_dir, load_params, param_specs, params_from_dict, params_to_dict

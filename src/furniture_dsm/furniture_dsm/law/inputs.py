@@ -73,4 +73,5 @@ def check_state(pose, twist, inputs: InputParams, source: str, prefix: str = "")
                                                     f"params.inputs.max_linear_speed ({inputs.max_linear_speed:g} m/s)")
     if not (math.isfinite(omega) and abs(omega) <= inputs.max_angular_speed):
         raise ConfigError(source, f"{prefix}twist", f"|omega| {abs(omega):g} rad/s is beyond "
-                                                    f"params.inputs.max_angular_speed ({inputs.max_angular_speed:g} rad/s)")
+                                                    f"params.inputs.max_angular_speed "
+                                                    f"({inputs.max_angular_speed:g} rad/s)")

@@ -51,7 +51,9 @@ def _p(default, unit: str, doc: str, *, gt=None, ge=None, lt=None, le=None):
 class ModulationParams:
     """Dynamical-system modulation (Eq 2-5, 7)."""
 
-    linear_gain: float = _p(1.0, "1/s", "attractor gain k in f = -k (x - x_a) (Eq 1, 9); higher arrives faster, saturates earlier", gt=0.0)
+    linear_gain: float = _p(
+        1.0, "1/s", "attractor gain k in f = -k (x - x_a) (Eq 1, 9); higher arrives faster, saturates earlier", gt=0.0
+    )
     gamma_floor: float = _p(
         1e-3, "-", "smallest Gamma used in (1/Gamma)^p inside an obstacle; bounds the repulsion", gt=0.0, lt=1.0
     )
@@ -68,7 +70,10 @@ class ModulationParams:
 class DragParams:
     """Soft decoupling and virtual drag (Eq 9-12)."""
 
-    angular_gain: float = _p(3.0, "1/s", "K in omega = K (phi_target - phi) (Eq 9; the authors used 3); higher turns sooner, swings more", gt=0.0)
+    angular_gain: float = _p(
+        3.0, "1/s", "K in omega = K (phi_target - phi) (Eq 9; the authors used 3); higher turns sooner, swings more",
+        gt=0.0
+    )
     alpha: float = _p(1.5, "m", "goal distance at which the agent starts turning to its goal heading (Eq 12)", gt=0.0)
     k: float = _p(0.01, "m", "k in d/(d+k): makes a1 vanish at the goal (Eq 12)", gt=0.0)
     min_speed_for_heading: float = _p(
@@ -82,7 +87,9 @@ class SafetyParams:
 
     gamma_stop: float = _p(1.1, "-", "emergency stop when a control point has Gamma <= gamma_stop", gt=1.0)
     gamma_min: float = _p(1.2, "-", "critical Gamma at the goal (Eq 13); must exceed gamma_stop", gt=1.0)
-    gamma_max: float = _p(2.0, "-", "critical Gamma far from the goal (Eq 13); must exceed gamma_min; larger pushes earlier", gt=1.0)
+    gamma_max: float = _p(
+        2.0, "-", "critical Gamma far from the goal (Eq 13); must exceed gamma_min; larger pushes earlier", gt=1.0
+    )
     d_c: float = _p(1.0, "m", "goal distance below which Gamma_c shrinks linearly (Eq 13)", gt=0.0)
     priority_gain_max: float = _p(
         4.0, "-", "largest factor by which a higher-priority neighbour widens Gamma_c - 1 and the push "
@@ -101,10 +108,13 @@ class UrgencyParams:
 
     progress_speed: float = _p(0.1, "m/s", "an agent coming closer to its goal more slowly than this on average "
                                "counts as stalled (the stall time shrinks by progress / this)", gt=0.0)
-    stall_delay_s: float = _p(4.0, "s", "time without progress before the published priority rises; shorter yields sooner but makes "
-                                 "paths longer (2 s: +10 % at N = 10)", ge=0.0)
-    ramp_s: float = _p(3.0, "s", "time over which it rises to the maximum; shorter yields sooner, more disturbance", gt=0.0)
-    max_priority_factor: float = _p(100.0, "-", "largest multiple of the base priority (a person's 1e3 stays above a bed's 100)", ge=1.0)
+    stall_delay_s: float = _p(4.0, "s", "time without progress before the published priority rises; shorter yields "
+                                 "sooner but makes paths longer (2 s: +10 % at N = 10)", ge=0.0)
+    ramp_s: float = _p(3.0, "s", "time over which it rises to the maximum; shorter yields sooner, more disturbance",
+                       gt=0.0)
+    max_priority_factor: float = _p(
+        100.0, "-", "largest multiple of the base priority (a person's 1e3 stays above a bed's 100)", ge=1.0
+    )
     stop_projection_iterations: int = _p(
         4, "-", "passes that remove the approaching part of the velocity in the one-sided stop", ge=1)
 

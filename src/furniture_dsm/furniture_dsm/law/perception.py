@@ -22,7 +22,8 @@ __all__ = ["in_range", "bounding_radius"]
 def _in_range(agents_xy, obstacles_xy, range_m, out):
     for i in range(agents_xy.shape[0]):
         for j in range(obstacles_xy.shape[0]):
-            out[i, j] = math.hypot(obstacles_xy[j, 0] - agents_xy[i, 0], obstacles_xy[j, 1] - agents_xy[i, 1]) <= range_m
+            out[i, j] = (math.hypot(obstacles_xy[j, 0] - agents_xy[i, 0], obstacles_xy[j, 1] - agents_xy[i, 1])
+                         <= range_m)
 
 
 def in_range(agents_pose, obstacles_pose, range_m: float) -> np.ndarray:

@@ -7,16 +7,17 @@ node in namespace ``/X``, so several agents never share a node name).
 Topics of agent ``<name>``:
 
 - publishes ``/<name>/description`` (furniture_msgs/AgentDescription: footprint, margin, control
-  points, priority, control law, protocol version) and ``/<name>/footprint`` (geometry_msgs/PolygonStamped, body frame), both latched
-  (reliable, transient local), and ``/<name>/cmd_vel`` (geometry_msgs/Twist, body frame, REP 103;
-  the ROS default QoS: reliable, volatile, depth 10); the description carries the GID of the
+  points, priority, control law, protocol version) and ``/<name>/footprint`` (geometry_msgs/PolygonStamped,
+  body frame), both latched (reliable, transient local), and ``/<name>/cmd_vel`` (geometry_msgs/Twist,
+  body frame, REP 103; the ROS default QoS: reliable, volatile, depth 10); the description carries the GID of the
   cmd_vel publisher, the only one the simulator obeys;
 - subscribes ``/<name>/odom`` (nav_msgs/Odometry), ``/<name>/goal`` (geometry_msgs/PoseStamped in
   ``map``), with ``operators`` set ``/<name>/operator/cmd_vel`` (geometry_msgs/Twist, body frame: shared
   control, :mod:`furniture_dsm.agent.operator`), ``/ward/state`` (furniture_msgs/WardState: every body's
-  state at one tick, :mod:`.ward_state`; the neighbours' states come from it alone) and, for every other agent found in the ROS graph (a ``/<other>/description`` with a
-  publisher), its description. No central list: agents that appear are subscribed; an agent is
-  dropped once its description has no publisher and the ward state no longer holds it.
+  state at one tick, :mod:`.ward_state`; the neighbours' states come from it alone) and, for every
+  other agent found in the ROS graph (a ``/<other>/description`` with a publisher), its description.
+  No central list: agents that appear are subscribed; an agent is dropped once its description has no
+  publisher and the ward state no longer holds it.
   Realtime, the ward state and the descriptions are read when the agent answers (and the
   descriptions every discovery period; :mod:`.peers`: one wake-up per control period, not one per
   message, and a wait set that does not grow with the neighbours); lockstep, one callback per message.
@@ -208,8 +209,8 @@ class AgentNode(Node):
         self.stats = {"answers": 0, "odom": 0, "peer_odom": 0, "duplicates": 0, "deferred": 0, "forced": 0,
                       "errors": 0, "published": 0, "watchdog_stops": 0, "out_of_order": 0, "stale_answers": 0,
                       "descriptions": 0, "rejected": {}, "foreign": {}, "repeated": 0, "resent": 0, "restarts": 0,
-                      "cmd_vel_publishers_max": 0, "odom_publishers_max": 0, "ward_state_publishers_max": 0, "last_stamp_ns": -1,
-                      "horizon_max_s": 0.0, "compensated": 0,
+                      "cmd_vel_publishers_max": 0, "odom_publishers_max": 0, "ward_state_publishers_max": 0,
+                      "last_stamp_ns": -1, "horizon_max_s": 0.0, "compensated": 0,
                       "horizon_sum_s": 0.0, "too_late": 0, "run_commands": 0, "unverified": 0,
                       "bad_input": 0, "operator_commands": 0, "ward_states": 0, "description_repeats": 0}
         self.last_decision = None
@@ -251,7 +252,8 @@ class AgentNode(Node):
         self._discover()
         self.get_logger().info(
             f"agent {n}: {self.config.footprint.describe()}, priority {self.config.priority:g}, "
-            f"{self.config.algorithm}, {'lockstep' if self.config.lockstep else 'realtime'} at {self.config.rate_hz:g} Hz"
+            f"{self.config.algorithm}, {'lockstep' if self.config.lockstep else 'realtime'} "
+            f"at {self.config.rate_hz:g} Hz"
             f", cmd_vel publisher {gid_text(self.cmd_vel_gid)}"
             + (f"; shared control by {', '.join(cfg.operators)} on {rc.agent_topic(n, OPERATOR_TOPIC)}"
                if cfg.operators else ""))

@@ -2,7 +2,8 @@
 
 This module builds and reads messages; it holds no node, no publisher and no state, so
 it is tested without a ROS graph. The scene markers are in :mod:`furniture_dsm.ros.markers`, the
-raw-CDR odometry reader in :mod:`furniture_dsm.ros.cdr`. The control law (:mod:`furniture_dsm.law`) never sees a message.
+raw-CDR odometry reader in :mod:`furniture_dsm.ros.cdr`. The control law (:mod:`furniture_dsm.law`) never sees a
+message.
 
 Conventions
 -----------

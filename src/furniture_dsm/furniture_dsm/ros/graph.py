@@ -203,7 +203,8 @@ class GraphWatcher:
                 present.add(other)
         for other in set(known) - present - {exclude}:
             answer = publishing(other) if publishing is not None else None
-            if answer if answer is not None else self.topics.publisher_count(self._node, agent_topic(other, "odom")) > 0:
+            if (answer if answer is not None
+                    else self.topics.publisher_count(self._node, agent_topic(other, "odom")) > 0):
                 present.add(other)
         return present
 

@@ -19,10 +19,10 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["LATCHED_QOS", "LATCHED_SUBSCRIPTION_QOS", "STATE_QOS", "ODOM_SUBSCRIPTION_QOS", "COMMAND_QOS", "CMD_SUBSCRIPTION_QOS",
-           "OPERATOR_SUBSCRIPTION_QOS", "CLOCK_QOS",
-           "TF_QOS", "DIAGNOSTICS_QOS", "DEFAULT_DEPTH", "WARD_DESCRIPTIONS_DEPTH", "WARD_DESCRIPTIONS_SUBSCRIPTION_QOS",
-           "ward_descriptions_qos"]
+__all__ = ["LATCHED_QOS", "LATCHED_SUBSCRIPTION_QOS", "STATE_QOS", "ODOM_SUBSCRIPTION_QOS", "COMMAND_QOS",
+           "CMD_SUBSCRIPTION_QOS", "OPERATOR_SUBSCRIPTION_QOS", "CLOCK_QOS",
+           "TF_QOS", "DIAGNOSTICS_QOS", "DEFAULT_DEPTH", "WARD_DESCRIPTIONS_DEPTH",
+           "WARD_DESCRIPTIONS_SUBSCRIPTION_QOS", "ward_descriptions_qos"]
 
 #: rclpy's (and rclcpp's) default history depth, ``create_publisher(..., 10)``.
 DEFAULT_DEPTH = 10

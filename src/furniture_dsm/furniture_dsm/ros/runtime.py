@@ -27,8 +27,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..errors import ConfigError
 
-__all__ = ["answer_help", "node_help", "StopSignals", "init", "make_executor", "spin_until", "run_node", "run_nodes", "EXECUTOR_ENV",
-           "EXIT_CONFIG_ERROR"]
+__all__ = ["answer_help", "node_help", "StopSignals", "init", "make_executor", "spin_until", "run_node", "run_nodes",
+           "EXECUTOR_ENV", "EXIT_CONFIG_ERROR"]
 
 #: Exit status of a node process given a bad parameter (after one line ``error: ...``).
 EXIT_CONFIG_ERROR = 2

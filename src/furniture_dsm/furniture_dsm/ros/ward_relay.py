@@ -147,7 +147,8 @@ class WardRelay(Node):
                 if node is not None:
                     self.stats["foreign"] += 1
                     self._warn(f"{topic}: foreign", f"ignoring odometry on {topic} from {node} "
-                                                    f"(publisher {gid_text(gid)}): only {self.odom_source}'s is relayed")
+                                                    f"(publisher {gid_text(gid)}): "
+                                                    f"only {self.odom_source}'s is relayed")
                 return
         if self.sources.check(topic, gid, time.monotonic(), lambda: self.graph.publisher_gids(topic)) == FOREIGN:
             self.stats["foreign"] += 1

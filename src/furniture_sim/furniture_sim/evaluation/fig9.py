@@ -53,8 +53,8 @@ PAPER_SCENES = "paper"
 DIFF_POINTS = 10.0
 
 #: Fixed colours, so an algorithm looks the same in every figure; others take the next free one.
-_COLOURS = {"hdsm": "tab:blue", "soft-hdsm": "tab:olive", "drag-hdsm": "tab:orange", "safe-hdsm": "tab:green", "orca": "tab:purple",
-            "orca-margin": "tab:brown"}
+_COLOURS = {"hdsm": "tab:blue", "soft-hdsm": "tab:olive", "drag-hdsm": "tab:orange", "safe-hdsm": "tab:green",
+            "orca": "tab:purple", "orca-margin": "tab:brown"}
 _SPARE_COLOURS = ("tab:red", "tab:pink", "tab:cyan", "tab:gray")
 #: Fixed markers too: curves that coincide (four at 100 %, three at 0 %) stay told apart.
 _MARKERS = {"hdsm": "o", "soft-hdsm": "v", "drag-hdsm": "s", "safe-hdsm": "D", "yield-hdsm": "^", "orca": "P",

@@ -186,6 +186,7 @@ def sim_config(values: Mapping[str, Any]) -> SimConfig:
         max_linear_acceleration=_acceleration(values, "max_linear_acceleration", mode, DEFAULT_LINEAR_ACCELERATION),
         max_angular_acceleration=_acceleration(values, "max_angular_acceleration", mode,
                                                DEFAULT_ANGULAR_ACCELERATION),
-        allow_teleop=_operators(values), ward_state=_value(values, "ward_state"), source_timeout_s=_value(values, "source_timeout_s"),
+        allow_teleop=_operators(values), ward_state=_value(values, "ward_state"),
+        source_timeout_s=_value(values, "source_timeout_s"),
         end_drain_s=_value(values, "end_drain_s"),
     )

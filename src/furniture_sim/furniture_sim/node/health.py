@@ -48,7 +48,8 @@ class SimHealth:
 
     def report(self, now_s: float, *, step_index: int, started: bool, done: str | None,
                waiting_for: Sequence[str], interventions: Mapping[str, int],
-               foreign_publishers: Mapping[str, set], ignored_commands: Optional[Mapping[str, Mapping[str, int]]] = None,
+               foreign_publishers: Mapping[str, set],
+               ignored_commands: Optional[Mapping[str, Mapping[str, int]]] = None,
                outside_descriptions: Optional[Mapping[str, Mapping[str, int]]] = None, ghosts: Sequence[str] = (),
                rejected: int = 0) -> HealthStatus:
         """The status of the period since the previous report.
@@ -119,7 +120,8 @@ class SimHealth:
             ("foreign_publishers", ", ".join(foreign)),
             ("ignored_commands", str(new_ignored)),
             ("ignored_commands_total", str(ignored_total)),
-            *((f"ignored {t}", ", ".join(f"{n} x{c}" for n, c in sorted(per.items()))) for t, per in sorted(ignored.items())),
+            *((f"ignored {t}", ", ".join(f"{n} x{c}" for n, c in sorted(per.items())))
+              for t, per in sorted(ignored.items())),
             ("outside_descriptions", ", ".join(f"{n} on {t} x{c}" for t, per in sorted(outside.items())
                                                for n, c in sorted(per.items()))),
             ("bodies_not_in_scenario", ", ".join(ghosts)),

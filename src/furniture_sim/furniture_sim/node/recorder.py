@@ -51,7 +51,9 @@ def topic_qos(profile: QoSProfile) -> TopicQos:
 
 def qos_profile(qos: TopicQos) -> QoSProfile:
     """The rclpy QoS profile of a recorded one (:func:`topic_qos` inverted)."""
-    inverse = (lambda table, value: next(k for k, v in table.items() if v == value))
+    def inverse(table, value):
+        return next(k for k, v in table.items() if v == value)
+
     return QoSProfile(depth=qos.depth, history=inverse(_HISTORY, qos.history),
                       reliability=inverse(_RELIABILITY, qos.reliability),
                       durability=inverse(_DURABILITY, qos.durability))

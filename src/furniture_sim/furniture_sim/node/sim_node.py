@@ -195,7 +195,8 @@ class SimNode(Node):
         # the bodies nobody controls, described on /ward/descriptions too (where the agents read them):
         # one writer, latched with a depth of one per body, so that a late agent gets every one
         self._ward_desc_pub = (self.create_publisher(AgentDescription, rc.WARD_DESCRIPTIONS_TOPIC,
-                                                     ward_descriptions_qos(len(uncontrolled))) if uncontrolled else None)
+                                                     ward_descriptions_qos(len(uncontrolled)))
+                               if uncontrolled else None)
         for a in sc.agents:
             if a.controlled:
                 self._subscribe_agent(a.name)
@@ -593,7 +594,8 @@ class SimNode(Node):
             if old_cmd != cmd_gid:
                 self.cmd_sources.bind(cmd_topic, cmd_gid, now)
                 if old_cmd is not None:
-                    why = (f"verified: node /{name}/agent" if verified and bound is not None and not self._verified(name, bound)
+                    why = (f"verified: node /{name}/agent"
+                           if verified and bound is not None and not self._verified(name, bound)
                            else f"the old one's {gid_text(old_cmd)} silent {silent_s:.1f} s or gone from the graph")
                     self.get_logger().warning(f"agent {name}: its commands now come from {gid_text(cmd_gid)} "
                                               f"({self._node_of(topic, chosen)}; {why})")
@@ -894,8 +896,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``sim_node``.
 
     Exit status: 0 when the run ended (converged or not, or stopped by SIGINT/SIGTERM), 1 when the
-    agents never came up, 2 with one line ``error: ...`` for a bad parameter or scenario, or when another node publishes a
-    body's odometry at the start (refused).
+    agents never came up, 2 with one line ``error: ...`` for a bad parameter or scenario, or when another node
+    publishes a body's odometry at the start (refused).
     """
 
     argv = list(sys.argv if argv is None else argv)

@@ -3,7 +3,8 @@
 An agent is up once its ``cmd_vel`` has a publisher and its description arrived; the run starts
 when, moreover, every controlled agent's own odometry is subscribed and the ward state has as many
 subscriptions as there are controlled agents (so that nobody misses state 0: an agent takes its own
-state from its odometry, its neighbours' from the ward state). Pure: the node passes in what the graph says, as functions.
+state from its odometry, its neighbours' from the ward state). Pure: the node passes in what the graph says, as
+functions.
 """
 
 from __future__ import annotations

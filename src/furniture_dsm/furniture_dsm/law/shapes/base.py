@@ -100,7 +100,9 @@ def shape_from_dict(data: Mapping, source: str = "", prefix: str = "") -> "Shape
     """A footprint from its dict form (:meth:`Shape.to_dict`): ``shape``, its dimensions, ``margin``
     and optionally ``control_points``. Other keys are not this function's business (the caller
     checks them). Raises :class:`ConfigError` ``source: prefix.field: problem``."""
-    where = (lambda name: f"{prefix}.{name}" if prefix else name)
+    def where(name: str) -> str:
+        return f"{prefix}.{name}" if prefix else name
+
     if "shape" not in data:
         raise ConfigError(source, where("shape"), "missing")
     cls = shape_class(data["shape"], source, where("shape"))
