@@ -51,3 +51,15 @@ def test_the_check_finds_a_missing_test(tmp_path):
     doc.write_text("pinned by `test_no_such_thing` and `test_shapes.py::test_gamma_hand_values`")
     assert _named(doc) == [("", "test_no_such_thing"), ("test_shapes.py", "test_gamma_hand_values")]
     assert "test_no_such_thing" not in _tests() and "test_shapes.py" in _tests()["test_gamma_hand_values"]
+
+
+def test_the_published_campaign_was_run_by_this_code():
+    """Issue 24: docs/campaign's result-code hash no longer matched the code (``--resume`` would refuse it).
+    It is the hash of every source that decides results: change one and re-run the campaign
+    (``furniture-eval --scenes paper,ours --out docs/campaign --overwrite --no-progress``, about 3 minutes)."""
+    import json
+
+    from furniture_sim.evaluation import code_hash
+
+    meta = json.loads((REPO / "docs" / "campaign" / "campaign.json").read_text())
+    assert meta["fingerprint"]["code"] == code_hash(), "re-run the campaign: the code that decides results changed"
