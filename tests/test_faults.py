@@ -476,6 +476,7 @@ def _environ(pid: int) -> dict:
     return dict(x.decode(errors="replace").split("=", 1) for x in raw if b"=" in x)
 
 
+@pytest.mark.long  # a whole run_scenario.sh run, its simulator killed (15 s)
 def test_run_scenario_notices_a_killed_simulator_and_leaves_nothing_behind(ros, ros_domain, repo_root,
                                                                           three_beds, tmp_path):
     bag = tmp_path / "run"

@@ -191,11 +191,13 @@ def family_runs():
     return out
 
 
+@pytest.mark.long  # a family of whole runs (20 s, shared with the next test)
 def test_late_answers_make_beds_overlap_without_compensation(family_runs):
     """The failure compensation removes is real on this family (so the next test can fail)."""
     assert sum(late.overlapping_pairs > 0 for late, _ in family_runs) >= 3
 
 
+@pytest.mark.long
 def test_compensation_keeps_every_scene_of_the_family_clear(family_runs):
     for late, comp in family_runs:
         assert comp.compensated == comp.decisions > 0

@@ -57,6 +57,7 @@ def _wait_for(err: list, text: str, proc, timeout_s: float) -> None:
         time.sleep(0.05)
 
 
+@pytest.mark.long  # a whole run_scenario.sh run with an outside process (18 s)
 def test_odometry_spoofed_before_the_start_refuses_the_run(repo_root, ros_domain, three_beds, tmp_path):
     """A node publishing /bed2/odom at (50, 50) before the run: the simulator refuses to start (exit 2,
     one error line naming the topic and the node), every process stops, no bag is summarised. Where the
