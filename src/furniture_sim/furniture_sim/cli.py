@@ -19,7 +19,7 @@ from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import ALGORITHMS, check_algorithm, load_params
 
 from .metrics import compute_metrics, inside_margin
-from .outputs import check_output_file, error_line, writing
+from .outputs import check_output_file, run_tool, writing
 from furniture_dsm.scenario import load_scenario
 from .simulator import simulate
 
@@ -63,11 +63,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = _parser().parse_args(argv)
-    try:
-        return _main(args)
-    except (ConfigError, OSError, UnicodeDecodeError) as exc:  # OSError: whatever else the file system says
-        print(f"error: {error_line(exc)}", file=sys.stderr)
-        return 2
+    return run_tool(_main, args)
 
 
 def _main(args) -> int:

@@ -52,7 +52,7 @@ from furniture_dsm.law.modulation import modulate_point
 from furniture_dsm.law.perception import in_range
 from furniture_dsm.scenario import Scenario, load_scenario, resolve_scenario
 
-from .outputs import check_output_file, error_line, writing
+from .outputs import check_output_file, run_tool, writing
 from .simulator import Simulation, Trajectory
 
 __all__ = ["FIELDS", "GAMMA_LEVELS", "FieldScene", "FieldArrays", "scene_at_start", "row_at",
@@ -394,11 +394,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # --help (0), or bad usage (2, one line already printed)
         return int(exc.code or 0)
-    try:
-        return _main(args)
-    except (ConfigError, OSError, UnicodeDecodeError) as exc:  # OSError: whatever else the file system says
-        print(f"error: {error_line(exc)}", file=sys.stderr)
-        return 2
+    return run_tool(_main, args)
 
 
 def _main(args) -> int:

@@ -20,14 +20,16 @@ from __future__ import annotations
 import os
 import secrets
 import stat
+import sys
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator, Optional, Union
+from typing import Any, Callable, Iterator, Optional, Union
 
 from furniture_dsm.errors import ConfigError, bounded
 
-__all__ = ["check_output_file", "check_output_dir", "atomic_output", "atomic_write", "writing", "error_line"]
+__all__ = ["check_output_file", "check_output_dir", "atomic_output", "atomic_write", "writing", "error_line",
+           "run_tool", "TOOL_ERRORS"]
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -223,3 +225,17 @@ def error_line(exc: BaseException) -> str:
     else:
         text = f"{type(exc).__name__}: {exc}"
     return bounded(" ".join(text.split()), 400)
+
+
+#: What a tool's ``main`` reports as one line: bad input, and whatever else the file system says.
+TOOL_ERRORS = (ConfigError, OSError, UnicodeDecodeError)
+
+
+def run_tool(body: Callable[[Any], int], args) -> int:
+    """``body(args)``, a tool's work: its exit status, or bad input as one line ``error: ...`` on stderr and
+    exit status 2 (never a traceback; the tools' outputs are written atomically, so nothing half-written)."""
+    try:
+        return body(args)
+    except TOOL_ERRORS as exc:
+        print(f"error: {error_line(exc)}", file=sys.stderr)
+        return 2

@@ -33,7 +33,7 @@ from furniture_dsm.law import body_to_map_twist
 from furniture_dsm.law import quaternion_yaw
 from furniture_dsm.errors import ConfigError, parse_yaml
 
-from .outputs import atomic_output, check_output_file, error_line, writing
+from .outputs import atomic_output, check_output_file, error_line, run_tool, writing
 from .simulator import Trajectory
 
 __all__ = ["trajectory_from_bag", "trajectory_and_report", "load_bag_trajectory", "params_from_bag",
@@ -401,11 +401,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = _parser().parse_args(argv)
-    try:
-        return _main(args)
-    except (ConfigError, OSError, UnicodeDecodeError) as exc:  # OSError: whatever else the file system says
-        print(f"error: {error_line(exc)}", file=sys.stderr)
-        return 2
+    return run_tool(_main, args)
 
 
 def _main(args) -> int:
