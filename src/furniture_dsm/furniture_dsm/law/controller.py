@@ -111,7 +111,7 @@ def _field_of(kernel, px, py, body, cos_yaw, sin_yaw):
     return shape_field(kernel, px, py, body[X], body[Y], cos_yaw, sin_yaw, body[PA], body[PB], body[PC] + body[MARGIN])
 
 
-@njit
+@njit(inline="always")  # a stage of agent_twist: inlined there, callable alone (tests)
 def control_points(me, c, s):
     """The agent's control points (Sec II-A): ``(arm, body_points, k)``: ``arm`` (K, 2) the first ``k``
     rows ``x_i - x_c`` in the map frame (m), ``body_points`` (K, 2) the same in the body frame; ``c, s``
@@ -133,7 +133,7 @@ def control_points(me, c, s):
     return arm, body_pts, k
 
 
-@njit
+@njit(inline="always")  # a stage of agent_twist: inlined there, callable alone (tests)
 def visible_neighbours(obstacles, visible, prm):
     """The indices of the visible neighbours in a canonical order (by position: x, then y), so that the
     sums over them, and the command to the last bit, do not depend on how the caller numbered them (the
@@ -154,7 +154,7 @@ def visible_neighbours(obstacles, visible, prm):
     return idx, False
 
 
-@njit
+@njit(inline="always")  # a stage of agent_twist: inlined there, callable alone (tests)
 def neighbour_fields(x, y, arm, n_pts, me_priority, obstacles, idx):
     """Sec II-B for every neighbour ``idx`` at the centre (row 0) and each control point (rows 1..):
     ``gamma`` (P, Q), ``normal`` and ``reference`` (P, Q, 2), and per neighbour its linear ``velocity``
@@ -184,7 +184,7 @@ def neighbour_fields(x, y, arm, n_pts, me_priority, obstacles, idx):
     return gamma, normal, reference, velocity, ratio
 
 
-@njit
+@njit(inline="always")  # a stage of agent_twist: inlined there, callable alone (tests)
 def point_weights(gamma, n_pts, k, eps):
     """Eq 6's weights of the ``k`` control points from the smallest Gamma at each, and that smallest
     Gamma over the control points (inf without neighbours): ``(weights, min_gamma)``."""
@@ -201,7 +201,7 @@ def point_weights(gamma, n_pts, k, eps):
     return weights, min_gamma
 
 
-@njit
+@njit(inline="always")  # a stage of agent_twist: inlined there, callable alone (tests)
 def initial_velocities(me, goal, arm, body_pts, k, fields, prm, initial, drag, centre_moving_frame):
     """The control points' velocities before their modulation, and the prior turn rate: ``(u, omega0)``,
     ``u`` (K, 2) m/s. hdsm (Sec II-C): each point's own attractor, that point at the goal pose (Eq 1),
@@ -242,7 +242,7 @@ def initial_velocities(me, goal, arm, body_pts, k, fields, prm, initial, drag, c
     return u, omega0
 
 
-@njit
+@njit(inline="always")  # a stage of agent_twist: inlined there, callable alone (tests)
 def modulated_fit(u, arm, k, weights, omega0, fields, prm):
     """Eq 3 at each control point (its velocity ``u[i]`` modulated around every neighbour, fused), then
     the rigid-body fit of Eq 6: ``(vx, vy, omega)``."""
@@ -255,7 +255,7 @@ def modulated_fit(u, arm, k, weights, omega0, fields, prm):
     return rigid_body_fit(arm, u, weights, k, omega0)
 
 
-@njit
+@njit(inline="always")  # a stage of agent_twist: inlined there, callable alone (tests)
 def safety_stage(me, goal, obstacles, idx, gamma, normal, arm, weights, n_pts, prm):
     """The safety module (Eq 13-16): ``(dvx, dvy, domega, active)``, the push added to the command.
     Eq 13's d is the distance to the goal region (within the position tolerance the agent has arrived
@@ -270,7 +270,7 @@ def safety_stage(me, goal, obstacles, idx, gamma, normal, arm, weights, n_pts, p
     return safety_push(gamma, normal, factor, count, n_pts, gc, arm, weights, prm[GAMMA_FLOOR], prm[WEIGHT_EPS])
 
 
-@njit
+@njit(inline="always")  # a stage of agent_twist: inlined there, callable alone (tests)
 def stop_constraints(me, obstacles, idx, gamma, normal, arm, k, c, s, stop_rule, prm):
     """The stop stage's constraints (Sec VI, docs/interpretation.md #22, #26): ``(rows, n_rows)``, each
     row ``[n_x, n_y, arm x n, allowed]`` for :func:`~furniture_dsm.law.safety.one_sided_stop`. Pairs that
