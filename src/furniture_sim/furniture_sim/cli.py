@@ -34,20 +34,19 @@ _INSIDE_MARGIN_NOTE = {
 }
 
 
-def summary_line(name: str, result, metrics, inside: str = "") -> str:
-    """The summary printed after a run: one line, and a ``note:`` line when the scene starts or ends
-    inside a margin (``inside``: :func:`furniture_sim.metrics.inside_margin`). Convergence counts the
-    controlled agents only (a scripted person or a table has no goal of its own to reach)."""
+def summary_line(name: str, result, metrics) -> str:
+    """The one-line summary printed after a run (a ``note:`` line follows it when the scene starts or
+    ends inside a margin, :data:`_INSIDE_MARGIN_NOTE`). Convergence counts the controlled agents only (a
+    scripted person or a table has no goal of its own to reach)."""
     controlled = result.trajectory.controlled
     arrived = metrics.agent_converged[controlled]
-    line = (
+    return (
         f"{name}: steps={result.steps} converged={'yes' if metrics.converged else 'no'} "
         f"({int(arrived.sum())}/{len(arrived)} agents"
         + (f"; {int((~controlled).sum())} uncontrolled bodies" if not controlled.all() else "") + ") "
         f"min_clearance={metrics.min_clearance:.3f} m virtual_collisions={metrics.virtual_collision_steps} "
         f"overlap={'yes' if metrics.overlap else 'no'} ended_by={result.stopped_by}"
     )
-    return line if not inside else f"{line}\nnote: {_INSIDE_MARGIN_NOTE[inside]}"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -88,8 +87,9 @@ def _main(args) -> int:
 
         with writing("--plot", plot):
             plot_trajectory(result.trajectory, plot, title=f"{Path(args.scenario).name} - {algorithm}")
-    line, *notes = summary_line(f"{Path(args.scenario).name} [{algorithm}]", result, metrics, inside).split("\n")
-    print("\n".join([f"{line} wall={wall:.2f} s", *notes]))
+    print(summary_line(f"{Path(args.scenario).name} [{algorithm}]", result, metrics) + f" wall={wall:.2f} s")
+    if inside:
+        print(f"note: {_INSIDE_MARGIN_NOTE[inside]}")
     return 0
 
 

@@ -263,12 +263,7 @@ class AgentNode(Node):
         if self._last_ward is not None:
             self._repeat_description.cancel()
             return
-        priority = self._published_priority
-        msg = rc.description_msg(self.agent_name, self.config.footprint, priority, self.config.algorithm,
-                                 max(0, self.stats["last_stamp_ns"]), self.cmd_vel_gid)
-        self._desc_pub.publish(msg)
-        self._ward_desc_pub.publish(msg)
-        self.stats["description_repeats"] += 1
+        self._publish_description(self._published_priority, footprint=False, repeat=True)
 
     def _identify(self, msg_type, topic: str, callback, qos=ODOM_SUBSCRIPTION_QOS,
                   source_time: bool = False) -> IdentifiedSubscription:
@@ -292,8 +287,10 @@ class AgentNode(Node):
     def _symmetric(cfg: AgentConfig) -> bool:
         return cfg.params.convergence.symmetric_rectangle_heading and cfg.footprint.pi_symmetric
 
-    def _publish_description(self, priority: Optional[float] = None, footprint: bool = True) -> None:
-        """The latched description (with ``priority``: default the current effective one)."""
+    def _publish_description(self, priority: Optional[float] = None, footprint: bool = True,
+                             repeat: bool = False) -> None:
+        """The latched description (with ``priority``: default the current effective one); ``repeat``: the
+        same one sent again before the start, counted apart (``description_repeats``)."""
         priority = self.urgency.priority if priority is None else float(priority)
         stamp_ns = max(0, self.stats["last_stamp_ns"])  # the latest state's (simulated) time
         msg = rc.description_msg(self.agent_name, self.config.footprint, priority, self.config.algorithm, stamp_ns,
@@ -301,7 +298,7 @@ class AgentNode(Node):
         self._desc_pub.publish(msg)
         self._ward_desc_pub.publish(msg)
         self._published_priority = priority
-        self.stats["descriptions"] += 1
+        self.stats["description_repeats" if repeat else "descriptions"] += 1
         if footprint:
             self._footprint_pub.publish(rc.footprint_polygon_msg(self.agent_name, self.config.footprint))
 
