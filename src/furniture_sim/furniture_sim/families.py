@@ -30,7 +30,7 @@ from furniture_dsm.law import Params
 
 from .metrics import compute_metrics, pair_clearance
 from furniture_dsm.scenario import Scenario, scenario_from_dict
-from .simulator import Simulation, Trajectory, simulate
+from .simulator import Simulation, Trajectory, run, simulate
 
 __all__ = ["PASSIVE_KINDS", "drag_family", "priority_family", "DragFamily", "DragHeadingSweep", "PriorityFamily",
            "run_drag_family", "run_drag_heading_sweep",
@@ -113,21 +113,11 @@ def simulate_mixed(scenario: Scenario, params: Params, algorithms: dict, default
     """Run ``scenario`` with a law per agent (``algorithms``: name -> law; others ``default``).
 
     The same two-phase step as :func:`~furniture_sim.simulator.simulate` (every agent decides from one
-    snapshot, then all move), through :meth:`Simulation.commands_by_law`; it ends when every
-    controlled agent has converged or at ``scenario.max_steps``.
+    snapshot, then all move; :func:`~furniture_sim.simulator.run` of a :class:`Simulation` given the laws);
+    it ends when every controlled agent has converged or at ``scenario.max_steps``.
     """
-    sim = Simulation(scenario, params, default)
     laws = [algorithms.get(a.name, default) for a in scenario.agents]
-    times, poses, twists = [], [], []
-    for step in range(scenario.max_steps + 1):
-        twist = sim.full_twist(sim.commands_by_law(laws))
-        times.append(sim.t)
-        poses.append(sim.pose.copy())
-        twists.append(twist)
-        if sim.converged() or step == scenario.max_steps:
-            break
-        sim.advance(twist)
-    return Trajectory.from_arrays(scenario, times, poses, twists)
+    return run(Simulation(scenario, params, default, laws=laws), scenario, stop_when_still=False).trajectory
 
 
 def passive_push(traj: Trajectory, names: Sequence[str]) -> np.ndarray:

@@ -14,7 +14,7 @@ import json
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, Optional, Protocol, Sequence
 
 import numpy as np
 
@@ -34,6 +34,9 @@ __all__ = [
     "Trajectory",
     "SimResult",
     "Simulation",
+    "StepCommands",
+    "Stepper",
+    "run",
     "integrate",
     "converged_mask",
     "simulate",
@@ -182,18 +185,55 @@ class SimResult:
     first_virtual_collision_step: Optional[int]
 
 
+@dataclass(frozen=True)
+class StepCommands:
+    """Phase 1 of one step, as the run loop (:func:`run`) needs it.
+
+    Attributes
+    ----------
+    twist : (N, 3) the twist of every body over the coming step (map frame: m/s, m/s, rad/s), scripted and
+        static bodies included.
+    emergency_stops : how many agents had the safety module's emergency stop on at this state.
+    virtual_collision : a control point is inside another body's margin at this state.
+    """
+
+    twist: np.ndarray
+    emergency_stops: int
+    virtual_collision: bool
+
+
+class Stepper(Protocol):
+    """What :func:`run` steps: the DSM laws' :class:`Simulation` and ORCA's
+    (:class:`furniture_sim.evaluation.orca.OrcaSimulation`)."""
+
+    t: float
+    pose: np.ndarray
+
+    def step_commands(self) -> StepCommands: ...
+
+    def converged(self) -> bool: ...
+
+    def at_fixed_point(self, twist) -> bool: ...
+
+    def advance(self, twist) -> None: ...
+
+
 class Simulation:
     """The state of a running scenario and its two-phase :meth:`step`.
 
     Parameters
     ----------
     scenario : Scenario. params : Params. algorithm : overrides ``scenario.algorithm``.
+    laws : (N,) a law's name per body (uncontrolled bodies' entries unused), for :meth:`step_commands`
+        (:meth:`commands_by_law`); default: every agent on ``algorithm``.
     """
 
-    def __init__(self, scenario: Scenario, params: Params, algorithm: Optional[str] = None):
+    def __init__(self, scenario: Scenario, params: Params, algorithm: Optional[str] = None,
+                 laws: Optional[Sequence[str]] = None):
         self.scenario = scenario
         self.params = params
         self.algorithm = algorithm or scenario.algorithm
+        self.laws = None if laws is None else list(laws)
         self.law = law_of(self.algorithm)
         self.bodies = scenario_bodies(scenario, params)
         self.goals = np.array([a.goal for a in scenario.agents], float)
@@ -252,6 +292,12 @@ class Simulation:
         snapshot = self.snapshot()
         agents = snapshot if len(self._ctrl_idx) == len(self.pose) else snapshot.take(self._ctrl_idx)
         return compute_twists(agents, self.goals[self._ctrl_idx], snapshot, self._visible, self.params, self.law)
+
+    def step_commands(self) -> StepCommands:
+        """Phase 1 for :func:`run`: :meth:`commands` (or, given ``laws``, :meth:`commands_by_law`) with every
+        body's twist (:meth:`full_twist`)."""
+        cmd = self.commands() if self.laws is None else self.commands_by_law(self.laws)
+        return StepCommands(self.full_twist(cmd), int(cmd.emergency_stop.sum()), bool(np.any(cmd.min_gamma < 1.0)))
 
     def commands_by_law(self, laws) -> Command:
         """Phase 1 with a law per body (``laws``: (N,) names; uncontrolled bodies' entries unused)."""
@@ -330,17 +376,35 @@ def simulate(
     stop_when_still: bool = True,
     progress: Optional[Callable[[int, int], None]] = None,
 ) -> SimResult:
-    """Run a scenario to convergence or ``max_steps`` and record every step.
+    """Run a scenario under a DSM law to convergence or ``max_steps`` and record every step
+    (:func:`run` of a :class:`Simulation`; the keywords are :func:`run`'s)."""
+    return run(Simulation(scenario, params, algorithm), scenario, max_steps=max_steps,
+               stop_on_collision=stop_on_collision, stop_when_still=stop_when_still, progress=progress)
+
+
+def run(
+    sim: Stepper,
+    scenario: Scenario,
+    *,
+    max_steps: Optional[int] = None,
+    stop_on_collision: bool = False,
+    stop_when_still: bool = True,
+    progress: Optional[Callable[[int, int], None]] = None,
+) -> SimResult:
+    """Step ``sim`` (phase 1 for every body, then phase 2) until a stop rule holds; record every step.
+
+    The one stepping loop of the in-process runs: the DSM laws (:func:`simulate`) and ORCA
+    (:func:`furniture_sim.evaluation.orca.simulate_orca`) differ only in their :class:`Stepper`.
+    The rules, checked in this order at every state: every controlled agent at its goal
+    (``converged``); ``max_steps`` steps taken; a virtual collision with ``stop_on_collision``
+    (``collision``: the paper's evaluation stops the agents); a fixed point with ``stop_when_still``
+    (``standstill``: :meth:`Simulation.at_fixed_point`, the outcome is then final).
 
     Parameters
     ----------
-    stop_on_collision : end the run at the first virtual collision (a control point inside
-        another agent's margin), as the paper's evaluation does ("agents are stopped").
-    stop_when_still : end the run at a fixed point (:meth:`Simulation.at_fixed_point`): every body
-        exactly at rest, nothing scripted, no urgency still rising; the outcome is then final.
+    max_steps : step budget (default ``scenario.max_steps``).
     progress : called as ``progress(step, max_steps)`` every step.
     """
-    sim = Simulation(scenario, params, algorithm)
     max_steps = scenario.max_steps if max_steps is None else int(max_steps)
     times, poses, twists = [], [], []
     stopped_by = "max_steps"
@@ -348,13 +412,12 @@ def simulate(
     stops = 0
     step = 0
     while True:
-        cmd = sim.commands()
-        twist = sim.full_twist(cmd)
+        cmd = sim.step_commands()
         times.append(sim.t)
         poses.append(sim.pose.copy())
-        twists.append(twist)
-        stops += int(cmd.emergency_stop.sum())
-        if first_collision is None and np.any(cmd.min_gamma < 1.0):
+        twists.append(cmd.twist)
+        stops += cmd.emergency_stops
+        if first_collision is None and cmd.virtual_collision:
             first_collision = step
         if sim.converged():
             stopped_by = "converged"
@@ -364,10 +427,10 @@ def simulate(
         if stop_on_collision and first_collision is not None:
             stopped_by = "collision"
             break
-        if stop_when_still and sim.at_fixed_point(twist):
+        if stop_when_still and sim.at_fixed_point(cmd.twist):
             stopped_by = "standstill"
             break
-        sim.advance(twist)
+        sim.advance(cmd.twist)
         step += 1
         if progress is not None:
             progress(step, max_steps)

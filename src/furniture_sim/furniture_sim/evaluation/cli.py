@@ -143,63 +143,56 @@ def _report(campaign: Campaign, command: str) -> None:
         atomic_write(campaign.out / "summary.md", text)
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    try:
-        args = _parser().parse_args(argv)
-    except SystemExit as exc:  # usage errors (already printed as one line) and --help
-        return int(exc.code or 0)
-    command = shlex.join(["furniture-eval", *argv])
-    if args.list_algorithms:
-        print(_list_algorithms())
-        return 0
-    try:
-        out = check_output_dir(args.out, "--out")
-        params = load_params(args.params)
-        if args.experiments:
-            from ..experiments import OUTPUT_FILES, run_experiments
+def _experiments(out: Path, params) -> int:
+    """``--experiments``: the paper's figures other than Fig 9 (furniture_sim.experiments)."""
+    from ..experiments import OUTPUT_FILES, run_experiments
 
-            _check_out_files(out, OUTPUT_FILES)
-            _make_out_dir(out)
-            print(run_experiments(params, out))
-            return 0
-        if args.report_only:
-            _check_out_files(out, REPORT_FILES)
-            campaign = Campaign(out, CampaignSettings(params=params))
-            if not campaign.store.rows():
-                raise ConfigError("--report-only", "", f"no results in {campaign.results_path}")
-            _report(campaign, campaign.last_command() or command)
-            print(f"wrote {out / 'fig9.png'}, {out / 'summary.md'}")
-            return 0
-        _check_out_files(out, CAMPAIGN_FILES)
-        if args.save_trajectories and (out / "trajectories").exists():
-            check_output_dir(out / "trajectories", "--out")
-        agents = parse_agents(args.agents)
-        algorithms = resolve_algorithms(args.algorithms)
-        scenarios = _int(args.scenarios, "--scenarios", 1)
-        seed = _int(args.seed, "--seed", 0)
-        workers = None if args.workers == "auto" else _int(args.workers, "--workers", 1)
-        executor = parse_executor(args.executor, workers)
-        max_steps = None if args.max_steps is None else _int(args.max_steps, "--max-steps", 1)
-        if args.resume and args.overwrite:
-            raise ConfigError("--resume", "", "cannot be combined with --overwrite")
-        scenes = parse_scenes(args.scenes)
-        campaign = Campaign(out, CampaignSettings(seed=seed, params=params, scenes=scenes, max_steps=max_steps))
-        campaign.check(resume=args.resume, overwrite=args.overwrite)
-        jobs, left_out = make_jobs(campaign.settings, algorithms, agents, scenarios)
-        if not jobs:
-            raise ConfigError("--algorithms", "", "no algorithm can run any of these scenes")
-        executor.check()
-        _make_out_dir(out)
-    except (ConfigError, OSError, UnicodeDecodeError) as exc:  # OSError: whatever else the file system says
-        print(f"error: {error_line(exc)}", file=sys.stderr)
-        return 2
-    except SceneFileErrors as exc:
-        for e in exc.errors:
-            print(f"error: {e}", file=sys.stderr)
-        return 2
-    for line in left_out:
-        print(f"note: {line}", file=sys.stderr)
+    _check_out_files(out, OUTPUT_FILES)
+    _make_out_dir(out)
+    print(run_experiments(params, out))
+    return 0
+
+
+def _report_only(out: Path, params, command: str) -> int:
+    """``--report-only``: redraw fig9.png and summary.md from the results already in ``out``."""
+    _check_out_files(out, REPORT_FILES)
+    campaign = Campaign(out, CampaignSettings(params=params))
+    if not campaign.store.rows():
+        raise ConfigError("--report-only", "", f"no results in {campaign.results_path}")
+    _report(campaign, campaign.last_command() or command)
+    print(f"wrote {out / 'fig9.png'}, {out / 'summary.md'}")
+    return 0
+
+
+def _plan(args, out: Path, params):
+    """Check every argument of a campaign run and make its jobs: (campaign, jobs, executor, notes).
+
+    Raises ConfigError (or OSError) on the first bad one, before anything is written."""
+    _check_out_files(out, CAMPAIGN_FILES)
+    if args.save_trajectories and (out / "trajectories").exists():
+        check_output_dir(out / "trajectories", "--out")
+    agents = parse_agents(args.agents)
+    algorithms = resolve_algorithms(args.algorithms)
+    scenarios = _int(args.scenarios, "--scenarios", 1)
+    seed = _int(args.seed, "--seed", 0)
+    workers = None if args.workers == "auto" else _int(args.workers, "--workers", 1)
+    executor = parse_executor(args.executor, workers)
+    max_steps = None if args.max_steps is None else _int(args.max_steps, "--max-steps", 1)
+    if args.resume and args.overwrite:
+        raise ConfigError("--resume", "", "cannot be combined with --overwrite")
+    scenes = parse_scenes(args.scenes)
+    campaign = Campaign(out, CampaignSettings(seed=seed, params=params, scenes=scenes, max_steps=max_steps))
+    campaign.check(resume=args.resume, overwrite=args.overwrite)
+    jobs, left_out = make_jobs(campaign.settings, algorithms, agents, scenarios)
+    if not jobs:
+        raise ConfigError("--algorithms", "", "no algorithm can run any of these scenes")
+    executor.check()
+    _make_out_dir(out)
+    return campaign, jobs, executor, left_out
+
+
+def _run(args, campaign: Campaign, jobs, executor, command: str) -> int:
+    """Run the jobs and write the report; every failure is one line (the rows so far are kept)."""
     try:
         campaign.prepare(overwrite=args.overwrite)
         outcome = campaign.run(jobs, executor, save_trajectories=args.save_trajectories,
@@ -224,9 +217,40 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"error: {error_line(exc)} (every row is in {campaign.results_path}; redraw with --report-only)",
               file=sys.stderr)
         return 2
+    out = campaign.out
     print(f"{outcome['ran']} simulations run, {outcome['skipped']} already done, {outcome['wall_s']:.1f} s; "
           f"wrote {campaign.results_path}, {out / 'fig9.png'}, {out / 'summary.md'}")
     return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exc:  # usage errors (already printed as one line) and --help
+        return int(exc.code or 0)
+    command = shlex.join(["furniture-eval", *argv])
+    if args.list_algorithms:
+        print(_list_algorithms())
+        return 0
+    try:
+        out = check_output_dir(args.out, "--out")
+        params = load_params(args.params)
+        if args.experiments:
+            return _experiments(out, params)
+        if args.report_only:
+            return _report_only(out, params, command)
+        campaign, jobs, executor, left_out = _plan(args, out, params)
+    except (ConfigError, OSError, UnicodeDecodeError) as exc:  # OSError: whatever else the file system says
+        print(f"error: {error_line(exc)}", file=sys.stderr)
+        return 2
+    except SceneFileErrors as exc:
+        for e in exc.errors:
+            print(f"error: {e}", file=sys.stderr)
+        return 2
+    for line in left_out:
+        print(f"note: {line}", file=sys.stderr)
+    return _run(args, campaign, jobs, executor, command)
 
 
 if __name__ == "__main__":  # pragma: no cover

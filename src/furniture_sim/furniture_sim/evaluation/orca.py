@@ -37,7 +37,7 @@ from furniture_dsm.law import Params
 
 from ..metrics import GammaProbe
 from furniture_dsm.scenario import Scenario
-from ..simulator import SimResult, Trajectory, scenario_bodies
+from ..simulator import SimResult, StepCommands, run, scenario_bodies
 
 __all__ = [
     "ORCA_DESCRIPTION",
@@ -47,6 +47,7 @@ __all__ = [
     "margin_padding",
     "turn_rate",
     "heading_rate",
+    "OrcaSimulation",
     "simulate_orca",
 ]
 
@@ -191,6 +192,75 @@ class _Perturbation:
         return self._block[self._k - 1]
 
 
+class OrcaSimulation:
+    """ORCA's :class:`~furniture_sim.simulator.Stepper`: RVO2 (pyrvo) moves the discs, each bed turns in
+    place (:func:`turn_rate`); :func:`~furniture_sim.simulator.run` steps it as it steps the DSM laws.
+
+    Phase 1 (:meth:`step_commands`) hands the preferred velocities (Eq 1 clipped, plus the perturbation)
+    to RVO2 and takes the velocities it chose; RVO2 integrates its discs in the same call, and phase 2
+    (:meth:`advance`) takes their positions, with the headings turned at the chosen rates.
+
+    Raises
+    ------
+    ValueError
+        An agent is not controlled (ORCA assumes every agent reciprocates).
+    """
+
+    def __init__(self, scenario: Scenario, params: Params, orca: OrcaParams = OrcaParams(),
+                 rng: Optional[np.random.Generator] = None):
+        import pyrvo  # installed with --no-deps; imported here so the DSM tools never need it
+
+        if not all(a.controlled for a in scenario.agents):
+            raise ValueError(f"{scenario.source}: the orca baseline needs every agent controlled")
+        self.params, self.orca, self.dt = params, orca, scenario.dt
+        bodies = scenario_bodies(scenario, params)
+        self.goal = np.array([a.goal for a in scenario.agents], float)
+        self.n = n = len(scenario.agents)
+        self.rvo = pyrvo.RVOSimulator()
+        self.rvo.set_time_step(self.dt)
+        lim = params.limits
+        for a in scenario.agents:
+            radius = enclosing_radius(a.footprint) + orca.radius_padding_m
+            if orca.pad_to_margin:
+                radius += margin_padding(a.footprint)
+            self.rvo.add_agent((a.start[0], a.start[1]), orca.neighbor_dist_m, int(orca.max_neighbors),
+                               orca.time_horizon_s, orca.time_horizon_s, radius, lim.max_linear_speed)
+        self.t = 0.0
+        self.pose = bodies.pose.copy()
+        self.symmetric = np.ascontiguousarray(bodies.symmetric, bool)
+        self._min_gamma = GammaProbe(bodies)
+        self._noise = _Perturbation(np.random.default_rng(0) if rng is None else rng, n, orca.perturbation_mps)
+        self._pref, self._yaw_next = np.empty((n, 2)), np.empty(n)
+
+    def step_commands(self) -> StepCommands:
+        """Phase 1: RVO2's velocities and the turn rates from the current state (RVO2 also moves its discs)."""
+        lim, twist = self.params.limits, np.zeros((self.n, 3))
+        collided = bool(self._min_gamma(self.pose) < 1.0)
+        _command(self.pose, self.goal, self.symmetric, self.params.modulation.linear_gain, lim.max_linear_speed,
+                 lim.max_angular_speed, self.dt, self._noise.next(), self.orca.perturbation_mps, self._pref,
+                 twist[:, 2], self._yaw_next)
+        for i, v in enumerate(self._pref.tolist()):  # python floats: pybind11 converts them without numpy's overhead
+            self.rvo.set_agent_pref_velocity(i, (v[0], v[1]))
+        self.rvo.do_step()
+        twist[:, :2] = [self.rvo.get_agent_velocity(i).to_tuple() for i in range(self.n)]
+        return StepCommands(twist, 0, collided)
+
+    def converged(self) -> bool:
+        """Every agent at its goal (full pose)."""
+        tol = self.params.convergence
+        return bool(_at_goals(self.pose, self.goal, self.symmetric, tol.position_tolerance, tol.yaw_tolerance))
+
+    def at_fixed_point(self, twist) -> bool:
+        """Never: the perturbation keeps moving the discs (the run ends converged or at its budget)."""
+        return False
+
+    def advance(self, twist) -> None:
+        """Phase 2: the discs where RVO2 moved them, the headings turned at the chosen rates."""
+        self.pose[:, :2] = [self.rvo.get_agent_position(i).to_tuple() for i in range(self.n)]
+        self.pose[:, 2] = self._yaw_next
+        self.t += self.dt
+
+
 def simulate_orca(
     scenario: Scenario,
     params: Params,
@@ -200,7 +270,8 @@ def simulate_orca(
     max_steps: Optional[int] = None,
     stop_on_collision: bool = False,
 ) -> SimResult:
-    """Run ``scenario`` with ORCA and record it like :func:`~furniture_sim.simulator.simulate`.
+    """Run ``scenario`` with ORCA and record it like :func:`~furniture_sim.simulator.simulate`
+    (:func:`~furniture_sim.simulator.run` of an :class:`OrcaSimulation`).
 
     Parameters
     ----------
@@ -223,62 +294,5 @@ def simulate_orca(
     ValueError
         An agent is not controlled.
     """
-    import pyrvo  # installed with --no-deps; imported here so the DSM tools never need it
-
-    if not all(a.controlled for a in scenario.agents):
-        raise ValueError(f"{scenario.source}: the orca baseline needs every agent controlled")
-    rng = np.random.default_rng(0) if rng is None else rng
-    max_steps = scenario.max_steps if max_steps is None else int(max_steps)
-    dt = scenario.dt
-    lim = params.limits
-    gain = params.modulation.linear_gain
-    bodies = scenario_bodies(scenario, params)
-    goal = np.array([a.goal for a in scenario.agents], float)
-    n = len(scenario.agents)
-
-    sim = pyrvo.RVOSimulator()
-    sim.set_time_step(dt)
-    for a in scenario.agents:
-        radius = enclosing_radius(a.footprint) + orca.radius_padding_m
-        if orca.pad_to_margin:
-            radius += margin_padding(a.footprint)
-        sim.add_agent((a.start[0], a.start[1]), orca.neighbor_dist_m, int(orca.max_neighbors),
-                      orca.time_horizon_s, orca.time_horizon_s, radius, lim.max_linear_speed)
-
-    pose = bodies.pose.copy()
-    symmetric = np.ascontiguousarray(bodies.symmetric, bool)
-    min_gamma = GammaProbe(bodies)
-    poses = np.empty((max_steps + 1, n, 3))
-    twists = np.zeros((max_steps + 1, n, 3))
-    noise = _Perturbation(rng, n, orca.perturbation_mps)
-    pref, yaw_next = np.empty((n, 2)), np.empty(n)
-    tol = params.convergence
-    stopped_by = "max_steps"
-    first_collision = None
-    step = 0
-    while True:
-        poses[step] = pose
-        if first_collision is None and min_gamma(pose) < 1.0:
-            first_collision = step
-        if _at_goals(pose, goal, symmetric, tol.position_tolerance, tol.yaw_tolerance):
-            stopped_by = "converged"
-            break
-        if stop_on_collision and first_collision is not None:
-            stopped_by = "collision"
-        if step >= max_steps or stopped_by == "collision":
-            break
-        twist = twists[step]
-        _command(pose, goal, symmetric, gain, lim.max_linear_speed, lim.max_angular_speed, dt, noise.next(),
-                 orca.perturbation_mps, pref, twist[:, 2], yaw_next)
-        for i, v in enumerate(pref.tolist()):  # python floats: pybind11 converts them without numpy's overhead
-            sim.set_agent_pref_velocity(i, (v[0], v[1]))
-        sim.do_step()
-        twist[:, :2] = [sim.get_agent_velocity(i).to_tuple() for i in range(n)]
-        pose[:, :2] = [sim.get_agent_position(i).to_tuple() for i in range(n)]
-        pose[:, 2] = yaw_next
-        step += 1
-    times = np.arange(step + 1) * dt
-    poses, twists = poses[:step + 1], twists[:step + 1]
-    traj = Trajectory.from_arrays(scenario, times, poses, twists)
-    return SimResult(trajectory=traj, steps=step, converged=stopped_by == "converged", stopped_by=stopped_by,
-                     emergency_stops=0, first_virtual_collision_step=first_collision)
+    return run(OrcaSimulation(scenario, params, orca, rng), scenario, max_steps=max_steps,
+               stop_on_collision=stop_on_collision, stop_when_still=False)
