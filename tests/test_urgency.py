@@ -70,3 +70,30 @@ def test_slow_steady_progress_is_progress():
     t = np.arange(0, 20.0, 0.05)
     _, p = run(9.0 - 1.5 * U.progress_speed * t)  # 1.5 x the progress speed, e.g. squeezing past a neighbour
     assert np.all(p == 1.0)
+
+
+def test_the_simulator_and_the_agent_apply_one_rule_to_the_same_states():
+    """observe (the one rule) for three agents at once equals the agent node's tracker applied to each
+    agent alone over the same states, and restart gives one agent a fresh state."""
+    from furniture_dsm.agent.progress import UrgencyTracker
+    from furniture_dsm.law import load_params
+    from furniture_dsm.law.urgency import observe, restart
+
+    params = load_params()
+    rng = np.random.default_rng(3)
+    goal = rng.uniform(-5, 5, (3, 3))
+    trackers = [UrgencyTracker(1.0, params, symmetric=False, enabled=True) for _ in range(3)]
+    state = initial_progress(3)
+    dt = 0.05
+    for k in range(200):
+        pose = goal + rng.normal(0.0, 1.0, (3, 3)) * (1.0 if k < 120 else 0.0)  # jitter, then at the goal
+        arrived = np.array([t.converged(p, g) for t, p, g in zip(trackers, pose, goal)])
+        state = observe(state, pose, goal, arrived, dt, params.urgency)
+        for t, p, g in zip(trackers, pose, goal):
+            t.update(int(round(k * dt * 1e9)), p, g)
+        for i, t in enumerate(trackers):
+            assert t.state.best_distance[0] == state.best_distance[i]
+            assert t.state.stalled_s[0] == pytest.approx(state.stalled_s[i], abs=1e-12)
+    fresh = restart(state, 1)
+    assert fresh.best_distance[1] == np.inf and fresh.stalled_s[1] == 0.0
+    assert fresh.best_distance[0] == state.best_distance[0] and state.best_distance[1] < np.inf

@@ -22,7 +22,7 @@ from furniture_dsm.law import (Bodies, Command, Params, Shape, advance_poses, co
                                shape_from_dict)
 from furniture_dsm.law import law as law_of
 from furniture_dsm.law.arrival import arrived
-from furniture_dsm.law.urgency import Progress, effective_priority, initial_progress, update_progress, urgency_level
+from furniture_dsm.law.urgency import effective_priority, initial_progress, observe, restart, urgency_level
 from furniture_dsm.law.controller import warm_up as warm_law
 from furniture_dsm.law.perception import bounding_radius
 from furniture_dsm.errors import ConfigError
@@ -329,9 +329,8 @@ class Simulation:
         computed from: the priority used at step k reflects the distances of steps 0..k-1.
         """
         if self.progress is not None:
-            d = np.hypot(self.pose[:, 0] - self.goals[:, 0], self.pose[:, 1] - self.goals[:, 1])
             conv = converged_mask(self.pose, self.goals, self.bodies.symmetric, self.params) | ~self.controlled
-            self.progress = update_progress(self.progress, d, conv, self.scenario.dt, self.params.urgency)
+            self.progress = observe(self.progress, self.pose, self.goals, conv, self.scenario.dt, self.params.urgency)
         self.pose = integrate(self.pose, twist, self.scenario.dt)
         self.twist = np.asarray(twist, float).copy()
         self.t += self.scenario.dt
@@ -342,9 +341,7 @@ class Simulation:
         does (:class:`furniture_dsm.agent.progress.UrgencyTracker`)."""
         self.goals[i] = np.asarray(goal, float)
         if self.progress is not None:
-            best, stalled = self.progress.best_distance.copy(), self.progress.stalled_s.copy()
-            best[i], stalled[i] = np.inf, 0.0
-            self.progress = Progress(best, stalled)
+            self.progress = restart(self.progress, i)
 
     def at_fixed_point(self, twist) -> bool:
         """The state can never change again: every body at rest under ``twist`` (exactly), no script

@@ -6,12 +6,11 @@ It gives the priority the agent uses and publishes, from the law's urgency rule
 
 from __future__ import annotations
 
-import math
 from typing import Optional
 
 from ..law import Params
 from ..law.arrival import arrived_kernel
-from ..law.urgency import effective_priority, initial_progress, update_progress
+from ..law.urgency import effective_priority, initial_progress, observe
 from .config import NS_PER_S
 
 __all__ = ["UrgencyTracker"]
@@ -60,5 +59,4 @@ class UrgencyTracker:
             return
         dt = 0.0 if self._last_stamp_ns is None else max(0.0, (stamp_ns - self._last_stamp_ns) / NS_PER_S)
         self._last_stamp_ns = int(stamp_ns)
-        dist = math.hypot(pose[0] - goal[0], pose[1] - goal[1])
-        self.state = update_progress(self.state, [dist], [self.converged(pose, goal)], dt, self.params.urgency)
+        self.state = observe(self.state, pose, goal, [self.converged(pose, goal)], dt, self.params.urgency)

@@ -21,7 +21,8 @@ import numpy as np
 
 from .params import UrgencyParams
 
-__all__ = ["Progress", "initial_progress", "update_progress", "urgency_level", "effective_priority"]
+__all__ = ["Progress", "initial_progress", "restart", "update_progress", "observe", "urgency_level",
+           "effective_priority"]
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,13 @@ def initial_progress(n: int) -> Progress:
     return Progress(np.full(n, np.inf), np.zeros(n))
 
 
+def restart(state: Progress, rows) -> Progress:
+    """The state with agents ``rows`` (indices or a mask) restarted: they have just received new goals."""
+    best, stalled = state.best_distance.copy(), state.stalled_s.copy()
+    best[rows], stalled[rows] = np.inf, 0.0
+    return Progress(best, stalled)
+
+
 def update_progress(state: Progress, distance, converged, dt: float, params: UrgencyParams) -> Progress:
     """Advance the state by one control step of ``dt`` seconds.
 
@@ -62,6 +70,22 @@ def update_progress(state: Progress, distance, converged, dt: float, params: Urg
     best = np.minimum(state.best_distance, distance)
     stalled = np.maximum(state.stalled_s + dt - improvement / params.progress_speed, 0.0)
     return Progress(best, np.where(converged, 0.0, stalled))
+
+
+def observe(state: Progress, pose, goal, arrived, dt: float, params: UrgencyParams) -> Progress:
+    """Count one state into the progress: :func:`update_progress` with the centre-to-goal distances.
+
+    The one rule both adapters apply: the in-process simulator to every agent at once, the ROS agent
+    (:class:`furniture_dsm.agent.progress.UrgencyTracker`) to itself over the states it answers.
+
+    Parameters
+    ----------
+    pose, goal : (n, 3) map frame (m, m, rad). arrived : (n,) bool, at the goal
+        (:func:`furniture_dsm.law.arrival.arrived`). dt : s since the previous state counted.
+    """
+    pose, goal = np.asarray(pose, float).reshape(-1, 3), np.asarray(goal, float).reshape(-1, 3)
+    distance = np.hypot(pose[:, 0] - goal[:, 0], pose[:, 1] - goal[:, 1])
+    return update_progress(state, distance, arrived, dt, params)
 
 
 def urgency_level(state: Progress, params: UrgencyParams) -> np.ndarray:
