@@ -21,6 +21,7 @@ safety:                         # Eq 13-16, Sec VII
   priority_gain_max: 4.0        # [-] a higher-priority neighbour widens Gamma_c - 1 and the push by up to this (1: the paper)
   priority_gain_per_decade: 0.5 # [-] factor = 1 + this * log10(p_other / p_self), clipped to [1/max, max]
   stop_approach_rate: 10.0      # [1/s] a pair approaches the stop zone no faster than this x (Gamma - gamma_stop)
+  wall_factor: 0.5              # [-] a wall's factor in the safety module: critical Gamma 1 + this (Gamma_c - 1) (issue 26)
 urgency:                        # yield-hdsm only: a stalled agent raises its published priority
   progress_speed: 0.1           # [m/s] coming closer to the goal more slowly than this on average counts as stalled
   stall_delay_s: 4.0            # [s] time without progress before the priority rises

@@ -18,13 +18,20 @@ Schema (YAML; optional fields with their defaults)::
         controlled: true     # false: not commanded (static, or scripted with `path`)
         control_points: [[0.4, 0.0], [-0.4, 0.0]]  # [m] body frame; default rectangle +-0.2 length, circle centre
         path: [[x, y, t], ...]  # only with controlled: false; piecewise-linear scripted motion, t [s] increasing
+    walls:                   # optional, static (issue 26); none: no walls
+      - points: [[x, y], ...]  # [m] a polyline, map frame, >= 2 points; closed when the last equals the first
+        thickness: 0.2       # [m] > 0
+        margin: 0.9          # [m] >= 0: clearance agents' control points keep from the wall's surface
 
 Every field is checked; a problem raises :class:`~furniture_dsm.errors.ConfigError` with the file,
-the field (``agents[3].length``) and the problem. Start footprints must not overlap, nor goal
-footprints (true shapes, no margins; touching is allowed): a controlled agent's goal footprint
-must not overlap another controlled agent's goal footprint, nor an uncontrolled body where it
-rests (its start, or the end of its ``path``), since no law could bring it there. A start may
-overlap another agent's goal (the agents sort it out on the way).
+the field (``agents[3].length``, ``walls[2].points[1]``) and the problem. Start footprints must not
+overlap, nor goal footprints (true shapes, no margins; touching is allowed): a controlled agent's
+goal footprint must not overlap another controlled agent's goal footprint, nor an uncontrolled body
+where it rests (its start, or the end of its ``path``), since no law could bring it there. A start
+may overlap another agent's goal (the agents sort it out on the way). Walls may touch and cross each
+other; a controlled agent's footprint must keep at least a wall's margin from its surface at its
+start and at its goal, and an uncontrolled body's footprint must not overlap a wall where it starts
+or rests.
 """
 
 from __future__ import annotations
@@ -45,11 +52,12 @@ from .law.shapes import shape_class
 from .law.shapes.base import MARGIN_SPEC
 from .law.inputs import check_body, check_state
 from .law.params import InputParams
+from .law.walls import WALL_FIELDS, Wall, footprint_wall_distance, wall_from_dict, wall_to_dict
 from .spec import Spec, check, check_mapping
 
-__all__ = ["AgentSpec", "Scenario", "load_scenario", "scenario_from_dict", "scenario_to_dict", "NAME_PATTERN",
+__all__ = ["AgentSpec", "Scenario", "Wall", "load_scenario", "scenario_from_dict", "scenario_to_dict", "NAME_PATTERN",
            "scenario_dirs", "scenario_names", "resolve_scenario", "default_scenario_path", "agent_node_parameters",
-           "SCENARIO_FIELDS", "AGENT_FIELDS", "MAX_DT"]
+           "SCENARIO_FIELDS", "AGENT_FIELDS", "WALL_FIELDS", "MAX_DT"]
 
 #: Agent names become ROS topic prefixes (``/<name>/odom``): ROS name rules.
 NAME_PATTERN = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
@@ -68,6 +76,7 @@ SCENARIO_FIELDS = (
     Spec("max_steps", "int", DEFAULT_MAX_STEPS, "-", "steps before the run stops unconverged", ge=1),
     Spec("algorithm", "str", DEFAULT_ALGORITHM, "-", "the control law: " + " | ".join(LAWS) + " (or recommended)"),
     Spec("agents", "floats", None, "-", "the agents (at least one)"),
+    Spec("walls", "floats", None, "-", "static walls (polylines, WALL_FIELDS); default: none", optional=True),
 )
 #: The fields of an agent (besides its shape's dimensions, which its kind declares).
 AGENT_FIELDS = (
@@ -126,13 +135,15 @@ class AgentSpec:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario: time step, step budget, algorithm and agents."""
+    """A validated scenario: time step, step budget, algorithm, agents and the static ``walls``
+    (a tuple of :class:`~furniture_dsm.law.walls.Wall`, empty without walls)."""
 
     agents: tuple
     dt: float = DEFAULT_DT
     max_steps: int = DEFAULT_MAX_STEPS
     algorithm: str = DEFAULT_ALGORITHM
     source: str = "scenario"
+    walls: tuple = ()
 
     @property
     def names(self) -> list[str]:
@@ -196,8 +207,8 @@ def scenario_from_dict(data: Any, source: str = "scenario", inputs: Optional[Inp
     (:mod:`furniture_dsm.law.inputs`): a ``priority: 1e-300`` is refused here, not a silent stop later."""
     if not isinstance(data, Mapping):
         raise ConfigError(source, "(top level)", "must be a mapping with an 'agents' list")
-    top = check_mapping([s for s in SCENARIO_FIELDS if s.name != "agents"],
-                        {k: v for k, v in data.items() if k != "agents"}, source)
+    top = check_mapping([s for s in SCENARIO_FIELDS if s.name not in ("agents", "walls")],
+                        {k: v for k, v in data.items() if k not in ("agents", "walls")}, source)
     algorithm = check_algorithm(top["algorithm"], source, "algorithm")
     agents_raw = data.get("agents")
     if not isinstance(agents_raw, (list, tuple)) or len(agents_raw) == 0:
@@ -216,7 +227,54 @@ def scenario_from_dict(data: Any, source: str = "scenario", inputs: Optional[Inp
             check_state(pose, (0.0, 0.0, 0.0), bounds, source, f"agents[{i}].{field}.")
     _check_starts_apart(agents, source)
     _check_goals_apart(agents, source)
-    return Scenario(agents=agents, dt=top["dt"], max_steps=top["max_steps"], algorithm=algorithm, source=source)
+    walls = _walls(data.get("walls"), bounds, source)
+    _check_clear_of_walls(agents, walls, source)
+    return Scenario(agents=agents, dt=top["dt"], max_steps=top["max_steps"], algorithm=algorithm, source=source,
+                    walls=walls)
+
+
+def _walls(raw: Any, bounds: InputParams, source: str) -> tuple:
+    """The ``walls`` list validated (absent or null: none); points within ``max_abs_position``, thickness
+    and margin within ``max_size`` (the law's input bounds)."""
+    if raw is None:
+        return ()
+    if not isinstance(raw, (list, tuple)):
+        raise ConfigError(source, "walls", "must be a list of walls (points, thickness, margin)")
+    walls = tuple(wall_from_dict(w, source, f"walls[{i}]") for i, w in enumerate(raw))
+    for i, w in enumerate(walls):
+        for k, (x, y) in enumerate(w.points):
+            if max(abs(x), abs(y)) > bounds.max_abs_position:
+                raise ConfigError(source, f"walls[{i}].points[{k}]", f"({x:g}, {y:g}) m is beyond "
+                                  f"params.inputs.max_abs_position ({bounds.max_abs_position:g} m)")
+        for field in ("thickness", "margin"):
+            if getattr(w, field) > bounds.max_size:
+                raise ConfigError(source, f"walls[{i}].{field}", f"{getattr(w, field):g} m is beyond "
+                                  f"params.inputs.max_size ({bounds.max_size:g} m)")
+    return walls
+
+
+def _check_clear_of_walls(agents: Sequence[AgentSpec], walls: tuple, source: str) -> None:
+    """A controlled agent's footprint keeps at least each wall's margin from its surface at its start and
+    at its goal (no law brings it out of, or into, a wall's margin); an uncontrolled body's footprint does
+    not overlap a wall where it starts or rests (the margin is what agents' control points keep: a table
+    may stand against a wall). Touching a wall's margin is allowed."""
+    if not walls:
+        return
+    for i, a in enumerate(agents):
+        fp = a.footprint
+        places = (("start", a.start), ("goal", a.goal)) if a.controlled else (("start", a.start),
+                                                                               ("path", _resting_pose(a)))
+        d = footprint_wall_distance(np.array([p for _, p in places], float), np.tile(fp.half_extents, (2, 1)),
+                                    np.full(2, fp.body_rounding), walls)
+        for (field, _), row in zip(places, d):
+            for w, wall in enumerate(walls):
+                need = wall.margin if a.controlled else 0.0
+                if row[w] < need:
+                    where = "overlaps" if row[w] < 0.0 else f"is {row[w]:.3g} m from"
+                    rule = f", less than its margin {wall.margin:g} m" if a.controlled and row[w] >= 0.0 else ""
+                    at = {"start": "at its start", "goal": "at its goal", "path": "at the end of its path"}[field]
+                    raise ConfigError(source, f"agents[{i}].{field}",
+                                      f"footprint of {a.name} {at} {where} walls[{w}]{rule}")
 
 
 def _overlapping_pairs(footprints: Sequence[Shape], poses: np.ndarray, pairs: tuple) -> np.ndarray:
@@ -296,7 +354,10 @@ def scenario_to_dict(scenario: Scenario) -> dict:
         if a.path is not None:
             d["path"] = [list(p) for p in a.path]
         agents.append(d)
-    return {"dt": scenario.dt, "max_steps": scenario.max_steps, "algorithm": scenario.algorithm, "agents": agents}
+    out = {"dt": scenario.dt, "max_steps": scenario.max_steps, "algorithm": scenario.algorithm, "agents": agents}
+    if scenario.walls:
+        out["walls"] = [wall_to_dict(w) for w in scenario.walls]
+    return out
 
 
 def scenario_dirs() -> list[Path]:

@@ -25,6 +25,7 @@ from furniture_dsm.law.arrival import arrived
 from furniture_dsm.law.urgency import Progress, effective_priority, initial_progress, update_progress, urgency_level
 from furniture_dsm.law.controller import warm_up as warm_law
 from furniture_dsm.law.perception import bounding_radius
+from furniture_dsm.law.walls import pack_walls, wall_from_dict, wall_to_dict
 from furniture_dsm.errors import ConfigError
 
 from .outputs import atomic_output
@@ -84,7 +85,9 @@ class Trajectory:
     t : (T,) s. pose : (T, N, 3) [x, y, yaw] (m, m, rad), map frame. twist : (T, N, 3)
     [vx, vy, omega] map frame (m/s, rad/s). goal : (N, 3). names : (N,) str. shapes : (N,) str, each
     footprint's dict form as JSON (:meth:`~furniture_dsm.law.Shape.to_dict`: kind, dimensions, margin,
-    control points). priority : (N,). controlled : (N,) bool.
+    control points). priority : (N,). controlled : (N,) bool. walls : the scene's static walls
+    (:class:`~furniture_dsm.law.walls.Wall`, a tuple; empty without), in the ``.npz`` as ``walls``, a JSON
+    list, only when there are some (a file without the key has none).
     """
 
     t: np.ndarray
@@ -95,6 +98,7 @@ class Trajectory:
     shapes: np.ndarray
     priority: np.ndarray
     controlled: np.ndarray
+    walls: tuple = ()
 
     FIELDS = ("t", "pose", "twist", "goal", "names", "shapes", "priority", "controlled")
 
@@ -130,8 +134,11 @@ class Trajectory:
         """Write the ``.npz`` atomically (a temporary file renamed into place: never half-written,
         and the temporary file removed if the write fails: :func:`furniture_sim.outputs.atomic_output`)."""
         path = Path(path)
+        arrays = {k: getattr(self, k) for k in self.FIELDS}
+        if self.walls:
+            arrays["walls"] = np.array(json.dumps([wall_to_dict(w) for w in self.walls]))
         with atomic_output(path) as tmp, open(tmp, "wb") as f:  # a file: numpy appends no ".npz" to its name
-            np.savez_compressed(f, **{k: getattr(self, k) for k in self.FIELDS})
+            np.savez_compressed(f, **arrays)
         return path
 
     @classmethod
@@ -141,11 +148,17 @@ class Trajectory:
             missing = [k for k in cls.FIELDS if k not in data]
             if missing:
                 raise ValueError(f"{path}: {missing[0]}: missing from trajectory file")
-            return cls(**{k: data[k] for k in cls.FIELDS})
+            walls = ()
+            if "walls" in data:
+                walls = tuple(wall_from_dict(w, str(path), f"walls[{i}]")
+                              for i, w in enumerate(json.loads(str(data["walls"]))))
+            return cls(**{k: data[k] for k in cls.FIELDS}, walls=walls)
 
     @classmethod
-    def from_footprints(cls, footprints, names, goal, priority, controlled, t, pose, twist) -> "Trajectory":
-        """A trajectory of agents given by their footprints (Shapes) and recorded arrays."""
+    def from_footprints(cls, footprints, names, goal, priority, controlled, t, pose, twist,
+                        walls=()) -> "Trajectory":
+        """A trajectory of agents given by their footprints (Shapes) and recorded arrays (``walls``: the
+        scene's Wall objects)."""
         return cls(
             t=np.asarray(t, float),
             pose=np.asarray(pose, float),
@@ -155,14 +168,16 @@ class Trajectory:
             shapes=np.array([json.dumps(f.to_dict(), sort_keys=True) for f in footprints]),
             priority=np.asarray(priority, float),
             controlled=np.asarray(controlled, bool),
+            walls=tuple(walls),
         )
 
     @classmethod
     def from_arrays(cls, scenario: Scenario, t, pose, twist) -> "Trajectory":
-        """A trajectory of ``scenario``'s agents from recorded arrays."""
+        """A trajectory of ``scenario``'s agents (and walls) from recorded arrays."""
         agents = scenario.agents
         return cls.from_footprints([a.footprint for a in agents], [a.name for a in agents], [a.goal for a in agents],
-                                   [a.priority for a in agents], [a.controlled for a in agents], t, pose, twist)
+                                   [a.priority for a in agents], [a.controlled for a in agents], t, pose, twist,
+                                   walls=scenario.walls)
 
 
 @dataclass(frozen=True)
@@ -187,7 +202,8 @@ class Simulation:
 
     Parameters
     ----------
-    scenario : Scenario. params : Params. algorithm : overrides ``scenario.algorithm``.
+    scenario : Scenario (its ``walls`` are packed once and given to the law every step). params : Params.
+    algorithm : overrides ``scenario.algorithm``.
     """
 
     def __init__(self, scenario: Scenario, params: Params, algorithm: Optional[str] = None):
@@ -197,6 +213,7 @@ class Simulation:
         self.law = law_of(self.algorithm)
         self.bodies = scenario_bodies(scenario, params)
         self.goals = np.array([a.goal for a in scenario.agents], float)
+        self.walls = pack_walls(scenario.walls)
         self.controlled = np.array([a.controlled for a in scenario.agents], bool)
         self.scripted = [i for i, a in enumerate(scenario.agents) if not a.controlled and a.path is not None]
         #: s, when the last scripted path ends (0 without scripts).
@@ -251,7 +268,8 @@ class Simulation:
         """Phase 1: every controlled agent's command from the current snapshot (pose + last twists)."""
         snapshot = self.snapshot()
         agents = snapshot if len(self._ctrl_idx) == len(self.pose) else snapshot.take(self._ctrl_idx)
-        return compute_twists(agents, self.goals[self._ctrl_idx], snapshot, self._visible, self.params, self.law)
+        return compute_twists(agents, self.goals[self._ctrl_idx], snapshot, self._visible, self.params, self.law,
+                              walls=self.walls)
 
     def commands_by_law(self, laws) -> Command:
         """Phase 1 with a law per body (``laws``: (N,) names; uncontrolled bodies' entries unused)."""
@@ -263,7 +281,7 @@ class Simulation:
         for name in sorted(set(per)):
             rows = np.array([k for k, law in enumerate(per) if law == name])
             cmd = compute_twists(snapshot.take(ctrl[rows]), self.goals[ctrl[rows]], snapshot, self._visible[rows],
-                                 self.params, name)
+                                 self.params, name, walls=self.walls)
             for field in ("twist", "emergency_stop", "safety_active", "min_gamma", "bad_input"):
                 getattr(out, field)[rows] = getattr(cmd, field)
         return out

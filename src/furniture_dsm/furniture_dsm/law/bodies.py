@@ -202,7 +202,8 @@ class Command:
     twist : (n, 3) [vx, vy, omega], map frame, within the speed limits, never NaN.
     emergency_stop : (n,) bool, the stop fired (safe-hdsm, yield-hdsm).
     safety_active : (n,) bool, the safety module pushed (Eq 15-16).
-    min_gamma : (n,) smallest Gamma of any visible obstacle at any own control point (inf if none).
+    min_gamma : (n,) smallest Gamma of any visible obstacle (neighbour or wall) at any own control point (inf if
+        none).
     bad_input : (n,) bool, a visible obstacle had a non-finite or absurd state or shape: the agent
         stopped rather than ignore it (docs/reliability.md).
     """

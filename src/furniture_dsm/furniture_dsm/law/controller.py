@@ -6,7 +6,8 @@ evaluation (the whole swarm at once) all call :func:`compute_twists`, which runs
 :mod:`~furniture_dsm.law.modulation` (Eq 2-5, 7), :mod:`~furniture_dsm.law.kinematics` (Eq 1, 6,
 9-12) and :mod:`~furniture_dsm.law.safety` (Eq 13-16, stops), in the stages that the law's
 :class:`~furniture_dsm.law.laws.Law` selects; it decides only from one frozen snapshot of what
-the agent observes (its own pose and goal, its neighbours' pose, velocity, footprint, priority).
+the agent observes (its own pose and goal, its neighbours' pose, velocity, footprint, priority)
+and the static walls of the map, if any (:mod:`~furniture_dsm.law.walls`, :func:`with_walls`).
 
 Frames and units: map frame, metres, radians, yaw counter-clockwise (REP 103). A twist is
 ``[vx, vy, omega]`` in the map frame (m/s, m/s, rad/s).
@@ -29,8 +30,9 @@ from .perception import in_range
 from .safety import critical_gamma, one_sided_stop, priority_factor, safety_push
 from .shapes import shape_field
 from .shapes.base import basis_determinant_min
+from .walls import PackedWalls, pack_walls, wall_field
 
-__all__ = ["compute_twists", "agent_twist", "pack_params", "PACKED_PARAMS", "warm_up"]
+__all__ = ["compute_twists", "agent_twist", "with_walls", "pack_params", "PACKED_PARAMS", "warm_up"]
 
 # Columns of Bodies.packed, named from bodies.PACKED_FIELDS (plain ints: numba compiles them as constants).
 _COLUMN = {name: i for i, name in enumerate(PACKED_FIELDS)}
@@ -56,6 +58,7 @@ PACKED_PARAMS: tuple[tuple[str, str], ...] = (
     ("IN_SPEED", "inputs.max_linear_speed"), ("IN_OMEGA", "inputs.max_angular_speed"), ("IN_SIZE", "inputs.max_size"),
     ("IN_PRIORITY", "inputs.priority_range"), ("TOLERANCE", "convergence.position_tolerance"),
     ("APPROACH_RATE", "safety.stop_approach_rate"), ("IN_YAW", "inputs.max_abs_yaw"),
+    ("WALL_FACTOR", "safety.wall_factor"),
 )
 _PARAM = {name: i for i, (name, _) in enumerate(PACKED_PARAMS)}
 GAIN, GAMMA_FLOOR, WEIGHT_EPS, RATIO_MAX, TAIL = (_PARAM[n] for n in ("GAIN", "GAMMA_FLOOR", "WEIGHT_EPS",
@@ -64,7 +67,7 @@ ANGULAR_GAIN, ALPHA, DRAG_K, MIN_SPEED = (_PARAM[n] for n in ("ANGULAR_GAIN", "A
 GAMMA_STOP, GAMMA_MIN, GAMMA_MAX, D_C = (_PARAM[n] for n in ("GAMMA_STOP", "GAMMA_MIN", "GAMMA_MAX", "D_C"))
 GAIN_MAX, GAIN_DECADE, ITERATIONS, APPROACH_RATE = (_PARAM[n] for n in ("GAIN_MAX", "GAIN_DECADE", "ITERATIONS",
                                                                        "APPROACH_RATE"))
-VMAX, WMAX, TOLERANCE = (_PARAM[n] for n in ("VMAX", "WMAX", "TOLERANCE"))
+VMAX, WMAX, TOLERANCE, WALL_FACTOR = (_PARAM[n] for n in ("VMAX", "WMAX", "TOLERANCE", "WALL_FACTOR"))
 IN_POSITION, IN_SPEED, IN_OMEGA, IN_SIZE, IN_PRIORITY, IN_YAW = (_PARAM[n] for n in (
     "IN_POSITION", "IN_SPEED", "IN_OMEGA", "IN_SIZE", "IN_PRIORITY", "IN_YAW"))
 
@@ -185,6 +188,53 @@ def neighbour_fields(x, y, arm, n_pts, me_priority, obstacles, idx):
 
 
 @njit(inline="always")  # a stage of agent_twist: inlined there, callable alone (tests)
+def with_walls(fields, x, y, arm, n_pts, segments, wall_start):
+    """The :func:`neighbour_fields` tuple with one more obstacle per wall (:mod:`~furniture_dsm.law.walls`),
+    appended after the neighbours; without walls ``fields`` itself (the law without walls is the law as
+    before, bit for bit).
+
+    A wall's column holds its Gamma, normal and reference (the centreline's closest point: r = n, Eq 4)
+    at the centre and each control point; its velocity is 0 (static, Eq 2) and its priority ratio of
+    Eq 7 is 1 whatever the agent's own priority (delta = 1 / Gamma, Eq 5 as printed: a wall is never of
+    lower rank than the agent, so neither an urgent bed nor a person's priority weakens its reaction to
+    a wall; docs/interpretation.md #39). Every stage that follows takes the walls as it takes a body
+    neighbour: the fusion (Eq 2-8) and the point weights (Eq 6), the safety module (Eq 13-16, the wall's
+    factor ``safety.wall_factor`` in place of the priority factor: #40) and the stops (Sec VI: the
+    printed emergency stop at Gamma <= Gamma_stop, the one-sided stop's rows of the agent's own control
+    points, #41); a wall has no control points of its own.
+    ``segments`` (S, 6), ``wall_start`` (W + 1,): :class:`~furniture_dsm.law.walls.PackedWalls`."""
+    n_walls = wall_start.shape[0] - 1
+    if n_walls <= 0:
+        return fields
+    gamma, normal, reference, velocity, ratio = fields
+    count = gamma.shape[1]
+    m = count + n_walls
+    g2 = np.empty((n_pts, m))
+    n2 = np.empty((n_pts, m, 2))
+    r2 = np.empty((n_pts, m, 2))
+    v2 = np.zeros((m, 2))
+    q2 = np.ones(m)
+    g2[:, :count] = gamma
+    n2[:, :count] = normal
+    r2[:, :count] = reference
+    v2[:count] = velocity
+    q2[:count] = ratio
+    for w in range(n_walls):
+        for p in range(n_pts):
+            px, py = x, y
+            if p > 0:
+                px += arm[p - 1, 0]
+                py += arm[p - 1, 1]
+            g, _, nx, ny, rx, ry = wall_field(px, py, segments, wall_start[w], wall_start[w + 1])
+            g2[p, count + w] = g
+            n2[p, count + w, 0] = nx
+            n2[p, count + w, 1] = ny
+            r2[p, count + w, 0] = rx
+            r2[p, count + w, 1] = ry
+    return g2, n2, r2, v2, q2
+
+
+@njit(inline="always")  # a stage of agent_twist: inlined there, callable alone (tests)
 def point_weights(gamma, n_pts, k, eps):
     """Eq 6's weights of the ``k`` control points from the smallest Gamma at each, and that smallest
     Gamma over the control points (inf without neighbours): ``(weights, min_gamma)``."""
@@ -260,10 +310,12 @@ def safety_stage(me, goal, obstacles, idx, gamma, normal, arm, weights, n_pts, p
     """The safety module (Eq 13-16): ``(dvx, dvy, domega, active)``, the push added to the command.
     Eq 13's d is the distance to the goal region (within the position tolerance the agent has arrived
     and Gamma_c is Gamma_min): a neighbour resting at its own goal does not push an arrived agent out of
-    its region (docs/interpretation.md #27)."""
-    count = idx.shape[0]
-    factor = np.empty(count)
-    for q in range(count):
+    its region (docs/interpretation.md #27). A wall (:func:`with_walls`) enters with the factor
+    ``safety.wall_factor`` in place of the priority factor: its critical region is that much narrower
+    (docs/interpretation.md #40)."""
+    count = gamma.shape[1]  # the neighbours idx, then the walls (with_walls), weighted by safety.wall_factor
+    factor = np.full(count, prm[WALL_FACTOR])
+    for q in range(idx.shape[0]):
         factor[q] = priority_factor(me[PRIORITY], obstacles[idx[q], PRIORITY], prm[GAIN_DECADE], prm[GAIN_MAX])
     distance = math.hypot(goal[0] - me[X], goal[1] - me[Y])
     gc = critical_gamma(max(distance - prm[TOLERANCE], 0.0), prm[GAMMA_MIN], prm[GAMMA_MAX], prm[D_C])
@@ -281,13 +333,14 @@ def stop_constraints(me, obstacles, idx, gamma, normal, arm, k, c, s, stop_rule,
     gs, rate = prm[GAMMA_STOP], prm[APPROACH_RATE]
     x, y = me[X], me[Y]
     count = idx.shape[0]
+    columns = gamma.shape[1]  # the neighbours, then the walls (with_walls), which have no control points
     reach = math.hypot(me[PA], me[PB]) + me[PC]  # the body's reach (m): the metric of omega
     band = gs + (prm[VMAX] + prm[WMAX] * (reach + me[MARGIN])) / rate
-    rows = np.empty((k * count + count * (obstacles.shape[1] - FIRST_POINT) // 2, 4))
+    rows = np.empty((k * columns + count * (obstacles.shape[1] - FIRST_POINT) // 2, 4))
     n_rows = 0
     if stop_rule == STOP_ONE_SIDED:
-        for i in range(k):  # own control point i near neighbour q's stop zone: (v + omega J arm_i) . n
-            for q in range(count):
+        for i in range(k):  # own control point i near neighbour (or wall) q's stop zone: (v + omega J arm_i) . n
+            for q in range(columns):
                 g = gamma[1 + i, q]
                 if g <= band:
                     nx, ny = normal[1 + i, q, 0], normal[1 + i, q, 1]
@@ -321,7 +374,8 @@ def stop_constraints(me, obstacles, idx, gamma, normal, arm, k, c, s, stop_rule,
 
 
 @njit
-def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_rule, centre_moving_frame, out):
+def agent_twist(me, goal, obstacles, visible, segments, wall_start, prm, initial, drag, safety, stop_rule,
+                centre_moving_frame, out):
     """The command of one agent (Sec II-VI): writes ``out[:3] = (vx, vy, omega)`` (map frame), composing
     the stages above in the order the paper gives them.
 
@@ -329,6 +383,7 @@ def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_r
     ----------
     me : (F,) the agent's packed row (Bodies.packed). goal : (3,) [x, y, yaw], map.
     obstacles : (M, F') packed rows of everything it may see; ``visible`` (M,) bool.
+    segments, wall_start : the static walls (:class:`~furniture_dsm.law.walls.PackedWalls`; no rows: none).
     prm : :func:`pack_params`. initial, drag, safety, stop_rule, centre_moving_frame : the law's stages (Law.flags).
 
     Returns ``(emergency_stop, safety_active, min_gamma, bad_input)``; with bad input the command is
@@ -342,7 +397,8 @@ def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_r
     if bad:
         out[0] = out[1] = out[2] = 0.0
         return True, False, np.nan, True
-    fields = neighbour_fields(me[X], me[Y], arm, n_pts, me[PRIORITY], obstacles, idx)
+    fields = with_walls(neighbour_fields(me[X], me[Y], arm, n_pts, me[PRIORITY], obstacles, idx), me[X], me[Y], arm,
+                        n_pts, segments, wall_start)
     gamma, normal = fields[0], fields[1]
     weights, min_gamma = point_weights(gamma, n_pts, k, prm[WEIGHT_EPS])
     u, omega0 = initial_velocities(me, goal, arm, body_pts, k, fields, prm, initial, drag, centre_moving_frame)
@@ -374,12 +430,12 @@ def agent_twist(me, goal, obstacles, visible, prm, initial, drag, safety, stop_r
 
 
 @njit
-def _swarm(agents, goals, obstacles, visible, prm, initial, drag, safety, stop_rule, centre_moving_frame, twist, stop,
-           active, min_gamma, bad):
+def _swarm(agents, goals, obstacles, visible, segments, wall_start, prm, initial, drag, safety, stop_rule,
+           centre_moving_frame, twist, stop, active, min_gamma, bad):
     for i in range(agents.shape[0]):
-        stop[i], active[i], min_gamma[i], bad[i] = agent_twist(agents[i], goals[i], obstacles, visible[i], prm,
-                                                               initial, drag, safety, stop_rule, centre_moving_frame,
-                                                               twist[i])
+        stop[i], active[i], min_gamma[i], bad[i] = agent_twist(agents[i], goals[i], obstacles, visible[i], segments,
+                                                               wall_start, prm, initial, drag, safety, stop_rule,
+                                                               centre_moving_frame, twist[i])
 
 
 _PACKED: dict = {}
@@ -397,7 +453,7 @@ def _packed_params(params: Params) -> np.ndarray:
 
 
 def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Params,
-                   algorithm=None) -> Command:
+                   algorithm=None, walls=None) -> Command:
     """Velocity commands of ``n`` agents from one snapshot (Sec II-VI).
 
     Parameters
@@ -410,6 +466,9 @@ def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Pa
         (:func:`~furniture_dsm.law.perception.in_range`, not in the paper).
     params : Params. algorithm : a law's name in :data:`~furniture_dsm.law.laws.LAWS` or a
         :class:`~furniture_dsm.law.laws.Law` (default ``params.algorithm``).
+    walls : static walls every agent avoids (:class:`~furniture_dsm.law.walls.Wall` objects or
+        :class:`~furniture_dsm.law.walls.PackedWalls`, packed once by a caller that steps); None or
+        empty: none, and the commands are those of the law without walls, bit for bit.
 
     Returns
     -------
@@ -436,13 +495,14 @@ def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Pa
     visible = np.ascontiguousarray(visible, dtype=np.bool_).reshape(n, m)
     if params.perception.range_m > 0.0:  # a sensing range (not in the paper; off by default): law.perception
         visible = visible & in_range(agents.pose, obstacles.pose, params.perception.range_m)
+    packed_walls = walls if isinstance(walls, PackedWalls) else pack_walls(walls)
     twist = np.empty((n, 3))
     stop = np.empty(n, np.bool_)
     active = np.empty(n, np.bool_)
     min_gamma = np.empty(n)
     bad = np.empty(n, np.bool_)
-    _swarm(agents.packed, goals, obstacles.packed, visible, _packed_params(params), *stages.flags, twist, stop, active,
-           min_gamma, bad)
+    _swarm(agents.packed, goals, obstacles.packed, visible, packed_walls.segments, packed_walls.start,
+           _packed_params(params), *stages.flags, twist, stop, active, min_gamma, bad)
     return Command(twist=twist, emergency_stop=stop, safety_active=active, min_gamma=min_gamma, bad_input=bad)
 
 
@@ -459,8 +519,12 @@ def warm_up() -> None:
     bodies = Bodies.from_shapes(shapes, [[0.0, 0.0, 0.0], [3.0, 0.5, 1.0]], [[0.1, 0.0, 0.0], [0.0, 0.2, 0.0]])
     goals = np.array([[4.0, 1.0, 0.5], [-1.0, 0.0, 0.0]])
     visible = ~np.eye(2, dtype=bool)
+    from .walls import Wall
+
+    room = [Wall(((-6.0, -4.0), (6.0, -4.0), (6.0, 4.0), (-6.0, 4.0), (-6.0, -4.0)), 0.2, 0.9)]
     for name in LAWS:
         compute_twists(bodies, goals, bodies, visible, Params(), name)
+        compute_twists(bodies, goals, bodies, visible, Params(), name, walls=room)
     clip_twist(np.zeros(3), 1.0, 1.0)
     heading_error(0.0, 1.0, True)
     heading_error(np.zeros(2), np.ones(2), np.array([True, False]))

@@ -100,6 +100,10 @@ class SafetyParams:
     priority_gain_per_decade: float = _p(
         0.5, "-", "factor = 1 + this * log10(p_other / p_self), clipped to [1/max, max]: a person (x1e6) 4, an "
         "urgent bed (x100) 2", ge=0.0)
+    wall_factor: float = _p(
+        0.5, "-", "a wall's factor in the safety module (a neighbour's is its priority factor): its critical Gamma "
+        "is 1 + this * (Gamma_c - 1), its push this times a neighbour's; 1 pushed two beds meeting in a 4 m "
+        "corridor to its middle, head-on, and none passed (docs/interpretation.md #40)", gt=0.0, le=1.0)
 
 
 @dataclass(frozen=True)
