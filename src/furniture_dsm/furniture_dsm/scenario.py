@@ -69,6 +69,9 @@ DEFAULT_DT = 0.05
 MAX_DT = 1.0
 DEFAULT_MAX_STEPS = 1000
 DEFAULT_ALGORITHM = "safe-hdsm"
+#: How far (m) a footprint may fall short of a wall's margin in the scenario check: the rounding of the
+#: distance (a bed whose side is exactly the margin from a wall computes 0.8999999999999999 m of 0.9 m).
+WALL_TOLERANCE = 1e-9
 
 #: The top-level fields of a scenario file.
 SCENARIO_FIELDS = (
@@ -269,7 +272,7 @@ def _check_clear_of_walls(agents: Sequence[AgentSpec], walls: tuple, source: str
         for (field, _), row in zip(places, d):
             for w, wall in enumerate(walls):
                 need = wall.margin if a.controlled else 0.0
-                if row[w] < need:
+                if row[w] < need - WALL_TOLERANCE:
                     where = "overlaps" if row[w] < 0.0 else f"is {row[w]:.3g} m from"
                     rule = f", less than its margin {wall.margin:g} m" if a.controlled and row[w] >= 0.0 else ""
                     at = {"start": "at its start", "goal": "at its goal", "path": "at the end of its path"}[field]

@@ -45,7 +45,8 @@ def summary_line(name: str, result, metrics) -> str:
         f"({int(arrived.sum())}/{len(arrived)} agents"
         + (f"; {int((~controlled).sum())} uncontrolled bodies" if not controlled.all() else "") + ") "
         f"min_clearance={metrics.min_clearance:.3f} m virtual_collisions={metrics.virtual_collision_steps} "
-        f"overlap={'yes' if metrics.overlap else 'no'} ended_by={result.stopped_by}"
+        + (f"wall_clearance={metrics.wall_clearance:.3f} m " if result.trajectory.walls else "")
+        + f"overlap={'yes' if metrics.overlap else 'no'} ended_by={result.stopped_by}"
     )
 
 

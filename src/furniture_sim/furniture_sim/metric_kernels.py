@@ -15,6 +15,9 @@ source) and evaluate Gamma with the law's own compiled
 - :func:`run_extremes`: only what :func:`furniture_sim.metrics.compute_metrics` keeps of both (each
   agent's smallest clearance, the steps with a virtual collision, the smallest Gamma), skipping the
   pairs that cannot change it: exactly the same numbers, several times faster.
+- :func:`wall_extremes`: each agent's smallest clearance to the walls' surfaces over a run (from the
+  geometry alone, :func:`furniture_dsm.law.walls.box_segment_distance`) and the smallest Gamma of a
+  wall at its control points (the law's own :func:`furniture_dsm.law.walls.wall_field`).
 
 :func:`warm_up` compiles (or loads) them; the campaign calls it before it forks its workers.
 """
@@ -27,8 +30,10 @@ import numpy as np
 
 from furniture_dsm.law.jit import njit
 from furniture_dsm.law.shapes import shape_field
+from furniture_dsm.law.walls import box_segment_distance, wall_field
 
-__all__ = ["box_distance", "clearance_series", "cross_clearance", "gamma_series", "run_extremes", "warm_up"]
+__all__ = ["box_distance", "clearance_series", "cross_clearance", "gamma_series", "run_extremes", "wall_extremes",
+           "warm_up"]
 
 #: Corner signs of a box, counter-clockwise (as furniture_dsm.law.shapes.box_vertices).
 _SIGNS = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
@@ -263,6 +268,45 @@ def run_extremes(pose, half_extents, rounding, radius, control_points, n_points,
     return min_gamma
 
 
+@njit
+def wall_extremes(pose, half_extents, rounding, control_points, n_points, segments, wall_start,
+                  agent_wall_clearance, agent_wall_gamma):
+    """Each agent's smallest distance to any wall's surface and smallest wall Gamma over a run.
+
+    Parameters
+    ----------
+    pose : (T, N, 3). half_extents : (N, 2) m. rounding : (N,) the footprints' body rounding, m.
+    control_points, n_points : as :func:`gamma_series`. segments, wall_start : the walls
+    (:class:`furniture_dsm.law.walls.PackedWalls`).
+    agent_wall_clearance : (N,) written: the smallest distance (m) from agent i's true footprint to a
+        wall's true surface (<= 0: touching or overlapping; inf without walls).
+    agent_wall_gamma : (N,) written: the smallest Gamma of a wall (inflated by its margin) at agent i's
+        control points (< 1: a control point inside a wall's margin; inf without walls).
+    """
+    t_len, n = pose.shape[0], pose.shape[1]
+    n_walls = wall_start.shape[0] - 1
+    for i in range(n):
+        agent_wall_clearance[i] = np.inf
+        agent_wall_gamma[i] = np.inf
+    for t in range(t_len):
+        for i in range(n):
+            x, y, yaw = pose[t, i, 0], pose[t, i, 1], pose[t, i, 2]
+            for s in range(segments.shape[0]):
+                d = box_segment_distance(x, y, yaw, half_extents[i, 0], half_extents[i, 1], segments[s, 0],
+                                         segments[s, 1], segments[s, 2], segments[s, 3]) - segments[s, 4] - rounding[i]
+                agent_wall_clearance[i] = min(agent_wall_clearance[i], d)
+            c = math.cos(yaw)
+            sn = math.sin(yaw)
+            for k in range(n_points[i]):
+                bx = control_points[i, k, 0]
+                by = control_points[i, k, 1]
+                px = c * bx - sn * by + x
+                py = sn * bx + c * by + y
+                for w in range(n_walls):
+                    g = wall_field(px, py, segments, wall_start[w], wall_start[w + 1])[0]
+                    agent_wall_gamma[i] = min(agent_wall_gamma[i], g)
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel of this module on a tiny input."""
     pose = np.zeros((1, 2, 3))
@@ -274,3 +318,6 @@ def warm_up() -> None:
     gamma_series(pose, cps, n_points, kernel, params, out)
     run_extremes(pose, np.ones((2, 2)), np.zeros(2), np.ones(2), cps, n_points, kernel, params, np.ones(2),
                  np.empty(2), np.empty(1, np.bool_))
+    segments = np.array([[-5.0, -5.0, 5.0, -5.0, 0.1, 0.9]])
+    wall_extremes(pose, np.ones((2, 2)), np.zeros(2), cps, n_points, segments, np.array([0, 1], np.int64),
+                  np.empty(2), np.empty(2))

@@ -13,8 +13,9 @@ import numpy as np
 
 from furniture_dsm.law import Bodies, Params
 from furniture_dsm.law.arrival import arrived
+from furniture_dsm.law.walls import pack_walls
 
-from .metric_kernels import clearance_series, gamma_series, run_extremes
+from .metric_kernels import clearance_series, gamma_series, run_extremes, wall_extremes
 from .simulator import Trajectory
 
 __all__ = ["RunMetrics", "compute_metrics", "pair_clearance", "control_point_gamma", "snapshot_gamma", "GammaProbe",
@@ -37,11 +38,18 @@ class RunMetrics:
         position tolerance (NaN if none).
     virtual_collision : a control point inside another agent's margin (Gamma < 1) at any step.
     virtual_collision_steps : number of steps with at least one.
-    overlap : true footprints intersect at any step (from the geometry, independently of Gamma).
+    overlap : true footprints intersect at any step (from the geometry, independently of Gamma), or a
+        controlled agent's footprint touches a wall (``wall_clearance <= 0``).
     min_clearance : m, smallest distance between true footprints over all pairs and steps
         (negative: penetration depth); inf with one agent.
     agent_min_clearance : (N,) m, each agent's smallest clearance to any other.
     min_gamma : smallest Gamma of any agent at any other agent's control point.
+    wall_clearance : m, smallest distance from a controlled agent's true footprint to a wall's true
+        surface over the run (<= 0: contact; inf without walls). Uncontrolled bodies are left out (a table
+        may stand against a wall): their distances are in ``agent_wall_clearance``.
+    agent_wall_clearance : (N,) m, each body's smallest distance to a wall's surface.
+    wall_min_gamma : smallest Gamma of a wall (inflated by its margin) at a controlled agent's control
+        point (< 1: inside a wall's margin; inf without walls).
     """
 
     converged: bool
@@ -56,6 +64,9 @@ class RunMetrics:
     min_clearance: float
     agent_min_clearance: np.ndarray
     min_gamma: float
+    wall_clearance: float
+    agent_wall_clearance: np.ndarray
+    wall_min_gamma: float
 
 
 def pair_clearance(traj: Trajectory) -> np.ndarray:
@@ -150,6 +161,7 @@ def compute_metrics(traj: Trajectory, params: Params) -> RunMetrics:
                                        np.ascontiguousarray(b.body_rounding), radius, *point_inputs(b),
                                        radius + b.margin, agent_clear, vc))
     min_clear = float(agent_clear.min())
+    wall_clear, agent_wall_clear, wall_gamma = _wall_metrics(traj, b)
     return RunMetrics(
         converged=bool(agent_converged.all()),
         agent_converged=agent_converged,
@@ -159,11 +171,31 @@ def compute_metrics(traj: Trajectory, params: Params) -> RunMetrics:
         relative_distance=rel,
         virtual_collision=bool(vc.any()),
         virtual_collision_steps=int(vc.sum()),
-        overlap=bool(min_clear < 0.0),
+        overlap=bool(min_clear < 0.0 or wall_clear <= 0.0),
         min_clearance=min_clear,
         agent_min_clearance=agent_clear,
         min_gamma=min_gamma,
+        wall_clearance=wall_clear,
+        agent_wall_clearance=agent_wall_clear,
+        wall_min_gamma=wall_gamma,
     )
+
+
+def _wall_metrics(traj: Trajectory, bodies: Bodies) -> tuple:
+    """``(wall_clearance, agent_wall_clearance (N,), wall_min_gamma)`` of :class:`RunMetrics`."""
+    n = traj.n_agents
+    clear = np.full(n, np.inf)
+    gamma = np.full(n, np.inf)
+    if traj.walls:
+        packed = pack_walls(traj.walls)
+        cps, n_points, _, _ = point_inputs(bodies)
+        wall_extremes(np.ascontiguousarray(traj.pose, float), np.ascontiguousarray(bodies.half_extents),
+                      np.ascontiguousarray(bodies.body_rounding), cps, n_points, packed.segments, packed.start,
+                      clear, gamma)
+    controlled = np.asarray(traj.controlled, bool)
+    wall_clear = float(clear[controlled].min()) if controlled.any() else float("inf")
+    wall_gamma = float(gamma[controlled].min()) if controlled.any() else float("inf")
+    return wall_clear, clear, wall_gamma
 
 
 def inside_margin(traj: Trajectory, params: Params) -> str:

@@ -44,13 +44,19 @@ def save_atomically(fig, path, **kwargs) -> Path:
 
 
 def plot_trajectory(traj: Trajectory, path, title: Optional[str] = None, snapshots: int = 5) -> Path:
-    """Draw every agent's path, footprints at a few instants, its margin at the end, and its goal.
+    """Draw every agent's path, footprints at a few instants, its margin at the end, and its goal, over
+    the walls (grey, their margins dotted).
 
     Footprints fade from light (start) to dark (end); the dashed outline is the margin at the
     last step; a cross marks each goal. Saved as PNG at ``path``.
     """
     fig, ax, plt = _figure()
     cmap = plt.get_cmap("tab10")
+    for wall in traj.walls:  # grey, with the margin dotted
+        for poly in wall.outline():
+            ax.fill(poly[:, 0], poly[:, 1], color="0.45", lw=0)
+        for poly in wall.outline(inflated=True):
+            ax.plot(np.r_[poly[:, 0], poly[0, 0]], np.r_[poly[:, 1], poly[0, 1]], ":", color="0.6", lw=0.6)
     fps = trajectory_footprints(traj)
     t_idx = np.unique(np.linspace(0, len(traj.t) - 1, max(snapshots, 2)).round().astype(int))
     for i, fp in enumerate(fps):
