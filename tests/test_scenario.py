@@ -135,7 +135,7 @@ def _with(i, **changes):
      "footprint of bed1 at its goal overlaps agents[0] (person) at the end of its path"),
     ({"agents": [BED], "max_steps": 2.5}, "max_steps", "integer"),
     ({"agents": [BED], "algorithm": "orca2"}, "algorithm", "unknown algorithm"),
-    ({"agents": [BED], "walls": []}, "walls", "unknown field"),
+    ({"agents": [BED], "floors": []}, "floors", "unknown field"),
     ([1, 2], "(top level)", "must be a mapping"),
 ])
 def test_bad_scenarios(data, field, problem):
@@ -144,6 +144,67 @@ def test_bad_scenarios(data, field, problem):
     msg = str(e.value)
     assert msg.startswith(f"ward.yaml: {field}: "), msg
     assert problem in msg and "\n" not in msg
+
+
+WALL = dict(points=[[-3.0, -2.0], [8.0, -2.0]], thickness=0.2, margin=0.3)  # 1.5 m below BED's footprint
+
+
+def _walls(*walls, agents=(BED,)):
+    return {"agents": list(agents), "walls": list(walls)}
+
+
+@pytest.mark.parametrize("data, field, problem", [
+    ({"agents": [BED], "walls": {"points": [[0, 0], [1, 0]]}}, "walls", "must be a list of walls"),
+    (_walls(3), "walls[0]", "must be a mapping"),
+    (_walls(dict(WALL, points=[[0, -3]])), "walls[0].points", "needs at least 2 points, got 1"),
+    (_walls(dict(WALL, points=[])), "walls[0].points", "needs at least 2 points, got 0"),
+    (_walls(dict(WALL, points="0 0 1 1")), "walls[0].points", "must be a list of [x, y] points"),
+    (_walls(WALL, dict(WALL, points=[[0, -3], [1, -3], [float("nan"), -3]])), "walls[1].points[2][0]",
+     "must be finite"),
+    (_walls(dict(WALL, points=[[0, -3], [1, -3, 0]])), "walls[0].points[1]", "must be a list of 2 numbers"),
+    (_walls(dict(WALL, points=[[0, -3], ["a", -3]])), "walls[0].points[1][0]", "must be a number"),
+    (_walls(dict(WALL, points=[[0, -3], [2, -3], [2, -3], [2, -5]])), "walls[0].points[2]",
+     "equals walls[0].points[1]: a zero-length segment"),
+    (_walls(dict(WALL, thickness=0)), "walls[0].thickness", "must be > 0"),
+    (_walls(dict(WALL, thickness=-0.1)), "walls[0].thickness", "must be > 0"),
+    (_walls(dict(WALL, margin=-0.01)), "walls[0].margin", "must be >= 0"),
+    (_walls(dict(WALL, margin=float("inf"))), "walls[0].margin", "must be finite"),
+    (_walls(dict(WALL, height=2.5)), "walls[0].height", "unknown field"),
+    (_walls({"points": [[0, -3], [1, -3]], "thickness": 0.2}), "walls[0].margin", "missing"),
+    (_walls(dict(WALL, points=[[0, -3], [2e4, -3]])), "walls[0].points[1]", "beyond params.inputs.max_abs_position"),
+    (_walls(dict(WALL, margin=500.0)), "walls[0].margin", "beyond params.inputs.max_size"),
+    (_walls(dict(WALL, margin=1.5)), "agents[0].start",
+     "footprint of bed1 at its start is 1.4 m from walls[0], less than its margin 1.5 m"),
+    (_walls(dict(WALL, points=[[1.35, -3.0], [1.35, 3.0]])), "agents[0].start", "footprint of bed1 at its start "
+     "is 0.25 m from walls[0], less than its margin 0.3 m"),
+    (_walls(dict(WALL, points=[[5.0, -3.0], [5.0, 3.0]])), "agents[0].goal",
+     "footprint of bed1 at its goal overlaps walls[0]"),
+    (_walls(WALL, dict(WALL, points=[[-9.0, 3.3], [9.0, 3.3]]), agents=(BED, dict(PERSON, controlled=False))),
+     "agents[1].start", "footprint of person at its start overlaps walls[1]"),
+    (_walls(dict(WALL, points=[[-9.0, 6.5], [9.0, 6.5]]), agents=(dict(
+        PERSON, controlled=False, path=[[0, 3, 0], [0, 6.4, 4]]),)), "agents[0].path",
+     "footprint of person at the end of its path overlaps walls[0]"),
+])
+def test_bad_walls(data, field, problem):
+    with pytest.raises(ConfigError) as e:
+        scenario_from_dict(data, "room.yaml")
+    msg = str(e.value)
+    assert msg.startswith(f"room.yaml: {field}: "), msg
+    assert problem in msg and "\n" not in msg
+
+
+def test_walls_are_optional_may_touch_and_cross_and_round_trip():
+    assert scenario_from_dict({"agents": [BED]}).walls == ()
+    assert scenario_from_dict({"agents": [BED], "walls": []}).walls == ()
+    assert scenario_from_dict({"agents": [BED], "walls": None}).walls == ()
+    assert "walls" not in scenario_to_dict(scenario_from_dict({"agents": [BED]}))  # the format before walls
+    crossing = dict(WALL, points=[[2.0, -4.0], [2.0, -1.55], [-2.5, -1.55], [-2.5, -4.0], [2.0, -4.0]])  # closed
+    table = dict(PERSON, controlled=False, start=[0.0, 1.7 + 0.3, 0.0])  # against the upper wall, touching it
+    upper = dict(WALL, points=[[-3.0, 1.6], [8.0, 1.6]], thickness=0.2, margin=0.9)
+    sc = scenario_from_dict({"agents": [dict(BED, goal=[5, 0, 0]), table], "walls": [WALL, crossing, upper]})
+    assert len(sc.walls) == 3 and sc.walls[1].closed and sc.walls[1].points_array.shape == (5, 2)
+    assert sc.walls[0].thickness == 0.2 and sc.walls[0].margin == 0.3
+    assert scenario_from_dict(scenario_to_dict(sc)) == sc
 
 
 def test_dt_bounds_are_inclusive_at_one_second():

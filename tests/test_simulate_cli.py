@@ -69,6 +69,8 @@ def test_runs_and_writes_the_trajectory_format(scenario_file, tmp_path, capsys):
     (lambda d: d["agents"][0].update(goal=[0, 3.5, 0]),
      "three.yaml: agents[0].goal: footprint of a at its goal overlaps agents[2] (person) (uncontrolled, it stays "
      "at its start)"),
+    (lambda d: d.update(walls=[dict(points=[[-9, 1.3], [9, 1.3]], thickness=0.2, margin=0.9)]),
+     "three.yaml: agents[0].start: footprint of a at its start is 0.7 m from walls[0], less than its margin 0.9 m"),
 ])
 def test_bad_input_exits_2_with_one_line_and_no_output(tmp_path, edit, message):
     data = yaml.safe_load(yaml.safe_dump(THREE))
