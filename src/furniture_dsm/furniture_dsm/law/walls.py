@@ -5,7 +5,7 @@ first), a ``thickness`` and a ``margin``. Its true shape is the union of one *ca
 segment: the segment's centreline thickened by ``thickness / 2`` on every side, with round ends
 (at a joint the capsules overlap, so a polyline is continuous and its outer corners are rounded).
 The law sees each capsule inflated by the margin (radius ``thickness / 2 + margin``), as it sees a
-body's footprint inflated by the body's margin (docs/interpretation.md #37-#40):
+body's footprint inflated by the body's margin (docs/interpretation.md #37-#42):
 
 - :func:`segment_field` (Sec II-B, Eq 4-5): Gamma = 1 + the distance to the inflated capsule
   outside (1 on it; as the rounded box of the bodies, law.shapes.rounded_box), ``1 + sd / radius``
