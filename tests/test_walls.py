@@ -380,3 +380,23 @@ def test_a_wall_across_a_beds_path_is_never_crossed(repo_root):
         assert m.wall_clearance > 0.0, algorithm
         if algorithm in ("safe-hdsm", "yield-hdsm"):
             assert m.wall_min_gamma >= 1.0, algorithm
+
+
+def test_the_field_tool_sees_the_walls(repo_root, tmp_path):
+    """furniture-field on a scene with walls: the agent's command is the simulator's first one (walls
+    included), and the point field keeps no velocity into a wall on its margin (Eq 8)."""
+    from furniture_sim.field import compute_field, point_field, scene_at_start
+    from furniture_sim.field_plot import draw_field
+    from furniture_sim.simulator import Simulation
+
+    scenario = load_scenario(repo_root / "config" / "scenarios" / "doorway.yaml")
+    params = load_params()
+    scene = scene_at_start(scenario, params, "bed")
+    assert scene.walls == scenario.walls
+    arrays = compute_field(scene, n=20)
+    np.testing.assert_array_equal(arrays.command.twist, Simulation(scenario, params).commands().twist)
+    assert arrays.wall_gamma.shape == (20, 20, 3)
+    on_margin = np.array([[-3.0, -0.1 - 0.8], [3.0, 0.1 + 0.8]])  # below and above the door's wall
+    v = point_field(scene, on_margin)
+    assert v[0, 1] <= 1e-9 and v[1, 1] >= -1e-9
+    assert draw_field(scene, arrays, tmp_path / "f.png", "doorway").stat().st_size > 10_000

@@ -7,7 +7,8 @@
 For the agent ``NAME`` and the instant (the scenario at its start poses, or a bag's state at time
 T), the picture shows each neighbour's footprint, its Gamma level sets as the agent's law sees it
 (the footprint inflated by the neighbour's margin, Sec II-B), the velocity field as streamlines,
-the agent's footprint, control points and goal, and the twist the law commands it.
+the agent's footprint, control points and goal, the scene's walls (with their margins), and the twist
+the law commands it.
 
 Which field the streamlines show (``--field``), both on a grid of positions ``x`` (map frame, m):
 
@@ -16,8 +17,9 @@ Which field the streamlines show (``--field``), both on a grid of positions ``x`
   the attractor toward the agent's goal position, ``f(x) = -k (x - x^a)`` bounded by the speed
   limit (Eq 1, 9, :func:`~furniture_dsm.law.kinematics.attractor_velocity`), modulated around the
   visible neighbours in their moving frame (their velocities at that instant), with the agent's
-  priority ratios (Eq 7); the result is not bounded again (along a neighbour it reaches about twice
-  the attractor's speed: lambda_e <= 2). It is the figure of the DSM papers, and exactly the linear
+  priority ratios (Eq 7), and around the walls (static, ratio 1: law.controller.with_walls); the
+  result is not bounded again (along a neighbour it reaches about twice the attractor's speed:
+  lambda_e <= 2). It is the figure of the DSM papers, and exactly the linear
   command that hdsm gives an agent whose one control point is its centre (below the speed limit;
   tested). For other bodies the law modulates each control point's own initial velocity this way
   (the rigid-body velocity of Eq 10, or under hdsm its own attractor), then fits one rigid motion
@@ -50,6 +52,7 @@ from furniture_dsm.law import Bodies, Command, Params, check_algorithm, compute_
 from furniture_dsm.law.kinematics import attractor_velocity
 from furniture_dsm.law.modulation import modulate_point
 from furniture_dsm.law.perception import in_range
+from furniture_dsm.law.walls import walls_field
 from furniture_dsm.scenario import Scenario, load_scenario, resolve_scenario
 
 from .outputs import check_output_file, run_tool, writing
@@ -88,7 +91,8 @@ class FieldScene:
         within ``params.perception.range_m`` if set).
     params : Params. algorithm : the law's name. t_s : the instant (s). origin : where the state
         comes from (``start`` or the bag). recorded_twist : (3,) the twist applied in the recorded
-        run from this instant (map frame), None for a scenario's start.
+        run from this instant (map frame), None for a scenario's start. walls : the scene's static
+        walls (Wall objects; empty without).
     """
 
     snapshot: Bodies
@@ -102,6 +106,7 @@ class FieldScene:
     t_s: float
     origin: str
     recorded_twist: Optional[np.ndarray] = None
+    walls: tuple = ()
 
     @property
     def neighbours(self) -> np.ndarray:
@@ -115,7 +120,7 @@ class FieldArrays:
 
     xs (G,), ys (G,) m; points (G, G, 2) m, map frame; gamma (G, G, M) each visible neighbour's
     Gamma; velocity (G, G, 2) m/s, map frame (the ``kind`` field); command: the agent's own
-    :class:`Command` at its pose (one row).
+    :class:`Command` at its pose (one row); wall_gamma (G, G, W) each wall's Gamma.
     """
 
     kind: str
@@ -125,6 +130,7 @@ class FieldArrays:
     gamma: np.ndarray
     velocity: np.ndarray
     command: Command
+    wall_gamma: Optional[np.ndarray] = None
 
 
 def _visible(snapshot: Bodies, agent: int, params: Params) -> np.ndarray:
@@ -156,7 +162,7 @@ def scene_at_start(scenario: Scenario, params: Params, agent: str, algorithm: Op
     i = _agent_index(names, [a.controlled for a in scenario.agents], agent, scenario.source)
     snapshot = sim.snapshot()
     return FieldScene(snapshot, tuple(a.footprint for a in scenario.agents), names, i, sim.goals[i].copy(),
-                      _visible(snapshot, i, params), params, sim.algorithm, 0.0, "start")
+                      _visible(snapshot, i, params), params, sim.algorithm, 0.0, "start", walls=scenario.walls)
 
 
 def published_priorities(messages, names: Sequence[str], time_s: float, default) -> np.ndarray:
@@ -220,14 +226,14 @@ def scene_from_trajectory(traj: Trajectory, params: Params, agent: str, time_s: 
     snapshot = Bodies.from_shapes(traj.footprints, traj.pose[k], seen, prio,
                                   params.convergence.symmetric_rectangle_heading)
     return FieldScene(snapshot, tuple(traj.footprints), names, i, traj.goal[i].copy(), _visible(snapshot, i, params),
-                      params, algorithm, float(t[k]), origin, traj.twist[k, i].copy())
+                      params, algorithm, float(t[k]), origin, traj.twist[k, i].copy(), walls=traj.walls)
 
 
 def agent_command(scene: FieldScene) -> Command:
     """The law's command of the agent at its pose (:func:`~furniture_dsm.law.compute_twists`, one row)."""
     i = scene.agent
     return compute_twists(scene.snapshot.take(np.array([i])), scene.goal[None], scene.snapshot, scene.visible[None],
-                          scene.params, scene.algorithm)
+                          scene.params, scene.algorithm, walls=scene.walls)
 
 
 def grid_points(extent, n: int):
@@ -266,18 +272,21 @@ def point_field(scene: FieldScene, points, field=None) -> np.ndarray:
 
     At each point x, ``modulate_point(attractor_velocity(x, x^a), Gamma_j(x), n_j(x), r_j(x), v_j,
     p_agent / p_j)`` (Eq 1, 9; Eq 2-5, 7 and the fusion): the law's kernels, called point by point on
-    the neighbours' field of :func:`neighbour_field` (``field``: it, if already computed at ``points``).
-    With no visible neighbour it is the attractor alone.
+    the neighbours' field of :func:`neighbour_field` (``field``: it, if already computed at ``points``)
+    and the walls' (after the neighbours, static, ratio 1, as the law takes them). With no visible
+    neighbour and no wall it is the attractor alone.
     """
     points = np.asarray(points, float)
     field = neighbour_field(scene, points) if field is None else field
-    m = len(scene.neighbours)
-    gamma = np.ascontiguousarray(field.gamma.reshape(-1, m))
-    normal = np.ascontiguousarray(field.normal.reshape(-1, m, 2))
-    reference = np.ascontiguousarray(field.reference.reshape(-1, m, 2))
+    walls = walls_field(points, scene.walls)
+    m = len(scene.neighbours) + len(scene.walls)
+    gamma = np.ascontiguousarray(np.concatenate((field.gamma, walls.gamma), -1).reshape(-1, m))
+    normal = np.ascontiguousarray(np.concatenate((field.normal, walls.normal), -2).reshape(-1, m, 2))
+    reference = np.ascontiguousarray(np.concatenate((field.reference, walls.reference), -2).reshape(-1, m, 2))
     b, prm = scene.snapshot, scene.params
-    velocity = np.ascontiguousarray(b.twist[scene.neighbours, :2])
-    ratio = np.ascontiguousarray(b.priority[scene.agent] / b.priority[scene.neighbours])
+    n_walls = len(scene.walls)
+    velocity = np.ascontiguousarray(np.vstack((b.twist[scene.neighbours, :2], np.zeros((n_walls, 2)))))
+    ratio = np.ascontiguousarray(np.r_[b.priority[scene.agent] / b.priority[scene.neighbours], np.ones(n_walls)])
     mod, lim = prm.modulation, prm.limits.max_linear_speed
     gx, gy = float(scene.goal[0]), float(scene.goal[1])
     flat = points.reshape(-1, 2)
@@ -301,7 +310,7 @@ def agent_field(scene: FieldScene, points) -> np.ndarray:
     copies = me.replace_state(pose=pose)
     visible = np.broadcast_to(scene.visible, (n, len(scene.visible)))
     cmd = compute_twists(copies, np.broadcast_to(scene.goal, (n, 3)), scene.snapshot, visible, scene.params,
-                         scene.algorithm)
+                         scene.algorithm, walls=scene.walls)
     return cmd.twist[:, :2].reshape(points.shape)
 
 
@@ -313,7 +322,8 @@ def compute_field(scene: FieldScene, kind: str = "point", extent=None, n: int = 
     xs, ys, points = grid_points(default_extent(scene) if extent is None else extent, n)
     field = neighbour_field(scene, points)
     velocity = point_field(scene, points, field) if kind == "point" else agent_field(scene, points)
-    return FieldArrays(kind, xs, ys, points, field.gamma, velocity, agent_command(scene))
+    return FieldArrays(kind, xs, ys, points, field.gamma, velocity, agent_command(scene),
+                       walls_field(points, scene.walls).gamma)
 
 
 # -- command line ---------------------------------------------------------------------------------------

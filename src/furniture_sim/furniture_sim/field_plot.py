@@ -28,6 +28,8 @@ STREAM_CMAP = "viridis"
 AGENT_COLOUR = "tab:red"
 NEIGHBOUR_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive",
                      "tab:cyan", "tab:gray")
+#: The walls' colour (their margins dotted in it).
+WALL_COLOUR = "0.45"
 #: A velocity arrow is the displacement over this time (s): 1 m of arrow per m/s.
 ARROW_TIME_S = 1.0
 #: Line widths (points) of the Gamma = 1 set (the inflated boundary) and of the other level sets.
@@ -88,6 +90,17 @@ def _neighbours(ax, scene, arrays) -> None:
         ax.annotate(scene.names[j], pose[:2], fontsize=SMALL_FONT, ha="center", va="center", zorder=5)
 
 
+def _walls(ax, scene, arrays) -> None:
+    """Each wall: grey, its margin (Gamma = 1) as a dotted contour."""
+    for w, wall in enumerate(scene.walls):
+        for poly in wall.outline():
+            ax.fill(poly[:, 0], poly[:, 1], color=WALL_COLOUR, lw=0, zorder=2)
+        g = arrays.wall_gamma[..., w]
+        if g.min() < 1.0 < g.max():
+            ax.contour(arrays.xs, arrays.ys, g, levels=[1.0], colors=[WALL_COLOUR], linewidths=LEVEL_WIDTH,
+                       linestyles="dotted", zorder=3)
+
+
 def _agent(ax, scene, arrays) -> None:
     """The agent: footprint, control points, goal (cross and dotted footprint), commanded twist (arrow)."""
     i = scene.agent
@@ -133,7 +146,10 @@ def draw_field(scene, arrays, path, scenario_name: str) -> Path:
     fig, ax = plt.subplots(figsize=FIGSIZE_IN, dpi=DPI, layout="constrained")
     try:
         inside = (arrays.gamma < 1.0).any(axis=-1)
+        if arrays.wall_gamma is not None and arrays.wall_gamma.shape[-1]:
+            inside |= (arrays.wall_gamma < 1.0).any(axis=-1)
         _streamlines(fig, ax, arrays, inside, scene.params.limits.max_linear_speed)
+        _walls(ax, scene, arrays)
         _neighbours(ax, scene, arrays)
         _agent(ax, scene, arrays)
         ax.text(0.01, 0.01, _twist_text(scene, arrays), transform=ax.transAxes, fontsize=SMALL_FONT, va="bottom",

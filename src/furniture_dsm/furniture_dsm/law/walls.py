@@ -36,8 +36,8 @@ from ..spec import Spec, check
 from .jit import njit
 
 __all__ = ["Wall", "PackedWalls", "NO_WALLS", "pack_walls", "wall_from_dict", "wall_to_dict", "WALL_FIELDS",
-           "segment_field", "wall_field", "box_segment_distance", "footprint_wall_distance", "capsule_outline",
-           "SEGMENT_COLUMNS"]
+           "segment_field", "wall_field", "walls_field", "box_segment_distance", "footprint_wall_distance",
+           "capsule_outline", "SEGMENT_COLUMNS"]
 
 #: The fields of a wall in a scenario file (all required: a wall's margin decides what touches it).
 WALL_FIELDS = (
@@ -221,6 +221,38 @@ def wall_field(px, py, segments, first, last):
         if sd < best_sd:
             best_g, best_sd, bnx, bny, brx, bry = g, sd, nx, ny, rx, ry
     return best_g, best_sd, bnx, bny, brx, bry
+
+
+@njit
+def _walls_field_flat(points, segments, start, gamma, sd, normal, reference):
+    for p in range(points.shape[0]):
+        for w in range(start.shape[0] - 1):
+            g, d, nx, ny, rx, ry = wall_field(points[p, 0], points[p, 1], segments, start[w], start[w + 1])
+            gamma[p, w] = g
+            sd[p, w] = d
+            normal[p, w, 0] = nx
+            normal[p, w, 1] = ny
+            reference[p, w, 0] = rx
+            reference[p, w, 1] = ry
+
+
+def walls_field(points, walls):
+    """Every wall's field at ``points`` (..., 2) (m, map frame): an
+    :class:`~furniture_dsm.law.shapes.ObstacleField` with ``gamma`` and ``sd`` (..., W), ``normal`` and
+    ``reference`` (..., W, 2), by the law's own :func:`wall_field`. ``walls``: Wall objects or
+    :class:`PackedWalls`."""
+    from .shapes import ObstacleField
+
+    packed = pack_walls(walls)
+    points = np.asarray(points, float)
+    flat = np.ascontiguousarray(points.reshape(-1, 2))
+    w = len(packed)
+    gamma, sd = np.empty((len(flat), w)), np.empty((len(flat), w))
+    normal, reference = np.empty((len(flat), w, 2)), np.empty((len(flat), w, 2))
+    _walls_field_flat(flat, packed.segments, packed.start, gamma, sd, normal, reference)
+    lead = points.shape[:-1]
+    return ObstacleField(gamma.reshape(*lead, w), sd.reshape(*lead, w), normal.reshape(*lead, w, 2),
+                         reference.reshape(*lead, w, 2))
 
 
 @njit(inline="always")
