@@ -186,7 +186,9 @@ class SimResult:
 
     ``steps`` integration steps were taken; ``converged`` is True when every controlled agent
     reached its goal; ``stopped_by`` names why the run ended (``converged``, ``max_steps``,
-    ``collision`` or ``standstill``); ``emergency_stops`` counts agent-steps with the stop active.
+    ``collision`` or ``standstill``); ``emergency_stops`` counts agent-steps with the stop active;
+    ``first_virtual_collision_step`` is the first step at which an agent's control point was inside
+    another agent's margin or a wall's (``Command.min_gamma < 1``), None if never.
     """
 
     trajectory: Trajectory

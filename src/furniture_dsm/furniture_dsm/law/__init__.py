@@ -6,7 +6,8 @@ Public entry points:
 - :class:`Params`, :func:`load_params` (params): every parameter, validated;
 - the footprint kinds (shapes): :class:`Shape`, :class:`Rectangle`, :class:`Circle`, the registry;
 - :data:`LAWS` (laws): the control laws by name, with the stages they run;
-- frames (angles, body <-> map twists) and urgency (yield-hdsm's progress watch).
+- frames (angles, body <-> map twists) and urgency (yield-hdsm's progress watch);
+- walls: :class:`Wall`, :func:`pack_walls` (static polylines every agent avoids, issue 26).
 
 Which module holds which equation: ``docs/architecture.md``.
 """
@@ -20,9 +21,11 @@ from .laws import ALGORITHMS, LAWS, RECOMMENDED_ALGORITHM, Law, law, resolve_law
 from .params import Params, check_algorithm, config_dir, load_params, param_specs, params_from_dict, params_to_dict
 from .shapes import (SHAPES, Circle, ObstacleField, Rectangle, Shape, footprint_distance, obstacle_field,
                      shape_from_dict, shapes_distance)
+from .walls import PackedWalls, Wall, pack_walls
 
 __all__ = ["Bodies", "Command", "compute_twists", "Params", "load_params", "params_from_dict", "params_to_dict",
            "param_specs", "check_algorithm", "config_dir", "LAWS", "ALGORITHMS", "RECOMMENDED_ALGORITHM", "Law", "law",
            "resolve_law", "Shape", "Rectangle", "Circle", "SHAPES", "shape_from_dict", "ObstacleField",
            "obstacle_field", "footprint_distance", "shapes_distance", "wrap_angle", "heading_error", "quaternion_yaw",
-           "rotate", "points_to_map", "body_to_map_twist", "map_to_body_twist", "advance_poses", "clip_twist"]
+           "rotate", "points_to_map", "body_to_map_twist", "map_to_body_twist", "advance_poses", "clip_twist", "Wall",
+           "PackedWalls", "pack_walls"]
