@@ -1,7 +1,7 @@
 # Parameters of the control law (furniture_dsm.params.Params). Values of the paper, Sec VII, and of
 # the team's reading notes on it (kept with the paper, outside this repository; docs/interpretation.md
 # says where each value comes from). Every field is validated on load; units in brackets.
-algorithm: safe-hdsm            # hdsm | drag-hdsm | safe-hdsm | yield-hdsm (recommended)
+law: safe-hdsm            # hdsm | drag-hdsm | safe-hdsm | yield-hdsm (recommended)
 modulation:                     # Eq 2-5, 7
   linear_gain: 1.0              # [1/s] f(x) = -k (x - x_a) (Eq 1, 9)
   gamma_floor: 0.001            # [-] smallest Gamma in (1/Gamma)^p inside an obstacle (bounds the repulsion)

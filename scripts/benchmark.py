@@ -13,7 +13,7 @@ Microseconds per agent-step for N = 3, 10, 30, 100 agents, each agent seeing all
 - each of ours also as a multiple of RVO2's core (``x core``: the stricter comparison; the issue's
   targets are 10x for swarm and 25x for single at N = 10).
 
-Usage: ``python scripts/benchmark.py [--algorithm safe-hdsm] [--json]``. With ``--json`` the last
+Usage: ``python scripts/benchmark.py [--law safe-hdsm] [--json]``. With ``--json`` the last
 line is ``{"per_agent_step_us": {"orca": {...}, "orca_core": {...}, "swarm": {...}, "single": {...}},
 "ratio": {"swarm": {...}, "single": {...}}}`` (ratios to ``orca_core``).
 The best of many short batches is reported: on a shared machine a few long batches are all hit by
@@ -30,7 +30,7 @@ import time
 
 import numpy as np
 
-from furniture_dsm.law import ALGORITHMS, Bodies, Rectangle, compute_twists, load_params
+from furniture_dsm.law import LAW_DESCRIPTIONS, Bodies, Rectangle, compute_twists, load_params
 from furniture_dsm.law.controller import warm_up
 
 SIZES = (3, 10, 30, 100)
@@ -104,14 +104,14 @@ def _orca(bodies: Bodies, goals: np.ndarray):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--algorithm", default="safe-hdsm", choices=list(ALGORITHMS))
+    ap.add_argument("--law", "--algorithm", dest="law", default="safe-hdsm", choices=list(LAW_DESCRIPTIONS))
     ap.add_argument("--json", action="store_true", help="print the JSON line last")
     args = ap.parse_args(argv)
     params = load_params()
     warm_up()
     rng = np.random.default_rng(0)
     out = {"orca": {}, "orca_core": {}, "swarm": {}, "single": {}}
-    print(f"control law {args.algorithm} vs ORCA (pyrvo): microseconds per agent-step (best of {BATCHES} "
+    print(f"control law {args.law} vs ORCA (pyrvo): microseconds per agent-step (best of {BATCHES} "
           f"batches), python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}")
     print(f"{'N':>5} {'orca':>9} {'(core)':>9} {'swarm':>9} {'x core':>7} {'single':>9} {'x core':>7}")
     for n in SIZES:
@@ -122,8 +122,8 @@ def main(argv=None) -> int:
         orca_step, orca_io = _orca(bodies, goals)
         t_orca = _time(orca_step) / n * 1e6
         t_do = max(t_orca - _time(orca_io) / n * 1e6, 0.0)  # RVO2's own share
-        t_swarm = _time(lambda: compute_twists(bodies, goals, bodies, visible, params, args.algorithm)) / n * 1e6
-        t_single = _time(lambda: compute_twists(me, goals[:1], others, vis1, params, args.algorithm)) * 1e6
+        t_swarm = _time(lambda: compute_twists(bodies, goals, bodies, visible, params, args.law)) / n * 1e6
+        t_single = _time(lambda: compute_twists(me, goals[:1], others, vis1, params, args.law)) * 1e6
         for key, value in (("orca", t_orca), ("orca_core", t_do), ("swarm", t_swarm), ("single", t_single)):
             out[key][str(n)] = round(value, 2)
         core = max(t_do, 1e-3)

@@ -67,10 +67,10 @@ def run(scenario, params, radius: float):
 
 def family(name: str, scenes: int):
     if name.startswith("ward"):
-        return [ward_scenario(int(name[4:]), algorithm="recommended")]
+        return [ward_scenario(int(name[4:]), law="recommended")]
     n = int(name[5:])
     paper = scene_config("paper")
-    return [random_scenario(7, n, i, paper, algorithm="recommended") for i in range(scenes)]
+    return [random_scenario(7, n, i, paper, law="recommended") for i in range(scenes)]
 
 
 def main(argv=None) -> int:

@@ -32,8 +32,8 @@ def scenes(n_random: int):
     out = []
     for family, seed in (("paper", 21), ("ours", 22)):
         config = scene_config(family)
-        out += [random_scenario(seed, 8, i, config, algorithm="recommended") for i in range(n_random)]
-    return out + [ward_scenario(20, algorithm="recommended", max_steps=700)]
+        out += [random_scenario(seed, 8, i, config, law="recommended") for i in range(n_random)]
+    return out + [ward_scenario(20, law="recommended", max_steps=700)]
 
 
 def main(argv=None) -> int:

@@ -84,7 +84,7 @@ def shuttle_scenario(n: int, track_m: float = 2.0, dt: float = 0.05) -> dict:
         sign = 1.0 if row % 2 == 0 else -1.0
         agents.append(dict(name=f"bed{i + 1}", shape="rectangle", length=2.0, width=1.0, margin=0.9,
                            start=[x, y, 0.0], goal=[x + sign * track_m, y, 0.0]))
-    return dict(dt=dt, max_steps=10_000_000, algorithm="safe-hdsm", agents=agents)
+    return dict(dt=dt, max_steps=10_000_000, law="safe-hdsm", agents=agents)
 
 
 class GoalShuttle(threading.Thread):
@@ -358,7 +358,7 @@ def table_row(n: int, per_process: int, rate: float, run_timeout_s: float, work:
     work.mkdir(parents=True)
     domain = 150 + (os.getpid() + n + per_process) % 50
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
-    data = ward_scenario_dict(n, dt=1.0 / rate, algorithm="recommended", max_steps=int(run_timeout_s * rate))
+    data = ward_scenario_dict(n, dt=1.0 / rate, law="recommended", max_steps=int(run_timeout_s * rate))
     scenario = work / "ward.yaml"
     scenario.write_text(yaml.safe_dump(data, sort_keys=False))
     plan = subprocess.run([sys.executable, "-m", "furniture_sim.run_support", "plan", str(scenario), "--params-out",

@@ -51,7 +51,7 @@ def ten_beds() -> dict:
                            start=[x, 0.0, math.pi / 2], goal=[12.0 - x, 9.0, math.pi / 2]))
         agents.append(dict(name=f"bed{i + 6}", shape="rectangle", length=2.0, width=1.0, margin=0.9,
                            start=[x + 1.5, 9.0, -math.pi / 2], goal=[10.5 - x, 0.0, -math.pi / 2]))
-    return dict(dt=0.05, max_steps=100000, algorithm="safe-hdsm", agents=agents)
+    return dict(dt=0.05, max_steps=100000, law="safe-hdsm", agents=agents)
 
 
 def cpu_seconds(pid: int) -> float | None:

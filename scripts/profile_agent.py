@@ -83,7 +83,7 @@ def _profile(args, work: Path) -> int:
     domain = args.domain if args.domain is not None else 150 + os.getpid() % 50
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
     scenario = work / "ward.yaml"
-    scenario.write_text(yaml.safe_dump(ward_scenario_dict(args.agents, dt=1.0 / args.rate, algorithm="recommended"),
+    scenario.write_text(yaml.safe_dump(ward_scenario_dict(args.agents, dt=1.0 / args.rate, law="recommended"),
                                        sort_keys=False))
     plan = subprocess.run([sys.executable, "-m", "furniture_sim.run_support", "plan", str(scenario), "--params-out",
                            str(work / "agents.yaml"), "--mode", "realtime"], capture_output=True, text=True, env=env)

@@ -25,7 +25,7 @@ def test_defaults_are_a_bed_holding_its_place():
     cfg = agent_config({"name": "bed1"})
     assert cfg.footprint == BED
     assert cfg.goal is None and cfg.priority == 1.0 and cfg.rate_hz == 20.0 and not cfg.lockstep
-    assert cfg.algorithm == load_params().algorithm
+    assert cfg.law == load_params().law
     assert [p.name for p in AGENT_PARAMETERS][0] == "name"
     assert all(p.doc and p.describe() for p in AGENT_PARAMETERS)
     assert {"length", "width", "radius"} <= {p.name for p in AGENT_PARAMETERS}  # every kind's dimensions
@@ -57,7 +57,7 @@ def test_circle_and_control_points():
     ({"lockstep": "yes"}, "lockstep", "must be true or false"),
     ({"odom_timeout_s": 0.0}, "odom_timeout_s", "must be > 0"),
     ({"discovery_period_s": -1}, "discovery_period_s", "must be > 0"),
-    ({"algorithm": "orca"}, "algorithm", "unknown algorithm 'orca'"),
+    ({"law": "orca"}, "law", "unknown law 'orca'"),
     ({"params_file": "/nonexistent.yaml"}, "params_file", "cannot read file"),
     ({"speed": 1.0}, "speed", "unknown parameter"),
 ])
@@ -331,8 +331,8 @@ def test_urgency_counts_skipped_states_with_their_time_and_never_rises_at_the_go
 
 
 def test_yield_hdsm_agents_track_urgency_others_do_not():
-    assert agent_config({"name": "b", "algorithm": "yield-hdsm"}).urgency
-    assert not agent_config({"name": "b", "algorithm": "safe-hdsm"}).urgency
+    assert agent_config({"name": "b", "law": "yield-hdsm"}).urgency
+    assert not agent_config({"name": "b", "law": "safe-hdsm"}).urgency
 
 
 @pytest.mark.parametrize("values, field", [

@@ -8,11 +8,11 @@ import pytest
 from io_faults import full_disk, listing
 
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.law import ALGORITHMS as DSM_ALGORITHMS
+from furniture_dsm.law import LAW_DESCRIPTIONS as DSM_LAWS
 from furniture_dsm.law import Params
 from furniture_sim.evaluation import cli as evaluation_cli
 from furniture_sim.evaluation import (ALIASES, COLUMNS, REGISTRY, Campaign, CampaignSettings, GeneratedScenes, Job,
-                                      ProcessExecutor, make_jobs, parse_agents, read_rows, resolve_algorithms,
+                                      ProcessExecutor, make_jobs, parse_agents, read_rows, resolve_laws,
                                       row_key, run_job, trajectory_path)
 from furniture_sim.evaluation.fig9 import aggregate, by_family
 from furniture_sim.evaluation.store import KEY_COLUMNS
@@ -71,8 +71,8 @@ def test_wall_times_go_to_their_own_file(tmp_path):
 
 
 def test_families_draw_different_scenes_with_the_same_keys(reference):
-    a = {(r["algorithm"], r["scenario"]): r["min_clearance_m"] for r in reference if r["scenes"] == "paper"}
-    b = {(r["algorithm"], r["scenario"]): r["min_clearance_m"] for r in reference if r["scenes"] == "ours"}
+    a = {(r["law"], r["scenario"]): r["min_clearance_m"] for r in reference if r["scenes"] == "paper"}
+    b = {(r["law"], r["scenario"]): r["min_clearance_m"] for r in reference if r["scenes"] == "ours"}
     assert set(a) == set(b) and a != b
     assert set(by_family(reference)) == {"paper", "ours"} and list(by_family(reference))[0] == "paper"
 
@@ -101,7 +101,7 @@ def test_results_file_is_sorted_and_complete_lines(tmp_path):
     assert text.endswith("\n")
     rows = list(csv.DictReader(text.splitlines()))
     order = list(REGISTRY)
-    keys = [(r["scenes"], order.index(r["algorithm"]), int(r["n_agents"]), int(r["scenario"])) for r in rows]
+    keys = [(r["scenes"], order.index(r["law"]), int(r["n_agents"]), int(r["scenario"])) for r in rows]
     assert keys == sorted(keys)
 
 
@@ -134,13 +134,13 @@ def test_saved_trajectory_is_the_measured_run(tmp_path):
 def test_aggregate_rates_follow_the_protocol():
     base = dict(scenes="paper", n_agents=3, seed=0, steps=10, stopped_by="x", min_clearance_m=1.0, min_gamma=2.0)
     rows = [
-        dict(base, algorithm="hdsm", scenario=0, converged=True, converged_position=True, virtual_collision=False,
+        dict(base, law="hdsm", scenario=0, converged=True, converged_position=True, virtual_collision=False,
              overlap=False, relative_distance=1.2),
-        dict(base, algorithm="hdsm", scenario=1, converged=True, converged_position=True, virtual_collision=True,
+        dict(base, law="hdsm", scenario=1, converged=True, converged_position=True, virtual_collision=True,
              overlap=False, relative_distance=3.0),
-        dict(base, algorithm="orca", scenario=0, converged=True, converged_position=True, virtual_collision=True,
+        dict(base, law="orca", scenario=0, converged=True, converged_position=True, virtual_collision=True,
              overlap=False, relative_distance=1.1),
-        dict(base, algorithm="orca", scenario=1, converged=False, converged_position=True, virtual_collision=True,
+        dict(base, law="orca", scenario=1, converged=False, converged_position=True, virtual_collision=True,
              overlap=True, relative_distance=1.5),
     ]
     cells = aggregate(rows)
@@ -165,14 +165,14 @@ def test_parse_agents_rejects(spec):
         parse_agents(spec)
 
 
-def test_algorithm_registry_and_aliases():
-    assert set(DSM_ALGORITHMS) <= set(REGISTRY) and "orca" in REGISTRY
+def test_law_registry_and_aliases():
+    assert set(DSM_LAWS) <= set(REGISTRY) and "orca" in REGISTRY
     assert all(a.description and a.failure in COLUMNS for a in REGISTRY.values())
-    assert resolve_algorithms("all") == tuple(REGISTRY)
-    assert resolve_algorithms("orca,dsm,hdsm") == ("orca", *DSM_ALGORITHMS)
+    assert resolve_laws("all") == tuple(REGISTRY)
+    assert resolve_laws("orca,dsm,hdsm") == ("orca", *DSM_LAWS)
     assert all(set(v) <= set(REGISTRY) for v in ALIASES.values())
-    with pytest.raises(ConfigError, match="unknown algorithm 'nope'"):
-        resolve_algorithms("hdsm,nope")
+    with pytest.raises(ConfigError, match="unknown law 'nope'"):
+        resolve_laws("hdsm,nope")
 
 
 # --- the command line --------------------------------------------------------------------------
@@ -184,7 +184,7 @@ def _cli(capsys, *argv):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--algorithms", "hdsm,magic"], "unknown algorithm"),
+    (["--laws", "hdsm,magic"], "unknown law"),
     (["--agents", "10-3"], "--agents"),
     (["--agents", "x"], "--agents"),
     (["--scenarios", "0"], "--scenarios"),
@@ -212,8 +212,8 @@ def test_unwritable_out_exits_2(tmp_path, capsys):
     assert code == 2 and "not a directory" in err
 
 
-def test_list_algorithms(capsys):
-    code, out, _ = _cli(capsys, "--list-algorithms")
+def test_list_laws(capsys):
+    code, out, _ = _cli(capsys, "--list-laws")
     assert code == 0
     lines = out.splitlines()
     for name, alg in REGISTRY.items():
@@ -222,7 +222,7 @@ def test_list_algorithms(capsys):
 
 def test_cli_campaign_report_and_resume(tmp_path, capsys):
     out = tmp_path / "camp"
-    argv = ["--agents", "3", "--scenarios", "1", "--algorithms", "hdsm,orca", "--max-steps", "30",
+    argv = ["--agents", "3", "--scenarios", "1", "--laws", "hdsm,orca", "--max-steps", "30",
             "--workers", "2", "--out", str(out), "--save-trajectories", "--no-progress"]
     code, stdout, err = _cli(capsys, *argv)
     assert code == 0, err
@@ -250,7 +250,7 @@ def test_cli_campaign_report_and_resume(tmp_path, capsys):
 def test_results_written_before_the_scenes_column_read_as_ours(tmp_path):
     """The committed campaign of the numpy law (no 'scenes', wall times in results.csv) stays readable."""
     legacy = tmp_path / "results.csv"
-    legacy.write_text("algorithm,n_agents,scenario,seed,converged,virtual_collision,overlap,relative_distance,steps,"
+    legacy.write_text("law,n_agents,scenario,seed,converged,virtual_collision,overlap,relative_distance,steps,"
                       "wall_time_s,converged_position,stopped_by,min_clearance_m,min_gamma\n"
                       "hdsm,3,0,0,1,0,0,1.01987,233,0.0482412,1,converged,1.53936,2.17447\n")
     (row,) = read_rows(legacy)
@@ -260,25 +260,25 @@ def test_results_written_before_the_scenes_column_read_as_ours(tmp_path):
         read_rows(legacy)
 
 
-def test_default_campaign_is_the_compared_algorithms_on_the_paper_family():
+def test_default_campaign_is_the_compared_laws_on_the_paper_family():
     """The paper's three, the recommended law and both ORCAs; the ablation soft-hdsm only when asked."""
     from furniture_sim.evaluation.cli import _parser
 
     args = _parser().parse_args([])
-    assert resolve_algorithms(args.algorithms) == tuple(a for a in REGISTRY if a != "soft-hdsm")
-    assert args.scenes == "paper" and "soft-hdsm" in resolve_algorithms("all")
-    assert resolve_algorithms("ablation") == ("hdsm", "soft-hdsm", "drag-hdsm")
+    assert resolve_laws(args.laws) == tuple(a for a in REGISTRY if a != "soft-hdsm")
+    assert args.scenes == "paper" and "soft-hdsm" in resolve_laws("all")
+    assert resolve_laws("ablation") == ("hdsm", "soft-hdsm", "drag-hdsm")
     settings = CampaignSettings(scenes=evaluation_cli.parse_scenes(args.scenes))
-    jobs, _ = make_jobs(settings, resolve_algorithms(args.algorithms), parse_agents(args.agents), int(args.scenarios))
+    jobs, _ = make_jobs(settings, resolve_laws(args.laws), parse_agents(args.agents), int(args.scenarios))
     assert len(jobs) == 6 * 8 * 100 and {j.scenes for j in jobs} == {"paper"}
 
 
 # --- output and input files of the command line: one line, exit 2, nothing left behind ------------------------
 
-LEGACY_RESULTS = ("algorithm,n_agents,scenario,seed,converged,virtual_collision,overlap,relative_distance,steps,"
+LEGACY_RESULTS = ("law,n_agents,scenario,seed,converged,virtual_collision,overlap,relative_distance,steps,"
                   "wall_time_s,converged_position,stopped_by,min_clearance_m,min_gamma\n"
                   "hdsm,3,0,0,1,0,0,1.01987,233,0.0482412,1,converged,1.53936,2.17447\n")
-SMALL = ["--agents", "3", "--scenarios", "1", "--algorithms", "hdsm", "--max-steps", "5", "--workers", "1",
+SMALL = ["--agents", "3", "--scenarios", "1", "--laws", "hdsm", "--max-steps", "5", "--workers", "1",
          "--no-progress"]
 
 
@@ -404,7 +404,7 @@ def test_the_progress_bar_counts_runs_and_its_eta_weighs_them_by_n():
 
 def test_fig9_keeps_coinciding_curves_visible_and_fits_the_d_bar_axis(repo_root):
     """Issue 25: four curves at 100 % hid each other and the D-bar axis ran to 2.75 for data under 1.35.
-    Now each algorithm has its own marker and a sideways shift, and the D-bar axis fits its boxes."""
+    Now each law has its own marker and a sideways shift, and the D-bar axis fits its boxes."""
     import matplotlib
 
     matplotlib.use("Agg")

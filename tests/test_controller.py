@@ -6,8 +6,8 @@ from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.law import (ALGORITHMS, LAWS, Bodies, Circle, Params, Rectangle, compute_twists, law, resolve_law,
-                               wrap_angle)
+from furniture_dsm.law import (LAW_DESCRIPTIONS, LAWS, Bodies, Circle, Params, Rectangle, compute_twists, law_of,
+                               resolve_law, wrap_angle)
 from furniture_dsm.law.laws import INITIAL_POINTS, STOP_EMERGENCY, STOP_NONE, STOP_ONE_SIDED
 from furniture_dsm.scenario import scenario_from_dict
 from furniture_sim.simulator import simulate
@@ -31,13 +31,13 @@ def bed_agent(name, start, goal, **kw):
 
 
 def test_laws_name_their_stages():
-    assert list(LAWS) == ["hdsm", "soft-hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm"] == list(ALGORITHMS)
-    assert law("hdsm").initial == INITIAL_POINTS and not law("hdsm").drag and not law("hdsm").safety
-    assert law("drag-hdsm").drag and not law("drag-hdsm").safety and law("drag-hdsm").stop == STOP_NONE
-    assert law("safe-hdsm").safety and law("safe-hdsm").stop == STOP_EMERGENCY and not law("safe-hdsm").urgency
-    assert law("recommended") is law("yield-hdsm")
-    assert law("yield-hdsm").stop == STOP_ONE_SIDED and law("yield-hdsm").urgency
-    with pytest.raises(ConfigError, match="x.yaml: algorithm: unknown algorithm 'orca'"):
+    assert list(LAWS) == ["hdsm", "soft-hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm"] == list(LAW_DESCRIPTIONS)
+    assert law_of("hdsm").initial == INITIAL_POINTS and not law_of("hdsm").drag and not law_of("hdsm").safety
+    assert law_of("drag-hdsm").drag and not law_of("drag-hdsm").safety and law_of("drag-hdsm").stop == STOP_NONE
+    assert law_of("safe-hdsm").safety and law_of("safe-hdsm").stop == STOP_EMERGENCY and not law_of("safe-hdsm").urgency
+    assert law_of("recommended") is law_of("yield-hdsm")
+    assert law_of("yield-hdsm").stop == STOP_ONE_SIDED and law_of("yield-hdsm").urgency
+    with pytest.raises(ConfigError, match="x.yaml: law: unknown law 'orca'"):
         resolve_law("orca", "x.yaml")
 
 
@@ -66,10 +66,10 @@ def test_output_shapes_and_no_agents():
 # --- behaviour -------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("algorithm", list(ALGORITHMS))
-def test_lone_bed_reaches_a_goal_6m_away_with_a_90_degree_turn(algorithm):
+@pytest.mark.parametrize("law", list(LAW_DESCRIPTIONS))
+def test_lone_bed_reaches_a_goal_6m_away_with_a_90_degree_turn(law):
     sc = scenario_from_dict({"agents": [bed_agent("bed", (0, 0, 0), (6, 0, np.pi / 2))]})
-    r = simulate(sc, P, algorithm)
+    r = simulate(sc, P, law)
     assert r.converged, r.stopped_by
     assert r.trajectory.t[-1] < 20.0
     end = r.trajectory.pose[-1, 0]
@@ -77,7 +77,7 @@ def test_lone_bed_reaches_a_goal_6m_away_with_a_90_degree_turn(algorithm):
     assert abs(wrap_angle(end[2] - np.pi / 2)) <= 0.1 or abs(wrap_angle(end[2] + np.pi / 2)) <= 0.1
 
 
-def _passage_yaw(algorithm):
+def _passage_yaw(law):
     """Heading of a bed when its centre crosses a 4.4 m passage between two chairs."""
     chair = dict(shape="rectangle", length=0.6, width=0.6, margin=0.6, controlled=False)
     sc = scenario_from_dict({"agents": [
@@ -85,7 +85,7 @@ def _passage_yaw(algorithm):
         dict(name="left", start=[0, 2.2, 0], **chair),
         dict(name="right", start=[0, -2.2, 0], **chair),
     ]})
-    r = simulate(sc, P, algorithm)
+    r = simulate(sc, P, law)
     x = r.trajectory.pose[:, 0, 0]
     k = int(np.argmax(x >= 0.0))
     assert x[k] >= 0.0, "the bed never reached the passage"
@@ -178,11 +178,11 @@ def _bodies(rows):
 
 
 @settings(max_examples=150, deadline=None)
-@given(scene, st.sampled_from(list(ALGORITHMS)))
-def test_commands_are_finite_and_within_limits(rows, algorithm):
+@given(scene, st.sampled_from(list(LAW_DESCRIPTIONS)))
+def test_commands_are_finite_and_within_limits(rows, law):
     bodies, goals = _bodies(rows)
     n = len(rows)
-    cmd = compute_twists(bodies, goals, bodies, ~np.eye(n, dtype=bool), P, algorithm)
+    cmd = compute_twists(bodies, goals, bodies, ~np.eye(n, dtype=bool), P, law)
     assert cmd.twist.shape == (n, 3)
     assert np.all(np.isfinite(cmd.twist))
     assert np.all(np.hypot(cmd.twist[:, 0], cmd.twist[:, 1]) <= P.limits.max_linear_speed + 1e-12)
@@ -190,10 +190,10 @@ def test_commands_are_finite_and_within_limits(rows, algorithm):
 
 
 @settings(max_examples=100, deadline=None)
-@given(scene, st.sampled_from(list(ALGORITHMS)), st.floats(-np.pi, np.pi), st.floats(-5, 5), st.floats(-5, 5))
+@given(scene, st.sampled_from(list(LAW_DESCRIPTIONS)), st.floats(-np.pi, np.pi), st.floats(-5, 5), st.floats(-5, 5))
 # a fresh clone's failure:
 @example([(0.0, 1.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, False, 0.01)], "drag-hdsm", -3.0, 1.0, 0.0)
-def test_rigid_motion_of_the_scene_rotates_the_commands(rows, algorithm, theta, tx, ty):
+def test_rigid_motion_of_the_scene_rotates_the_commands(rows, law, theta, tx, ty):
     """Symmetry: rotating and translating the whole scene rotates v and leaves omega unchanged, for every agent.
 
     The law's discontinuities (a rectangle moving exactly across its long axis has two drag headings, a
@@ -218,29 +218,29 @@ def test_rigid_motion_of_the_scene_rotates_the_commands(rows, algorithm, theta, 
     tw[:, 0], tw[:, 1] = (c * bodies.twist[:, 0] - s * bodies.twist[:, 1],
                           s * bodies.twist[:, 0] + c * bodies.twist[:, 1])
     moved = bodies.replace_state(pose=move(bodies.pose), twist=tw)
-    a = compute_twists(bodies, goals, bodies, vis, P, algorithm).twist
-    b = compute_twists(moved, move(goals), moved, vis, P, algorithm).twist
+    a = compute_twists(bodies, goals, bodies, vis, P, law).twist
+    b = compute_twists(moved, move(goals), moved, vis, P, law).twist
     expect = np.column_stack((c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1], a[:, 2]))
     # the law is equivariant for every agent: a circle has no drag heading to break a tie with (#34)
     np.testing.assert_allclose(b, expect, rtol=0, atol=1e-6)
 
 
 @settings(max_examples=60, deadline=None)
-@given(scene, st.sampled_from(list(ALGORITHMS)), st.randoms(use_true_random=False))
-def test_swarm_order_independence_and_single_agent_path(rows, algorithm, rnd):
+@given(scene, st.sampled_from(list(LAW_DESCRIPTIONS)), st.randoms(use_true_random=False))
+def test_swarm_order_independence_and_single_agent_path(rows, law, rnd):
     """Permuting agents permutes commands; one agent computed alone (the ROS node) equals the swarm path."""
     bodies, goals = _bodies(rows)
     n = len(rows)
     vis = ~np.eye(n, dtype=bool)
-    full = compute_twists(bodies, goals, bodies, vis, P, algorithm).twist
+    full = compute_twists(bodies, goals, bodies, vis, P, law).twist
     perm = np.array(rnd.sample(range(n), n))
     pb = bodies.take(perm)
-    permuted = compute_twists(pb, goals[perm], pb, vis, P, algorithm).twist
+    permuted = compute_twists(pb, goals[perm], pb, vis, P, law).twist
     np.testing.assert_array_equal(permuted, full[perm])  # to the last bit: neighbours in a canonical order
     i = 0
     others = np.arange(n) != i
     single = compute_twists(bodies.take(np.array([i])), goals[:1], bodies.take(others), np.ones((1, n - 1), bool), P,
-                            algorithm).twist
+                            law).twist
     np.testing.assert_array_equal(single[0], full[0])
 
 
@@ -275,18 +275,18 @@ def test_one_nan_obstacle_no_longer_disables_avoidance():
     me = Bodies.from_shapes([BED], [[0.0, 0.0, 0.0]])
     others = Bodies.from_shapes([BED, PERSON], [[3.2, 0.0, 0.0], [np.nan, 0.0, 0.0]])
     goal = np.array([[10.0, 0.0, 0.0]])
-    for algorithm in ALGORITHMS:
-        cmd = compute_twists(me, goal, others, np.ones((1, 2), bool), P, algorithm)
-        assert cmd.bad_input[0] and np.all(cmd.twist == 0.0), algorithm
-        ok = compute_twists(me, goal, others.take(np.array([0])), np.ones((1, 1), bool), P, algorithm)
-        assert not ok.bad_input[0] and ok.twist[0, 0] < 0.6, algorithm  # the valid bed alone is avoided
+    for law in LAW_DESCRIPTIONS:
+        cmd = compute_twists(me, goal, others, np.ones((1, 2), bool), P, law)
+        assert cmd.bad_input[0] and np.all(cmd.twist == 0.0), law
+        ok = compute_twists(me, goal, others.take(np.array([0])), np.ones((1, 1), bool), P, law)
+        assert not ok.bad_input[0] and ok.twist[0, 0] < 0.6, law  # the valid bed alone is avoided
     hidden = compute_twists(me, goal, others, np.array([[True, False]]), P, "safe-hdsm")
     assert not hidden.bad_input[0]  # an invisible body does not matter
 
 
 @settings(max_examples=150, deadline=None)
-@given(scene, st.sampled_from(list(ALGORITHMS)), st.sampled_from(FIELDS), BAD_VALUES, st.integers(0, 5))
-def test_any_bad_obstacle_field_gives_a_finite_command_that_approaches_nothing_faster(rows, algorithm, field,
+@given(scene, st.sampled_from(list(LAW_DESCRIPTIONS)), st.sampled_from(FIELDS), BAD_VALUES, st.integers(0, 5))
+def test_any_bad_obstacle_field_gives_a_finite_command_that_approaches_nothing_faster(rows, law, field,
                                                                                       value, pick):
     """Any NaN, infinite or absurd value in any field of one obstacle: the command is finite, within the
     limits, and approaches no valid obstacle faster than the command computed without the bad one."""
@@ -297,12 +297,12 @@ def test_any_bad_obstacle_field_gives_a_finite_command_that_approaches_nothing_f
     bad = _with_bad(bodies, j, field, value)
     me = bodies.take(np.array([0]))
     valid = np.array([k for k in range(1, n) if k != j], int)
-    cmd = compute_twists(me, goals[:1], bad.take(np.arange(1, n)), np.ones((1, n - 1), bool), P, algorithm)
+    cmd = compute_twists(me, goals[:1], bad.take(np.arange(1, n)), np.ones((1, n - 1), bool), P, law)
     assert np.all(np.isfinite(cmd.twist))
     v = cmd.twist[0]
     assert np.hypot(v[0], v[1]) <= P.limits.max_linear_speed + 1e-12 and abs(v[2]) <= P.limits.max_angular_speed
     assert cmd.bad_input[0], (field, value)  # never ignored: a half-NaN control point was taken as padding
-    ref = compute_twists(me, goals[:1], bodies.take(valid), np.ones((1, len(valid)), bool), P, algorithm).twist[0]
+    ref = compute_twists(me, goals[:1], bodies.take(valid), np.ones((1, len(valid)), bool), P, law).twist[0]
     for k in valid:  # approach speed toward each valid obstacle's centre
         d = bodies.pose[k, :2] - bodies.pose[0, :2]
         d = d / max(np.linalg.norm(d), 1e-12)

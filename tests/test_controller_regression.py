@@ -34,7 +34,7 @@ def _load():
 
 _DATA = _load()
 SCENES = [str(s) for s in _DATA["scenes"]]
-ALGORITHMS = [str(a) for a in _DATA["algorithms"]]
+LAW_NAMES = [str(a) for a in _DATA["algorithms"]]  # the file's key keeps the old spelling
 
 
 def unpack_bodies(a: np.ndarray) -> Bodies:
@@ -68,7 +68,7 @@ def test_data_covers_the_cases():
     """The stored scenes include what the optimised code must not break."""
     prefixes = {s.split("_")[0] for s in SCENES}
     assert {"swarm", "single", "empty"} <= prefixes
-    assert {"hdsm", "drag-hdsm", "safe-hdsm"} <= set(ALGORITHMS)
+    assert {"hdsm", "drag-hdsm", "safe-hdsm"} <= set(LAW_NAMES)
     sizes = {len(_DATA[f"{s}__goals"]) for s in SCENES}
     assert {1, 3, 10} <= sizes
     mins = np.concatenate([_DATA[f"{s}__expected"][0, :, 5] for s in SCENES])
@@ -83,9 +83,9 @@ def test_data_covers_the_cases():
 def test_compute_twists_matches_reference(name):
     agents, goals, obstacles, visible, params = _scene(name)
     expected = _DATA[f"{name}__expected"]
-    for i, algorithm in enumerate(ALGORITHMS):
+    for i, law in enumerate(LAW_NAMES):
         with np.errstate(divide="ignore", invalid="ignore"):  # "coincident": Gamma = 0 at a centre
-            cmd = compute_twists(agents, goals, obstacles, visible, params, algorithm)
+            cmd = compute_twists(agents, goals, obstacles, visible, params, law)
         assert isinstance(cmd, Command)
         n = len(agents)
         assert cmd.twist.shape == (n, 3) and cmd.twist.dtype == float
@@ -93,7 +93,7 @@ def test_compute_twists_matches_reference(name):
         assert cmd.safety_active.shape == (n,) and cmd.safety_active.dtype == bool
         assert cmd.min_gamma.shape == (n,)
         exp = expected[i]
-        np.testing.assert_allclose(cmd.twist, exp[:, :3], rtol=0, atol=ATOL, err_msg=f"{algorithm} twist")
-        np.testing.assert_array_equal(cmd.emergency_stop, exp[:, 3] > 0.5, err_msg=f"{algorithm} emergency_stop")
-        np.testing.assert_array_equal(cmd.safety_active, exp[:, 4] > 0.5, err_msg=f"{algorithm} safety_active")
-        np.testing.assert_allclose(cmd.min_gamma, exp[:, 5], rtol=0, atol=ATOL, err_msg=f"{algorithm} min_gamma")
+        np.testing.assert_allclose(cmd.twist, exp[:, :3], rtol=0, atol=ATOL, err_msg=f"{law} twist")
+        np.testing.assert_array_equal(cmd.emergency_stop, exp[:, 3] > 0.5, err_msg=f"{law} emergency_stop")
+        np.testing.assert_array_equal(cmd.safety_active, exp[:, 4] > 0.5, err_msg=f"{law} safety_active")
+        np.testing.assert_allclose(cmd.min_gamma, exp[:, 5], rtol=0, atol=ATOL, err_msg=f"{law} min_gamma")

@@ -25,7 +25,7 @@ pytestmark = pytest.mark.ros
 
 TOLERANCE_M = 1e-9
 
-MIXED = dict(dt=0.05, max_steps=400, algorithm="safe-hdsm", agents=[
+MIXED = dict(dt=0.05, max_steps=400, law="safe-hdsm", agents=[
     dict(name="bed1", shape="rectangle", length=2.0, width=1.0, margin=0.9, start=[0.0, 0.0, 0.0],
          goal=[6.0, 0.0, math.pi / 2]),
     dict(name="walker", shape="circle", radius=0.3, margin=0.5, priority=2.0, start=[6.0, 0.5, 0.0],

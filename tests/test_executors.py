@@ -13,7 +13,7 @@ from furniture_sim.evaluation import (Campaign, CampaignSettings, DaskExecutor, 
 pytest.importorskip("pyrvo")
 distributed = pytest.importorskip("distributed")
 
-# Both families, every algorithm, N = 3 and 4, 2 scenes each, 80 steps: 48 short runs.
+# Both families, every law, N = 3 and 4, 2 scenes each, 80 steps: 48 short runs.
 ARGS = ["--scenes", "paper,ours", "--agents", "3,4", "--scenarios", "2", "--max-steps", "80", "--no-progress"]
 
 

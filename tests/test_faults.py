@@ -660,15 +660,15 @@ def test_intruders_are_ignored_flagged_recorded_and_reported(ros, ros_domain, re
 # -- A. yield-hdsm over ROS -----------------------------------------------------------------------------------
 
 
-def _with_algorithm(src: Path, dst: Path, algorithm: str) -> Path:
+def _with_law(src: Path, dst: Path, law: str) -> Path:
     data = yaml.safe_load(src.read_text())
-    data["algorithm"] = algorithm
+    data["law"] = law
     dst.write_text(yaml.safe_dump(data, sort_keys=False))
     return dst
 
 
 def test_yield_hdsm_converges_on_three_beds_without_collision(ros, three_beds, tmp_path):
-    path = _with_algorithm(three_beds, tmp_path / "three_beds_yield.yaml", "yield-hdsm")
+    path = _with_law(three_beds, tmp_path / "three_beds_yield.yaml", "yield-hdsm")
     sim, agents = start_run(ros, path)
     assert all(a.config.urgency for a in agents.values())
     assert ros.spin_until(lambda: sim.done is not None, 90.0), sim.not_ready()
@@ -679,7 +679,7 @@ def test_yield_hdsm_converges_on_three_beds_without_collision(ros, three_beds, t
 
 
 def test_yield_hdsm_stalled_agent_publishes_its_urgency_and_neighbours_accept_it(ros):
-    stalled = _agent(ros, "bed1", **BED, goal=[20.0, 0.0, 0.0], algorithm="yield-hdsm", lockstep=True,
+    stalled = _agent(ros, "bed1", **BED, goal=[20.0, 0.0, 0.0], law="yield-hdsm", lockstep=True,
                      priority=2.0, discovery_period_s=0.1)
     other = _agent(ros, "bed2", **BED, goal=[0.0, 30.0, 0.0], lockstep=True, discovery_period_s=0.1)
     up = stalled.config.params.urgency

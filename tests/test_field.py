@@ -104,7 +104,7 @@ def test_agent_field_is_compute_twists_at_sample_points(three_beds):
         agent = Bodies.from_shapes([me], [[x, y, scene.snapshot.pose[scene.agent, 2]]],
                                    priority=[scene.snapshot.priority[scene.agent]])
         cmd = compute_twists(agent, scene.goal[None], others, np.ones((1, len(nb)), bool), scene.params,
-                             scene.algorithm)
+                             scene.law)
         np.testing.assert_allclose(arrays.velocity[r, c], cmd.twist[0, :2], rtol=0, atol=1e-12)
 
 
@@ -339,7 +339,7 @@ BAD = [
     (["--extent", "1", "0", "0", "1"], "error: --extent: must be finite with XMIN < XMAX and YMIN < YMAX, got 1 0 0 1"),
     (["--extent", "0", "1"], "error: argument --extent: expected 4 arguments"),
     (["--field", "gamma"], "error: argument --field: invalid choice: 'gamma'"),
-    (["--algorithm", "orca"], "error: --algorithm: unknown algorithm 'orca'"),
+    (["--law", "orca"], "error: --law: unknown law 'orca'"),
     (["--params", "missing.yaml"], "error: missing.yaml: cannot read file (No such file or directory)"),
     (["--bogus"], "error: unrecognized arguments: --bogus"),
 ]

@@ -174,8 +174,8 @@ FAMILY_ANSWER_EVERY = 5    # one state in five answered (as seen on 2 cores with
 
 def _family():
     paper = scene_config("paper")
-    return [ward_scenario(20, algorithm="recommended", max_steps=700)] + [
-        random_scenario(11, 8, i, paper, algorithm="recommended") for i in range(12)]
+    return [ward_scenario(20, law="recommended", max_steps=700)] + [
+        random_scenario(11, 8, i, paper, law="recommended") for i in range(12)]
 
 
 @pytest.fixture(scope="module")
@@ -207,7 +207,7 @@ def test_compensation_keeps_every_scene_of_the_family_clear(family_runs):
 
 def test_states_older_than_max_latency_stop_the_beds():
     params = load_params()
-    sc = ward_scenario(10, algorithm="recommended", max_steps=200)
+    sc = ward_scenario(10, law="recommended", max_steps=200)
     cfg = agent_config({"name": "bed1"})
     delay = int(math.ceil(cfg.max_latency_s / sc.dt)) + 2
     run = delayed_run(sc, params, delay_steps=delay, answer_every=1)

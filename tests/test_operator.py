@@ -17,12 +17,12 @@ BED = Rectangle(2.0, 1.0, 0.9)
 PERSON = Circle(0.3, 0.5)
 
 
-def _command(footprint, pose, goal, algorithm, neighbours=(), neighbour_poses=()):
+def _command(footprint, pose, goal, law, neighbours=(), neighbour_poses=()):
     me = Bodies.from_shapes([footprint], [pose])
     if neighbours:
         others = Bodies.from_shapes(list(neighbours), list(neighbour_poses))
-        return compute_twists(me, [goal], others, np.ones((1, len(others)), bool), P, algorithm)
-    return compute_twists(me, [goal], me, np.zeros((1, 1), bool), P, algorithm)
+        return compute_twists(me, [goal], others, np.ones((1, len(others)), bool), P, law)
+    return compute_twists(me, [goal], me, np.zeros((1, 1), bool), P, law)
 
 
 @given(x=st.floats(-50, 50), y=st.floats(-50, 50), yaw=st.floats(-math.pi, math.pi),
@@ -50,7 +50,7 @@ def test_the_virtual_goal_bounds_the_turn_below_a_half_turn():
     assert virtual_goal([1.0, 2.0, math.pi / 2], [0.5, 0.0, 0.0], 1.0, 3.0)[:2] == pytest.approx([1.0, 2.5])
 
 
-def _steered(algorithm, person_xy, twist_body, steps=160, dt=0.05):
+def _steered(law, person_xy, twist_body, steps=160, dt=0.05):
     """Roll a bed out for ``steps`` Euler steps, steered all along by the operator's ``twist_body`` at a
     person standing at ``person_xy``; returns the smallest Gamma of the person's margin at the bed's control
     points and of the bed's margin at the person's, and the bed's displacement (m, map)."""
@@ -62,24 +62,24 @@ def _steered(algorithm, person_xy, twist_body, steps=160, dt=0.05):
     worst = np.inf
     for _ in range(steps):
         goal = virtual_goal(pose, twist_body, P.modulation.linear_gain, P.drag.angular_gain)
-        cmd = _command(BED, pose, goal, algorithm, [PERSON], [person])
+        cmd = _command(BED, pose, goal, law, [PERSON], [person])
         pose = pose + dt * cmd.twist[0]
         g = snapshot_gamma(np.array([pose, person]), Bodies.from_shapes(fps, [pose, person]))
         worst = min(worst, float(g[0, 1]), float(g[1, 0]))
     return worst, pose[:2]
 
 
-@pytest.mark.parametrize("algorithm", ["safe-hdsm", "yield-hdsm"])
+@pytest.mark.parametrize("law", ["safe-hdsm", "yield-hdsm"])
 @settings(max_examples=30)  # each example is an 8 s roll-out (160 law calls)
 @given(bearing=st.floats(-0.6, 0.6), gap=st.floats(0.8, 3.0), speed=st.floats(0.2, 1.0),
        turn=st.floats(-0.3, 0.3))
-def test_an_operator_steering_at_a_person_never_breaches_the_margin(algorithm, bearing, gap, speed, turn):
+def test_an_operator_steering_at_a_person_never_breaches_the_margin(law, bearing, gap, speed, turn):
     """Impenetrability under shared control: whatever the operator does (straight at a person standing
     0.8-3 m beyond the margins, off the line by up to 0.6 rad, 0.2-1 m/s, turning), the law keeps every
     control point out of the other's margin (no virtual collision) for 8 s of steering."""
     reach = 1.0 + BED.margin + PERSON.radius  # the bed's front + its margin + the person's radius
     person = (reach + gap) * np.array([math.cos(bearing), math.sin(bearing)])
-    worst, _ = _steered(algorithm, person, [speed * math.cos(bearing), speed * math.sin(bearing), turn])
+    worst, _ = _steered(law, person, [speed * math.cos(bearing), speed * math.sin(bearing), turn])
     assert worst > 1.0
 
 

@@ -69,17 +69,17 @@ def _scene(rng, m):
 @settings(max_examples=60)
 @given(st.integers(0, 2**31 - 1), st.integers(1, 8), st.floats(3.0, 20.0),
        st.sampled_from(["hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm"]))
-def test_the_law_with_a_range_is_the_law_without_the_far_neighbours(seed, m, range_m, algorithm):
+def test_the_law_with_a_range_is_the_law_without_the_far_neighbours(seed, m, range_m, law):
     rng = np.random.default_rng(seed)
     bodies = _scene(rng, m)
     agent, others = bodies.take([0]), bodies.take(np.arange(1, m + 1))
     goal = np.array([[5.0, 1.0, 0.3]])
     params = load_params()
     near = np.hypot(*(others.pose[:, :2] - agent.pose[0, :2]).T) <= range_m
-    culled = compute_twists(agent, goal, others, np.ones((1, m), bool), _with_range(params, range_m), algorithm)
-    masked = compute_twists(agent, goal, others, near[None, :], params, algorithm)
+    culled = compute_twists(agent, goal, others, np.ones((1, m), bool), _with_range(params, range_m), law)
+    masked = compute_twists(agent, goal, others, near[None, :], params, law)
     removed = compute_twists(agent, goal, others.take(np.flatnonzero(near)), np.ones((1, int(near.sum())), bool),
-                             params, algorithm)
+                             params, law)
     np.testing.assert_array_equal(culled.twist, masked.twist)
     np.testing.assert_allclose(culled.twist, removed.twist, rtol=0, atol=1e-12)
     assert culled.emergency_stop[0] == removed.emergency_stop[0]
@@ -123,6 +123,6 @@ def test_the_simulator_refuses_a_range_shorter_than_contact():
 
 
 def test_a_ward_with_a_range_converges_without_overlap():
-    result = simulate(ward_scenario(10, algorithm="recommended"), _with_range(load_params(), 6.0))
+    result = simulate(ward_scenario(10, law="recommended"), _with_range(load_params(), 6.0))
     m = compute_metrics(result.trajectory, load_params())
     assert result.stopped_by == "converged" and not m.overlap

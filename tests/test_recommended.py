@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from furniture_dsm.law import Bodies, Rectangle, compute_twists
-from furniture_dsm.law import RECOMMENDED_ALGORITHM, Params, check_algorithm
+from furniture_dsm.law import RECOMMENDED_LAW, Params, check_law
 from furniture_sim.experiments import run_fig6, run_room
 from furniture_sim.generator import random_scenario
 from furniture_sim.metrics import compute_metrics
@@ -18,8 +18,8 @@ BED = Rectangle(2.0, 1.0, 0.9)
 
 
 def test_recommended_resolves():
-    assert RECOMMENDED_ALGORITHM == "yield-hdsm"
-    assert check_algorithm("recommended", "x", "algorithm") == "yield-hdsm"
+    assert RECOMMENDED_LAW == "yield-hdsm"
+    assert check_law("recommended", "x", "law") == "yield-hdsm"
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +27,7 @@ def fig6():
     return run_fig6(P)
 
 
-@pytest.mark.parametrize("law", ["safe-hdsm", RECOMMENDED_ALGORITHM])
+@pytest.mark.parametrize("law", ["safe-hdsm", RECOMMENDED_LAW])
 def test_person_priority_widens_the_clearance_by_20_percent_under_the_safety_module(fig6, law):
     """Fig 6 with the person's priority high: >= 20 % more clearance than with equal priorities, and the
     bed still arrives without touching the chair (no control point in the chair's margin either)."""

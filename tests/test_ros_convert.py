@@ -84,19 +84,19 @@ def test_goal_from_pose_stamped():
         rc.goal_from_pose_stamped(nan)
 
 
-@pytest.mark.parametrize("footprint, priority, algorithm", [
+@pytest.mark.parametrize("footprint, priority, law", [
     (Rectangle(2.0, 1.0, 0.9), 1.0, "yield-hdsm"),
     (Rectangle(1.0, 0.6, 0.0, [(0.3, 0.1)]), 2.5, "safe-hdsm"),
     (Circle(0.3, 0.4), 0.5, ""),
 ])
-def test_description_round_trip_through_the_wire(footprint, priority, algorithm):
+def test_description_round_trip_through_the_wire(footprint, priority, law):
     gid = bytes(range(3, 3 + rc.GID_BYTES))
-    msg = rc.description_msg("bed1", footprint, priority, algorithm, stamp_ns=1_500_000_000, cmd_vel_gid=gid)
+    msg = rc.description_msg("bed1", footprint, priority, law, stamp_ns=1_500_000_000, cmd_vel_gid=gid)
     assert msg.protocol_version == rc.PROTOCOL_VERSION == AgentDescription.PROTOCOL_VERSION
     assert msg.header.frame_id == "bed1/base_link" and rc.stamp_to_ns(msg.header.stamp) == 1_500_000_000
     assert msg.shape == footprint.kind and list(msg.dimension_names) == list(footprint.dimension_names())
     back = deserialize_message(serialize_message(msg), AgentDescription)
-    assert rc.description_from_msg(back, "bed1") == (footprint, priority, algorithm, gid)
+    assert rc.description_from_msg(back, "bed1") == (footprint, priority, law, gid)
     assert rc.description_from_msg(rc.description_msg("bed1", footprint, priority), "bed1").cmd_vel_gid == b""
 
 
@@ -119,7 +119,7 @@ def _bad(**change):
     (dict(priority=float("nan")), "priority"),
     (dict(control_points=[Point(x=float("nan"))]), "control_points[0][0]"),
     (dict(control_points=[Point()] * (rc.MAX_CONTROL_POINTS + 1)), "control_points"),
-    (dict(algorithm="x" * (rc.MAX_ALGORITHM_CHARS + 1)), "algorithm"),
+    (dict(law="x" * (rc.MAX_LAW_CHARS + 1)), "law"),
     (dict(cmd_vel_publisher_gid=b"\x01\x02"), "cmd_vel_publisher_gid"),
 ])
 def test_bad_description_names_its_field(change, field):
@@ -232,7 +232,7 @@ def test_message_size_is_checked_before_parsing(kind):
 def test_real_messages_are_far_below_the_size_limits():
     """The limits leave room: the largest description and footprint this repository can make."""
     many = Rectangle(2.0, 1.0, 0.9, [(0.01 * i, 0.0) for i in range(rc.MAX_CONTROL_POINTS)])
-    desc = rc.description_msg("a_long_agent_name_bed_0001", many, 1.0, "x" * rc.MAX_ALGORITHM_CHARS,
+    desc = rc.description_msg("a_long_agent_name_bed_0001", many, 1.0, "x" * rc.MAX_LAW_CHARS,
                               cmd_vel_gid=bytes(rc.GID_BYTES))
     assert len(serialize_message(desc)) < rc.MAX_MESSAGE_BYTES["description"] / 4
     for footprint in (many, Circle(0.3, 0.4)):

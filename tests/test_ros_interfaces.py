@@ -140,7 +140,7 @@ def test_an_outside_node_gets_typed_descriptions(run):
         assert msg.header.frame_id == f"{name}/base_link"
         assert (msg.shape, list(msg.dimension_names)) == ("rectangle", ["length", "width"])
         assert msg.algorithm and msg.priority > 0
-        footprint, _priority, _algorithm, gid = rc.description_from_msg(msg, name)
+        footprint, _priority, _law, gid = rc.description_from_msg(msg, name)
         assert len(gid) == rc.GID_BYTES  # the agent announces its cmd_vel publisher
         assert len(footprint.control_points) == len(msg.control_points) >= 1
     assert outsider.hashes["/bed1/description"] == type_hash("furniture_msgs/msg/AgentDescription")

@@ -97,8 +97,8 @@ def test_description_and_footprint_are_latched(ros):
     probe.create_subscription(AgentDescription, "/bed1/description", lambda m: got.__setitem__("d", m), LATCHED_QOS)
     probe.create_subscription(PolygonStamped, "/bed1/footprint", lambda m: got.__setitem__("f", m), LATCHED_QOS)
     assert ros.spin_until(lambda: len(got) == 2, 10.0)
-    footprint, priority, algorithm, gid = rc.description_from_msg(got["d"], "bed1")
-    assert footprint == agent.config.footprint and priority == 2.5 and algorithm == agent.config.algorithm
+    footprint, priority, law, gid = rc.description_from_msg(got["d"], "bed1")
+    assert footprint == agent.config.footprint and priority == 2.5 and law == agent.config.law
     # the publisher the agent drives with, as the graph knows it
     assert gid == agent.cmd_vel_gid and [bytes(i.endpoint_gid) for i in
                                          probe.get_publishers_info_by_topic("/bed1/cmd_vel")] == [gid]
@@ -235,7 +235,7 @@ def test_lockstep_agent_waits_for_every_neighbour_state(ros):
     (dict(control_points=[0.4, 0.0, -0.4]), "control_points"),
     (dict(priority=0.0), "priority"),
     (dict(rate=0.0), "rate"),
-    (dict(algorithm="rvo"), "algorithm"),
+    (dict(law="rvo"), "law"),
     (dict(params_file="/no/such/params.yaml"), "params_file"),
 ])
 def test_bad_parameter_is_rejected_with_its_field(ros, params, field):

@@ -32,7 +32,7 @@ def test_params_roundtrip():
     ({"limits": {"max_linear_speed": "fast"}}, "limits.max_linear_speed", "must be a number"),
     ({"drag": {"alpha": 0}}, "drag.alpha", "must be > 0"),
     ({"drag": {"beta": 1}}, "drag.beta", "unknown field"),
-    ({"algorithm": "rrt"}, "algorithm", "unknown algorithm"),
+    ({"law": "rrt"}, "law", "unknown law"),
     ({"modulation": {"tail_effect": "no"}}, "modulation.tail_effect", "must be true or false"),
     ({"modulation": 3}, "modulation", "must be a mapping"),
 ])
@@ -55,7 +55,7 @@ def test_bad_params_file(tmp_path):
 
 def test_scenario_defaults():
     sc = scenario_from_dict({"agents": [BED, PERSON]})
-    assert sc.dt == 0.05 and sc.max_steps == 1000 and sc.algorithm == "safe-hdsm"
+    assert sc.dt == 0.05 and sc.max_steps == 1000 and sc.law == "safe-hdsm"
     person = sc.agent("person")
     assert person.goal == person.start  # passive: holds its place
     assert person.priority == 1.0 and person.controlled
@@ -134,7 +134,7 @@ def _with(i, **changes):
     ({"agents": [dict(PERSON, controlled=False, path=[[0, 3, 0], [5.2, 0.3, 6]]), BED]}, "agents[1].goal",
      "footprint of bed1 at its goal overlaps agents[0] (person) at the end of its path"),
     ({"agents": [BED], "max_steps": 2.5}, "max_steps", "integer"),
-    ({"agents": [BED], "algorithm": "orca2"}, "algorithm", "unknown algorithm"),
+    ({"agents": [BED], "law": "orca2"}, "law", "unknown law"),
     ({"agents": [BED], "walls": []}, "walls", "unknown field"),
     ([1, 2], "(top level)", "must be a mapping"),
 ])

@@ -59,23 +59,23 @@ def test_a_directory_is_every_scenario_file_in_it(scene_dir):
 def test_directory_jobs_skip_what_orca_cannot_run(scene_dir):
     settings = CampaignSettings(scenes=parse_scenes(str(scene_dir)))
     jobs, left_out = make_jobs(settings, ("safe-hdsm", "orca"), (3,), 100)
-    safe = [j for j in jobs if j.algorithm == "safe-hdsm"]
+    safe = [j for j in jobs if j.law == "safe-hdsm"]
     assert len(safe) == 4 and {j.scenes for j in jobs} == {"my_scenes"}  # --agents and --scenarios do not apply
     skipped = {line.split("/")[1].split(" ")[0] for line in left_out}
     assert "assistive_room.yaml" in skipped and all(line.startswith("orca: my_scenes/") for line in left_out)
-    assert len([j for j in jobs if j.algorithm == "orca"]) == 4 - len(left_out)
+    assert len([j for j in jobs if j.law == "orca"]) == 4 - len(left_out)
 
 
 def test_cli_evaluates_a_directory(scene_dir, tmp_path, capsys):
     out = tmp_path / "camp"
-    code = cli.main(["--scenes", f"ours,{scene_dir}", "--agents", "3", "--scenarios", "1", "--algorithms",
+    code = cli.main(["--scenes", f"ours,{scene_dir}", "--agents", "3", "--scenarios", "1", "--laws",
                      "safe-hdsm,orca", "--max-steps", "40", "--workers", "1", "--out", str(out), "--no-progress"])
     _, err = capsys.readouterr()
     assert code == 0, err
     assert "note: orca: my_scenes/assistive_room.yaml left out: agents not controlled (person)" in err
     rows = read_rows(out / "results.csv")
     mine = [r for r in rows if r["scenes"] == "my_scenes"]
-    assert ({r["scene_file"] for r in mine if r["algorithm"] == "safe-hdsm"}
+    assert ({r["scene_file"] for r in mine if r["law"] == "safe-hdsm"}
             == set(DirectoryScenes.load(scene_dir).files))
     assert {(r["scene_file"], r["n_agents"]) for r in mine} >= {("circles.yml", 2), ("assistive_room.yaml", 7)}
     assert {r["scenes"] for r in rows} == {"ours", "my_scenes"}

@@ -273,7 +273,7 @@ def test_lockstep_standstill_under_yield_hdsm_waits_for_the_urgency_and_restarts
     from furniture_sim.simulator import Simulation
 
     data = yaml.safe_load(yaml.safe_dump(ONE_BED))
-    data.update(algorithm="yield-hdsm", max_steps=10_000)
+    data.update(law="yield-hdsm", max_steps=10_000)
     data["agents"][0]["goal"] = [10.0, 0.0, 0.0]
     scenario, params = scenario_from_dict(data), load_params()
     reference = Simulation(scenario, params)

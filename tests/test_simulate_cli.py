@@ -60,7 +60,7 @@ def test_runs_and_writes_the_trajectory_format(scenario_file, tmp_path, capsys):
     (lambda d: d["agents"][1].update(length=-1), "three.yaml: agents[1].length: must be > 0"),
     (lambda d: d["agents"][2].update(shape="blob"), "three.yaml: agents[2].shape: unknown shape 'blob'"),
     (lambda d: d["agents"][0].update(start=[4, -0.4, 0]), "three.yaml: agents[1].start: footprint overlaps agents[0]"),
-    (lambda d: d.update(algorithm="magic"), "three.yaml: algorithm: unknown algorithm 'magic'"),
+    (lambda d: d.update(law="magic"), "three.yaml: law: unknown law 'magic'"),
     (lambda d: d["agents"][0].update(margin=float("nan")), "three.yaml: agents[0].margin: must be finite"),
     (lambda d: d.update(dt=1000000), "three.yaml: dt: must be <= 1, got 1000000"),
     (lambda d: d.update(dt=1.5), "three.yaml: dt: must be <= 1, got 1.5"),
@@ -182,9 +182,9 @@ def test_an_unreadable_scenario_is_one_line(tmp_path, capsys):
         f"error: {tmp_path / 'bin.yaml'}: not UTF-8 text (byte 0xff at offset 9)"]
 
 
-def test_bad_algorithm_option(scenario_file, capsys):
-    assert main([str(scenario_file), "--algorithm", "nope"]) == 2
-    assert capsys.readouterr().err.strip().startswith("error: --algorithm: unknown algorithm 'nope'")
+def test_bad_law_option(scenario_file, capsys):
+    assert main([str(scenario_file), "--law", "nope"]) == 2
+    assert capsys.readouterr().err.strip().startswith("error: --law: unknown law 'nope'")
 
 
 def test_missing_file_and_bad_output_dir(tmp_path, scenario_file, capsys):

@@ -194,7 +194,7 @@ def test_an_agent_dead_before_the_start_stops_the_script_at_once(repo_root, ros_
 def test_agents_started_by_hand_with_scenario_take_their_body_from_it_and_the_run_converges(ros, three_beds):
     """One body, one geometry without copying it: agents started by hand with only ``name`` and ``scenario``
     (``agent_node --ros-args -p name:=bed1 -p scenario:=three_beds``) take their footprint, margin, control
-    points, priority, goal, algorithm and rate from the scenario; the simulator of that scenario starts (no
+    points, priority, goal, law and rate from the scenario; the simulator of that scenario starts (no
     refusal) and every bed arrives."""
     from rclpy.parameter import Parameter
 
@@ -208,7 +208,7 @@ def test_agents_started_by_hand_with_scenario_take_their_body_from_it_and_the_ru
         if a.controlled:
             cfg = agents[a.name].config
             assert (cfg.footprint, cfg.priority, cfg.goal) == (a.footprint, a.priority, tuple(a.goal)), a.name
-            assert cfg.algorithm == scenario.algorithm and cfg.rate_hz == pytest.approx(1.0 / scenario.dt)
+            assert cfg.law == scenario.law and cfg.rate_hz == pytest.approx(1.0 / scenario.dt)
     with NodeProcess("furniture_sim.node.sim_node", {"scenario": three_beds, "mode": "realtime",
                                                      "startup_timeout_s": 60.0}) as sim:
         assert ros.spin_until(lambda: sim.proc.poll() is not None, 120.0), sim.log()

@@ -15,7 +15,7 @@ def test_ten_beds_is_the_shipped_ward(repo_root):
         np.testing.assert_allclose(a.start, b.start, atol=1e-4)
         np.testing.assert_allclose(a.goal, b.goal, atol=1e-4)
         assert a.footprint == b.footprint
-    assert (ward.dt, ward.algorithm) == (shipped.dt, shipped.algorithm)
+    assert (ward.dt, ward.law) == (shipped.dt, shipped.law)
 
 
 @pytest.mark.parametrize("n", [8, 30, 100])

@@ -5,7 +5,7 @@
 # door on the right after 16 s.
 dt: 0.05
 max_steps: 1200
-algorithm: yield-hdsm
+law: yield-hdsm
 agents:
   - {name: bed, shape: rectangle, length: 2.0, width: 1.0, margin: 0.9, start: [-3.5, 2.0, 0.0], goal: [3.0, -1.8, 1.5708]}
   - {name: table1, shape: rectangle, length: 1.2, width: 0.8, margin: 0.6, start: [1.5, 2.2, 0.0], goal: [-3.0, -2.0, 0.0]}

@@ -2,7 +2,7 @@
 # every agent has priority 1. Run with drag-hdsm (`furniture-eval --experiments`).
 dt: 0.05
 max_steps: 400
-algorithm: drag-hdsm
+law: drag-hdsm
 agents:
   - name: bed
     shape: rectangle

@@ -4,7 +4,7 @@
 # (`furniture-eval --experiments` reports how far each passive agent was pushed).
 dt: 0.05
 max_steps: 600
-algorithm: drag-hdsm
+law: drag-hdsm
 agents:
   - name: bed
     shape: rectangle

@@ -3,7 +3,7 @@
 # simulated time); the default of scripts/run_scenario.sh until config/scenarios/ward.yaml exists.
 dt: 0.05
 max_steps: 600
-algorithm: safe-hdsm
+law: safe-hdsm
 agents:
   - name: bed1
     shape: rectangle

@@ -3,7 +3,7 @@
 # Each bed is an independent agent; margins 0.9 m as in Sec VII-D. Converges in ~20 s with safe-hdsm.
 dt: 0.05
 max_steps: 1000
-algorithm: safe-hdsm
+law: safe-hdsm
 agents:
 - name: bed1
   shape: rectangle

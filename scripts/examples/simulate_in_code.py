@@ -20,7 +20,7 @@ from furniture_sim.simulator import simulate
 
 BED = {"shape": "rectangle", "length": 2.0, "width": 1.0, "margin": 0.9}
 SCENE = {
-    "dt": 0.05, "max_steps": 800, "algorithm": "yield-hdsm",  # the recommended law
+    "dt": 0.05, "max_steps": 800, "law": "yield-hdsm",  # the recommended law
     "agents": [
         {"name": "bed1", **BED, "start": [-3.0, 0.5, 0.0], "goal": [3.0, 0.5, 0.0]},
         {"name": "bed2", **BED, "start": [3.0, -0.5, 3.14159], "goal": [-3.0, -0.5, 3.14159]},
@@ -38,7 +38,7 @@ params = load_params()
 scenario = scenario_from_dict(SCENE, source="simulate_in_code")  # raises ConfigError naming a bad field
 result = simulate(scenario, params)
 m = compute_metrics(result.trajectory, params)
-print(f"{scenario.algorithm}: converged {'yes' if result.converged else 'no'} after {result.steps} steps "
+print(f"{scenario.law}: converged {'yes' if result.converged else 'no'} after {result.steps} steps "
       f"({result.steps * scenario.dt:.2f} s simulated), ended by {result.stopped_by}")
 print(f"min clearance {m.min_clearance:.3f} m between footprints, relative distance {m.relative_distance:.3f} "
       f"(path / straight line, Eq 17), virtual collisions {m.virtual_collision_steps} steps")

@@ -6,7 +6,7 @@ Run from the repository root when the law's behaviour changes on purpose (and sa
     .venv/bin/python tests/data/make_controller_regression.py
 
 ``tests/test_controller_regression.py`` then checks that ``compute_twists`` still gives the
-same outputs (to 1e-12) for all three algorithms. The file stores the scene arrays (both
+same outputs (to 1e-12) for all three laws. The file stores the scene arrays (both
 ``Bodies`` packed by :func:`pack_bodies`, the goals, the visibility mask, the parameters as
 JSON) next to the expected outputs, so the test does not depend on how the scenes were drawn
 (nor on ``config/params.yaml``).
@@ -31,7 +31,7 @@ import numpy as np
 from furniture_dsm.law import Bodies, Circle, Params, Rectangle, compute_twists, params_to_dict
 
 OUT = Path(__file__).resolve().with_name("controller_regression.npz")
-ALGORITHMS = ("hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm")
+LAW_NAMES = ("hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm")
 
 BED = Rectangle(2.0, 1.0, 0.9)
 TABLE = Circle(0.3, 0.6)
@@ -170,16 +170,16 @@ def main() -> int:
         data[f"{name}__visible"] = np.asarray(visible, bool)
         data[f"{name}__params"] = np.array(params_json.index(pj))
         out = []
-        for algorithm in ALGORITHMS:
+        for law in LAW_NAMES:
             with np.errstate(divide="ignore", invalid="ignore"):  # "coincident": Gamma = 0 at a centre
-                cmd = compute_twists(agents, goals, obstacles, visible, params, algorithm)
+                cmd = compute_twists(agents, goals, obstacles, visible, params, law)
             out.append(np.column_stack((cmd.twist, cmd.emergency_stop, cmd.safety_active, cmd.min_gamma)))
-        data[f"{name}__expected"] = np.stack(out)  # (algorithm, n, 6): twist, stop, safety, min_gamma
+        data[f"{name}__expected"] = np.stack(out)  # (law, n, 6): twist, stop, safety, min_gamma
     data["scenes"] = np.array(names)
-    data["algorithms"] = np.array(list(ALGORITHMS))
+    data["algorithms"] = np.array(list(LAW_NAMES))
     data["params"] = np.array(params_json)
     np.savez_compressed(OUT, **data)
-    print(f"wrote {OUT} ({len(names)} scenes x {len(ALGORITHMS)} algorithms)")
+    print(f"wrote {OUT} ({len(names)} scenes x {len(LAW_NAMES)} laws)")
     return 0
 
 

@@ -4,7 +4,7 @@ Schema (YAML; optional fields with their defaults)::
 
     dt: 0.05                 # [s] integration step, in (0, 1]
     max_steps: 1000          # steps before the run stops unconverged, >= 1
-    algorithm: safe-hdsm     # hdsm | drag-hdsm | safe-hdsm
+    law: safe-hdsm     # hdsm | drag-hdsm | safe-hdsm
     agents:                  # at least one
       - name: bed1           # unique; letters, digits, '_' (used in ROS topic names)
         shape: rectangle     # rectangle | circle
@@ -39,7 +39,8 @@ from typing import Any, Mapping, Optional, Sequence
 import numpy as np
 
 from .errors import ConfigError, read_yaml
-from .law import LAWS, SHAPES, Shape, check_algorithm, config_dir, shape_from_dict, shapes_distance
+from .law import LAWS, SHAPES, Shape, check_law, config_dir, shape_from_dict, shapes_distance
+from .law.laws import law_key
 from .law.bodies import PRIORITY_SPEC
 from .law.shapes import shape_class
 from .law.shapes.base import MARGIN_SPEC
@@ -60,13 +61,13 @@ DEFAULT_DT = 0.05
 #: between two checks of the run.
 MAX_DT = 1.0
 DEFAULT_MAX_STEPS = 1000
-DEFAULT_ALGORITHM = "safe-hdsm"
+DEFAULT_LAW = "safe-hdsm"
 
 #: The top-level fields of a scenario file.
 SCENARIO_FIELDS = (
     Spec("dt", "float", DEFAULT_DT, "s", "integration step", gt=0.0, le=MAX_DT),
     Spec("max_steps", "int", DEFAULT_MAX_STEPS, "-", "steps before the run stops unconverged", ge=1),
-    Spec("algorithm", "str", DEFAULT_ALGORITHM, "-", "the control law: " + " | ".join(LAWS) + " (or recommended)"),
+    Spec("law", "str", DEFAULT_LAW, "-", "the control law: " + " | ".join(LAWS) + " (or recommended)"),
     Spec("agents", "floats", None, "-", "the agents (at least one)"),
 )
 #: The fields of an agent (besides its shape's dimensions, which its kind declares).
@@ -126,12 +127,12 @@ class AgentSpec:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario: time step, step budget, algorithm and agents."""
+    """A validated scenario: time step, step budget, law and agents."""
 
     agents: tuple
     dt: float = DEFAULT_DT
     max_steps: int = DEFAULT_MAX_STEPS
-    algorithm: str = DEFAULT_ALGORITHM
+    law: str = DEFAULT_LAW
     source: str = "scenario"
 
     @property
@@ -197,8 +198,8 @@ def scenario_from_dict(data: Any, source: str = "scenario", inputs: Optional[Inp
     if not isinstance(data, Mapping):
         raise ConfigError(source, "(top level)", "must be a mapping with an 'agents' list")
     top = check_mapping([s for s in SCENARIO_FIELDS if s.name != "agents"],
-                        {k: v for k, v in data.items() if k != "agents"}, source)
-    algorithm = check_algorithm(top["algorithm"], source, "algorithm")
+                        law_key({k: v for k, v in data.items() if k != "agents"}, source), source)
+    law = check_law(top["law"], source, "law")
     agents_raw = data.get("agents")
     if not isinstance(agents_raw, (list, tuple)) or len(agents_raw) == 0:
         raise ConfigError(source, "agents", "must be a non-empty list")
@@ -216,7 +217,7 @@ def scenario_from_dict(data: Any, source: str = "scenario", inputs: Optional[Inp
             check_state(pose, (0.0, 0.0, 0.0), bounds, source, f"agents[{i}].{field}.")
     _check_starts_apart(agents, source)
     _check_goals_apart(agents, source)
-    return Scenario(agents=agents, dt=top["dt"], max_steps=top["max_steps"], algorithm=algorithm, source=source)
+    return Scenario(agents=agents, dt=top["dt"], max_steps=top["max_steps"], law=law, source=source)
 
 
 def _overlapping_pairs(footprints: Sequence[Shape], poses: np.ndarray, pairs: tuple) -> np.ndarray:
@@ -296,7 +297,7 @@ def scenario_to_dict(scenario: Scenario) -> dict:
         if a.path is not None:
             d["path"] = [list(p) for p in a.path]
         agents.append(d)
-    return {"dt": scenario.dt, "max_steps": scenario.max_steps, "algorithm": scenario.algorithm, "agents": agents}
+    return {"dt": scenario.dt, "max_steps": scenario.max_steps, "law": scenario.law, "agents": agents}
 
 
 def scenario_dirs() -> list[Path]:
@@ -349,7 +350,7 @@ def default_scenario_path() -> Path:
 
 def agent_node_parameters(scenario: Scenario, name: str, source: str = "scenario") -> dict:
     """The agent node parameters of the controlled agent ``name`` of ``scenario``: its body (shape,
-    dimensions, margin, control points), priority, goal, the scenario's algorithm and its rate (1/dt),
+    dimensions, margin, control points), priority, goal, the scenario's law and its rate (1/dt),
     as the agent takes them (``agent_node -p scenario:=...``; ``run_scenario.sh``'s parameters file).
 
     Raises
@@ -364,4 +365,4 @@ def agent_node_parameters(scenario: Scenario, name: str, source: str = "scenario
     d = agent.footprint.to_dict()
     return {**{k: v for k, v in d.items() if k != "control_points"}, "priority": float(agent.priority),
             "control_points": [float(v) for xy in agent.footprint.control_points for v in xy],
-            "goal": [float(v) for v in agent.goal], "algorithm": scenario.algorithm, "rate": 1.0 / scenario.dt}
+            "goal": [float(v) for v in agent.goal], "law": scenario.law, "rate": 1.0 / scenario.dt}

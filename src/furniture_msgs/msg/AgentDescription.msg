@@ -32,7 +32,8 @@ geometry_msgs/Point[] control_points
 # Effective priority gamma^s of Eq 7, > 0 (yield-hdsm raises it while the agent makes no progress).
 float64 priority
 
-# The control law the agent runs (furniture_dsm.law.ALGORITHMS, e.g. "yield-hdsm").
+# The control law the agent runs (a name of furniture_dsm.law.LAWS, e.g. "yield-hdsm"). The field keeps
+# the old spelling of "law" so that clients and recorded bags of this interface stay valid.
 string algorithm
 
 # The GID of the publisher this agent sends its /<name>/cmd_vel commands with (rmw_gid_t data, 16

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.law import ALGORITHMS, check_algorithm, load_params
+from furniture_dsm.law import LAW_DESCRIPTIONS, check_law, load_params
 
 from .metrics import compute_metrics, inside_margin
 from .outputs import check_output_file, run_tool, writing
@@ -52,7 +52,8 @@ def summary_line(name: str, result, metrics) -> str:
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="furniture-simulate", description=__doc__.splitlines()[0])
     p.add_argument("scenario", help="scenario YAML file (schema in README)")
-    p.add_argument("--algorithm", help=f"one of {', '.join(ALGORITHMS)} (default: the scenario's)")
+    p.add_argument("--law", "--algorithm", dest="law",
+                   help=f"one of {', '.join(LAW_DESCRIPTIONS)} (default: the scenario's; --algorithm: old spelling)")
     p.add_argument("--params", help="parameter YAML (default: config/params.yaml)")
     p.add_argument("--out", help="write the trajectory here (.npz)")
     p.add_argument("--plot", help="draw the trajectories here (.png)")
@@ -68,14 +69,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 def _main(args) -> int:
     params = load_params(args.params)
     scenario = load_scenario(args.scenario, params.inputs)
-    algorithm = check_algorithm(args.algorithm, "--algorithm", "") if args.algorithm else scenario.algorithm
+    law = check_law(args.law, "--law", "") if args.law else scenario.law
     if args.max_steps is not None and args.max_steps < 1:
         raise ConfigError("--max-steps", "", "must be >= 1")
     # every output checked before the run: a bad --plot costs no run and leaves no --out file
     out = check_output_file(args.out, "--out", ".npz")
     plot = check_output_file(args.plot, "--plot", ".png")
     start = time.perf_counter()
-    result = simulate(scenario, params, algorithm, max_steps=args.max_steps)
+    result = simulate(scenario, params, law, max_steps=args.max_steps)
     wall = time.perf_counter() - start
     metrics = compute_metrics(result.trajectory, params)
     inside = inside_margin(result.trajectory, params)
@@ -86,8 +87,8 @@ def _main(args) -> int:
         from .plotting import plot_trajectory
 
         with writing("--plot", plot):
-            plot_trajectory(result.trajectory, plot, title=f"{Path(args.scenario).name} - {algorithm}")
-    print(summary_line(f"{Path(args.scenario).name} [{algorithm}]", result, metrics) + f" wall={wall:.2f} s")
+            plot_trajectory(result.trajectory, plot, title=f"{Path(args.scenario).name} - {law}")
+    print(summary_line(f"{Path(args.scenario).name} [{law}]", result, metrics) + f" wall={wall:.2f} s")
     if inside:
         print(f"note: {_INSIDE_MARGIN_NOTE[inside]}")
     return 0

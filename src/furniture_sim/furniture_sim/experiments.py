@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from furniture_dsm.law import RECOMMENDED_ALGORITHM, Params, config_dir
+from furniture_dsm.law import RECOMMENDED_LAW, Params, config_dir
 
 from .evaluation.provenance import code_hash, version_line
 from .families import (DragHeadingSweep, families_markdown, passive_push, run_drag_family, run_drag_heading_sweep,
@@ -90,7 +90,7 @@ def _draw(ax, traj: Trajectory, title: str) -> None:
 
 
 #: Laws compared on Fig 6 (issue: priorities must survive the safety module).
-FIG6_ALGORITHMS = ("drag-hdsm", "safe-hdsm", RECOMMENDED_ALGORITHM)
+FIG6_ALGORITHMS = ("drag-hdsm", "safe-hdsm", RECOMMENDED_LAW)
 
 
 @dataclass(frozen=True)
@@ -268,7 +268,7 @@ def _markdown(f6: Fig6Result, f7: Fig7Result) -> str:
 
 #: The assistive room of Fig 1 (a person walks through while the furniture rearranges).
 ROOM_SCENARIO = "assistive_room.yaml"
-ROOM_ALGORITHMS = ("safe-hdsm", RECOMMENDED_ALGORITHM)
+ROOM_ALGORITHMS = ("safe-hdsm", RECOMMENDED_LAW)
 
 
 @dataclass(frozen=True)

@@ -109,15 +109,15 @@ def priority_family(n: int = 36, seed: int = 1, priority: bool = True) -> list[S
     return out
 
 
-def simulate_mixed(scenario: Scenario, params: Params, algorithms: dict, default: str) -> Trajectory:
-    """Run ``scenario`` with a law per agent (``algorithms``: name -> law; others ``default``).
+def simulate_mixed(scenario: Scenario, params: Params, laws: dict, default: str) -> Trajectory:
+    """Run ``scenario`` with a law per agent (``laws``: name -> law; others ``default``).
 
     The same two-phase step as :func:`~furniture_sim.simulator.simulate` (every agent decides from one
     snapshot, then all move; :func:`~furniture_sim.simulator.run` of a :class:`Simulation` given the laws);
     it ends when every controlled agent has converged or at ``scenario.max_steps``.
     """
-    laws = [algorithms.get(a.name, default) for a in scenario.agents]
-    return run(Simulation(scenario, params, default, laws=laws), scenario, stop_when_still=False).trajectory
+    per_body = [laws.get(a.name, default) for a in scenario.agents]
+    return run(Simulation(scenario, params, default, laws=per_body), scenario, stop_when_still=False).trajectory
 
 
 def passive_push(traj: Trajectory, names: Sequence[str]) -> np.ndarray:

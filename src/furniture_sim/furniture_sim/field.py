@@ -26,7 +26,7 @@ Which field the streamlines show (``--field``), both on a grid of positions ``x`
   contact too (tested).
 - ``agent``: the linear velocity ``(vx, vy)`` that :func:`~furniture_dsm.law.compute_twists`
   commands the whole agent with its centre at ``x``, its heading, goal and priority unchanged and
-  the neighbours as they are: the full law (every stage of the algorithm, the limits included).
+  the neighbours as they are: the full law (every stage of the law, the limits included).
 
 Neither field is a trajectory: the neighbours are frozen at the instant, and in ``agent`` the heading.
 
@@ -46,7 +46,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.law import Bodies, Command, Params, check_algorithm, compute_twists, law, load_params, obstacle_field
+from furniture_dsm.law import Bodies, Command, Params, check_law, compute_twists, law_of, load_params, obstacle_field
 from furniture_dsm.law.kinematics import attractor_velocity
 from furniture_dsm.law.modulation import modulate_point
 from furniture_dsm.law.perception import in_range
@@ -86,7 +86,7 @@ class FieldScene:
     footprints : (N,) Shape. names : (N,) str. agent : index of the agent in them.
     goal : (3,) the agent's goal pose, map frame. visible : (N,) bool, its neighbours (not itself;
         within ``params.perception.range_m`` if set).
-    params : Params. algorithm : the law's name. t_s : the instant (s). origin : where the state
+    params : Params. law : the law's name. t_s : the instant (s). origin : where the state
         comes from (``start`` or the bag). recorded_twist : (3,) the twist applied in the recorded
         run from this instant (map frame), None for a scenario's start.
     """
@@ -98,7 +98,7 @@ class FieldScene:
     goal: np.ndarray
     visible: np.ndarray
     params: Params
-    algorithm: str
+    law: str
     t_s: float
     origin: str
     recorded_twist: Optional[np.ndarray] = None
@@ -147,16 +147,16 @@ def _agent_index(names: Sequence[str], controlled: Sequence[bool], agent: str, s
     return i
 
 
-def scene_at_start(scenario: Scenario, params: Params, agent: str, algorithm: Optional[str] = None) -> FieldScene:
+def scene_at_start(scenario: Scenario, params: Params, agent: str, law: Optional[str] = None) -> FieldScene:
     """The scene of ``scenario`` at its start: the first snapshot of the in-process simulator
     (:class:`~furniture_sim.simulator.Simulation`: start poses, at rest, scripted bodies on their
     path at t = 0, the base priorities)."""
-    sim = Simulation(scenario, params, algorithm)
+    sim = Simulation(scenario, params, law)
     names = tuple(scenario.names)
     i = _agent_index(names, [a.controlled for a in scenario.agents], agent, scenario.source)
     snapshot = sim.snapshot()
     return FieldScene(snapshot, tuple(a.footprint for a in scenario.agents), names, i, sim.goals[i].copy(),
-                      _visible(snapshot, i, params), params, sim.algorithm, 0.0, "start")
+                      _visible(snapshot, i, params), params, sim.law_name, 0.0, "start")
 
 
 def published_priorities(messages, names: Sequence[str], time_s: float, default) -> np.ndarray:
@@ -195,7 +195,7 @@ def row_at(t, time_s: float) -> int:
     return int(np.searchsorted(t, time_s + TIME_TOLERANCE_S, side="right")) - 1
 
 
-def scene_from_trajectory(traj: Trajectory, params: Params, agent: str, time_s: float, algorithm: str,
+def scene_from_trajectory(traj: Trajectory, params: Params, agent: str, time_s: float, law: str,
                           priority=None, origin: str = "bag") -> FieldScene:
     """The scene of a recorded run at its last row at or before ``time_s`` (s).
 
@@ -220,14 +220,14 @@ def scene_from_trajectory(traj: Trajectory, params: Params, agent: str, time_s: 
     snapshot = Bodies.from_shapes(traj.footprints, traj.pose[k], seen, prio,
                                   params.convergence.symmetric_rectangle_heading)
     return FieldScene(snapshot, tuple(traj.footprints), names, i, traj.goal[i].copy(), _visible(snapshot, i, params),
-                      params, algorithm, float(t[k]), origin, traj.twist[k, i].copy())
+                      params, law, float(t[k]), origin, traj.twist[k, i].copy())
 
 
 def agent_command(scene: FieldScene) -> Command:
     """The law's command of the agent at its pose (:func:`~furniture_dsm.law.compute_twists`, one row)."""
     i = scene.agent
     return compute_twists(scene.snapshot.take(np.array([i])), scene.goal[None], scene.snapshot, scene.visible[None],
-                          scene.params, scene.algorithm)
+                          scene.params, scene.law)
 
 
 def grid_points(extent, n: int):
@@ -301,7 +301,7 @@ def agent_field(scene: FieldScene, points) -> np.ndarray:
     copies = me.replace_state(pose=pose)
     visible = np.broadcast_to(scene.visible, (n, len(scene.visible)))
     cmd = compute_twists(copies, np.broadcast_to(scene.goal, (n, 3)), scene.snapshot, visible, scene.params,
-                         scene.algorithm)
+                         scene.law)
     return cmd.twist[:, :2].reshape(points.shape)
 
 
@@ -333,7 +333,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--png", required=True, help="write the picture here (.png)")
     p.add_argument("--bag", help="a bag of a run of SCENARIO (rosbag2 directory or .mcap); needs --time")
     p.add_argument("--time", type=float, help="s: the instant of the bag (its last state at or before)")
-    p.add_argument("--algorithm", help="the law (default: the scenario's)")
+    p.add_argument("--law", "--algorithm", dest="law", help="the law (default: the scenario's)")
     p.add_argument("--params", help="parameter YAML (default: the bag's /params, else config/params.yaml)")
     p.add_argument("--field", choices=FIELDS, default="point",
                    help="point: the modulated velocity of a point (default); agent: the whole agent's command")
@@ -361,7 +361,7 @@ def _check_options(args) -> None:
                                               f"{' '.join(f'{v:g}' for v in args.extent)}")
 
 
-def _bag_scene(args, scenario: Scenario, algorithm: str, params: Params) -> FieldScene:
+def _bag_scene(args, scenario: Scenario, law: str, params: Params) -> FieldScene:
     """The scene of ``--bag`` at ``--time``: the run's own footprints, goals, params (its ``/params``
     unless ``--params`` is given; ``params`` otherwise) and, under a law with urgency, its published
     priorities."""
@@ -383,10 +383,10 @@ def _bag_scene(args, scenario: Scenario, algorithm: str, params: Params) -> Fiel
         except Exception as exc:  # noqa: BLE001 - any decoding failure of the recorded /params
             raise ConfigError("--bag", "", f"{bag}: unreadable /params ({type(exc).__name__}); give --params") from None
     priority = None
-    if law(algorithm).urgency:  # the priorities published up to the row drawn (recorded on arrival: to a step)
+    if law_of(law).urgency:  # the priorities published up to the row drawn (recorded on arrival: to a step)
         row_s = float(traj.t[row_at(traj.t, args.time)])
         priority = published_priorities(bag_messages(bag), [str(n) for n in traj.names], row_s, traj.priority)
-    return scene_from_trajectory(traj, params, args.agent, args.time, algorithm, priority, origin=bag.name)
+    return scene_from_trajectory(traj, params, args.agent, args.time, law, priority, origin=bag.name)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -405,18 +405,18 @@ def _main(args) -> int:
     params = load_params(args.params)
     scenario = load_scenario(resolve_scenario(args.scenario, "SCENARIO", ""), params.inputs)
     _agent_index(scenario.names, [a.controlled for a in scenario.agents], args.agent, scenario.source)
-    algorithm = check_algorithm(args.algorithm, "--algorithm", "") if args.algorithm else scenario.algorithm
+    law = check_law(args.law, "--law", "") if args.law else scenario.law
     if args.bag is None:
-        scene = scene_at_start(scenario, params, args.agent, algorithm)
+        scene = scene_at_start(scenario, params, args.agent, law)
     else:
-        scene = _bag_scene(args, scenario, algorithm, params)
+        scene = _bag_scene(args, scenario, law, params)
     arrays = compute_field(scene, args.field, args.extent, args.grid)
     from .field_plot import draw_field
 
     with writing("--png", png):
         draw_field(scene, arrays, png, Path(args.scenario).name)
     v = arrays.command.twist[0]
-    print(f"{png}: {scene.names[scene.agent]} at t = {scene.t_s:.2f} s ({scene.origin}), {scene.algorithm}: "
+    print(f"{png}: {scene.names[scene.agent]} at t = {scene.t_s:.2f} s ({scene.origin}), {scene.law}: "
           f"v = ({v[0]:.3f}, {v[1]:.3f}) m/s, omega = {v[2]:.3f} rad/s")
     return 0
 

@@ -145,7 +145,7 @@ def draw_field(scene, arrays, path, scenario_name: str) -> Path:
         ax.set_ylabel("y [m] (map)")
         ax.legend(loc="upper right", fontsize=SMALL_FONT)
         ax.set_title(f"{scenario_name}: {scene.names[scene.agent]} at t = {scene.t_s:.2f} s ({scene.origin}), "
-                     f"{scene.algorithm}\n{FIELD_CAPTIONS[arrays.kind]}\ncontours: Gamma of each neighbour (its "
+                     f"{scene.law}\n{FIELD_CAPTIONS[arrays.kind]}\ncontours: Gamma of each neighbour (its "
                      "footprint inflated by its margin), as the law sees it", fontsize=SMALL_FONT + 1)
         return save_atomically(fig, path, dpi=DPI)
     finally:

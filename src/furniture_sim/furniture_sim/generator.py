@@ -294,7 +294,7 @@ def sample_poses(rng: np.random.Generator, n: int, config: SceneConfig) -> np.nd
 
 
 def random_scenario_dict(seed: int, n_agents: int, index: int, config: SceneConfig = GeneratorConfig(),
-                         algorithm: str = "safe-hdsm") -> dict:
+                         law: str = "safe-hdsm") -> dict:
     """The scenario mapping (the YAML schema of :mod:`furniture_dsm.scenario`) of one random scenario
     of ``config``'s family (default ``ours``).
 
@@ -318,11 +318,11 @@ def random_scenario_dict(seed: int, n_agents: int, index: int, config: SceneConf
         }
         for i in range(n_agents)
     ]
-    return {"dt": config.dt_s, "max_steps": int(config.max_steps), "algorithm": algorithm, "agents": agents}
+    return {"dt": config.dt_s, "max_steps": int(config.max_steps), "law": law, "agents": agents}
 
 
 def random_scenario(seed: int, n_agents: int, index: int, config: SceneConfig = GeneratorConfig(),
-                    algorithm: str = "safe-hdsm") -> Scenario:
+                    law: str = "safe-hdsm") -> Scenario:
     """Random scenario ``index`` of size ``n_agents`` under ``seed``, validated into a :class:`Scenario`."""
-    data = random_scenario_dict(seed, n_agents, index, config, algorithm)
+    data = random_scenario_dict(seed, n_agents, index, config, law)
     return scenario_from_dict(data, source=f"random({config.family}, seed={seed}, n={n_agents}, index={index})")

@@ -8,7 +8,7 @@
 ``plan`` finds the scenario (a file, or a name such as ``ward``:
 :func:`furniture_dsm.scenario.resolve_scenario`), validates it (exit 2, one line
 ``error: FILE: FIELD: PROBLEM``), writes a ROS 2 parameters file with one section per controlled
-agent (``/<name>/agent``: footprint, priority, goal, algorithm, lockstep) and prints the controlled
+agent (``/<name>/agent``: footprint, priority, goal, law, lockstep) and prints the controlled
 agents' names, one per line.
 
 ``secure`` checks that DDS security (SROS2) can run the simulator and the agents NAME with the

@@ -20,7 +20,7 @@ import numpy as np
 
 from furniture_dsm.law import (Bodies, Command, Params, Shape, advance_poses, compute_twists,
                                shape_from_dict)
-from furniture_dsm.law import law as law_of
+from furniture_dsm.law import law_of
 from furniture_dsm.law.arrival import arrived
 from furniture_dsm.law.urgency import effective_priority, initial_progress, observe, restart, urgency_level
 from furniture_dsm.law.controller import warm_up as warm_law
@@ -223,18 +223,19 @@ class Simulation:
 
     Parameters
     ----------
-    scenario : Scenario. params : Params. algorithm : overrides ``scenario.algorithm``.
+    scenario : Scenario. params : Params. law : overrides ``scenario.law``.
     laws : (N,) a law's name per body (uncontrolled bodies' entries unused), for :meth:`step_commands`
-        (:meth:`commands_by_law`); default: every agent on ``algorithm``.
+        (:meth:`commands_by_law`); default: every agent on ``law``.
     """
 
-    def __init__(self, scenario: Scenario, params: Params, algorithm: Optional[str] = None,
+    def __init__(self, scenario: Scenario, params: Params, law: Optional[str] = None,
                  laws: Optional[Sequence[str]] = None):
         self.scenario = scenario
         self.params = params
-        self.algorithm = algorithm or scenario.algorithm
+        #: the law's name (``scenario.law`` unless overridden); :attr:`law` is its :class:`Law`.
+        self.law_name = law or scenario.law
         self.laws = None if laws is None else list(laws)
-        self.law = law_of(self.algorithm)
+        self.law = law_of(self.law_name)
         self.bodies = scenario_bodies(scenario, params)
         self.goals = np.array([a.goal for a in scenario.agents], float)
         self.controlled = np.array([a.controlled for a in scenario.agents], bool)
@@ -366,7 +367,7 @@ class Simulation:
 def simulate(
     scenario: Scenario,
     params: Params,
-    algorithm: Optional[str] = None,
+    law: Optional[str] = None,
     *,
     max_steps: Optional[int] = None,
     stop_on_collision: bool = False,
@@ -375,7 +376,7 @@ def simulate(
 ) -> SimResult:
     """Run a scenario under a DSM law to convergence or ``max_steps`` and record every step
     (:func:`run` of a :class:`Simulation`; the keywords are :func:`run`'s)."""
-    return run(Simulation(scenario, params, algorithm), scenario, max_steps=max_steps,
+    return run(Simulation(scenario, params, law), scenario, max_steps=max_steps,
                stop_on_collision=stop_on_collision, stop_when_still=stop_when_still, progress=progress)
 
 

@@ -39,7 +39,7 @@ def _bay(k: int, per_row: int) -> list:
 
 
 def ward_scenario_dict(n: int, *, shift: int = SHIFT_BAYS, dt: float = DEFAULT_DT, max_steps: int = MAX_STEPS,
-                       algorithm: str = "safe-hdsm") -> dict:
+                       law: str = "safe-hdsm") -> dict:
     """The scenario mapping of a ward of ``n`` beds (even, >= 2 * ``shift`` + 2): ``bed1`` .. ``bed<n>``,
     bed ``i`` from ring position ``i - 1`` to ``i - 1 + shift`` (mod n)."""
     if n % 2 or n < 2 * shift + 2:
@@ -47,7 +47,7 @@ def ward_scenario_dict(n: int, *, shift: int = SHIFT_BAYS, dt: float = DEFAULT_D
     per_row = n // 2
     agents = [dict(name=f"bed{k + 1}", **BED, start=_bay(k, per_row), goal=_bay((k + shift) % n, per_row))
               for k in range(n)]
-    return dict(dt=dt, max_steps=int(max_steps), algorithm=algorithm, agents=agents)
+    return dict(dt=dt, max_steps=int(max_steps), law=law, agents=agents)
 
 
 def ward_scenario(n: int, **kwargs) -> Scenario:

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 from typing import Any, Mapping, Optional
 
 from ..errors import ConfigError
-from ..law import ALGORITHMS, SHAPES, Params, Shape, check_algorithm, law, load_params, shape_from_dict
+from ..law import LAW_DESCRIPTIONS, SHAPES, Params, Shape, check_law, law_of, load_params, shape_from_dict
+from ..law.laws import OLD_LAW_KEY
 from ..law.bodies import PRIORITY_SPEC
 from ..law.inputs import check_body, check_state
 from ..law.shapes import shape_class
@@ -63,7 +64,7 @@ AGENT_PARAMETERS: tuple[Spec, ...] = (
     Spec("name", "str", "", "-", f"agent name, {NAME_PATTERN_TEXT}; its topics are /<name>/...; "
          "empty: the last component of the node namespace", read_only=True),
     Spec("scenario", "str", "", "-", "a scenario file or name (ward, three_beds): the agent of this name takes its "
-         "body (shape, size, margin, control points), priority, goal, algorithm and rate from it, as run_scenario.sh "
+         "body (shape, size, margin, control points), priority, goal, law and rate from it, as run_scenario.sh "
          "gives them; parameters given too override them (and the simulator refuses to start on a body unlike its "
          "own). Empty: the parameters alone", read_only=True),
     Spec("shape", "str", "rectangle", "-", f"footprint shape: {' | '.join(SHAPES)}", choices=SHAPES),
@@ -73,7 +74,8 @@ AGENT_PARAMETERS: tuple[Spec, ...] = (
          "unset: the shape's default (a rectangle two at +-0.2 length on its long axis, a circle one at its centre)",
          optional=True),
     PRIORITY_SPEC,
-    Spec("algorithm", "str", "", "-", f"control law: {' | '.join(ALGORITHMS)}; empty: the params file's"),
+    Spec("law", "str", "", "-", f"control law: {' | '.join(LAW_DESCRIPTIONS)}; empty: the params file's"),
+    Spec(OLD_LAW_KEY, "str", "", "-", "law's old spelling (launch files written with it); set one of the two"),
     Spec("goal", "floats", None, "m, m, rad", "goal pose [x, y, yaw] in map; unset: hold the first pose received; "
          "also set at run time on /<name>/goal", optional=True),
     Spec("rate", "float", 20.0, "Hz", "control rate: realtime, the agent answers at most about twice per period "
@@ -130,7 +132,7 @@ class AgentConfig:
     footprint: Shape
     priority: float
     goal: Optional[tuple]
-    algorithm: str
+    law: str
     params: Params
     rate_hz: float
     lockstep: bool
@@ -152,7 +154,7 @@ class AgentConfig:
     @property
     def urgency(self) -> bool:
         """The agent raises its published priority when it makes no progress (yield-hdsm)."""
-        return law(self.algorithm).urgency
+        return law_of(self.law).urgency
 
     @property
     def own_odom_source(self) -> str:
@@ -216,12 +218,16 @@ def agent_config(values: Mapping[str, Any], params: Optional[Params] = None) -> 
             params = load_params(params_file or None)
         except ConfigError as exc:
             raise ConfigError(SOURCE, "params_file", str(exc)) from None
-    algorithm = _value(values, "algorithm") or params.algorithm
-    check_algorithm(algorithm, SOURCE, "algorithm")
+    law_name = _value(values, "law")
+    old_name = _value(values, OLD_LAW_KEY)
+    if law_name and old_name and law_name != old_name:
+        raise ConfigError(SOURCE, OLD_LAW_KEY, f"{old_name!r} contradicts law {law_name!r} (it is law's old spelling)")
+    law_name = law_name or old_name or params.law
+    check_law(law_name, SOURCE, "law" if _value(values, "law") or not old_name else OLD_LAW_KEY)
     check_body(footprint, priority, params.inputs, SOURCE)  # the law's input bounds: as a neighbour sees it
     if goal is not None:
         check_state(goal, (0.0, 0.0, 0.0), params.inputs, SOURCE, "goal.")
-    return AgentConfig(name=name, footprint=footprint, priority=priority, goal=goal, algorithm=algorithm,
+    return AgentConfig(name=name, footprint=footprint, priority=priority, goal=goal, law=law_name,
                        params=params, rate_hz=rate, lockstep=lockstep, odom_timeout_s=odom_timeout,
                        discovery_period_s=discovery, params_file=params_file, stale_after_s=stale_after,
                        stale_margin_max_m=stale_margin, source_timeout_s=source_timeout,

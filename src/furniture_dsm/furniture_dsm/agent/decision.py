@@ -98,7 +98,7 @@ def decide(config: AgentConfig, pose, goal, peers: PeerTable, own: Optional[Bodi
     agent = own_bodies(config, pose) if own is None else own.replace_state(pose=pose.reshape(1, 3))
     visible = np.ones((1, len(names)), bool)
     cmd = compute_twists(agent, np.asarray(goal, float).reshape(1, 3), obstacles, visible, config.params,
-                         config.algorithm)
+                         config.law)
     lim = config.params.limits
     body = map_to_body_twist(cmd.twist[0], pose[2])
     body = clip_twist(body, lim.max_linear_speed, lim.max_angular_speed)

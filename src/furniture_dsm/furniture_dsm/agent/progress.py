@@ -24,7 +24,7 @@ class UrgencyTracker:
     answered before k (the in-process simulator's rule); :meth:`update` is called with state k
     after answering it. ``dt`` of an update is the stamp difference to the previous one (0 for the
     first), so skipped states (realtime) count with their time. A new goal resets the state.
-    Disabled (another algorithm): the priority stays ``base``.
+    Disabled (another law): the priority stays ``base``.
     """
 
     def __init__(self, base_priority: float, params: Params, symmetric: bool, enabled: bool):

@@ -16,13 +16,13 @@ from .controller import compute_twists
 from .frames import (advance_poses, body_to_map_twist, heading_error, map_to_body_twist, points_to_map, quaternion_yaw,
                      rotate, wrap_angle)
 from .kinematics import clip_twist
-from .laws import ALGORITHMS, LAWS, RECOMMENDED_ALGORITHM, Law, law, resolve_law
-from .params import Params, check_algorithm, config_dir, load_params, param_specs, params_from_dict, params_to_dict
+from .laws import LAW_DESCRIPTIONS, LAWS, RECOMMENDED_LAW, Law, law_of, resolve_law
+from .params import Params, check_law, config_dir, load_params, param_specs, params_from_dict, params_to_dict
 from .shapes import (SHAPES, Circle, ObstacleField, Rectangle, Shape, footprint_distance, obstacle_field,
                      shape_from_dict, shapes_distance)
 
 __all__ = ["Bodies", "Command", "compute_twists", "Params", "load_params", "params_from_dict", "params_to_dict",
-           "param_specs", "check_algorithm", "config_dir", "LAWS", "ALGORITHMS", "RECOMMENDED_ALGORITHM", "Law", "law",
+           "param_specs", "check_law", "config_dir", "LAWS", "LAW_DESCRIPTIONS", "RECOMMENDED_LAW", "Law", "law_of",
            "resolve_law", "Shape", "Rectangle", "Circle", "SHAPES", "shape_from_dict", "ObstacleField",
            "obstacle_field", "footprint_distance", "shapes_distance", "wrap_angle", "heading_error", "quaternion_yaw",
            "rotate", "points_to_map", "body_to_map_twist", "map_to_body_twist", "advance_poses", "clip_twist"]

@@ -22,7 +22,7 @@ from .bodies import PACKED_FIELDS, Bodies, Command
 from .jit import njit
 from .kinematics import (attractor_velocity, clip_kernel, control_point_weights, drag_blend, drag_heading,
                          rigid_body_fit, rigid_point_velocity, speed_scale, target_heading, turn_rate)
-from .laws import INITIAL_POINTS, STOP_EMERGENCY, STOP_ONE_SIDED, law as law_of
+from .laws import INITIAL_POINTS, STOP_EMERGENCY, STOP_ONE_SIDED, law_of
 from .modulation import MIN_BASIS_DETERMINANT, modulate_point
 from .params import Params
 from .perception import in_range
@@ -397,7 +397,7 @@ def _packed_params(params: Params) -> np.ndarray:
 
 
 def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Params,
-                   algorithm=None) -> Command:
+                   law=None) -> Command:
     """Velocity commands of ``n`` agents from one snapshot (Sec II-VI).
 
     Parameters
@@ -408,8 +408,8 @@ def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Pa
     visible : (n, m) bool: obstacle j is a neighbour of agent i (False for the agent itself); with
         ``params.perception.range_m`` > 0, only those whose centre is within that range too
         (:func:`~furniture_dsm.law.perception.in_range`, not in the paper).
-    params : Params. algorithm : a law's name in :data:`~furniture_dsm.law.laws.LAWS` or a
-        :class:`~furniture_dsm.law.laws.Law` (default ``params.algorithm``).
+    params : Params. law : a law's name in :data:`~furniture_dsm.law.laws.LAWS` or a
+        :class:`~furniture_dsm.law.laws.Law` (default ``params.law``).
 
     Returns
     -------
@@ -430,7 +430,7 @@ def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Pa
     >>> compute_twists(bed, [[5.0, 0.0, 0.0]], person, [[False]], load_params()).twist.tolist()  # unseen
     [[1.0, 0.0, 0.0]]
     """
-    stages = law_of(params.algorithm if algorithm is None else algorithm)
+    stages = law_of(params.law if law is None else law)
     n, m = len(agents), len(obstacles)
     goals = np.ascontiguousarray(goals, dtype=float).reshape(n, 3)
     visible = np.ascontiguousarray(visible, dtype=np.bool_).reshape(n, m)

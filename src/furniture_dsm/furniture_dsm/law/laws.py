@@ -24,7 +24,7 @@ from typing import Any
 
 from ..errors import ConfigError
 
-__all__ = ["Law", "LAWS", "ALGORITHMS", "RECOMMENDED_ALGORITHM", "resolve_law", "law",
+__all__ = ["Law", "LAWS", "LAW_DESCRIPTIONS", "RECOMMENDED_LAW", "OLD_LAW_KEY", "resolve_law", "law_of", "law_key",
            "INITIAL_POINTS", "INITIAL_CENTRE", "STOP_NONE", "STOP_EMERGENCY", "STOP_ONE_SIDED"]
 
 INITIAL_POINTS, INITIAL_CENTRE = 0, 1
@@ -67,22 +67,36 @@ LAWS: dict[str, Law] = {law.name: law for law in (
     Law("yield-hdsm", "recommended: safe-hdsm whose blocked agents gain priority and whose stop only blocks approach",
         safety=True, stop=STOP_ONE_SIDED, urgency=True),
 )}
-#: name -> description (the CLI's --list-algorithms).
-ALGORITHMS: dict[str, str] = {name: law.description for name, law in LAWS.items()}
+#: name -> description (the CLI's --list-laws).
+LAW_DESCRIPTIONS: dict[str, str] = {name: law.description for name, law in LAWS.items()}
 #: The law ``recommended`` resolves to.
-RECOMMENDED_ALGORITHM = "yield-hdsm"
+RECOMMENDED_LAW = "yield-hdsm"
 
 
-def resolve_law(name: Any, source: str = "", field: str = "algorithm") -> str:
+#: The key, option and parameter spelling of old (``algorithm``), still accepted wherever users type it.
+OLD_LAW_KEY = "algorithm"
+
+
+def law_key(data: dict, source: str, prefix: str = "") -> dict:
+    """``data`` with the old key ``algorithm`` renamed ``law`` (YAML files with the old spelling keep working);
+    both given: :class:`ConfigError` ``source: PREFIXalgorithm: ...``."""
+    if OLD_LAW_KEY not in data:
+        return data
+    if "law" in data:
+        raise ConfigError(source, prefix + OLD_LAW_KEY, "give either 'law' or its old spelling 'algorithm', not both")
+    return {("law" if k == OLD_LAW_KEY else k): v for k, v in data.items()}
+
+
+def resolve_law(name: Any, source: str = "", field: str = "law") -> str:
     """``name`` if it is a law (``recommended`` resolves), else :class:`ConfigError` ``source: field: ...``."""
     if name == "recommended":
-        return RECOMMENDED_ALGORITHM
+        return RECOMMENDED_LAW
     if not isinstance(name, str) or name not in LAWS:
-        raise ConfigError(source, field, f"unknown algorithm {name!r} (expected one of {', '.join(LAWS)})")
+        raise ConfigError(source, field, f"unknown law {name!r} (expected one of {', '.join(LAWS)})")
     return name
 
 
-def law(name) -> Law:
+def law_of(name) -> Law:
     """The :class:`Law` of ``name`` (``recommended`` resolves; a :class:`Law` is returned as is);
     unknown: :class:`ConfigError`."""
     if isinstance(name, Law):

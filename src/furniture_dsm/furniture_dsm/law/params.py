@@ -18,11 +18,11 @@ from typing import Any, Iterator
 
 from ..errors import ConfigError, read_yaml
 from ..spec import Spec, check, check_mapping
-from .laws import ALGORITHMS, RECOMMENDED_ALGORITHM, resolve_law
+from .laws import LAW_DESCRIPTIONS, RECOMMENDED_LAW, law_key, resolve_law
 
 __all__ = [
-    "ALGORITHMS",
-    "RECOMMENDED_ALGORITHM",
+    "LAW_DESCRIPTIONS",
+    "RECOMMENDED_LAW",
     "UrgencyParams",
     "ModulationParams",
     "DragParams",
@@ -36,7 +36,7 @@ __all__ = [
     "load_params",
     "params_from_dict",
     "params_to_dict",
-    "check_algorithm",
+    "check_law",
     "config_dir",
     "default_params_path",
 ]
@@ -169,7 +169,7 @@ class Params:
     (``gamma_stop < gamma_min < gamma_max``) are checked by :func:`params_from_dict`.
     """
 
-    algorithm: str = "safe-hdsm"
+    law: str = "safe-hdsm"
     modulation: ModulationParams = field(default_factory=ModulationParams)
     drag: DragParams = field(default_factory=DragParams)
     safety: SafetyParams = field(default_factory=SafetyParams)
@@ -179,17 +179,17 @@ class Params:
     convergence: ConvergenceParams = field(default_factory=ConvergenceParams)
     perception: PerceptionParams = field(default_factory=PerceptionParams)
 
-    def with_algorithm(self, algorithm: str) -> "Params":
-        """A copy with another algorithm (validated; ``recommended`` resolves)."""
-        return dataclasses.replace(self, algorithm=resolve_law(algorithm, "parameter", "algorithm"))
+    def with_law(self, law: str) -> "Params":
+        """A copy with another law (validated; ``recommended`` resolves)."""
+        return dataclasses.replace(self, law=resolve_law(law, "parameter", "law"))
 
 
-def check_algorithm(name: Any, source: str, fieldname: str) -> str:
-    """Return ``name`` if it is a known algorithm (``recommended`` resolves), else raise :class:`ConfigError`."""
+def check_law(name: Any, source: str, fieldname: str) -> str:
+    """Return ``name`` if it is a known law (``recommended`` resolves), else raise :class:`ConfigError`."""
     return resolve_law(name, source, fieldname)
 
 
-ALGORITHM_SPEC = Spec("algorithm", "str", "safe-hdsm", "-", "the control law: " + " | ".join(ALGORITHMS))
+LAW_SPEC = Spec("law", "str", "safe-hdsm", "-", "the control law: " + " | ".join(LAW_DESCRIPTIONS))
 
 
 def _specs(cls) -> dict:
@@ -199,9 +199,9 @@ def _specs(cls) -> dict:
 
 def param_specs() -> Iterator[tuple[str, Spec]]:
     """Every control-law parameter as ``(dotted name, Spec)``, in the order of params.yaml."""
-    yield "algorithm", ALGORITHM_SPEC
+    yield "law", LAW_SPEC
     for f in dataclasses.fields(Params):
-        if f.name == "algorithm":
+        if f.name == "law":
             continue
         for name, spec in _specs(f.default_factory).items():
             yield f"{f.name}.{name}", spec
@@ -223,14 +223,13 @@ def params_from_dict(data: Any, source: str = "params") -> Params:
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(source, "(top level)", f"must be a mapping, got {type(data).__name__}")
-    groups = {f.name: f.default_factory for f in dataclasses.fields(Params) if f.name != "algorithm"}
-    unknown = sorted(set(map(str, data)) - set(groups) - {"algorithm"})
+    data = law_key(data, source)
+    groups = {f.name: f.default_factory for f in dataclasses.fields(Params) if f.name != "law"}
+    unknown = sorted(set(map(str, data)) - set(groups) - {"law"})
     if unknown:
-        raise ConfigError(source, unknown[0], f"unknown field (expected one of algorithm, {', '.join(groups)})")
-    algorithm = check_algorithm(check(ALGORITHM_SPEC, data.get("algorithm", ALGORITHM_SPEC.default), source,
-                                      "algorithm"), source, "algorithm")
-    params = Params(algorithm=algorithm, **{name: _build(cls, data.get(name), source, name)
-                                            for name, cls in groups.items()})
+        raise ConfigError(source, unknown[0], f"unknown field (expected one of law, {', '.join(groups)})")
+    law = check_law(check(LAW_SPEC, data.get("law", LAW_SPEC.default), source, "law"), source, "law")
+    params = Params(law=law, **{name: _build(cls, data.get(name), source, name) for name, cls in groups.items()})
     s = params.safety
     if not s.gamma_stop < s.gamma_min:
         raise ConfigError(source, "safety.gamma_min", f"must be > safety.gamma_stop ({s.gamma_stop:g})")
@@ -283,7 +282,7 @@ def load_params(path: str | os.PathLike | None = None) -> Params:
     --------
     >>> from furniture_dsm.law import load_params
     >>> params = load_params()  # the shipped config/params.yaml
-    >>> params.algorithm, params.limits.max_linear_speed, params.safety.gamma_stop
+    >>> params.law, params.limits.max_linear_speed, params.safety.gamma_stop
     ('safe-hdsm', 1.0, 1.1)
     >>> load_params("no/such/params.yaml")
     Traceback (most recent call last):

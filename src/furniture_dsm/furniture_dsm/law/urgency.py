@@ -1,4 +1,4 @@
-"""Urgency: an agent's priority rises while it makes no progress (the ``yield-hdsm`` algorithm).
+"""Urgency: an agent's priority rises while it makes no progress (the ``yield-hdsm`` law).
 
 The paper's failure (Sec VIII): an agent far from its goal is blocked by neighbours that sit at
 their goals and no longer react to it. Under ``yield-hdsm`` each agent watches its own progress

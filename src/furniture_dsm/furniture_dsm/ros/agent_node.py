@@ -252,7 +252,7 @@ class AgentNode(Node):
         self._discover()
         self.get_logger().info(
             f"agent {n}: {self.config.footprint.describe()}, priority {self.config.priority:g}, "
-            f"{self.config.algorithm}, {'lockstep' if self.config.lockstep else 'realtime'} "
+            f"{self.config.law}, {'lockstep' if self.config.lockstep else 'realtime'} "
             f"at {self.config.rate_hz:g} Hz"
             f", cmd_vel publisher {gid_text(self.cmd_vel_gid)}"
             + (f"; shared control by {', '.join(cfg.operators)} on {rc.agent_topic(n, OPERATOR_TOPIC)}"
@@ -293,7 +293,7 @@ class AgentNode(Node):
         same one sent again before the start, counted apart (``description_repeats``)."""
         priority = self.urgency.priority if priority is None else float(priority)
         stamp_ns = max(0, self.stats["last_stamp_ns"])  # the latest state's (simulated) time
-        msg = rc.description_msg(self.agent_name, self.config.footprint, priority, self.config.algorithm, stamp_ns,
+        msg = rc.description_msg(self.agent_name, self.config.footprint, priority, self.config.law, stamp_ns,
                                  self.cmd_vel_gid)
         self._desc_pub.publish(msg)
         self._ward_desc_pub.publish(msg)
@@ -350,7 +350,7 @@ class AgentNode(Node):
         if new is None:
             return
         old, self.config = self.config, new
-        if (old.footprint, old.priority, old.algorithm) != (new.footprint, new.priority, new.algorithm):
+        if (old.footprint, old.priority, old.law) != (new.footprint, new.priority, new.law):
             self.urgency = UrgencyTracker(new.priority, new.params, self._symmetric(new), new.urgency)
             self._own = own_bodies(new, np.zeros(3))
             self._publish_description()

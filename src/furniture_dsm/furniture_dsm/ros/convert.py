@@ -342,14 +342,14 @@ def pose_stamped_msg(pose, stamp_ns: int = 0) -> PoseStamped:
 
 
 class Description(NamedTuple):
-    """What an agent description says: ``footprint`` (Shape, m), ``priority`` (> 0), ``algorithm``
+    """What an agent description says: ``footprint`` (Shape, m), ``priority`` (> 0), ``law``
     (the control law it runs; empty for a body nobody controls) and ``cmd_vel_gid`` (the GID of
     the publisher of its commands, :mod:`furniture_dsm.ros.identity`; empty for a body nobody
     controls)."""
 
     footprint: Shape
     priority: float
-    algorithm: str
+    law: str
     cmd_vel_gid: bytes = b""
 
 
@@ -395,10 +395,10 @@ def check_size(data: bytes, kind: str, source: str) -> None:
 GID_BYTES = 16
 MAX_DIMENSIONS = 16
 MAX_CONTROL_POINTS = 64
-MAX_ALGORITHM_CHARS = 64
+MAX_LAW_CHARS = 64
 
 
-def description_msg(name: str, footprint: Shape, priority: float, algorithm: str = "",
+def description_msg(name: str, footprint: Shape, priority: float, law: str = "",
                     stamp_ns: int = 0, cmd_vel_gid: bytes = b"") -> AgentDescription:
     """The ``furniture_msgs/AgentDescription`` of agent ``name``: footprint (kind, dimensions by
     name, margin, control points in ``<name>/base_link``), priority, control law and the GID of
@@ -413,7 +413,7 @@ def description_msg(name: str, footprint: Shape, priority: float, algorithm: str
     msg.margin = float(footprint.margin)
     msg.control_points = [Point(x=float(x), y=float(y), z=0.0) for x, y in footprint.control_points]
     msg.priority = float(priority)
-    msg.algorithm = algorithm
+    msg.algorithm = law
     msg.cmd_vel_publisher_gid = bytes(cmd_vel_gid)
     return msg
 
@@ -442,9 +442,9 @@ def description_from_msg(msg, name: str, source: str = "description", inputs=Non
                           f"{MAX_DIMENSIONS}, got {len(names)} names and {len(values)} values")
     if len(msg.control_points) > MAX_CONTROL_POINTS:
         raise ConfigError(source, "control_points", f"at most {MAX_CONTROL_POINTS}, got {len(msg.control_points)}")
-    algorithm = str(msg.algorithm)
-    if len(algorithm) > MAX_ALGORITHM_CHARS:
-        raise ConfigError(source, "algorithm", f"at most {MAX_ALGORITHM_CHARS} characters")
+    law = str(msg.algorithm)
+    if len(law) > MAX_LAW_CHARS:
+        raise ConfigError(source, "law", f"at most {MAX_LAW_CHARS} characters")
     priority = float(msg.priority)
     if not (math.isfinite(priority) and priority > 0):
         raise ConfigError(source, "priority", f"must be a finite number > 0, got {priority:g}")
@@ -456,7 +456,7 @@ def description_from_msg(msg, name: str, source: str = "description", inputs=Non
     footprint = shape_from_dict(shape, source)
     if inputs is not None:
         check_body(footprint, priority, inputs, source)
-    return Description(footprint, priority, algorithm, gid)
+    return Description(footprint, priority, law, gid)
 
 
 def footprint_polygon_msg(name: str, footprint: Shape, stamp_ns: int = 0) -> PolygonStamped:

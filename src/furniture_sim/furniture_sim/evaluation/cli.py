@@ -1,6 +1,6 @@
 """``furniture-eval``: the quantitative comparison of Fig 9 (and, with ``--experiments``, Fig 6 and 7).
 
-Runs every (scenes, algorithm, N, scenario) simulation on all cores (or a Dask cluster) and writes
+Runs every (scenes, law, N, scenario) simulation on all cores (or a Dask cluster) and writes
 into ``--out``: ``results.csv`` (a row per simulation, appended as each finishes, sorted at the
 end), ``timings.csv`` (the wall time of each), ``campaign.json`` (the settings and code that decide
 the results, and a record of each session), ``fig9.png`` and ``summary.md`` (per scene family);
@@ -31,7 +31,7 @@ from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import load_params
 
 from ..outputs import atomic_write, check_output_dir, check_output_file, error_line, writing
-from .algorithms import ALIASES, DEFAULT_ALGORITHMS, REGISTRY, resolve_algorithms
+from .laws import ALIASES, DEFAULT_LAWS, REGISTRY, resolve_laws
 from .executors import parse_executor
 from .jobs import CampaignSettings, make_jobs, parse_agents
 from .runner import Campaign
@@ -54,7 +54,7 @@ class _Parser(argparse.ArgumentParser):
 
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="furniture-eval", description="The quantitative comparison of Fig 9 (random scenarios, "
-                "every algorithm, all cores or a Dask cluster, resumable); with --experiments, Fig 6 and 7.")
+                "every law, all cores or a Dask cluster, resumable); with --experiments, Fig 6 and 7.")
     p.add_argument("--scenes", default=DEFAULT_SCENES,
                    help="comma-separated scene families and directories: paper (the authors' sampling; default: "
                         "the comparison with the paper is made on it), ours (our sparser generator), or a "
@@ -64,8 +64,8 @@ def _parser() -> argparse.ArgumentParser:
                    "generated families only)")
     p.add_argument("--scenarios", default="100", help="random scenarios per number of beds (default 100; generated "
                    "families only)")
-    p.add_argument("--algorithms", default=DEFAULT_ALGORITHMS,
-                   help=f"comma-separated names or aliases ({', '.join(ALIASES)}); default {DEFAULT_ALGORITHMS}")
+    p.add_argument("--laws", "--algorithms", dest="laws", default=DEFAULT_LAWS,
+                   help=f"comma-separated names or aliases ({', '.join(ALIASES)}); default {DEFAULT_LAWS}")
     p.add_argument("--seed", default="0", help="campaign seed, integer >= 0 (default 0)")
     p.add_argument("--executor", default="process",
                    help="process (a pool of worker processes; default), dask (a Dask LocalCluster on this machine) "
@@ -81,7 +81,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--report-only", action="store_true",
                    help="only redraw fig9.png and summary.md from the results.csv in --out (simulates nothing)")
-    p.add_argument("--list-algorithms", action="store_true", help="print each algorithm with a description and exit")
+    p.add_argument("--list-laws", "--list-algorithms", dest="list_laws", action="store_true",
+                   help="print each law with a description and exit")
     p.add_argument("--experiments", action="store_true",
                    help="run the qualitative experiments (Fig 6, Fig 7) into --out instead of the campaign")
     return p
@@ -119,7 +120,7 @@ def _make_out_dir(path: Path) -> None:
         raise ConfigError("--out", "", f"{path}: cannot write ({exc.strerror or exc})") from None
 
 
-def _list_algorithms() -> str:
+def _list_laws() -> str:
     width = max(map(len, [*REGISTRY, *ALIASES]))
     lines = [f"{name:<{width}}  {alg.description}" for name, alg in REGISTRY.items()]
     lines += [f"{name:<{width}}  alias: {','.join(names)}" for name, names in ALIASES.items()]
@@ -172,7 +173,7 @@ def _plan(args, out: Path, params):
     if args.save_trajectories and (out / "trajectories").exists():
         check_output_dir(out / "trajectories", "--out")
     agents = parse_agents(args.agents)
-    algorithms = resolve_algorithms(args.algorithms)
+    laws = resolve_laws(args.laws)
     scenarios = _int(args.scenarios, "--scenarios", 1)
     seed = _int(args.seed, "--seed", 0)
     workers = None if args.workers == "auto" else _int(args.workers, "--workers", 1)
@@ -183,9 +184,9 @@ def _plan(args, out: Path, params):
     scenes = parse_scenes(args.scenes)
     campaign = Campaign(out, CampaignSettings(seed=seed, params=params, scenes=scenes, max_steps=max_steps))
     campaign.check(resume=args.resume, overwrite=args.overwrite)
-    jobs, left_out = make_jobs(campaign.settings, algorithms, agents, scenarios)
+    jobs, left_out = make_jobs(campaign.settings, laws, agents, scenarios)
     if not jobs:
-        raise ConfigError("--algorithms", "", "no algorithm can run any of these scenes")
+        raise ConfigError("--laws", "", "no law can run any of these scenes")
     executor.check()
     _make_out_dir(out)
     return campaign, jobs, executor, left_out
@@ -230,8 +231,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except SystemExit as exc:  # usage errors (already printed as one line) and --help
         return int(exc.code or 0)
     command = shlex.join(["furniture-eval", *argv])
-    if args.list_algorithms:
-        print(_list_algorithms())
+    if args.list_laws:
+        print(_list_laws())
         return 0
     try:
         out = check_output_dir(args.out, "--out")

@@ -129,7 +129,7 @@ def _worker_code_hash() -> str:
 class DaskExecutor(Executor):
     """Jobs on a Dask cluster: a LocalCluster of ``workers`` processes, or the scheduler at ``address``.
 
-    Jobs go to Dask ``batch`` at a time (consecutive jobs: a scene's algorithms), which keeps Dask's
+    Jobs go to Dask ``batch`` at a time (consecutive jobs: a scene's laws), which keeps Dask's
     own cost per task (scheduling, messages) small beside the simulations' (on this 2-core machine,
     shared: one job per task cost 45 % more CPU than the process pool, 6 jobs 30 %); the rows of a
     batch are written when it finishes.

@@ -4,11 +4,11 @@ Each scene family (results.csv's ``scenes``) gets its own column of panels and i
 paper's curves are drawn beside the ``paper`` family only, the one sampled as the authors' scenes
 are (on other families a comparison with them would mix the scenes' difficulty into the law's).
 
-Rates per (algorithm, N), in percent of the scenarios run (Sec VII-A, spec-notes):
+Rates per (law, N), in percent of the scenarios run (Sec VII-A, spec-notes):
 
 - convergence: the run converged (every bed at its goal pose) and was not disqualified, i.e.
-  had no virtual collision (algorithms judged by the paper's metric) or no footprint overlap
-  (``orca``, which knows no margin); see :attr:`furniture_sim.evaluation.algorithms.Algorithm.failure`;
+  had no virtual collision (laws judged by the paper's metric) or no footprint overlap
+  (``orca``, which knows no margin); see :attr:`furniture_sim.evaluation.laws.Contender.failure`;
 - virtual collisions: a control point entered another bed's margin at some step;
 - overlaps: true footprints intersected at some step (from the geometry alone);
 - D-bar (Eq 17): over the runs that were not disqualified, converged or not, as the paper's
@@ -27,7 +27,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .algorithms import REGISTRY
+from .laws import REGISTRY
 
 __all__ = ["PAPER", "PAPER_DBAR_MEDIAN", "PAPER_SCENES", "Cell", "aggregate", "by_family", "plot_fig9",
            "summary_markdown", "DIFF_POINTS"]
@@ -45,14 +45,14 @@ PAPER: dict[str, dict[str, dict[int, float]]] = {
         "hdsm": dict(zip(range(3, 10), (17, 38, 56, 74, 87, 97, 99))),
     },
 }
-#: Published D-bar medians: algorithm -> N -> median.
+#: Published D-bar medians: law -> N -> median.
 PAPER_DBAR_MEDIAN: dict[str, dict[int, float]] = {"drag-hdsm": {3: 1.102, 10: 2.248}, "hdsm": {3: 1.105, 10: 2.503}}
 #: The scene family the paper's numbers are drawn beside.
 PAPER_SCENES = "paper"
 #: A difference to the paper larger than this (percentage points) is flagged in summary.md.
 DIFF_POINTS = 10.0
 
-#: Fixed colours, so an algorithm looks the same in every figure; others take the next free one.
+#: Fixed colours, so a law looks the same in every figure; others take the next free one.
 _COLOURS = {"hdsm": "tab:blue", "soft-hdsm": "tab:olive", "drag-hdsm": "tab:orange", "safe-hdsm": "tab:green",
             "orca": "tab:purple", "orca-margin": "tab:brown"}
 _SPARE_COLOURS = ("tab:red", "tab:pink", "tab:cyan", "tab:gray")
@@ -72,7 +72,7 @@ _DBAR_YPAD = 0.08
 
 @dataclass(frozen=True)
 class Cell:
-    """Aggregates of one (algorithm, N); rates in percent, ``dbar`` the D-bar values (sorted)."""
+    """Aggregates of one (law, N); rates in percent, ``dbar`` the D-bar values (sorted)."""
 
     runs: int
     convergence: float
@@ -93,7 +93,7 @@ class Cell:
 
 
 def _failure(row) -> bool:
-    alg = REGISTRY.get(row["algorithm"])
+    alg = REGISTRY.get(row["law"])
     return bool(row[alg.failure if alg else "virtual_collision"])
 
 
@@ -107,10 +107,10 @@ def by_family(rows: Sequence[dict]) -> dict[str, list[dict]]:
 
 
 def aggregate(rows: Sequence[dict]) -> dict[tuple[str, int], Cell]:
-    """(algorithm, N) -> :class:`Cell` from typed rows of one family (:func:`.store.read_rows`)."""
+    """(law, N) -> :class:`Cell` from typed rows of one family (:func:`.store.read_rows`)."""
     groups: dict[tuple[str, int], list[dict]] = {}
     for r in rows:
-        groups.setdefault((r["algorithm"], r["n_agents"]), []).append(r)
+        groups.setdefault((r["law"], r["n_agents"]), []).append(r)
     out = {}
     for key, rs in groups.items():
         n = len(rs)
@@ -133,14 +133,14 @@ def _ordered(names) -> list[str]:
     return sorted(set(names), key=lambda a: (order.get(a, len(order)), a))
 
 
-def _colours(algorithms: Sequence[str]) -> dict[str, str]:
-    spare = iter(_SPARE_COLOURS * (1 + len(algorithms)))
-    return {a: _COLOURS.get(a) or next(spare) for a in algorithms}
+def _colours(laws: Sequence[str]) -> dict[str, str]:
+    spare = iter(_SPARE_COLOURS * (1 + len(laws)))
+    return {a: _COLOURS.get(a) or next(spare) for a in laws}
 
 
-def _markers(algorithms: Sequence[str]) -> dict[str, str]:
-    spare = iter(_SPARE_MARKERS * (1 + len(algorithms)))
-    return {a: _MARKERS.get(a) or next(spare) for a in algorithms}
+def _markers(laws: Sequence[str]) -> dict[str, str]:
+    spare = iter(_SPARE_MARKERS * (1 + len(laws)))
+    return {a: _MARKERS.get(a) or next(spare) for a in laws}
 
 
 def _dbar_range(cells, paper_dbar) -> tuple[float, float]:
@@ -210,8 +210,8 @@ def plot_fig9(rows: Sequence[dict], path, title: Optional[str] = None) -> Path:
     """Draw Fig 9 to ``path``: a column of three panels (D-bar boxes, convergence, virtual collisions
     vs N) per scene family.
 
-    Our results are solid (boxes; lines with a marker of each algorithm's own, shifted sideways a
-    little per algorithm so that equal rates stay visible); beside the ``paper`` family, the paper's
+    Our results are solid (boxes; lines with a marker of each law's own, shifted sideways a
+    little per law so that equal rates stay visible); beside the ``paper`` family, the paper's
     curves dashed with crosses in the same colour, its D-bar medians stars. Overlap rates are dotted
     where any is non-zero. The D-bar axis fits the boxes (1st to 95th percentile) and the stars.
     """
@@ -302,7 +302,7 @@ def _dbar_tables(rows: Sequence[dict], cells, algs, ns, with_paper: bool) -> lis
     for n in ns:
         parts = []
         for a in algs:
-            d = [r["relative_distance"] for r in rows if r["algorithm"] == a and r["n_agents"] == n
+            d = [r["relative_distance"] for r in rows if r["law"] == a and r["n_agents"] == n
                  and r["converged"] and not _failure(r) and math.isfinite(r["relative_distance"])]
             parts.append(f"{np.median(d):.3f} n={len(d)}" if d else "")
         out.append(f"| {n} | " + " | ".join(parts) + " |")
@@ -327,9 +327,9 @@ def _paired_dbar_table(rows: Sequence[dict], algs, ns) -> list[str]:
     for n in ns:
         runs = {}
         for r in rows:
-            if r["n_agents"] == n and r["algorithm"] in laws and r["converged"] and not _failure(r) \
+            if r["n_agents"] == n and r["law"] in laws and r["converged"] and not _failure(r) \
                     and math.isfinite(r["relative_distance"]):
-                runs.setdefault(r["scenario"], {})[r["algorithm"]] = r["relative_distance"]
+                runs.setdefault(r["scenario"], {})[r["law"]] = r["relative_distance"]
         both = [v for v in runs.values() if len(v) == len(laws)]
         if not both:
             out.append(f"| {n} | 0 |" + " |" * (len(laws) + len(others)))
@@ -395,7 +395,7 @@ def _family_section(family: str, rows: Sequence[dict], description: str) -> list
 
 
 def _family_comparison(families: dict[str, list[dict]]) -> list[str]:
-    """Convergence side by side: a cell per (N, algorithm) holding each family's rate."""
+    """Convergence side by side: a cell per (N, law) holding each family's rate."""
     cells = {f: aggregate(rs) for f, rs in families.items()}
     algs = _ordered(a for c in cells.values() for a, _ in c)
     ns = sorted({n for c in cells.values() for _, n in c})
@@ -445,7 +445,7 @@ def summary_markdown(rows: Sequence[dict], *, command: str, sessions: Sequence[d
     for s in sessions:
         where = s.get("executor") or f"{s.get('workers', '?')} workers"
         out.append(f"  - {s.get('started', '?')}: {s.get('jobs', 0)} simulations "
-                   f"({s.get('algorithms', '?')}) on {where}, {s.get('wall_s', 0):.0f} s"
+                   f"({s.get('laws', '?')}) on {where}, {s.get('wall_s', 0):.0f} s"
                    + ("" if s.get("complete") else " (interrupted)") + f": `{s.get('command', '')}`")
     if sim_time:
         out.append("- Simulation time summed over runs (one core each, metrics excluded): "
@@ -454,7 +454,7 @@ def summary_markdown(rows: Sequence[dict], *, command: str, sessions: Sequence[d
         f"- Seed {fingerprint.get('seed')}; step budget {fingerprint.get('max_steps') or 'the scenario default (1000)'}"
         "; dt 0.05 s",
         "",
-        "Convergence counts only runs without the algorithm's disqualifying event (a virtual collision; a "
+        "Convergence counts only runs without the law's disqualifying event (a virtual collision; a "
         "footprint overlap for `orca`).",
         "",
     ]

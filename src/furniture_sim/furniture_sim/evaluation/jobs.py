@@ -1,4 +1,4 @@
-"""The jobs of a campaign: one simulation per (scenes, algorithm, N, scenario, seed), and how one is run.
+"""The jobs of a campaign: one simulation per (scenes, law, N, scenario, seed), and how one is run.
 
 A job is a pure function of its key and the campaign's settings: the scene comes from its source
 (:mod:`.scenes`) and every random stream (ORCA's perturbation) from the same key, so the results do
@@ -21,7 +21,7 @@ from furniture_dsm.law.arrival import arrived
 from ..generator import GeneratorConfig
 from ..metrics import compute_metrics, inside_margin
 from ..simulator import Trajectory
-from .algorithms import REGISTRY
+from .laws import REGISTRY
 from .orca import OrcaParams
 from .scenes import GeneratedScenes, SceneSource, scenario_of
 from .store import COLUMNS, format_value
@@ -33,10 +33,10 @@ MAX_AGENTS = 16
 
 
 class Job(NamedTuple):
-    """One simulation: scene source (its name), algorithm, number of beds, scenario index, campaign seed."""
+    """One simulation: scene source (its name), law, number of beds, scenario index, campaign seed."""
 
     scenes: str
-    algorithm: str
+    law: str
     n_agents: int
     scenario: int
     seed: int
@@ -53,7 +53,7 @@ class CampaignSettings:
     scenes : the scene sources, by name in :attr:`sources` (default: the ``ours`` family).
     orca : ORCA parameters.
     max_steps : step budget per run (None: the scenario's, 1000).
-    stop_on_collision : stop runs of algorithms judged by virtual collisions at the first one.
+    stop_on_collision : stop runs of laws judged by virtual collisions at the first one.
     """
 
     seed: int = 0
@@ -94,37 +94,37 @@ def parse_agents(spec: str) -> tuple[int, ...]:
     return tuple(sorted(out))
 
 
-def make_jobs(settings: CampaignSettings, algorithms: Sequence[str], agents: Sequence[int],
+def make_jobs(settings: CampaignSettings, laws: Sequence[str], agents: Sequence[int],
               scenarios: int) -> tuple[list[Job], list[str]]:
     """Every job, costliest first (large N first) so the pool's tail is short, and a scene's
-    algorithms one after another (a worker then generates the scene once).
+    laws one after another (a worker then generates the scene once).
 
-    Returns the jobs and one line per (algorithm, scene) left out because the algorithm cannot run
-    that scene (``Algorithm.unsupported``; only directories hold such scenes).
+    Returns the jobs and one line per (law, scene) left out because the law cannot run
+    that scene (``Contender.unsupported``; only directories hold such scenes).
     """
     rank = {name: i for i, name in enumerate(REGISTRY)}
     jobs, skipped = [], []
     for source in settings.scenes:
         for n, i in source.keys(agents, scenarios):
             scene = None if isinstance(source, GeneratedScenes) else source.scenario(settings.seed, n, i)
-            for a in algorithms:
+            for a in laws:
                 reason = None if scene is None else REGISTRY[a].unsupported(scene)
                 if reason:
                     skipped.append(f"{a}: {source.name}/{source.scene_file(i)} left out: {reason}")
                 else:
                     jobs.append(Job(source.name, a, n, i, settings.seed))
-    jobs.sort(key=lambda j: (-j.n_agents, j.scenario, j.scenes, rank[j.algorithm]))
+    jobs.sort(key=lambda j: (-j.n_agents, j.scenario, j.scenes, rank[j.law]))
     return jobs, skipped
 
 
 def run_job(job: Job, settings: CampaignSettings) -> tuple[dict, float, Trajectory]:
     """Run one simulation and measure it: the results.csv row (values as strings), the wall time of
     the simulation (s) and its trajectory."""
-    algorithm = REGISTRY[job.algorithm]
+    law = REGISTRY[job.law]
     source = settings.source(job.scenes)
     scenario = scenario_of(source, job.seed, job.n_agents, job.scenario)
     start = time.perf_counter()
-    result = algorithm.run(scenario, settings, job)
+    result = law.run(scenario, settings, job)
     wall = time.perf_counter() - start
     traj = result.trajectory
     m = compute_metrics(traj, settings.params)
@@ -132,7 +132,7 @@ def run_job(job: Job, settings: CampaignSettings) -> tuple[dict, float, Trajecto
     converged_position = bool(np.all(arrived(traj.pose[-1][c], traj.goal[c], False, settings.params.convergence,
                                              position_only=True)))
     row = dict(
-        scenes=job.scenes, algorithm=job.algorithm, n_agents=job.n_agents, scenario=job.scenario, seed=job.seed,
+        scenes=job.scenes, law=job.law, n_agents=job.n_agents, scenario=job.scenario, seed=job.seed,
         converged=m.converged, virtual_collision=m.virtual_collision, overlap=m.overlap,
         relative_distance=m.relative_distance, steps=result.steps, converged_position=converged_position,
         stopped_by=result.stopped_by, min_clearance_m=m.min_clearance, min_gamma=m.min_gamma,
@@ -142,5 +142,5 @@ def run_job(job: Job, settings: CampaignSettings) -> tuple[dict, float, Trajecto
 
 
 def trajectory_path(directory: Path, job: Job) -> Path:
-    """``{directory}/{scenes}-{algorithm}-{n_agents}-{scenario}.npz``."""
-    return Path(directory) / f"{job.scenes}-{job.algorithm}-{job.n_agents}-{job.scenario}.npz"
+    """``{directory}/{scenes}-{law}-{n_agents}-{scenario}.npz``."""
+    return Path(directory) / f"{job.scenes}-{job.law}-{job.n_agents}-{job.scenario}.npz"

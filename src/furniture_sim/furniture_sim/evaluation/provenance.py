@@ -28,7 +28,7 @@ __all__ = ["RESULT_SOURCES", "code_hash", "fingerprint", "version_line", "machin
 RESULT_SOURCES = (
     ("furniture_dsm", ("scenario.py",)),
     ("furniture_sim", ("simulator.py", "metrics.py", "metric_kernels.py", "generator.py")),
-    ("furniture_sim.evaluation", ("algorithms.py", "jobs.py", "orca.py", "scenes.py", "store.py")),
+    ("furniture_sim.evaluation", ("laws.py", "jobs.py", "orca.py", "scenes.py", "store.py")),
 )
 
 

@@ -19,7 +19,7 @@ from typing import Optional, Sequence
 
 from furniture_dsm.errors import ConfigError
 
-from .algorithms import REGISTRY
+from .laws import REGISTRY
 from .executors import Executor, ProcessExecutor
 from .jobs import CampaignSettings, Job, trajectory_path
 from .provenance import fingerprint, machine_line, version_line
@@ -164,11 +164,11 @@ class Campaign:
         meta = self.load_meta()
         meta["fingerprint"] = fingerprint(self.settings)
         meta["scenes"] = {s.name: s.describe() for s in self.settings.scenes}
-        ran_algorithms = {j.algorithm for j, _ in tasks}
+        ran_laws = {j.law for j, _ in tasks}
         session = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "command": command,
                    "executor": executor.describe(), "jobs": len(tasks),
                    "scenes": ",".join(dict.fromkeys(j.scenes for j, _ in tasks)),
-                   "algorithms": ",".join(a for a in REGISTRY if a in ran_algorithms),
+                   "laws": ",".join(a for a in REGISTRY if a in ran_laws),
                    "version": version_line(), "machine": machine_line(), "wall_s": 0.0, "complete": False}
         if tasks:  # a resume with nothing left to run adds no session (and no wall time)
             meta.setdefault("sessions", []).append(session)

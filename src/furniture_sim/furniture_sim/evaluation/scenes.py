@@ -5,7 +5,7 @@
 - ``ours``: our sparser generator (:class:`~furniture_sim.generator.GeneratorConfig`), a separate,
   easier result;
 - a directory: every ``*.yaml`` / ``*.yml`` scenario file in it (any N, any footprint kinds; the
-  file's own ``algorithm`` is ignored, the campaign runs each algorithm it is asked for). The
+  file's own ``law`` is ignored, the campaign runs each law it is asked for). The
   files are read and validated once, in the parent; their content travels with the settings, so a
   worker on another machine needs no access to them.
 
@@ -35,7 +35,7 @@ __all__ = ["SceneSource", "GeneratedScenes", "DirectoryScenes", "SceneFileErrors
 DEFAULT_SCENES = "paper"
 #: File name endings read from a scene directory.
 SCENE_SUFFIXES = (".yaml", ".yml")
-#: Scenes kept per worker process (a scene is run by every algorithm in a row: generated once).
+#: Scenes kept per worker process (a scene is run by every law in a row: generated once).
 _CACHE_SIZE = 64
 
 
@@ -79,7 +79,7 @@ class GeneratedScenes(SceneSource):
         return ((n, i) for n in agents for i in range(scenarios))
 
     def scenario(self, seed: int, n_agents: int, index: int) -> Scenario:
-        return random_scenario(seed, n_agents, index, self.config, algorithm="safe-hdsm")
+        return random_scenario(seed, n_agents, index, self.config, law="safe-hdsm")
 
     def fingerprint(self) -> dict:
         return {"family": self.config.family, **asdict(self.config)}
@@ -205,5 +205,5 @@ def _cached(source: SceneSource, seed: int, n_agents: int, index: int) -> Scenar
 
 
 def scenario_of(source: SceneSource, seed: int, n_agents: int, index: int) -> Scenario:
-    """:meth:`SceneSource.scenario`, remembered for the next algorithms on the same scene (per process)."""
+    """:meth:`SceneSource.scenario`, remembered for the next laws on the same scene (per process)."""
     return _cached(source, seed, n_agents, index)

@@ -26,8 +26,8 @@ from ..outputs import atomic_write
 __all__ = ["COLUMNS", "TIMING_COLUMNS", "KEY_COLUMNS", "row_key", "format_value", "read_rows", "read_timings",
            "atomic_write", "ResultStore"]
 
-#: The identity of a row: which scenes, which algorithm, how many beds, which scenario, which seed.
-KEY_COLUMNS = ("scenes", "algorithm", "n_agents", "scenario", "seed")
+#: The identity of a row: which scenes, which law, how many beds, which scenario, which seed.
+KEY_COLUMNS = ("scenes", "law", "n_agents", "scenario", "seed")
 #: results.csv columns: the key, the issue's metrics, then diagnostics.
 COLUMNS = (
     *KEY_COLUMNS,
@@ -41,11 +41,13 @@ _INT_COLUMNS = ("n_agents", "scenario", "seed", "steps")
 _FLOAT_COLUMNS = ("relative_distance", "min_clearance_m", "min_gamma", "wall_time_s")
 #: Values of columns that results.csv files written before them lack (one family, ``ours``).
 _LEGACY = {"scenes": "ours", "scene_file": "", "scene_inside_margin": ""}
+#: Old column name -> its name now (files written before the rename read as before).
+_RENAMED = {"algorithm": "law"}
 
 
 def row_key(row: Mapping) -> tuple:
-    """The identity of a row: (scenes, algorithm, n_agents, scenario, seed)."""
-    return (str(row["scenes"]), str(row["algorithm"]), int(row["n_agents"]), int(row["scenario"]), int(row["seed"]))
+    """The identity of a row: (scenes, law, n_agents, scenario, seed)."""
+    return (str(row["scenes"]), str(row["law"]), int(row["n_agents"]), int(row["scenario"]), int(row["seed"]))
 
 
 def format_value(value) -> str:
@@ -97,6 +99,8 @@ def _read(path: Path, columns: Sequence[str]) -> list[dict]:
 def _rows(reader: csv.DictReader, columns: Sequence[str], path: Path) -> list[dict]:
     if reader.fieldnames is None:
         return []
+    if "law" not in reader.fieldnames:  # written when the column had its old name
+        reader.fieldnames = [_RENAMED.get(c, c) for c in reader.fieldnames]
     missing = [c for c in columns if c not in reader.fieldnames and c not in _LEGACY]
     if missing:
         raise ConfigError(str(path), missing[0], "column missing: not a furniture-eval results file")
@@ -118,7 +122,8 @@ def read_rows(path) -> list[dict]:
 
     A last line cut short by an interruption (too few fields, or unparsable) is dropped, as is any
     row repeated (the first one is kept). A missing file gives no rows. A file written before the
-    ``scenes`` column existed reads as family ``ours``. A file that is not a results.csv raises
+    ``scenes`` column existed reads as family ``ours``, one with the column ``algorithm`` as ``law``. A
+    file that is not a results.csv raises
     :class:`ConfigError`.
     """
     return _read(path, COLUMNS)
@@ -145,7 +150,7 @@ class ResultStore:
     Parameters
     ----------
     directory : the campaign directory.
-    order : algorithm names in table order (rows are sorted by scenes, this order, N, scenario, seed).
+    order : law names in table order (rows are sorted by scenes, this order, N, scenario, seed).
     """
 
     directory: Path
@@ -169,8 +174,8 @@ class ResultStore:
 
     def _sort_key(self, row: Mapping) -> tuple:
         rank = {name: i for i, name in enumerate(self.order)}
-        scenes, algorithm, *rest = row_key(row)
-        return (scenes, rank.get(algorithm, len(rank)), algorithm, *rest)
+        scenes, law, *rest = row_key(row)
+        return (scenes, rank.get(law, len(rank)), law, *rest)
 
     def rewrite(self) -> list[dict]:
         """Both files holding exactly their complete rows, sorted, replaced atomically; the rows."""

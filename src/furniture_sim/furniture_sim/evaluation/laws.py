@@ -1,4 +1,4 @@
-"""The algorithms a campaign compares: the control laws of :mod:`furniture_dsm.law` and ORCA.
+"""The laws a campaign compares: the control laws of :mod:`furniture_dsm.law` and ORCA.
 
 Evaluation protocol (Sec VII-A/D, spec-notes):
 
@@ -15,8 +15,8 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Callable, Optional
 
 from furniture_dsm.errors import ConfigError
-from furniture_dsm.law import ALGORITHMS as DSM_ALGORITHMS
-from furniture_dsm.law import RECOMMENDED_ALGORITHM
+from furniture_dsm.law import LAW_DESCRIPTIONS as DSM_LAWS
+from furniture_dsm.law import RECOMMENDED_LAW
 
 from ..generator import scenario_rng
 from furniture_dsm.scenario import Scenario
@@ -26,22 +26,22 @@ from .orca import ORCA_DESCRIPTION, ORCA_MARGIN_DESCRIPTION, PERTURBATION_STREAM
 if TYPE_CHECKING:
     from .jobs import CampaignSettings, Job
 
-__all__ = ["Algorithm", "REGISTRY", "ALIASES", "DEFAULT_ALGORITHMS", "resolve_algorithms"]
+__all__ = ["Contender", "REGISTRY", "ALIASES", "DEFAULT_LAWS", "resolve_laws"]
 
 
 @dataclass(frozen=True)
-class Algorithm:
-    """One entry of the registry.
+class Contender:
+    """One entry of the registry: a law as a campaign runs it (a DSM law of :mod:`furniture_dsm.law`, or ORCA).
 
     Attributes
     ----------
     name : the name used in the CLI, results.csv, plots and docs.
-    description : one line, printed by ``furniture-eval --list-algorithms``.
+    description : one line, printed by ``furniture-eval --list-laws``.
     run : ``run(scenario, settings, job) -> SimResult``.
     failure : the results.csv column whose truth disqualifies a run (it then counts as not
         converged and is left out of D-bar): ``virtual_collision`` (the paper's protocol) or
         ``overlap`` (true footprints intersect; for planners that know no margin).
-    unsupported : ``unsupported(scenario) -> reason or None``: scenes the algorithm cannot run
+    unsupported : ``unsupported(scenario) -> reason or None``: scenes the law cannot run
         (they are left out of its jobs, and the campaign says so).
     """
 
@@ -53,7 +53,7 @@ class Algorithm:
 
 
 def _run_dsm(scenario: Scenario, settings: "CampaignSettings", job: "Job") -> SimResult:
-    return simulate(scenario, settings.params, job.algorithm, max_steps=settings.max_steps,
+    return simulate(scenario, settings.params, job.law, max_steps=settings.max_steps,
                     stop_on_collision=settings.stop_on_collision, stop_when_still=True)
 
 
@@ -71,45 +71,45 @@ def _orca_unsupported(scenario: Scenario) -> Optional[str]:
     return f"agents not controlled ({', '.join(passive)}): ORCA assumes every agent reciprocates" if passive else None
 
 
-#: Every algorithm the campaign knows, in the order of tables and plots. Adding one is one line;
-#: a new DSM law added to ``furniture_dsm.law.ALGORITHMS`` appears here by itself.
-REGISTRY: dict[str, Algorithm] = {
-    **{name: Algorithm(name, desc, _run_dsm) for name, desc in DSM_ALGORITHMS.items()},
-    "orca": Algorithm("orca", ORCA_DESCRIPTION, _orca_runner(False, False), failure="overlap",
+#: Every law the campaign knows, in the order of tables and plots. Adding one is one line;
+#: a new DSM law added to ``furniture_dsm.law.LAW_DESCRIPTIONS`` appears here by itself.
+REGISTRY: dict[str, Contender] = {
+    **{name: Contender(name, desc, _run_dsm) for name, desc in DSM_LAWS.items()},
+    "orca": Contender("orca", ORCA_DESCRIPTION, _orca_runner(False, False), failure="overlap",
                       unsupported=_orca_unsupported),
-    "orca-margin": Algorithm("orca-margin", ORCA_MARGIN_DESCRIPTION, _orca_runner(True, True),
+    "orca-margin": Contender("orca-margin", ORCA_MARGIN_DESCRIPTION, _orca_runner(True, True),
                              unsupported=_orca_unsupported),
 }
 
-#: Names that stand for several algorithms in ``--algorithms`` (one line each).
+#: Names that stand for several laws in ``--laws`` (one line each).
 ALIASES: dict[str, tuple[str, ...]] = {
     "all": tuple(REGISTRY),
-    "dsm": tuple(DSM_ALGORITHMS),
+    "dsm": tuple(DSM_LAWS),
     "paper": ("hdsm", "drag-hdsm", "safe-hdsm"),
-    "recommended": (RECOMMENDED_ALGORITHM,),
+    "recommended": (RECOMMENDED_LAW,),
     "ablation": ("hdsm", "soft-hdsm", "drag-hdsm"),
 }
 
-#: The algorithms of a campaign without ``--algorithms``: the paper's three, the recommended law and
+#: The laws of a campaign without ``--laws``: the paper's three, the recommended law and
 #: the ORCA baselines (6 x 8 sizes x 100 scenes = 4,800 runs); ``all`` adds the ablation soft-hdsm.
-DEFAULT_ALGORITHMS = "hdsm,drag-hdsm,safe-hdsm,yield-hdsm,orca,orca-margin"
+DEFAULT_LAWS = "hdsm,drag-hdsm,safe-hdsm,yield-hdsm,orca,orca-margin"
 
 
-def resolve_algorithms(spec: str) -> tuple[str, ...]:
-    """``"hdsm,orca"`` or aliases (``all``, ``dsm``, ...) to algorithm names, registry order kept per item.
+def resolve_laws(spec: str) -> tuple[str, ...]:
+    """``"hdsm,orca"`` or aliases (``all``, ``dsm``, ...) to law names, registry order kept per item.
 
-    Raises :class:`ConfigError` (``--algorithms: ...``) on an unknown or empty name.
+    Raises :class:`ConfigError` (``--laws: ...``) on an unknown or empty name.
     """
     names: list[str] = []
     for item in (s.strip() for s in str(spec).split(",")):
         if not item:
-            raise ConfigError("--algorithms", "", f"empty name in {spec!r}")
+            raise ConfigError("--laws", "", f"empty name in {spec!r}")
         if item in ALIASES:
             expanded = ALIASES[item]
         elif item in REGISTRY:
             expanded = (item,)
         else:
             known = ", ".join([*REGISTRY, *ALIASES])
-            raise ConfigError("--algorithms", "", f"unknown algorithm {item!r} (expected one of {known})")
+            raise ConfigError("--laws", "", f"unknown law {item!r} (expected one of {known})")
         names.extend(n for n in expanded if n not in names)
     return tuple(names)
