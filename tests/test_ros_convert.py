@@ -119,7 +119,7 @@ def _bad(**change):
     (dict(priority=float("nan")), "priority"),
     (dict(control_points=[Point(x=float("nan"))]), "control_points[0][0]"),
     (dict(control_points=[Point()] * (rc.MAX_CONTROL_POINTS + 1)), "control_points"),
-    (dict(law="x" * (rc.MAX_LAW_CHARS + 1)), "law"),
+    (dict(algorithm="x" * (rc.MAX_LAW_CHARS + 1)), "algorithm"),
     (dict(cmd_vel_publisher_gid=b"\x01\x02"), "cmd_vel_publisher_gid"),
 ])
 def test_bad_description_names_its_field(change, field):

@@ -444,7 +444,7 @@ def description_from_msg(msg, name: str, source: str = "description", inputs=Non
         raise ConfigError(source, "control_points", f"at most {MAX_CONTROL_POINTS}, got {len(msg.control_points)}")
     law = str(msg.algorithm)
     if len(law) > MAX_LAW_CHARS:
-        raise ConfigError(source, "law", f"at most {MAX_LAW_CHARS} characters")
+        raise ConfigError(source, "algorithm", f"at most {MAX_LAW_CHARS} characters")  # the field keeps its name
     priority = float(msg.priority)
     if not (math.isfinite(priority) and priority > 0):
         raise ConfigError(source, "priority", f"must be a finite number > 0, got {priority:g}")
