@@ -244,16 +244,16 @@ def test_the_stops_hold_a_control_point_at_a_walls_stop_zone():
         assert vy + omega * arm_x <= 1e-9
 
 
-@pytest.mark.parametrize("algorithm", ["hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm"])
+@pytest.mark.parametrize("law", ["hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm"])
 @given(st.floats(-4.0, 4.0), st.floats(0, 2 * math.pi), st.floats(-4.0, 4.0))
 @settings(max_examples=40)
-def test_a_person_on_a_walls_margin_is_never_commanded_into_it(algorithm, x, angle, goal_x):
+def test_a_person_on_a_walls_margin_is_never_commanded_into_it(law, x, angle, goal_x):
     """Eq 8 through the whole law: a circle (its one control point at its centre) on a wall's margin,
     with a goal anywhere behind the wall, gets no velocity into the wall."""
     wall = [Wall(((-6.0, 0.0), (6.0, 0.0)), 0.2, 0.9)]
     person = Bodies.from_shapes([Circle(0.3, 0.6)], [[x, 1.0, angle]])  # Gamma 1 at its centre
     none = Bodies.from_shapes([], np.zeros((0, 3)))
-    cmd = compute_twists(person, [[goal_x, -3.0, 0.0]], none, np.zeros((1, 0), bool), P, algorithm, walls=wall)
+    cmd = compute_twists(person, [[goal_x, -3.0, 0.0]], none, np.zeros((1, 0), bool), P, law, walls=wall)
     assert cmd.twist[0, 1] >= -1e-9
 
 
@@ -268,16 +268,16 @@ def _scenes():
         yield Bodies.from_shapes(shapes, pose, twist, priority=rng.choice([1.0, 2.0, 1e3], n)), goals
 
 
-@pytest.mark.parametrize("algorithm", ["hdsm", "soft-hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm"])
-def test_without_walls_the_commands_are_bit_for_bit_the_same(algorithm):
+@pytest.mark.parametrize("law", ["hdsm", "soft-hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm"])
+def test_without_walls_the_commands_are_bit_for_bit_the_same(law):
     """No walls (omitted, None, an empty tuple, the empty PackedWalls) is one compiled path with no wall
     column: the same commands, to the last bit, on random scenes (the law before walls is pinned by
     tests/test_controller_regression.py and by :func:`test_scenarios_run_bit_for_bit_as_before_walls`)."""
     for bodies, goals in _scenes():
         visible = ~np.eye(len(bodies), dtype=bool)
-        ref = compute_twists(bodies, goals, bodies, visible, P, algorithm)
+        ref = compute_twists(bodies, goals, bodies, visible, P, law)
         for walls in (None, (), [], NO_WALLS, PackedWalls(np.empty((0, 6)), np.zeros(1, np.int64))):
-            cmd = compute_twists(bodies, goals, bodies, visible, P, algorithm, walls=walls)
+            cmd = compute_twists(bodies, goals, bodies, visible, P, law, walls=walls)
             for field in ("twist", "emergency_stop", "safety_active", "min_gamma", "bad_input"):
                 assert np.array_equal(getattr(cmd, field), getattr(ref, field)), field
 
@@ -298,13 +298,13 @@ BEFORE_WALLS = {
 }
 
 
-@pytest.mark.parametrize("name, algorithm", sorted(BEFORE_WALLS))
-def test_scenarios_run_bit_for_bit_as_before_walls(repo_root, name, algorithm):
+@pytest.mark.parametrize("name, law", sorted(BEFORE_WALLS))
+def test_scenarios_run_bit_for_bit_as_before_walls(repo_root, name, law):
     scenario = load_scenario(repo_root / "config" / "scenarios" / f"{name}.yaml")
     assert scenario.walls == ()
-    traj = simulate(scenario, P, algorithm, max_steps=200).trajectory
+    traj = simulate(scenario, P, law, max_steps=200).trajectory
     digest = hashlib.sha256(np.ascontiguousarray(traj.pose).tobytes() + np.ascontiguousarray(traj.twist).tobytes())
-    assert digest.hexdigest()[:16] == BEFORE_WALLS[(name, algorithm)]
+    assert digest.hexdigest()[:16] == BEFORE_WALLS[(name, law)]
 
 
 # -- metrics and trajectories -------------------------------------------------------------------------------
@@ -339,20 +339,20 @@ def test_a_trajectory_keeps_its_walls_through_the_npz(tmp_path):
 
 # -- rooms, corridors and a doorway, end to end -------------------------------------------------------------
 
-def _run(repo_root, name, algorithm):
+def _run(repo_root, name, law):
     scenario = load_scenario(repo_root / "config" / "scenarios" / f"{name}.yaml")
     params = load_params()
-    result = simulate(scenario, params, algorithm)
+    result = simulate(scenario, params, law)
     return scenario, result, compute_metrics(result.trajectory, params)
 
 
-@pytest.mark.parametrize("name, algorithm", [("corridor", "yield-hdsm"), ("room", "yield-hdsm"),
+@pytest.mark.parametrize("name, law", [("corridor", "yield-hdsm"), ("room", "yield-hdsm"),
                                              ("room", "safe-hdsm"), ("doorway", "yield-hdsm"),
                                              ("doorway", "safe-hdsm")])
-def test_beds_reach_their_goals_between_walls_without_touching_them(repo_root, name, algorithm):
+def test_beds_reach_their_goals_between_walls_without_touching_them(repo_root, name, law):
     """The corridor (4 m wide: two beds meet head-on and swap ends), the room (10 x 6 m, closed by four
     walls: two beds swap ends) and the doorway (a bed turns into a 2 m door and through it)."""
-    scenario, result, m = _run(repo_root, name, algorithm)
+    scenario, result, m = _run(repo_root, name, law)
     assert scenario.walls
     assert result.converged, result.stopped_by
     assert m.wall_clearance > 0.0 and not m.overlap and not m.virtual_collision
@@ -374,12 +374,12 @@ def test_a_wall_across_a_beds_path_is_never_crossed(repo_root):
                             goal=[0.5, 3.0, 0.0])],
             "walls": [dict(points=[[-4.0, 0.0], [4.0, 0.0]], thickness=0.2, margin=0.9)]}
     scenario = scenario_from_dict(data)
-    for algorithm in ("hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm"):
-        result = simulate(scenario, P, algorithm, max_steps=400)
+    for law in ("hdsm", "drag-hdsm", "safe-hdsm", "yield-hdsm"):
+        result = simulate(scenario, P, law, max_steps=400)
         m = compute_metrics(result.trajectory, P)
-        assert m.wall_clearance > 0.0, algorithm
-        if algorithm in ("safe-hdsm", "yield-hdsm"):
-            assert m.wall_min_gamma >= 1.0, algorithm
+        assert m.wall_clearance > 0.0, law
+        if law in ("safe-hdsm", "yield-hdsm"):
+            assert m.wall_min_gamma >= 1.0, law
 
 
 def test_the_field_tool_sees_the_walls(repo_root, tmp_path):

@@ -4,7 +4,7 @@
 # beds side by side need 1.4 m between their axes: just room to pass. Their courses are 0.5 m apart.
 dt: 0.05
 max_steps: 1000
-algorithm: yield-hdsm
+law: yield-hdsm
 agents:
   - name: bed1
     shape: rectangle

@@ -4,7 +4,7 @@
 # walls' margin (0.8 m) is just above a bed's reach beyond its control points (0.78 m).
 dt: 0.05
 max_steps: 1000
-algorithm: yield-hdsm
+law: yield-hdsm
 agents:
   - name: bed
     shape: rectangle

@@ -3,7 +3,7 @@
 # the middle and parking 0.95 m from the end walls.
 dt: 0.05
 max_steps: 1000
-algorithm: yield-hdsm
+law: yield-hdsm
 agents:
   - name: bed1
     shape: rectangle

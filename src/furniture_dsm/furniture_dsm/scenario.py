@@ -4,7 +4,7 @@ Schema (YAML; optional fields with their defaults)::
 
     dt: 0.05                 # [s] integration step, in (0, 1]
     max_steps: 1000          # steps before the run stops unconverged, >= 1
-    algorithm: safe-hdsm     # hdsm | drag-hdsm | safe-hdsm
+    law: safe-hdsm     # hdsm | drag-hdsm | safe-hdsm
     agents:                  # at least one
       - name: bed1           # unique; letters, digits, '_' (used in ROS topic names)
         shape: rectangle     # rectangle | circle
@@ -46,12 +46,13 @@ from typing import Any, Mapping, Optional, Sequence
 import numpy as np
 
 from .errors import ConfigError, read_yaml
-from .law import LAWS, SHAPES, Shape, check_algorithm, config_dir, shape_from_dict, shapes_distance
+from .law import LAWS, SHAPES, Shape, check_law, config_dir, shape_from_dict, shapes_distance
 from .law.bodies import PRIORITY_SPEC
 from .law.shapes import shape_class
 from .law.shapes.base import MARGIN_SPEC
 from .law.inputs import check_body, check_state
 from .law.params import InputParams
+from .law.laws import law_key
 from .law.walls import WALL_FIELDS, Wall, footprint_wall_distance, wall_from_dict, wall_to_dict
 from .spec import Spec, check, check_mapping
 
@@ -68,7 +69,7 @@ DEFAULT_DT = 0.05
 #: between two checks of the run.
 MAX_DT = 1.0
 DEFAULT_MAX_STEPS = 1000
-DEFAULT_ALGORITHM = "safe-hdsm"
+DEFAULT_LAW = "safe-hdsm"
 #: How far (m) a footprint may fall short of a wall's margin in the scenario check: the rounding of the
 #: distance (a bed whose side is exactly the margin from a wall computes 0.8999999999999999 m of 0.9 m).
 WALL_TOLERANCE = 1e-9
@@ -77,7 +78,7 @@ WALL_TOLERANCE = 1e-9
 SCENARIO_FIELDS = (
     Spec("dt", "float", DEFAULT_DT, "s", "integration step", gt=0.0, le=MAX_DT),
     Spec("max_steps", "int", DEFAULT_MAX_STEPS, "-", "steps before the run stops unconverged", ge=1),
-    Spec("algorithm", "str", DEFAULT_ALGORITHM, "-", "the control law: " + " | ".join(LAWS) + " (or recommended)"),
+    Spec("law", "str", DEFAULT_LAW, "-", "the control law: " + " | ".join(LAWS) + " (or recommended)"),
     Spec("agents", "floats", None, "-", "the agents (at least one)"),
     Spec("walls", "floats", None, "-", "static walls (polylines, WALL_FIELDS); default: none", optional=True),
 )
@@ -138,13 +139,13 @@ class AgentSpec:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario: time step, step budget, algorithm, agents and the static ``walls``
+    """A validated scenario: time step, step budget, law, agents and the static ``walls``
     (a tuple of :class:`~furniture_dsm.law.walls.Wall`, empty without walls)."""
 
     agents: tuple
     dt: float = DEFAULT_DT
     max_steps: int = DEFAULT_MAX_STEPS
-    algorithm: str = DEFAULT_ALGORITHM
+    law: str = DEFAULT_LAW
     source: str = "scenario"
     walls: tuple = ()
 
@@ -211,8 +212,8 @@ def scenario_from_dict(data: Any, source: str = "scenario", inputs: Optional[Inp
     if not isinstance(data, Mapping):
         raise ConfigError(source, "(top level)", "must be a mapping with an 'agents' list")
     top = check_mapping([s for s in SCENARIO_FIELDS if s.name not in ("agents", "walls")],
-                        {k: v for k, v in data.items() if k not in ("agents", "walls")}, source)
-    algorithm = check_algorithm(top["algorithm"], source, "algorithm")
+                        law_key({k: v for k, v in data.items() if k not in ("agents", "walls")}, source), source)
+    law = check_law(top["law"], source, "law")
     agents_raw = data.get("agents")
     if not isinstance(agents_raw, (list, tuple)) or len(agents_raw) == 0:
         raise ConfigError(source, "agents", "must be a non-empty list")
@@ -232,7 +233,7 @@ def scenario_from_dict(data: Any, source: str = "scenario", inputs: Optional[Inp
     _check_goals_apart(agents, source)
     walls = _walls(data.get("walls"), bounds, source)
     _check_clear_of_walls(agents, walls, source)
-    return Scenario(agents=agents, dt=top["dt"], max_steps=top["max_steps"], algorithm=algorithm, source=source,
+    return Scenario(agents=agents, dt=top["dt"], max_steps=top["max_steps"], law=law, source=source,
                     walls=walls)
 
 
@@ -357,7 +358,7 @@ def scenario_to_dict(scenario: Scenario) -> dict:
         if a.path is not None:
             d["path"] = [list(p) for p in a.path]
         agents.append(d)
-    out = {"dt": scenario.dt, "max_steps": scenario.max_steps, "algorithm": scenario.algorithm, "agents": agents}
+    out = {"dt": scenario.dt, "max_steps": scenario.max_steps, "law": scenario.law, "agents": agents}
     if scenario.walls:
         out["walls"] = [wall_to_dict(w) for w in scenario.walls]
     return out
@@ -413,7 +414,7 @@ def default_scenario_path() -> Path:
 
 def agent_node_parameters(scenario: Scenario, name: str, source: str = "scenario") -> dict:
     """The agent node parameters of the controlled agent ``name`` of ``scenario``: its body (shape,
-    dimensions, margin, control points), priority, goal, the scenario's algorithm and its rate (1/dt),
+    dimensions, margin, control points), priority, goal, the scenario's law and its rate (1/dt),
     as the agent takes them (``agent_node -p scenario:=...``; ``run_scenario.sh``'s parameters file).
 
     Raises
@@ -434,4 +435,4 @@ def agent_node_parameters(scenario: Scenario, name: str, source: str = "scenario
     d = agent.footprint.to_dict()
     return {**{k: v for k, v in d.items() if k != "control_points"}, "priority": float(agent.priority),
             "control_points": [float(v) for xy in agent.footprint.control_points for v in xy],
-            "goal": [float(v) for v in agent.goal], "algorithm": scenario.algorithm, "rate": 1.0 / scenario.dt}
+            "goal": [float(v) for v in agent.goal], "law": scenario.law, "rate": 1.0 / scenario.dt}
