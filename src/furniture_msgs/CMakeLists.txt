@@ -11,6 +11,7 @@ find_package(std_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/AgentDescription.msg"
   "msg/WardState.msg"
+  "msg/Walls.msg"
   DEPENDENCIES geometry_msgs std_msgs
 )
 
