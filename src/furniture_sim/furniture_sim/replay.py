@@ -92,7 +92,7 @@ def trajectory_and_report(path):
     ValueError
         The bag holds no odometry.
     """
-    odom, last_cmd, goals, descriptions, scenario, report = _collect(path)
+    odom, last_cmd, goals, descriptions, scenario, walls, report = _collect(path)
     if not odom:
         raise ValueError(f"{path}: no /<name>/odom messages in the bag")
     names, footprints, priority, controlled, default_goal = _bodies(odom, last_cmd, descriptions, scenario)
@@ -102,14 +102,19 @@ def trajectory_and_report(path):
     stamps = sorted(set.intersection(*(set(odom[n]) for n in names)))
     pose, twist = _rows(odom, last_cmd, names, controlled, stamps)
     goal = np.array([goals.get(n, default_goal[n]) for n in names], float).reshape(len(names), 3)
+    if walls is None:
+        walls = () if scenario is None else scenario.walls
     return Trajectory.from_footprints(footprints, names, goal, priority, controlled,
-                                      np.asarray(stamps, float) / NS_PER_S, pose, twist), report
+                                      np.asarray(stamps, float) / NS_PER_S, pose, twist, walls=walls), report
 
 
 def _collect(path):
     """The bag's odometry (name -> stamp ns -> (pose, map twist)), last commands (name -> log time ns ->
-    body twist), goals, descriptions and scenario, and the read report (corrupt messages skipped and
-    counted, never a traceback or a NaN in the trajectory)."""
+    body twist), goals, descriptions, scenario and walls (the last ``/ward/walls``, what the agents were
+    given; None without), and the read report (corrupt messages skipped and counted, never a traceback
+    or a NaN in the trajectory)."""
+    from furniture_dsm.law.walls import walls_from_arrays
+    from furniture_dsm.ros.walls import WALLS_TOPIC
     from furniture_dsm.scenario import scenario_from_dict
 
     from .bag import deserialize
@@ -118,10 +123,17 @@ def _collect(path):
     last_cmd: dict[str, dict[int, np.ndarray]] = defaultdict(dict)  # per body: log time -> the last command
     goals: dict[str, np.ndarray] = {}
     descriptions: dict[str, object] = {}
-    scenario = None
+    scenario = walls = None
     messages, report = _read_messages(path)
     for m in messages:
         name, leaf = _split(m.topic)
+        if m.topic == WALLS_TOPIC:
+            try:
+                msg = deserialize(m.msgtype, m.cdr, m.definition)
+                walls = walls_from_arrays(msg.start, msg.x, msg.y, msg.thickness, msg.margin, f"{path}:{m.topic}")
+            except Exception:  # noqa: BLE001 - a corrupt or invalid recorded message: skipped and counted
+                report.skipped_messages += 1
+            continue
         if m.topic == "/scenario":
             scenario = scenario_from_dict(parse_yaml(deserialize(m.msgtype, m.cdr, m.definition).data,
                                                      f"{path}:/scenario"), f"{path}:/scenario")
@@ -148,7 +160,7 @@ def _collect(path):
                 descriptions[name] = msg
         except Exception:  # noqa: BLE001 - any decoding failure of recorded bytes means a corrupt message
             report.skipped_messages += 1
-    return odom, last_cmd, goals, descriptions, scenario, report
+    return odom, last_cmd, goals, descriptions, scenario, walls, report
 
 
 def _bodies(odom, last_cmd, descriptions, scenario):

@@ -35,7 +35,8 @@ from ..errors import ConfigError
 from ..spec import Spec, check
 from .jit import njit
 
-__all__ = ["Wall", "PackedWalls", "NO_WALLS", "pack_walls", "wall_from_dict", "wall_to_dict", "WALL_FIELDS",
+__all__ = ["Wall", "PackedWalls", "NO_WALLS", "pack_walls", "wall_from_dict", "wall_to_dict", "walls_from_arrays",
+           "WALL_FIELDS",
            "segment_field", "wall_field", "walls_field", "box_segment_distance", "footprint_wall_distance",
            "capsule_outline", "SEGMENT_COLUMNS"]
 
@@ -121,6 +122,56 @@ def wall_from_dict(data: Any, source: str = "", prefix: str = "wall") -> Wall:
     thickness = check(_SPECS["thickness"], data["thickness"], source, f"{prefix}.thickness")
     margin = check(_SPECS["margin"], data["margin"], source, f"{prefix}.margin")
     return Wall(points=points, thickness=thickness, margin=margin)
+
+
+def walls_from_arrays(start, x, y, thickness, margin, source: str = "walls", inputs=None,
+                      max_points: int = 100_000) -> tuple[Wall, ...]:
+    """Walls from their struct-of-arrays form (the ``furniture_msgs/Walls`` message's): wall k's points are
+    ``(x[i], y[i])`` for ``start[k] <= i < start[k + 1]`` (m, map), its ``thickness[k]`` and ``margin[k]`` (m).
+
+    ``inputs``: the law's input bounds (:class:`~furniture_dsm.law.params.InputParams`; default its
+    defaults): every coordinate within ``max_abs_position``, thickness and margin at most ``max_size``.
+
+    Raises
+    ------
+    ConfigError
+        ``source: FIELD: PROBLEM`` on the first bad field: ``start`` not 0, growing by at least 2, ending
+        at ``len(x)``; ``x`` and ``y`` of different lengths or more than ``max_points``; ``thickness``
+        or ``margin`` not one per wall; a non-finite or out-of-bounds point (``x``); a thickness or
+        margin beyond the bounds (``thickness[k]``); a wall that is no valid :class:`Wall`
+        (``walls[k].FIELD``: a zero-length segment, thickness <= 0, margin < 0). All or nothing: a
+        wall half-read would be a wall missing.
+    """
+    from .params import InputParams
+
+    inputs = InputParams() if inputs is None else inputs
+    x, y, start = np.asarray(x, float), np.asarray(y, float), np.asarray(start, np.int64)
+    if len(x) != len(y) or len(x) > max_points:
+        raise ConfigError(source, "x", f"x and y must have one entry per point (at most {max_points}), "
+                          f"got {len(x)} and {len(y)}")
+    if len(start) == 0 or start[0] != 0 or start[-1] != len(x) or np.any(np.diff(start) < 2):
+        raise ConfigError(source, "start", "must begin at 0, grow by at least 2 points per wall and end at len(x)")
+    n = len(start) - 1
+    thickness, margin = np.asarray(thickness, float), np.asarray(margin, float)
+    for name, values in (("thickness", thickness), ("margin", margin)):
+        if len(values) != n:
+            raise ConfigError(source, name, f"must have one entry per wall ({n}), got {len(values)}")
+    xy = np.concatenate((x, y))
+    if not np.all(np.isfinite(xy)) or np.any(np.abs(xy) > inputs.max_abs_position):
+        raise ConfigError(source, "x", f"every point must be finite and within {inputs.max_abs_position:g} m of "
+                          "the origin (inputs.max_abs_position)")
+    walls = []
+    for k in range(n):
+        for name, values in (("thickness", thickness), ("margin", margin)):
+            if not values[k] <= inputs.max_size:
+                raise ConfigError(source, f"{name}[{k}]", f"must be at most {inputs.max_size:g} m "
+                                  f"(inputs.max_size), got {values[k]:g}")
+        points = list(zip(x[start[k]:start[k + 1]].tolist(), y[start[k]:start[k + 1]].tolist()))
+        try:
+            walls.append(Wall(points=points, thickness=float(thickness[k]), margin=float(margin[k])))
+        except ConfigError as exc:
+            raise ConfigError(source, f"walls[{k}].{exc.field}", exc.problem) from None
+    return tuple(walls)
 
 
 def wall_to_dict(wall: Wall) -> dict:

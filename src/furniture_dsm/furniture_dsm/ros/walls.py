@@ -19,7 +19,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from ..errors import ConfigError
 from ..law.params import InputParams
-from ..law.walls import Wall
+from ..law.walls import Wall, walls_from_arrays
 from .convert import MAP_FRAME, ns_to_stamp
 
 __all__ = ["WALLS_TOPIC", "WALLS_TYPE", "WALL_MARKERS_TOPIC", "MAX_WALL_POINTS", "walls_msg", "walls_from_msg",
@@ -53,48 +53,19 @@ def walls_msg(walls: Sequence[Wall], stamp_ns: int = 0) -> Walls:
 
 
 def walls_from_msg(msg, source: str = WALLS_TOPIC, inputs: InputParams = InputParams()) -> tuple[Wall, ...]:
-    """The walls of a ``furniture_msgs/Walls`` message (an rclpy message, or a rosbags one from a bag).
+    """The walls of a ``furniture_msgs/Walls`` message (an rclpy message, or a rosbags one from a bag):
+    its frame must be ``map``, its arrays are checked by :func:`furniture_dsm.law.walls.walls_from_arrays`.
 
     Raises
     ------
     ConfigError
-        ``source: FIELD: PROBLEM`` on the first bad field: a frame other than ``map``; ``start`` not
-        0, increasing by at least 2, ending at ``len(x)``; ``x`` and ``y`` of different lengths or more
-        than :data:`MAX_WALL_POINTS`; ``thickness`` or ``margin`` not one per wall; a wall that is not
-        a valid :class:`Wall` (non-finite, a zero-length segment, thickness <= 0, margin < 0); a point,
-        thickness or margin beyond the law's input bounds (``inputs``). Drop such a message.
+        ``source: FIELD: PROBLEM`` on the first bad field (``header.frame_id`` or those of
+        :func:`~furniture_dsm.law.walls.walls_from_arrays`). Drop such a message.
     """
     frame = str(msg.header.frame_id)
     if frame != MAP_FRAME:
         raise ConfigError(source, "header.frame_id", f"must be {MAP_FRAME!r}, got {frame[:40]!r}")
-    x, y = np.asarray(msg.x, float), np.asarray(msg.y, float)
-    start = np.asarray(msg.start, np.int64)
-    if len(x) != len(y) or len(x) > MAX_WALL_POINTS:
-        raise ConfigError(source, "x", f"x and y must have one entry per point (at most {MAX_WALL_POINTS}), "
-                          f"got {len(x)} and {len(y)}")
-    if len(start) == 0 or start[0] != 0 or start[-1] != len(x) or np.any(np.diff(start) < 2):
-        raise ConfigError(source, "start", "must begin at 0, grow by at least 2 points per wall and end at len(x)")
-    n = len(start) - 1
-    thickness, margin = np.asarray(msg.thickness, float), np.asarray(msg.margin, float)
-    for name, values in (("thickness", thickness), ("margin", margin)):
-        if len(values) != n:
-            raise ConfigError(source, name, f"must have one entry per wall ({n}), got {len(values)}")
-    if np.any(~np.isfinite(x)) or np.any(~np.isfinite(y)) or np.any(np.abs(np.concatenate((x, y)))
-                                                                     > inputs.max_abs_position):
-        raise ConfigError(source, "x", f"every point must be finite and within {inputs.max_abs_position:g} m of "
-                          "the origin (inputs.max_abs_position)")
-    walls = []
-    for k in range(n):
-        for name, values in (("thickness", thickness), ("margin", margin)):
-            if not values[k] <= inputs.max_size:
-                raise ConfigError(source, f"{name}[{k}]", f"must be at most {inputs.max_size:g} m "
-                                  f"(inputs.max_size), got {values[k]:g}")
-        points = list(zip(x[start[k]:start[k + 1]].tolist(), y[start[k]:start[k + 1]].tolist()))
-        try:
-            walls.append(Wall(points=points, thickness=float(thickness[k]), margin=float(margin[k])))
-        except ConfigError as exc:
-            raise ConfigError(source, f"walls[{k}].{exc.field}", exc.problem) from None
-    return tuple(walls)
+    return walls_from_arrays(msg.start, msg.x, msg.y, msg.thickness, msg.margin, source, inputs, MAX_WALL_POINTS)
 
 
 def _outline_marker(ns: str, marker_id: int, rgba, outline) -> Marker:
