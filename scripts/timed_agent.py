@@ -39,6 +39,7 @@ TIMED = (
     ("furniture_dsm.ros.agent_node", "AgentNode", "_publish_diagnostics", "diagnostics"),
     ("furniture_dsm.ros.agent_node", "AgentNode", "_maybe_publish_priority", "descriptions (yield-hdsm urgency)"),
     ("furniture_dsm.ros.agent_node", None, "decide", "snapshot and limits (decide)"),
+    ("furniture_dsm.ros.agent_answer", None, "decide", "snapshot and limits (decide)"),  # since the split
     ("furniture_dsm.agent.decision", None, "compute_twists", "control law (compute_twists)"),
     ("furniture_dsm.ros.convert", None, "odometry_checked_cdr", "odometry parsing and checks"),
     ("furniture_dsm.ros.peers", "PeerInbox", "drain", "ward state (the neighbours' states)"),

@@ -178,29 +178,7 @@ def serve(path: str, idle_exit_s: float = 600.0) -> int:
         while stop["why"] is None:
             for key, _ in sel.select(timeout=_TICK_S):
                 if key.fileobj is listener:
-                    try:
-                        conn, _ = listener.accept()
-                    except OSError:
-                        continue
-                    try:
-                        request, fds = _read_request(conn)
-                    except (ValueError, OSError, json.JSONDecodeError) as exc:
-                        _refuse(conn, str(exc))
-                        continue
-                    sys.stdout.flush()
-                    sys.stderr.flush()
-                    pid = os.fork()
-                    if pid == 0:
-                        _run_child(request, fds, listener, list(children.values()) + [conn])
-                    for fd in fds:
-                        os.close(fd)
-                    children[pid] = conn
-                    started += 1
-                    try:
-                        conn.sendall(PID + _INT.pack(pid))
-                    except OSError:
-                        pass
-                    sel.register(conn, selectors.EVENT_READ, pid)
+                    started += _accept(listener, sel, children)
                 else:  # a client's connection readable: it went away (it sends nothing after its request)
                     pid = key.data
                     sel.unregister(key.fileobj)
@@ -217,16 +195,7 @@ def serve(path: str, idle_exit_s: float = 600.0) -> int:
                 idle_since = now
             elif now - idle_since >= idle_exit_s:
                 stop["why"] = f"idle for {idle_exit_s:g} s"
-        deadline = time.monotonic() + KILL_AFTER_S
-        for pid in children:
-            _signal(pid, signal.SIGTERM)
-        while children and time.monotonic() < deadline:
-            _reap(children, kill_at, sel)
-            time.sleep(_TICK_S / 2)
-        for pid in list(children):
-            _signal(pid, signal.SIGKILL)
-        while children:
-            _reap(children, kill_at, sel, block=True)
+        _stop_all(children, kill_at, sel)
     finally:
         listener.close()
         try:
@@ -235,6 +204,48 @@ def serve(path: str, idle_exit_s: float = 600.0) -> int:
             pass
     print(f"preload: {stop['why']}: stopping; {started} agent process(es) started", file=sys.stderr, flush=True)
     return 0
+
+
+def _accept(listener: socket.socket, sel, children: dict) -> bool:
+    """Take one client's request and fork its agent (registered in ``children`` and ``sel``); True if an
+    agent was started, False if the request was refused or the client gone."""
+    try:
+        conn, _ = listener.accept()
+    except OSError:
+        return False
+    try:
+        request, fds = _read_request(conn)
+    except (ValueError, OSError, json.JSONDecodeError) as exc:
+        _refuse(conn, str(exc))
+        return False
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid == 0:
+        _run_child(request, fds, listener, list(children.values()) + [conn])
+    for fd in fds:
+        os.close(fd)
+    children[pid] = conn
+    try:
+        conn.sendall(PID + _INT.pack(pid))
+    except OSError:
+        pass
+    sel.register(conn, selectors.EVENT_READ, pid)
+    return True
+
+
+def _stop_all(children: dict, kill_at: dict, sel) -> None:
+    """SIGTERM every agent still running, SIGKILL those left after :data:`KILL_AFTER_S`, reap them all."""
+    deadline = time.monotonic() + KILL_AFTER_S
+    for pid in children:
+        _signal(pid, signal.SIGTERM)
+    while children and time.monotonic() < deadline:
+        _reap(children, kill_at, sel)
+        time.sleep(_TICK_S / 2)
+    for pid in list(children):
+        _signal(pid, signal.SIGKILL)
+    while children:
+        _reap(children, kill_at, sel, block=True)
 
 
 def _signal(pid: int, sig: int) -> None:

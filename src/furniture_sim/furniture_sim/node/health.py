@@ -98,16 +98,7 @@ class SimHealth:
                 problems.append((WARN, f"{bad} non-finite commands zeroed"))
         self._last_non_finite = interventions.get("non_finite", 0)
         foreign = sorted({n for names in foreign_publishers.values() for n in names})
-        if foreign:
-            problems.append((ERROR, f"foreign publishers: {', '.join(foreign)}"))
-        if new_ignored:
-            who = sorted({f"{n} on {t}" for t, per in ignored.items() for n in per})
-            problems.append((ERROR, f"{new_ignored} commands ignored: {', '.join(who)}"))
-        if outside:
-            who = sorted({f"{n} on {t}" for t, per in outside.items() for n in per})
-            problems.append((ERROR, f"outside descriptions: {', '.join(who)}"))
-        if ghosts:
-            problems.append((ERROR, f"bodies not in the scenario: {', '.join(ghosts)}"))
+        problems += _misuse(foreign, new_ignored, ignored, outside, ghosts)
         level, message = summarize(problems)
         values = (
             ("state", state),
@@ -128,3 +119,21 @@ class SimHealth:
             ("rejected_total", str(int(rejected))),
         )
         return HealthStatus(self.status_name, "simulator", level, message, values)
+
+
+def _misuse(foreign: Sequence[str], new_ignored: int, ignored: Mapping[str, Mapping[str, int]],
+            outside: Mapping[str, Mapping[str, int]], ghosts: Sequence[str]) -> list:
+    """The ERROR problems of a report: foreign publishers, commands ignored in the period, outside
+    descriptions and bodies not in the scenario (each ``(level, text)``)."""
+    problems = []
+    if foreign:
+        problems.append((ERROR, f"foreign publishers: {', '.join(foreign)}"))
+    if new_ignored:
+        who = sorted({f"{n} on {t}" for t, per in ignored.items() for n in per})
+        problems.append((ERROR, f"{new_ignored} commands ignored: {', '.join(who)}"))
+    if outside:
+        who = sorted({f"{n} on {t}" for t, per in outside.items() for n in per})
+        problems.append((ERROR, f"outside descriptions: {', '.join(who)}"))
+    if ghosts:
+        problems.append((ERROR, f"bodies not in the scenario: {', '.join(ghosts)}"))
+    return problems
