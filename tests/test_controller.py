@@ -328,7 +328,7 @@ def test_every_packed_parameter_unpacks_by_name():
     """Issue 24: the 26 packed law parameters were a positional array and a separate positional tuple of
     index names (its tail out of group order), which no test checked. One declaration now: each index
     constant, looked up by name, reads back the Params field it names, for non-default values too."""
-    from furniture_dsm.law import controller, params_from_dict, params_to_dict
+    from furniture_dsm.law import layout, params_from_dict, params_to_dict
 
     d = params_to_dict(Params())
     rng = np.random.default_rng(5)
@@ -338,9 +338,9 @@ def test_every_packed_parameter_unpacks_by_name():
                 if isinstance(v, float) and not isinstance(v, bool):
                     fields[k] = v * (1.0 + rng.uniform(0.01, 0.5))
     p = params_from_dict(d, "test")
-    packed = controller.pack_params(p)
-    assert len(packed) == len(controller.PACKED_PARAMS) and len(set(controller.PACKED_PARAMS)) == len(packed)
-    for i, (name, path) in enumerate(controller.PACKED_PARAMS):
+    packed = layout.pack_params(p)
+    assert len(packed) == len(layout.PACKED_PARAMS) and len(set(layout.PACKED_PARAMS)) == len(packed)
+    for i, (name, path) in enumerate(layout.PACKED_PARAMS):
         group, field = path.split(".")
-        assert getattr(controller, name) == i, name
-        assert packed[getattr(controller, name)] == float(getattr(getattr(p, group), field)), name
+        assert getattr(layout, name) == i, name
+        assert packed[getattr(layout, name)] == float(getattr(getattr(p, group), field)), name

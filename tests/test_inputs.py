@@ -6,7 +6,8 @@ from hypothesis import strategies as st
 
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import Bodies, Circle, Params, Rectangle
-from furniture_dsm.law.controller import pack_params, plausible
+from furniture_dsm.law.layout import pack_params
+from furniture_dsm.law.stages import plausible
 from furniture_dsm.law.inputs import check_body, check_state
 
 P = Params()

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from furniture_dsm.law import Bodies, Circle, Params, Rectangle
-from furniture_dsm.law.controller import (control_points, initial_velocities, modulated_fit, neighbour_fields,
-                                          pack_params, point_weights, safety_stage, stop_constraints,
-                                          visible_neighbours)
+from furniture_dsm.law.layout import pack_params
+from furniture_dsm.law.stages import (control_points, initial_velocities, modulated_fit, neighbour_fields,
+                                      point_weights, safety_stage, stop_constraints, visible_neighbours)
 from furniture_dsm.law.laws import INITIAL_CENTRE, INITIAL_POINTS, STOP_ONE_SIDED
 
 P = Params()

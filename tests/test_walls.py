@@ -12,7 +12,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from furniture_dsm.law import Bodies, Circle, Params, Rectangle, compute_twists, load_params
-from furniture_dsm.law.controller import control_points, neighbour_fields, pack_params, with_walls
+from furniture_dsm.law.layout import pack_params
+from furniture_dsm.law.stages import control_points, neighbour_fields, with_walls
 from furniture_dsm.law.modulation import MIN_BASIS_DETERMINANT, modulate_point
 from furniture_dsm.law.shapes.base import basis_problem
 from furniture_dsm.law.walls import (NO_WALLS, PackedWalls, Wall, box_segment_distance, footprint_wall_distance,

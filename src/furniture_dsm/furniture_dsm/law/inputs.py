@@ -2,7 +2,7 @@
 parameters, descriptions and odometry.
 
 The compiled law checks every visible neighbour against the same bounds
-(:func:`furniture_dsm.law.controller.plausible`) and stops the agent on a violation
+(:func:`furniture_dsm.law.stages.plausible`) and stops the agent on a violation
 (``Command.bad_input``): a neighbour that is never ignored. These functions apply those bounds at
 every door first, so that an absurd input is dropped and named (the neighbour, the field) instead
 of stopping the swarm (docs/security.md). What passes here passes ``plausible``; what fails here
