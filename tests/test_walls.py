@@ -401,15 +401,3 @@ def test_the_field_tool_sees_the_walls(repo_root, tmp_path):
     v = point_field(scene, on_margin)
     assert v[0, 1] <= 1e-9 and v[1, 1] >= -1e-9
     assert draw_field(scene, arrays, tmp_path / "f.png", "doorway").stat().st_size > 10_000
-
-
-def test_a_scene_with_walls_is_refused_for_the_ros_agents_not_run_without_them(repo_root):
-    """The ROS agents do not take walls yet: their parameters are refused with one line, so that
-    run_scenario.sh never runs a walled scene with the walls left out."""
-    from furniture_dsm.errors import ConfigError
-    from furniture_dsm.scenario import agent_node_parameters
-
-    scenario = load_scenario(repo_root / "config" / "scenarios" / "corridor.yaml")
-    with pytest.raises(ConfigError) as e:
-        agent_node_parameters(scenario, "bed1", "corridor.yaml")
-    assert str(e.value).startswith("corridor.yaml: walls: the ROS agents do not avoid walls yet")

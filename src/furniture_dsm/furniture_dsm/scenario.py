@@ -420,14 +420,9 @@ def agent_node_parameters(scenario: Scenario, name: str, source: str = "scenario
     Raises
     ------
     ConfigError
-        ``source: name: ...`` when the scenario has no controlled agent of that name; ``source: walls:
-        ...`` when it has walls, which the ROS agents do not take yet (issue 26): refused rather than
-        silently ignored.
+        ``source: name: ...`` when the scenario has no controlled agent of that name. (The walls are not
+        parameters: the agents take them from the simulator's ``/ward/walls``.)
     """
-    if scenario.walls:
-        raise ConfigError(scenario.source if source == "scenario" else source, "walls",
-                          "the ROS agents do not avoid walls yet (issue 26: the in-process simulator does): run "
-                          "this scene with furniture-simulate")
     agent = next((a for a in scenario.agents if a.name == name), None)
     if agent is None or not agent.controlled:
         known = ", ".join(a.name for a in scenario.agents if a.controlled) or "none"

@@ -70,7 +70,7 @@ def too_late(config: AgentConfig, horizon_s: float) -> bool:
 
 
 def decide(config: AgentConfig, pose, goal, peers: PeerTable, own: Optional[Bodies] = None,
-           stamp_ns: Optional[int] = None, horizon_s: float = 0.0, predicted_pose=None) -> Decision:
+           stamp_ns: Optional[int] = None, horizon_s: float = 0.0, predicted_pose=None, walls=None) -> Decision:
     """The agent's command from its pose, goal and neighbours: one call of :func:`~furniture_dsm.law.compute_twists`.
 
     Parameters
@@ -85,6 +85,8 @@ def decide(config: AgentConfig, pose, goal, peers: PeerTable, own: Optional[Bodi
         ``too_late``), the agent decides at ``predicted_pose`` ((3,), where its commands
         took it meanwhile, :class:`CommandHistory`; None: ``pose``) among neighbours moved there
         too (:func:`predict`).
+    walls : the static walls (:class:`~furniture_dsm.law.walls.PackedWalls` or Walls; None: none), as the
+        simulator gives them to the law.
     """
     pose = np.asarray(pose, float)
     names, obstacles = peers.bodies(stamp_ns)
@@ -98,7 +100,7 @@ def decide(config: AgentConfig, pose, goal, peers: PeerTable, own: Optional[Bodi
     agent = own_bodies(config, pose) if own is None else own.replace_state(pose=pose.reshape(1, 3))
     visible = np.ones((1, len(names)), bool)
     cmd = compute_twists(agent, np.asarray(goal, float).reshape(1, 3), obstacles, visible, config.params,
-                         config.law)
+                         config.law, walls=walls)
     lim = config.params.limits
     body = map_to_body_twist(cmd.twist[0], pose[2])
     body = clip_twist(body, lim.max_linear_speed, lim.max_angular_speed)

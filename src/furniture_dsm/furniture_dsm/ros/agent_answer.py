@@ -55,7 +55,8 @@ class AgentAnswering:
         ward_behind = (self.config.lockstep and pending is not None
                        and (self._last_ward is None or self._last_ward.stamp_ns < pending))
         if (ward_behind  # lockstep: the neighbours of this state come in its ward state, published with it
-                or self._pose is None or self._goal is None or not self.responder.ready(self.peers, self._now_s())):
+                or self._pose is None or self._goal is None or not self.responder.ready(self.peers, self._now_s())
+                or self._walls_pending()):
             if self._retry is not None:
                 if self.responder.pending_ns is None:
                     self._retry.cancel()
@@ -80,7 +81,8 @@ class AgentAnswering:
                 predicted = self.sent.predict(self._pose, self._own_source_ns, now_ns, self.latency.rate,
                                               self.config.max_latency_s)
             goal = self.operator.goal(self._pose, self._goal, self.config.params, self._now_s())
-            decision = decide(self.config, self._pose, goal, self.peers, self._own, stamp, horizon, predicted)
+            decision = decide(self.config, self._pose, goal, self.peers, self._own, stamp, horizon, predicted,
+                              self.walls)
             twist = decision.twist_body
             if decision.command.bad_input[0]:  # never a silent stop: every door checks the same bounds first
                 self.stats["bad_input"] += 1

@@ -71,6 +71,7 @@ from .agent_answer import AgentAnswering
 from .agent_inputs import OPERATOR_TOPIC, AgentInputs
 from .agent_reports import WARNING_PERIOD_S, AgentReports, new_stats
 from .agent_trust import NEIGHBOUR_LOG_PERIOD_S, AgentTrust
+from .agent_walls import AgentWalls
 from .diagnostics import DIAGNOSTICS_PERIOD_S, DIAGNOSTICS_TOPIC
 from .graph import RESCAN_PERIODS, GraphWatcher, TopicList
 from .identity import IdentifiedSubscription, gid_text, publisher_gid
@@ -102,7 +103,7 @@ def name_from_args(argv: Sequence[str]) -> Optional[str]:
     return None
 
 
-class AgentNode(AgentTrust, AgentInputs, AgentAnswering, AgentReports, Node):
+class AgentNode(AgentTrust, AgentInputs, AgentWalls, AgentAnswering, AgentReports, Node):
     """One agent: parameters, publishers, subscriptions and timers around :mod:`furniture_dsm.agent`.
 
     Its concerns are split by concept into mixins: whom it believes (:class:`.agent_trust.AgentTrust`),
@@ -245,6 +246,7 @@ class AgentNode(AgentTrust, AgentInputs, AgentAnswering, AgentReports, Node):
         self._identify(Odometry, rc.agent_topic(n, "odom"), self._on_own_odom, source_time=True)
         self.create_subscription(PoseStamped, rc.agent_topic(n, "goal"), self._on_goal, STATE_QOS, raw=True)
         self._identify(String, RUN_TOPIC, self._on_run, LATCHED_SUBSCRIPTION_QOS)
+        self._wire_walls()
         if self._inbox is None:  # lockstep: one callback per ward state and description; realtime: the inbox
             self._identify(WardState, WARD_STATE_TOPIC, self._on_ward_state)
             self._identify(AgentDescription, rc.WARD_DESCRIPTIONS_TOPIC, self._on_shared_description,

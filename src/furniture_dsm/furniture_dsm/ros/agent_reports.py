@@ -30,7 +30,8 @@ def new_stats() -> dict:
             "cmd_vel_publishers_max": 0, "odom_publishers_max": 0, "ward_state_publishers_max": 0,
             "last_stamp_ns": -1, "horizon_max_s": 0.0, "compensated": 0,
             "horizon_sum_s": 0.0, "too_late": 0, "run_commands": 0, "unverified": 0,
-            "bad_input": 0, "operator_commands": 0, "ward_states": 0, "description_repeats": 0}
+            "bad_input": 0, "operator_commands": 0, "ward_states": 0, "description_repeats": 0,
+            "walls": 0}
 
 
 class AgentReports:

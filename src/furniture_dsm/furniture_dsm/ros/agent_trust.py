@@ -178,6 +178,7 @@ class AgentTrust:
         process died but whose odometry is still reported is still there, and still avoided.
         """
         self._drain_descriptions()  # first: a neighbour that just appeared may have described itself already
+        self._retry_walls()
         alive = self.graph.agents(known=self._followed, exclude=self.agent_name, publishing=self._publishing)
         for other in sorted(self._followed - alive):
             self._followed.discard(other)

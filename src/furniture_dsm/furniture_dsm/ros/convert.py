@@ -358,6 +358,7 @@ class Description(NamedTuple):
 #: points under 8 KB, an odometry about 0.8 KB): a huge message costs no parsing and no huge log line.
 MAX_MESSAGE_BYTES = {"description": 16 * 1024, "footprint": 64 * 1024, "odom": 4 * 1024, "goal": 4 * 1024,
                      "cmd_vel": 1024, "run": 1024, "ward_state": 2 * 1024 * 1024,
+                     "walls": 4 * 1024 * 1024,
                      "diagnostics": 256 * 1024}
 
 

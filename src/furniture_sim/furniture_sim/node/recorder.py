@@ -23,6 +23,7 @@ from furniture_dsm.law import Params, params_to_dict
 from furniture_dsm.ros.convert import DESCRIPTION_TYPE, agent_topic
 from furniture_dsm.ros.diagnostics import DIAGNOSTICS_TOPIC
 from furniture_dsm.ros.run_status import RUN_TOPIC
+from furniture_dsm.ros.walls import WALL_MARKERS_TOPIC, WALLS_TOPIC, WALLS_TYPE, wall_markers, walls_msg
 from furniture_dsm.ros.ward_state import WARD_STATE_TOPIC, WARD_STATE_TYPE
 from furniture_dsm.ros.qos import CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, STATE_QOS, TF_QOS
 
@@ -70,7 +71,8 @@ def body_topics(name: str) -> list[tuple[str, str, QoSProfile]]:
 def bag_topics(scenario: Scenario) -> list[tuple[str, str, QoSProfile]]:
     """Every recorded topic of a run of ``scenario``: ``(name, msgtype, the live QoS)``."""
     topics = [(SCENARIO_TOPIC, "std_msgs/msg/String", LATCHED_QOS), (PARAMS_TOPIC, "std_msgs/msg/String", LATCHED_QOS),
-              (RUN_TOPIC, "std_msgs/msg/String", LATCHED_QOS)]
+              (RUN_TOPIC, "std_msgs/msg/String", LATCHED_QOS), (WALLS_TOPIC, WALLS_TYPE, LATCHED_QOS),
+              (WALL_MARKERS_TOPIC, "visualization_msgs/msg/MarkerArray", LATCHED_QOS)]
     topics += [(agent_topic(a.name, "odom"), "nav_msgs/msg/Odometry", STATE_QOS) for a in scenario.agents]
     topics += [(WARD_STATE_TOPIC, WARD_STATE_TYPE, STATE_QOS),
                (CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", CLOCK_QOS),
@@ -99,7 +101,7 @@ def params_string(params: Params) -> String:
 class Recorder:
     """The bag of a run (``directory`` None: records nothing, every call is a no-op).
 
-    Opening it writes ``/scenario`` and ``/params`` at log time 0.
+    Opening it writes ``/scenario``, ``/params``, ``/ward/walls`` and ``/ward/wall_markers`` at log time 0.
 
     Raises
     ------
@@ -116,6 +118,8 @@ class Recorder:
         self.bag.add_topics([(name, msgtype, topic_qos(qos)) for name, msgtype, qos in bag_topics(scenario)])
         self.record(SCENARIO_TOPIC, serialize_message(scenario_string(scenario)), 0)
         self.record(PARAMS_TOPIC, serialize_message(params_string(params)), 0)
+        self.record(WALLS_TOPIC, serialize_message(walls_msg(scenario.walls)), 0)
+        self.record(WALL_MARKERS_TOPIC, serialize_message(wall_markers(scenario.walls)), 0)
 
     @property
     def enabled(self) -> bool:

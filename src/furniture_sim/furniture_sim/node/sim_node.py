@@ -47,7 +47,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 from diagnostic_msgs.msg import DiagnosticArray
-from furniture_msgs.msg import AgentDescription, WardState
+from furniture_msgs.msg import AgentDescription, Walls, WardState
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
@@ -66,6 +66,7 @@ from furniture_dsm.ros.qos import (ward_descriptions_qos, CLOCK_QOS, CMD_SUBSCRI
 from furniture_dsm.ros.run_status import RUN_TOPIC
 from furniture_dsm.ros.runtime import answer_help, run_node
 from furniture_sim.simulator import warm_up as warm_up_simulation
+from furniture_dsm.ros.walls import WALL_MARKERS_TOPIC, WALLS_TOPIC, wall_markers, walls_msg
 from furniture_dsm.ros.ward_state import WARD_STATE_TOPIC
 from furniture_dsm.sources import Claimants, SourceTable
 
@@ -206,8 +207,11 @@ class SimNode(SimLifecycle, SimStepping, SimClaims, SimReports, Node):
         self._tf_pub = self.create_publisher(TFMessage, TF_TOPIC, TF_QOS)
         self._latched_pubs = []
         self._run_pub = self.create_publisher(String, RUN_TOPIC, LATCHED_QOS)
-        for topic, msg in ((SCENARIO_TOPIC, scenario_string(sc)), (PARAMS_TOPIC, params_string(cfg.params))):
-            pub = self.create_publisher(String, topic, LATCHED_QOS)  # (recorded when the bag opened)
+        for msg_type, topic, msg in ((String, SCENARIO_TOPIC, scenario_string(sc)),
+                                     (String, PARAMS_TOPIC, params_string(cfg.params)),
+                                     (Walls, WALLS_TOPIC, walls_msg(sc.walls)),  # none: an empty message
+                                     (MarkerArray, WALL_MARKERS_TOPIC, wall_markers(sc.walls))):
+            pub = self.create_publisher(msg_type, topic, LATCHED_QOS)  # (recorded when the bag opened)
             pub.publish(msg)
             self._latched_pubs.append(pub)
         self.health = SimHealth(f"{self.graph.own_name}: simulator", sc.dt, not cfg.lockstep)

@@ -1,0 +1,77 @@
+"""What an agent node knows of the walls: ``/ward/walls`` from its state source (issue 26).
+
+The state source (the simulator) publishes the ward's walls once, latched (:mod:`.walls`). An agent
+takes them only from that node, as it takes the ward state: a walls message of any other publisher
+is ignored, warned about and counted (``foreign_walls``), and one whose publisher the graph has not
+named yet is held and looked at again at every discovery period (a latched sample comes once). While
+the state source publishes walls the agent has not taken yet, it does not answer (its first command
+waits, as it waits for its neighbours' descriptions): a command that ignores a wall could drive into
+it. A state source that publishes no walls (``ward_relay``, a test's) means a ward without walls.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+from furniture_msgs.msg import Walls
+
+from ..errors import ConfigError
+from ..law.walls import NO_WALLS, PackedWalls, pack_walls
+from . import convert as rc
+from .identity import gid_text
+from .qos import LATCHED_SUBSCRIPTION_QOS
+from .walls import WALLS_TOPIC, walls_from_msg
+
+__all__ = ["AgentWalls"]
+
+
+class AgentWalls:
+    """The agent's walls (a mixin of :class:`~furniture_dsm.ros.agent_node.AgentNode`; see the module)."""
+
+    #: The walls the law avoids (packed once; none until the state source's arrive).
+    walls: PackedWalls = NO_WALLS
+    _walls_taken: bool = False
+    _walls_held: Optional[tuple] = None
+
+    def _wire_walls(self) -> None:
+        """Subscribe to the walls (latched; the callback gets the raw message and its publisher)."""
+        self._identify(Walls, WALLS_TOPIC, self._on_walls, LATCHED_SUBSCRIPTION_QOS)
+
+    def _on_walls(self, data: bytes, gid: bytes) -> None:
+        """A walls message: taken from the state source, held while its publisher is unnamed, else ignored."""
+        node = self.graph.node_of(WALLS_TOPIC, gid)
+        if node is None:  # the graph names a publisher a little after its first (latched) sample
+            self._walls_held = (data, gid)
+            self.stats["unverified"] += 1
+            return
+        self._walls_held = None
+        if node != self.config.state_source:
+            self._foreign(WALLS_TOPIC, gid, "walls", f"only {self.config.state_source}'s are taken (parameter "
+                                                     "state_source)")
+            return
+        try:
+            walls = rc.decode(data, "walls", Walls, WALLS_TOPIC,
+                              lambda m: walls_from_msg(m, WALLS_TOPIC, self.config.params.inputs))
+        except ConfigError as exc:
+            self._warn(f"{WALLS_TOPIC}: {exc.field}", f"dropping the walls: {exc}")
+            return
+        self.walls = pack_walls(walls)
+        changed = self._walls_taken
+        self._walls_taken = True
+        self.stats["walls"] = len(walls)
+        self.get_logger().info(f"walls {'changed' if changed else 'taken'}: {len(walls)} from {node} "
+                               f"(publisher {gid_text(gid)})")
+        if self.responder.pending_ns is not None:
+            self._try_answer()
+
+    def _retry_walls(self) -> None:
+        """Look again at a walls message held for its publisher's name (every discovery period)."""
+        if self._walls_held is not None:
+            self._on_walls(*self._walls_held)
+
+    def _walls_pending(self) -> bool:
+        """The state source publishes walls this agent has not taken yet: do not answer yet."""
+        if self._walls_taken:
+            return False
+        self._retry_walls()
+        return not self._walls_taken and self.config.state_source in self.graph.publisher_nodes(WALLS_TOPIC)
