@@ -6,7 +6,8 @@ is ignored, warned about and counted (``foreign_walls``), and one whose publishe
 named yet is held and looked at again at every discovery period (a latched sample comes once). While
 the state source publishes walls the agent has not taken yet, it does not answer (its first command
 waits, as it waits for its neighbours' descriptions): a command that ignores a wall could drive into
-it. A state source that publishes no walls (``ward_relay``, a test's) means a ward without walls.
+it. A state source that publishes no walls (a scene without walls: the simulator then has no walls
+publisher at all; ``ward_relay``; a test's) means a ward without walls.
 """
 
 from __future__ import annotations
@@ -38,36 +39,42 @@ class AgentWalls:
         self._identify(Walls, WALLS_TOPIC, self._on_walls, LATCHED_SUBSCRIPTION_QOS)
 
     def _on_walls(self, data: bytes, gid: bytes) -> None:
-        """A walls message: taken from the state source, held while its publisher is unnamed, else ignored."""
+        """A walls message (the subscription's callback): :meth:`_take_walls`, then the pending answer."""
+        if self._take_walls(data, gid) and self.responder.pending_ns is not None:
+            self._try_answer()
+
+    def _take_walls(self, data: bytes, gid: bytes) -> bool:
+        """Take a walls message from the state source (True); hold it while its publisher is unnamed,
+        ignore (and count) a stranger's, drop a bad one (False). Never answers (it is called from the
+        answer's own check, :meth:`_walls_pending`)."""
         node = self.graph.node_of(WALLS_TOPIC, gid)
         if node is None:  # the graph names a publisher a little after its first (latched) sample
             self._walls_held = (data, gid)
             self.stats["unverified"] += 1
-            return
+            return False
         self._walls_held = None
         if node != self.config.state_source:
             self._foreign(WALLS_TOPIC, gid, "walls", f"only {self.config.state_source}'s are taken (parameter "
                                                      "state_source)")
-            return
+            return False
         try:
             walls = rc.decode(data, "walls", Walls, WALLS_TOPIC,
                               lambda m: walls_from_msg(m, WALLS_TOPIC, self.config.params.inputs))
         except ConfigError as exc:
             self._warn(f"{WALLS_TOPIC}: {exc.field}", f"dropping the walls: {exc}")
-            return
+            return False
         self.walls = pack_walls(walls)
         changed = self._walls_taken
         self._walls_taken = True
         self.stats["walls"] = len(walls)
         self.get_logger().info(f"walls {'changed' if changed else 'taken'}: {len(walls)} from {node} "
                                f"(publisher {gid_text(gid)})")
-        if self.responder.pending_ns is not None:
-            self._try_answer()
+        return True
 
     def _retry_walls(self) -> None:
         """Look again at a walls message held for its publisher's name (every discovery period)."""
         if self._walls_held is not None:
-            self._on_walls(*self._walls_held)
+            self._take_walls(*self._walls_held)
 
     def _walls_pending(self) -> bool:
         """The state source publishes walls this agent has not taken yet: do not answer yet."""

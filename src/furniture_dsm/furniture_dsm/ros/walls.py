@@ -38,7 +38,10 @@ _MARGIN_RGBA = (0.5, 0.5, 0.5, 0.25)
 
 
 def walls_msg(walls: Sequence[Wall], stamp_ns: int = 0) -> Walls:
-    """The ``furniture_msgs/Walls`` of ``walls`` (a struct of arrays; see the message), stamped ``stamp_ns``."""
+    """The ``furniture_msgs/Walls`` of ``walls`` (a struct of arrays; see the message), stamped ``stamp_ns``.
+
+    The simulator publishes none without walls: rclpy serializes a message whose ``float64[]`` are all
+    empty with 16 trailing bytes more than its content (measured), which rosbags' reader refuses."""
     msg = Walls()
     msg.header.stamp = ns_to_stamp(stamp_ns)
     msg.header.frame_id = MAP_FRAME

@@ -71,8 +71,10 @@ def body_topics(name: str) -> list[tuple[str, str, QoSProfile]]:
 def bag_topics(scenario: Scenario) -> list[tuple[str, str, QoSProfile]]:
     """Every recorded topic of a run of ``scenario``: ``(name, msgtype, the live QoS)``."""
     topics = [(SCENARIO_TOPIC, "std_msgs/msg/String", LATCHED_QOS), (PARAMS_TOPIC, "std_msgs/msg/String", LATCHED_QOS),
-              (RUN_TOPIC, "std_msgs/msg/String", LATCHED_QOS), (WALLS_TOPIC, WALLS_TYPE, LATCHED_QOS),
-              (WALL_MARKERS_TOPIC, "visualization_msgs/msg/MarkerArray", LATCHED_QOS)]
+              (RUN_TOPIC, "std_msgs/msg/String", LATCHED_QOS)]
+    if scenario.walls:
+        topics += [(WALLS_TOPIC, WALLS_TYPE, LATCHED_QOS),
+                   (WALL_MARKERS_TOPIC, "visualization_msgs/msg/MarkerArray", LATCHED_QOS)]
     topics += [(agent_topic(a.name, "odom"), "nav_msgs/msg/Odometry", STATE_QOS) for a in scenario.agents]
     topics += [(WARD_STATE_TOPIC, WARD_STATE_TYPE, STATE_QOS),
                (CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", CLOCK_QOS),
@@ -101,7 +103,8 @@ def params_string(params: Params) -> String:
 class Recorder:
     """The bag of a run (``directory`` None: records nothing, every call is a no-op).
 
-    Opening it writes ``/scenario``, ``/params``, ``/ward/walls`` and ``/ward/wall_markers`` at log time 0.
+    Opening it writes ``/scenario``, ``/params`` and (a scene with walls) ``/ward/walls`` and
+    ``/ward/wall_markers`` at log time 0.
 
     Raises
     ------
@@ -118,8 +121,9 @@ class Recorder:
         self.bag.add_topics([(name, msgtype, topic_qos(qos)) for name, msgtype, qos in bag_topics(scenario)])
         self.record(SCENARIO_TOPIC, serialize_message(scenario_string(scenario)), 0)
         self.record(PARAMS_TOPIC, serialize_message(params_string(params)), 0)
-        self.record(WALLS_TOPIC, serialize_message(walls_msg(scenario.walls)), 0)
-        self.record(WALL_MARKERS_TOPIC, serialize_message(wall_markers(scenario.walls)), 0)
+        if scenario.walls:
+            self.record(WALLS_TOPIC, serialize_message(walls_msg(scenario.walls)), 0)
+            self.record(WALL_MARKERS_TOPIC, serialize_message(wall_markers(scenario.walls)), 0)
 
     @property
     def enabled(self) -> bool:

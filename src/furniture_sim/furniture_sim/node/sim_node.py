@@ -207,10 +207,11 @@ class SimNode(SimLifecycle, SimStepping, SimClaims, SimReports, Node):
         self._tf_pub = self.create_publisher(TFMessage, TF_TOPIC, TF_QOS)
         self._latched_pubs = []
         self._run_pub = self.create_publisher(String, RUN_TOPIC, LATCHED_QOS)
-        for msg_type, topic, msg in ((String, SCENARIO_TOPIC, scenario_string(sc)),
-                                     (String, PARAMS_TOPIC, params_string(cfg.params)),
-                                     (Walls, WALLS_TOPIC, walls_msg(sc.walls)),  # none: an empty message
-                                     (MarkerArray, WALL_MARKERS_TOPIC, wall_markers(sc.walls))):
+        latched = [(String, SCENARIO_TOPIC, scenario_string(sc)), (String, PARAMS_TOPIC, params_string(cfg.params))]
+        if sc.walls:  # without walls no publisher: the agents then wait for none (and the graph is as before)
+            latched += [(Walls, WALLS_TOPIC, walls_msg(sc.walls)),
+                        (MarkerArray, WALL_MARKERS_TOPIC, wall_markers(sc.walls))]
+        for msg_type, topic, msg in latched:
             pub = self.create_publisher(msg_type, topic, LATCHED_QOS)  # (recorded when the bag opened)
             pub.publish(msg)
             self._latched_pubs.append(pub)
