@@ -4,6 +4,7 @@
 #   scripts/run_scenario.sh [SCENARIO] [--bag DIR] [--mode realtime|lockstep] [--timeout S] [--params FILE]
 #                           [--domain-id N] [--agents-per-process K] [--secure KEYSTORE]
 #                           [--allow-operator NODE]... [--raw-operator] [--no-preload] [--foxglove [PORT]]
+#                           [--namespace NS]
 #
 # SCENARIO     scenario YAML file, or a name: ward is config/scenarios/ward.yaml (or an installed
 #              share/furniture_sim/config/scenarios/ward.yaml); default: ward, else three_beds
@@ -33,6 +34,10 @@
 # --foxglove [PORT]  serve the run live to Foxglove (foxglove_live, a bridge process that only subscribes:
 #              every topic with its ROS 2 schema) on ws://127.0.0.1:PORT (default 8765; 0: any free port);
 #              in Foxglove: Open connection -> Foxglove WebSocket. A port in use: exit 2 with one line
+# --namespace NS  run the ward in namespace NS (e.g. /ward2): every process gets --ros-args -r __ns:=NS, so
+#              every topic and node is under it (/ward2/bed1/cmd_vel, /ward2/ward/state, /ward2/furniture_sim,
+#              /ward2/bed1/agent; docs/ros.md "Namespaces"); with --domain-id, two wards can share a domain
+#              without seeing each other's bodies. The bag records the names of the default namespace
 #
 # Starts sim_node and one agent_node per controlled agent (or one agent_container per K agents) with
 # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own (102..230, held by a lock file for the run, so concurrent runs never
@@ -60,7 +65,7 @@ usage() { sed -n '2,/^# Starts/{/^# Starts/d; s/^# \{0,1\}//p}' "${BASH_SOURCE[0
 die() { echo "error: $*" >&2; exit 2; }
 
 scenario="" bag="" mode="realtime" timeout_s="300" params="" domain="" per_process="1" keystore="" operators="" raw_operator=0
-preload=1 foxglove_port=""
+preload=1 foxglove_port="" namespace="/"
 while [ $# -gt 0 ]; do
     case "$1" in
         -h|--help) usage; exit 0 ;;
@@ -77,6 +82,7 @@ while [ $# -gt 0 ]; do
             operators="${operators:+$operators,}$2"; shift 2 ;;
         --raw-operator) raw_operator=1; shift ;;
         --no-preload) preload=0; shift ;;
+        --namespace) [ $# -ge 2 ] || die "--namespace: missing NS"; namespace="$2"; shift 2 ;;
         --foxglove) foxglove_port=8765  # the Foxglove app's default connection; PORT is optional
             if [ $# -ge 2 ] && [[ "$2" =~ ^[0-9]+$ ]]; then foxglove_port="$2"; shift 2; else shift; fi ;;
         --*) die "$1: unknown option (see --help)" ;;
@@ -111,7 +117,7 @@ logs="$bag.logs"
 
 # Validate the scenario and plan the agents (exit 2 with its one-line error, leaving nothing behind).
 plan_file="$(mktemp "${TMPDIR:-/tmp}/furniture_plan.XXXXXX")"
-plan_args=(plan "$scenario" --params-out "$plan_file" --mode "$mode")
+plan_args=(plan "$scenario" --params-out "$plan_file" --mode "$mode" --namespace "$namespace")
 [ -n "$params" ] && plan_args+=(--params "$params")
 names_text="$("$PY" -m furniture_sim.run_support "${plan_args[@]}")" || { rc=$?; rm -f "$plan_file"; exit "$rc"; }
 mapfile -t names <<<"$names_text"
@@ -199,13 +205,16 @@ summarise() {
     "$PY" -m furniture_sim.run_support summary "$bag" --png "$bag.png" --stats "$logs/stats.json"
 }
 
+# Every process of the ward in its namespace (nothing pushed in the default one: the graph of before)
+ns_args=()
+[ "$namespace" = / ] || ns_args=(-r "__ns:=$namespace")
 echo "run_scenario: $(basename "$scenario"), ${#names[@]} agents (${names[*]}), $mode," \
-     "$per_process per process, ROS_DOMAIN_ID=$ROS_DOMAIN_ID, bag $bag" >&2
+     "$per_process per process, ROS_DOMAIN_ID=$ROS_DOMAIN_ID${ns_args[*]:+, namespace $namespace}, bag $bag" >&2
 if [ -n "$foxglove_port" ]; then
     # The live view first, so that it sees the run from its start: a process of its own that only
     # subscribes (never holding the simulator up), niced so that on a busy machine the run comes first.
     nice -n 10 "$PY" -m furniture_sim.node.foxglove_bridge --ros-args -p "host:=$FOXGLOVE_HOST" \
-        -p "port:=$foxglove_port" >"$logs/foxglove.log" 2>&1 &
+        -p "port:=$foxglove_port" "${ns_args[@]}" >"$logs/foxglove.log" 2>&1 &
     bridge_pid=$!
     url=""
     for ((t = 0; t < 300; t++)); do
@@ -231,7 +240,7 @@ if [ -n "$operators" ] && [ "$raw_operator" = 1 ]; then
 elif [ -n "$operators" ]; then
     agent_operator_args=(-p "operators:=$operators")
 fi
-sim_args+=("${sim_enclave[@]}")
+sim_args+=("${sim_enclave[@]}" "${ns_args[@]}")
 "$PY" -m furniture_sim.node.sim_node "${sim_args[@]}" > >(tee "$logs/sim.log" >&2) 2>&1 &
 sim_pid=$!
 pids+=("$sim_pid")
@@ -272,11 +281,11 @@ for ((i = 0; i < ${#names[@]}; i += per_process)); do
         [ -n "$keystore" ] && agent_enclave=(--enclave "/furniture/${group[0]}")
         log="$logs/${group[0]}.log"
         "${launch[@]}" furniture_dsm.ros.agent_node --ros-args -p "name:=${group[0]}" --params-file "$logs/agents.yaml" \
-            "${agent_operator_args[@]}" "${agent_enclave[@]}" >"$log" 2>&1 &
+            "${agent_operator_args[@]}" "${agent_enclave[@]}" "${ns_args[@]}" >"$log" 2>&1 &
     else  # one container for the group: its log is named after its first and last agent
         log="$logs/${group[0]}..${group[-1]}.log"
         "${launch[@]}" furniture_dsm.ros.agent_container "${group[@]}" --ros-args --params-file "$logs/agents.yaml" \
-            "${agent_operator_args[@]}" >"$log" 2>&1 &
+            "${agent_operator_args[@]}" "${ns_args[@]}" >"$log" 2>&1 &
     fi
     pids+=("$!")
     agent_of[$!]="${group[*]}"

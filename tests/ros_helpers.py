@@ -88,8 +88,10 @@ def agent_overrides(scenario, name: str, lockstep: bool, params_file: str = "") 
 
 
 def start_run(harness: RosHarness, scenario_path, *, mode: str = "lockstep", bag: Optional[Path] = None,
-              trajectory_file: Optional[Path] = None, extra: Sequence[Parameter] = ()):
-    """A SimNode and one AgentNode per controlled agent of the scenario, all in ``harness``."""
+              trajectory_file: Optional[Path] = None, extra: Sequence[Parameter] = (),
+              cli_args: Optional[Sequence[str]] = None):
+    """A SimNode and one AgentNode per controlled agent of the scenario, all in ``harness``; ``cli_args``
+    given to each (e.g. ``["--ros-args", "-r", "__ns:=/ward2"]``: the ward in that namespace)."""
     scenario = load_scenario(scenario_path)
     params = [Parameter("scenario", value=str(scenario_path)), Parameter("mode", value=mode),
               Parameter("exit_on_done", value=True), *extra]
@@ -97,8 +99,9 @@ def start_run(harness: RosHarness, scenario_path, *, mode: str = "lockstep", bag
         params.append(Parameter("bag", value=str(bag)))
     if trajectory_file is not None:
         params.append(Parameter("trajectory_file", value=str(trajectory_file)))
-    sim = harness.add(SimNode(context=harness.context, parameter_overrides=params))
-    agents = {a.name: harness.add(AgentNode(a.name, context=harness.context,
+    cli = None if cli_args is None else list(cli_args)
+    sim = harness.add(SimNode(context=harness.context, parameter_overrides=params, cli_args=cli))
+    agents = {a.name: harness.add(AgentNode(a.name, context=harness.context, cli_args=cli,
                                             parameter_overrides=agent_overrides(scenario, a.name, mode == "lockstep")))
               for a in scenario.agents if a.controlled}
     return sim, agents

@@ -1,6 +1,6 @@
 """Helpers of ``scripts/run_scenario.sh``: plan the agent processes, summarise the recorded run.
 
-    python -m furniture_sim.run_support plan SCENARIO --params-out FILE [--mode realtime|lockstep]
+    python -m furniture_sim.run_support plan SCENARIO --params-out FILE [--mode realtime|lockstep] [--namespace NS]
     python -m furniture_sim.run_support summary BAG [--png FILE] [--stats FILE]
     python -m furniture_sim.run_support secure KEYSTORE NAME ...
     python -m furniture_sim.run_support port HOST PORT
@@ -8,7 +8,8 @@
 ``plan`` finds the scenario (a file, or a name such as ``ward``:
 :func:`furniture_dsm.scenario.resolve_scenario`), validates it (exit 2, one line
 ``error: FILE: FIELD: PROBLEM``), writes a ROS 2 parameters file with one section per controlled
-agent (``/<name>/agent``: footprint, priority, goal, algorithm, lockstep) and prints the controlled
+agent (``/<name>/agent``, ``NS/<name>/agent`` with ``--namespace NS``: footprint, priority, goal,
+algorithm, lockstep) and prints the controlled
 agents' names, one per line.
 
 ``secure`` checks that DDS security (SROS2) can run the simulator and the agents NAME with the
@@ -41,9 +42,13 @@ __all__ = ["agent_parameters", "plan", "summary", "diagnostics_lines", "integrit
            "agent_enclave", "SIM_ENCLAVE", "check_port", "main"]
 
 
-def agent_parameters(scenario, *, lockstep: bool, params_file: str = "") -> dict:
-    """The ROS 2 parameters file (as a dict) of the scenario's controlled agents."""
+def agent_parameters(scenario, *, lockstep: bool, params_file: str = "", namespace: str = "/") -> dict:
+    """The ROS 2 parameters file (as a dict) of the scenario's controlled agents: a section per agent node,
+    ``<namespace>/<name>/agent`` (``/<name>/agent`` in the default namespace; :mod:`furniture_dsm.ros.names`)."""
+    from furniture_dsm.ros.names import WardNames
     from furniture_dsm.scenario import agent_node_parameters
+
+    names = WardNames(namespace)
 
     out = {}
     for a in scenario.agents:
@@ -52,17 +57,20 @@ def agent_parameters(scenario, *, lockstep: bool, params_file: str = "") -> dict
         p = {"name": a.name, **agent_node_parameters(scenario, a.name), "lockstep": bool(lockstep)}
         if params_file:
             p["params_file"] = str(Path(params_file).resolve())
-        out[f"/{a.name}/agent"] = {"ros__parameters": p}
+        out[names.agent_node(a.name)] = {"ros__parameters": p}
     return out
 
 
-def plan(scenario_path: str, params_out: str, mode: str, params_file: str = "") -> list[str]:
-    """Validate the scenario, write the agents' parameters file, return the controlled names."""
+def plan(scenario_path: str, params_out: str, mode: str, params_file: str = "", namespace: str = "/") -> list[str]:
+    """Validate the scenario, write the agents' parameters file (for a ward in ``namespace``), return the
+    controlled names."""
     from furniture_dsm.scenario import resolve_scenario
     from furniture_dsm.scenario import load_scenario
 
     if mode not in ("realtime", "lockstep"):
         raise ConfigError("--mode", "", f"must be realtime or lockstep, got {mode!r}")
+    if not re.fullmatch(r"/|(/[A-Za-z_][A-Za-z0-9_]*)+", namespace):
+        raise ConfigError("--namespace", "", f"must be an absolute ROS namespace such as /ward2, got {namespace!r}")
     scenario_path = str(resolve_scenario(scenario_path, "SCENARIO", ""))
     scenario = load_scenario(scenario_path)
     if params_file:
@@ -72,7 +80,7 @@ def plan(scenario_path: str, params_out: str, mode: str, params_file: str = "") 
     names = [a.name for a in scenario.agents if a.controlled]
     if not names:
         raise ConfigError(scenario_path, "agents", "no controlled agent to run")
-    data = agent_parameters(scenario, lockstep=mode == "lockstep", params_file=params_file)
+    data = agent_parameters(scenario, lockstep=mode == "lockstep", params_file=params_file, namespace=namespace)
     Path(params_out).write_text(yaml.safe_dump(data, sort_keys=False))
     return names
 
@@ -346,6 +354,7 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--params-out", required=True)
     pl.add_argument("--mode", default="realtime")
     pl.add_argument("--params", default="", help="control-law parameter YAML for every agent")
+    pl.add_argument("--namespace", default="/", help="the ward's namespace (its agents' nodes: NS/<name>/agent)")
     se = sub.add_parser("secure", help="check that DDS security can run the agents NAMES with KEYSTORE")
     se.add_argument("keystore")
     se.add_argument("names", nargs="*")
@@ -363,7 +372,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.command == "plan":
-            print("\n".join(plan(args.scenario, args.params_out, args.mode, args.params)))
+            print("\n".join(plan(args.scenario, args.params_out, args.mode, args.params, args.namespace)))
         elif args.command == "secure":
             check_security(args.keystore, args.names)
         elif args.command == "port":

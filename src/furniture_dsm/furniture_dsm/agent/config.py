@@ -104,12 +104,14 @@ AGENT_PARAMETERS: tuple[Spec, ...] = (
          "another one replaces it only once it has been silent this long or left the ROS graph (a restarted "
          "simulator), until then its messages are ignored as foreign (longer than the simulator's 2 s lockstep "
          "republish period)", gt=0.0),
-    Spec("state_source", "str", "/furniture_sim", "-", "the node (fully qualified) whose odometry the agent acts on, "
-         "its own and its neighbours': the simulator, or on real robots the relay of their localisation; odometry "
-         "from any other node is ignored, counted and reported"),
-    Spec("odom_source", "str", "", "-", "the node (fully qualified) whose /<name>/odom is the agent's own state; "
-         "empty: state_source. On robots with their own localisation: the localisation node, with "
-         "state_source the ward_relay gathering every robot's odometry into the ward state"),
+    Spec("state_source", "str", "furniture_sim", "-", "the node whose odometry the agent acts on, its own and its "
+         "neighbours': the simulator, or on real robots the relay of their localisation; odometry from any other "
+         "node is ignored, counted and reported. A relative name is the node of that name in the agent's ward (the "
+         "default: /furniture_sim, or /ward2/furniture_sim in a ward pushed into /ward2), an absolute one (/relay) "
+         "that node"),
+    Spec("odom_source", "str", "", "-", "the node whose /<name>/odom is the agent's own state (relative: in the "
+         "agent's ward, as state_source); empty: state_source. On robots with their own localisation: the "
+         "localisation node, with state_source the ward_relay gathering every robot's odometry into the ward state"),
     Spec("operators", "str", "", "-", "shared control: who may steer this agent on /<name>/operator/cmd_vel "
          "(geometry_msgs/Twist, body frame): empty: nobody (the topic is not subscribed); '*': any node; else fully "
          "qualified node names, comma-separated (e.g. /teleop_twist_keyboard). While an operator's twist is younger "
@@ -169,10 +171,12 @@ def _value(values: Mapping, key: str) -> Any:
     return check(_SPECS[key], values.get(key, _SPECS[key].default), SOURCE, key)
 
 
-def agent_config(values: Mapping[str, Any], params: Optional[Params] = None) -> AgentConfig:
+def agent_config(values: Mapping[str, Any], params: Optional[Params] = None, ward_namespace: str = "/") -> AgentConfig:
     """Validate parameter values (missing ones take their defaults) into an :class:`AgentConfig`.
 
-    ``params``: already loaded control-law parameters; None loads ``params_file``.
+    ``params``: already loaded control-law parameters; None loads ``params_file``. ``ward_namespace``:
+    the agent's ward's (``/``, or e.g. ``/ward2``), where the relative node names of ``state_source`` and
+    ``odom_source`` are (the config holds them fully qualified).
 
     Raises
     ------
@@ -229,8 +233,8 @@ def agent_config(values: Mapping[str, Any], params: Optional[Params] = None) -> 
                        latency_threshold_s=_value(values, "latency_threshold_s"),
                        max_latency_s=_value(values, "max_latency_s"),
                        latency_margin_speed_m_s=_value(values, "latency_margin_speed_m_s"),
-                       state_source=_state_source(_value(values, "state_source")),
-                       odom_source=_state_source(_value(values, "odom_source"), "odom_source")
+                       state_source=_state_source(_value(values, "state_source"), "state_source", ward_namespace),
+                       odom_source=_state_source(_value(values, "odom_source"), "odom_source", ward_namespace)
                        if _value(values, "odom_source") else "",
                        operators=parse_operators(_value(values, "operators"), SOURCE, "operators"),
                        operator_timeout_s=_value(values, "operator_timeout_s"))
@@ -244,8 +248,11 @@ def scenario_defaults(value: str, name: str) -> dict:
     return agent_node_parameters(load_scenario(path), name, f"{SOURCE}: scenario: {path}")
 
 
-def _state_source(node: str, field: str = "state_source") -> str:
-    """``state_source``, ``odom_source``: a fully qualified node name (``/furniture_sim``, ``/ward2/relay``)."""
-    if not re.fullmatch(r"(/[A-Za-z_][A-Za-z0-9_]*)+", node):
-        raise ConfigError(SOURCE, field, f"must be a fully qualified node name such as /furniture_sim, got {node!r}")
-    return node
+def _state_source(node: str, field: str = "state_source", ward_namespace: str = "/") -> str:
+    """``state_source``, ``odom_source``: a node name, fully qualified (``/furniture_sim``, ``/ward2/relay``)
+    or relative to the ward's namespace (``furniture_sim``: ``<ward_namespace>/furniture_sim``, as ROS
+    resolves a relative name); returned fully qualified."""
+    if not re.fullmatch(r"/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*", node):
+        raise ConfigError(SOURCE, field, f"must be a node name such as furniture_sim (in the agent's ward) or "
+                          f"/furniture_sim (fully qualified), got {node!r}")
+    return node if node.startswith("/") else f"{ward_namespace.rstrip('/')}/{node}"

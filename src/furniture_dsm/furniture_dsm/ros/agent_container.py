@@ -4,7 +4,8 @@ Run: ``ros2 run furniture_dsm agent_container bed1 bed2 bed3 --ros-args --params
 (``scripts/run_scenario.sh --agents-per-process K`` does this for groups of K agents).
 
 Each name gets an :class:`~furniture_dsm.ros.agent_node.AgentNode` of its own (node ``agent`` in
-namespace ``/<name>``, parameters from its section ``/<name>/agent`` of the parameters file),
+namespace ``/<name>``, parameters from its section ``/<name>/agent`` of the parameters file; with
+``-r __ns:=/ward2`` every one of them in ``/ward2/<name>``, :mod:`.names`),
 with its own subscriptions, publishers, timers and decision: nothing is shared between them but
 the process, the DDS participant (one per process: the simulator's odometry reaches the process
 once, not once per agent), the executor and the cached list of the graph's topics. One process
@@ -59,12 +60,12 @@ def names_from_args(argv: Sequence[str]) -> list[str]:
     return names
 
 
-def _make_nodes(names: Sequence[str]) -> list[AgentNode]:
+def _make_nodes(names: Sequence[str], argv: Sequence[str] = ()) -> list[AgentNode]:
     topics = TopicList()
     nodes: list[AgentNode] = []
     try:
         for name in names:
-            nodes.append(AgentNode(name, topics=topics))
+            nodes.append(AgentNode(name, topics=topics, process_args=argv))
     except BaseException:
         for node in nodes:
             node.destroy_node()
@@ -98,7 +99,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             node.drain_peers()
             node.get_logger().info(f"{why}: stopping; {node.stats_line()}")
 
-    status, _nodes = run_nodes(argv, lambda: _make_nodes(names), on_stop=stopped)
+    status, _nodes = run_nodes(argv, lambda: _make_nodes(names, argv), on_stop=stopped)
     return status
 
 

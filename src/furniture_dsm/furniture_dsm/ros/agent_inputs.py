@@ -31,8 +31,8 @@ from ..sources import REBOUND
 from . import convert as rc
 from .identity import gid_text
 from .odometry import OdometryReader
-from .run_status import RUN_TOPIC, parse_run
-from .ward_state import WARD_STATE_TOPIC, ward_state_from_cdr
+from .run_status import parse_run
+from .ward_state import ward_state_from_cdr
 
 __all__ = ["AgentInputs", "OPERATOR_TOPIC"]
 
@@ -47,7 +47,7 @@ class AgentInputs:
     def _odometry(self, name: str, data: bytes, gid: bytes) -> Optional[tuple]:
         """The agent's own odometry, checked and from its one publisher: ``(stamp, pose, twist, rebound)``,
         or None (dropped: too large, bad, or from a foreign publisher)."""
-        topic = rc.agent_topic(name, "odom")
+        topic = self.names.agent_topic(name, "odom")
         try:
             rc.check_size(data, "odom", topic)
             if self._odom_reader is None:
@@ -128,7 +128,7 @@ class AgentInputs:
         """Read a ward state (every body's state at one tick) and record the described neighbours' states;
         False if it was dropped (too large, malformed, foreign). A body outside the law's input bounds is
         dropped alone, with its name and field."""
-        topic = WARD_STATE_TOPIC
+        topic = self.names.ward_state
         # who sent it first (a GID lookup): a foreign publisher's ward states are not even parsed
         verdict = self._from_state_source(topic, gid, "the ward state")
         if verdict is None:
@@ -172,7 +172,7 @@ class AgentInputs:
         self.urgency.reset()
 
     def _on_goal(self, data: bytes) -> None:
-        topic = rc.agent_topic(self.agent_name, "goal")
+        topic = self.names.agent_topic(self.agent_name, "goal")
         try:
             goal = rc.decode(data, "goal", PoseStamped, topic, lambda m: rc.goal_from_pose_stamped(m, topic))
         except ConfigError as exc:
@@ -184,7 +184,7 @@ class AgentInputs:
 
     def _on_operator(self, data: bytes, gid: bytes) -> None:
         """Shared control (:mod:`furniture_dsm.agent.operator`): a twist of an allowed operator steers."""
-        topic = rc.agent_topic(self.agent_name, OPERATOR_TOPIC)
+        topic = self.names.agent_topic(self.agent_name, OPERATOR_TOPIC)
         node = self.graph.node_of(topic, gid)
         if node is None and ANY_OPERATOR not in self.config.operators:
             self.stats["unverified"] += 1  # the graph names a new publisher a little after its first message
@@ -210,15 +210,15 @@ class AgentInputs:
         says the run ended, stop on purpose: one zero command, nothing answered any more, and the count
         of this run's commands in /diagnostics at once (the simulator waits for them before it closes
         its bag; :mod:`.run_status`)."""
-        odom_topic = rc.agent_topic(self.agent_name, "odom")
+        odom_topic = self.names.agent_topic(self.agent_name, "odom")
         odom = self.odom_sources.bound(odom_topic)
-        node = self.graph.node_of(RUN_TOPIC, gid)
+        node = self.graph.node_of(self.names.run, gid)
         if odom is None or node is None or node != self.graph.node_of(odom_topic, odom):
             return  # not this agent's simulator (or no run of it yet): nothing to stop
         try:
-            ended = rc.decode(data, "run", String, RUN_TOPIC, lambda m: parse_run(m.data))
+            ended = rc.decode(data, "run", String, self.names.run, lambda m: parse_run(m.data))
         except (ConfigError, ValueError) as exc:
-            self._warn(f"{RUN_TOPIC}: data", f"ignoring {RUN_TOPIC}: {exc}")
+            self._warn(f"{self.names.run}: data", f"ignoring {self.names.run}: {exc}")
             return
         if ended is None or self._run_ended is not None:
             return

@@ -2,9 +2,11 @@
 
 Run: ``ros2 run furniture_dsm agent_node --ros-args -p name:=bed1 -p goal:="[4.0, 2.0, 0.0]"``
 (parameters in :data:`furniture_dsm.agent.config.AGENT_PARAMETERS`; ``-p name:=X`` also puts the
-node in namespace ``/X``, so several agents never share a node name).
+node in namespace ``/X``, so several agents never share a node name; with ``-r __ns:=/ward2`` in
+``/ward2/X``, its ward ``/ward2``: :mod:`.names`).
 
-Topics of agent ``<name>``:
+Topics of agent ``<name>`` (in the default namespace; in a ward pushed into ``/ward2``, each under
+``/ward2``, as every name below):
 
 - publishes ``/<name>/description`` (furniture_msgs/AgentDescription: footprint, margin, control
   points, priority, control law, protocol version) and ``/<name>/footprint`` (geometry_msgs/PolygonStamped,
@@ -52,7 +54,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import String
 from furniture_msgs.msg import AgentDescription, WardState
 
-from ..agent.config import AGENT_PARAMETERS, AgentConfig, agent_config, scenario_defaults
+from ..agent.config import AGENT_PARAMETERS, SOURCE, AgentConfig, agent_config, scenario_defaults
 from ..agent.decision import own_bodies
 from ..agent.health import AgentHealth
 from ..agent.latency import CommandHistory, LatencyClock
@@ -71,15 +73,14 @@ from .agent_answer import AgentAnswering
 from .agent_inputs import OPERATOR_TOPIC, AgentInputs
 from .agent_reports import WARNING_PERIOD_S, AgentReports, new_stats
 from .agent_trust import NEIGHBOUR_LOG_PERIOD_S, AgentTrust
-from .diagnostics import DIAGNOSTICS_PERIOD_S, DIAGNOSTICS_TOPIC
+from .diagnostics import DIAGNOSTICS_PERIOD_S
 from .graph import RESCAN_PERIODS, GraphWatcher, TopicList
 from .identity import IdentifiedSubscription, gid_text, publisher_gid
+from .names import AGENT_NODE, WardNames, agent_namespace, parent_namespace, pushed_namespace
 from .odometry import OdometryReader
 from .peers import PeerInbox
 from .qos import (COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, LATCHED_SUBSCRIPTION_QOS, ODOM_SUBSCRIPTION_QOS,
                   OPERATOR_SUBSCRIPTION_QOS, STATE_QOS, WARD_DESCRIPTIONS_SUBSCRIPTION_QOS, ward_descriptions_qos)
-from .run_status import RUN_TOPIC
-from .ward_state import WARD_STATE_TOPIC
 from .runtime import answer_help, run_node
 
 __all__ = ["AgentNode", "main", "name_from_args"]
@@ -111,10 +112,16 @@ class AgentNode(AgentTrust, AgentInputs, AgentAnswering, AgentReports, Node):
 
     Parameters
     ----------
-    name : the agent's name (also the node namespace); None: from the ``name`` parameter.
+    name : the agent's name (also the node's namespace, ``<ward>/<name>``); None: from the ``name``
+        parameter (and else the last component of the node's namespace).
     context, parameter_overrides, cli_args : passed to :class:`rclpy.node.Node`.
     topics : the graph's topic list shared with the other agents of this process (a container),
         or None (its own).
+    process_args : the arguments the context was initialised with (``rclpy.init(args=...)``, as ``main``
+        does with the command line), read for a namespace they push (``--ros-args -r __ns:=/ward2``): the
+        agent's node is then ``/ward2/<name>/agent`` and its ward ``/ward2`` (:mod:`.names`). A push in
+        ``cli_args`` is read too. A push the node is not told of is an error (its node would be
+        ``/ward2/agent``, every agent's).
 
     Raises
     ------
@@ -124,11 +131,15 @@ class AgentNode(AgentTrust, AgentInputs, AgentAnswering, AgentReports, Node):
 
     def __init__(self, name: Optional[str] = None, *, context=None,
                  parameter_overrides: Optional[Sequence[Parameter]] = None, cli_args=None,
-                 topics: Optional[TopicList] = None):
+                 topics: Optional[TopicList] = None, process_args: Optional[Sequence[str]] = None):
         # an invalid name is not made a namespace (rclpy would raise its own traceback): _setup's check
         # of the name parameter gives the one-line error
-        namespace = f"/{name}" if name and NAME_PATTERN.match(name) else None
-        super().__init__("agent", namespace=namespace, context=context, cli_args=cli_args,
+        pushed = pushed_namespace(cli_args) or pushed_namespace(process_args)
+        namespace = agent_namespace(name, pushed) if name and NAME_PATTERN.match(name) else None
+        if pushed is not None and namespace is not None:
+            # rcl replaces a node's namespace with a pushed one: this node's own rule, first, wins
+            cli_args = ["--ros-args", "-r", f"__ns:={namespace}", "--", *(cli_args or [])]
+        super().__init__(AGENT_NODE, namespace=namespace, context=context, cli_args=cli_args,
                          parameter_overrides=list(parameter_overrides or []))
         self._topics = topics
         try:
@@ -145,7 +156,7 @@ class AgentNode(AgentTrust, AgentInputs, AgentAnswering, AgentReports, Node):
         self._wire()
         cfg, n = self.config, self.agent_name
         self.health = AgentHealth(f"{self.graph.own_name}: health", n, None if cfg.lockstep else cfg.period_s)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, self.names.diagnostics, DIAGNOSTICS_QOS)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -157,7 +168,7 @@ class AgentNode(AgentTrust, AgentInputs, AgentAnswering, AgentReports, Node):
             f"{self.config.algorithm}, {'lockstep' if self.config.lockstep else 'realtime'} "
             f"at {self.config.rate_hz:g} Hz"
             f", cmd_vel publisher {gid_text(self.cmd_vel_gid)}"
-            + (f"; shared control by {', '.join(cfg.operators)} on {rc.agent_topic(n, OPERATOR_TOPIC)}"
+            + (f"; shared control by {', '.join(cfg.operators)} on {self.names.agent_topic(n, OPERATOR_TOPIC)}"
                if cfg.operators else ""))
 
     def _configure(self, name: Optional[str]) -> None:
@@ -171,7 +182,14 @@ class AgentNode(AgentTrust, AgentInputs, AgentAnswering, AgentReports, Node):
         values = self._parameter_values()
         if not values["name"]:
             values["name"] = self.get_namespace().strip("/").split("/")[-1]
-        self.config: AgentConfig = agent_config(values)
+        namespace = self.get_namespace()
+        #: The agent's ward: the namespace its node's namespace is in, and the names of its topics there.
+        self.names = WardNames(parent_namespace(namespace))
+        self.config: AgentConfig = agent_config(values, ward_namespace=self.names.namespace)
+        if namespace.rstrip("/").rsplit("/", 1)[-1] != self.config.name:
+            raise ConfigError(SOURCE, "name", f"{self.config.name}: the agent's node must be in the namespace "
+                              f"<ward>/{self.config.name}, not {namespace} (a namespace pushed on a process is "
+                              "given to the AgentNode made in it as process_args, as main() does)")
         parameters.finish(self, AGENT_PARAMETERS)
         warm_up()  # load the compiled law now, not in the first control period
         self.agent_name = self.config.name
@@ -213,13 +231,14 @@ class AgentNode(AgentTrust, AgentInputs, AgentAnswering, AgentReports, Node):
         # realtime: the ward state is read when answering (PeerInbox), and while a state waits for
         # its neighbours a timer looks again every PEER_WAIT_FRACTION of a period;
         # lockstep (deterministic, not a scale setting): one callback per message
-        self._inbox: Optional[PeerInbox] = None if cfg.lockstep else PeerInbox(self.get_namespace(), self.context)
+        self._inbox: Optional[PeerInbox] = (None if cfg.lockstep
+                                            else PeerInbox(self.get_namespace(), self.context, self.names))
         self._retry = None
         self._drained_for_ns: Optional[int] = None  # the pending state of the last full inbox drain
         self._describing = False  # descriptions are being taken from the inbox: answer after, not during
         if self._topics is None:  # one agent in this process: its own topic list
             self._topics = TopicList(rescan_s=RESCAN_PERIODS * cfg.discovery_period_s)
-        self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE, self._topics)
+        self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE, self._topics, self.names)
         #: The publisher every odometry is taken from (the simulator), and every neighbour's description.
         self.odom_sources = SourceTable(cfg.source_timeout_s)
         self._throttle = WarningThrottle(WARNING_PERIOD_S)
@@ -233,26 +252,26 @@ class AgentNode(AgentTrust, AgentInputs, AgentAnswering, AgentReports, Node):
     def _wire(self) -> None:
         """Publishers, subscriptions and timers."""
         cfg, n = self.config, self.agent_name
-        self._desc_pub = self.create_publisher(AgentDescription, rc.agent_topic(n, "description"), LATCHED_QOS)
+        self._desc_pub = self.create_publisher(AgentDescription, self.names.agent_topic(n, "description"), LATCHED_QOS)
         # the same description on the shared topic, the one the neighbours read (O(N) endpoints in the ward)
-        self._ward_desc_pub = self.create_publisher(AgentDescription, rc.WARD_DESCRIPTIONS_TOPIC,
+        self._ward_desc_pub = self.create_publisher(AgentDescription, self.names.ward_descriptions,
                                                     ward_descriptions_qos(1))
-        self._footprint_pub = self.create_publisher(PolygonStamped, rc.agent_topic(n, "footprint"), LATCHED_QOS)
-        self._cmd_pub = self.create_publisher(Twist, rc.agent_topic(n, "cmd_vel"), COMMAND_QOS)
+        self._footprint_pub = self.create_publisher(PolygonStamped, self.names.agent_topic(n, "footprint"), LATCHED_QOS)
+        self._cmd_pub = self.create_publisher(Twist, self.names.agent_topic(n, "cmd_vel"), COMMAND_QOS)
         #: The GID of this agent's cmd_vel publisher, announced in its description.
         self.cmd_vel_gid = publisher_gid(self._cmd_pub)
         # odometry arrives raw with its publisher and is read by an OdometryReader (N x N per step)
-        self._identify(Odometry, rc.agent_topic(n, "odom"), self._on_own_odom, source_time=True)
-        self.create_subscription(PoseStamped, rc.agent_topic(n, "goal"), self._on_goal, STATE_QOS, raw=True)
-        self._identify(String, RUN_TOPIC, self._on_run, LATCHED_SUBSCRIPTION_QOS)
+        self._identify(Odometry, self.names.agent_topic(n, "odom"), self._on_own_odom, source_time=True)
+        self.create_subscription(PoseStamped, self.names.agent_topic(n, "goal"), self._on_goal, STATE_QOS, raw=True)
+        self._identify(String, self.names.run, self._on_run, LATCHED_SUBSCRIPTION_QOS)
         if self._inbox is None:  # lockstep: one callback per ward state and description; realtime: the inbox
-            self._identify(WardState, WARD_STATE_TOPIC, self._on_ward_state)
-            self._identify(AgentDescription, rc.WARD_DESCRIPTIONS_TOPIC, self._on_shared_description,
+            self._identify(WardState, self.names.ward_state, self._on_ward_state)
+            self._identify(AgentDescription, self.names.ward_descriptions, self._on_shared_description,
                            WARD_DESCRIPTIONS_SUBSCRIPTION_QOS)
         #: Shared control: the operator's twist, while it comes, sets the goal the law aims at.
         self.operator = OperatorInput(cfg.operator_timeout_s)
         if cfg.operators:
-            self._identify(Twist, rc.agent_topic(n, OPERATOR_TOPIC), self._on_operator,
+            self._identify(Twist, self.names.agent_topic(n, OPERATOR_TOPIC), self._on_operator,
                            OPERATOR_SUBSCRIPTION_QOS)
         self._watchdog = self.create_timer(self.config.period_s, self._on_watchdog)
         if self._inbox is not None:
@@ -314,7 +333,8 @@ class AgentNode(AgentTrust, AgentInputs, AgentAnswering, AgentReports, Node):
                 values[p.name] = parameters.plain(p)
         reload = any(p.name == "params_file" for p in changed)
         try:
-            self._pending_config = agent_config(values, None if reload else self.config.params)
+            self._pending_config = agent_config(values, None if reload else self.config.params,
+                                                ward_namespace=self.names.namespace)
         except ConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
@@ -387,7 +407,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         node.drain_peers()
         node.get_logger().info(f"{why}: stopping; {node.stats_line()}")
 
-    status, _node = run_node(argv, lambda: AgentNode(name_from_args(argv)), on_stop=stopped)
+    status, _node = run_node(argv, lambda: AgentNode(name_from_args(argv), process_args=argv), on_stop=stopped)
     return status
 
 

@@ -27,7 +27,6 @@ from ..errors import ConfigError
 from ..sources import FOREIGN
 from . import convert as rc
 from .identity import gid_text
-from .ward_state import WARD_STATE_TOPIC
 
 __all__ = ["AgentTrust", "NEIGHBOUR_LOG_PERIOD_S"]
 
@@ -74,15 +73,15 @@ class AgentTrust:
             return None
         return verdict
 
-    @staticmethod
-    def _description_key(name: str) -> str:
-        """How ``name``'s description is named in tables, counters and warnings: ``/ward/descriptions[name]``."""
-        return f"{rc.WARD_DESCRIPTIONS_TOPIC}[{name}]"
+    def _description_key(self, name: str) -> str:
+        """How ``name``'s description is named in tables, counters and warnings: ``/ward/descriptions[name]``
+        (``<ward>/ward/descriptions[name]`` in a pushed ward)."""
+        return f"{self.names.ward_descriptions}[{name}]"
 
     def _on_shared_description(self, data: bytes, gid: bytes) -> None:
         """A description on /ward/descriptions: whose it is says its header.frame_id; whether its publisher
         may say so, :meth:`_settle` (the same check as for a description of its own topic)."""
-        topic = rc.WARD_DESCRIPTIONS_TOPIC
+        topic = self.names.ward_descriptions
         key = topic
         try:
             def parse(m):
@@ -107,23 +106,23 @@ class AgentTrust:
         that node; the state source (the simulator speaks for the bodies nobody controls); or the one
         node that publishes ``/<name>/odom`` (e.g. a person tracker beside the relay). Unknown to the
         graph yet: not verified, and not taken (:meth:`_settle`)."""
-        node = self.graph.node_of(rc.WARD_DESCRIPTIONS_TOPIC, gid)
+        node = self.graph.node_of(self.names.ward_descriptions, gid)
         if node is None:
             return False
         desc = self.descriptions.get(name, gid)
-        if (node == f"/{name}/agent" and desc.cmd_vel_gid
-                and self.graph.node_of(rc.agent_topic(name, "cmd_vel"), desc.cmd_vel_gid) == node):
+        if (node == self.names.agent_node(name) and desc.cmd_vel_gid
+                and self.graph.node_of(self.names.agent_topic(name, "cmd_vel"), desc.cmd_vel_gid) == node):
             return True
         if node == self.config.state_source:
             return True
-        return set(self.graph.publishers(rc.agent_topic(name, "odom")).values()) == {node}
+        return set(self.graph.publishers(self.names.agent_topic(name, "odom")).values()) == {node}
 
     def _settle(self, name: str, arrived: Optional[bytes] = None) -> None:
         """Take ``name``'s description from the verified publisher :func:`furniture_dsm.sources.choose`
         picks among those heard; the one that just ``arrived``, if another, is foreign (ignored, counted,
         warned). Never from an unverified one: until the graph names a verified publisher the neighbour
         stays undescribed (settled again at every discovery period), and a first answer waits for it."""
-        topic, key = rc.WARD_DESCRIPTIONS_TOPIC, self._description_key(name)
+        topic, key = self.names.ward_descriptions, self._description_key(name)
         now = self._now_s()
         chosen, bound, verified = self.descriptions.settle(
             name, key, now, lambda g: self._verified(name, g),
@@ -220,9 +219,9 @@ class AgentTrust:
         """Report more than one publisher on the own cmd_vel (another node drives this body), odom or the
         ward state."""
         n = self.agent_name
-        for topic, key, owner in ((rc.agent_topic(n, "cmd_vel"), "cmd_vel_publishers_max", self.graph.own_name),
-                                  (rc.agent_topic(n, "odom"), "odom_publishers_max", None),
-                                  (WARD_STATE_TOPIC, "ward_state_publishers_max", self.config.state_source)):
+        for topic, key, owner in ((self.names.agent_topic(n, "cmd_vel"), "cmd_vel_publishers_max", self.graph.own_name),
+                                  (self.names.agent_topic(n, "odom"), "odom_publishers_max", None),
+                                  (self.names.ward_state, "ward_state_publishers_max", self.config.state_source)):
             warning = self.graph.police(topic, owner)
             self.stats[key] = self.graph.publishers_max[topic]
             if warning is not None:

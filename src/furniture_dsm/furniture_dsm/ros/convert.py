@@ -7,7 +7,8 @@ message.
 
 Conventions
 -----------
-- Topics of agent ``<name>``: ``/<name>/description`` (furniture_msgs/AgentDescription, latched),
+- Topics of agent ``<name>`` (in the default namespace; a ward pushed into one has them under it,
+  :mod:`furniture_dsm.ros.names`): ``/<name>/description`` (furniture_msgs/AgentDescription, latched),
   ``/<name>/footprint`` (geometry_msgs/PolygonStamped, latched, body frame),
   ``/<name>/odom`` (nav_msgs/Odometry), ``/<name>/goal`` (geometry_msgs/PoseStamped),
   ``/<name>/cmd_vel`` (geometry_msgs/Twist, body frame).
@@ -43,6 +44,7 @@ from ..law.inputs import check_body
 from ..spec import MAX_QUOTED
 from ..scenario import NAME_PATTERN
 from .cdr import is_plain_little_endian, odometry_fields
+from .names import WARD_DESCRIPTIONS_TOPIC, agent_of_topic, agent_topic  # (their home: names; see __all__)
 
 __all__ = [
     "decode",
@@ -87,8 +89,6 @@ MAP_FRAME = "map"
 DESCRIPTION_TYPE = "furniture_msgs/msg/AgentDescription"
 #: The wire protocol version this build speaks (``AgentDescription.PROTOCOL_VERSION``).
 PROTOCOL_VERSION = AgentDescription.PROTOCOL_VERSION
-#: The per-agent topics, relative to ``/<name>/``.
-AGENT_TOPICS = ("description", "footprint", "odom", "goal", "cmd_vel", "operator/cmd_vel")
 NS_PER_S = 1_000_000_000
 
 
@@ -102,7 +102,6 @@ def body_frame(name: str) -> str:
 #: N x N of one subscription per neighbour's /<name>/description; docs/scale.md "Descriptions").
 #: Whose a description is: its header.frame_id (<name>/base_link); whether its publisher may say so:
 #: the same check as on /<name>/description (the publisher's node, by GID).
-WARD_DESCRIPTIONS_TOPIC = "/ward/descriptions"
 _BODY_FRAME_SUFFIX = "/base_link"
 
 
@@ -120,21 +119,6 @@ def description_name(msg, source: str = WARD_DESCRIPTIONS_TOPIC) -> str:
         raise ConfigError(source, "header.frame_id", f"must be <name>/base_link of an agent name, got "
                           f"{frame[:MAX_QUOTED]!r}")
     return name
-
-
-def agent_topic(name: str, topic: str) -> str:
-    """Absolute topic ``/<name>/<topic>`` (``topic`` one of :data:`AGENT_TOPICS`)."""
-    if topic not in AGENT_TOPICS:
-        raise ValueError(f"unknown agent topic {topic!r} (expected one of {', '.join(AGENT_TOPICS)})")
-    return f"/{name}/{topic}"
-
-
-def agent_of_topic(topic: str, suffix: str) -> str | None:
-    """The agent name of ``/<name>/<suffix>``, or None if ``topic`` is not of that form."""
-    parts = topic.split("/")
-    if len(parts) == 3 and parts[0] == "" and parts[1] and parts[2] == suffix:
-        return parts[1]
-    return None
 
 
 def ns_to_stamp(stamp_ns: int) -> Time:

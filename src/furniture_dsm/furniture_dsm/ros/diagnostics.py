@@ -14,9 +14,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from ..health import HealthStatus
 from .convert import ns_to_stamp
 
+from .names import DIAGNOSTICS_TOPIC  # (named with the ward's other names: see __all__)
+
 __all__ = ["DIAGNOSTICS_TOPIC", "DIAGNOSTICS_PERIOD_S", "diagnostic_array", "health_from_status"]
 
-DIAGNOSTICS_TOPIC = "/diagnostics"
 DIAGNOSTICS_PERIOD_S = 1.0
 
 

@@ -3,7 +3,8 @@
 Shared by the agent node and the simulator node. :class:`GraphWatcher` asks a node's graph API;
 it holds no subscription and no timer (the node decides when to look).
 
-- Agents appear with a ``/<x>/description`` topic of the description type that has a publisher,
+- Agents appear with a ``/<x>/description`` topic (``<ward>/<x>/description`` in a ward pushed into a
+  namespace: :mod:`furniture_dsm.ros.names`) of the description type that has a publisher,
   and leave once neither their description nor their odometry has one: a body whose agent process
   died but whose odometry is still reported is still there (:meth:`GraphWatcher.agents`). The
   caller may say for the agents it already follows whether they still publish (from its own
@@ -20,7 +21,7 @@ from __future__ import annotations
 import time
 from typing import Callable, Iterable, Optional
 
-from .convert import agent_of_topic, agent_topic
+from .names import WardNames
 
 __all__ = ["GraphWatcher", "TopicList", "node_name", "UNKNOWN_NODE", "GRAPH_SETTLE_S", "RESCAN_PERIODS"]
 
@@ -114,6 +115,10 @@ class GraphWatcher:
         The node whose graph API is asked.
     description_type : str
         The type an agent's ``/<x>/description`` must have, e.g. ``furniture_msgs/msg/AgentDescription``.
+    topics : TopicList, optional
+        The graph's topic list, shared by the nodes of a process (default: its own).
+    names : WardNames, optional
+        The ward whose agents it looks for (``<ward>/<x>/description``; default: the default namespace's).
 
     Attributes
     ----------
@@ -123,10 +128,12 @@ class GraphWatcher:
         ``topic -> set of fully qualified node names`` that published on a topic they do not own.
     """
 
-    def __init__(self, node, description_type: str, topics: Optional[TopicList] = None):
+    def __init__(self, node, description_type: str, topics: Optional[TopicList] = None,
+                 names: Optional[WardNames] = None):
         self._node = node
         self.description_type = description_type
         self.topics = topics or TopicList()
+        self.names = names or WardNames()
         self.publishers_max: dict[str, int] = {}
         self.foreign_publishers: dict[str, set] = {}
         self._seen_generation = -1  # the topic list's generation when new_scan() last said True
@@ -195,7 +202,7 @@ class GraphWatcher:
         for topic, types in self.topics.get(self._node):
             if not topic.endswith(DESCRIPTION_SUFFIX):
                 continue
-            other = agent_of_topic(topic, "description")
+            other = self.names.agent_of_topic(topic, "description")
             if other is None or other == exclude or self.description_type not in types:
                 continue
             answer = publishing(other) if publishing is not None else None
@@ -204,7 +211,7 @@ class GraphWatcher:
         for other in set(known) - present - {exclude}:
             answer = publishing(other) if publishing is not None else None
             if (answer if answer is not None
-                    else self.topics.publisher_count(self._node, agent_topic(other, "odom")) > 0):
+                    else self.topics.publisher_count(self._node, self.names.agent_topic(other, "odom")) > 0):
                 present.add(other)
         return present
 

@@ -4,7 +4,7 @@ not one callback per message.
 The neighbours' states come in one message per tick, ``/ward/state``
 (:mod:`furniture_dsm.ros.ward_state`; before, N - 1 odometries per step, each a wake-up of the
 executor). A :class:`PeerInbox` holds that subscription on a node of its own that no executor spins
-(``/<name>/agent_inbox``: no parameter services, no /rosout), so the middleware queues the messages
+(``<ward>/<name>/agent_inbox``: no parameter services, no /rosout), so the middleware queues the messages
 (the subscription's history, :data:`~furniture_dsm.ros.qos.ODOM_SUBSCRIPTION_QOS`) and nothing runs
 until the agent calls :meth:`PeerInbox.drain` from one of its own callbacks: when its own odometry
 arrives, and while it waits for the neighbours of that state. Each agent still decides alone from
@@ -20,7 +20,7 @@ by :meth:`PeerInbox.drain_descriptions` at every answer and every discovery peri
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, Optional
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -28,6 +28,7 @@ from rclpy.type_description_service import START_TYPE_DESCRIPTION_SERVICE_PARAM
 
 from .convert import WARD_DESCRIPTIONS_TOPIC
 from .identity import IdentifiedSubscription
+from .names import WardNames
 from .ward_state import WARD_STATE_TOPIC
 from furniture_msgs.msg import AgentDescription, WardState
 
@@ -44,17 +45,21 @@ class PeerInbox:
 
     Parameters
     ----------
-    namespace : the agent's namespace (``/<name>``). context : the agent node's context.
+    namespace : the agent's namespace (``<ward>/<name>``; the inbox node is made in it whatever namespace
+        the process pushes). context : the agent node's context. names : the agent's ward (default: the
+        default namespace's), whose ward state and descriptions it holds.
     """
 
-    def __init__(self, namespace: str, context=None):
+    def __init__(self, namespace: str, context=None, names: Optional[WardNames] = None):
+        names = names or WardNames()
         # no services at all (parameters, type descriptions): every endpoint of every agent is discovered
         # by every participant, which is what a ward starting at once waits for
         self._node = Node(INBOX_NODE, namespace=namespace, context=context, enable_rosout=False,
-                          start_parameter_services=False,
+                          start_parameter_services=False, cli_args=["--ros-args", "-r", f"__ns:={namespace}"],
                           parameter_overrides=[Parameter(START_TYPE_DESCRIPTION_SERVICE_PARAM, value=False)])
-        self._ward = IdentifiedSubscription(self._node, WardState, WARD_STATE_TOPIC, ODOM_SUBSCRIPTION_QOS, _never)
-        self._descriptions = IdentifiedSubscription(self._node, AgentDescription, WARD_DESCRIPTIONS_TOPIC,
+        self._ward = IdentifiedSubscription(self._node, WardState, names.topic(WARD_STATE_TOPIC),
+                                            ODOM_SUBSCRIPTION_QOS, _never)
+        self._descriptions = IdentifiedSubscription(self._node, AgentDescription, names.topic(WARD_DESCRIPTIONS_TOPIC),
                                                     WARD_DESCRIPTIONS_SUBSCRIPTION_QOS, _never)
 
     def drain(self, handle: Callable[[bytes, bytes], object]) -> int:

@@ -14,9 +14,10 @@ from __future__ import annotations
 
 from typing import Optional
 
+from .names import RUN_TOPIC  # (named with the ward's other names: see __all__)
+
 __all__ = ["RUN_TOPIC", "RUNNING", "ended_text", "parse_run"]
 
-RUN_TOPIC = "/furniture_sim/run"
 RUNNING = "running"
 _ENDED = "ended: "
 

@@ -40,13 +40,14 @@ from ..sources import FOREIGN, SourceTable
 from ..spec import Spec, check
 from . import convert as rc
 from . import parameters
-from .diagnostics import DIAGNOSTICS_PERIOD_S, DIAGNOSTICS_TOPIC, diagnostic_array
+from .diagnostics import DIAGNOSTICS_PERIOD_S, diagnostic_array
 from .graph import GraphWatcher, TopicList
 from .identity import IdentifiedSubscription, gid_text
+from .names import WardNames
 from .odometry import OdometryReader
 from .qos import DIAGNOSTICS_QOS, ODOM_SUBSCRIPTION_QOS, STATE_QOS
 from .runtime import answer_help, run_node
-from .ward_state import WARD_STATE_TOPIC, ward_state_msg
+from .ward_state import ward_state_msg
 
 __all__ = ["WardRelay", "RELAY_PARAMETERS", "main"]
 
@@ -62,8 +63,9 @@ RELAY_PARAMETERS: tuple[Spec, ...] = (
          read_only=True),
     Spec("rate", "float", 20.0, "Hz", "the ward state goes out at least this often while odometry comes (and "
          "at once when every body has a newer state)", gt=0.0, le=1000.0, read_only=True),
-    Spec("odom_source", "str", "", "-", "the node (fully qualified) whose odometry is relayed; empty: the first "
-         "publisher of each topic (another one replaces it once it is silent for source_timeout_s)"),
+    Spec("odom_source", "str", "", "-", "the node whose odometry is relayed (a relative name: in the relay's "
+         "ward, its namespace); empty: the first publisher of each topic (another one replaces it once it is silent "
+         "for source_timeout_s)"),
     Spec("source_timeout_s", "float", 3.0, "s", "a silent odometry publisher is replaced after this long", gt=0.0),
     Spec("params_file", "str", "", "-", "control-law parameter YAML (its input bounds); empty: config/params.yaml"),
 )
@@ -114,16 +116,19 @@ class WardRelay(Node):
         self.tick = 0
         self.stats = {"odom": 0, "published": 0, "rejected": 0, "foreign": 0}
         self.sources = SourceTable(values["source_timeout_s"])
-        self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE, TopicList())
+        #: The ward's names: this node's namespace is the ward's (:mod:`.names`).
+        self.ward = WardNames(self.get_namespace())
+        self.odom_source = self.ward.node(self.odom_source) if self.odom_source else ""
+        self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE, TopicList(), self.ward)
         self._throttle = WarningThrottle(WARNING_PERIOD_S)
-        self._readers = {name: OdometryReader(name, rc.agent_topic(name, "odom")) for name in self.names}
-        self._subs = [IdentifiedSubscription(self, Odometry, rc.agent_topic(name, "odom"), ODOM_SUBSCRIPTION_QOS,
+        self._readers = {name: OdometryReader(name, self.ward.agent_topic(name, "odom")) for name in self.names}
+        self._subs = [IdentifiedSubscription(self, Odometry, self.ward.agent_topic(name, "odom"), ODOM_SUBSCRIPTION_QOS,
                                              lambda d, g, nm=name: self._on_odom(nm, d, g)) for name in self.names]
-        self._pub = self.create_publisher(WardState, WARD_STATE_TOPIC, STATE_QOS)
+        self._pub = self.create_publisher(WardState, self.ward.ward_state, STATE_QOS)
         self.create_timer(1.0 / values["rate"], self._on_timer)
-        self._diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        self._diagnostics = self.create_publisher(DiagnosticArray, self.ward.diagnostics, DIAGNOSTICS_QOS)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
-        self.get_logger().info(f"relaying {n} bodies' odometry ({', '.join(self.names)}) to {WARD_STATE_TOPIC}"
+        self.get_logger().info(f"relaying {n} bodies' odometry ({', '.join(self.names)}) to {self.ward.ward_state}"
                                + (f", from {self.odom_source} only" if self.odom_source else ""))
 
     def _warn(self, key: str, text: str) -> None:
@@ -132,7 +137,7 @@ class WardRelay(Node):
             self.get_logger().warning(bounded(text) + (f" ({held} more like it)" if held else ""))
 
     def _on_odom(self, name: str, data: bytes, gid: bytes) -> None:
-        topic = rc.agent_topic(name, "odom")
+        topic = self.ward.agent_topic(name, "odom")
         try:
             rc.check_size(data, "odom", topic)
             stamp, pose, twist = self._readers[name](data)

@@ -27,12 +27,13 @@ from ..scenario import NAME_PATTERN
 from .cdr import is_plain_little_endian, ward_state_fields
 from .convert import MAP_FRAME, check_size, decode, ns_to_stamp, stamp_to_ns
 
+from .names import WARD_STATE_TOPIC  # (named with the ward's other names: see __all__)
+
 __all__ = ["WARD_STATE_TOPIC", "WARD_STATE_TYPE", "WardSnapshot", "ward_state_msg", "ward_state_arrays",
            "ward_state_from_cdr",
            "MAX_WARD_BODIES"]
 
 #: Where the state source publishes the ward state.
-WARD_STATE_TOPIC = "/ward/state"
 WARD_STATE_TYPE = "furniture_msgs/msg/WardState"
 #: A ward state with more bodies is refused unread (a bound on the message, as every message has).
 MAX_WARD_BODIES = 10_000

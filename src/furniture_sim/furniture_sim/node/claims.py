@@ -25,7 +25,6 @@ from furniture_dsm.ros import convert as rc
 from furniture_dsm.ros.graph import UNKNOWN_NODE
 from furniture_dsm.ros.identity import gid_text
 from furniture_dsm.ros.qos import LATCHED_SUBSCRIPTION_QOS, ODOM_SUBSCRIPTION_QOS
-from furniture_dsm.ros.ward_state import WARD_STATE_TOPIC
 
 from .config import ANY_OPERATOR
 
@@ -45,7 +44,7 @@ class SimClaims:
         self._record(topic, data, 0 if self.started_s is None else None)
 
     def _on_description(self, name: str, data: bytes, gid: bytes) -> None:
-        topic = rc.agent_topic(name, "description")
+        topic = self.names.agent_topic(name, "description")
         try:
             rc.check_size(data, "description", topic)
         except ConfigError as exc:
@@ -76,16 +75,17 @@ class SimClaims:
     def _verified(self, name: str, gid: bytes) -> bool:
         """The description publisher ``gid`` is ``name``'s agent as the graph tells it: node
         ``/<name>/agent``, announcing a cmd_vel publisher of that same node."""
-        node = self.graph.node_of(rc.agent_topic(name, "description"), gid)
+        node = self.graph.node_of(self.names.agent_topic(name, "description"), gid)
         cmd = self.descriptions.get(name, gid).cmd_vel_gid
-        return node == f"/{name}/agent" and self.graph.node_of(rc.agent_topic(name, "cmd_vel"), cmd) == node
+        return (node == self.names.agent_node(name)
+                and self.graph.node_of(self.names.agent_topic(name, "cmd_vel"), cmd) == node)
 
     def _settle(self, name: str, arrived: Optional[bytes] = None) -> None:
         """Decide who ``name``'s agent is among the publishers of its description
         (:func:`furniture_dsm.sources.choose`: a verified one first; a running agent is replaced only
         once it is gone, :meth:`_replaceable`); its announced cmd_vel publisher is the one obeyed. A
         description that just ``arrived`` from another publisher is an outside one: flagged, ignored."""
-        topic, cmd_topic = rc.agent_topic(name, "description"), rc.agent_topic(name, "cmd_vel")
+        topic, cmd_topic = self.names.agent_topic(name, "description"), self.names.agent_topic(name, "cmd_vel")
         now = time.monotonic()
         silent_s = self.cmd_sources.silent_s(cmd_topic, now)
         chosen, bound, verified = self.descriptions.settle(name, topic, now, lambda g: self._verified(name, g),
@@ -99,7 +99,7 @@ class SimClaims:
             if old_cmd != cmd_gid:
                 self.cmd_sources.bind(cmd_topic, cmd_gid, now)
                 if old_cmd is not None:
-                    why = (f"verified: node /{name}/agent"
+                    why = (f"verified: node {self.names.agent_node(name)}"
                            if verified and bound is not None and not self._verified(name, bound)
                            else f"the old one's {gid_text(old_cmd)} silent {silent_s:.1f} s or gone from the graph")
                     self.get_logger().warning(f"agent {name}: its commands now come from {gid_text(cmd_gid)} "
@@ -122,7 +122,7 @@ class SimClaims:
 
     def _outside_description(self, name: str, gid: bytes, agent: bytes) -> None:
         """A description of ``name`` from ``gid`` while ``agent`` is its agent: flagged (counted, warned), ignored."""
-        topic = rc.agent_topic(name, "description")
+        topic = self.names.agent_topic(name, "description")
         self._count(self._outside, topic, gid)
         self._warn(f"{topic}: outside", f"outside description of {name} from {self._node_of(topic, gid)}: flagged "
                    f"and ignored ({name}'s agent is {self._node_of(topic, agent)})")
@@ -130,7 +130,7 @@ class SimClaims:
     def _replaceable(self, name: str, now_s: float) -> bool:
         """``name``'s agent may be replaced: its cmd_vel publisher left the graph, or (once the run has
         started) it has been silent for ``source_timeout_s``."""
-        topic = rc.agent_topic(name, "cmd_vel")
+        topic = self.names.agent_topic(name, "cmd_vel")
         timeout = self.config.source_timeout_s if self.started_s is not None else float("inf")
         return self.cmd_sources.replaceable(topic, now_s, lambda: self.graph.publisher_gids(topic), timeout)
 
@@ -142,11 +142,11 @@ class SimClaims:
 
     def _claimed_cmd(self, name: str) -> set:
         """The cmd_vel publishers announced by every description of ``name`` heard."""
-        topic = rc.agent_topic(name, "description")
+        topic = self.names.agent_topic(name, "description")
         out = set()
         for gid in self.descriptions.gids(name):
             out.add(self.descriptions.get(name, gid).cmd_vel_gid)
-        out.discard(self.cmd_sources.bound(rc.agent_topic(name, "cmd_vel")))
+        out.discard(self.cmd_sources.bound(self.names.agent_topic(name, "cmd_vel")))
         del topic
         return out
 
@@ -155,7 +155,7 @@ class SimClaims:
         scenario, is a body the agents avoid that the simulator does not simulate: flagged (ERROR in
         /diagnostics), recorded (its description, footprint and odometry) and reported."""
         for topic, types in self.graph.topics.get(self):
-            x = rc.agent_of_topic(topic, "description")
+            x = self.names.agent_of_topic(topic, "description")
             if x is None or x in self.run.index or rc.DESCRIPTION_TYPE not in types:
                 continue
             nodes = self.graph.publisher_nodes(topic)
@@ -173,11 +173,12 @@ class SimClaims:
         for kind, msg_type, qos in (("description", AgentDescription, LATCHED_SUBSCRIPTION_QOS),
                                     ("footprint", PolygonStamped, LATCHED_SUBSCRIPTION_QOS),
                                     ("odom", Odometry, ODOM_SUBSCRIPTION_QOS)):
-            topic = rc.agent_topic(name, kind)
+            topic = self.names.agent_topic(name, kind)
             self.create_subscription(msg_type, topic, lambda d, t=topic, k=kind: self._on_ghost(name, t, k, d), qos,
                                      raw=True)
-        self._warn(f"/{name}/description: not in the scenario",
-                     f"a body not in the scenario announces itself: /{name}/description from "
+        topic = self.names.agent_topic(name, "description")
+        self._warn(f"{topic}: not in the scenario",
+                     f"a body not in the scenario announces itself: {topic} from "
                      f"{', '.join(publishers) or 'a node the graph does not name yet'}; "
                      "the agents avoid it, the simulator does not move it; flagged and recorded")
 
@@ -199,14 +200,16 @@ class SimClaims:
         topics = []
         for n in self.run.names:
             if n in self.run.controlled:
-                cmd, desc = rc.agent_topic(n, "cmd_vel"), rc.agent_topic(n, "description")
-                agent = self.graph.node_of(desc, self.descriptions.table.bound(desc) or b"") or f"/{n}/agent"
-                topics += [(cmd, agent), (desc, agent), (rc.agent_topic(n, "footprint"), agent)]
+                cmd, desc = self.names.agent_topic(n, "cmd_vel"), self.names.agent_topic(n, "description")
+                agent = (self.graph.node_of(desc, self.descriptions.table.bound(desc) or b"")
+                         or self.names.agent_node(n))
+                topics += [(cmd, agent), (desc, agent), (self.names.agent_topic(n, "footprint"), agent)]
             else:
-                topics += [(rc.agent_topic(n, "description"), me), (rc.agent_topic(n, "footprint"), me)]
-            topics.append((rc.agent_topic(n, "odom"), me))
+                topics += [(self.names.agent_topic(n, "description"), me),
+                           (self.names.agent_topic(n, "footprint"), me)]
+            topics.append((self.names.agent_topic(n, "odom"), me))
         if self.config.ward_state:
-            topics.append((WARD_STATE_TOPIC, me))  # spoofed ward states: the agents ignore them, the run says so
+            topics.append((self.names.ward_state, me))  # spoofed ward states: the agents ignore them; the run says so
         operators = set(self.config.allow_teleop)
         for topic, owner in topics:
             allowed = ()

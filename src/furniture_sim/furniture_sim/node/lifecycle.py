@@ -15,9 +15,8 @@ import time
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
-from furniture_dsm.ros import convert as rc
 from furniture_dsm.ros.graph import UNKNOWN_NODE
-from furniture_dsm.ros.run_status import RUN_TOPIC, RUNNING, ended_text
+from furniture_dsm.ros.run_status import RUNNING, ended_text
 
 from ..outputs import atomic_write
 from .start_gate import START, STARTUP_TIMEOUT
@@ -81,7 +80,7 @@ class SimLifecycle:
         publishes (a publisher the graph has not named yet is not counted: see the caller)."""
         me, out = self.graph.own_name, []
         for name in self.run.names:
-            topic = rc.agent_topic(name, "odom")
+            topic = self.names.agent_topic(name, "odom")
             nodes = {n for n in self.graph.publisher_nodes(topic) if UNKNOWN_NODE not in n} - {me}
             if nodes:
                 out.append(f"{topic}: {', '.join(sorted(nodes))}")
@@ -142,7 +141,7 @@ class SimLifecycle:
         """/furniture_sim/run (latched, recorded): ``running`` or ``ended: <reason>`` (run_status)."""
         msg = String(data=text)
         self._run_pub.publish(msg)
-        self._record(RUN_TOPIC, serialize_message(msg), None if self.started_s is not None else 0)
+        self._record(self.names.run, serialize_message(msg), None if self.started_s is not None else 0)
 
     def drained(self) -> bool:
         """The run has ended and every live agent's commands of the run are in (as many received from its
@@ -152,7 +151,7 @@ class SimLifecycle:
             return self._drained
         missing = []
         for name in self.run.controlled:
-            topic = rc.agent_topic(name, "cmd_vel")
+            topic = self.names.agent_topic(name, "cmd_vel")
             gid = self.cmd_sources.bound(topic)
             if gid is None or gid not in self.graph.publisher_gids(topic):
                 continue

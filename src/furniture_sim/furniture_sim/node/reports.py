@@ -16,7 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 
 from furniture_dsm.errors import ConfigError, bounded
 from furniture_dsm.ros import convert as rc
-from furniture_dsm.ros.diagnostics import DIAGNOSTICS_TOPIC, diagnostic_array
+from furniture_dsm.ros.diagnostics import diagnostic_array
 from furniture_dsm.ros.identity import gid_text
 
 __all__ = ["SimReports", "WARNING_PERIOD_S"]
@@ -74,9 +74,10 @@ class SimReports:
         self._warn(key, text)
 
     def _record(self, topic: str, data: bytes, stamp_ns: Optional[int] = None) -> None:
-        """Record at ``stamp_ns`` (default: the current state's stamp)."""
-        if self.recorder is not None and not self._closed:
-            self.recorder.record(topic, data, self.run.stamp_ns if stamp_ns is None else stamp_ns)
+        """Record ``topic`` (its name in this ward) at ``stamp_ns`` (default: the current state's stamp), under
+        its name in the default namespace (:meth:`~furniture_dsm.ros.names.WardNames.recorded`)."""
+        if self.recorder is not None and not self._closed:  # under its name in the default namespace
+            self.recorder.record(self.names.recorded(topic), data, self.run.stamp_ns if stamp_ns is None else stamp_ns)
 
     @property
     def publishers_max(self) -> dict:
@@ -89,10 +90,10 @@ class SimReports:
         return self.graph.foreign_publishers
 
     def _on_diagnostics(self, data: bytes) -> None:
-        self._record(DIAGNOSTICS_TOPIC, data, 0 if self.started_s is None else None)
+        self._record(self.names.diagnostics, data, 0 if self.started_s is None else None)
         if self.done is not None and not self._drained:  # the agents' count of their commands
             try:
-                statuses = rc.decode(data, "diagnostics", DiagnosticArray, DIAGNOSTICS_TOPIC).status
+                statuses = rc.decode(data, "diagnostics", DiagnosticArray, self.names.diagnostics).status
             except ConfigError:
                 return
             for status in statuses:
@@ -145,6 +146,7 @@ class SimReports:
         dt = self.config.scenario.dt
         return {
             "mode": self.config.mode,
+            "namespace": self.names.namespace,
             "dt_s": dt,
             "steps": self.run.step_index,
             "ended_by": self.done,

@@ -2,6 +2,8 @@
 
 Run: ``ros2 run furniture_sim sim_node --ros-args -p scenario:=config/scenarios/three_beds.yaml
 -p mode:=lockstep -p bag:=out/run1`` (parameters in :data:`furniture_sim.node.config.SIM_PARAMETERS`).
+Its node's namespace is its ward's: every name below is in it (``-r __ns:=/ward2``: ``/ward2/bed1/odom``,
+``/ward2/ward/state``, ...; :mod:`furniture_dsm.ros.names`); the bag records the default namespace's names.
 
 - Publishes ``/<name>/odom`` of every body (frame ``map``, child ``<name>/base_link``, twist in the
   child frame), ``/tf`` (``map -> <name>/base_link`` per step), ``/clock`` (rosgraph_msgs/Clock,
@@ -57,16 +59,15 @@ from furniture_dsm.agent.throttle import WarningThrottle
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.ros import convert as rc
 from furniture_dsm.ros import parameters
-from furniture_dsm.ros.diagnostics import DIAGNOSTICS_PERIOD_S, DIAGNOSTICS_TOPIC
+from furniture_dsm.ros.diagnostics import DIAGNOSTICS_PERIOD_S
 from furniture_dsm.ros.graph import GraphWatcher, TopicList
 from furniture_dsm.ros.identity import IdentifiedSubscription
+from furniture_dsm.ros.names import WardNames
 from furniture_dsm.ros.markers import SceneMarkers
 from furniture_dsm.ros.qos import (ward_descriptions_qos, CLOCK_QOS, CMD_SUBSCRIPTION_QOS, DIAGNOSTICS_QOS, LATCHED_QOS,
                                    LATCHED_SUBSCRIPTION_QOS, STATE_QOS, TF_QOS)
-from furniture_dsm.ros.run_status import RUN_TOPIC
 from furniture_dsm.ros.runtime import answer_help, run_node
 from furniture_sim.simulator import warm_up as warm_up_simulation
-from furniture_dsm.ros.ward_state import WARD_STATE_TOPIC
 from furniture_dsm.sources import Claimants, SourceTable
 
 from .claims import SimClaims
@@ -122,6 +123,8 @@ class SimNode(SimLifecycle, SimStepping, SimClaims, SimReports, Node):
     # -- wiring ------------------------------------------------------------------------------
 
     def _setup(self) -> None:
+        #: The ward's names: this node's namespace is the ward's (``/``; ``/ward2`` with ``-r __ns:=/ward2``).
+        self.names = WardNames(self.get_namespace())
         parameters.declare(self, SIM_PARAMETERS)
         self.config: SimConfig = sim_config(parameters.values(self, SIM_PARAMETERS))
         parameters.finish(self, SIM_PARAMETERS)
@@ -134,10 +137,11 @@ class SimNode(SimLifecycle, SimStepping, SimClaims, SimReports, Node):
         self._wire()
         self.gate = StartGate(self.run.controlled,
                               cmd_publishers=lambda n: self._cmd_subs[n].get_publisher_count(),
-                              described=lambda n: self.cmd_sources.bound(rc.agent_topic(n, "cmd_vel")) is not None,
+                              described=lambda n: (self.cmd_sources.bound(self.names.agent_topic(n, "cmd_vel"))
+                                                   is not None),
                               odom_subscribers=lambda n: self._odom_pub[n].get_subscription_count(),
                               ward_subscribers=self._ward_subscribers,
-                              startup_timeout_s=cfg.startup_timeout_s, created_s=created_s)
+                              startup_timeout_s=cfg.startup_timeout_s, created_s=created_s, names=self.names)
         self._ready_timer = self.create_timer(READY_POLL_S, self._check_ready)
         self.create_timer(WATCH_PERIOD_S, self._watch)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
@@ -182,7 +186,7 @@ class SimNode(SimLifecycle, SimStepping, SimClaims, SimReports, Node):
         self._tick_times: list[float] = []
         self._throttle = WarningThrottle(WARNING_PERIOD_S)
         # the topic list is scanned again only when the graph may have changed (graph.TopicList)
-        self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE, TopicList(rescan_s=GRAPH_RESCAN_S))
+        self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE, TopicList(rescan_s=GRAPH_RESCAN_S), self.names)
         #: Bad input dropped, by ``topic: field``.
         self.rejected: dict[str, int] = {}
         self.published = {"odom": 0, "ward_state": 0, "clock": 0, "markers": 0, "tf": 0, "diagnostics": 0}
@@ -197,26 +201,28 @@ class SimNode(SimLifecycle, SimStepping, SimClaims, SimReports, Node):
         """Publishers and subscriptions: the states out, every controlled agent's topics in, the bodies
         nobody controls described."""
         cfg, sc = self.config, self.config.scenario
-        self._odom_pub = {a.name: self.create_publisher(Odometry, rc.agent_topic(a.name, "odom"), STATE_QOS)
-                          for a in sc.agents}
+        self._odom_pub = {a.name: self.create_publisher(Odometry, self.names.agent_topic(a.name, "odom"),
+                                                        STATE_QOS) for a in sc.agents}
         #: Shared perception: every body's state in one message per tick (furniture_dsm.ros.ward_state).
-        self._ward_pub = self.create_publisher(WardState, WARD_STATE_TOPIC, STATE_QOS)
-        self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
-        self._markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, STATE_QOS)
-        self._tf_pub = self.create_publisher(TFMessage, TF_TOPIC, TF_QOS)
+        self._ward_pub = self.create_publisher(WardState, self.names.ward_state, STATE_QOS)
+        self._clock_pub = self.create_publisher(Clock, self.names.topic(CLOCK_TOPIC), CLOCK_QOS)
+        self._markers_pub = self.create_publisher(MarkerArray, self.names.topic(MARKERS_TOPIC), STATE_QOS)
+        self._tf_pub = self.create_publisher(TFMessage, self.names.topic(TF_TOPIC), TF_QOS)
         self._latched_pubs = []
-        self._run_pub = self.create_publisher(String, RUN_TOPIC, LATCHED_QOS)
-        for topic, msg in ((SCENARIO_TOPIC, scenario_string(sc)), (PARAMS_TOPIC, params_string(cfg.params))):
+        self._run_pub = self.create_publisher(String, self.names.run, LATCHED_QOS)
+        for topic, msg in ((self.names.topic(SCENARIO_TOPIC), scenario_string(sc)),
+                           (self.names.topic(PARAMS_TOPIC), params_string(cfg.params))):
             pub = self.create_publisher(String, topic, LATCHED_QOS)  # (recorded when the bag opened)
             pub.publish(msg)
             self._latched_pubs.append(pub)
         self.health = SimHealth(f"{self.graph.own_name}: simulator", sc.dt, not cfg.lockstep)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
-        self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, DIAGNOSTICS_QOS, raw=True)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, self.names.diagnostics, DIAGNOSTICS_QOS)
+        self.create_subscription(DiagnosticArray, self.names.diagnostics, self._on_diagnostics, DIAGNOSTICS_QOS,
+                                 raw=True)
         uncontrolled = [a for a in sc.agents if not a.controlled]
         # the bodies nobody controls, described on /ward/descriptions too (where the agents read them):
         # one writer, latched with a depth of one per body, so that a late agent gets every one
-        self._ward_desc_pub = (self.create_publisher(AgentDescription, rc.WARD_DESCRIPTIONS_TOPIC,
+        self._ward_desc_pub = (self.create_publisher(AgentDescription, self.names.ward_descriptions,
                                                      ward_descriptions_qos(len(uncontrolled)))
                                if uncontrolled else None)
         for a in sc.agents:
@@ -238,11 +244,11 @@ class SimNode(SimLifecycle, SimStepping, SimClaims, SimReports, Node):
 
     def _subscribe_agent(self, name: str) -> None:
         """The topics a controlled agent publishes: commands, goals, its description and footprint."""
-        fp_topic = rc.agent_topic(name, "footprint")
+        fp_topic = self.names.agent_topic(name, "footprint")
         self.subscribe_commands(name)
-        self.create_subscription(PoseStamped, rc.agent_topic(name, "goal"), lambda d: self._on_goal(name, d),
+        self.create_subscription(PoseStamped, self.names.agent_topic(name, "goal"), lambda d: self._on_goal(name, d),
                                  STATE_QOS, raw=True)
-        self._identify(AgentDescription, rc.agent_topic(name, "description"),
+        self._identify(AgentDescription, self.names.agent_topic(name, "description"),
                        lambda d, g: self._on_description(name, d, g), LATCHED_SUBSCRIPTION_QOS)
         self.create_subscription(PolygonStamped, fp_topic, lambda d: self._on_footprint(fp_topic, d),
                                  LATCHED_SUBSCRIPTION_QOS, raw=True)
@@ -254,15 +260,15 @@ class SimNode(SimLifecycle, SimStepping, SimClaims, SimReports, Node):
         if old is not None:
             self._identified.remove(old)
             old.destroy()
-        self._cmd_subs[name] = self._identify(Twist, rc.agent_topic(name, "cmd_vel"),
+        self._cmd_subs[name] = self._identify(Twist, self.names.agent_topic(name, "cmd_vel"),
                                               lambda d, g: self._on_cmd(name, d, g), CMD_SUBSCRIPTION_QOS)
 
     def _speak_for(self, agent) -> None:
         """A body nobody controls: the simulator publishes (and records) its description and footprint."""
         desc = serialize_message(rc.description_msg(agent.name, agent.footprint, agent.priority))
         fp = serialize_message(rc.footprint_polygon_msg(agent.name, agent.footprint))
-        for topic, msgtype, data in ((rc.agent_topic(agent.name, "description"), AgentDescription, desc),
-                                     (rc.agent_topic(agent.name, "footprint"), PolygonStamped, fp)):
+        for topic, msgtype, data in ((self.names.agent_topic(agent.name, "description"), AgentDescription, desc),
+                                     (self.names.agent_topic(agent.name, "footprint"), PolygonStamped, fp)):
             pub = self.create_publisher(msgtype, topic, LATCHED_QOS)
             pub.publish(data)
             self._latched_pubs.append(pub)

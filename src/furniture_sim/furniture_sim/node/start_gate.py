@@ -11,8 +11,7 @@ from __future__ import annotations
 
 from typing import Callable, Optional, Sequence
 
-from furniture_dsm.ros.convert import agent_topic
-from furniture_dsm.ros.ward_state import WARD_STATE_TOPIC
+from furniture_dsm.ros.names import WardNames
 
 __all__ = ["StartGate", "START", "STARTUP_TIMEOUT"]
 
@@ -33,12 +32,15 @@ class StartGate:
     ward_subscribers : ``() -> number of subscriptions of the ward state``.
     startup_timeout_s : give up after this long (s of wall time); 0: never.
     created_s : when the node was created (wall clock, s).
+    names : the ward's names, as :meth:`missing` says them (default: the default namespace's).
     """
 
     def __init__(self, controlled: Sequence[str], *, cmd_publishers: Callable[[str], int],
                  described: Callable[[str], bool], odom_subscribers: Callable[[str], int],
-                 ward_subscribers: Callable[[], int], startup_timeout_s: float, created_s: float):
+                 ward_subscribers: Callable[[], int], startup_timeout_s: float, created_s: float,
+                 names: Optional[WardNames] = None):
         self.controlled = list(controlled)
+        self.names = names or WardNames()
         self._ward_subscribers = ward_subscribers
         self._cmd_publishers = cmd_publishers
         self._described = described
@@ -51,7 +53,7 @@ class StartGate:
         """What the start still waits for, one line per item (empty: ready)."""
         out = []
         for name in self.controlled:
-            topic = agent_topic(name, "cmd_vel")
+            topic = self.names.agent_topic(name, "cmd_vel")
             if self._cmd_publishers(name) == 0:
                 out.append(f"{name} (no {topic} publisher)")
             elif not self._described(name):
@@ -59,10 +61,10 @@ class StartGate:
         if not out:
             for name in self.controlled:
                 if self._odom_subscribers(name) == 0:
-                    out.append(f"{agent_topic(name, 'odom')} (not subscribed by {name})")
+                    out.append(f"{self.names.agent_topic(name, 'odom')} (not subscribed by {name})")
             n, subs = len(self.controlled), self._ward_subscribers()
             if subs < n:
-                out.append(f"{WARD_STATE_TOPIC} ({subs}/{n} agents)")
+                out.append(f"{self.names.ward_state} ({subs}/{n} agents)")
         return out
 
     def poll(self, now_s: float, timeout_s: Optional[float] = None) -> Optional[str]:

@@ -18,7 +18,7 @@ from rclpy.serialization import serialize_message
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.ros import convert as rc
 from furniture_dsm.ros.identity import gid_text
-from furniture_dsm.ros.ward_state import WARD_STATE_TOPIC, ward_state_msg
+from furniture_dsm.ros.ward_state import ward_state_msg
 
 from .config import ANY_OPERATOR
 from .recorder import CLOCK_TOPIC, MARKERS_TOPIC, TF_TOPIC
@@ -53,21 +53,21 @@ class SimStepping:
         self.published["odom"] += len(odoms)
         self.published["clock"] += 1
         if self.config.ward_state:
-            self._record(WARD_STATE_TOPIC, ward, stamp)
+            self._record(self.names.ward_state, ward, stamp)
         for name, data in zip(self.run.names, odoms):
-            self._record(rc.agent_topic(name, "odom"), data, stamp)
+            self._record(self.names.agent_topic(name, "odom"), data, stamp)
         clock = serialize_message(rc.clock_msg(stamp))
         self._clock_pub.publish(clock)
-        self._record(CLOCK_TOPIC, clock, stamp)
+        self._record(self.names.topic(CLOCK_TOPIC), clock, stamp)
         if self.run.step_index % self.config.marker_every == 0:
             markers = serialize_message(self._markers.update(pose, self.run.goals, stamp))
             self._markers_pub.publish(markers)
             self.published["markers"] += 1
-            self._record(MARKERS_TOPIC, markers, stamp)
+            self._record(self.names.topic(MARKERS_TOPIC), markers, stamp)
         tf = serialize_message(rc.tf_msg(stamp, self.run.names, pose))
         self._tf_pub.publish(tf)
         self.published["tf"] += 1
-        self._record(TF_TOPIC, tf, stamp)
+        self._record(self.names.topic(TF_TOPIC), tf, stamp)
         self.run.published(time.monotonic(), sent_s)
 
     def _advance(self, now_s: float) -> None:
@@ -82,7 +82,7 @@ class SimStepping:
         """Subscriptions of the ward state (the relay's when this node does not publish it; 0 if none)."""
         if self.config.ward_state:
             return self._ward_pub.get_subscription_count()
-        return self.count_subscribers(WARD_STATE_TOPIC)
+        return self.count_subscribers(self.names.ward_state)
 
     def _on_tick(self) -> None:
         now = time.monotonic()
@@ -91,7 +91,7 @@ class SimStepping:
             self._advance(now)
 
     def _on_cmd(self, name: str, data: bytes, gid: bytes) -> None:
-        topic = rc.agent_topic(name, "cmd_vel")
+        topic = self.names.agent_topic(name, "cmd_vel")
         now = time.monotonic()
         agent = self.cmd_sources.bound(topic)
         operator = gid != agent and self._operator_allowed(topic, gid)
@@ -148,7 +148,7 @@ class SimStepping:
         return self._operators[gid] in allowed
 
     def _on_goal(self, name: str, data: bytes) -> None:
-        topic = rc.agent_topic(name, "goal")
+        topic = self.names.agent_topic(name, "goal")
         try:
             goal = rc.decode(data, "goal", PoseStamped, topic, lambda m: rc.goal_from_pose_stamped(m, topic))
         except ConfigError as exc:
