@@ -36,7 +36,7 @@ class AgentWalls:
 
     def _wire_walls(self) -> None:
         """Subscribe to the walls (latched; the callback gets the raw message and its publisher)."""
-        self._identify(Walls, WALLS_TOPIC, self._on_walls, LATCHED_SUBSCRIPTION_QOS)
+        self._identify(Walls, self.names.topic(WALLS_TOPIC), self._on_walls, LATCHED_SUBSCRIPTION_QOS)
 
     def _on_walls(self, data: bytes, gid: bytes) -> None:
         """A walls message (the subscription's callback): :meth:`_take_walls`, then the pending answer."""
@@ -47,21 +47,22 @@ class AgentWalls:
         """Take a walls message from the state source (True); hold it while its publisher is unnamed,
         ignore (and count) a stranger's, drop a bad one (False). Never answers (it is called from the
         answer's own check, :meth:`_walls_pending`)."""
-        node = self.graph.node_of(WALLS_TOPIC, gid)
+        topic = self.names.topic(WALLS_TOPIC)
+        node = self.graph.node_of(topic, gid)
         if node is None:  # the graph names a publisher a little after its first (latched) sample
             self._walls_held = (data, gid)
             self.stats["unverified"] += 1
             return False
         self._walls_held = None
         if node != self.config.state_source:
-            self._foreign(WALLS_TOPIC, gid, "walls", f"only {self.config.state_source}'s are taken (parameter "
+            self._foreign(topic, gid, "walls", f"only {self.config.state_source}'s are taken (parameter "
                                                      "state_source)")
             return False
         try:
-            walls = rc.decode(data, "walls", Walls, WALLS_TOPIC,
-                              lambda m: walls_from_msg(m, WALLS_TOPIC, self.config.params.inputs))
+            inputs = self.config.params.inputs
+            walls = rc.decode(data, "walls", Walls, topic, lambda m: walls_from_msg(m, topic, inputs))
         except ConfigError as exc:
-            self._warn(f"{WALLS_TOPIC}: {exc.field}", f"dropping the walls: {exc}")
+            self._warn(f"{topic}: {exc.field}", f"dropping the walls: {exc}")
             return False
         self.walls = pack_walls(walls)
         changed = self._walls_taken
@@ -81,4 +82,5 @@ class AgentWalls:
         if self._walls_taken:
             return False
         self._retry_walls()
-        return not self._walls_taken and self.config.state_source in self.graph.publisher_nodes(WALLS_TOPIC)
+        topic = self.names.topic(WALLS_TOPIC)
+        return not self._walls_taken and self.config.state_source in self.graph.publisher_nodes(topic)
