@@ -23,13 +23,14 @@ from furniture_dsm.ros.names import (WardNames, agent_namespace, agent_of_topic,
 
 AGENTS = ("bed1", "bed2", "bed3")
 PUSH = ["--ros-args", "-r", "__ns:=/ward2"]
-#: The graph of a lockstep run of three_beds in the default namespace, as it was before namespaces.
+#: The graph of a lockstep run of three_beds in the default namespace, as it was before namespaces (and
+#: /ward/walls, the agents' walls subscription since issue 26: a scene without walls has no publisher).
 DEFAULT_TOPICS = {
     "/bed1/cmd_vel", "/bed1/description", "/bed1/footprint", "/bed1/goal", "/bed1/odom",
     "/bed2/cmd_vel", "/bed2/description", "/bed2/footprint", "/bed2/goal", "/bed2/odom",
     "/bed3/cmd_vel", "/bed3/description", "/bed3/footprint", "/bed3/goal", "/bed3/odom",
     "/ward/state", "/ward/descriptions", "/furniture_sim/run", "/clock", "/tf", "/markers", "/scenario",
-    "/params", "/diagnostics",
+    "/params", "/diagnostics", "/ward/walls",
 }
 #: rclpy's own topics, absolute whatever the namespace.
 ROS_TOPICS = {"/rosout", "/parameter_events"}

@@ -51,17 +51,7 @@ class AgentAnswering:
                 self._drain_descriptions()  # looking again for the same state: only the ward state can change
                 self._drained_for_ns = pending
             self._inbox.drain(self._ward_state)
-        pending = self.responder.pending_ns
-        ward_behind = (self.config.lockstep and pending is not None
-                       and (self._last_ward is None or self._last_ward.stamp_ns < pending))
-        if (ward_behind  # lockstep: the neighbours of this state come in its ward state, published with it
-                or self._pose is None or self._goal is None or not self.responder.ready(self.peers, self._now_s())
-                or self._walls_pending()):
-            if self._retry is not None:
-                if self.responder.pending_ns is None:
-                    self._retry.cancel()
-                elif self._retry.is_canceled():
-                    self._retry.reset()  # look again shortly: the neighbours' states of this stamp are on their way
+        if not self._ready_to_answer():
             return
         stamp = self.responder.pending_ns
         priority = self.urgency.priority
@@ -118,6 +108,24 @@ class AgentAnswering:
             self.stats["stale_answers"] += 1
         self.urgency.update(stamp, self._pose, self._goal)
         self.last_decision = decision
+
+    def _ready_to_answer(self) -> bool:
+        """A state is pending and everything its answer needs is here: (lockstep) its ward state, the own
+        pose and goal, the neighbours the responder waits for, the state source's walls. If not, look
+        again shortly (the retry timer), or stop looking when nothing is pending."""
+        pending = self.responder.pending_ns
+        ward_behind = (self.config.lockstep and pending is not None
+                       and (self._last_ward is None or self._last_ward.stamp_ns < pending))
+        if not (ward_behind  # lockstep: the neighbours of this state come in its ward state, published with it
+                or self._pose is None or self._goal is None or not self.responder.ready(self.peers, self._now_s())
+                or self._walls_pending()):
+            return True
+        if self._retry is not None:
+            if self.responder.pending_ns is None:
+                self._retry.cancel()
+            elif self._retry.is_canceled():
+                self._retry.reset()  # look again shortly: the neighbours' states of this stamp are on their way
+        return False
 
     def _maybe_publish_priority(self, priority: float, stamp_ns: int) -> None:
         """yield-hdsm: republish the description when the effective priority changed, at most every
