@@ -15,7 +15,7 @@ from furniture_sim.evaluation import (ALIASES, COLUMNS, REGISTRY, Campaign, Camp
                                       ProcessExecutor, make_jobs, parse_agents, read_rows, resolve_laws,
                                       row_key, run_job, trajectory_path)
 from furniture_sim.evaluation.fig9 import aggregate, by_family
-from furniture_sim.evaluation.store import KEY_COLUMNS
+from furniture_sim.evaluation.store import KEY_COLUMNS, format_value
 from furniture_sim.generator import PaperGeneratorConfig
 
 pytest.importorskip("pyrvo")
@@ -29,8 +29,8 @@ JOBS, _ = make_jobs(SETTINGS, ALGS, (3,), 2)
 
 
 def _results(rows):
-    """Rows as sortable tuples."""
-    return sorted((tuple(r.values()) for r in rows), key=str)
+    """Rows as sortable tuples of their values as results.csv writes them (NaN, which equals nothing, as '')."""
+    return sorted((tuple(format_value(v) for v in r.values()) for r in rows), key=str)
 
 
 def _run(tmp_path, name, jobs=JOBS, workers=1, **kw):

@@ -130,7 +130,7 @@ def paper_ten():
 
 
 def test_families_are_registered_by_name():
-    assert set(FAMILIES) == {"ours", "paper"}
+    assert set(FAMILIES) == {"ours", "paper", "rooms"}
     assert isinstance(scene_config("paper"), PaperGeneratorConfig) and scene_config("ours") == CONFIG
     with pytest.raises(ValueError, match="unknown scene family 'mine'"):
         scene_config("mine")

@@ -73,6 +73,6 @@ def test_a_results_file_with_the_old_column_name_reads_as_law(tmp_path):
               "converged_position": "1", "stopped_by": "converged", "min_clearance_m": "0.5", "min_gamma": "2",
               "scene_file": "", "scene_inside_margin": ""}
     path = tmp_path / "results.csv"
-    path.write_text(",".join(old) + "\n" + ",".join(values[c] for c in old) + "\n")
+    path.write_text(",".join(old) + "\n" + ",".join(values.get(c, "") for c in old) + "\n")
     (row,) = read_rows(path)
     assert row["law"] == "safe-hdsm" and row["n_agents"] == 2 and "algorithm" not in row

@@ -1,5 +1,8 @@
 """Random scenarios of the quantitative comparison (Sec VII-D, Fig 8-9): N beds in an open ward.
 
+(A third family, ``rooms``, puts beds between walls: corridors, doors and wards; it is
+:mod:`furniture_sim.rooms`, registered in :data:`FAMILIES` here.)
+
 Two scene families sample start and goal poses of N beds 2 m x 1 m (margin 0.9 m, the default
 control points +-0.4 m) in an 11 m x 9 m area centred on the origin, no walls:
 
@@ -43,7 +46,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import ClassVar
+from typing import ClassVar, Iterator, Sequence
 
 import numpy as np
 
@@ -94,6 +97,9 @@ class SceneConfig:
 
     #: The family's name (``furniture-eval --scenes``, results.csv's ``scenes`` column).
     family: ClassVar[str] = ""
+    #: Every scene is beds only, all controlled, no walls: every law of a campaign runs each one, so the
+    #: campaign asks no scene whether a law supports it (``Contender.unsupported``).
+    plain: ClassVar[bool] = True
 
     area_x_m: float = 11.0
     area_y_m: float = 9.0
@@ -123,6 +129,34 @@ class SceneConfig:
     def half_area(self) -> np.ndarray:
         """(2,) half sizes of the spawn area (m)."""
         return np.array([self.area_x_m, self.area_y_m]) / 2.0
+
+    def keys(self, agents: Sequence[int], scenarios: int) -> Iterator[tuple[int, int]]:
+        """A campaign's scenes as ``(n_agents, index)`` for ``--agents`` and ``--scenarios``: every N, and
+        ``scenarios`` scenes of each."""
+        return ((n, i) for n in agents for i in range(scenarios))
+
+    def kind(self, index: int) -> str:
+        """The kind of scene ``index`` (results.csv's ``scene_kind``; '' for a family of one kind)."""
+        return ""
+
+    def scenario_dict(self, rng: np.random.Generator, n_agents: int, index: int, law: str) -> dict:
+        """The scenario mapping of scene ``index`` from its stream ``rng``: ``n_agents`` beds, starts drawn
+        first, then goals (:func:`sample_poses`), named ``bed0`` .. ``bed{N-1}``."""
+        starts = sample_poses(rng, n_agents, self)
+        goals = sample_poses(rng, n_agents, self)
+        agents = [
+            {
+                "name": f"bed{i}",
+                "shape": "rectangle",
+                "length": self.length_m,
+                "width": self.width_m,
+                "margin": self.margin_m,
+                "start": [float(v) for v in starts[i]],
+                "goal": [float(v) for v in goals[i]],
+            }
+            for i in range(n_agents)
+        ]
+        return {"dt": self.dt_s, "max_steps": int(self.max_steps), "law": law, "agents": agents}
 
     def draw(self, rng: np.random.Generator, count: int) -> np.ndarray:
         """(count, 3) candidate poses [x, y, yaw] (m, m, rad), independent draws."""
@@ -231,8 +265,10 @@ class PaperGeneratorConfig(SceneConfig):
                 f"each centre >= {self.centre_clearance_m:g} m from every footprint placed before")
 
 
-#: The scene families by name (``furniture-eval --scenes``).
-FAMILIES: dict[str, type[SceneConfig]] = {c.family: c for c in (GeneratorConfig, PaperGeneratorConfig)}
+from .rooms import RoomsConfig  # noqa: E402 - rooms builds on SceneConfig, defined above
+
+#: The scene families by name (``furniture-eval --scenes``): ``rooms`` (walls) is :mod:`furniture_sim.rooms`.
+FAMILIES: dict[str, type[SceneConfig]] = {c.family: c for c in (GeneratorConfig, PaperGeneratorConfig, RoomsConfig)}
 
 
 def scene_config(family: str) -> SceneConfig:
@@ -296,29 +332,13 @@ def sample_poses(rng: np.random.Generator, n: int, config: SceneConfig) -> np.nd
 def random_scenario_dict(seed: int, n_agents: int, index: int, config: SceneConfig = GeneratorConfig(),
                          law: str = "safe-hdsm") -> dict:
     """The scenario mapping (the YAML schema of :mod:`furniture_dsm.scenario`) of one random scenario
-    of ``config``'s family (default ``ours``).
-
-    Starts are drawn first, then goals, from :func:`scenario_rng` ``(seed, n_agents, index)``.
-    Agents are named ``bed0`` .. ``bed{N-1}``.
+    of ``config``'s family (default ``ours``), from the stream :func:`scenario_rng` ``(seed, n_agents,
+    index)`` (:meth:`SceneConfig.scenario_dict`: for ``ours`` and ``paper`` starts are drawn first,
+    then goals; agents are named ``bed0`` .. ``bed{N-1}``).
     """
     if n_agents < 1:
         raise ValueError(f"n_agents: must be >= 1, got {n_agents}")
-    rng = scenario_rng(seed, n_agents, index)
-    starts = sample_poses(rng, n_agents, config)
-    goals = sample_poses(rng, n_agents, config)
-    agents = [
-        {
-            "name": f"bed{i}",
-            "shape": "rectangle",
-            "length": config.length_m,
-            "width": config.width_m,
-            "margin": config.margin_m,
-            "start": [float(v) for v in starts[i]],
-            "goal": [float(v) for v in goals[i]],
-        }
-        for i in range(n_agents)
-    ]
-    return {"dt": config.dt_s, "max_steps": int(config.max_steps), "law": law, "agents": agents}
+    return config.scenario_dict(scenario_rng(seed, n_agents, index), n_agents, index, law)
 
 
 def random_scenario(seed: int, n_agents: int, index: int, config: SceneConfig = GeneratorConfig(),

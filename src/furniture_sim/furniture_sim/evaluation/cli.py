@@ -57,13 +57,14 @@ def _parser() -> argparse.ArgumentParser:
                 "every law, all cores or a Dask cluster, resumable); with --experiments, Fig 6 and 7.")
     p.add_argument("--scenes", default=DEFAULT_SCENES,
                    help="comma-separated scene families and directories: paper (the authors' sampling; default: "
-                        "the comparison with the paper is made on it), ours (our sparser generator), or a "
+                        "the comparison with the paper is made on it), ours (our sparser generator), rooms (beds "
+                        "between walls: corridors, doors and wards, kind = scene index mod 3), or a "
                         "directory of scenario files (every *.yaml in it, any N and shapes, each run once; "
                         "named after the directory in results.csv)")
     p.add_argument("--agents", default="3-10", help="numbers of beds: LO-HI, a list (3,6,10) or both (default 3-10; "
-                   "generated families only)")
+                   "paper and ours only: a rooms scene's size follows from its index)")
     p.add_argument("--scenarios", default="100", help="random scenarios per number of beds (default 100; generated "
-                   "families only)")
+                   "families only; rooms: scenes in all)")
     p.add_argument("--laws", "--algorithms", dest="laws", default=DEFAULT_LAWS,
                    help=f"comma-separated names or aliases ({', '.join(ALIASES)}); default {DEFAULT_LAWS}")
     p.add_argument("--seed", default="0", help="campaign seed, integer >= 0 (default 0)")

@@ -352,6 +352,30 @@ def _inside_margin_note(rows: Sequence[dict]) -> list[str]:
             f"count them): {listed}.", ""]
 
 
+def _kind_table(rows: Sequence[dict]) -> list[str]:
+    """Per (law, kind of scene) of a family whose scenes have kinds (``rooms``): scenes, converged,
+    virtual collisions, footprint overlaps (counts) and the smallest footprint-to-wall clearance."""
+    kinds = list(dict.fromkeys(r.get("scene_kind", "") for r in rows))
+    if kinds == [""]:
+        return []
+    out = ["### By kind of scene", "",
+           "Counts of runs; the wall clearance is the smallest distance of a controlled footprint to a wall's "
+           "surface over the runs (<= 0: contact, counted as an overlap).", "",
+           "| law | kind | scenes | converged | virtual collisions | footprint overlaps | min wall clearance [m] |",
+           "|---|---|---:|---:|---:|---:|---:|"]
+    for law in _ordered(r["law"] for r in rows):
+        for kind in [*kinds, "all"]:
+            rs = [r for r in rows if r["law"] == law and kind in ("all", r.get("scene_kind", ""))]
+            if not rs:
+                continue
+            conv = sum(r["converged"] and not _failure(r) for r in rs)
+            walls = [r["min_wall_clearance_m"] for r in rs if math.isfinite(r.get("min_wall_clearance_m", math.nan))]
+            clear = f"{min(walls):.3f}" if walls else "-"
+            out.append(f"| {law} | {kind or '-'} | {len(rs)} | {conv} ({100.0 * conv / len(rs):.0f} %) | "
+                       f"{sum(r['virtual_collision'] for r in rs)} | {sum(r['overlap'] for r in rs)} | {clear} |")
+    return out + [""]
+
+
 def _family_section(family: str, rows: Sequence[dict], description: str) -> list[str]:
     cells = aggregate(rows)
     algs = _ordered(a for a, _ in cells)
@@ -366,6 +390,7 @@ def _family_section(family: str, rows: Sequence[dict], description: str) -> list
         head += ["Not the paper's scene distribution: its numbers are not shown beside these.", ""]
     return [
         *head,
+        *_kind_table(rows),
         "### Convergence rate [%]",
         "",
         *_rate_table(cells, algs, ns, "convergence", "convergence" if paper else None),

@@ -99,20 +99,27 @@ def make_jobs(settings: CampaignSettings, laws: Sequence[str], agents: Sequence[
     """Every job, costliest first (large N first) so the pool's tail is short, and a scene's
     laws one after another (a worker then generates the scene once).
 
-    Returns the jobs and one line per (law, scene) left out because the law cannot run
-    that scene (``Contender.unsupported``; only directories hold such scenes).
+    Returns the jobs and the lines saying which scenes a law was left out of because it cannot run
+    them (``Contender.unsupported``; only sources that are not :attr:`~.scenes.SceneSource.plain`
+    are asked): one per (law, file) of a directory, one per (law, reason) of a generated family
+    (``orca: 30 scenes of rooms left out: ...``).
     """
     rank = {name: i for i, name in enumerate(REGISTRY)}
     jobs, skipped = [], []
     for source in settings.scenes:
+        counts: dict[tuple[str, str], int] = {}
         for n, i in source.keys(agents, scenarios):
-            scene = None if isinstance(source, GeneratedScenes) else source.scenario(settings.seed, n, i)
+            scene = None if source.plain else scenario_of(source, settings.seed, n, i)
             for a in laws:
                 reason = None if scene is None else REGISTRY[a].unsupported(scene)
-                if reason:
-                    skipped.append(f"{a}: {source.name}/{source.scene_file(i)} left out: {reason}")
-                else:
+                if not reason:
                     jobs.append(Job(source.name, a, n, i, settings.seed))
+                elif isinstance(source, GeneratedScenes):
+                    counts[(a, reason)] = counts.get((a, reason), 0) + 1
+                else:
+                    skipped.append(f"{a}: {source.name}/{source.scene_file(i)} left out: {reason}")
+        skipped += [f"{a}: {c} scene{'s' if c > 1 else ''} of {source.name} left out: {reason}"
+                    for (a, reason), c in counts.items()]
     jobs.sort(key=lambda j: (-j.n_agents, j.scenario, j.scenes, rank[j.law]))
     return jobs, skipped
 
@@ -137,6 +144,8 @@ def run_job(job: Job, settings: CampaignSettings) -> tuple[dict, float, Trajecto
         relative_distance=m.relative_distance, steps=result.steps, converged_position=converged_position,
         stopped_by=result.stopped_by, min_clearance_m=m.min_clearance, min_gamma=m.min_gamma,
         scene_file=source.scene_file(job.scenario), scene_inside_margin=inside_margin(traj, settings.params),
+        min_wall_clearance_m=m.wall_clearance if traj.walls else float("nan"),
+        scene_kind=source.scene_kind(job.scenario),
     )
     return {k: format_value(row[k]) for k in COLUMNS}, wall, traj
 

@@ -67,6 +67,8 @@ def _orca_runner(pad_to_margin: bool, stop_on_collision: bool):
 
 
 def _orca_unsupported(scenario: Scenario) -> Optional[str]:
+    if scenario.walls:  # RVO2 takes polygon obstacles, but our ORCA is given none: it would drive through walls
+        return "walls: this ORCA baseline is given the agents only, no obstacles, and would drive through them"
     passive = [a.name for a in scenario.agents if not a.controlled]
     return f"agents not controlled ({', '.join(passive)}): ORCA assumes every agent reciprocates" if passive else None
 

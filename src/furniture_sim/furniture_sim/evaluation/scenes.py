@@ -4,6 +4,8 @@
   distribution on which our numbers compare with the paper's;
 - ``ours``: our sparser generator (:class:`~furniture_sim.generator.GeneratorConfig`), a separate,
   easier result;
+- ``rooms``: beds between walls (:class:`~furniture_sim.rooms.RoomsConfig`): corridors, doors and
+  wards, the kind and the size of a scene set by its index (``--agents`` does not apply);
 - a directory: every ``*.yaml`` / ``*.yml`` scenario file in it (any N, any footprint kinds; the
   file's own ``law`` is ignored, the campaign runs each law it is asked for). The
   files are read and validated once, in the parent; their content travels with the settings, so a
@@ -11,7 +13,9 @@
 
 A scene is addressed as ``(source, n_agents, index)``: a generated scene is a pure function of
 ``(family, seed, n_agents, index)``; a directory's scene ``index`` is its ``index``-th file in
-sorted order (and ``n_agents`` its number of agents).
+sorted order (and ``n_agents`` its number of agents). Scenes with walls or uncontrolled agents
+(directories, ``rooms``) are asked, law by law, whether the law can run them
+(:attr:`~furniture_sim.evaluation.laws.Contender.unsupported`).
 """
 
 from __future__ import annotations
@@ -52,8 +56,15 @@ class SceneSource(ABC):
     def scenario(self, seed: int, n_agents: int, index: int) -> Scenario:
         """Scene ``index`` of size ``n_agents`` (under campaign seed ``seed``)."""
 
+    #: Every scene is beds only, all controlled, no walls (no law needs to be asked whether it runs them).
+    plain: bool = False
+
     def scene_file(self, index: int) -> str:
         """The file a scene comes from ('' for generated ones)."""
+        return ""
+
+    def scene_kind(self, index: int) -> str:
+        """The kind of scene ``index`` within its source (``corridor``, ``door``, ``ward`` of ``rooms``; '')."""
         return ""
 
     @abstractmethod
@@ -75,11 +86,18 @@ class GeneratedScenes(SceneSource):
     def name(self) -> str:
         return self.config.family
 
+    @property
+    def plain(self) -> bool:
+        return self.config.plain
+
     def keys(self, agents, scenarios: int) -> Iterator[tuple[int, int]]:
-        return ((n, i) for n in agents for i in range(scenarios))
+        return self.config.keys(agents, scenarios)
 
     def scenario(self, seed: int, n_agents: int, index: int) -> Scenario:
         return random_scenario(seed, n_agents, index, self.config, law="safe-hdsm")
+
+    def scene_kind(self, index: int) -> str:
+        return self.config.kind(index)
 
     def fingerprint(self) -> dict:
         return {"family": self.config.family, **asdict(self.config)}
@@ -174,7 +192,7 @@ class DirectoryScenes(SceneSource):
 
 
 def parse_scenes(spec: str) -> tuple[SceneSource, ...]:
-    """``--scenes``: comma-separated family names (``paper``, ``ours``) or directories, in that order.
+    """``--scenes``: comma-separated family names (``paper``, ``ours``, ``rooms``) or directories, in that order.
 
     A name is a family first. A directory's scenes are named after it (its last path component),
     so two directories of one name, or one named like a family, are refused.

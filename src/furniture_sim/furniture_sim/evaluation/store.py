@@ -33,14 +33,15 @@ COLUMNS = (
     *KEY_COLUMNS,
     "converged", "virtual_collision", "overlap", "relative_distance", "steps",
     "converged_position", "stopped_by", "min_clearance_m", "min_gamma", "scene_file", "scene_inside_margin",
+    "min_wall_clearance_m", "scene_kind",
 )
 #: timings.csv columns.
 TIMING_COLUMNS = (*KEY_COLUMNS, "wall_time_s")
 _BOOL_COLUMNS = ("converged", "virtual_collision", "overlap", "converged_position")
 _INT_COLUMNS = ("n_agents", "scenario", "seed", "steps")
-_FLOAT_COLUMNS = ("relative_distance", "min_clearance_m", "min_gamma", "wall_time_s")
-#: Values of columns that results.csv files written before them lack (one family, ``ours``).
-_LEGACY = {"scenes": "ours", "scene_file": "", "scene_inside_margin": ""}
+_FLOAT_COLUMNS = ("relative_distance", "min_clearance_m", "min_gamma", "wall_time_s", "min_wall_clearance_m")
+#: Values of columns that results.csv files written before them lack (one family, ``ours``; no walls).
+_LEGACY = {"scenes": "ours", "scene_file": "", "scene_inside_margin": "", "min_wall_clearance_m": "", "scene_kind": ""}
 #: Old column name -> its name now (files written before the rename read as before).
 _RENAMED = {"algorithm": "law"}
 
