@@ -108,8 +108,8 @@ def test_bad_files_one_line_each_nothing_written(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("spec, message", [
-    ("paper,paper", "taken"), ("nowhere", r"not a scene family \(ours, paper, rooms\) nor a directory"), ("", "empty item"),
-    ("paper,,ours", "empty item"),
+    ("paper,paper", "taken"), ("nowhere", r"not a scene family \(ours, paper, rooms\) nor a directory"),
+    ("", "empty item"), ("paper,,ours", "empty item"),
 ])
 def test_bad_scene_specs(spec, message):
     with pytest.raises(ConfigError, match=message):
