@@ -54,6 +54,15 @@ def test_a_corridor_swap_and_a_doorway_over_ros_are_the_in_process_runs(repo_roo
     assert float(np.max(np.abs(traj.pose - reference.trajectory.pose))) <= TOLERANCE_M
     m = compute_metrics(traj, params)
     assert reference.converged and m.converged and m.wall_clearance > 0.0 and not m.overlap
+    from furniture_sim.run_support import summary  # run_scenario.sh's table: the walls' column of its own
+
+    lines = summary(str(bag)).splitlines()
+    assert lines[1].split()[-1] == "wall_clear_m"
+    rows = {line.split()[0]: line.split() for line in lines[2:2 + len(scenario.agents)]}
+    for i, a in enumerate(scenario.agents):
+        if a.controlled:
+            assert float(rows[a.name][5]) == pytest.approx(m.agent_wall_clearance[i], abs=1e-3)
+    assert f"min wall clearance {m.wall_clearance:.3f} m" in lines[2 + len(scenario.agents)]
 
 
 def test_walls_from_a_stranger_are_ignored_and_counted(repo_root, ros_domain, tmp_path):

@@ -282,6 +282,9 @@ def summary(bag: str, png: Optional[str] = None, stats: Optional[str] = None) ->
         head += f", {timing.get('mode')}, wall {timing.get('wall_s', 0.0):.2f} s, ended by {timing.get('ended_by')}"
     lines.append(head)
     cols = f"{'agent':<12} {'converged':>9} {'path_m':>8} {'straight_m':>10} {'min_clear_m':>11}"
+    walls = bool(traj.walls)  # a room: each agent's clearance to the walls as a column of its own
+    if walls:
+        cols += f" {'wall_clear_m':>12}"
     if per_agent:
         cols += f" {'lat_p50_ms':>10} {'lat_p95_ms':>10} {'lat_max_ms':>10} {'missed':>6}"
     lines.append(cols)
@@ -292,6 +295,8 @@ def summary(bag: str, png: Optional[str] = None, stats: Optional[str] = None) ->
             conv = "yes" if m.agent_converged[i] else "no"
         row = (f"{str(name):<12} {conv:>9} {m.path_length[i]:>8.2f} {m.straight_distance[i]:>10.2f} "
                f"{m.agent_min_clearance[i]:>11.3f}")
+        if walls:
+            row += f" {m.agent_wall_clearance[i]:>12.3f}" if traj.controlled[i] else f" {'-':>12}"
         st = per_agent.get(str(name))
         if st:
             row += (f" {_fmt(st['latency_ms_p50'], 1):>10} {_fmt(st['latency_ms_p95'], 1):>10} "
@@ -301,7 +306,9 @@ def summary(bag: str, png: Optional[str] = None, stats: Optional[str] = None) ->
     n_conv = int((m.agent_converged & traj.controlled).sum())
     lines.append(f"all: converged {n_conv}/{n_ctrl}, collisions: overlap {'yes' if m.overlap else 'no'}, "
                  f"virtual (control point inside a margin) {m.virtual_collision_steps} steps, "
-                 f"min clearance {m.min_clearance:.3f} m, relative distance {_fmt(m.relative_distance, 2)}")
+                 f"min clearance {m.min_clearance:.3f} m, "
+                 + (f"min wall clearance {m.wall_clearance:.3f} m, " if walls else "")
+                 + f"relative distance {_fmt(m.relative_distance, 2)}")
     if per_agent:
         tot = {k: sum(int(st.get(k, 0)) for st in per_agent.values())
                for k in ("commands", "clipped_speed", "clipped_acceleration", "non_finite", "timed_out")}
