@@ -81,3 +81,30 @@ def test_markers_draw_every_segment_and_its_margin_in_map():
     body = next(m for m in markers if m.ns == "walls" and m.id == 4)  # the door post
     xs = np.array([p.x for p in body.points])
     assert xs.min() == pytest.approx(4.0 - 0.05, abs=1e-9) and xs.max() == pytest.approx(4.0 + 0.05, abs=1e-9)
+
+
+def _grey_pixels(path) -> int:
+    from PIL import Image
+
+    img = Image.open(path)
+    img.seek(img.n_frames - 1)
+    rgb = np.asarray(img.convert("RGB")).reshape(-1, 3).astype(int)
+    return int(np.sum(np.all(np.abs(rgb - 115) <= 6, axis=1)))  # the walls' grey (0.45)
+
+
+def test_the_replays_gif_draws_the_walls(repo_root, tmp_path):
+    """Every picture draws the walls: the replay's GIF of a corridor run has the walls' grey, the same
+    run with its walls left out has none of it."""
+    import dataclasses
+
+    from furniture_dsm.law import load_params
+    from furniture_dsm.scenario import load_scenario
+    from furniture_sim.replay import animate_trajectory
+    from furniture_sim.simulator import simulate
+
+    traj = simulate(load_scenario(repo_root / "config" / "scenarios" / "corridor.yaml"), load_params(),
+                    max_steps=20).trajectory
+    with_walls = animate_trajectory(traj, tmp_path / "walls.gif", max_frames=3)
+    without = animate_trajectory(dataclasses.replace(traj, walls=()), tmp_path / "none.gif", max_frames=3)
+    grey, none = _grey_pixels(with_walls), _grey_pixels(without)
+    assert grey > 1000 and grey > 10 * none, (grey, none)  # (a few anti-aliased pixels match by chance)

@@ -10,7 +10,7 @@ import numpy as np
 from .outputs import atomic_output
 from .simulator import Trajectory
 
-__all__ = ["trajectory_footprints", "plot_trajectory", "save_atomically"]
+__all__ = ["trajectory_footprints", "plot_trajectory", "draw_walls", "save_atomically"]
 
 
 def trajectory_footprints(traj: Trajectory) -> list:
@@ -43,6 +43,16 @@ def save_atomically(fig, path, **kwargs) -> Path:
     return path
 
 
+def draw_walls(ax, walls) -> None:
+    """The walls on ``ax`` (map frame, m): each segment's body filled grey, its margin dotted; the same in
+    every picture (the PNG plots, the replay's GIF)."""
+    for wall in walls:
+        for poly in wall.outline():
+            ax.fill(poly[:, 0], poly[:, 1], color="0.45", lw=0)
+        for poly in wall.outline(inflated=True):
+            ax.plot(np.r_[poly[:, 0], poly[0, 0]], np.r_[poly[:, 1], poly[0, 1]], ":", color="0.6", lw=0.6)
+
+
 def plot_trajectory(traj: Trajectory, path, title: Optional[str] = None, snapshots: int = 5) -> Path:
     """Draw every agent's path, footprints at a few instants, its margin at the end, and its goal, over
     the walls (grey, their margins dotted).
@@ -52,11 +62,7 @@ def plot_trajectory(traj: Trajectory, path, title: Optional[str] = None, snapsho
     """
     fig, ax, plt = _figure()
     cmap = plt.get_cmap("tab10")
-    for wall in traj.walls:  # grey, with the margin dotted
-        for poly in wall.outline():
-            ax.fill(poly[:, 0], poly[:, 1], color="0.45", lw=0)
-        for poly in wall.outline(inflated=True):
-            ax.plot(np.r_[poly[:, 0], poly[0, 0]], np.r_[poly[:, 1], poly[0, 1]], ":", color="0.6", lw=0.6)
+    draw_walls(ax, traj.walls)
     fps = trajectory_footprints(traj)
     t_idx = np.unique(np.linspace(0, len(traj.t) - 1, max(snapshots, 2)).round().astype(int))
     for i, fp in enumerate(fps):

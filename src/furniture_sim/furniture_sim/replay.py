@@ -242,7 +242,7 @@ def animate_trajectory(traj: Trajectory, path, fps: int = 10, max_frames: int = 
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    from .plotting import trajectory_footprints
+    from .plotting import draw_walls, trajectory_footprints
 
     path = Path(path)
     fps_list = trajectory_footprints(traj)
@@ -254,12 +254,17 @@ def animate_trajectory(traj: Trajectory, path, fps: int = 10, max_frames: int = 
     cmap = plt.get_cmap("tab10")
     xy = traj.pose[..., :2]
     pad = 1.5 + 2.0 * max(f.enclosing_radius for f in traj.footprints)
-    ax.set_xlim(xy[..., 0].min() - pad, xy[..., 0].max() + pad)
-    ax.set_ylim(xy[..., 1].min() - pad, xy[..., 1].max() + pad)
+    lo, hi = xy.reshape(-1, 2).min(0) - pad, xy.reshape(-1, 2).max(0) + pad
+    if traj.walls:  # the whole room in the frame
+        points = np.concatenate([w.points_array for w in traj.walls])
+        lo, hi = np.minimum(lo, points.min(0) - 0.5), np.maximum(hi, points.max(0) + 0.5)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
     ax.grid(alpha=0.3)
     ax.set_xlabel("x [m] (map)")
     ax.set_ylabel("y [m] (map)")
+    draw_walls(ax, traj.walls)
     artists = []
     for i, fp in enumerate(fps_list):
         col = cmap(i % 10)
