@@ -30,7 +30,7 @@ import numpy as np
 
 from furniture_dsm.law.jit import njit
 from furniture_dsm.law.shapes import shape_field
-from furniture_dsm.law.walls import box_segment_distance, wall_field
+from furniture_dsm.law.walls import box_segment_distance, point_segment_distance, wall_field
 
 __all__ = ["box_distance", "clearance_series", "cross_clearance", "gamma_series", "run_extremes", "wall_extremes",
            "warm_up"]
@@ -57,25 +57,13 @@ def _vertices(x, y, yaw, hx, hy, signs, out):
 
 
 @njit(inline="always")
-def _point_segment(px, py, ax, ay, bx, by):
-    """Distance from a point to the segment a-b (a zero-length segment allowed)."""
-    abx = bx - ax
-    aby = by - ay
-    denom = abx * abx + aby * aby
-    t = 0.0
-    if denom > 0.0:
-        t = min(max(((px - ax) * abx + (py - ay) * aby) / denom, 0.0), 1.0)
-    return math.hypot(px - (ax + t * abx), py - (ay + t * aby))
-
-
-@njit(inline="always")
 def _edges_distance(va, vb):
     """Smallest distance from a vertex of ``va`` to an edge of ``vb``, both (4, 2)."""
     best = np.inf
     for p in range(4):
         for e in range(4):
             f = (e + 1) % 4
-            d = _point_segment(va[p, 0], va[p, 1], vb[e, 0], vb[e, 1], vb[f, 0], vb[f, 1])
+            d = point_segment_distance(va[p, 0], va[p, 1], vb[e, 0], vb[e, 1], vb[f, 0], vb[f, 1])
             if d < best:
                 best = d
     return best

@@ -36,9 +36,8 @@ from ..spec import Spec, check
 from .jit import njit
 
 __all__ = ["Wall", "PackedWalls", "NO_WALLS", "pack_walls", "wall_from_dict", "wall_to_dict", "walls_from_arrays",
-           "WALL_FIELDS",
-           "segment_field", "wall_field", "walls_field", "box_segment_distance", "footprint_wall_distance",
-           "capsule_outline", "SEGMENT_COLUMNS"]
+           "WALL_FIELDS", "segment_offset", "point_segment_distance", "segment_field", "wall_field", "walls_field",
+           "box_segment_distance", "footprint_wall_distance", "capsule_outline", "SEGMENT_COLUMNS"]
 
 #: The fields of a wall in a scenario file (all required: a wall's margin decides what touches it).
 WALL_FIELDS = (
@@ -221,6 +220,19 @@ def pack_walls(walls: Optional[Sequence[Wall]]) -> PackedWalls:
                        np.array(start, np.int64))
 
 
+@njit(inline="always")
+def segment_offset(px, py, ax, ay, bx, by):
+    """``(dx, dy)``: the point (px, py) minus its nearest point on the segment a-b (m; a zero-length
+    segment allowed: its point)."""
+    abx = bx - ax
+    aby = by - ay
+    length2 = abx * abx + aby * aby
+    t = 0.0
+    if length2 > 0.0:
+        t = min(max(((px - ax) * abx + (py - ay) * aby) / length2, 0.0), 1.0)
+    return px - (ax + t * abx), py - (ay + t * aby)
+
+
 @njit
 def segment_field(px, py, ax, ay, bx, by, radius):
     """``(gamma, sd, nx, ny, rx, ry)`` of the capsule of centreline a-b and radius ``radius`` (half the
@@ -235,11 +247,7 @@ def segment_field(px, py, ax, ay, bx, by, radius):
     abx = bx - ax
     aby = by - ay
     length2 = abx * abx + aby * aby
-    t = 0.0
-    if length2 > 0.0:
-        t = min(max(((px - ax) * abx + (py - ay) * aby) / length2, 0.0), 1.0)
-    dx = px - (ax + t * abx)
-    dy = py - (ay + t * aby)
+    dx, dy = segment_offset(px, py, ax, ay, bx, by)
     dist = math.hypot(dx, dy)
     if dist > 0.0:
         nx = dx / dist
@@ -307,14 +315,10 @@ def walls_field(points, walls):
 
 
 @njit(inline="always")
-def _point_segment(px, py, ax, ay, bx, by):
-    abx = bx - ax
-    aby = by - ay
-    denom = abx * abx + aby * aby
-    t = 0.0
-    if denom > 0.0:
-        t = min(max(((px - ax) * abx + (py - ay) * aby) / denom, 0.0), 1.0)
-    return math.hypot(px - (ax + t * abx), py - (ay + t * aby))
+def point_segment_distance(px, py, ax, ay, bx, by):
+    """Distance (m) from the point (px, py) to the segment a-b (a zero-length segment allowed)."""
+    dx, dy = segment_offset(px, py, ax, ay, bx, by)
+    return math.hypot(dx, dy)
 
 
 @njit(inline="always")
@@ -350,7 +354,7 @@ def box_segment_distance(x, y, yaw, hx, hy, ax, ay, bx, by):
     best = min(_point_box(lax, lay, hx, hy), _point_box(lbx, lby, hx, hy))
     for sx in (-1.0, 1.0):
         for sy in (-1.0, 1.0):
-            best = min(best, _point_segment(sx * hx, sy * hy, lax, lay, lbx, lby))
+            best = min(best, point_segment_distance(sx * hx, sy * hy, lax, lay, lbx, lby))
     return best
 
 
