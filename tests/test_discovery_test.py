@@ -54,6 +54,7 @@ def test_three_participants_discover_each_other_in_both_modes(tmp_path):
     assert "| 3 | server |" in done.stdout and "FAILED" not in done.stdout
 
 
+@pytest.mark.long
 def test_missing_server_fails_loudly_without_a_time(tmp_path):
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # a port where no server listens
         s.bind(("127.0.0.1", 0))

@@ -419,7 +419,8 @@ def test_kill_9_of_an_agent_body_held_others_arrive_restarted_agent_rejoins(ros,
     assert not m.overlap and m.agent_converged.all()
 
 
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name)
+@pytest.mark.parametrize("sig", [signal.SIGKILL, pytest.param(signal.SIGTERM, marks=pytest.mark.long),
+                                 pytest.param(signal.SIGINT, marks=pytest.mark.long)], ids=lambda s: s.name)
 def test_simulator_dies_agents_command_zero_and_the_bag_survives(ros, three_beds, tmp_path, sig):
     scenario = load_scenario(three_beds)
     names = [a.name for a in scenario.agents if a.controlled]
@@ -530,6 +531,7 @@ def test_run_scenario_notices_a_killed_simulator_and_leaves_nothing_behind(ros, 
     assert res.returncode == 0 and "not finalized (the recorder was killed)" in res.stderr, res.stderr
 
 
+@pytest.mark.long
 def test_a_restarted_simulator_process_is_followed_and_the_new_run_is_exact(ros, three_beds, tmp_path):
     """Item 3 of issue 13: a simulator killed mid-run and started again (its clock back at 0, another
     publisher): the agents say so, start over, and the new run is the in-process one to 1e-9. Before,

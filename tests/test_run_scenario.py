@@ -177,6 +177,7 @@ def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+@pytest.mark.long
 def test_sigint_stops_every_process_and_leaves_a_complete_bag(repo_root, tmp_path):
     bag = tmp_path / "interrupted"
     proc = subprocess.Popen([*_script(repo_root), str(repo_root / "config/scenarios/three_beds.yaml"),
