@@ -72,6 +72,19 @@ def test_late_states_are_reported_compensated_then_too_late():
     assert _agent_report(h).level == OK and h.too_late_total == 1
 
 
+def test_one_compensated_state_among_a_periods_answers_is_reported_at_ok():
+    """One late state in a second of answers is a busy machine's hiccup (as one missed deadline is): said,
+    at OK; more than 5 % of the period's answers is WARN."""
+    h = AgentHealth("/bed1/agent: health", "bed1", PERIOD_S)
+    for k in range(20):
+        h.answered(0.01, state_age_s=0.15 if k == 0 else 0.005, compensated=k == 0)
+    s = _agent_report(h)
+    assert (s.level, s.message) == (OK, "latency compensated in 1 answers (states up to 150 ms old)")
+    for k in range(20):
+        h.answered(0.01, state_age_s=0.15 if k < 2 else 0.005, compensated=k < 2)
+    assert _agent_report(h).level == WARN
+
+
 def test_lockstep_has_no_deadline():
     h = AgentHealth("/bed1/agent: health", "bed1", None)
     h.answered(5.0)

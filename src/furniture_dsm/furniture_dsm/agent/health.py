@@ -18,7 +18,8 @@ What is reported, and when it is not OK:
   simulator waits for every answer: there is no deadline.
 - state age (realtime): how old the own odometry answered was when answered (ms, max over the
   period; docs/latency.md); WARN when the latency was compensated (older than
-  ``latency_threshold_s``), ERROR when a state was too old to act on (``max_latency_s``: the agent
+  ``latency_threshold_s``) in more than :data:`MISSED_WARN_FRACTION` of the period's answers (fewer:
+  reported at OK, as missed deadlines are), ERROR when a state was too old to act on (``max_latency_s``: the agent
   commanded zero; an overloaded machine).
 - errors: decisions that failed (the agent commanded zero); ERROR when any fell in the period.
 - bad input and foreign messages: messages dropped as bad (too large, malformed, non-finite,
@@ -162,9 +163,10 @@ class AgentHealth:
         if self._too_late:
             problems.append((ERROR, f"{self._too_late} own states too old to act on (up to {age_ms.max():.0f} ms): "
                                     "stopped (overloaded?)"))
-        elif self._compensated:
-            problems.append((WARN, f"latency compensated in {self._compensated} answers (states up to "
-                                   f"{age_ms.max():.0f} ms old)"))
+        elif self._compensated:  # as missed deadlines: one late state in a period is a hiccup, reported at OK
+            level = WARN if self._compensated > MISSED_WARN_FRACTION * max(len(self._latency_s), 1) else OK
+            problems.append((level, f"latency compensated in {self._compensated} answers (states up to "
+                                    f"{age_ms.max():.0f} ms old)"))
         if stale:
             problems.append((WARN, f"stale neighbours: {', '.join(sorted(stale))}"))
         if self._emergency_stop:
