@@ -451,6 +451,8 @@ def test_a_stock_teleop_node_matches_and_drives_only_when_allowed(ros, tmp_path)
                                   and "/teleop" in sim._operators_said.get("/bed1/cmd_vel", ()), 10.0)
             assert "/teleop" not in sim.foreign_publishers["/bed1/cmd_vel"]
         assert ros.spin_until(lambda: sim.run.sim.pose[0, 0] > x_operated, 20.0)  # the agent drives again
+        # a loaded machine may start the intruder late: wait for its count while it still publishes
+        assert ros.spin_until(lambda: sim.ignored_commands["/bed1/cmd_vel"].get("/intruder", 0) > 100, 20.0)
     speeds = np.hypot(*sim.run.trajectory().twist[:, 0, :2].T)
     assert speeds.max() <= sim.config.params.limits.max_linear_speed + 1e-9  # 5 m/s never applied
     st = sim.run.stats["bed1"]
