@@ -85,6 +85,25 @@ def test_one_compensated_state_among_a_periods_answers_is_reported_at_ok():
     assert _agent_report(h).level == WARN
 
 
+def test_the_first_partial_period_does_not_warn_for_one_late_answer():
+    """An agent starts in the middle of a report period: 1 late answer of its first 7 is still one of a
+    full period's 20 (1 s at 20 Hz), a hiccup at OK; 2 of 7 are 10 % of a full period, WARN."""
+    h = AgentHealth("/bed1/agent: health", "bed1", PERIOD_S, report_period_s=1.0)
+    for late in [0.2] + [0.01] * 6:
+        h.answered(late, state_age_s=0.005)
+    s = _agent_report(h)
+    assert (s.level, s.message) == (OK, "1 missed deadlines (50 ms) of 7 answers")
+    for late in [0.2, 0.2] + [0.01] * 5:
+        h.answered(late)
+    assert _agent_report(h).level == WARN
+    h.answered(0.01, state_age_s=0.15, compensated=True)  # one compensated state, likewise
+    assert _agent_report(h).level == OK
+    without = AgentHealth("/bed1/agent: health", "bed1", PERIOD_S)  # counted against the period's own answers
+    for late in [0.2] + [0.01] * 6:
+        without.answered(late)
+    assert _agent_report(without).level == WARN
+
+
 def test_lockstep_has_no_deadline():
     h = AgentHealth("/bed1/agent: health", "bed1", None)
     h.answered(5.0)

@@ -54,12 +54,18 @@ class AgentHealth:
     agent : the agent's name (the status's hardware id).
     deadline_s : an answer later than this after its odometry missed its deadline (s: the control
         period in realtime); None: no deadline (lockstep).
+    report_period_s : the time between two reports (s); with a deadline, a period's share of late
+        answers is counted against at least the answers a full period holds (``report_period_s /
+        deadline_s``), so the first, partial period (the agent started in the middle of it) does not
+        WARN for one late answer of seven. None: against the answers the period had.
     """
 
-    def __init__(self, status_name: str, agent: str, deadline_s: Optional[float]):
+    def __init__(self, status_name: str, agent: str, deadline_s: Optional[float],
+                 report_period_s: Optional[float] = None):
         self.status_name = status_name
         self.agent = agent
         self.deadline_s = None if deadline_s is None else float(deadline_s)
+        self.report_period_s = None if report_period_s is None else float(report_period_s)
         self.missed_total = 0
         self.errors_total = 0
         self._latency_s: list[float] = []
@@ -164,7 +170,7 @@ class AgentHealth:
             problems.append((ERROR, f"{self._too_late} own states too old to act on (up to {age_ms.max():.0f} ms): "
                                     "stopped (overloaded?)"))
         elif self._compensated:  # as missed deadlines: one late state in a period is a hiccup, reported at OK
-            level = WARN if self._compensated > MISSED_WARN_FRACTION * max(len(self._latency_s), 1) else OK
+            level = WARN if self._compensated > MISSED_WARN_FRACTION * self._period_answers() else OK
             problems.append((level, f"latency compensated in {self._compensated} answers (states up to "
                                     f"{age_ms.max():.0f} ms old)"))
         if stale:
@@ -174,7 +180,7 @@ class AgentHealth:
         if priority > base_priority:
             problems.append((OK, f"urgency: priority raised to {priority:g} (base {base_priority:g})"))
         if self._missed:
-            level = WARN if self._missed > MISSED_WARN_FRACTION * max(len(self._latency_s), 1) else OK
+            level = WARN if self._missed > MISSED_WARN_FRACTION * self._period_answers() else OK
             problems.append((level, f"{self._missed} missed deadlines ({self.deadline_s * 1e3:g} ms) "
                                     f"of {len(self._latency_s)} answers"))
         if new_rejected:
@@ -185,6 +191,12 @@ class AgentHealth:
         if new_restarts:
             problems.append((WARN, "restarted: a new run (the clock went back or a new simulator)"))
         return problems
+
+    def _period_answers(self) -> int:
+        """The answers a share of late ones is counted against: this period's, at least a full period's."""
+        full = (0 if self.deadline_s is None or self.report_period_s is None
+                else int(round(self.report_period_s / self.deadline_s)))
+        return max(len(self._latency_s), full, 1)
 
     def _values(self, odometry_age_s, watchdog_stopped, stale, priority, base_priority) -> tuple:
         """The period's key-value pairs about the answers (the counters since the start follow them)."""

@@ -156,7 +156,8 @@ class AgentNode(AgentTrust, AgentInputs, AgentWalls, AgentAnswering, AgentReport
         self._init_state()
         self._wire()
         cfg, n = self.config, self.agent_name
-        self.health = AgentHealth(f"{self.graph.own_name}: health", n, None if cfg.lockstep else cfg.period_s)
+        self.health = AgentHealth(f"{self.graph.own_name}: health", n, None if cfg.lockstep else cfg.period_s,
+                                   report_period_s=DIAGNOSTICS_PERIOD_S)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, self.names.diagnostics, DIAGNOSTICS_QOS)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._validate_parameters)
