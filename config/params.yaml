@@ -44,3 +44,7 @@ convergence:
   symmetric_rectangle_heading: true  # a rectangle may arrive at goal yaw or goal yaw + pi
 perception:                     # not in the paper (docs/interpretation.md #36)
   range_m: 0.0                  # [m] neighbours whose centre is farther are left out of the law; 0: unlimited (the paper)
+routing:                        # not in the paper (docs/interpretation.md #43): walls only
+  enabled: true                 # head for a route's next point when the goal is behind a wall
+  clearance_m: 0.2              # [m] the roadmap's nodes lie this far beyond a wall's margin
+  directions: 8                 # [-] roadmap nodes around each end of a wall segment

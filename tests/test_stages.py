@@ -72,12 +72,12 @@ def test_initial_velocities_in_free_space_eq1_and_eq9_eq10():
     arm, body, k = control_points(me, 1.0, 0.0)
     empty = neighbour_fields(0.0, 0.0, arm, 1 + k, 1.0, np.empty((0, me.shape[0])), np.zeros(0, np.int64))
     goal = np.array([0.5, 0.0, 0.3])
-    u, omega0 = initial_velocities(me, goal, arm, body, k, empty, PRM, INITIAL_POINTS, False, False)
+    u, omega0 = initial_velocities(me, goal, goal[:2], arm, body, k, empty, PRM, INITIAL_POINTS, False, False)
     assert omega0 == 0.0  # hdsm: each point's own attractor, to that point at the goal pose (Eq 1)
     for i in range(k):
         target = goal[:2] + np.array([[math.cos(0.3), -math.sin(0.3)], [math.sin(0.3), math.cos(0.3)]]) @ body[i]
         np.testing.assert_allclose(u[i], (target - arm[i]) * P.modulation.linear_gain, atol=1e-12)
-    u, omega0 = initial_velocities(me, goal, arm, body, k, empty, PRM, INITIAL_CENTRE, False, False)
+    u, omega0 = initial_velocities(me, goal, goal[:2], arm, body, k, empty, PRM, INITIAL_CENTRE, False, False)
     assert omega0 == pytest.approx(P.drag.angular_gain * 0.3)  # no drag: toward the goal heading (Eq 9)
     for i in range(k):  # Eq 10: the rigid-body velocities of the points
         np.testing.assert_allclose(u[i], [0.5 - omega0 * arm[i, 1], omega0 * arm[i, 0]], atol=1e-12)

@@ -30,20 +30,22 @@ from .perception import in_range
 from .safety import one_sided_stop
 from .stages import (control_points, initial_velocities, modulated_fit, neighbour_fields, point_weights,
                      safety_stage, stop_constraints, visible_neighbours, with_walls)
+from .route import route_aims
 from .walls import PackedWalls, pack_walls
 
 __all__ = ["compute_twists", "agent_twist", "with_walls", "pack_params", "PACKED_PARAMS", "warm_up"]
 
 
 @njit
-def agent_twist(me, goal, obstacles, visible, segments, wall_start, prm, initial, drag, safety, stop_rule,
+def agent_twist(me, goal, aim, obstacles, visible, segments, wall_start, prm, initial, drag, safety, stop_rule,
                 centre_moving_frame, out):
     """The command of one agent (Sec II-VI): writes ``out[:3] = (vx, vy, omega)`` (map frame), composing
     the stages above in the order the paper gives them.
 
     Parameters
     ----------
-    me : (F,) the agent's packed row (Bodies.packed). goal : (3,) [x, y, yaw], map.
+    me : (F,) the agent's packed row (Bodies.packed). goal : (3,) [x, y, yaw], map. aim : (2,) the
+        attractor's point (the goal's position, or a route's point past walls: law.route).
     obstacles : (M, F') packed rows of everything it may see; ``visible`` (M,) bool.
     segments, wall_start : the static walls (:class:`~furniture_dsm.law.walls.PackedWalls`; no rows: none).
     prm : :func:`pack_params`. initial, drag, safety, stop_rule, centre_moving_frame : the law's stages (Law.flags).
@@ -63,7 +65,8 @@ def agent_twist(me, goal, obstacles, visible, segments, wall_start, prm, initial
                         n_pts, segments, wall_start)
     gamma, normal = fields[0], fields[1]
     weights, min_gamma = point_weights(gamma, n_pts, k, prm[WEIGHT_EPS])
-    u, omega0 = initial_velocities(me, goal, arm, body_pts, k, fields, prm, initial, drag, centre_moving_frame)
+    u, omega0 = initial_velocities(me, goal, aim, arm, body_pts, k, fields, prm, initial, drag,
+                                   centre_moving_frame)
     vx, vy, omega = modulated_fit(u, arm, k, weights, omega0, fields, prm)
     active = False
     stop = False
@@ -92,12 +95,12 @@ def agent_twist(me, goal, obstacles, visible, segments, wall_start, prm, initial
 
 
 @njit
-def _swarm(agents, goals, obstacles, visible, segments, wall_start, prm, initial, drag, safety, stop_rule,
+def _swarm(agents, goals, aims, obstacles, visible, segments, wall_start, prm, initial, drag, safety, stop_rule,
            centre_moving_frame, twist, stop, active, min_gamma, bad):
     for i in range(agents.shape[0]):
-        stop[i], active[i], min_gamma[i], bad[i] = agent_twist(agents[i], goals[i], obstacles, visible[i], segments,
-                                                               wall_start, prm, initial, drag, safety, stop_rule,
-                                                               centre_moving_frame, twist[i])
+        stop[i], active[i], min_gamma[i], bad[i] = agent_twist(agents[i], goals[i], aims[i], obstacles, visible[i],
+                                                               segments, wall_start, prm, initial, drag, safety,
+                                                               stop_rule, centre_moving_frame, twist[i])
 
 
 _PACKED: dict = {}
@@ -130,7 +133,8 @@ def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Pa
         :class:`~furniture_dsm.law.laws.Law` (default ``params.law``).
     walls : static walls every agent avoids (:class:`~furniture_dsm.law.walls.Wall` objects or
         :class:`~furniture_dsm.law.walls.PackedWalls`, packed once by a caller that steps); None or
-        empty: none, and the commands are those of the law without walls, bit for bit.
+        empty: none, and the commands are those of the law without walls, bit for bit. With walls, an
+        agent whose goal is behind one heads for its route's next point (``params.routing``: law.route).
 
     Returns
     -------
@@ -158,12 +162,14 @@ def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Pa
     if params.perception.range_m > 0.0:  # a sensing range (not in the paper; off by default): law.perception
         visible = visible & in_range(agents.pose, obstacles.pose, params.perception.range_m)
     packed_walls = walls if isinstance(walls, PackedWalls) else pack_walls(walls)
+    aims = route_aims(packed_walls, agents.pose[:, :2], goals, params.routing)  # law.route (not in the paper)
+    aims = np.ascontiguousarray(goals[:, :2] if aims is None else aims)
     twist = np.empty((n, 3))
     stop = np.empty(n, np.bool_)
     active = np.empty(n, np.bool_)
     min_gamma = np.empty(n)
     bad = np.empty(n, np.bool_)
-    _swarm(agents.packed, goals, obstacles.packed, visible, packed_walls.segments, packed_walls.start,
+    _swarm(agents.packed, goals, aims, obstacles.packed, visible, packed_walls.segments, packed_walls.start,
            _packed_params(params), *stages.flags, twist, stop, active, min_gamma, bad)
     return Command(twist=twist, emergency_stop=stop, safety_active=active, min_gamma=min_gamma, bad_input=bad)
 

@@ -31,6 +31,7 @@ __all__ = [
     "InputParams",
     "ConvergenceParams",
     "PerceptionParams",
+    "RoutingParams",
     "Params",
     "param_specs",
     "load_params",
@@ -166,6 +167,19 @@ class PerceptionParams:
 
 
 @dataclass(frozen=True)
+class RoutingParams:
+    """Routes past walls: the attractor's point when the goal is behind a wall (not in the paper:
+    law.route, docs/interpretation.md #43). Without walls nothing changes."""
+
+    enabled: bool = _p(True, "-", "head for the next point of a route over the walls' roadmap when the straight "
+                       "line to the goal is not clear of them; false: always for the goal (issue 26's first build)")
+    clearance_m: float = _p(0.2, "m", "the roadmap's nodes lie this far beyond a wall's margin (room around "
+                            "each: a control point there has Gamma >= 1 + this); the lines between them keep the "
+                            "margin", ge=0.0)
+    directions: int = _p(8, "-", "roadmap nodes around each end of a wall segment", ge=4)
+
+
+@dataclass(frozen=True)
 class Params:
     """All parameters of the control law.
 
@@ -182,6 +196,7 @@ class Params:
     inputs: InputParams = field(default_factory=InputParams)
     convergence: ConvergenceParams = field(default_factory=ConvergenceParams)
     perception: PerceptionParams = field(default_factory=PerceptionParams)
+    routing: RoutingParams = field(default_factory=RoutingParams)
 
     def with_law(self, law: str) -> "Params":
         """A copy with another law (validated; ``recommended`` resolves)."""

@@ -204,13 +204,14 @@ def point_weights(gamma, n_pts, k, eps):
 
 
 @njit(inline="always")  # a stage of agent_twist: inlined there, callable alone (tests)
-def initial_velocities(me, goal, arm, body_pts, k, fields, prm, initial, drag, centre_moving_frame):
+def initial_velocities(me, goal, aim, arm, body_pts, k, fields, prm, initial, drag, centre_moving_frame):
     """The control points' velocities before their modulation, and the prior turn rate: ``(u, omega0)``,
     ``u`` (K, 2) m/s. hdsm (Sec II-C): each point's own attractor, that point at the goal pose (Eq 1),
     omega0 = 0. Otherwise Eq 9 at the centre, modulated there (Eq 2) around the neighbours as they stand
     (their velocities enter once, at the control points: docs/interpretation.md #25), the heading of
     Eq 11-12 (with ``drag``), and the rigid-body velocities of the points (Eq 10). ``fields``: the
-    :func:`neighbour_fields` tuple."""
+    :func:`neighbour_fields` tuple. ``aim`` (2,): the attractors' position (the goal's, or a route's
+    point past walls: law.route, docs/interpretation.md #43); the goal's yaw and its distance (Eq 11) stay."""
     gamma, normal, reference, velocity, ratio = fields
     x, y, yaw = me[X], me[Y], me[YAW]
     vmax = prm[VMAX]
@@ -219,11 +220,11 @@ def initial_velocities(me, goal, arm, body_pts, k, fields, prm, initial, drag, c
     if initial == INITIAL_POINTS:
         cg, sg = math.cos(goal[2]), math.sin(goal[2])
         for i in range(k):
-            gx = goal[0] + cg * body_pts[i, 0] - sg * body_pts[i, 1]
-            gy = goal[1] + sg * body_pts[i, 0] + cg * body_pts[i, 1]
+            gx = aim[0] + cg * body_pts[i, 0] - sg * body_pts[i, 1]
+            gy = aim[1] + sg * body_pts[i, 0] + cg * body_pts[i, 1]
             u[i, 0], u[i, 1] = attractor_velocity(x + arm[i, 0], y + arm[i, 1], gx, gy, prm[GAIN], vmax)
         return u, 0.0
-    px0, py0 = attractor_velocity(x, y, goal[0], goal[1], prm[GAIN], vmax)
+    px0, py0 = attractor_velocity(x, y, aim[0], aim[1], prm[GAIN], vmax)
     still = velocity if centre_moving_frame else np.zeros_like(velocity)
     v0x, v0y = modulate_point(px0, py0, gamma[0], normal[0], reference[0], still, ratio, count, prm[GAMMA_FLOOR],
                               prm[RATIO_MAX], prm[WEIGHT_EPS], prm[TAIL] != 0.0)
