@@ -18,10 +18,10 @@ config/scenarios; walls are 0.2 m thick.
   radius 0.3 m, margin 0.6 m, priority 1000, not controlled: it stands still) waits beside the
   door, 0.6-1.2 m from a jamb and 0.1-0.5 m off the wall, on either side. The straight line from
   the bed's start to its goal crosses the wall within the door (its centre at least half a bed's
-  width inside each jamb): the law avoids obstacles on the way to a goal, it does not plan a
-  route, and a goal straight behind the wall is a rest point of the modulation on the wall's
-  margin (the attractor normal to the wall leaves no tangent speed; measured: 2 of 10 such
-  scenes stalled there under yield-hdsm). Which door to take is a planner's choice (a waypoint).
+  width inside each jamb): a goal straight behind the wall is a rest point of the modulation on
+  the wall's margin (the attractor normal to the wall leaves no tangent speed; measured before
+  the law's routing: 2 of 10 such scenes stalled there under yield-hdsm). The condition predates
+  the routing (law.route) and is kept, so that the family's scenes stay those of its first results.
 - ``ward``: a closed rectangular ward with ``2 k`` bays, ``k`` along each long wall (heads at the
   wall, 0.95-1.1 m from its surface; bays 2.2-2.6 m apart, centre to centre; an aisle of
   3.5-4.5 m between the feet of the two rows; the end bays 1.0-1.5 m from the end walls);
