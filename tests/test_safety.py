@@ -1,7 +1,11 @@
 """law.safety: Eq 13-16, the priority-aware module and the stops, one kernel at a time."""
 
+import math
+
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from furniture_dsm.law import Params
 from furniture_dsm.law.safety import critical_gamma, one_sided_stop, priority_factor, safety_push
@@ -109,3 +113,42 @@ def test_one_sided_stop_stops_when_constraints_conflict():
     vx, vy, w, stopped = one_sided_stop(-1.0, 0.2, 0.2, rows, 3, 4, 1.0)
     # (it read `... and stopped or |v| < 1e-9`: true for any non-stopped answer with v = 0, whatever w)
     assert stopped and (vx, vy, w) == (0.0, 0.0, 0.0)
+
+
+def test_one_sided_stop_scales_back_where_the_projection_has_not_converged():
+    """yield-hdsm (``scale_back``, docs/interpretation.md #44): where the projections leave a row violated
+    and every violated row still allows some approach (h > 0), the projected motion is scaled back to the
+    largest fraction every row allows, instead of a full stop; a violated row that allows none (h = 0,
+    in the stop zone) still stops it. Measured in a 1.84 m door: a bed whose rear point had two jambs'
+    rows stopped for good (the rooms family's door #58 and #85)."""
+    # two rows at 100 degrees, the second's allowance small: 4 projections from far outside do not meet both
+    rows = np.array([_row((1.0, 0.0), allowed=0.5), _row((-0.17, 0.98), allowed=0.05),
+                     _row((-0.9, -0.44), allowed=0.2)])
+    stopped = one_sided_stop(-8.0, -6.0, 3.0, rows, 3, 1, 1.0)
+    assert stopped == (0.0, 0.0, 0.0, True)  # as the paper's stop
+    vx, vy, w, flag = one_sided_stop(-8.0, -6.0, 3.0, rows, 3, 1, 1.0, True)
+    assert not flag and math.hypot(vx, vy) > 0.0
+    assert (rows[:, :3] @ [vx, vy, w] + rows[:, 3] >= -1e-9).all()  # every row met
+    in_zone = rows.copy()
+    in_zone[1, 3] = 0.0
+    assert one_sided_stop(-8.0, -6.0, 3.0, in_zone, 3, 1, 1.0, True) == (0.0, 0.0, 0.0, True)
+
+
+@given(st.lists(st.tuples(st.floats(-math.pi, math.pi), st.floats(-0.8, 0.8), st.floats(-0.8, 0.8),
+                          st.floats(0.0, 2.0)), min_size=1, max_size=6),
+       st.floats(-5.0, 5.0), st.floats(-5.0, 5.0), st.floats(-3.0, 3.0), st.integers(1, 6))
+@settings(max_examples=400)
+def test_one_sided_stop_never_leaves_a_row_violated(raw, vx, vy, w, iterations):
+    """Whatever the rows (h >= 0: zero motion meets them) and the motion, the answer meets every row, with
+    the full stop's fallback and with the scale-back; the scale-back never stops where the full stop moves,
+    and moves along the projected motion where the full stop stops for conflict."""
+    rows = np.array([_row((math.cos(a), math.sin(a)), arm=(px, py), allowed=h) for a, px, py, h in raw])
+    for scale_back in (False, True):
+        ax, ay, aw, flag = one_sided_stop(vx, vy, w, rows, len(rows), iterations, 1.0, scale_back)
+        assert (rows[:, :3] @ [ax, ay, aw] + rows[:, 3] >= -1e-7).all()
+        if flag:
+            assert (ax, ay, aw) == (0.0, 0.0, 0.0)
+    plain = one_sided_stop(vx, vy, w, rows, len(rows), iterations, 1.0)
+    scaled = one_sided_stop(vx, vy, w, rows, len(rows), iterations, 1.0, True)
+    if not plain[3]:
+        assert scaled == pytest.approx(plain)

@@ -22,7 +22,7 @@ import numpy as np
 from .bodies import Bodies, Command
 from .jit import njit
 from .kinematics import clip_kernel, speed_scale
-from .laws import STOP_EMERGENCY, law_of
+from .laws import STOP_EMERGENCY, STOP_ONE_SIDED, law_of
 from .layout import (GAMMA_STOP, ITERATIONS, PA, PACKED_PARAMS, PB, PC, PRIORITY, VMAX, WEIGHT_EPS, WMAX, X, Y, YAW,
                      pack_params)
 from .params import Params
@@ -80,7 +80,8 @@ def agent_twist(me, goal, aim, obstacles, visible, segments, wall_start, prm, in
         rows, n_rows = stop_constraints(me, obstacles, idx, gamma, normal, arm, k, c, s, stop_rule, prm)
         if n_rows > 0:
             reach = math.hypot(me[PA], me[PB]) + me[PC]
-            vx, vy, omega, stopped = one_sided_stop(vx, vy, omega, rows, n_rows, int(prm[ITERATIONS]), reach)
+            vx, vy, omega, stopped = one_sided_stop(vx, vy, omega, rows, n_rows, int(prm[ITERATIONS]), reach,
+                                                    stop_rule == STOP_ONE_SIDED)
             stop = stop or stopped
             # the limits by one common factor: clipping omega alone would undo the projection
             s_lim = min(speed_scale(math.hypot(vx, vy), vmax), speed_scale(abs(omega), prm[WMAX]))

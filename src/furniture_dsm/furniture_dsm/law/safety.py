@@ -92,7 +92,7 @@ def safety_push(gamma, normal, factor, count, points, gamma_c, arm, weights, gam
 
 
 @njit
-def one_sided_stop(vx, vy, omega, constraints, count, iterations, reach):
+def one_sided_stop(vx, vy, omega, constraints, count, iterations, reach, scale_back=False):
     """Remove the motion that violates ``c . (vx, vy, omega) + h >= 0`` for the first ``count`` rows
     ``(c_x, c_y, c_w, h)`` of ``constraints`` (C, 4); returns ``(vx, vy, omega, stopped)``.
 
@@ -103,7 +103,11 @@ def one_sided_stop(vx, vy, omega, constraints, count, iterations, reach):
     in the stop zone). The worst violation is projected out ``iterations`` times, in the metric
     ``|v|^2 + (reach omega)^2`` (``reach`` m: rotating by omega moves the body's far points by about
     ``reach omega``); an agent whose constraints still conflict stops completely (as the printed
-    emergency stop).
+    emergency stop), or with ``scale_back`` (yield-hdsm: docs/interpretation.md #44) moves along the
+    projected motion scaled back to the largest fraction every row allows: ``t`` scaled by ``s`` meets
+    a row when ``s (c . t) + h >= 0``, so ``s = min(1, h / -(c . t))`` over the rows ``t`` still violates
+    (zero motion meets every row, ``h >= 0``), and it stops only where such a row allows no approach
+    (``h = 0``).
     """
     if count == 0:
         return vx, vy, omega, False
@@ -123,8 +127,11 @@ def one_sided_stop(vx, vy, omega, constraints, count, iterations, reach):
                 vx -= worst / norm * ax
                 vy -= worst / norm * ay
                 omega -= worst / norm * aw
+    scale = 1.0
     for c in range(count):
-        if (constraints[c, 0] * vx + constraints[c, 1] * vy + constraints[c, 2] * omega + constraints[c, 3]
-                < -STOP_TOLERANCE):
-            return 0.0, 0.0, 0.0, True
-    return vx, vy, omega, False
+        rate = constraints[c, 0] * vx + constraints[c, 1] * vy + constraints[c, 2] * omega
+        if rate + constraints[c, 3] < -STOP_TOLERANCE:
+            if not scale_back or constraints[c, 3] <= 0.0:
+                return 0.0, 0.0, 0.0, True
+            scale = min(scale, constraints[c, 3] / -rate)
+    return vx * scale, vy * scale, omega * scale, False
