@@ -11,7 +11,11 @@ per-equation kernels (numba), which reproduced the numpy outputs on all 123 scen
 elsewhere, with the same stop and safety flags everywhere. In crowded scenes one control point is
 deep inside a margin (weight ~1e6) and the other is not, and the rigid-body fit (Eq 6) then turns a
 1-ulp change of the control points' velocities into up to ~1e-7 of omega; so the stored outputs
-belong to the numba, LLVM and libm that wrote them.
+belong to the numba, LLVM and libm that wrote them. Regenerated on 2026-12-24 for interpretation #44
+(yield-hdsm's one-sided stop scales back instead of stopping where its projections leave a row
+violated): yield-hdsm's outputs changed in 3 of the 123 scenes (swarm_rect_n10_medium,
+swarm_mixed3_n10, swarm_mixed_n10_at_goal: one agent that stopped now moves), every other law's
+and scene's output equal to 1e-12; the stored parameters gained the routing group.
 """
 
 import json

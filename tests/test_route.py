@@ -160,3 +160,24 @@ def test_the_door_scenes_of_a_held_out_seed_converge_with_routing():
         assert compute_metrics(result.trajectory, params).wall_clearance > 0.0, i
         unrouted += simulate(scenario, off).converged
     assert routed >= len(indices) - 1 and unrouted <= routed - 4, (routed, unrouted)
+
+
+def test_the_route_lengths_are_shortest_paths_over_the_clear_lines():
+    """Between any two nodes: symmetric, zero to itself, no longer than a clear straight line, and no
+    shortcut through a third node (the triangle inequality); the two sides of the wall are joined only
+    through the door."""
+    walls = pack_walls(_door_room(door_x=1.0))
+    rm = roadmap(walls, P.routing.clearance_m, P.routing.directions)
+    d, nodes = rm.between, rm.nodes
+    assert np.allclose(d, d.T) and np.all(np.diag(d) == 0.0)
+    direct = np.hypot(*np.moveaxis(nodes[:, None] - nodes[None, :], -1, 0))
+    seen = clear_lines(nodes[:, None], nodes[None, :], rm.segments, rm.radius)
+    assert np.all(d[seen] <= direct[seen] + 1e-12) and np.all(d >= direct - 1e-9)
+    assert np.all(d[:, :, None] <= d[:, None, :] + d.T[None, :, :] + 1e-9)
+    inside = (np.abs(nodes[:, 0]) < 5.0) & (np.abs(nodes[:, 1]) < 4.0)
+    above, below = inside & (nodes[:, 1] > 1.2), inside & (nodes[:, 1] < -1.2)
+    route = d[np.ix_(above, below)]
+    assert np.isfinite(route).all()
+    # every route from above to below is at least as long as the one through the door's centre (1, 0)
+    through = (np.hypot(*(nodes[above] - [1.0, 0.0]).T)[:, None] + np.hypot(*(nodes[below] - [1.0, 0.0]).T)[None, :])
+    assert np.all(route >= through - 1e-9)

@@ -17,7 +17,7 @@ it, and, at every snapshot, the attractor's point (``aim``):
   and after it along the gap's normal (the way through a door is straight across it); a node is
   kept if it is at least every segment's R from its centreline (room around it).
 - **edges**: the straight line between two nodes if it is clear; the route lengths
-  between all nodes once per set of walls (Dijkstra, ``scipy.sparse.csgraph``); a goal's
+  between all nodes once per set of walls (Floyd-Warshall, vectorised); a goal's
   cost-to-go at every node, once per goal.
 - **the aim**, stateless (from the snapshot alone, as the law is): the goal itself if the straight
   line to it is clear, otherwise the clear node of least ``|p - node| + cost_to_go(node)`` (on a tie
@@ -144,8 +144,6 @@ class Roadmap:
     @classmethod
     def build(cls, segments: np.ndarray, clearance_m: float, directions: int) -> "Roadmap":
         """The roadmap of ``segments`` (S, 6) with ``routing.clearance_m`` and ``routing.directions``."""
-        from scipy.sparse.csgraph import shortest_path
-
         segments = np.ascontiguousarray(segments, float).reshape(-1, 6)
         radius = segments[:, 4] + segments[:, 5]  # lines: the control points' margin (Gamma >= 1 on the way)
         placed = radius + float(clearance_m)  # nodes: that much farther, so that a route has room
@@ -159,8 +157,11 @@ class Roadmap:
             return cls(segments, radius, nodes, np.zeros((0, 0)))
         seen = clear_lines(nodes[:, None, :], nodes[None, :, :], segments, radius)
         length = np.hypot(*np.moveaxis(nodes[:, None, :] - nodes[None, :, :], -1, 0))
-        graph = np.where(seen, length, 0.0)  # 0: no edge (csgraph's dense convention)
-        return cls(segments, radius, nodes, shortest_path(graph, method="D", directed=False))
+        between = np.where(seen, length, np.inf)
+        np.fill_diagonal(between, 0.0)
+        for via in range(k):  # Floyd-Warshall, once per set of walls (K is tens to a few hundred nodes)
+            np.minimum(between, between[:, via, None] + between[None, via, :], out=between)
+        return cls(segments, radius, nodes, between)
 
     def cost_to_go(self, goal) -> np.ndarray:
         """(K,) m: the route length from each node to ``goal`` (x, y) (inf: none), cached per goal."""
