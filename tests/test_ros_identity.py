@@ -12,7 +12,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.serialization import deserialize_message
 
 from furniture_dsm.ros import convert as rc
-from furniture_dsm.ros.identity import IdentifiedSubscription, gid_text, publisher_gid
+from furniture_dsm.ros.identity import PARTICIPANT_PREFIX, IdentifiedSubscription, gid_text, publisher_gid
 from furniture_dsm.ros.qos import COMMAND_QOS
 
 from ros_helpers import RosHarness
@@ -64,6 +64,7 @@ def test_every_message_carries_its_publishers_gid(ros_domain, executor):
             assert ros.spin_until(lambda: set(graph().values()) == {"agent", "intruder", "outsider"}, 10.0)
             graph = graph()
             own = {1.0: publisher_gid(mine), 2.0: publisher_gid(theirs)}
+            readers = [bytes(i.endpoint_gid) for i in sim.get_subscriptions_info_by_topic("/bed1/cmd_vel")]
         finally:
             outsider.kill()
             outsider.wait()
@@ -72,3 +73,9 @@ def test_every_message_carries_its_publishers_gid(ros_domain, executor):
     assert len(by_speed[5.0]) == 1
     assert {graph[g] for x in (1.0, 2.0, 5.0) for g in by_speed[x]} == {"agent", "intruder", "outsider"}
     assert len(gid_text(own[1.0])) == 32
+    # one process's endpoints share their participant's prefix (the simulator's start gate reads a
+    # container's shared ward-state subscription by it); another process's differ
+    P = PARTICIPANT_PREFIX
+    outsider_gid = next(iter(by_speed[5.0]))
+    assert own[1.0][:P] == own[2.0][:P] == readers[0][:P] and own[1.0] != own[2.0]
+    assert outsider_gid[:P] != own[1.0][:P]

@@ -18,7 +18,8 @@ class Graph:
 def _gate(graph, timeout_s=10.0, created_s=100.0):
     return StartGate(["bed1", "bed2"],
                      cmd_publishers=lambda n: graph.cmd.get(n, 0), described=lambda n: n in graph.described,
-                     odom_subscribers=lambda n: graph.odom_subs.get(n, 0), ward_subscribers=lambda: graph.ward_subs,
+                     odom_subscribers=lambda n: graph.odom_subs.get(n, 0),
+                     ward_readers=lambda names: min(graph.ward_subs, len(names)),
                      startup_timeout_s=timeout_s, created_s=created_s)
 
 

@@ -208,3 +208,26 @@ def test_a_spoofed_ward_state_is_ignored_named_counted_and_every_bed_arrives(rep
     assert len({line.split("]")[2] for line in named}) == 3, named  # every agent named it
     stats = json.loads((logs / "stats.json").read_text())
     assert "/ward_spoofer" in stats["foreign_publishers"]["/ward/state"]
+
+
+def test_agents_of_one_process_share_one_inbox_and_each_reads_every_ward_state(ros, three_beds):
+    """A container's agents (here three AgentNodes in one context, realtime) hold one inbox node: the ward
+    state reaches the process once, not once per agent (docs/scale.md), and each agent still reads every
+    ward state itself, from its state source, and decides alone; the ward converges."""
+    from ros_helpers import start_run
+
+    sim, agents = start_run(ros, three_beds, mode="realtime")
+    assert ros.spin_until(lambda: sim.started_s is not None, 60.0), sim.not_ready()
+    shared = {id(a._inbox._shared) for a in agents.values()}
+    probe = ros.node("probe")
+    inboxes = [n for n, _ in probe.get_node_names_and_namespaces() if n == "agent_inbox"]
+    assert len(shared) == 1 and inboxes == ["agent_inbox"]
+    assert ros.spin_until(lambda: sim.done is not None, 60.0)
+    assert sim.done == "converged"
+    counts = [a.stats["ward_states"] for a in agents.values()]
+    assert min(counts) >= 0.9 * sim.published["ward_state"] > 0, (counts, sim.published)
+    assert all(a.stats["foreign"] == {} for a in agents.values())
+    for a in list(agents.values()):  # the last agent gone takes the inbox node with it
+        a._inbox.destroy()
+        a._inbox = None
+    assert ros.spin_until(lambda: "agent_inbox" not in [n for n, _ in probe.get_node_names_and_namespaces()], 5.0)

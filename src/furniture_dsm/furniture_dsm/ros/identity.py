@@ -34,7 +34,11 @@ from rclpy.waitable import NumberOfEntities, Waitable
 
 from .convert import GID_BYTES
 
-__all__ = ["GID_BYTES", "IdentifiedSubscription", "publisher_gid", "gid_text"]
+__all__ = ["GID_BYTES", "IdentifiedSubscription", "publisher_gid", "gid_text", "PARTICIPANT_PREFIX"]
+
+#: A GID's first bytes that name its DDS participant (the RTPS GUID prefix, 12 bytes; the rest is the
+#: endpoint's entity id): the endpoints of one process's context share them (tests/test_ros_identity.py).
+PARTICIPANT_PREFIX = 12
 
 _RCL_RET_OK = 0
 

@@ -20,6 +20,7 @@ by :meth:`PeerInbox.drain_descriptions` at every answer and every discovery peri
 
 from __future__ import annotations
 
+from collections import deque
 from typing import Callable, Optional
 
 from rclpy.node import Node
@@ -32,7 +33,7 @@ from .names import WardNames
 from .ward_state import WARD_STATE_TOPIC
 from furniture_msgs.msg import AgentDescription, WardState
 
-from .qos import ODOM_SUBSCRIPTION_QOS, WARD_DESCRIPTIONS_SUBSCRIPTION_QOS
+from .qos import ODOM_SUBSCRIPTION_QOS, WARD_DESCRIPTIONS_DEPTH, WARD_DESCRIPTIONS_SUBSCRIPTION_QOS
 
 __all__ = ["PeerInbox", "INBOX_NODE"]
 
@@ -40,50 +41,110 @@ __all__ = ["PeerInbox", "INBOX_NODE"]
 INBOX_NODE = "agent_inbox"
 
 
+class _SharedInbox:
+    """The inbox node and its two subscriptions of one process and ward, shared by the agents of a
+    container: each message is delivered to the process once and kept until every agent has read it
+    (each agent keeps its own read position), as each agent's own subscription kept it before. A ward
+    state is kept for at most the subscription's history depth (as its queue did), a description for
+    :data:`~furniture_dsm.ros.qos.WARD_DESCRIPTIONS_DEPTH` (an agent added later reads the latched ones
+    held, as a new subscription would be sent them)."""
+
+    def __init__(self, key, namespace: str, context, names: WardNames):
+        self.key = key
+        # no services at all (parameters, type descriptions): every endpoint of every agent is discovered
+        # by every participant, which is what a ward starting at once waits for
+        self.node = Node(INBOX_NODE, namespace=namespace, context=context, enable_rosout=False,
+                         start_parameter_services=False, cli_args=["--ros-args", "-r", f"__ns:={namespace}"],
+                         parameter_overrides=[Parameter(START_TYPE_DESCRIPTION_SERVICE_PARAM, value=False)])
+        self.subs = {
+            _WARD: IdentifiedSubscription(self.node, WardState, names.topic(WARD_STATE_TOPIC), ODOM_SUBSCRIPTION_QOS,
+                                          _never),
+            _DESCRIPTIONS: IdentifiedSubscription(self.node, AgentDescription, names.topic(WARD_DESCRIPTIONS_TOPIC),
+                                                  WARD_DESCRIPTIONS_SUBSCRIPTION_QOS, _never)}
+        self.kept = {_WARD: ODOM_SUBSCRIPTION_QOS.depth, _DESCRIPTIONS: WARD_DESCRIPTIONS_DEPTH}
+        self.log: dict = {_WARD: deque(), _DESCRIPTIONS: deque()}  # (data, gid), the oldest first
+        self.first = {_WARD: 0, _DESCRIPTIONS: 0}  # sequence number of log[kind][0]
+        self.cursors: dict = {}  # user -> {kind: the sequence number it reads next}
+
+    def join(self, user) -> None:
+        end = self.first[_WARD] + len(self.log[_WARD])
+        self.cursors[user] = {_WARD: end, _DESCRIPTIONS: self.first[_DESCRIPTIONS]}  # volatile; latched
+
+    def read(self, user, kind: str, handle: Callable[[bytes, bytes], object]) -> int:
+        """``handle(data, gid)`` for every message of ``kind`` that ``user`` has not read, oldest first."""
+        log = self.log[kind]
+        for data, gid, _ in self.subs[kind].take_data():
+            log.append((data, gid))
+        end = self.first[kind] + len(log)
+        cursor = max(self.cursors[user][kind], self.first[kind])
+        waiting = [log[i - self.first[kind]] for i in range(cursor, end)]
+        self.cursors[user][kind] = end
+        keep_from = end - self.kept[kind]
+        if kind == _WARD:  # what every agent has read goes (a description stays for agents added later)
+            keep_from = max(keep_from, min(c[kind] for c in self.cursors.values()))
+        while self.first[kind] < keep_from and log:
+            log.popleft()
+            self.first[kind] += 1
+        for data, gid in waiting:
+            handle(data, gid)
+        return len(waiting)
+
+    def leave(self, user) -> bool:
+        """``user`` is gone; True (and the node destroyed) when it was the last."""
+        self.cursors.pop(user, None)
+        if self.cursors:
+            return False
+        for sub in self.subs.values():
+            sub.destroy()
+        self.node.destroy_node()
+        return True
+
+
+_WARD, _DESCRIPTIONS = "ward", "descriptions"
+#: The shared inboxes of this process, by (context, ward state topic).
+_SHARED: dict = {}
+
+
 class PeerInbox:
-    """The raw ward-state and descriptions subscriptions of an agent, polled (see the module docstring).
+    """One agent's view of the ward-state and descriptions subscriptions, polled (see the module
+    docstring); the agents of one process and ward share one inbox node and its subscriptions
+    (:class:`_SharedInbox`: a container's ward state reaches the process once, not once per agent).
 
     Parameters
     ----------
-    namespace : the agent's namespace (``<ward>/<name>``; the inbox node is made in it whatever namespace
-        the process pushes). context : the agent node's context. names : the agent's ward (default: the
-        default namespace's), whose ward state and descriptions it holds.
+    namespace : the agent's namespace (``<ward>/<name>``; the inbox node is made in the first agent's
+        namespace whatever namespace the process pushes). context : the agent node's context. names :
+        the agent's ward (default: the default namespace's), whose ward state and descriptions it holds.
     """
 
     def __init__(self, namespace: str, context=None, names: Optional[WardNames] = None):
         names = names or WardNames()
-        # no services at all (parameters, type descriptions): every endpoint of every agent is discovered
-        # by every participant, which is what a ward starting at once waits for
-        self._node = Node(INBOX_NODE, namespace=namespace, context=context, enable_rosout=False,
-                          start_parameter_services=False, cli_args=["--ros-args", "-r", f"__ns:={namespace}"],
-                          parameter_overrides=[Parameter(START_TYPE_DESCRIPTION_SERVICE_PARAM, value=False)])
-        self._ward = IdentifiedSubscription(self._node, WardState, names.topic(WARD_STATE_TOPIC),
-                                            ODOM_SUBSCRIPTION_QOS, _never)
-        self._descriptions = IdentifiedSubscription(self._node, AgentDescription, names.topic(WARD_DESCRIPTIONS_TOPIC),
-                                                    WARD_DESCRIPTIONS_SUBSCRIPTION_QOS, _never)
+        key = (context, names.topic(WARD_STATE_TOPIC))  # the context itself: a new one never reuses an id's inbox
+        shared = _SHARED.get(key)
+        if shared is not None and context is not None and not context.ok():
+            shared = None  # a context shut down without its agents destroyed: its inbox is gone with it
+        if shared is None:
+            shared = _SHARED[key] = _SharedInbox(key, namespace, context, names)
+        self._shared = shared
+        shared.join(self)
+
+    @property
+    def _node(self) -> Node:
+        return self._shared.node
 
     def drain(self, handle: Callable[[bytes, bytes], object]) -> int:
         """Take every ward state that arrived, oldest first: ``handle(data, gid)`` for each; returns how many."""
-        return _take(self._ward, handle)
+        return self._shared.read(self, _WARD, handle)
 
     def drain_descriptions(self, handle: Callable[[bytes, bytes], object]) -> int:
         """Take every description that arrived, oldest first: ``handle(data, gid)`` for each; returns how many."""
-        return _take(self._descriptions, handle)
+        return self._shared.read(self, _DESCRIPTIONS, handle)
 
     def destroy(self) -> None:
-        """Destroy the inbox node and its subscriptions."""
-        for sub in (self._ward, self._descriptions):
-            sub.destroy()
-        self._node.destroy_node()
-
-
-def _take(sub, handle: Callable[[bytes, bytes], object]) -> int:
-    """``handle(data, gid)`` for every message waiting on ``sub``, oldest first; returns how many."""
-    count = 0
-    for data, gid, _ in sub.take_data():
-        handle(data, gid)
-        count += 1
-    return count
+        """This agent's view is gone; the last one destroys the inbox node and its subscriptions."""
+        shared, self._shared = self._shared, None
+        if shared is not None and shared.leave(self):
+            _SHARED.pop(shared.key, None)
 
 
 def _never(_data, _gid) -> None:  # pragma: no cover - the inbox node is never spun

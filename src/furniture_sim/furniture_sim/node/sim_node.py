@@ -141,7 +141,7 @@ class SimNode(SimLifecycle, SimStepping, SimClaims, SimReports, Node):
                               described=lambda n: (self.cmd_sources.bound(self.names.agent_topic(n, "cmd_vel"))
                                                    is not None),
                               odom_subscribers=lambda n: self._odom_pub[n].get_subscription_count(),
-                              ward_subscribers=self._ward_subscribers,
+                              ward_readers=self._ward_readers,
                               startup_timeout_s=cfg.startup_timeout_s, created_s=created_s, names=self.names)
         self._ready_timer = self.create_timer(READY_POLL_S, self._check_ready)
         self.create_timer(WATCH_PERIOD_S, self._watch)

@@ -1,10 +1,10 @@
 """When a run starts: every controlled agent up and subscribed, or the startup timeout.
 
 An agent is up once its ``cmd_vel`` has a publisher and its description arrived; the run starts
-when, moreover, every controlled agent's own odometry is subscribed and the ward state has as many
-subscriptions as there are controlled agents (so that nobody misses state 0: an agent takes its own
-state from its odometry, its neighbours' from the ward state). Pure: the node passes in what the graph says, as
-functions.
+when, moreover, every controlled agent's own odometry is subscribed and every controlled agent's
+process reads the ward state (so that nobody misses state 0: an agent takes its own state from its
+odometry, its neighbours' from the ward state; the agents of a container share one subscription of it,
+furniture_dsm.ros.peers). Pure: the node passes in what the graph says, as functions.
 """
 
 from __future__ import annotations
@@ -29,7 +29,9 @@ class StartGate:
     cmd_publishers : ``name -> number of publishers on /<name>/cmd_vel``.
     described : ``name -> whether /<name>/description arrived``.
     odom_subscribers : ``name -> number of subscriptions of /<name>/odom``.
-    ward_subscribers : ``() -> number of subscriptions of the ward state``.
+    ward_readers : ``names -> how many of these agents' processes read the ward state`` (the simulator:
+        an agent whose announced cmd_vel publisher's participant holds a ward-state subscription, or
+        every agent while the subscriptions are at least as many as the agents).
     startup_timeout_s : give up after this long (s of wall time); 0: never.
     created_s : when the node was created (wall clock, s).
     names : the ward's names, as :meth:`missing` says them (default: the default namespace's).
@@ -37,11 +39,11 @@ class StartGate:
 
     def __init__(self, controlled: Sequence[str], *, cmd_publishers: Callable[[str], int],
                  described: Callable[[str], bool], odom_subscribers: Callable[[str], int],
-                 ward_subscribers: Callable[[], int], startup_timeout_s: float, created_s: float,
+                 ward_readers: Callable[[Sequence[str]], int], startup_timeout_s: float, created_s: float,
                  names: Optional[WardNames] = None):
         self.controlled = list(controlled)
         self.names = names or WardNames()
-        self._ward_subscribers = ward_subscribers
+        self._ward_readers = ward_readers
         self._cmd_publishers = cmd_publishers
         self._described = described
         self._odom_subscribers = odom_subscribers
@@ -62,7 +64,7 @@ class StartGate:
             for name in self.controlled:
                 if self._odom_subscribers(name) == 0:
                     out.append(f"{self.names.agent_topic(name, 'odom')} (not subscribed by {name})")
-            n, subs = len(self.controlled), self._ward_subscribers()
+            n, subs = len(self.controlled), self._ward_readers(self.controlled)
             if subs < n:
                 out.append(f"{self.names.ward_state} ({subs}/{n} agents)")
         return out

@@ -17,7 +17,7 @@ from rclpy.serialization import serialize_message
 
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.ros import convert as rc
-from furniture_dsm.ros.identity import gid_text
+from furniture_dsm.ros.identity import PARTICIPANT_PREFIX, gid_text
 from furniture_dsm.ros.ward_state import ward_state_msg
 
 from .config import ANY_OPERATOR
@@ -83,6 +83,20 @@ class SimStepping:
         if self.config.ward_state:
             return self._ward_pub.get_subscription_count()
         return self.count_subscribers(self.names.ward_state)
+
+    def _ward_readers(self, names) -> int:
+        """How many of the agents ``names`` read the ward state: all of them while its subscriptions are
+        at least as many (one per agent, as agents in processes of their own hold them), else those whose
+        announced cmd_vel publisher belongs to a DDS participant (a process: the GID's first
+        :data:`PARTICIPANT_PREFIX` bytes) that holds a ward-state subscription (a container's agents
+        share one, furniture_dsm.ros.peers)."""
+        names = list(names)
+        if self._ward_subscribers() >= len(names):
+            return len(names)
+        readers = {bytes(i.endpoint_gid)[:PARTICIPANT_PREFIX]
+                   for i in self.get_subscriptions_info_by_topic(self.names.ward_state)}
+        gids = (self.cmd_sources.bound(self.names.agent_topic(n, "cmd_vel")) for n in names)
+        return sum(g is not None and bytes(g)[:PARTICIPANT_PREFIX] in readers for g in gids)
 
     def _on_tick(self) -> None:
         now = time.monotonic()
