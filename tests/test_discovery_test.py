@@ -38,6 +38,7 @@ def assert_no_process_left(result: dict) -> None:
             Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace"), f"pid {pid} left running"
 
 
+@pytest.mark.long
 def test_three_participants_discover_each_other_in_both_modes(tmp_path):
     done, results = run_script(tmp_path, "--mode", "simple,server", "--timeout", str(RUN_TIMEOUT_S))
     assert done.returncode == 0, done.stderr

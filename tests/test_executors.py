@@ -32,6 +32,7 @@ def pool_results(tmp_path_factory):
     return (out / "results.csv").read_bytes()
 
 
+@pytest.mark.long
 def test_local_cluster_gives_the_pools_results_byte_for_byte(tmp_path, capsys, pool_results):
     out = tmp_path / "dask"
     stdout = _cli(capsys, *ARGS, "--executor", "dask", "--workers", "2", "--out", str(out))
@@ -41,6 +42,7 @@ def test_local_cluster_gives_the_pools_results_byte_for_byte(tmp_path, capsys, p
     assert session["executor"] == "dask LocalCluster, 2 workers" and session["complete"]
 
 
+@pytest.mark.long
 def test_a_scheduler_address_resumes_a_campaign_begun_on_the_pool(tmp_path, capsys, pool_results, monkeypatch):
     """Half the jobs on the pool, the rest on a running cluster (dask://HOST:PORT): the same file. Workers
     that run other code than this process are refused first."""

@@ -212,6 +212,7 @@ def colcon_install(repo_root, tmp_path_factory):
     return ws / "install"
 
 
+@pytest.mark.long
 @pytest.mark.parametrize("package", PACKAGES)
 def test_colcon_installs_console_scripts_for_ros2_run(colcon_install, package):
     lib = colcon_install / package / "lib" / package
@@ -220,6 +221,7 @@ def test_colcon_installs_console_scripts_for_ros2_run(colcon_install, package):
         assert os.access(lib / script, os.X_OK)
 
 
+@pytest.mark.long
 @pytest.mark.parametrize("package", PACKAGES)
 def test_colcon_installs_ament_index_marker_and_manifest(colcon_install, package):
     share = colcon_install / package / "share"
@@ -230,6 +232,7 @@ def test_colcon_installs_ament_index_marker_and_manifest(colcon_install, package
     assert (site_packages[0] / package / "__init__.py").is_file()
 
 
+@pytest.mark.long
 @pytest.mark.parametrize(("package", "pattern", "dest"), CONFIG_DATA)
 def test_colcon_installs_repo_config(repo_root, colcon_install, package, pattern, dest):
     sources = sorted((repo_root / "config").glob(pattern))
@@ -240,6 +243,7 @@ def test_colcon_installs_repo_config(repo_root, colcon_install, package, pattern
         assert (installed / source.name).read_bytes() == source.read_bytes()
 
 
+@pytest.mark.long
 def test_colcon_builds_the_interface_package_with_its_type_hash(colcon_install):
     """The installed AgentDescription imports from the install alone (setup.sh) and has the hash rosbags computes."""
     share = colcon_install / "furniture_msgs" / "share" / "furniture_msgs"
@@ -275,6 +279,7 @@ def test_the_tf2_msgs_stand_in_is_built_only_where_no_tf2_msgs_is_importable(tmp
     assert not build_interfaces.tf2_msgs_needed(tmp_path)
 
 
+@pytest.mark.long
 def test_scenario_names_resolve_in_an_installed_share(colcon_install, tmp_path):
     """Without the repository's config/ (FURNITURE_DSM_CONFIG_DIR elsewhere), `ward` is the installed one."""
     env = dict(os.environ, FURNITURE_DSM_CONFIG_DIR=str(tmp_path),

@@ -48,6 +48,7 @@ def recorded(repo_root, tmp_path_factory):
     return bag, Trajectory.load(npz)
 
 
+@pytest.mark.long
 @pytest.mark.ros
 def test_npz_png_and_gif(recorded, tmp_path, capsys):
     bag, sim_traj = recorded
@@ -66,6 +67,7 @@ def test_npz_png_and_gif(recorded, tmp_path, capsys):
     assert not list(tmp_path.glob(".*tmp*"))  # written atomically
 
 
+@pytest.mark.long
 @pytest.mark.ros
 def test_republish_at_recorded_timing(recorded, ros_domain):
     bag, sim_traj = recorded

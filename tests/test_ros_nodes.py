@@ -425,6 +425,7 @@ def test_lockstep_answer_lost_before_the_simulator_matched_is_sent_again(ros, tm
 
 
 
+@pytest.mark.long
 def test_a_stock_teleop_node_matches_and_drives_only_when_allowed(ros, tmp_path):
     """cmd_vel by ROS convention: a stock Twist publisher with rclpy's default QoS (outside processes)
     matches the simulator. Only the bed's agent and the operators named in allow_teleop drive it: the
@@ -464,6 +465,7 @@ def test_a_stock_teleop_node_matches_and_drives_only_when_allowed(ros, tmp_path)
     assert sim.timing()["agents"]["bed1"]["operator"] == st.operator
 
 
+@pytest.mark.long
 def test_shared_control_the_operator_steers_and_the_law_keeps_the_margins(ros, tmp_path):
     """Shared control (agent parameter ``operators``): an outside teleop node publishes 0.5 m/s ahead on
     /bed1/operator/cmd_vel, straight at bed2 resting 2 m ahead (raw, 8 s of it would drive bed1 4 m, through

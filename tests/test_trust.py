@@ -166,6 +166,7 @@ def test_a_description_without_odometry_does_not_stall_a_lockstep_run(ros, three
         assert ros.spin_until(lambda: sim.done is not None, 60.0), (sim.run.step_index, sim.run.waiting_for())
     assert sim.done == "converged" and all(a.peers.get("stranger").pose is None for a in agents)
 
+@pytest.mark.long
 def test_an_agent_dead_before_the_start_stops_the_script_at_once(repo_root, ros_domain, three_beds, tmp_path):
     """An agent killed before the run starts: run_scenario.sh stops every process at once and exits 1 with one
     line (it waited 60 s for the start-up timeout and ended "no /<name>/odom messages in the bag")."""

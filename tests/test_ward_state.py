@@ -210,6 +210,7 @@ def test_a_spoofed_ward_state_is_ignored_named_counted_and_every_bed_arrives(rep
     assert "/ward_spoofer" in stats["foreign_publishers"]["/ward/state"]
 
 
+@pytest.mark.long
 def test_agents_of_one_process_share_one_inbox_and_each_reads_every_ward_state(ros, three_beds):
     """A container's agents (here three AgentNodes in one context, realtime) hold one inbox node: the ward
     state reaches the process once, not once per agent (docs/scale.md), and each agent still reads every
