@@ -164,7 +164,8 @@ def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Pa
         visible = visible & in_range(agents.pose, obstacles.pose, params.perception.range_m)
     packed_walls = walls if isinstance(walls, PackedWalls) else pack_walls(walls)
     aims = route_aims(packed_walls, agents.pose[:, :2], goals, params.routing)  # law.route (not in the paper)
-    aims = np.ascontiguousarray(goals[:, :2] if aims is None else aims)
+    if aims is None:
+        aims = goals  # the kernel reads an aim's x, y: the goals' own rows, no copy on the path without walls
     twist = np.empty((n, 3))
     stop = np.empty(n, np.bool_)
     active = np.empty(n, np.bool_)

@@ -41,6 +41,7 @@ from typing import Optional
 import numpy as np
 
 from .jit import njit
+from .shapes.distance import point_segment_distances
 from .walls import PackedWalls, point_segment_distance
 
 __all__ = ["Roadmap", "roadmap", "route_aims", "segment_distances", "clear_lines"]
@@ -50,17 +51,6 @@ _TOL = 1e-9
 #: Roadmaps kept (one per set of walls and routing parameters) and cost-to-go vectors per roadmap.
 _ROADMAPS_KEPT = 16
 _GOALS_KEPT = 256
-
-
-def _point_segment_distance(p, a, b):
-    """Distance (m) of points ``p`` to segments ``a``-``b``; arrays (..., 2) broadcast together (the
-    roadmap's construction; the per-snapshot tests are compiled: :func:`clear_lines`)."""
-    ab = b - a
-    length2 = np.einsum("...i,...i->...", ab, ab)
-    t = np.einsum("...i,...i->...", p - a, ab) / np.where(length2 > 0.0, length2, 1.0)
-    t = np.clip(t, 0.0, 1.0)
-    closest = a + t[..., None] * ab
-    return np.hypot(*np.moveaxis(p - closest, -1, 0))
 
 
 @njit(inline="always")
@@ -150,7 +140,7 @@ class Roadmap:
         nodes = _candidate_nodes(segments, placed, int(directions))
         if nodes.shape[0]:
             a, b = segments[:, 0:2], segments[:, 2:4]
-            keep = (_point_segment_distance(nodes[:, None, :], a, b) >= placed - _TOL).all(axis=1)
+            keep = (point_segment_distances(nodes[:, None, :], a, b) >= placed - _TOL).all(axis=1)
             nodes = nodes[keep]
         k = nodes.shape[0]
         if k == 0:

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..frames import rotate
 
-__all__ = ["box_vertices", "footprint_distance", "shapes_distance"]
+__all__ = ["box_vertices", "footprint_distance", "shapes_distance", "point_segment_distances"]
 
 
 def box_vertices(pose, half_extents) -> np.ndarray:
@@ -22,7 +22,7 @@ def box_vertices(pose, half_extents) -> np.ndarray:
     return rotate(local, pose[:, None, 2]) + pose[:, None, :2]
 
 
-def _point_segment_distance(p, a, b):
+def point_segment_distances(p, a, b):
     """Distance from points p (..., 2) to segments a-b (..., 2); zero-length segments allowed."""
     ab = b - a
     denom = np.einsum("...i,...i->...", ab, ab)
@@ -61,8 +61,8 @@ def footprint_distance(pose_a, he_a, round_a, pose_b, he_b, round_b) -> np.ndarr
     separated = np.any(overlap < 0.0, axis=-1)
     penetration = overlap.min(-1)
     nxt = [1, 2, 3, 0]
-    d_ab = _point_segment_distance(va[:, :, None, :], vb[:, None, :, :], vb[:, None, nxt, :])
-    d_ba = _point_segment_distance(vb[:, :, None, :], va[:, None, :, :], va[:, None, nxt, :])
+    d_ab = point_segment_distances(va[:, :, None, :], vb[:, None, :, :], vb[:, None, nxt, :])
+    d_ba = point_segment_distances(vb[:, :, None, :], va[:, None, :, :], va[:, None, nxt, :])
     apart = np.minimum(d_ab.min(axis=(1, 2)), d_ba.min(axis=(1, 2)))
     core = np.where(separated, apart, -penetration)
     return core - np.asarray(round_a, float) - np.asarray(round_b, float)
