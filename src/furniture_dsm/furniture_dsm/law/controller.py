@@ -163,7 +163,7 @@ def compute_twists(agents: Bodies, goals, obstacles: Bodies, visible, params: Pa
     if params.perception.range_m > 0.0:  # a sensing range (not in the paper; off by default): law.perception
         visible = visible & in_range(agents.pose, obstacles.pose, params.perception.range_m)
     packed_walls = walls if isinstance(walls, PackedWalls) else pack_walls(walls)
-    aims = route_aims(packed_walls, agents.pose[:, :2], goals, params.routing)  # law.route (not in the paper)
+    aims = route_aims(packed_walls, agents.pose, goals, params.routing)  # law.route (not in the paper)
     if aims is None:
         aims = goals  # the kernel reads an aim's x, y: the goals' own rows, no copy on the path without walls
     twist = np.empty((n, 3))

@@ -233,11 +233,12 @@ def roadmap(walls: PackedWalls, clearance_m: float, directions: int) -> Roadmap:
     return rm
 
 
-def route_aims(walls: PackedWalls, points, goals, routing) -> Optional[np.ndarray]:
-    """The attractor's points (n, 2) m of agents at ``points`` (n, 2) heading for ``goals`` (n, >= 2);
-    None (the goals themselves) without walls or with ``routing.enabled`` false. ``routing``:
+def route_aims(walls: PackedWalls, poses, goals, routing) -> Optional[np.ndarray]:
+    """The attractor's points (n, 2) m of agents at ``poses`` (n, >= 2: x, y first) heading for ``goals``
+    (n, >= 2); None (the goals themselves) without walls or with ``routing.enabled`` false (nothing
+    sliced or copied then: the law's path without walls). ``routing``:
     :class:`~furniture_dsm.law.params.RoutingParams`."""
     if len(walls) == 0 or not routing.enabled:
         return None
-    goals = np.asarray(goals, float)
-    return roadmap(walls, routing.clearance_m, routing.directions).aims(points, goals[:, :2])
+    poses, goals = np.asarray(poses, float), np.asarray(goals, float)
+    return roadmap(walls, routing.clearance_m, routing.directions).aims(poses[:, :2], goals[:, :2])
