@@ -4,7 +4,10 @@
   twist from its odometry.
 - :class:`PeerTable`: every neighbour by name; which lag behind a stamp (the agent waits for
   them), which are stale (avoided at their last pose with a grown margin), and the snapshot of the
-  complete ones in name order.
+  complete ones in name order. The states are rows of arrays (one slot per peer), so that one ward
+  state is recorded for every neighbour in a few array operations (:meth:`PeerTable.observe_ward`),
+  not one Python call per neighbour (at 100 beds that loop was 9 % of a container's time,
+  docs/scale.md).
 
 The ROS side that feeds it (the ward state and descriptions, read when the agent looks) is
 :mod:`furniture_dsm.ros.peers`.
@@ -13,8 +16,7 @@ The ROS side that feeds it (the ward state and descriptions, read when the agent
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -25,25 +27,49 @@ from .config import NS_PER_S
 __all__ = ["Peer", "PeerTable"]
 
 
-@dataclass
 class Peer:
-    """What one agent knows of another: description (footprint, priority) and latest odometry."""
+    """What one agent knows of another: description (footprint, priority) and latest state (pose
+    [x, y, yaw] and map-frame twist [vx, vy, omega], stamp in ns; None before any state), the state
+    and the flags read from its table's arrays."""
 
-    footprint: Optional[Shape] = None
-    priority: float = 1.0
-    stamp_ns: Optional[int] = None
-    pose: Optional[np.ndarray] = None
-    twist: Optional[np.ndarray] = None
-    #: The ward state holds it (as the agent last looked), or it sent
-    #: a state once (in this run or an earlier one: after a restarted simulator it will again): a peer
-    #: without a state is waited for only then (a stranger's description alone stalls nobody).
-    sends_states: bool = True
-    seen_state: bool = False
+    __slots__ = ("footprint", "priority", "slot", "_table")
+
+    def __init__(self, table: "PeerTable", slot: int):
+        self.footprint: Optional[Shape] = None
+        self.priority = 1.0
+        self.slot = slot
+        self._table = table
+
+    @property
+    def stamp_ns(self) -> Optional[int]:
+        t = self._table
+        return int(t._stamp[self.slot]) if t._has[self.slot] else None
+
+    @property
+    def pose(self) -> Optional[np.ndarray]:
+        t = self._table
+        return t._pose[self.slot].copy() if t._has[self.slot] else None
+
+    @property
+    def twist(self) -> Optional[np.ndarray]:
+        t = self._table
+        return t._twist[self.slot].copy() if t._has[self.slot] else None
+
+    @property
+    def sends_states(self) -> bool:
+        """The ward state holds it (as the agent last looked), or it sent a state once (in this run or an
+        earlier one: after a restarted simulator it will again): a peer without a state is waited for only
+        then (a stranger's description alone stalls nobody)."""
+        return bool(self._table._sends[self.slot])
+
+    @property
+    def seen_state(self) -> bool:
+        return bool(self._table._seen[self.slot])
 
     @property
     def complete(self) -> bool:
         """Both a description and a state: usable as an obstacle."""
-        return self.footprint is not None and self.pose is not None
+        return self.footprint is not None and bool(self._table._has[self.slot])
 
 
 class PeerTable:
@@ -74,17 +100,33 @@ class PeerTable:
         #: Peers whose clock went back, with how often.
         self.rewinds: dict[str, int] = {}
         self._symmetric = symmetric_rectangles
-        #: (names, peers, footprints snapshot) of the complete peers, in name order; None: to rebuild
-        self._static: Optional[tuple[list, list, Bodies]] = None
+        #: (names, slots, footprints snapshot) of the complete peers, in name order; None: to rebuild
+        self._static: Optional[tuple[list, np.ndarray, Bodies]] = None
+        self._priorities_changed = False
         self.stale_after_s = float(stale_after_s)
         self.stale_speed_m_s = float(stale_speed_m_s)
         self.stale_margin_max_m = float(stale_margin_max_m)
         #: Peers that were stale in the last snapshot, with their margin growth (m).
         self.stale: dict[str, float] = {}
-        # the last lagging() question (stamp_ns, since_ns) and its answer, kept up to date by
-        # observe/describe/forget: asked after every neighbour message, answered in O(1)
+        # the states and flags, one row (slot) per peer; a forgotten peer's slot is reused
+        self._stamp = np.zeros(0, np.int64)
+        self._pose = np.zeros((0, 3))
+        self._twist = np.zeros((0, 3))
+        self._has = np.zeros(0, bool)  # a state is known
+        self._used = np.zeros(0, bool)  # the slot holds a peer
+        self._described = np.zeros(0, bool)
+        self._sends = np.zeros(0, bool)  # Peer.sends_states
+        self._seen = np.zeros(0, bool)  # Peer.seen_state
+        self._slot_names: list[Optional[str]] = []
+        self._free: list[int] = []
+        # the last lagging() question (stamp_ns, since_ns) and its answer, recomputed (in array
+        # operations) when a state, description or peer changed since
         self._lag_key: Optional[tuple] = None
         self._lag: set = set()
+        self._lag_dirty = True
+        # observe_ward's last ward: (its names, the table's membership version) -> (ward rows, slots)
+        self._version = 0
+        self._ward_map: Optional[tuple] = None
 
     def __contains__(self, name: str) -> bool:
         return name in self._peers
@@ -98,6 +140,34 @@ class PeerTable:
 
     def get(self, name: str) -> Optional[Peer]:
         return self._peers.get(name)
+
+    def _peer(self, name: str) -> Peer:
+        """``name``'s peer, added (undescribed, stateless) if new."""
+        peer = self._peers.get(name)
+        if peer is not None:
+            return peer
+        if not self._free:
+            n = len(self._has)
+            grow = max(8, n)
+            self._stamp = np.concatenate([self._stamp, np.zeros(grow, np.int64)])
+            self._pose = np.concatenate([self._pose, np.zeros((grow, 3))])
+            self._twist = np.concatenate([self._twist, np.zeros((grow, 3))])
+            for flag in ("_has", "_used", "_described", "_sends", "_seen"):
+                setattr(self, flag, np.concatenate([getattr(self, flag), np.zeros(grow, bool)]))
+            self._slot_names.extend([None] * grow)
+            self._free = list(range(n + grow - 1, n - 1, -1))
+        slot = self._free.pop()
+        self._has[slot] = self._described[slot] = self._seen[slot] = False
+        self._used[slot] = self._sends[slot] = True
+        self._slot_names[slot] = name
+        peer = self._peers[name] = Peer(self, slot)
+        self._changed()
+        return peer
+
+    def _changed(self) -> None:
+        """The membership, a description or a flag changed: the ward map and the lag answer are old."""
+        self._version += 1
+        self._lag_dirty = True
 
     def describe(self, name: str, footprint: Shape, priority: float, source: str = "description",
                  replace: bool = False) -> bool:
@@ -113,29 +183,34 @@ class PeerTable:
         ConfigError
             ``source: footprint: changed ...``; the known description is kept.
         """
-        peer = self._peers.setdefault(name, Peer())
+        peer = self._peer(name)
         if peer.footprint is not None and peer.footprint != footprint and not replace:
             raise ConfigError(source, "footprint", f"changed from {peer.footprint.describe()} to "
                               f"{footprint.describe()}: dropped (a body keeps its shape)")
-        changed = peer.footprint != footprint or peer.priority != priority
+        reshaped = peer.footprint != footprint
+        changed = reshaped or peer.priority != priority
+        if peer.footprint is None:
+            self._described[peer.slot] = True
+            self._changed()
         peer.footprint, peer.priority = footprint, float(priority)
-        if changed:
+        if reshaped:
             self._static = None
-        self._update_lag(name, peer)
+        elif changed:  # yield-hdsm's priorities change often: the footprints' snapshot stays, its priorities change
+            self._priorities_changed = True
         return changed
 
     def stateless(self) -> list[str]:
         """Described peers that have not sent a state yet (sorted)."""
-        return sorted(n for n, p in self._peers.items() if p.footprint is not None and p.stamp_ns is None)
+        return sorted(self._slot_names[i] for i in np.flatnonzero(self._used & self._described & ~self._has).tolist())
 
     def expect_states(self, name: str, sends: bool) -> None:
         """Whether ``name`` sends states (the ward state holds it; see :attr:`Peer.sends_states`); a peer
         not known yet is added (undescribed: not an obstacle, but waited for under
         ``wait_for_descriptions``)."""
-        peer = self._peers.setdefault(name, Peer())
-        if peer.sends_states != bool(sends):
-            peer.sends_states = bool(sends)
-            self._update_lag(name, peer)
+        peer = self._peer(name)
+        if self._sends[peer.slot] != bool(sends):
+            self._sends[peer.slot] = bool(sends)
+            self._lag_dirty = True
 
     def observe(self, name: str, stamp_ns: int, pose, twist_map) -> bool:
         """Record a peer's odometry: pose [x, y, yaw] and map-frame twist [vx, vy, omega].
@@ -143,30 +218,82 @@ class PeerTable:
         Returns False (and keeps the newer state) for a state older than the one known, unless it
         is older by more than ``rewind_after_s``: then the peer's clock went back, and it is taken.
         """
-        peer = self._peers.setdefault(name, Peer())
-        if peer.stamp_ns is not None and stamp_ns < peer.stamp_ns:
-            if (peer.stamp_ns - stamp_ns) / NS_PER_S <= self.rewind_after_s:
+        peer = self._peer(name)
+        slot = peer.slot
+        if self._has[slot] and stamp_ns < self._stamp[slot]:
+            if (int(self._stamp[slot]) - stamp_ns) / NS_PER_S <= self.rewind_after_s:
                 return False
             self.rewinds[name] = self.rewinds.get(name, 0) + 1
-        if peer.pose is None:
+        if not self._has[slot]:
             self._static = None
-        peer.stamp_ns, peer.pose, peer.twist = int(stamp_ns), np.asarray(pose, float), np.asarray(twist_map, float)
-        peer.seen_state = True
-        self._update_lag(name, peer)
+            self._has[slot] = True
+        self._stamp[slot] = int(stamp_ns)
+        self._pose[slot] = pose
+        self._twist[slot] = twist_map
+        self._seen[slot] = True
+        self._lag_dirty = True
         return True
+
+    def observe_ward(self, names: Sequence[str], stamps_ns, pose, twist_map, exclude: str = "") -> tuple[int, int]:
+        """Record one ward state for every described peer it holds (``exclude``, the agent itself, and
+        undescribed bodies are left out): :meth:`observe` for each, in array operations.
+
+        ``names`` (M,), ``stamps_ns`` (M,) int64 ns, ``pose`` (M, 3) [x, y, yaw] and ``twist_map`` (M, 3)
+        [vx, vy, omega] in map. Returns ``(taken, older)``: the states recorded, and those older than the
+        known one (kept, see :meth:`observe`).
+        """
+        rows, slots = self._ward_rows(names, exclude)
+        if len(slots) == 0:
+            return 0, 0
+        stamps = np.asarray(stamps_ns, np.int64)[rows]
+        known = self._has[slots]
+        old = self._stamp[slots]
+        older = known & (stamps < old)
+        rewound = older & ((old - stamps) / NS_PER_S > self.rewind_after_s)
+        take = ~older | rewound
+        for i in np.flatnonzero(rewound).tolist():
+            name = names[int(rows[i])]
+            self.rewinds[name] = self.rewinds.get(name, 0) + 1
+        if not take.all():
+            rows, slots, stamps = rows[take], slots[take], stamps[take]
+        if not self._has[slots].all():
+            self._static = None
+        self._has[slots] = self._seen[slots] = True
+        self._stamp[slots] = stamps
+        self._pose[slots] = np.asarray(pose, float)[rows]
+        self._twist[slots] = np.asarray(twist_map, float)[rows]
+        self._lag_dirty = True
+        return len(slots), int(np.count_nonzero(older & ~rewound))
+
+    def _ward_rows(self, names: Sequence[str], exclude: str) -> tuple[np.ndarray, np.ndarray]:
+        """The rows of ``names`` that are described peers (not ``exclude``), and their slots; remembered
+        for the same names while no peer or description came or went."""
+        cached = self._ward_map
+        if (cached is not None and cached[1] == self._version and cached[2] == exclude
+                and (cached[0] is names or cached[0] == names)):
+            return cached[3], cached[4]
+        rows, slots = [], []
+        for i, name in enumerate(names):
+            peer = self._peers.get(name)
+            if name != exclude and peer is not None and peer.footprint is not None:
+                rows.append(i)
+                slots.append(peer.slot)
+        out = np.array(rows, np.intp), np.array(slots, np.intp)
+        self._ward_map = (tuple(names), self._version, exclude, *out)
+        return out
 
     def clear_state(self, name: str) -> None:
         """Forget a peer's odometry (its description stays): e.g. it now comes from another publisher."""
         peer = self._peers.get(name)
-        if peer is not None and peer.pose is not None:
-            peer.stamp_ns = peer.pose = peer.twist = None
+        if peer is not None and self._has[peer.slot]:
+            self._has[peer.slot] = False
             self._static = None
-            self._update_lag(name, peer)
+            self._lag_dirty = True
 
     def rewind(self, stamp_ns: int) -> list[str]:
         """The agent's own clock went back to ``stamp_ns``: forget every peer state stamped later
         (of the old clock; descriptions stay). Returns the peers concerned."""
-        out = [n for n, p in self._peers.items() if p.stamp_ns is not None and p.stamp_ns > stamp_ns]
+        out = [n for n, p in self._peers.items() if self._has[p.slot] and self._stamp[p.slot] > stamp_ns]
         for n in out:
             self.clear_state(n)
         return out
@@ -175,40 +302,43 @@ class PeerTable:
         """Drop a peer that left; True if it was known."""
         self._static = None
         self.stale.pop(name, None)
-        self._lag.discard(name)
-        return self._peers.pop(name, None) is not None
-
-    def _lags(self, p: Peer, stamp_ns: int, since_ns: Optional[int]) -> bool:
-        if p.footprint is None:
-            return self.wait_for_descriptions and p.sends_states and since_ns is None
-        if p.stamp_ns is None and not (p.sends_states or p.seen_state):
+        peer = self._peers.pop(name, None)
+        if peer is None:
             return False
-        if p.stamp_ns is not None and p.stamp_ns >= stamp_ns:
-            return False
-        return since_ns is None or (p.stamp_ns is not None and p.stamp_ns >= since_ns)
+        self._has[peer.slot] = self._used[peer.slot] = False
+        self._slot_names[peer.slot] = None
+        self._free.append(peer.slot)
+        self._changed()
+        return True
 
-    def _update_lag(self, name: str, peer: Peer) -> None:
-        if self._lag_key is None:
-            return
-        if self._lags(peer, *self._lag_key):
-            self._lag.add(name)
+    def _lag_mask(self, stamp_ns: int, since_ns: Optional[int]) -> set:
+        """The peers lagging behind ``stamp_ns`` (see :meth:`lagging`), from the arrays."""
+        has, stamp, described = self._has, self._stamp, self._described
+        current = has & (stamp >= stamp_ns)
+        waited = has | self._sends | self._seen
+        if since_ns is None:
+            lag = np.where(described, waited & ~current, self.wait_for_descriptions & self._sends)
         else:
-            self._lag.discard(name)
+            lag = described & waited & ~current & has & (stamp >= since_ns)
+        lag &= self._used
+        return {self._slot_names[i] for i in np.flatnonzero(lag).tolist()}
 
     def any_lagging(self, stamp_ns: int, since_ns: Optional[int] = None) -> bool:
-        """``bool(lagging(stamp_ns, since_ns))``, in O(1) when asked the same question again (the
-        answer is kept up to date as states arrive)."""
+        """``bool(lagging(stamp_ns, since_ns))``; the answer is kept until a state, description or
+        peer changes, or another question is asked."""
         key = (stamp_ns, since_ns)
-        if key != self._lag_key:
+        if key != self._lag_key or self._lag_dirty:
             self._lag_key = key
-            self._lag = {n for n, p in self._peers.items() if self._lags(p, stamp_ns, since_ns)}
+            self._lag = self._lag_mask(stamp_ns, since_ns)
+            self._lag_dirty = False
         return bool(self._lag)
 
     def last_lagging(self, stamp_ns: int) -> Optional[list[str]]:
-        """The peers found lagging behind ``stamp_ns`` by the last :meth:`any_lagging` question, as
-        kept up to date since (sorted); None if that question was not about ``stamp_ns``."""
+        """The peers lagging behind ``stamp_ns`` as the last :meth:`any_lagging` question asked, with
+        what arrived since (sorted); None if that question was not about ``stamp_ns``."""
         if self._lag_key is None or self._lag_key[0] != stamp_ns:
             return None
+        self.any_lagging(*self._lag_key)
         return sorted(self._lag)
 
     def lagging(self, stamp_ns: int, since_ns: Optional[int] = None) -> list[str]:
@@ -222,7 +352,7 @@ class PeerTable:
 
     def stamps_ns(self, names) -> np.ndarray:
         """(len(names),) int64: the stamp of each named peer's latest state (ns)."""
-        return np.array([self._peers[n].stamp_ns for n in names], np.int64)
+        return self._stamp[np.fromiter((self._peers[n].slot for n in names), np.intp, len(names))].copy()
 
     def bodies(self, stamp_ns: Optional[int] = None) -> tuple[list[str], Bodies]:
         """``(names, Bodies)`` of the complete peers, in name order.
@@ -236,17 +366,23 @@ class PeerTable:
             static = Bodies.from_shapes([p.footprint for p in peers], np.zeros((len(peers), 3)),
                                         priority=[p.priority for p in peers], symmetric_rectangles=self._symmetric)
             static.packed  # noqa: B018 - packed once: each snapshot copies it and writes the states
-            self._static = (names, peers, static)
-        names, peers, static = self._static
+            self._static = (names, np.array([p.slot for p in peers], np.intp), static)
+            self._priorities_changed = False
+        elif self._priorities_changed:
+            names, slots, static = self._static
+            static = static.replace(priority=[self._peers[n].priority for n in names])
+            self._static = (names, slots, static)
+            self._priorities_changed = False
+        names, slots, static = self._static
         names = list(names)
         self.stale = {}
         if not names:
             return names, static
-        pose = np.array([p.pose for p in peers])
-        twist = np.array([p.twist for p in peers])
+        pose = self._pose[slots]
+        twist = self._twist[slots]
         if stamp_ns is None:
             return names, static.replace_state(pose=pose, twist=twist)
-        age_s = (stamp_ns - np.fromiter((p.stamp_ns for p in peers), np.int64, len(peers))) / NS_PER_S
+        age_s = (stamp_ns - self._stamp[slots]) / NS_PER_S
         old = np.flatnonzero(age_s > self.stale_after_s)
         if len(old) == 0:
             return names, static.replace_state(pose=pose, twist=twist)

@@ -32,7 +32,7 @@ from . import convert as rc
 from .identity import gid_text
 from .odometry import OdometryReader
 from .run_status import parse_run
-from .ward_state import ward_state_from_cdr
+from .ward_state import shared_ward_state
 
 __all__ = ["AgentInputs", "OPERATOR_TOPIC"]
 
@@ -111,6 +111,7 @@ class AgentInputs:
         self._drained_for_ns = None
         self._last_ward = None
         self._run_ended = None
+        self._forget_walls_answer()
         self.stats["run_commands"] = 0
         self.stats["last_stamp_ns"] = stamp_ns
         if self._goal_held:
@@ -134,7 +135,7 @@ class AgentInputs:
         if verdict is None:
             return False
         try:
-            ward = ward_state_from_cdr(data, self.config.params.inputs, topic)
+            ward = shared_ward_state(data, self.config.params.inputs, topic)  # parsed once per container
         except ConfigError as exc:
             self._warn(f"{topic}: {exc.field}", f"dropping the ward state: {exc}")
             return False
@@ -150,12 +151,14 @@ class AgentInputs:
             self._ward_names = names
             for other in sorted(set(self.peers.names()) | (names - {self.agent_name})):
                 self._expect_states(other)
-        rebound = verdict == REBOUND
-        for i, name in enumerate(ward.names):
-            peer = self.peers.get(name)
-            if name == self.agent_name or peer is None or peer.footprint is None:
-                continue  # the own state comes from the own odometry; an undescribed body is not a neighbour yet
-            self._observe(name, ward, i, rebound)
+        if verdict == REBOUND:  # the states of the old publisher go: the new one's are taken whatever their stamps
+            for name in ward.names:
+                self.peers.clear_state(name)
+        # the own state comes from the own odometry; an undescribed body is not a neighbour yet
+        taken, older = self.peers.observe_ward(ward.names, ward.stamps_ns, ward.pose, ward.twist,
+                                               exclude=self.agent_name)
+        self.stats["peer_odom"] += taken
+        self.stats["out_of_order"] += older
         return True
 
     def _observe(self, name: str, ward, i: int, rebound: bool = False) -> None:

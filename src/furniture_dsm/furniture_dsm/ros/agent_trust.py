@@ -21,8 +21,6 @@ from __future__ import annotations
 
 from typing import Optional
 
-from furniture_msgs.msg import AgentDescription
-
 from ..errors import ConfigError
 from ..sources import FOREIGN
 from . import convert as rc
@@ -82,17 +80,10 @@ class AgentTrust:
         """A description on /ward/descriptions: whose it is says its header.frame_id; whether its publisher
         may say so, :meth:`_settle` (the same check as for a description of its own topic)."""
         topic = self.names.ward_descriptions
-        key = topic
-        try:
-            def parse(m):
-                nonlocal key
-                name = rc.description_name(m, topic)
-                key = self._description_key(name)
-                return name, rc.description_from_msg(m, name, key, self.config.params.inputs)
-
-            name, desc = rc.decode(data, "description", AgentDescription, topic, parse)
+        try:  # parsed once for the agents of a container (the same bytes)
+            name, desc = rc.shared_description(data, topic, self.config.params.inputs)
         except ConfigError as exc:
-            self._warn(f"{key}: {exc.field}", f"ignoring description: {exc}")
+            self._warn(f"{exc.source}: {exc.field}", f"ignoring description: {exc}")
             return
         if name == self.agent_name:
             return  # its own (or a stranger's claim to be it: the simulator polices its cmd_vel)
@@ -223,7 +214,8 @@ class AgentTrust:
         for topic, key, owner in ((self.names.agent_topic(n, "cmd_vel"), "cmd_vel_publishers_max", self.graph.own_name),
                                   (self.names.agent_topic(n, "odom"), "odom_publishers_max", None),
                                   (self.names.ward_state, "ward_state_publishers_max", self.config.state_source)):
-            warning = self.graph.police(topic, owner)
+            # the ward state's publishers as at this scan: asked once for the agents of a container
+            warning = self.graph.police(topic, owner, per_scan=topic == self.names.ward_state)
             self.stats[key] = self.graph.publishers_max[topic]
             if warning is not None:
                 self._say(f"{topic}: publishers", warning)  # misuse, reported; not a message dropped

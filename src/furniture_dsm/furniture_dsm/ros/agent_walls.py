@@ -33,6 +33,11 @@ class AgentWalls:
     walls: PackedWalls = NO_WALLS
     _walls_taken: bool = False
     _walls_held: Optional[tuple] = None
+    #: Until when (node clock, s) the graph is asked at every answer whether the state source publishes
+    #: walls; None: from the next answer on, for one discovery period.
+    _walls_live_until_s: Optional[float] = None
+    #: The graph's last answer after that period (asked again every discovery period, :meth:`_retry_walls`).
+    _walls_expected: bool = False
 
     def _wire_walls(self) -> None:
         """Subscribe to the walls (latched; the callback gets the raw message and its publisher)."""
@@ -73,14 +78,35 @@ class AgentWalls:
         return True
 
     def _retry_walls(self) -> None:
-        """Look again at a walls message held for its publisher's name (every discovery period)."""
+        """Look again at a walls message held for its publisher's name, and ask the graph again whether
+        the state source publishes walls (every discovery period)."""
         if self._walls_held is not None:
             self._take_walls(*self._walls_held)
+        if not self._walls_taken:
+            self._walls_expected = self._state_source_has_walls(per_scan=True)
+
+    def _state_source_has_walls(self, per_scan: bool = False) -> bool:
+        return self.config.state_source in self.graph.publisher_nodes(self.names.topic(WALLS_TOPIC), per_scan)
+
+    def _forget_walls_answer(self) -> None:
+        """A new run (or state source): ask the graph at every answer again, for one discovery period."""
+        self._walls_live_until_s = None
 
     def _walls_pending(self) -> bool:
-        """The state source publishes walls this agent has not taken yet: do not answer yet."""
+        """The state source publishes walls this agent has not taken yet: do not answer yet.
+
+        The graph is asked at every answer during the first discovery period of a run (it names the
+        state source's walls publisher about when its first odometry arrives, and a command that
+        ignores a wall could drive into it), then once per discovery period (:meth:`_retry_walls`): a
+        graph query costs about 100 us at 100 beds, on every answer of a ward without walls
+        (docs/scale.md)."""
         if self._walls_taken:
             return False
-        self._retry_walls()
-        topic = self.names.topic(WALLS_TOPIC)
-        return not self._walls_taken and self.config.state_source in self.graph.publisher_nodes(topic)
+        now = self._now_s()
+        if self._walls_live_until_s is None:
+            self._walls_live_until_s = now + self.config.discovery_period_s
+        if now <= self._walls_live_until_s:
+            if self._walls_held is not None:
+                self._take_walls(*self._walls_held)
+            self._walls_expected = not self._walls_taken and self._state_source_has_walls()
+        return self._walls_expected and not self._walls_taken

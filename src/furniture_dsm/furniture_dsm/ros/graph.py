@@ -78,6 +78,8 @@ class TopicList:
         self.asked: dict[str, float] = {}
         self._counts: dict[str, int] = {}
         self._counted_generation = -1
+        self._named: dict[str, list] = {}
+        self._named_generation = -1
 
     def publisher_count(self, node, topic: str) -> int:
         """``node.count_publishers(topic)``, asked once per scan of the topic list (a departed agent is
@@ -89,6 +91,19 @@ class TopicList:
         if count is None:
             count = self._counts[topic] = node.count_publishers(topic)
         return count
+
+    def publisher_nodes(self, node, topic: str) -> list[str]:
+        """The nodes publishing on ``topic`` (:meth:`GraphWatcher.publisher_nodes`), asked once per scan of the
+        topic list: the agents of a container police the shared topics (the ward state) and look for the
+        walls with one graph query per scan, not one each (at 100 beds a query is about 0.5 ms)."""
+        if self._named_generation != self.generation:
+            self._named.clear()
+            self._named_generation = self.generation
+        nodes = self._named.get(topic)
+        if nodes is None:
+            nodes = self._named[topic] = [node_name(i.node_namespace, i.node_name)
+                                          for i in node.get_publishers_info_by_topic(topic)]
+        return list(nodes)
 
     def get(self, node) -> list:
         now = time.monotonic()
@@ -146,8 +161,12 @@ class GraphWatcher:
     def count_publishers(self, topic: str) -> int:
         return self._node.count_publishers(topic)
 
-    def publisher_nodes(self, topic: str) -> list[str]:
-        """Fully qualified names of the nodes publishing on ``topic`` (one per publisher)."""
+    def publisher_nodes(self, topic: str, per_scan: bool = False) -> list[str]:
+        """Fully qualified names of the nodes publishing on ``topic`` (one per publisher); ``per_scan``: as
+        the graph was at the last scan of the topic list (:meth:`TopicList.publisher_nodes`, shared by a
+        container's agents), else asked now."""
+        if per_scan:
+            return self.topics.publisher_nodes(self._node, topic)
         return [node_name(i.node_namespace, i.node_name) for i in self._node.get_publishers_info_by_topic(topic)]
 
     def publishers(self, topic: str) -> dict[bytes, str]:
@@ -216,15 +235,15 @@ class GraphWatcher:
         return present
 
     def police(self, topic: str, owner: Optional[str] = None, expected: int = 1,
-               allowed: Iterable[str] = ()) -> Optional[str]:
+               allowed: Iterable[str] = (), per_scan: bool = False) -> Optional[str]:
         """Count ``topic``'s publishers; return a warning when there are more than ``expected``.
 
         ``owner``: the fully qualified node that may publish on it; the others are recorded as
         foreign. None: the owner is unknown (every node is named in the warning, none recorded).
         ``allowed``: nodes that may publish on it too (operators): neither counted against ``expected``
-        nor foreign.
+        nor foreign. ``per_scan``: the publishers as at the last scan (:meth:`publisher_nodes`).
         """
-        every = self.publisher_nodes(topic)
+        every = self.publisher_nodes(topic, per_scan)
         self.publishers_max[topic] = max(self.publishers_max.get(topic, 0), len(every))
         allowed = set(allowed)
         nodes = [x for x in every if x not in allowed]

@@ -30,11 +30,13 @@ from .convert import MAP_FRAME, check_size, decode, ns_to_stamp, stamp_to_ns
 from .names import WARD_STATE_TOPIC  # (named with the ward's other names: see __all__)
 
 __all__ = ["WARD_STATE_TOPIC", "WARD_STATE_TYPE", "WardSnapshot", "ward_state_msg", "ward_state_arrays",
-           "ward_state_from_cdr",
+           "ward_state_from_cdr", "shared_ward_state",
            "MAX_WARD_BODIES"]
 
 #: Where the state source publishes the ward state.
 WARD_STATE_TYPE = "furniture_msgs/msg/WardState"
+#: How many parsed ward states :func:`shared_ward_state` remembers (an agent reads the newest few).
+SHARED_WARD_STATES = 4
 #: A ward state with more bodies is refused unread (a bound on the message, as every message has).
 MAX_WARD_BODIES = 10_000
 
@@ -130,6 +132,23 @@ def ward_state_from_cdr(data: bytes, inputs: InputParams, source: str = WARD_STA
             raise ConfigError(source, "names", f"{exc}") from None
         raise ConfigError(source, "malformed", f"not a valid WardState ({type(exc).__name__})") from None
     return _snapshot(frame, f.names, f.stamps_ns, f.columns, f.tick, f.stamp_ns, inputs, source)
+
+
+@functools.lru_cache(maxsize=SHARED_WARD_STATES)
+def shared_ward_state(data: bytes, inputs: InputParams, source: str = WARD_STATE_TOPIC) -> WardSnapshot:
+    """:func:`ward_state_from_cdr`, remembered for the same bytes and bounds: the agents of a container
+    read each ward state from one shared subscription (:mod:`furniture_dsm.ros.peers`) and parse it once
+    in all. The snapshot's arrays are read-only (shared). Errors are not remembered.
+
+    Raises
+    ------
+    ConfigError
+        As :func:`ward_state_from_cdr`.
+    """
+    ward = ward_state_from_cdr(data, inputs, source)
+    for column in (ward.stamps_ns, ward.pose, ward.twist):
+        column.flags.writeable = False
+    return ward
 
 
 _COLUMNS = ("x", "y", "yaw", "vx", "vy", "omega")
