@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from furniture_dsm.agent.config import AGENT_PARAMETERS, agent_config
 from furniture_dsm.agent.decision import decide, own_bodies
@@ -482,3 +484,85 @@ def test_each_per_agent_field_is_declared_once():
     for cls in (Rectangle, Circle):
         assert cls.__dataclass_fields__["margin"].default is dataclasses.MISSING
     assert all(f.default is dataclasses.MISSING for f in dataclasses.fields(AgentConfig))
+
+
+# -- the neighbour table's array path (observe_ward) is the per-neighbour path ---------------------------------
+
+_WARD = [f"b{i}" for i in range(6)]
+
+
+def _state(t: PeerTable, name: str):
+    p = t.get(name)
+    return None if p is None else (p.footprint, p.priority, p.stamp_ns,
+                                   None if p.pose is None else p.pose.tolist(),
+                                   None if p.twist is None else p.twist.tolist(), p.sends_states, p.seen_state)
+
+
+@given(ops=st.lists(st.tuples(st.integers(0, 5), st.integers(0, 5), st.integers(0, 8), st.integers(0, 3)),
+                    max_size=60))
+def test_one_ward_state_recorded_in_array_operations_equals_one_observe_per_neighbour(ops):
+    """observe_ward (a ward state for every described neighbour, the agent ``b0`` excluded) leaves the
+    table as one observe per described neighbour would, whatever came before (descriptions, priority
+    changes, forgotten and re-added peers, cleared states, rewinds, reordered stamps), and counts the
+    same taken and older states; the snapshot and the lagging answer are the same too."""
+    fast, slow = PeerTable(rewind_after_s=0.1), PeerTable(rewind_after_s=0.1)
+    for op, who, stamp, extra in ops:
+        name = _WARD[who]
+        if op == 0:
+            for t in (fast, slow):
+                t.describe(name, BED if extra % 2 else Circle(0.3, 0.2), 1.0 + extra)
+        elif op == 1:
+            for t in (fast, slow):
+                t.forget(name)
+        elif op == 2:
+            for t in (fast, slow):
+                t.clear_state(name)
+        elif op == 3:
+            for t in (fast, slow):
+                t.rewind(stamp * 50_000_000)
+        elif op == 4:
+            for t in (fast, slow):
+                t.expect_states(name, bool(extra % 2))
+        else:
+            rng = np.random.default_rng(stamp * 7 + extra)
+            stamps = (stamp * 50_000_000 + rng.integers(-3, 3, len(_WARD)) * 50_000_000).clip(0)
+            pose, twist = rng.uniform(-5, 5, (len(_WARD), 3)), rng.uniform(-1, 1, (len(_WARD), 3))
+            taken, older = fast.observe_ward(tuple(_WARD), stamps, pose, twist, exclude="b0")
+            want_taken = want_older = 0
+            for i, n in enumerate(_WARD):
+                peer = slow.get(n)
+                if n == "b0" or peer is None or peer.footprint is None:
+                    continue
+                if slow.observe(n, int(stamps[i]), pose[i], twist[i]):
+                    want_taken += 1
+                else:
+                    want_older += 1
+            assert (taken, older) == (want_taken, want_older)
+        assert fast.names() == slow.names()
+        assert [_state(fast, n) for n in _WARD] == [_state(slow, n) for n in _WARD]
+        assert fast.rewinds == slow.rewinds and fast.stateless() == slow.stateless()
+        question = (stamp * 50_000_000, None if extra % 2 else (stamp - 1) * 50_000_000)
+        assert sorted(fast.lagging(*question)) == sorted(slow.lagging(*question))
+        (fn, fb), (sn, sb) = fast.bodies(stamp * 50_000_000), slow.bodies(stamp * 50_000_000)
+        assert fn == sn
+        np.testing.assert_array_equal(fb.packed, sb.packed)
+
+
+def test_a_priority_change_keeps_the_footprints_and_gives_the_snapshot_a_fresh_build_gives():
+    """yield-hdsm changes neighbours' priorities all the time: the snapshot's priorities change without
+    its footprints being rebuilt, and it equals a table built afresh with the new priorities."""
+    t = PeerTable()
+    for i, n in enumerate(("a", "b", "c")):
+        t.describe(n, BED if i % 2 else Circle(0.3, 0.2), 1.0)
+        t.observe(n, 0, [float(i), 1.0, 0.0], [0.1, 0.0, 0.0])
+    t.bodies(0)
+    static = t._static[2]
+    assert t.describe("b", BED, 3.5) and not t.describe("b", BED, 3.5)
+    names, bodies = t.bodies(0)
+    assert t._static[2] is not static and t._static[2].kernel is static.kernel  # footprints shared, not rebuilt
+    fresh = PeerTable()
+    for i, n in enumerate(("a", "b", "c")):
+        fresh.describe(n, BED if i % 2 else Circle(0.3, 0.2), 3.5 if n == "b" else 1.0)
+        fresh.observe(n, 0, [float(i), 1.0, 0.0], [0.1, 0.0, 0.0])
+    np.testing.assert_array_equal(bodies.packed, fresh.bodies(0)[1].packed)
+    np.testing.assert_array_equal(bodies.priority, [1.0, 3.5, 1.0])

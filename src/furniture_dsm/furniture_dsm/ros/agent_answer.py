@@ -19,7 +19,7 @@ import numpy as np
 import rclpy.duration
 
 from ..agent.config import DESCRIPTION_MIN_PERIOD_S
-from ..agent.decision import decide, latency_compensated, own_bodies, too_late
+from ..agent.decision import decide, latency_compensated, too_late
 from .cdr import twist_cdr
 
 __all__ = ["AgentAnswering"]
@@ -55,8 +55,8 @@ class AgentAnswering:
             return
         stamp = self.responder.pending_ns
         priority = self.urgency.priority
-        if priority != float(self._own.priority[0]):
-            self._own = own_bodies(self.config, np.zeros(3), priority)
+        if priority != float(self._own.priority[0]):  # yield-hdsm: it changes at every answer of a stalled agent
+            self._own = self._own.replace(priority=[priority])
         self._maybe_publish_priority(priority, stamp)
         now_ns = time.time_ns()
         horizon, age = self._state_age(now_ns)

@@ -146,7 +146,11 @@ class AgentInputs:
         if verdict == REBOUND:
             self.get_logger().info(f"the ward state now comes from another publisher ({gid_text(gid)})")
         self._last_ward = ward
-        names = frozenset(ward.names)
+        if ward.names is not self._ward_names_seen:  # a ward's names tuple is shared from tick to tick
+            self._ward_names_seen = ward.names
+            names = frozenset(ward.names)
+        else:
+            names = self._ward_names
         if names != self._ward_names:
             self._ward_names = names
             for other in sorted(set(self.peers.names()) | (names - {self.agent_name})):

@@ -229,6 +229,7 @@ class AgentNode(AgentTrust, AgentInputs, AgentWalls, AgentAnswering, AgentReport
         #: The bodies of the last ward state taken (None before the first): a described neighbour
         #: missing from it sends no state and is not waited for.
         self._ward_names: Optional[frozenset] = None
+        self._ward_names_seen: Optional[tuple] = None  # the names tuple _ward_names was made from
         self._last_ward = None  # the last ward state taken: a neighbour described later takes its state from it
         # realtime: the ward state is read when answering (PeerInbox), and while a state waits for
         # its neighbours a timer looks again every PEER_WAIT_FRACTION of a period;

@@ -80,6 +80,8 @@ class TopicList:
         self._counted_generation = -1
         self._named: dict[str, list] = {}
         self._named_generation = -1
+        self._described: dict[tuple, list] = {}
+        self._described_generation = -1
 
     def publisher_count(self, node, topic: str) -> int:
         """``node.count_publishers(topic)``, asked once per scan of the topic list (a departed agent is
@@ -104,6 +106,26 @@ class TopicList:
             nodes = self._named[topic] = [node_name(i.node_namespace, i.node_name)
                                           for i in node.get_publishers_info_by_topic(topic)]
         return list(nodes)
+
+    def described_agents(self, node, names: WardNames, description_type: str) -> list[tuple[str, str]]:
+        """``(agent, its description topic)`` of every ``<ward>/<x>/description`` of ``description_type`` in
+        the topic list, found once per scan for the agents of a container (a walk of every topic: at 100
+        beds about 400), not once each."""
+        self.get(node)
+        key = (names, description_type)
+        if self._described_generation != self.generation:
+            self._described.clear()
+            self._described_generation = self.generation
+        found = self._described.get(key)
+        if found is None:
+            found = []
+            for topic, types in self._topics:
+                if topic.endswith(DESCRIPTION_SUFFIX) and description_type in types:
+                    other = names.agent_of_topic(topic, "description")
+                    if other is not None:
+                        found.append((other, topic))
+            self._described[key] = found
+        return found
 
     def get(self, node) -> list:
         now = time.monotonic()
@@ -218,11 +240,8 @@ class GraphWatcher:
         publisher, as the caller's own subscriptions see it, or None to ask the graph.
         """
         present = set()
-        for topic, types in self.topics.get(self._node):
-            if not topic.endswith(DESCRIPTION_SUFFIX):
-                continue
-            other = self.names.agent_of_topic(topic, "description")
-            if other is None or other == exclude or self.description_type not in types:
+        for other, topic in self.topics.described_agents(self._node, self.names, self.description_type):
+            if other == exclude:
                 continue
             answer = publishing(other) if publishing is not None else None
             if answer if answer is not None else self.topics.publisher_count(self._node, topic) > 0:
