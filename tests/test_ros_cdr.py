@@ -1,19 +1,22 @@
-"""furniture_dsm.ros.cdr: the raw-CDR Odometry reader equals rclpy's deserialization; the Twist writer its
-serialization."""
+"""furniture_dsm.ros.cdr: the raw-CDR Odometry reader equals rclpy's deserialization; the Twist, Odometry and
+TFMessage writers its serialization."""
 
 from __future__ import annotations
 
 import math
 import struct
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
+from tf2_msgs.msg import TFMessage
 from rclpy.serialization import deserialize_message, serialize_message
 
-from furniture_dsm.ros.cdr import is_plain_little_endian, odometry_fields, twist_cdr
+from furniture_dsm.ros import convert as rc
+from furniture_dsm.ros.cdr import OdometryWriter, is_plain_little_endian, odometry_fields, tf_cdr, twist_cdr
 from furniture_dsm.ros.convert import twist_msg
 
 finite = st.floats(-1e6, 1e6, allow_nan=False)
@@ -59,3 +62,28 @@ def test_twist_bytes_are_rclpy_s_serialization(twist):
     got = (msg.linear.x, msg.linear.y, msg.angular.z)
     assert all(a == b or (math.isnan(a) and math.isnan(b)) for a, b in zip(got, twist))
     assert (msg.linear.z, msg.angular.x, msg.angular.y) == (0.0, 0.0, 0.0)
+
+
+agent_name = st.from_regex(r"[a-z][a-z0-9_]{0,20}", fullmatch=True)
+state = st.tuples(*[st.floats(-50, 50, allow_nan=False)] * 3)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(agent_name, max_size=12, unique=True), st.integers(0, 2**31 * 10**9 - 1), st.data())
+def test_the_simulators_odometry_and_tf_bytes_are_the_messages_convert_builds(names, stamp_ns, data):
+    """OdometryWriter and tf_cdr (the simulator's every step) read back as rc.odometry_msg and rc.tf_msg, at
+    the same length as rclpy's serialization (its padding bytes are not initialised, so bytes are compared
+    through the message; the writers' padding is zero)."""
+    pose = np.array([data.draw(state) for _ in names]).reshape(-1, 3)
+    twist = np.array([data.draw(state) for _ in names]).reshape(-1, 3)
+    frames = [rc.body_frame(n) for n in names]
+    odoms = OdometryWriter(rc.MAP_FRAME, frames)(stamp_ns, pose, twist)
+    assert len(odoms) == len(names)
+    for i, (name, got) in enumerate(zip(names, odoms)):
+        want = rc.odometry_msg(name, stamp_ns, pose[i], twist[i])
+        assert deserialize_message(got, Odometry) == want
+        assert len(got) == len(serialize_message(want)) and is_plain_little_endian(got)
+        assert odometry_fields(got).child_frame_id == frames[i].encode()
+    tf = tf_cdr(stamp_ns, rc.MAP_FRAME, frames, pose)
+    want = rc.tf_msg(stamp_ns, names, pose)
+    assert deserialize_message(tf, TFMessage) == want and len(tf) == len(serialize_message(want))

@@ -1,6 +1,9 @@
 """Raw CDR: readers for ``nav_msgs/Odometry`` (the few fields an agent needs, at their offsets) and
-``furniture_msgs/WardState`` (its arrays straight from the buffer), and a writer for
-``geometry_msgs/Twist`` (the agent's command).
+``furniture_msgs/WardState`` (its arrays straight from the buffer), and writers for
+``geometry_msgs/Twist`` (the agent's command), ``nav_msgs/Odometry`` and ``tf2_msgs/TFMessage`` (the
+simulator's every step: N of each, which as message objects and ``serialize_message`` were 40 % of the
+simulator's time at 100 beds, docs/scale.md). Every writer is byte-equal to rclpy's serialization of
+the message built by :mod:`furniture_dsm.ros.convert` (tested).
 
 Every agent receives N odometries per step; reading them from the serialized bytes of a raw
 subscription costs a tenth of ``deserialize_message`` plus conversion. Only plain little-endian
@@ -15,13 +18,14 @@ nanosec uint32, frame_id string), child_frame_id string, pose (Point, Quaternion
 
 from __future__ import annotations
 
+import math
 import struct
 from typing import NamedTuple
 
 import numpy as np
 
 __all__ = ["LITTLE_ENDIAN_CDR", "OdometryFields", "WardStateFields", "is_plain_little_endian", "odometry_fields",
-           "twist_cdr", "ward_state_fields"]
+           "twist_cdr", "ward_state_fields", "OdometryWriter", "tf_cdr"]
 
 #: Encapsulation of little-endian plain CDR.
 LITTLE_ENDIAN_CDR = b"\x00\x01"
@@ -84,6 +88,76 @@ def twist_cdr(twist_body) -> bytes:
     written without building a message object (``Publisher.publish`` takes the bytes as they are)."""
     vx, vy, w = (float(v) for v in twist_body)
     return _TWIST_MESSAGE.pack(LITTLE_ENDIAN_CDR, vx, vy, 0.0, 0.0, 0.0, w)
+
+
+def _string(text: str, offset: int) -> tuple[bytes, int]:
+    """A CDR string at ``offset`` (its padding to 4 first): ``(bytes, offset after it)``."""
+    raw = text.encode("utf-8") + b"\x00"
+    pad = _align(offset, 4) - offset
+    return b"\x00" * pad + _U32.pack(len(raw)) + raw, _align(offset, 4) + 4 + len(raw)
+
+
+_ENCAPSULATION = LITTLE_ENDIAN_CDR + b"\x00\x00"
+_STAMP = struct.Struct("<iI")
+#: An Odometry's numbers from the pose on: position, orientation, the pose covariance (zero), the twist
+#: (linear, angular) and its covariance (zero).
+_ODOM_NUMBERS = struct.Struct(f"<7d{_COVARIANCE_BYTES}x6d{_COVARIANCE_BYTES}x")
+
+
+def _stamp(stamp_ns: int) -> bytes:
+    return _STAMP.pack(stamp_ns // NS_PER_S, stamp_ns % NS_PER_S)
+
+
+class OdometryWriter:
+    """Serialized ``nav_msgs/Odometry`` of bodies in ``frame_id`` (``map``), each with its
+    ``child_frame_id`` (``<name>/base_link``): what :func:`furniture_dsm.ros.convert.odometry_msg` builds,
+    as bytes. The strings and their padding are laid out once per body."""
+
+    def __init__(self, frame_id: str, child_frame_ids):
+        self.child_frame_ids = tuple(child_frame_ids)
+        self.names: tuple = ()  # whose bodies they are (the caller's)
+        frame, p = _string(frame_id, _STAMP.size)
+        self._tails = []
+        for child in child_frame_ids:
+            raw, end = _string(child, p)
+            self._tails.append(frame + raw + b"\x00" * (_align(end, 8) - end))
+
+    def __call__(self, stamp_ns: int, pose, twist_map) -> list:
+        """One message per body: ``pose`` (N, 3) [x, y, yaw] in the frame, ``twist_map`` (N, 3) [vx, vy,
+        omega] in the frame, written rotated into the body frame (REP 105), as ``odometry_msg`` does."""
+        head = _ENCAPSULATION + _stamp(int(stamp_ns))
+        pack, cos, sin = _ODOM_NUMBERS.pack, math.cos, math.sin
+        out = []
+        for tail, (x, y, yaw), (vx, vy, w) in zip(self._tails, np.asarray(pose, float).tolist(),
+                                                  np.asarray(twist_map, float).tolist()):
+            c, s = cos(yaw), sin(yaw)
+            half = 0.5 * yaw
+            out.append(head + tail + pack(x, y, 0.0, 0.0, 0.0, sin(half), cos(half),
+                                          c * vx + s * vy, -s * vx + c * vy, 0.0, 0.0, 0.0, w))
+        return out
+
+
+#: A transform's numbers: translation (x, y, z) and rotation (x, y, z, w).
+_TRANSFORM = struct.Struct("<7d")
+
+
+def tf_cdr(stamp_ns: int, frame_id: str, child_frame_ids, pose) -> bytes:
+    """A serialized ``tf2_msgs/TFMessage`` of ``frame_id -> child_frame_ids[i]`` at ``pose`` (N, 3) [x, y,
+    yaw]: what :func:`furniture_dsm.ros.convert.tf_msg` builds, as bytes."""
+    stamp = _stamp(int(stamp_ns))
+    parts = [_ENCAPSULATION, _U32.pack(len(child_frame_ids))]
+    p = 4
+    sin, cos = math.sin, math.cos
+    for child, (x, y, yaw) in zip(child_frame_ids, np.asarray(pose, float).tolist()):
+        pad = _align(p, 4) - p
+        parts.append(b"\x00" * pad + stamp)
+        frame, p = _string(frame_id, _align(p, 4) + _STAMP.size)
+        raw, p = _string(child, p)
+        pad = _align(p, 8) - p
+        half = 0.5 * yaw
+        parts += [frame, raw, b"\x00" * pad, _TRANSFORM.pack(x, y, 0.0, 0.0, 0.0, sin(half), cos(half))]
+        p = _align(p, 8) + _TRANSFORM.size
+    return b"".join(parts)
 
 
 class WardStateFields(NamedTuple):

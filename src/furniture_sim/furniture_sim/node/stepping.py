@@ -17,6 +17,7 @@ from rclpy.serialization import serialize_message
 
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.ros import convert as rc
+from furniture_dsm.ros.cdr import OdometryWriter, tf_cdr
 from furniture_dsm.ros.identity import PARTICIPANT_PREFIX, gid_text
 from furniture_dsm.ros.ward_state import ward_state_msg
 
@@ -43,8 +44,7 @@ class SimStepping:
             self.published["ward_state"] += 1
         # serialize first, then publish in a tight loop: the spread of these publications adds to every
         # agent's latency
-        odoms = [serialize_message(rc.odometry_msg(name, stamp, pose[i], twist[i]))
-                 for i, name in enumerate(self.run.names)]
+        odoms = self._odometry_writer(names)(stamp, pose, twist)  # bytes, as rc.odometry_msg serialized
         self._state_odoms = odoms
         sent_s = {}
         for name, data in zip(self.run.names, odoms):
@@ -64,11 +64,19 @@ class SimStepping:
             self._markers_pub.publish(markers)
             self.published["markers"] += 1
             self._record(self.names.topic(MARKERS_TOPIC), markers, stamp)
-        tf = serialize_message(rc.tf_msg(stamp, self.run.names, pose))
+        tf = tf_cdr(stamp, rc.MAP_FRAME, self._odometry_writer(names).child_frame_ids, pose)  # as rc.tf_msg
         self._tf_pub.publish(tf)
         self.published["tf"] += 1
         self._record(self.names.topic(TF_TOPIC), tf, stamp)
         self.run.published(time.monotonic(), sent_s)
+
+    def _odometry_writer(self, names) -> OdometryWriter:
+        """The odometries' writer of these bodies (``map`` -> ``<name>/base_link``), laid out once per run's names."""
+        writer = getattr(self, "_odom_writer", None)
+        if writer is None or writer.names != tuple(names):
+            writer = self._odom_writer = OdometryWriter(rc.MAP_FRAME, [rc.body_frame(n) for n in names])
+            writer.names = tuple(names)
+        return writer
 
     def _advance(self, now_s: float) -> None:
         reason = self.run.step(now_s)
