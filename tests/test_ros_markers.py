@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from visualization_msgs.msg import Marker
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rclpy.serialization import deserialize_message, serialize_message
+from visualization_msgs.msg import Marker, MarkerArray
 
 from furniture_dsm.law import Circle, Rectangle
 from furniture_dsm.ros.convert import stamp_to_ns
@@ -41,3 +44,35 @@ def test_path_follows_the_body_and_stays_bounded():
     pts = np.array([[p.x, p.y] for p in path.points])
     assert pts[0].tolist() == [0.0, 1.0] and pts[-1, 0] >= xs[-1] - PATH_MIN_STEP_M  # the whole path, start to now
     assert np.all(np.diff(pts[1:, 0]) >= PATH_MIN_STEP_M - 1e-12) and np.all(pts[:, 1] == 1.0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(n=st.integers(0, 6), seed=st.integers(0, 2**32 - 1), steps=st.integers(1, 60), stride=st.floats(0.0, 2.0))
+def test_the_markers_bytes_are_the_serialized_marker_array(n, seed, steps, stride):
+    """update_cdr (what the simulator publishes and records) reads back as update()'s MarkerArray does
+    through rclpy (float32 colours rounded alike) at the same length, step after step: bodies of both kinds,
+    uncontrolled ones, goals that change, paths that grow past PATH_MAX_POINTS and are thinned."""
+    rng = np.random.default_rng(seed)
+    names = [f"b{i}" for i in range(n)]
+    fps = [Rectangle(2.0, 1.0, 0.9) if i % 2 else Circle(0.3, 0.4) for i in range(n)]
+    controlled = [bool(rng.integers(2)) for _ in range(n)]
+    built, written = SceneMarkers(names, fps, controlled), SceneMarkers(names, fps, controlled)
+    poses, goals = rng.uniform(-20, 20, (n, 3)), rng.uniform(-20, 20, (n, 3))
+    for k in range(steps):
+        poses = poses + rng.normal(0.0, stride, (n, 3))
+        if rng.random() < 0.1:
+            goals = rng.uniform(-20, 20, (n, 3))
+        want = serialize_message(built.update(poses, goals, k * 50_000_000 + 7))
+        got = written.update_cdr(poses, goals, k * 50_000_000 + 7)
+        assert len(got) == len(want)
+        assert deserialize_message(got, MarkerArray) == deserialize_message(want, MarkerArray)
+
+
+def test_a_path_past_its_bound_is_thinned_alike_in_the_bytes():
+    built, written = SceneMarkers(["b"], [Circle(0.3, 0.4)]), SceneMarkers(["b"], [Circle(0.3, 0.4)])
+    for k in range(PATH_MAX_POINTS + 300):
+        pose = np.array([[k * 2 * PATH_MIN_STEP_M, 0.0, 0.0]])
+        want = serialize_message(built.update(pose, pose, k))
+        got = written.update_cdr(pose, pose, k)
+    assert len(built.array.markers[4].points) < PATH_MAX_POINTS
+    assert deserialize_message(got, MarkerArray) == deserialize_message(want, MarkerArray)

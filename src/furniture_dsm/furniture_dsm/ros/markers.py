@@ -1,12 +1,16 @@
 """The ``/markers`` MarkerArray of a scene (RViz, Foxglove): footprints, margins, goals, labels.
 
 Built once per scene and only placed at each step (the outlines are computed in the body frame
-once), so publishing it every step stays cheap. All markers are in ``map``.
+once), so publishing it every step stays cheap. All markers are in ``map``. The simulator publishes
+:meth:`SceneMarkers.update_cdr`'s bytes (the same markers, written without ``geometry_msgs/Point``
+objects: rclpy's conversion of a 100-bed array of them took 70-300 ms, a third of the simulator's time,
+docs/scale.md).
 """
 
 from __future__ import annotations
 
 import math
+import struct
 from typing import Sequence
 
 import numpy as np
@@ -70,6 +74,106 @@ def _extend_path(path: Marker, x: float, y: float) -> None:
         path.points = points[::2] if len(points) % 2 else [*points[::2], points[-1]]
 
 
+_NO_POINTS = np.zeros((0, 3))
+
+
+def _placed(outline_body: np.ndarray, pose) -> np.ndarray:
+    """:func:`_points` as a (V, 3) float64 array (z = 0): the same numbers."""
+    x, y, yaw = (float(v) for v in pose)
+    c, s = math.cos(yaw), math.sin(yaw)
+    out = np.zeros((len(outline_body), 3))
+    out[:, 0] = c * outline_body[:, 0] - s * outline_body[:, 1] + x
+    out[:, 1] = s * outline_body[:, 0] + c * outline_body[:, 1] + y
+    return out
+
+
+def _path_points(path: list) -> np.ndarray:
+    """A path's ``[x, y]`` as (K, 3) float64 (z = 0)."""
+    out = np.zeros((len(path), 3))
+    out[:, :2] = path
+    return out
+
+
+def _path_step(path: list, x: float, y: float) -> list:
+    """:func:`_extend_path` on a list of ``[x, y]`` (the bytes' path): the same points."""
+    if not path:
+        return [[x, y], [x, y]]
+    last = path[-1]
+    if math.hypot(x - last[0], y - last[1]) < PATH_MIN_STEP_M:
+        return path
+    path.append([x, y])
+    if len(path) > PATH_MAX_POINTS:
+        path = path[::2] if len(path) % 2 else [*path[::2], path[-1]]
+    return path
+
+
+_U32 = struct.Struct("<I")
+_ENCAPSULATION = b"\x00\x01\x00\x00"  # little-endian plain CDR
+_STAMP = struct.Struct("<iI")
+_POSE_SCALE = struct.Struct("<10d")
+_ZEROS = bytes(8)
+
+
+class _CdrPiece:
+    """Little-endian plain CDR of a marker's fixed fields, written from an offset that is 0 modulo 4 (the
+    pieces are placed only where that holds)."""
+
+    def __init__(self):
+        self.parts: list = []
+        self.n = 0
+
+    def pad(self, size: int) -> None:
+        pad = -self.n % size
+        self.parts.append(_ZEROS[:pad])
+        self.n += pad
+
+    def put(self, fmt: str, *values, align: int = 4) -> None:
+        self.pad(align)
+        data = struct.pack("<" + fmt, *values)
+        self.parts.append(data)
+        self.n += len(data)
+
+    def string(self, text: str) -> None:
+        raw = text.encode("utf-8") + b"\x00"
+        self.put("I", len(raw))
+        self.parts.append(raw)
+        self.n += len(raw)
+
+    def bytes(self) -> bytes:
+        return b"".join(self.parts)
+
+
+def _marker_pieces(m: Marker) -> tuple[bytes, bytes, bytes]:
+    """A marker's fixed bytes: after its stamp (frame_id, ns, id, type, action), after its pose and scale
+    (color, lifetime, frame_locked) and after its points (the rest: empty colours, texture, UV
+    coordinates and mesh file, its text)."""
+    head = _CdrPiece()
+    head.string(m.header.frame_id)
+    head.string(m.ns)
+    head.put("iii", m.id, m.type, m.action)
+    middle = _CdrPiece()  # starts 8-aligned, after 10 float64
+    c = m.color
+    middle.put("4f", c.r, c.g, c.b, c.a)
+    middle.put("iI", m.lifetime.sec, m.lifetime.nanosec)
+    middle.put("B", bool(m.frame_locked), align=1)
+    if len(m.colors) or len(m.uv_coordinates) or len(m.texture.data) or len(m.mesh_file.data):
+        raise ValueError("a scene marker has no colours, texture, UV coordinates or mesh data")
+    tail = _CdrPiece()
+    tail.put("I", 0)  # colors
+    tail.string(m.texture_resource)
+    tail.put("iI", m.texture.header.stamp.sec, m.texture.header.stamp.nanosec)
+    tail.string(m.texture.header.frame_id)
+    tail.string(m.texture.format)
+    tail.put("I", 0)  # texture data
+    tail.put("I", 0)  # uv_coordinates
+    tail.string(m.text)
+    tail.string(m.mesh_resource)
+    tail.string(m.mesh_file.filename)
+    tail.put("I", 0)  # mesh data
+    tail.put("B", bool(m.mesh_use_embedded_materials), align=1)
+    return head.bytes(), middle.bytes(), tail.bytes()
+
+
 class SceneMarkers:
     """The /markers MarkerArray of a scene, rebuilt cheaply every step.
 
@@ -88,6 +192,7 @@ class SceneMarkers:
         self._body = [_closed(fp.outline()) for fp in footprints]
         self._margin = [_closed(fp.outline(inflated=True, n_arc=8)) for fp in footprints]
         self._goal_of: list = [None] * len(self.names)
+        self._cdr = None  # update_cdr's fixed bytes, goal outlines and paths (made at its first call)
         self.array = MarkerArray()
         for i, name in enumerate(self.names):
             r, g, b = TAB10[i % len(TAB10)]
@@ -107,6 +212,50 @@ class SceneMarkers:
             path = _marker(name, base + 4, Marker.LINE_STRIP, ColorRGBA(r=r, g=g, b=b, a=0.8))
             path.scale.x = 0.02
             self.array.markers.extend((body, margin, goal, label, path))
+
+    def update_cdr(self, poses, goals, stamp_ns: int) -> bytes:
+        """:meth:`update`'s MarkerArray as serialized bytes (little-endian plain CDR), written without
+        message objects: what rclpy's serialization of :meth:`update` gives (to its padding bytes, which
+        are zero here; tested). Keeps its own paths: drive one SceneMarkers through one of the two."""
+        if self._cdr is None:
+            self._cdr = ([_marker_pieces(m) for m in self.array.markers], [None] * len(self.names),
+                         [[] for _ in self.names])
+        pieces, goal_points, paths = self._cdr
+        poses = np.asarray(poses, float)
+        goals = np.asarray(goals, float)
+        stamp = _STAMP.pack(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
+        out = [_ENCAPSULATION, _U32.pack(len(pieces))]
+        off = 4  # from after the encapsulation header, as CDR aligns
+        markers = self.array.markers
+        for i in range(len(self.names)):
+            pose = poses[i]
+            key = tuple(goals[i].tolist())
+            if self._controlled[i] and (goal_points[i] is None or goal_points[i][0] != key):
+                goal_points[i] = (key, _placed(self._body[i], key))
+            paths[i] = _path_step(paths[i], float(pose[0]), float(pose[1]))
+            base = MARKERS_PER_AGENT * i
+            points = (_placed(self._body[i], pose), _placed(self._margin[i], pose),
+                      goal_points[i][1] if goal_points[i] is not None else _NO_POINTS, _NO_POINTS,
+                      _path_points(paths[i]))
+            for k in range(MARKERS_PER_AGENT):
+                m = markers[base + k]
+                head, middle, tail = pieces[base + k]
+                p, q, sc = m.pose.position, m.pose.orientation, m.scale
+                x, y = (float(pose[0]), float(pose[1])) if k == 3 else (p.x, p.y)  # the label follows the body
+                pts = points[k]
+                count = len(pts)
+                pad0 = -off % 4  # a marker starts 4-aligned (its stamp)
+                off += pad0 + 8 + len(head)
+                pad1 = -off % 8  # the pose's float64
+                off += pad1 + 80 + len(middle)
+                pad2 = -off % 4  # the points' count
+                off += pad2 + 4
+                pad3 = -off % 8 if count else 0  # the points' float64
+                off += pad3 + 24 * count + len(tail)
+                out += [_ZEROS[:pad0], stamp, head, _ZEROS[:pad1],
+                        _POSE_SCALE.pack(x, y, p.z, q.x, q.y, q.z, q.w, sc.x, sc.y, sc.z), middle, _ZEROS[:pad2],
+                        _U32.pack(count), _ZEROS[:pad3], pts.tobytes() if count else b"", tail]
+        return b"".join(out)
 
     def update(self, poses, goals, stamp_ns: int) -> MarkerArray:
         """The markers at ``poses`` and ``goals`` ((N, 3) [x, y, yaw], map) stamped ``stamp_ns``."""

@@ -60,7 +60,7 @@ class SimStepping:
         self._clock_pub.publish(clock)
         self._record(self.names.topic(CLOCK_TOPIC), clock, stamp)
         if self.run.step_index % self.config.marker_every == 0:
-            markers = serialize_message(self._markers.update(pose, self.run.goals, stamp))
+            markers = self._markers.update_cdr(pose, self.run.goals, stamp)  # bytes: as update() serialized
             self._markers_pub.publish(markers)
             self.published["markers"] += 1
             self._record(self.names.topic(MARKERS_TOPIC), markers, stamp)
