@@ -16,7 +16,8 @@ from tf2_msgs.msg import TFMessage
 from rclpy.serialization import deserialize_message, serialize_message
 
 from furniture_dsm.ros import convert as rc
-from furniture_dsm.ros.cdr import OdometryWriter, is_plain_little_endian, odometry_fields, tf_cdr, twist_cdr
+from furniture_dsm.ros.cdr import (OdometryWriter, is_plain_little_endian, odometry_fields, tf_cdr, twist_cdr,
+                                 twist_from_cdr)
 from furniture_dsm.ros.convert import twist_msg
 
 finite = st.floats(-1e6, 1e6, allow_nan=False)
@@ -87,3 +88,16 @@ def test_the_simulators_odometry_and_tf_bytes_are_the_messages_convert_builds(na
     tf = tf_cdr(stamp_ns, rc.MAP_FRAME, frames, pose)
     want = rc.tf_msg(stamp_ns, names, pose)
     assert deserialize_message(tf, TFMessage) == want and len(tf) == len(serialize_message(want))
+
+
+@given(st.tuples(*[st.floats(allow_nan=True, allow_infinity=True)] * 6))
+def test_a_twists_bytes_read_at_their_offsets_are_the_message(values):
+    """twist_from_cdr (the simulator's N commands per step) reads rclpy's serialization of any Twist as
+    twist_body does (NaN and infinity included: the simulator's policing sees them); bytes of another size
+    or encapsulation are left to the ordinary path."""
+    msg = Twist()
+    (msg.linear.x, msg.linear.y, msg.linear.z, msg.angular.x, msg.angular.y, msg.angular.z) = values
+    data = serialize_message(msg)
+    got = np.array(twist_from_cdr(data))
+    np.testing.assert_array_equal(got, rc.twist_body(deserialize_message(data, Twist)))
+    assert twist_from_cdr(data + b"\x00") is None and twist_from_cdr(b"\x01\x00" + data[2:]) is None

@@ -25,7 +25,7 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = ["LITTLE_ENDIAN_CDR", "OdometryFields", "WardStateFields", "is_plain_little_endian", "odometry_fields",
-           "twist_cdr", "ward_state_fields", "OdometryWriter", "tf_cdr"]
+           "twist_cdr", "twist_from_cdr", "ward_state_fields", "OdometryWriter", "tf_cdr"]
 
 #: Encapsulation of little-endian plain CDR.
 LITTLE_ENDIAN_CDR = b"\x00\x01"
@@ -158,6 +158,16 @@ def tf_cdr(stamp_ns: int, frame_id: str, child_frame_ids, pose) -> bytes:
         parts += [frame, raw, b"\x00" * pad, _TRANSFORM.pack(x, y, 0.0, 0.0, 0.0, sin(half), cos(half))]
         p = _align(p, 8) + _TRANSFORM.size
     return b"".join(parts)
+
+
+def twist_from_cdr(data: bytes):
+    """``[vx, vy, omega]`` (floats) of a serialized ``geometry_msgs/Twist`` when it is plain little-endian
+    CDR of exactly a Twist's size (what :func:`twist_cdr` and rmw_fastrtps write), else None (read it
+    the ordinary way): the simulator reads N commands per step."""
+    if len(data) != _TWIST_MESSAGE.size or data[:2] != LITTLE_ENDIAN_CDR:
+        return None
+    _, vx, vy, _vz, _wx, _wy, w = _TWIST_MESSAGE.unpack(data)
+    return vx, vy, w
 
 
 class WardStateFields(NamedTuple):

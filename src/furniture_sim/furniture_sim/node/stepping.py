@@ -17,7 +17,7 @@ from rclpy.serialization import serialize_message
 
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.ros import convert as rc
-from furniture_dsm.ros.cdr import OdometryWriter, tf_cdr
+from furniture_dsm.ros.cdr import OdometryWriter, tf_cdr, twist_from_cdr
 from furniture_dsm.ros.identity import PARTICIPANT_PREFIX, gid_text
 from furniture_dsm.ros.ward_state import ward_state_msg
 
@@ -131,7 +131,8 @@ class SimStepping:
         if not operator:
             self.cmd_sources.heard(topic, now)
         try:
-            twist = rc.decode(data, "cmd_vel", Twist, topic, rc.twist_body)
+            fast = twist_from_cdr(data)  # a Twist's 52 bytes, read at their offsets (N per step)
+            twist = np.array(fast) if fast is not None else rc.decode(data, "cmd_vel", Twist, topic, rc.twist_body)
         except ConfigError as exc:
             self._reject(f"{topic}: {exc.field}", f"dropping command: {exc}")
             return
