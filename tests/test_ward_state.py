@@ -232,3 +232,37 @@ def test_agents_of_one_process_share_one_inbox_and_each_reads_every_ward_state(r
         a._inbox.destroy()
         a._inbox = None
     assert ros.spin_until(lambda: "agent_inbox" not in [n for n, _ in probe.get_node_names_and_namespaces()], 5.0)
+
+
+def test_a_containers_agents_parse_one_ward_state_and_one_description_once():
+    """shared_ward_state and shared_description (what every agent of a container calls on the same bytes)
+    give one parse for the same bytes, with the snapshot's arrays read-only (shared), a fresh one for other
+    bytes, and every error again, with its field, for every caller."""
+    from furniture_dsm.law import Rectangle
+    from furniture_dsm.ros import convert as rc
+    from furniture_dsm.ros.peers import shared_description
+    from furniture_dsm.ros.ward_state import shared_ward_state
+
+    data = serialize_message(ward_state_msg(5, 1, ["a", "b"], [5, 5], np.ones((2, 3)), np.zeros((2, 3))))
+    first = shared_ward_state(data, INPUTS)
+    assert shared_ward_state(bytes(bytearray(data)), INPUTS) is first  # equal bytes, another object: one parse
+    assert first.names == ward_state_from_cdr(data, INPUTS).names == ("a", "b")
+    np.testing.assert_array_equal(first.pose, np.ones((2, 3)))
+    for column in (first.pose, first.twist, first.stamps_ns):
+        with pytest.raises(ValueError):
+            column[0] = 0
+    other = serialize_message(ward_state_msg(10, 2, ["a", "b"], [10, 10], np.zeros((2, 3)), np.zeros((2, 3))))
+    assert shared_ward_state(other, INPUTS) is not first
+    bad = serialize_message(ward_state_msg(5, 1, ["a", "a"], [5, 5], np.ones((2, 3)), np.zeros((2, 3))))
+    for _ in range(2):
+        with pytest.raises(ConfigError, match="names"):
+            shared_ward_state(bad, INPUTS)
+    topic = "/ward/descriptions"
+    desc = serialize_message(rc.description_msg("bed1", Rectangle(2.0, 1.0, 0.9), 2.0, "safe-hdsm"))
+    name, parsed = shared_description(desc, topic, INPUTS)
+    assert name == "bed1" and parsed.priority == 2.0 and shared_description(desc, topic, INPUTS)[1] is parsed
+    bad_desc = serialize_message(rc.description_msg("bed1", Rectangle(2.0, 1.0, 0.9), -1.0, "safe-hdsm"))
+    for _ in range(2):
+        with pytest.raises(ConfigError) as err:
+            shared_description(bad_desc, topic, INPUTS)
+        assert err.value.source == "/ward/descriptions[bed1]" and err.value.field == "priority"

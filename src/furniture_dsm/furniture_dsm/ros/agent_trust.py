@@ -23,8 +23,8 @@ from typing import Optional
 
 from ..errors import ConfigError
 from ..sources import FOREIGN
-from . import convert as rc
 from .identity import gid_text
+from .peers import shared_description
 
 __all__ = ["AgentTrust", "NEIGHBOUR_LOG_PERIOD_S"]
 
@@ -81,7 +81,7 @@ class AgentTrust:
         may say so, :meth:`_settle` (the same check as for a description of its own topic)."""
         topic = self.names.ward_descriptions
         try:  # parsed once for the agents of a container (the same bytes)
-            name, desc = rc.shared_description(data, topic, self.config.params.inputs)
+            name, desc = shared_description(data, topic, self.config.params.inputs)
         except ConfigError as exc:
             self._warn(f"{exc.source}: {exc.field}", f"ignoring description: {exc}")
             return

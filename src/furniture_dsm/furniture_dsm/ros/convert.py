@@ -26,7 +26,6 @@ dominates at this size); arrays come back as ``(3,)`` float64.
 
 from __future__ import annotations
 
-import functools
 import math
 from typing import NamedTuple, Sequence
 
@@ -55,7 +54,6 @@ __all__ = [
     "body_frame",
     "WARD_DESCRIPTIONS_TOPIC",
     "description_name",
-    "shared_description",
     "agent_topic",
     "agent_of_topic",
     "ns_to_stamp",
@@ -327,11 +325,6 @@ def pose_stamped_msg(pose, stamp_ns: int = 0) -> PoseStamped:
     return msg
 
 
-#: How many parsed messages :func:`shared_description` remembers (the latest descriptions of a ward of
-#: a few hundred bodies).
-SHARED_PARSES = 512
-
-
 class Description(NamedTuple):
     """What an agent description says: ``footprint`` (Shape, m), ``priority`` (> 0), ``law``
     (the control law it runs; empty for a body nobody controls) and ``cmd_vel_gid`` (the GID of
@@ -479,23 +472,3 @@ def tf_msg(stamp_ns: int, names: Sequence[str], poses) -> TFMessage:
         t.transform.rotation = yaw_to_quaternion(float(pose[2]))
         msg.transforms.append(t)
     return msg
-
-
-@functools.lru_cache(maxsize=SHARED_PARSES)
-def shared_description(data: bytes, topic: str, inputs=None) -> tuple[str, Description]:
-    """``(name, Description)`` of a serialized description heard on the shared topic ``topic``
-    (:func:`description_name`, then :func:`description_from_msg` with the source
-    ``topic[name]``), remembered for the same bytes: the agents of a container hear each
-    description once each, and parse it once in all (a container's agents, 100 descriptions each at
-    the start of a ward: 6 % of its time, docs/scale.md). Errors are not remembered.
-
-    Raises
-    ------
-    ConfigError
-        As :func:`decode` and :func:`description_from_msg`; its ``source`` is ``topic`` or ``topic[name]``.
-    """
-    def parse(m):
-        name = description_name(m, topic)
-        return name, description_from_msg(m, name, f"{topic}[{name}]", inputs)
-
-    return decode(data, "description", AgentDescription, topic, parse)

@@ -20,6 +20,7 @@ by :meth:`PeerInbox.drain_descriptions` at every answer and every discovery peri
 
 from __future__ import annotations
 
+import functools
 from collections import deque
 from typing import Callable, Optional
 
@@ -27,7 +28,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.type_description_service import START_TYPE_DESCRIPTION_SERVICE_PARAM
 
-from .convert import WARD_DESCRIPTIONS_TOPIC
+from . import convert as rc
+from .convert import WARD_DESCRIPTIONS_TOPIC, Description
 from .identity import IdentifiedSubscription
 from .names import WardNames
 from .ward_state import WARD_STATE_TOPIC
@@ -35,10 +37,12 @@ from furniture_msgs.msg import AgentDescription, WardState
 
 from .qos import ODOM_SUBSCRIPTION_QOS, WARD_DESCRIPTIONS_DEPTH, WARD_DESCRIPTIONS_SUBSCRIPTION_QOS
 
-__all__ = ["PeerInbox", "INBOX_NODE"]
+__all__ = ["PeerInbox", "INBOX_NODE", "shared_description", "SHARED_PARSES"]
 
 #: The inbox node's name, in the agent's namespace.
 INBOX_NODE = "agent_inbox"
+#: How many parsed descriptions :func:`shared_description` remembers (the latest of a ward of a few hundred bodies).
+SHARED_PARSES = 512
 
 
 class _SharedInbox:
@@ -149,3 +153,25 @@ class PeerInbox:
 
 def _never(_data, _gid) -> None:  # pragma: no cover - the inbox node is never spun
     raise RuntimeError("the inbox node must not be spun: call PeerInbox.drain")
+
+
+@functools.lru_cache(maxsize=SHARED_PARSES)
+def shared_description(data: bytes, topic: str, inputs=None) -> tuple[str, Description]:
+    """``(name, Description)`` of a serialized description heard on the shared topic ``topic``
+    (:func:`~furniture_dsm.ros.convert.description_name`, then
+    :func:`~furniture_dsm.ros.convert.description_from_msg` with the source
+    ``topic[name]``), remembered for the same bytes: the agents of a container hear each
+    description once each, and parse it once in all (a container's agents, 100 descriptions each at
+    the start of a ward: 6 % of its time, docs/scale.md). Errors are not remembered.
+
+    Raises
+    ------
+    ConfigError
+        As :func:`~furniture_dsm.ros.convert.decode` and ``description_from_msg``; its ``source`` is
+        ``topic`` or ``topic[name]``.
+    """
+    def parse(m):
+        name = rc.description_name(m, topic)
+        return name, rc.description_from_msg(m, name, f"{topic}[{name}]", inputs)
+
+    return rc.decode(data, "description", AgentDescription, topic, parse)

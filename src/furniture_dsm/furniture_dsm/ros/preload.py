@@ -225,6 +225,10 @@ def _accept(listener: socket.socket, sel, children: dict) -> bool:
         _run_child(request, fds, listener, list(children.values()) + [conn])
     for fd in fds:
         os.close(fd)
+    try:  # the child sets its own group too; set here as well, before its pid is told, so no one sees it in ours
+        os.setpgid(pid, pid)
+    except OSError:  # it set it first, or already exec'd/exited: either way not ours to set
+        pass
     children[pid] = conn
     try:
         conn.sendall(PID + _INT.pack(pid))
