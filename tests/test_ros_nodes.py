@@ -7,6 +7,8 @@ from pathlib import Path
 import subprocess
 import sys
 
+import time
+
 import numpy as np
 import pytest
 import yaml
@@ -353,6 +355,31 @@ def test_realtime_command_older_than_timeout_counts_as_zero(ros, tmp_path):
     assert ros.spin_until(lambda: odoms[-1][0] > t_moving + 0.6e9, 5.0)
     assert np.all(odoms[-1][2] == 0.0)  # the stale command was dropped
     assert sim.run.stats["bed1"].missed > 0
+
+
+def test_realtime_steps_apply_the_commands_that_arrived_before_them(ros, tmp_path):
+    """A command waiting in the simulator's queue when a step comes is taken before the step, not after
+    the executor gets to it (a late simulator stepped several times on old commands: docs/scale.md)."""
+    scenario = _write_scenario(tmp_path / "s.yaml", [dict(name="bed1", **BED, start=[0.0, 0.0, 0.0],
+                                                          goal=[10.0, 0.0, 0.0])])
+    sim = ros.add(SimNode(context=ros.context, parameter_overrides=[
+        Parameter("scenario", value=str(scenario)), Parameter("mode", value="realtime"),
+        Parameter("startup_timeout_s", value=20.0)]))
+    probe = ros.node("bed1_fake")
+    desc = Describer(probe, "bed1")
+    cmd = probe.create_publisher(Twist, "/bed1/cmd_vel", COMMAND_QOS)
+    desc.publish(rc.description_msg("bed1", sim.config.scenario.agent("bed1").footprint, 1.0,
+                                    cmd_vel_gid=publisher_gid(cmd)))
+    probe.create_subscription(Odometry, "/bed1/odom", lambda m: None, STATE_QOS)
+    probe.create_subscription(WardState, "/ward/state", lambda m: None, STATE_QOS)
+    assert ros.spin_until(lambda: sim.started_s is not None, 20.0), sim.not_ready()
+    assert ros.spin_until(lambda: cmd.get_subscription_count() > 0, 10.0)
+    commands = sim.run.stats["bed1"].commands
+    cmd.publish(rc.twist_msg([0.4, 0.0, 0.1]))
+    time.sleep(0.5)  # delivered to the simulator's subscription while nobody spins
+    assert sim._take_commands() == 1 and sim.run.stats["bed1"].commands == commands + 1
+    np.testing.assert_array_equal(sim.run._cmd["bed1"][0], [0.4, 0.0, 0.1])
+    assert sim._take_commands() == 0
 
 
 def test_sim_node_finds_a_scenario_by_name(ros, repo_root):

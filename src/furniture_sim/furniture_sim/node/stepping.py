@@ -110,7 +110,23 @@ class SimStepping:
         now = time.monotonic()
         self._tick_times.append(now)
         if self.done is None:
+            self._take_commands()
             self._advance(now)
+
+    def _take_commands(self) -> int:
+        """Realtime: take every command that has arrived before stepping (returns how many).
+
+        The executor hands the simulator its commands one callback at a time, behind the ticks: a
+        simulator that falls behind (200 beds on 2 cores) stepped several times on the commands of
+        states long past while the new ones waited in its queue, and a bed turned for half a second
+        on one answer (docs/scale.md, "An overlap at 200 beds"). Taken here, a command that arrived
+        before the step is the one the step applies."""
+        taken = 0
+        for sub in list(self._cmd_subs.values()):
+            for data, gid, _ in sub.take_data():
+                sub.callback(data, gid)
+                taken += 1
+        return taken
 
     def _on_cmd(self, name: str, data: bytes, gid: bytes) -> None:
         topic = self.names.agent_topic(name, "cmd_vel")
