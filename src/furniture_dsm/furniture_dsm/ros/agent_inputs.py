@@ -149,12 +149,10 @@ class AgentInputs:
         if ward.names is not self._ward_names_seen:  # a ward's names tuple is shared from tick to tick
             self._ward_names_seen = ward.names
             names = frozenset(ward.names)
-        else:
-            names = self._ward_names
-        if names != self._ward_names:
-            self._ward_names = names
-            for other in sorted(set(self.peers.names()) | (names - {self.agent_name})):
-                self._expect_states(other)
+            if names != self._ward_names:
+                self._ward_names = names
+                for other in sorted(set(self.peers.names()) | (names - {self.agent_name})):
+                    self._expect_states(other)
         if verdict == REBOUND:  # the states of the old publisher go: the new one's are taken whatever their stamps
             for name in ward.names:
                 self.peers.clear_state(name)

@@ -77,13 +77,14 @@ class AgentWalls:
                                f"(publisher {gid_text(gid)})")
         return True
 
-    def _retry_walls(self) -> None:
+    def _retry_walls(self, per_scan: bool = True) -> None:
         """Look again at a walls message held for its publisher's name, and ask the graph again whether
-        the state source publishes walls (every discovery period)."""
+        the state source publishes walls (every discovery period; ``per_scan``: as at the topic list's last
+        scan, else now)."""
         if self._walls_held is not None:
             self._take_walls(*self._walls_held)
         if not self._walls_taken:
-            self._walls_expected = self._state_source_has_walls(per_scan=True)
+            self._walls_expected = self._state_source_has_walls(per_scan)
 
     def _state_source_has_walls(self, per_scan: bool = False) -> bool:
         return self.config.state_source in self.graph.publisher_nodes(self.names.topic(WALLS_TOPIC), per_scan)
@@ -106,7 +107,5 @@ class AgentWalls:
         if self._walls_live_until_s is None:
             self._walls_live_until_s = now + self.config.discovery_period_s
         if now <= self._walls_live_until_s:
-            if self._walls_held is not None:
-                self._take_walls(*self._walls_held)
-            self._walls_expected = not self._walls_taken and self._state_source_has_walls()
+            self._retry_walls(per_scan=False)
         return self._walls_expected and not self._walls_taken

@@ -25,7 +25,8 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = ["LITTLE_ENDIAN_CDR", "OdometryFields", "WardStateFields", "is_plain_little_endian", "odometry_fields",
-           "twist_cdr", "twist_from_cdr", "ward_state_fields", "OdometryWriter", "tf_cdr"]
+           "twist_cdr", "twist_from_cdr", "ward_state_fields", "OdometryWriter", "tf_cdr", "CdrPiece",
+           "ENCAPSULATION", "U32", "stamp_cdr"]
 
 #: Encapsulation of little-endian plain CDR.
 LITTLE_ENDIAN_CDR = b"\x00\x01"
@@ -97,15 +98,50 @@ def _string(text: str, offset: int) -> tuple[bytes, int]:
     return b"\x00" * pad + _U32.pack(len(raw)) + raw, _align(offset, 4) + 4 + len(raw)
 
 
-_ENCAPSULATION = LITTLE_ENDIAN_CDR + b"\x00\x00"
+#: The 4-byte header of little-endian plain CDR (the encapsulation, then two unused bytes).
+ENCAPSULATION = LITTLE_ENDIAN_CDR + b"\x00\x00"
+#: A CDR uint32 (a sequence's or string's length).
+U32 = _U32
 _STAMP = struct.Struct("<iI")
 #: An Odometry's numbers from the pose on: position, orientation, the pose covariance (zero), the twist
 #: (linear, angular) and its covariance (zero).
 _ODOM_NUMBERS = struct.Struct(f"<7d{_COVARIANCE_BYTES}x6d{_COVARIANCE_BYTES}x")
 
 
-def _stamp(stamp_ns: int) -> bytes:
+def stamp_cdr(stamp_ns: int) -> bytes:
+    """A ``builtin_interfaces/Time`` (sec int32, nanosec uint32) of integer nanoseconds, as CDR."""
     return _STAMP.pack(stamp_ns // NS_PER_S, stamp_ns % NS_PER_S)
+
+
+_PAD = bytes(8)
+
+
+class CdrPiece:
+    """Little-endian plain CDR of fixed fields, written from an ``offset`` (from after the encapsulation
+    header, as CDR aligns) that is known modulo 8 where it is placed: ``put`` packs numbers at their
+    alignment, ``string`` a string; ``bytes()`` the piece."""
+
+    def __init__(self, offset: int = 0):
+        self.parts: list = []
+        self.n = offset
+
+    def pad(self, size: int) -> None:
+        pad = -self.n % size
+        self.parts.append(_PAD[:pad])
+        self.n += pad
+
+    def put(self, fmt: str, *values, align: int = 4) -> None:
+        self.pad(align)
+        data = struct.pack("<" + fmt, *values)
+        self.parts.append(data)
+        self.n += len(data)
+
+    def string(self, text: str) -> None:
+        data, self.n = _string(text, self.n)
+        self.parts.append(data)
+
+    def bytes(self) -> bytes:
+        return b"".join(self.parts)
 
 
 class OdometryWriter:
@@ -115,7 +151,6 @@ class OdometryWriter:
 
     def __init__(self, frame_id: str, child_frame_ids):
         self.child_frame_ids = tuple(child_frame_ids)
-        self.names: tuple = ()  # whose bodies they are (the caller's)
         frame, p = _string(frame_id, _STAMP.size)
         self._tails = []
         for child in child_frame_ids:
@@ -125,7 +160,7 @@ class OdometryWriter:
     def __call__(self, stamp_ns: int, pose, twist_map) -> list:
         """One message per body: ``pose`` (N, 3) [x, y, yaw] in the frame, ``twist_map`` (N, 3) [vx, vy,
         omega] in the frame, written rotated into the body frame (REP 105), as ``odometry_msg`` does."""
-        head = _ENCAPSULATION + _stamp(int(stamp_ns))
+        head = ENCAPSULATION + stamp_cdr(int(stamp_ns))
         pack, cos, sin = _ODOM_NUMBERS.pack, math.cos, math.sin
         out = []
         for tail, (x, y, yaw), (vx, vy, w) in zip(self._tails, np.asarray(pose, float).tolist(),
@@ -144,8 +179,8 @@ _TRANSFORM = struct.Struct("<7d")
 def tf_cdr(stamp_ns: int, frame_id: str, child_frame_ids, pose) -> bytes:
     """A serialized ``tf2_msgs/TFMessage`` of ``frame_id -> child_frame_ids[i]`` at ``pose`` (N, 3) [x, y,
     yaw]: what :func:`furniture_dsm.ros.convert.tf_msg` builds, as bytes."""
-    stamp = _stamp(int(stamp_ns))
-    parts = [_ENCAPSULATION, _U32.pack(len(child_frame_ids))]
+    stamp = stamp_cdr(int(stamp_ns))
+    parts = [ENCAPSULATION, _U32.pack(len(child_frame_ids))]
     p = 4
     sin, cos = math.sin, math.cos
     for child, (x, y, yaw) in zip(child_frame_ids, np.asarray(pose, float).tolist()):

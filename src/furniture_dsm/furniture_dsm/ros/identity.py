@@ -199,12 +199,22 @@ class IdentifiedSubscription(Waitable):
         return out
 
     async def execute(self, taken_data) -> None:
+        self._deliver(taken_data)
+
+    def _deliver(self, taken_data) -> None:
         if self.source_time:
             for data, gid, source_ns in taken_data:
                 self.callback(data, gid, source_ns)
         else:
             for data, gid, _ in taken_data:
                 self.callback(data, gid)
+
+    def deliver_waiting(self) -> int:
+        """Take every waiting message and call the callback with each now, as the executor would; returns
+        how many (for a node that must act on what arrived before it goes on, not after)."""
+        taken = self.take_data()
+        self._deliver(taken)
+        return len(taken)
 
     # -- the rest ------------------------------------------------------------------------------
 

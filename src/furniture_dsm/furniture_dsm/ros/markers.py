@@ -19,6 +19,7 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..law import Shape
+from .cdr import ENCAPSULATION, U32, CdrPiece, stamp_cdr
 from .convert import MAP_FRAME, ns_to_stamp
 
 __all__ = ["SceneMarkers", "scene_markers", "MARKERS_PER_AGENT", "TAB10", "PATH_MIN_STEP_M", "PATH_MAX_POINTS"]
@@ -107,58 +108,26 @@ def _path_step(path: list, x: float, y: float) -> list:
     return path
 
 
-_U32 = struct.Struct("<I")
-_ENCAPSULATION = b"\x00\x01\x00\x00"  # little-endian plain CDR
-_STAMP = struct.Struct("<iI")
 _POSE_SCALE = struct.Struct("<10d")
 _ZEROS = bytes(8)
-
-
-class _CdrPiece:
-    """Little-endian plain CDR of a marker's fixed fields, written from an offset that is 0 modulo 4 (the
-    pieces are placed only where that holds)."""
-
-    def __init__(self):
-        self.parts: list = []
-        self.n = 0
-
-    def pad(self, size: int) -> None:
-        pad = -self.n % size
-        self.parts.append(_ZEROS[:pad])
-        self.n += pad
-
-    def put(self, fmt: str, *values, align: int = 4) -> None:
-        self.pad(align)
-        data = struct.pack("<" + fmt, *values)
-        self.parts.append(data)
-        self.n += len(data)
-
-    def string(self, text: str) -> None:
-        raw = text.encode("utf-8") + b"\x00"
-        self.put("I", len(raw))
-        self.parts.append(raw)
-        self.n += len(raw)
-
-    def bytes(self) -> bytes:
-        return b"".join(self.parts)
 
 
 def _marker_pieces(m: Marker) -> tuple[bytes, bytes, bytes]:
     """A marker's fixed bytes: after its stamp (frame_id, ns, id, type, action), after its pose and scale
     (color, lifetime, frame_locked) and after its points (the rest: empty colours, texture, UV
     coordinates and mesh file, its text)."""
-    head = _CdrPiece()
+    head = CdrPiece()
     head.string(m.header.frame_id)
     head.string(m.ns)
     head.put("iii", m.id, m.type, m.action)
-    middle = _CdrPiece()  # starts 8-aligned, after 10 float64
+    middle = CdrPiece()  # starts 8-aligned, after 10 float64
     c = m.color
     middle.put("4f", c.r, c.g, c.b, c.a)
     middle.put("iI", m.lifetime.sec, m.lifetime.nanosec)
     middle.put("B", bool(m.frame_locked), align=1)
     if len(m.colors) or len(m.uv_coordinates) or len(m.texture.data) or len(m.mesh_file.data):
         raise ValueError("a scene marker has no colours, texture, UV coordinates or mesh data")
-    tail = _CdrPiece()
+    tail = CdrPiece()
     tail.put("I", 0)  # colors
     tail.string(m.texture_resource)
     tail.put("iI", m.texture.header.stamp.sec, m.texture.header.stamp.nanosec)
@@ -223,8 +192,8 @@ class SceneMarkers:
         pieces, goal_points, paths = self._cdr
         poses = np.asarray(poses, float)
         goals = np.asarray(goals, float)
-        stamp = _STAMP.pack(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
-        out = [_ENCAPSULATION, _U32.pack(len(pieces))]
+        stamp = stamp_cdr(int(stamp_ns))
+        out = [ENCAPSULATION, U32.pack(len(pieces))]
         off = 4  # from after the encapsulation header, as CDR aligns
         markers = self.array.markers
         for i in range(len(self.names)):
@@ -254,7 +223,7 @@ class SceneMarkers:
                 off += pad3 + 24 * count + len(tail)
                 out += [_ZEROS[:pad0], stamp, head, _ZEROS[:pad1],
                         _POSE_SCALE.pack(x, y, p.z, q.x, q.y, q.z, q.w, sc.x, sc.y, sc.z), middle, _ZEROS[:pad2],
-                        _U32.pack(count), _ZEROS[:pad3], pts.tobytes() if count else b"", tail]
+                        U32.pack(count), _ZEROS[:pad3], pts.tobytes() if count else b"", tail]
         return b"".join(out)
 
     def update(self, poses, goals, stamp_ns: int) -> MarkerArray:

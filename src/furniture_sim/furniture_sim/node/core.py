@@ -196,6 +196,8 @@ class SimRun:
         self.stopped_by: Optional[str] = None
         self.stats = {n: ReplyStats() for n in self.controlled}
         self.limits = limits or CommandLimits(params.limits.max_linear_speed, params.limits.max_angular_speed)
+        # a command is policed for speed when it arrives, for acceleration at the step (made once, not per command)
+        self._speed_only = dataclasses.replace(self.limits, max_linear_acceleration=0.0, max_angular_acceleration=0.0)
         self._cmd: dict[str, tuple[np.ndarray, float]] = {}
         self._operator: dict[str, tuple[np.ndarray, float]] = {}
         self._answered: set[str] = set()
@@ -237,15 +239,6 @@ class SimRun:
 
     # -- commands ----------------------------------------------------------------------------
 
-    def _speed_limits(self) -> CommandLimits:
-        """``limits`` without the acceleration limits: a command is policed for speed when it arrives, for
-        acceleration at the step (made once per limits, not per command: N per step)."""
-        cached = getattr(self, "_speed_only", None)
-        if cached is None or cached[0] is not self.limits:
-            cached = self._speed_only = (self.limits, dataclasses.replace(
-                self.limits, max_linear_acceleration=0.0, max_angular_acceleration=0.0))
-        return cached[1]
-
     def receive(self, name: str, twist_body, now_s: float) -> bool:
         """A command from agent ``name`` (body frame [vx, vy, omega]).
 
@@ -256,7 +249,7 @@ class SimRun:
         if st is None:
             return False
         st.commands += 1
-        no_acc = self._speed_limits()
+        no_acc = self._speed_only
         twist, non_finite, clipped, _ = limit_command(twist_body, np.zeros(3), no_acc, self.sim.scenario.dt)
         st.non_finite += non_finite
         st.clipped_speed += clipped
@@ -276,7 +269,7 @@ class SimRun:
         if st is None:
             return
         st.operator += 1
-        no_acc = self._speed_limits()
+        no_acc = self._speed_only
         twist, non_finite, clipped, _ = limit_command(twist_body, np.zeros(3), no_acc, self.sim.scenario.dt)
         st.non_finite += non_finite
         st.clipped_speed += clipped

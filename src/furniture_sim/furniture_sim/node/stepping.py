@@ -10,6 +10,7 @@ reads the state the node sets up); :class:`~furniture_sim.node.core.SimRun` deci
 from __future__ import annotations
 
 import time
+from typing import Optional
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, Twist
@@ -31,6 +32,9 @@ class SimStepping:
     """The simulator's states out and commands in (a mixin of :class:`~furniture_sim.node.sim_node.SimNode`;
     see the module docstring)."""
 
+    #: (the run's names, their odometries' writer), laid out at the first step of those names.
+    _odom_writer: Optional[tuple] = None
+
     def _publish_state(self) -> None:
         stamp, pose, twist = self.run.state()
         # the ward state first: an agent answers once it has its own state and its neighbours' of that
@@ -44,7 +48,8 @@ class SimStepping:
             self.published["ward_state"] += 1
         # serialize first, then publish in a tight loop: the spread of these publications adds to every
         # agent's latency
-        odoms = self._odometry_writer(names)(stamp, pose, twist)  # bytes, as rc.odometry_msg serialized
+        writer = self._odometry_writer(names)
+        odoms = writer(stamp, pose, twist)  # bytes, as rc.odometry_msg serialized
         self._state_odoms = odoms
         sent_s = {}
         for name, data in zip(self.run.names, odoms):
@@ -64,7 +69,7 @@ class SimStepping:
             self._markers_pub.publish(markers)
             self.published["markers"] += 1
             self._record(self.names.topic(MARKERS_TOPIC), markers, stamp)
-        tf = tf_cdr(stamp, rc.MAP_FRAME, self._odometry_writer(names).child_frame_ids, pose)  # as rc.tf_msg
+        tf = tf_cdr(stamp, rc.MAP_FRAME, writer.child_frame_ids, pose)  # as rc.tf_msg
         self._tf_pub.publish(tf)
         self.published["tf"] += 1
         self._record(self.names.topic(TF_TOPIC), tf, stamp)
@@ -72,11 +77,10 @@ class SimStepping:
 
     def _odometry_writer(self, names) -> OdometryWriter:
         """The odometries' writer of these bodies (``map`` -> ``<name>/base_link``), laid out once per run's names."""
-        writer = getattr(self, "_odom_writer", None)
-        if writer is None or writer.names != tuple(names):
-            writer = self._odom_writer = OdometryWriter(rc.MAP_FRAME, [rc.body_frame(n) for n in names])
-            writer.names = tuple(names)
-        return writer
+        names = tuple(names)
+        if self._odom_writer is None or self._odom_writer[0] != names:
+            self._odom_writer = (names, OdometryWriter(rc.MAP_FRAME, [rc.body_frame(n) for n in names]))
+        return self._odom_writer[1]
 
     def _advance(self, now_s: float) -> None:
         reason = self.run.step(now_s)
@@ -121,12 +125,7 @@ class SimStepping:
         states long past while the new ones waited in its queue, and a bed turned for half a second
         on one answer (docs/scale.md, "An overlap at 200 beds"). Taken here, a command that arrived
         before the step is the one the step applies."""
-        taken = 0
-        for sub in list(self._cmd_subs.values()):
-            for data, gid, _ in sub.take_data():
-                sub.callback(data, gid)
-                taken += 1
-        return taken
+        return sum(sub.deliver_waiting() for sub in list(self._cmd_subs.values()))
 
     def _on_cmd(self, name: str, data: bytes, gid: bytes) -> None:
         topic = self.names.agent_topic(name, "cmd_vel")
