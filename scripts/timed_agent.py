@@ -41,6 +41,7 @@ TIMED = (
     ("furniture_dsm.ros.agent_node", None, "decide", "snapshot and limits (decide)"),
     ("furniture_dsm.ros.agent_answer", None, "decide", "snapshot and limits (decide)"),  # since the split
     ("furniture_dsm.agent.decision", None, "compute_twists", "control law (compute_twists)"),
+    ("furniture_dsm.agent.decision", None, "_decision_kernel", "control law, compiled path (snapshot, law, limits)"),
     ("furniture_dsm.ros.convert", None, "odometry_checked_cdr", "odometry parsing and checks"),
     ("furniture_dsm.ros.peers", "PeerInbox", "drain", "ward state (the neighbours' states)"),
     ("furniture_dsm.ros.peers", "PeerInbox", "take_all", "peer odometry callbacks"),

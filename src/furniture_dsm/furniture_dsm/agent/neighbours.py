@@ -101,7 +101,7 @@ class PeerTable:
         self.rewinds: dict[str, int] = {}
         self._symmetric = symmetric_rectangles
         #: (names, slots, footprints snapshot) of the complete peers, in name order; None: to rebuild
-        self._static: Optional[tuple[list, np.ndarray, Bodies]] = None
+        self._static: Optional[tuple[tuple, np.ndarray, Bodies]] = None
         self._priorities_changed = False
         self.stale_after_s = float(stale_after_s)
         self.stale_speed_m_s = float(stale_speed_m_s)
@@ -354,14 +354,13 @@ class PeerTable:
         """(len(names),) int64: the stamp of each named peer's latest state (ns)."""
         return self._stamp[np.fromiter((self._peers[n].slot for n in names), np.intp, len(names))].copy()
 
-    def bodies(self, stamp_ns: Optional[int] = None) -> tuple[list[str], Bodies]:
-        """``(names, Bodies)`` of the complete peers, in name order.
-
-        ``stamp_ns``: the time of the snapshot (the agent's own state); peers older than
-        ``stale_after_s`` at that time are stale (see the class docstring). None: no staleness.
-        """
+    def complete(self) -> tuple[tuple[str, ...], np.ndarray, Bodies]:
+        """``(names, slots, footprints)`` of the complete peers, in name order: their rows (slots) in
+        :meth:`states` and their footprints and priorities as a snapshot at the origin, at rest
+        (rebuilt only when the set of complete peers or a footprint changed, the priorities replaced
+        when one changed). Read-only: shared by every snapshot until then."""
         if self._static is None:  # the set of complete peers or a footprint/priority changed since
-            names = sorted(n for n, p in self._peers.items() if p.complete)
+            names = tuple(sorted(n for n, p in self._peers.items() if p.complete))
             peers = [self._peers[n] for n in names]
             static = Bodies.from_shapes([p.footprint for p in peers], np.zeros((len(peers), 3)),
                                         priority=[p.priority for p in peers], symmetric_rectangles=self._symmetric)
@@ -373,7 +372,20 @@ class PeerTable:
             static = static.replace(priority=[self._peers[n].priority for n in names])
             self._static = (names, slots, static)
             self._priorities_changed = False
-        names, slots, static = self._static
+        return self._static
+
+    def states(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(stamp_ns, pose, twist)``: every slot's latest state, (S,) int64 ns, (S, 3) and (S, 3) map
+        frame; rows of :meth:`complete`'s slots. The table's own arrays: read them, never write."""
+        return self._stamp, self._pose, self._twist
+
+    def bodies(self, stamp_ns: Optional[int] = None) -> tuple[list[str], Bodies]:
+        """``(names, Bodies)`` of the complete peers, in name order.
+
+        ``stamp_ns``: the time of the snapshot (the agent's own state); peers older than
+        ``stale_after_s`` at that time are stale (see the class docstring). None: no staleness.
+        """
+        names, slots, static = self.complete()
         names = list(names)
         self.stale = {}
         if not names:

@@ -74,7 +74,7 @@ class AgentAnswering:
             decision = decide(self.config, self._pose, goal, self.peers, self._own, stamp, horizon, predicted,
                               self.walls)
             twist = decision.twist_body
-            if decision.command.bad_input[0]:  # never a silent stop: every door checks the same bounds first
+            if decision.bad_input:  # never a silent stop: every door checks the same bounds first
                 self.stats["bad_input"] += 1
                 self._say("bad input", "stopped by the law's input check: a neighbour's state or description is "
                                        f"outside params.inputs (neighbours: {', '.join(decision.neighbours)})")
@@ -98,11 +98,11 @@ class AgentAnswering:
         if self._retry is not None:
             self._retry.cancel()
         self.health.answered(None if arrival_s is None else now - arrival_s,
-                             emergency_stop=decision is not None and bool(decision.command.emergency_stop[0]),
+                             emergency_stop=decision is not None and decision.emergency_stop,
                              error=decision is None, neighbours=() if decision is None else decision.neighbours,
                              state_age_s=age, compensated=compensated,
                              too_late=decision is not None and decision.too_late,
-                             bad_input=decision is not None and bool(decision.command.bad_input[0]))
+                             bad_input=decision is not None and decision.bad_input)
         self.stats["answers"] += 1
         if self.peers.stale:
             self.stats["stale_answers"] += 1

@@ -65,7 +65,7 @@ from ..agent.responder import Responder
 from ..agent.throttle import WarningThrottle
 from ..errors import ConfigError
 from ..scenario import NAME_PATTERN
-from ..law.controller import warm_up
+from ..agent.decision import warm_up
 from ..sources import Claimants, SourceTable
 from . import convert as rc
 from . import parameters

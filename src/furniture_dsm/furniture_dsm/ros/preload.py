@@ -50,7 +50,7 @@ def preload() -> None:
     """Import what the agents run and load every kernel (what each fork then skips)."""
     for module in ALLOWED_MODULES:
         importlib.import_module(module)
-    from ..law.controller import warm_up
+    from ..agent.decision import warm_up
 
     warm_up()
 
