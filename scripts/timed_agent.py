@@ -45,6 +45,15 @@ TIMED = (
     ("furniture_dsm.ros.convert", None, "odometry_checked_cdr", "odometry parsing and checks"),
     ("furniture_dsm.ros.peers", "PeerInbox", "drain", "ward state (the neighbours' states)"),
     ("furniture_dsm.ros.peers", "PeerInbox", "take_all", "peer odometry callbacks"),
+    # the answering's parts (each its own row, out of "answering")
+    ("furniture_dsm.ros.agent_node", "AgentNode", "_ready_to_answer", "answering: ready (responder, walls)"),
+    ("furniture_dsm.ros.agent_node", "AgentNode", "_drain_descriptions", "answering: descriptions drained"),
+    ("furniture_dsm.agent.health", "AgentHealth", "answered", "answering: health"),
+    ("furniture_dsm.agent.progress", "UrgencyTracker", "update", "answering: urgency"),
+    ("furniture_dsm.agent.operator", "OperatorInput", "goal", "answering: operator's goal"),
+    ("furniture_dsm.agent.latency", "CommandHistory", "sent", "answering: command history"),
+    ("furniture_dsm.agent.responder", "Responder", "answered", "answering: responder"),
+    ("rclpy.publisher", "Publisher", "get_subscription_count", "answering: subscription count"),
 )
 PUBLISH_CATEGORY = "publishing: {}"
 

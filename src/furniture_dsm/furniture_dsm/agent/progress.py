@@ -38,10 +38,15 @@ class UrgencyTracker:
         """A new goal: no progress measured yet."""
         self.state = initial_progress(1)
         self._last_stamp_ns: Optional[int] = None
+        self._priority = self._effective()
 
     @property
     def priority(self) -> float:
-        """The effective priority from the current state."""
+        """The effective priority from the current state (computed when the state changes: every
+        answer asks for it)."""
+        return self._priority
+
+    def _effective(self) -> float:
         if not self.enabled:
             return self.base
         return float(effective_priority([self.base], self.state, self.params.urgency)[0])
@@ -60,3 +65,4 @@ class UrgencyTracker:
         dt = 0.0 if self._last_stamp_ns is None else max(0.0, (stamp_ns - self._last_stamp_ns) / NS_PER_S)
         self._last_stamp_ns = int(stamp_ns)
         self.state = observe(self.state, pose, goal, [self.converged(pose, goal)], dt, self.params.urgency)
+        self._priority = self._effective()
