@@ -240,7 +240,8 @@ def decide_general(config: AgentConfig, pose, goal, peers: PeerTable, own: Optio
 
 
 def warm_up() -> None:
-    """The law's kernels (:func:`~furniture_dsm.law.controller.warm_up`) and :func:`decide`'s, compiled
+    """The law's kernels (:func:`~furniture_dsm.law.controller.warm_up`), :func:`decide`'s and the neighbour
+    table's, compiled
     (cold cache) or loaded (warm), so that a node's first control period is not the one that pays."""
     from ..law import Rectangle
     from ..law.walls import Wall
@@ -251,6 +252,14 @@ def warm_up() -> None:
     peers = PeerTable()
     peers.describe("other", Rectangle(2.0, 1.0, 0.9), 1.0)
     peers.observe("other", 0, [3.0, 0.5, 1.0], [0.1, 0.0, 0.0])
+    for writeable in (False, True):  # a ward state's arrays are read-only (shared by a container's agents)
+        ward = (np.zeros(2, np.int64), np.zeros((2, 3)), np.zeros((2, 3)))
+        for a in ward:
+            a.flags.writeable = writeable
+        peers.observe_ward(("other", "warm"), *ward, exclude="warm")
+    peers.observe("other", 0, [3.0, 0.5, 1.0], [0.1, 0.0, 0.0])
+    peers.any_lagging(1, None)
+    peers.any_lagging(1, 0)
     own = own_bodies(config, np.zeros(3))
     room = [Wall(((-6.0, -4.0), (6.0, -4.0), (6.0, 4.0), (-6.0, 4.0), (-6.0, -4.0)), 0.2, 0.9)]
     for walls in (None, room):

@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..law import Bodies, Shape
+from ..law.jit import njit
 from .config import NS_PER_S
 
 __all__ = ["Peer", "PeerTable"]
@@ -70,6 +71,61 @@ class Peer:
     def complete(self) -> bool:
         """Both a description and a state: usable as an obstacle."""
         return self.footprint is not None and bool(self._table._has[self.slot])
+
+
+@njit
+def _observe_rows(rows, slots, stamps_in, pose_in, twist_in, has, seen, stamp, pose, twist, rewind_after_s, rewound):
+    """:meth:`PeerTable.observe_ward`'s update, in one compiled call: for each ``rows[i]`` of the ward
+    state (``stamps_in`` (M,) ns, ``pose_in``, ``twist_in`` (M, 3)), :meth:`PeerTable.observe`'s rule
+    on table slot ``slots[i]`` (arrays written in place). Returns ``(taken, older, n_rewound, fresh)``:
+    states recorded, older ones kept out, rewound ones (their rows in ``rewound[:n_rewound]``) and
+    whether a slot got its first state."""
+    taken = older = n_rewound = 0
+    fresh = False
+    for i in range(rows.shape[0]):
+        r, s = rows[i], slots[i]
+        t = stamps_in[r]
+        if has[s] and t < stamp[s]:
+            if (stamp[s] - t) / NS_PER_S <= rewind_after_s:
+                older += 1
+                continue
+            rewound[n_rewound] = r
+            n_rewound += 1
+        if not has[s]:
+            fresh = True
+        has[s] = seen[s] = True
+        stamp[s] = t
+        for k in range(3):
+            pose[s, k] = pose_in[r, k]
+            twist[s, k] = twist_in[r, k]
+        taken += 1
+    return taken, older, n_rewound, fresh
+
+
+@njit
+def _lagging_slots(has, stamp, described, sends, seen, used, stamp_ns, has_since, since_ns, wait_for_descriptions, out):
+    """:meth:`PeerTable.lagging`'s rule on every slot: writes the lagging slots to ``out``, returns how many.
+
+    A used slot lags behind ``stamp_ns`` if it is not current (no state of that stamp or later) while
+    waited for (it has a state, sends states or was seen): a described peer always, an undescribed one
+    that sends states only with ``wait_for_descriptions``; with ``since_ns`` (``has_since``), only a
+    described peer with a state that was current at ``since_ns``."""
+    n = 0
+    for s in range(has.shape[0]):
+        if not used[s]:
+            continue
+        current = has[s] and stamp[s] >= stamp_ns
+        waited = has[s] or sends[s] or seen[s]
+        if has_since:
+            lag = described[s] and waited and not current and has[s] and stamp[s] >= since_ns
+        elif described[s]:
+            lag = waited and not current
+        else:
+            lag = wait_for_descriptions and sends[s]
+        if lag:
+            out[n] = s
+            n += 1
+    return n
 
 
 class PeerTable:
@@ -245,25 +301,17 @@ class PeerTable:
         rows, slots = self._ward_rows(names, exclude)
         if len(slots) == 0:
             return 0, 0
-        stamps = np.asarray(stamps_ns, np.int64)[rows]
-        known = self._has[slots]
-        old = self._stamp[slots]
-        older = known & (stamps < old)
-        rewound = older & ((old - stamps) / NS_PER_S > self.rewind_after_s)
-        take = ~older | rewound
-        for i in np.flatnonzero(rewound).tolist():
-            name = names[int(rows[i])]
+        rewound = np.empty(len(rows), np.intp)
+        taken, older, n_rewound, fresh = _observe_rows(
+            rows, slots, np.asarray(stamps_ns, np.int64), np.asarray(pose, float), np.asarray(twist_map, float),
+            self._has, self._seen, self._stamp, self._pose, self._twist, self.rewind_after_s, rewound)
+        for i in rewound[:n_rewound].tolist():
+            name = names[i]
             self.rewinds[name] = self.rewinds.get(name, 0) + 1
-        if not take.all():
-            rows, slots, stamps = rows[take], slots[take], stamps[take]
-        if not self._has[slots].all():
+        if fresh:
             self._static = None
-        self._has[slots] = self._seen[slots] = True
-        self._stamp[slots] = stamps
-        self._pose[slots] = np.asarray(pose, float)[rows]
-        self._twist[slots] = np.asarray(twist_map, float)[rows]
         self._lag_dirty = True
-        return len(slots), int(np.count_nonzero(older & ~rewound))
+        return taken, older
 
     def _ward_rows(self, names: Sequence[str], exclude: str) -> tuple[np.ndarray, np.ndarray]:
         """The rows of ``names`` that are described peers (not ``exclude``), and their slots; remembered
@@ -312,16 +360,12 @@ class PeerTable:
         return True
 
     def _lag_mask(self, stamp_ns: int, since_ns: Optional[int]) -> set:
-        """The peers lagging behind ``stamp_ns`` (see :meth:`lagging`), from the arrays."""
-        has, stamp, described = self._has, self._stamp, self._described
-        current = has & (stamp >= stamp_ns)
-        waited = has | self._sends | self._seen
-        if since_ns is None:
-            lag = np.where(described, waited & ~current, self.wait_for_descriptions & self._sends)
-        else:
-            lag = described & waited & ~current & has & (stamp >= since_ns)
-        lag &= self._used
-        return {self._slot_names[i] for i in np.flatnonzero(lag).tolist()}
+        """The peers lagging behind ``stamp_ns`` (see :meth:`lagging`), from the arrays (:func:`_lagging_slots`)."""
+        out = np.empty(len(self._has), np.intp)
+        n = _lagging_slots(self._has, self._stamp, self._described, self._sends, self._seen, self._used,
+                           int(stamp_ns), since_ns is not None, 0 if since_ns is None else int(since_ns),
+                           self.wait_for_descriptions, out)
+        return {self._slot_names[i] for i in out[:n].tolist()}
 
     def any_lagging(self, stamp_ns: int, since_ns: Optional[int] = None) -> bool:
         """``bool(lagging(stamp_ns, since_ns))``; the answer is kept until a state, description or
