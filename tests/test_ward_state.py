@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+import time
 
 import numpy as np
 import pytest
@@ -266,3 +267,49 @@ def test_a_containers_agents_parse_one_ward_state_and_one_description_once():
         with pytest.raises(ConfigError) as err:
             shared_description(bad_desc, topic, INPUTS)
         assert err.value.source == "/ward/descriptions[bed1]" and err.value.field == "priority"
+
+
+def test_a_containers_agents_take_the_descriptions_once_per_period(ros, monkeypatch):
+    """The agents of a container read the descriptions at every answer, within milliseconds of each other:
+    the inbox takes them from the middleware at most every DESCRIPTIONS_TAKE_PERIOD_S (an empty take costs
+    15-40 us), and every agent still reads every description, at the latest one period later."""
+    import furniture_dsm.ros.peers as peers
+    from furniture_dsm.law import Rectangle
+    from furniture_dsm.ros import convert as rc
+    from furniture_dsm.ros.qos import ward_descriptions_qos
+    from furniture_msgs.msg import AgentDescription
+
+    clock = [1000.0]
+    monkeypatch.setattr(peers, "_monotonic", lambda: clock[0])
+    node = ros.node("probe")
+    a, b = peers.PeerInbox("/bed1", node.context), peers.PeerInbox("/bed2", node.context)
+    sub = a._shared.subs["descriptions"]
+    takes, taken = [], sub.take_data
+    monkeypatch.setattr(sub, "take_data", lambda: takes.append(1) or taken())
+    read = {"a": [], "b": []}
+    pub = node.create_publisher(AgentDescription, "/ward/descriptions", ward_descriptions_qos())
+    assert ros.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)
+    pub.publish(rc.description_msg("bed9", Rectangle(2.0, 1.0, 0.9), 1.0))
+
+    def drain_both():
+        a.drain_descriptions(lambda data, gid: read["a"].append(data))
+        b.drain_descriptions(lambda data, gid: read["b"].append(data))
+
+    periods = 0
+    deadline = time.monotonic() + 10.0
+    while not read["a"] and time.monotonic() < deadline:
+        clock[0] += 2 * peers.DESCRIPTIONS_TAKE_PERIOD_S  # one take per period, for both agents
+        periods += 1
+        drain_both()
+        time.sleep(0.01)
+    assert len(read["a"]) == 1 and read["b"] == read["a"]  # the second agent read it from the inbox's log
+    assert len(takes) == periods  # not one take per agent
+    pub.publish(rc.description_msg("bed9", Rectangle(2.0, 1.0, 0.9), 5.0))
+    time.sleep(0.2)
+    drain_both()  # within the period: nothing taken, the new description waits
+    assert len(read["a"]) == 1 and len(takes) == periods
+    clock[0] += 2 * peers.DESCRIPTIONS_TAKE_PERIOD_S
+    drain_both()
+    assert len(read["a"]) == len(read["b"]) == 2 and len(takes) == periods + 1
+    a.destroy()
+    b.destroy()

@@ -15,12 +15,14 @@ from its state source alone (:mod:`furniture_dsm.sources`).
 The neighbours' descriptions (latched, rarely changing) come on one topic,
 ``/ward/descriptions`` (:data:`~furniture_dsm.ros.convert.WARD_DESCRIPTIONS_TOPIC`: one subscription
 instead of N - 1, which at 100 beds took 15 s of discovery, docs/scale.md), held here too and read
-by :meth:`PeerInbox.drain_descriptions` at every answer and every discovery period.
+by :meth:`PeerInbox.drain_descriptions` at every answer and every discovery period (taken from the
+middleware at most every :data:`DESCRIPTIONS_TAKE_PERIOD_S` for a container's agents).
 """
 
 from __future__ import annotations
 
 import functools
+import time
 from collections import deque
 from typing import Callable, Optional
 
@@ -43,6 +45,11 @@ __all__ = ["PeerInbox", "INBOX_NODE", "shared_description", "SHARED_PARSES"]
 INBOX_NODE = "agent_inbox"
 #: How many parsed descriptions :func:`shared_description` remembers (the latest of a ward of a few hundred bodies).
 SHARED_PARSES = 512
+#: The descriptions are taken from the middleware at most this often (s) for a container's agents: each
+#: agent reads them at every answer, the ten of a container within a few milliseconds of each other,
+#: and an empty take costs 15-40 us (docs/scale.md); a description waits at most this long more.
+DESCRIPTIONS_TAKE_PERIOD_S = 0.005
+_monotonic = time.monotonic  # the inbox's clock (a test steps its own)
 
 
 class _SharedInbox:
@@ -69,6 +76,7 @@ class _SharedInbox:
         self.log: dict = {_WARD: deque(), _DESCRIPTIONS: deque()}  # (data, gid), the oldest first
         self.first = {_WARD: 0, _DESCRIPTIONS: 0}  # sequence number of log[kind][0]
         self.cursors: dict = {}  # user -> {kind: the sequence number it reads next}
+        self.taken_s = -float("inf")  # when the descriptions were last taken from the middleware
 
     def join(self, user) -> None:
         end = self.first[_WARD] + len(self.log[_WARD])
@@ -77,8 +85,12 @@ class _SharedInbox:
     def read(self, user, kind: str, handle: Callable[[bytes, bytes], object]) -> int:
         """``handle(data, gid)`` for every message of ``kind`` that ``user`` has not read, oldest first."""
         log = self.log[kind]
-        for data, gid, _ in self.subs[kind].take_data():
-            log.append((data, gid))
+        now = _monotonic()
+        if kind == _WARD or now - self.taken_s >= DESCRIPTIONS_TAKE_PERIOD_S:
+            if kind == _DESCRIPTIONS:
+                self.taken_s = now
+            for data, gid, _ in self.subs[kind].take_data():
+                log.append((data, gid))
         end = self.first[kind] + len(log)
         cursor = max(self.cursors[user][kind], self.first[kind])
         waiting = [log[i - self.first[kind]] for i in range(cursor, end)]
