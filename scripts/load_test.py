@@ -60,6 +60,7 @@ import threading
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import yaml
@@ -347,6 +348,19 @@ def _progress(text: str) -> None:
     print(f"[{time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
 
 
+def keep_overlapping(row: dict, run_dir: Path, keep_in: Optional[Path]) -> Optional[Path]:
+    """A run whose footprints overlapped is a safety failure to analyse: its directory (bag, logs,
+    trajectory) is moved out of the table's work directory into ``keep_in`` (None: the work directory
+    is kept anyway, ``--keep``) so that it outlives the table; returns where it is (None: no overlap)."""
+    if not row.get("overlap") or not run_dir.is_dir():
+        return None
+    if keep_in is None:
+        return run_dir
+    target = Path(tempfile.mkdtemp(prefix=f"furniture_overlap_n{row['n']}_k{row['per_process']}_", dir=keep_in))
+    shutil.move(str(run_dir), str(target / run_dir.name))
+    return target / run_dir.name
+
+
 def table_row(n: int, per_process: int, rate: float, run_timeout_s: float, work: Path) -> dict:
     """One run of the ward of ``n`` beds with ``per_process`` agents per process at ``rate`` Hz."""
     from furniture_dsm.law import load_params
@@ -486,8 +500,13 @@ def table_main() -> int:
     rows = []
     try:
         for i, (n, k, rate) in enumerate(runs):
-            repeats = [table_row(n, k, rate, args.run_timeout, work / f"run{i}_n{n}_k{k}_{j}")
-                       for j in range(max(1, args.repeat))]
+            repeats = []
+            for j in range(max(1, args.repeat)):
+                run_dir = work / f"run{i}_n{n}_k{k}_{j}"
+                repeats.append(table_row(n, k, rate, args.run_timeout, run_dir))
+                kept = keep_overlapping(repeats[-1], run_dir, None if args.keep else Path(tempfile.gettempdir()))
+                if kept is not None:
+                    _progress(f"N={n} K={k}: footprints overlapped: the run's bag, logs and trajectory kept in {kept}")
             rows.append(median_row(repeats))
             _progress(f"N={n} K={k}: median of {len(repeats)}: {_row_text(rows[-1])}")
             if args.json:
