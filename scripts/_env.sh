@@ -147,10 +147,11 @@ _furniture_env_install() {
         _furniture_env_pip "$venv" install -q --no-deps --no-build-isolation --use-pep517 \
             -e "$repo_root/src/furniture_dsm" -e "$repo_root/src/furniture_sim" || return 1
     fi
-    # the control-law and decision kernels compiled into their cache once (so that processes started together,
-    # ten agent nodes, load them instead of each compiling them), while colcon builds the interface
-    # packages (furniture_msgs, the tf2_msgs stand-in) into the venv: the two overlap on two cores
-    "$venv/bin/python" -m furniture_dsm.agent &
+    # the control-law kernels, then the agent's decision kernels, compiled into their cache once (so
+    # that processes started together, ten agent nodes, load them instead of each compiling them), while
+    # colcon builds the interface packages (furniture_msgs, the tf2_msgs stand-in) into the venv: the two
+    # overlap on two cores
+    { "$venv/bin/python" -m furniture_dsm.law && "$venv/bin/python" -m furniture_dsm.agent; } &
     kernels=$!
     "$venv/bin/python" "$repo_root/scripts/build_interfaces.py" "$venv" || rc=1
     wait "$kernels" || rc=1

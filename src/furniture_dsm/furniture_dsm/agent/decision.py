@@ -12,16 +12,15 @@ Every control period takes the common path, one compiled call (:func:`_decision_
 snapshot written into the table's packed rows, the law, the body frame and the limits) when no
 neighbour is stale, no latency is compensated and no sensing range is set; otherwise the general
 path (:func:`decide_general`), the same steps one numpy call at a time. Both give the same command
-to the last bit (tests/test_agent_core.py).
+to the last bit (tests/test_decision.py).
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple, Optional
 
 import numpy as np
-
-import math
 
 from ..law import Bodies, Command, advance_poses, clip_twist, compute_twists, law_of, map_to_body_twist
 from ..law.controller import _packed_params, agent_twist, warm_up as warm_law
@@ -241,8 +240,8 @@ def decide_general(config: AgentConfig, pose, goal, peers: PeerTable, own: Optio
 
 def warm_up() -> None:
     """The law's kernels (:func:`~furniture_dsm.law.controller.warm_up`), :func:`decide`'s and the neighbour
-    table's, compiled
-    (cold cache) or loaded (warm), so that a node's first control period is not the one that pays."""
+    table's, compiled (cold cache) or loaded (warm), so that a node's first control period is not the one
+    that pays."""
     from ..law import Rectangle
     from ..law.walls import Wall
     from .config import agent_config
@@ -251,13 +250,12 @@ def warm_up() -> None:
     config = agent_config({"name": "warm", "goal": [4.0, 0.0, 0.0]})
     peers = PeerTable()
     peers.describe("other", Rectangle(2.0, 1.0, 0.9), 1.0)
-    peers.observe("other", 0, [3.0, 0.5, 1.0], [0.1, 0.0, 0.0])
     for writeable in (False, True):  # a ward state's arrays are read-only (shared by a container's agents)
         ward = (np.zeros(2, np.int64), np.zeros((2, 3)), np.zeros((2, 3)))
         for a in ward:
             a.flags.writeable = writeable
         peers.observe_ward(("other", "warm"), *ward, exclude="warm")
-    peers.observe("other", 0, [3.0, 0.5, 1.0], [0.1, 0.0, 0.0])
+    peers.observe("other", 0, [3.0, 0.5, 1.0], [0.1, 0.0, 0.0])  # beside the agent, not on it
     peers.any_lagging(1, None)
     peers.any_lagging(1, 0)
     own = own_bodies(config, np.zeros(3))

@@ -85,10 +85,7 @@ class _SharedInbox:
     def read(self, user, kind: str, handle: Callable[[bytes, bytes], object]) -> int:
         """``handle(data, gid)`` for every message of ``kind`` that ``user`` has not read, oldest first."""
         log = self.log[kind]
-        now = _monotonic()
-        if kind == _WARD or now - self.taken_s >= DESCRIPTIONS_TAKE_PERIOD_S:
-            if kind == _DESCRIPTIONS:
-                self.taken_s = now
+        if kind == _WARD or self._descriptions_due():
             for data, gid, _ in self.subs[kind].take_data():
                 log.append((data, gid))
         end = self.first[kind] + len(log)
@@ -104,6 +101,15 @@ class _SharedInbox:
         for data, gid in waiting:
             handle(data, gid)
         return len(waiting)
+
+    def _descriptions_due(self) -> bool:
+        """The descriptions may be taken from the middleware now (:data:`DESCRIPTIONS_TAKE_PERIOD_S`
+        since the last take); if so, this is the take."""
+        now = _monotonic()
+        if now - self.taken_s < DESCRIPTIONS_TAKE_PERIOD_S:
+            return False
+        self.taken_s = now
+        return True
 
     def leave(self, user) -> bool:
         """``user`` is gone; True (and the node destroyed) when it was the last."""
