@@ -28,7 +28,7 @@ shape = st.one_of(st.builds(lambda r, m: Circle(r, m), st.floats(0.1, 0.6), st.f
                   st.builds(lambda a, b, m: Rectangle(max(a, b), min(a, b), m), st.floats(0.4, 2.5),
                             st.floats(0.3, 1.2), st.floats(0.0, 0.9)))
 peer = st.tuples(shape, st.floats(0.1, 100.0), st.tuples(finite, finite, finite), st.tuples(finite, finite, finite),
-                 st.integers(0, 400))  # footprint, priority, pose, twist, age (ms)
+                 st.integers(-100, 400))  # footprint, priority, pose, twist, age (ms; < 0: newer than the own state)
 
 
 def _table(peers, stamp_ns, stale_after_s=0.2):
@@ -47,29 +47,45 @@ def _same(a, b):
     assert a.too_late == b.too_late
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(peers=st.lists(peer, max_size=6), own=shape, pose=st.tuples(finite, finite, finite),
        goal=st.tuples(finite, finite, finite), law=st.sampled_from(LAWS), walls=st.booleans(),
-       stamped=st.booleans())
-def test_the_compiled_decision_is_the_general_one(peers, own, pose, goal, law, walls, stamped):
-    """Random tables (stale neighbours included), footprints, laws, with and without walls."""
+       stamped=st.booleans(), horizon=st.one_of(st.just(0.0), st.floats(0.0, 0.3), st.floats(0.1, 0.25)),
+       predicted=st.one_of(st.none(), st.tuples(finite, finite, finite)), stale_after=st.sampled_from([0.2, 10.0]))
+def test_the_compiled_decision_is_the_general_one(peers, own, pose, goal, law, walls, stamped, horizon, predicted,
+                                                  stale_after):
+    """Random tables (stale neighbours included), footprints, laws, with and without walls, in time,
+    late (latency compensated, from a predicted own pose or not) and too late."""
+    _both_paths(peers, own, pose, goal, law, walls, 5 * NS if stamped else None, horizon, predicted, stale_after)
+
+
+@settings(max_examples=100, deadline=None)
+@given(peers=st.lists(peer, min_size=1, max_size=6), own=shape, pose=st.tuples(finite, finite, finite),
+       goal=st.tuples(finite, finite, finite), law=st.sampled_from(LAWS), walls=st.booleans(),
+       horizon=st.floats(0.1, 0.25), predicted=st.one_of(st.none(), st.tuples(finite, finite, finite)))
+def test_a_compensated_decision_is_the_general_one(peers, own, pose, goal, law, walls, horizon, predicted):
+    """Every neighbour moved to the moment the command takes effect (predict), in the kernel as in numpy."""
+    _both_paths(peers, own, pose, goal, law, walls, 5 * NS, horizon, predicted, 10.0)
+
+
+def _both_paths(peers, own, pose, goal, law, walls, stamp, horizon, predicted, stale_after):
     values = {"name": "me", "law": law, "margin": own.margin, "goal": list(goal)}
     values.update({"shape": "circle", "radius": own.radius} if isinstance(own, Circle)
                   else {"shape": "rectangle", "length": own.length, "width": own.width})
     cfg = agent_config(values, load_params())
-    stamp = 5 * NS if stamped else None
     body = own_bodies(cfg, pose)
     args = (cfg, np.array(pose), np.array(goal))
-    fast_table, general_table = _table(peers, 5 * NS), _table(peers, 5 * NS)
-    fast = decide(*args, fast_table, body, stamp, 0.0, walls=ROOM if walls else None)
-    general = decide_general(*args, general_table, body, stamp, 0.0, walls=ROOM if walls else None)
+    fast_table, general_table = _table(peers, 5 * NS, stale_after), _table(peers, 5 * NS, stale_after)
+    late = (stamp, horizon, None if predicted is None else np.array(predicted))
+    fast = decide(*args, fast_table, body, *late, walls=ROOM if walls else None)
+    general = decide_general(*args, general_table, body, *late, walls=ROOM if walls else None)
     _same(fast, general)
     assert fast_table.stale == general_table.stale
 
 
 def test_the_common_path_is_one_compiled_call(monkeypatch):
-    """In time, no stale neighbour: decide never reaches the general path; a stale one, a sensing
-    range, a compensated latency or a state too late do."""
+    """In time or compensated, no stale neighbour: decide never reaches the general path; a stale one,
+    a sensing range or a state too late do."""
     cfg = agent_config({"name": "me", "goal": [4.0, 0.0, 0.0]})
     own = own_bodies(cfg, np.zeros(3))
     calls = []
@@ -81,13 +97,15 @@ def test_the_common_path_is_one_compiled_call(monkeypatch):
     stale = _table([(Rectangle(2.0, 1.0, 0.9), 1.0, (2.5, 1.2, 0.3), (0.1, 0.0, 0.0), 300)], 5 * NS)
     decide(cfg, np.zeros(3), cfg.goal, stale, own, 5 * NS, 0.05)
     assert calls == [1] and set(stale.stale) == {"p00"}
-    decide(cfg, np.zeros(3), cfg.goal, fresh, own, 5 * NS, 0.15)  # compensated (> latency_threshold_s)
+    assert decision.latency_compensated(cfg, 5 * NS, 0.15)  # > latency_threshold_s
+    decide(cfg, np.zeros(3), cfg.goal, fresh, own, 5 * NS, 0.15, np.array([0.1, 0.0, 0.0]))
+    assert calls == [1]
     decide(cfg, np.zeros(3), cfg.goal, fresh, own, 5 * NS, 0.5)  # too late (> max_latency_s)
-    assert len(calls) == 3
+    assert len(calls) == 2
     ranged = agent_config({"name": "me", "goal": [4.0, 0.0, 0.0]},
                           dataclasses.replace(load_params(), perception=PerceptionParams(range_m=3.0)))
     decide(ranged, np.zeros(3), ranged.goal, fresh, own_bodies(ranged, np.zeros(3)), 5 * NS, 0.05)
-    assert len(calls) == 4
+    assert len(calls) == 3
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, 1e9])

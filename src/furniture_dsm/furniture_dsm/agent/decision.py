@@ -9,10 +9,10 @@ Realtime, a late state is decided for the moment the command takes effect
 with zero (docs/latency.md).
 
 Every control period takes the common path, one compiled call (:func:`_decision_kernel`: the
-snapshot written into the table's packed rows, the law, the body frame and the limits) when no
-neighbour is stale, no latency is compensated and no sensing range is set; otherwise the general
-path (:func:`decide_general`), the same steps one numpy call at a time. Both give the same command
-to the last bit (tests/test_decision.py).
+snapshot written into the table's packed rows, moved to the moment the command takes effect when
+latency is compensated, the law, the body frame and the limits) when no neighbour is stale and no
+sensing range is set; otherwise the general path (:func:`decide_general`), the same steps one numpy
+call at a time. Both give the same command to the last bit (tests/test_decision.py).
 """
 
 from __future__ import annotations
@@ -24,9 +24,10 @@ import numpy as np
 
 from ..law import Bodies, Command, advance_poses, clip_twist, compute_twists, law_of, map_to_body_twist
 from ..law.controller import _packed_params, agent_twist, warm_up as warm_law
+from ..law.frames import wrap
 from ..law.jit import njit
 from ..law.kinematics import clip_kernel
-from ..law.layout import VX, X, Y, YAW
+from ..law.layout import MARGIN, VX, X, Y, YAW
 from ..law.route import route_aims
 from ..law.walls import pack_walls
 from .config import NS_PER_S, AgentConfig
@@ -107,30 +108,39 @@ def decide(config: AgentConfig, pose, goal, peers: PeerTable, own: Optional[Bodi
            stamp_ns: Optional[int] = None, horizon_s: float = 0.0, predicted_pose=None, walls=None) -> Decision:
     """The agent's command from its pose, goal and neighbours (parameters: :func:`decide_general`).
 
-    One compiled call (:func:`_decision_kernel`) on the common path: the state answered in time
-    (no latency compensated, not too late), no neighbour stale, no sensing range. Otherwise, or if
-    the kernel finds a stale neighbour, :func:`decide_general`: the same command either way.
+    One compiled call (:func:`_decision_kernel`) on the common path: the state not too late (a
+    compensated latency included: :func:`predict` in the kernel), no neighbour stale, no sensing
+    range. Otherwise, or if the kernel finds a stale neighbour, :func:`decide_general`: the same
+    command either way.
     """
-    if own is None or too_late(config, horizon_s) or latency_compensated(config, stamp_ns, horizon_s):
+    if own is None or too_late(config, horizon_s):
         return decide_general(config, pose, goal, peers, own, stamp_ns, horizon_s, predicted_pose, walls)
     law = _law_inputs(config, walls)
     if law is None:  # a sensing range: the general path's in_range
         return decide_general(config, pose, goal, peers, own, stamp_ns, horizon_s, predicted_pose, walls)
     names, slots, static = peers.complete()
     stamps, poses, twists = peers.states()
-    pose = np.asarray(pose, float)
+    compensate = latency_compensated(config, stamp_ns, horizon_s)
+    target_ns = 0.0
+    at = pose
+    if compensate:  # predict's horizon, the same float
+        target_ns = stamp_ns + min(max(float(horizon_s), 0.0), config.max_latency_s) * NS_PER_S
+        if predicted_pose is not None:
+            at = predicted_pose
+    at = np.asarray(at, float)
     goal = np.asarray(goal, float)
     packed_walls, routing, prm, flags, max_linear, max_angular = law
     if len(packed_walls):  # law.route, as compute_twists does
-        aims = route_aims(packed_walls, pose.reshape(1, 3), goal.reshape(1, 3), routing)
+        aims = route_aims(packed_walls, at.reshape(1, 3), goal.reshape(1, 3), routing)
         aim = goal if aims is None else aims[0]
     else:
         aim = goal
     out = np.empty(6)  # the law's twist (map frame), then the command (body frame)
     status, stop, active, min_gamma, bad = _decision_kernel(
         -1 if stamp_ns is None else stamp_ns, stamp_ns is not None, peers.stale_after_s, stamps, poses, twists,
-        slots, static.packed, own.packed, pose, goal, aim, packed_walls.segments, packed_walls.start, prm, flags,
-        max_linear, max_angular, out)
+        slots, static.packed, own.packed, at, goal, aim, packed_walls.segments, packed_walls.start, prm, flags,
+        max_linear, max_angular, compensate, target_ns, float(config.max_latency_s),
+        float(config.latency_margin_speed_m_s), out)
     if status != 0:  # a stale neighbour: its margin grows (PeerTable.bodies), the general path
         return decide_general(config, pose, goal, peers, own, stamp_ns, horizon_s, predicted_pose, walls)
     peers.stale = {}
@@ -162,17 +172,20 @@ def _law_inputs(config: AgentConfig, walls):
 
 @njit
 def _decision_kernel(stamp_ns, check_stale, stale_after_s, stamps, poses, twists, slots, static, own, pose, goal, aim,
-                     segments, wall_start, prm, flags, max_linear, max_angular, out):
+                     segments, wall_start, prm, flags, max_linear, max_angular, compensate, target_ns, max_latency_s,
+                     margin_speed, out):
     """:func:`decide_general`'s steps in one call, for a snapshot without stale neighbours.
 
     ``stamps``, ``poses``, ``twists``: the table's states ((S,) ns, (S, 3), (S, 3), map frame),
     ``slots`` (M,) the complete peers' rows, ``static`` (M, F) their packed footprints
-    (:meth:`PeerTable.complete`), ``own`` (1, F') the agent's packed body, ``pose`` and ``goal`` (3,),
-    ``aim`` (>= 2,) the attractor's point, ``flags`` the law's stages (Law.flags). Writes ``out[:3]``,
-    the law's twist (map frame, :func:`~furniture_dsm.law.controller.agent_twist`), and ``out[3:]``,
-    the command in the body frame within the limits (zero if not finite). Returns ``(status, stop,
-    safety_active, min_gamma, bad_input)``; status 1: a neighbour is stale at ``stamp_ns``
-    (``check_stale``), nothing written.
+    (:meth:`PeerTable.complete`), ``own`` (1, F') the agent's packed body, ``pose`` (3,) where the
+    agent decides (predicted if compensated) and ``goal`` (3,), ``aim`` (>= 2,) the attractor's
+    point, ``flags`` the law's stages (Law.flags). ``compensate``: every neighbour moved to
+    ``target_ns`` (float ns) as :func:`predict` does (its horizon within ``max_latency_s``, its margin
+    grown by ``margin_speed`` times it). Writes ``out[:3]``, the law's twist (map frame,
+    :func:`~furniture_dsm.law.controller.agent_twist`), and ``out[3:]``, the command in the body
+    frame within the limits (zero if not finite). Returns ``(status, stop, safety_active, min_gamma,
+    bad_input)``; status 1: a neighbour is stale at ``stamp_ns`` (``check_stale``), nothing written.
     """
     m = slots.shape[0]
     if check_stale:
@@ -184,6 +197,12 @@ def _decision_kernel(stamp_ns, check_stale, stale_after_s, stamps, poses, twists
         for k in range(3):
             obstacles[j, X + k] = poses[slots[j], k]
             obstacles[j, VX + k] = twists[slots[j], k]
+        if compensate:  # predict: advance_poses (the simulator's step) and the grown margin
+            h = min(max((target_ns - stamps[slots[j]]) / NS_PER_S, 0.0), max_latency_s)
+            for k in range(3):
+                obstacles[j, X + k] = poses[slots[j], k] + twists[slots[j], k] * h
+            obstacles[j, YAW] = wrap(obstacles[j, YAW])
+            obstacles[j, MARGIN] = obstacles[j, MARGIN] + margin_speed * h
     me = own[0].copy()
     me[X], me[Y], me[YAW] = pose[0], pose[1], pose[2]
     twist = out[:3]
