@@ -76,7 +76,7 @@ def test_command_history_integrates_the_commands_in_effect():
     np.testing.assert_allclose(q, [0.5 * math.cos(0.5), 0.5 * math.sin(0.5), 0.5])
     # old commands are forgotten, except the one in effect at the window's start
     hist.sent(3 * NS, [0.0, 0.0, 0.0])
-    assert len(hist._sent) == 2
+    assert len(hist) == 2
     hist.reset()
     np.testing.assert_array_equal(hist.predict([1.0, 2.0, 0.0], 0, NS), [1.0, 2.0, 0.0])
 
@@ -94,6 +94,34 @@ def test_one_straight_command_is_the_simulator_step_over_the_same_time(vx, vy, y
     got = hist.predict(pose, 0, int(span_s * NS), rate)
     want = advance_poses(pose[None], body_to_map_twist([vx, vy, 0.0], yaw)[None], span_s * rate)[0]
     np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 400), st.floats(-1, 1), st.floats(-1, 1), st.floats(-2, 2)), min_size=1,
+                max_size=40),
+       st.floats(-math.pi, math.pi), st.integers(-100, 500), st.integers(0, 600), st.floats(0.0, 1.0),
+       st.floats(0.05, 2.0))
+def test_the_compiled_prediction_is_the_simulator_steps_of_each_command(sent, yaw, from_ms, span_ms, rate, keep_s):
+    """Any history (commands at any times, forgotten past keep_s), any interval: the compiled
+    prediction is advance_poses of each command in effect, rotated to the yaw reached."""
+    hist = CommandHistory(keep_s=keep_s)
+    kept: list = []
+    t = 0
+    for gap_ms, vx, vy, w in sent:
+        t += gap_ms * NS // 1000
+        hist.sent(t, [vx, vy, w])
+        kept.append((t, np.array([vx, vy, w])))
+        while len(kept) > 1 and kept[1][0] <= t - hist.keep_ns:
+            kept.pop(0)
+    assert len(hist) == len(kept)
+    from_ns, to_ns = from_ms * NS // 1000, (from_ms + span_ms) * NS // 1000
+    want = np.array([[1.0, -2.0, yaw]])
+    for k, (start, twist) in enumerate(kept):
+        end = min(kept[k + 1][0] if k + 1 < len(kept) else to_ns, to_ns)
+        start = max(start, from_ns)
+        if end > start:
+            want = advance_poses(want, body_to_map_twist(twist, want[0, 2]).reshape(1, 3), (end - start) / NS * rate)
+    np.testing.assert_allclose(hist.predict([1.0, -2.0, yaw], from_ns, to_ns, rate), want[0], rtol=0, atol=1e-12)
 
 
 # -- the decision ------------------------------------------------------------------------------

@@ -31,6 +31,7 @@ from ..law.layout import MARGIN, VX, X, Y, YAW
 from ..law.route import route_aims
 from ..law.walls import pack_walls
 from .config import NS_PER_S, AgentConfig
+from .latency import CommandHistory
 from .neighbours import PeerTable
 
 __all__ = ["Decision", "own_bodies", "predict", "latency_compensated", "too_late", "decide", "decide_general",
@@ -258,9 +259,9 @@ def decide_general(config: AgentConfig, pose, goal, peers: PeerTable, own: Optio
 
 
 def warm_up() -> None:
-    """The law's kernels (:func:`~furniture_dsm.law.controller.warm_up`), :func:`decide`'s and the neighbour
-    table's, compiled (cold cache) or loaded (warm), so that a node's first control period is not the one
-    that pays."""
+    """The law's kernels (:func:`~furniture_dsm.law.controller.warm_up`), :func:`decide`'s, the neighbour
+    table's and the command history's, compiled (cold cache) or loaded (warm), so that a node's first
+    control period is not the one that pays."""
     from ..law import Rectangle
     from ..law.walls import Wall
     from .config import agent_config
@@ -278,6 +279,9 @@ def warm_up() -> None:
     peers.any_lagging(1, None)
     peers.any_lagging(1, 0)
     own = own_bodies(config, np.zeros(3))
+    history = CommandHistory(1.0)
+    history.sent(0, np.zeros(3))
+    history.predict(np.zeros(3), 0, 1)
     room = [Wall(((-6.0, -4.0), (6.0, -4.0), (6.0, 4.0), (-6.0, 4.0), (-6.0, -4.0)), 0.2, 0.9)]
     for walls in (None, room):
         decide(config, np.zeros(3), config.goal, peers, own, 0, 0.0, walls=walls)

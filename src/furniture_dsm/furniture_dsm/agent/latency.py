@@ -15,7 +15,8 @@ from typing import Optional
 
 import numpy as np
 
-from ..law import advance_poses, body_to_map_twist
+from ..law.frames import wrap
+from ..law.jit import njit
 from .config import NS_PER_S
 
 __all__ = ["LatencyClock", "CommandHistory"]
@@ -65,34 +66,69 @@ class CommandHistory:
     commands it had sent: the last one sent before the publication, then each later one until
     the next (a Smith predictor: the own part of the delay is known exactly, up to the
     simulator's acceleration limit and tick). ``keep_s``: how long a command is remembered.
+    Held in arrays (send times (K,) ns, body twists (K, 3)) that :func:`_predict_kernel` reads:
+    every compensated answer predicts, so the prediction is one compiled call.
     """
 
     def __init__(self, keep_s: float):
         self.keep_ns = int(keep_s * NS_PER_S)
-        self._sent: list[tuple[int, np.ndarray]] = []
+        self._times = np.zeros(16, np.int64)
+        self._twists = np.zeros((16, 3))
+        self._n = 0
+
+    def __len__(self) -> int:
+        """How many commands are remembered."""
+        return self._n
 
     def reset(self) -> None:
-        self._sent = []
+        self._n = 0
 
     def sent(self, now_ns: int, twist_body) -> None:
         """A command ``[vx, vy, omega]`` (body frame) went out at ``now_ns`` (system clock)."""
-        self._sent.append((int(now_ns), np.asarray(twist_body, float)))
+        n = self._n
+        if n == len(self._times):  # a high control rate: room for more
+            self._times = np.concatenate((self._times, np.zeros(n, np.int64)))
+            self._twists = np.concatenate((self._twists, np.zeros((n, 3))))
+        self._times[n] = now_ns
+        self._twists[n] = twist_body
+        n += 1
         # keep the newest one older than the window: it was in effect at the window's start
         cut = now_ns - self.keep_ns
-        while len(self._sent) > 1 and self._sent[1][0] <= cut:
-            self._sent.pop(0)
+        drop = 0
+        while n - drop > 1 and self._times[drop + 1] <= cut:
+            drop += 1
+        if drop:
+            self._times[:n - drop] = self._times[drop:n]
+            self._twists[:n - drop] = self._twists[drop:n]
+            n -= drop
+        self._n = n
 
     def predict(self, pose, from_ns: int, to_ns: int, rate: float = 1.0, max_s: float = math.inf) -> np.ndarray:
         """``pose`` (3,) at ``from_ns`` moved by the commands in effect until ``to_ns`` (s of wall time
         scaled by ``rate``, the simulated-time rate; at most ``max_s`` of it), each rotated to the
-        body's yaw as it turns."""
+        body's yaw as it turns (:func:`_predict_kernel`)."""
         if rate > 0.0 and math.isfinite(max_s):
             to_ns = min(to_ns, from_ns + int(max_s / rate * NS_PER_S))
-        p = np.asarray(pose, float).reshape(1, 3)
-        for k, (t, twist) in enumerate(self._sent):
-            end = self._sent[k + 1][0] if k + 1 < len(self._sent) else to_ns
-            start, end = max(t, from_ns), min(end, to_ns)
-            if end <= start:
-                continue
-            p = advance_poses(p, body_to_map_twist(twist, p[0, 2]).reshape(1, 3), (end - start) / NS_PER_S * rate)
-        return p[0]
+        out = np.array(pose, float).reshape(3)
+        _predict_kernel(self._times, self._twists, self._n, int(from_ns), int(to_ns), float(rate), out)
+        return out
+
+
+@njit
+def _predict_kernel(times, twists, n, from_ns, to_ns, rate, pose):
+    """Move ``pose`` (3,) in place by the first ``n`` commands (``times`` (K,) ns, ``twists`` (K, 3)
+    body frame), each in effect from its time until the next one's (the last until ``to_ns``),
+    clipped to ``[from_ns, to_ns]`` and scaled by ``rate``: each piece one explicit Euler step of
+    :func:`~furniture_dsm.law.advance_poses` with the command rotated to the yaw reached
+    (:func:`~furniture_dsm.law.body_to_map_twist`)."""
+    for k in range(n):
+        end = times[k + 1] if k + 1 < n else to_ns
+        start, end = max(times[k], from_ns), min(end, to_ns)
+        if end <= start:
+            continue
+        h = (end - start) / NS_PER_S * rate
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        vx, vy = c * twists[k, 0] - s * twists[k, 1], s * twists[k, 0] + c * twists[k, 1]
+        pose[0] += vx * h
+        pose[1] += vy * h
+        pose[2] = wrap(pose[2] + twists[k, 2] * h)
