@@ -95,8 +95,9 @@ AGENT_PARAMETERS: tuple[Spec, ...] = (
          "body (own and neighbours) is moved forward with its last twist by the own state's age (now minus its "
          "publication) past its stamp (the own one with the commands it sent meanwhile), and neighbours' margins grow "
          "with that horizon (docs/latency.md; the paper assumes no delay). Lockstep has no delay and never predicts"),
-    Spec("latency_threshold_s", "float", 0.1, "s", "latency compensation starts when the own state is older than this "
-         "(an overloaded machine); below it the agent decides as the paper does", ge=0.0),
+    Spec("latency_threshold_s", "float", 0.05, "s", "latency compensation starts when the own state is older than "
+         "this (a loaded machine; half a period at 10 Hz, where one period late uncompensated cost 0.15 m of "
+         "clearance at 200 beds, docs/scale.md); below it the agent decides as the paper does", ge=0.0),
     Spec("max_latency_s", "float", 0.25, "s", "realtime: an own state older than this when answered is too old to act "
          "on (the commands of an overloaded machine would reach beds that have moved on): the agent commands zero "
          "and says so", gt=0.0),
