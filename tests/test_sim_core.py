@@ -8,7 +8,7 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from furniture_dsm.law import map_to_body_twist
+from furniture_dsm.law import body_to_map_twist, map_to_body_twist
 from furniture_dsm.errors import ConfigError
 from furniture_dsm.law import load_params
 from furniture_dsm.scenario import load_scenario, scenario_from_dict
@@ -216,6 +216,41 @@ def test_limit_command_leaves_commands_within_the_limits_bit_for_bit():
         t[:2] *= 0.999 / max(1.0, np.hypot(t[0], t[1]))
         out, *flags = limit_command(t, t, CommandLimits(1.0, 1.0), 0.05)
         assert not any(flags) and np.array_equal(out, t)
+
+
+THREE = dict(dt=0.05, max_steps=50, agents=[
+    dict(name=f"bed{i}", shape="rectangle", length=2.0, width=1.0, margin=0.9, start=[4.0 * i, 0.0, 0.0],
+         goal=[4.0 * i, 8.0, 0.0]) for i in range(3)])
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(finite, finite, finite), min_size=3, max_size=3),
+       st.lists(st.tuples(st.floats(-3.2, 3.2), st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(-1.0, 1.0)),
+                min_size=3, max_size=3),
+       st.lists(st.booleans(), min_size=3, max_size=3))
+def test_a_steps_commands_are_each_command_rotated_and_policed(commands, states, sent):
+    """The step's one compiled call for every command (SimRun._command_twists) gives what each
+    command alone gives: body_to_map_twist at the body's yaw, then limit_command from the twist the
+    body carries into the step; the acceleration limit counted per agent; no command, no motion."""
+    run = SimRun(scenario_from_dict(THREE), load_params(), lockstep=False, cmd_timeout_s=1.0, limits=LIMITS)
+    run.published(0.0)
+    for i, (yaw, vx, vy, w) in enumerate(states):
+        run.sim.pose[i, 2] = yaw
+        run.sim.twist[i] = (vx, vy, w)
+    for name, command, on in zip(run.controlled, commands, sent):
+        if on:
+            run.receive(name, list(command), 0.0)
+    before = [run.stats[n].clipped_acceleration for n in run.controlled]
+    got = run._command_twists(0.0)
+    for k, name in enumerate(run.controlled):
+        i = run.index[name]
+        if not sent[k]:
+            assert not got[k].any() and run.stats[name].clipped_acceleration == before[k]
+            continue
+        body = run._cmd[name][0]  # as received: speed-policed
+        want, _, _, acc = limit_command(body_to_map_twist(body, run.sim.pose[i, 2]), run.sim.twist[i], LIMITS, 0.05)
+        np.testing.assert_allclose(got[k], want, rtol=0, atol=1e-12)
+        assert run.stats[name].clipped_acceleration == before[k] + acc
 
 
 def test_sim_run_counts_what_it_clips():

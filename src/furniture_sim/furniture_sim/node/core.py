@@ -32,7 +32,8 @@ from typing import Mapping, Optional
 
 import numpy as np
 
-from furniture_dsm.law import Command, Params, body_to_map_twist
+from furniture_dsm.law import Command, Params
+from furniture_dsm.law.jit import njit
 
 from furniture_dsm.scenario import Scenario
 from ..simulator import Simulation, Trajectory, converged_mask
@@ -57,24 +58,62 @@ class CommandLimits:
     max_angular_acceleration: float = 0.0
 
 
-def _braking_segment_point(c: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """The point of the segment from rest (0) to ``v`` closest to ``c`` (2-vectors)."""
-    vv = float(v @ v)
-    if vv == 0.0:
-        return np.zeros_like(v)
-    return v * min(max(float(c @ v) / vv, 0.0), 1.0)
-
-
-def _accelerate(c: np.ndarray, v: np.ndarray, reach: float) -> tuple[np.ndarray, bool]:
-    """``c`` projected onto the velocities reachable from ``v`` in one step: any braking along
-    ``v`` (the segment [0, v]), then a change of at most ``reach`` (a capsule around that segment).
-    Returns ``(velocity, limited)``; ``c`` itself, unchanged, when it is reachable."""
-    p = _braking_segment_point(c, v)
-    d = c - p
-    dist = math.sqrt(float(d @ d))
+@njit
+def _accelerate(cx, cy, vx, vy, reach):
+    """``c`` projected onto the velocities reachable from ``v`` in one step (2-vectors; omega as
+    ``(w, 0)``): any braking along ``v`` (the segment [0, v]: its point closest to ``c``), then a
+    change of at most ``reach`` (a capsule around that segment). Returns ``(x, y, limited)``; ``c``
+    itself, unchanged, when it is reachable."""
+    vv = vx * vx + vy * vy
+    px = py = 0.0
+    if vv != 0.0:
+        s = min(max((cx * vx + cy * vy) / vv, 0.0), 1.0)
+        px, py = vx * s, vy * s
+    dx, dy = cx - px, cy - py
+    dist = math.sqrt(dx * dx + dy * dy)
     if dist <= reach * (1.0 + _LIMIT_SLACK) + 1e-15:
-        return c, False
-    return p + d * (reach / dist), True
+        return cx, cy, False
+    f = reach / dist
+    return px + dx * f, py + dy * f, True
+
+
+@njit
+def _limit_kernel(tx, ty, tw, pvx, pvy, pw, vmax, wmax, linear_reach, angular_reach):
+    """:func:`limit_command` of one command ``t`` from the previous twist ``pv`` (reaches: the
+    acceleration times dt, <= 0 for none). Returns ``(x, y, w, non_finite, clipped_speed,
+    clipped_acceleration)``; ``t`` itself when nothing was clipped."""
+    if not (math.isfinite(tx) and math.isfinite(ty) and math.isfinite(tw)):
+        return 0.0, 0.0, 0.0, True, False, False
+    cx, cy, w = tx, ty, tw
+    clipped_speed = clipped_acc = False
+    speed = math.hypot(cx, cy)
+    if speed > vmax * (1.0 + _LIMIT_SLACK):
+        f = vmax / speed
+        cx, cy = cx * f, cy * f
+        clipped_speed = True
+    if abs(w) > wmax * (1.0 + _LIMIT_SLACK):
+        w = math.copysign(wmax, w)
+        clipped_speed = True
+    if linear_reach > 0.0:
+        cx, cy, limited = _accelerate(cx, cy, pvx, pvy, linear_reach)
+        clipped_acc |= limited
+        speed = math.hypot(cx, cy)
+        if speed > vmax:  # (the capsule reaches a little beyond |previous|; rest is inside it)
+            f = vmax / speed
+            cx, cy = cx * f, cy * f
+    if angular_reach > 0.0:
+        w_new, _, limited = _accelerate(w, 0.0, pw, 0.0, angular_reach)
+        w = min(max(w_new, -wmax), wmax)
+        clipped_acc |= limited
+    if not (clipped_speed or clipped_acc):
+        return tx, ty, tw, False, False, False
+    return cx, cy, w, False, clipped_speed, clipped_acc
+
+
+def _reaches(limits: "CommandLimits", dt: float) -> tuple[float, float]:
+    """How far the velocity vector and omega may change in one step (0: no limit)."""
+    lin, ang = limits.max_linear_acceleration, limits.max_angular_acceleration
+    return (lin * dt if lin > 0.0 else 0.0), (ang * dt if ang > 0.0 else 0.0)
 
 
 def limit_command(twist, previous, limits: CommandLimits, dt: float) -> tuple[np.ndarray, bool, bool, bool]:
@@ -96,36 +135,40 @@ def limit_command(twist, previous, limits: CommandLimits, dt: float) -> tuple[np
     emergency stop (zero) always stops at once. ``omega`` likewise (the interval from rest to the
     previous omega, widened by ``max_angular_acceleration * dt``). Braking is not limited because
     the control law's emergency stop assumes an immediate stop (docs/reliability.md).
-    Commands within the limits come back unchanged, bit for bit.
+    Commands within the limits come back unchanged, bit for bit. One compiled call
+    (:func:`_limit_kernel`), as every step's commands are (:meth:`SimRun._command_twists`).
     """
     t = np.asarray(twist, float)
-    if not np.all(np.isfinite(t)):
-        return np.zeros(3), True, False, False
-    c = t[:2].copy()
-    w = float(t[2])
     prev = np.asarray(previous, float)
-    clipped_speed = clipped_acc = False
-    vmax, wmax = limits.max_linear_speed, limits.max_angular_speed
-    speed = math.hypot(c[0], c[1])
-    if speed > vmax * (1.0 + _LIMIT_SLACK):
-        c *= vmax / speed
-        clipped_speed = True
-    if abs(w) > wmax * (1.0 + _LIMIT_SLACK):
-        w = math.copysign(wmax, w)
-        clipped_speed = True
-    if limits.max_linear_acceleration > 0.0:
-        c, limited = _accelerate(c, prev[:2], limits.max_linear_acceleration * dt)
-        clipped_acc |= limited
-        speed = math.hypot(c[0], c[1])
-        if speed > vmax:  # (the capsule reaches a little beyond |previous|; rest is inside it)
-            c = c * (vmax / speed)
-    if limits.max_angular_acceleration > 0.0:
-        (w_new,), limited = _accelerate(np.array([w]), prev[2:3], limits.max_angular_acceleration * dt)
-        w = min(max(float(w_new), -wmax), wmax)
-        clipped_acc |= limited
+    x, y, w, non_finite, clipped_speed, clipped_acc = _limit_kernel(
+        float(t[0]), float(t[1]), float(t[2]), float(prev[0]), float(prev[1]), float(prev[2]),
+        float(limits.max_linear_speed), float(limits.max_angular_speed), *_reaches(limits, dt))
+    if non_finite:
+        return np.zeros(3), True, False, False
     if not (clipped_speed or clipped_acc):
         return t.copy(), False, False, False
-    return np.array([c[0], c[1], w]), False, clipped_speed, clipped_acc
+    return np.array([x, y, w]), False, clipped_speed, clipped_acc
+
+
+@njit
+def _step_commands(body, bodies, pose, previous, vmax, wmax, linear_reach, angular_reach, limit, out, limited):
+    """The step's commands in the map frame: ``body`` (M, 3) body-frame commands of bodies ``bodies``
+    (M,) (rows of ``pose`` and ``previous``, (N, 3) map frame) rotated to their yaw
+    (:func:`~furniture_dsm.law.body_to_map_twist`) and, with ``limit``, policed for acceleration
+    from the twist each carries into the step (:func:`_limit_kernel`); written to ``out`` (M, 3),
+    ``limited`` (M,) set where the acceleration limit reduced one."""
+    for j in range(body.shape[0]):
+        i = bodies[j]
+        c, s = math.cos(pose[i, 2]), math.sin(pose[i, 2])
+        x = c * body[j, 0] - s * body[j, 1]
+        y = s * body[j, 0] + c * body[j, 1]
+        w = body[j, 2]
+        acc = False
+        if limit:
+            x, y, w, _, _, acc = _limit_kernel(x, y, w, previous[i, 0], previous[i, 1], previous[i, 2], vmax, wmax,
+                                               linear_reach, angular_reach)
+        out[j, 0], out[j, 1], out[j, 2] = x, y, w
+        limited[j] = acc
 
 
 @dataclass
@@ -283,8 +326,10 @@ class SimRun:
         return [n for n in self.controlled if n not in self._answered]
 
     def _command_twists(self, now_s: float) -> np.ndarray:
-        """(n_controlled, 3) map-frame twists of the controlled agents for this step."""
+        """(n_controlled, 3) map-frame twists of the controlled agents for this step (one compiled call
+        for every command: :func:`_step_commands`)."""
         out = np.zeros((len(self.controlled), 3))
+        rows, bodies, commands = [], [], []
         for k, name in enumerate(self.controlled):
             if not self.lockstep and name not in self._answered:
                 self.stats[name].missed += 1
@@ -298,13 +343,22 @@ class SimRun:
             if not self.lockstep and now_s - received_s > self.cmd_timeout_s:
                 self.stats[name].timed_out += 1
                 continue
-            i = self.index[name]
-            twist_map = body_to_map_twist(twist_body, self.sim.pose[i, 2])
-            if self.limits.max_linear_acceleration > 0.0 or self.limits.max_angular_acceleration > 0.0:
-                # in the map frame: the velocity vector the body carries into this step is sim.twist[i]
-                twist_map, _, _, acc = limit_command(twist_map, self.sim.twist[i], self.limits, self.sim.scenario.dt)
-                self.stats[name].clipped_acceleration += acc
-            out[k] = twist_map
+            rows.append(k)
+            bodies.append(self.index[name])
+            commands.append(twist_body)
+        if not rows:
+            return out
+        linear_reach, angular_reach = _reaches(self.limits, self.sim.scenario.dt)
+        # in the map frame: the velocity vector the body carries into this step is sim.twist[i]
+        limit = linear_reach > 0.0 or angular_reach > 0.0
+        moved = np.empty((len(rows), 3))
+        limited = np.zeros(len(rows), np.bool_)
+        _step_commands(np.array(commands, float).reshape(-1, 3), np.array(bodies, np.intp), self.sim.pose,
+                       self.sim.twist, float(self.limits.max_linear_speed), float(self.limits.max_angular_speed),
+                       linear_reach, angular_reach, limit, moved, limited)
+        out[rows] = moved
+        for j in np.flatnonzero(limited).tolist():
+            self.stats[self.controlled[rows[j]]].clipped_acceleration += 1
         return out
 
     # -- stepping ----------------------------------------------------------------------------
