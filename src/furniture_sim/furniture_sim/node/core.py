@@ -38,7 +38,7 @@ from furniture_dsm.law.jit import njit
 from furniture_dsm.scenario import Scenario
 from ..simulator import Simulation, Trajectory, converged_mask
 
-__all__ = ["SimRun", "ReplyStats", "CommandLimits", "limit_command"]
+__all__ = ["SimRun", "ReplyStats", "CommandLimits", "limit_command", "warm_up"]
 
 NS_PER_S = 1_000_000_000
 #: Relative slack before a command counts as beyond a speed limit (rounding of the controller's own
@@ -169,6 +169,16 @@ def _step_commands(body, bodies, pose, previous, vmax, wmax, linear_reach, angul
                                                linear_reach, angular_reach)
         out[j, 0], out[j, 1], out[j, 2] = x, y, w
         limited[j] = acc
+
+
+def warm_up() -> None:
+    """Compile (cold cache) or load the step's command kernels now (:func:`_step_commands`,
+    :func:`limit_command`): the simulator node does it while the agents come up, not on a run's first
+    tick."""
+    limits = CommandLimits(1.0, 1.0, 2.0, 2.0)
+    limit_command(np.ones(3), np.zeros(3), limits, 0.05)
+    _step_commands(np.ones((1, 3)), np.zeros(1, np.intp), np.zeros((1, 3)), np.zeros((1, 3)), 1.0, 1.0, 0.1, 0.1,
+                   True, np.empty((1, 3)), np.zeros(1, np.bool_))
 
 
 @dataclass

@@ -73,7 +73,7 @@ from furniture_dsm.sources import Claimants, SourceTable
 
 from .claims import SimClaims
 from .config import SIM_PARAMETERS, SimConfig, sim_config
-from .core import SimRun
+from .core import SimRun, warm_up as warm_up_commands
 from .health import SimHealth
 from .lifecycle import READY_POLL_S, SimLifecycle
 from .recorder import (CLOCK_TOPIC, MARKERS_TOPIC, PARAMS_TOPIC, SCENARIO_TOPIC, TF_TOPIC, Recorder, params_string,
@@ -153,6 +153,7 @@ class SimNode(SimLifecycle, SimStepping, SimClaims, SimReports, Node):
             + (f"; recording {cfg.bag}" if cfg.bag else ""))
         # the kernels of a step loaded now, while the agents come up, not on the run's first tick
         warm_up_simulation(cfg.params)
+        warm_up_commands()
 
     def _init_state(self, created_s: float) -> None:
         """What the run knows and counts before anything is heard (``created_s``: when the node was made)."""
