@@ -88,10 +88,16 @@ def predict(config: AgentConfig, obstacles: Bodies, obstacle_stamps_ns, stamp_ns
     if len(obstacles) == 0:
         return obstacles
     h_max = config.max_latency_s
-    target_ns = stamp_ns + min(max(float(horizon_s), 0.0), h_max) * NS_PER_S
-    h = np.clip((target_ns - np.asarray(obstacle_stamps_ns, np.int64)) / NS_PER_S, 0.0, h_max)
+    h = np.clip((_target_ns(config, stamp_ns, horizon_s) - np.asarray(obstacle_stamps_ns, np.int64)) / NS_PER_S,
+                0.0, h_max)
     moved = advance_poses(obstacles.pose, obstacles.twist, h)
     return obstacles.replace(pose=moved, margin=obstacles.margin + config.latency_margin_speed_m_s * h)
+
+
+def _target_ns(config: AgentConfig, stamp_ns: int, horizon_s: float) -> float:
+    """The moment (ns, float) :func:`predict` moves the neighbours to: ``horizon_s`` after ``stamp_ns``,
+    the horizon within ``[0, max_latency_s]``."""
+    return stamp_ns + min(max(float(horizon_s), 0.0), config.max_latency_s) * NS_PER_S
 
 
 def latency_compensated(config: AgentConfig, stamp_ns: Optional[int], horizon_s: float) -> bool:
@@ -124,8 +130,8 @@ def decide(config: AgentConfig, pose, goal, peers: PeerTable, own: Optional[Bodi
     compensate = latency_compensated(config, stamp_ns, horizon_s)
     target_ns = 0.0
     at = pose
-    if compensate:  # predict's horizon, the same float
-        target_ns = stamp_ns + min(max(float(horizon_s), 0.0), config.max_latency_s) * NS_PER_S
+    if compensate:
+        target_ns = _target_ns(config, stamp_ns, horizon_s)  # predict's, the same float
         if predicted_pose is not None:
             at = predicted_pose
     at = np.asarray(at, float)
