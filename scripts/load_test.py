@@ -16,7 +16,8 @@ simulator's CPU, the whole run's CPU, converged beds, overlaps and the smallest 
 true footprints (from the simulator's trajectory), and the 1-minute load average before the run.
 Every row is run ``--repeat`` times (default 3) and reported as the median run (by realtime factor),
 with the range of the realtime factor and of the missed deadlines over the runs, and the start-up
-time (from the start of the processes to the simulator's "every agent is up", median).
+time (from the start of the processes to the simulator's "every agent is up", median) and the start
+hold (the clock held at state 0 until every agent answered it; counted in the realtime factor's wall time).
 ``--extra N:K:RATE`` adds rows at another rate. ``--markdown FILE`` writes the table into FILE
 between the lines ``<!-- load_test table -->`` and ``<!-- /load_test table -->`` (appended if
 absent). Progress goes to stderr.
@@ -423,7 +424,8 @@ def table_row(n: int, per_process: int, rate: float, run_timeout_s: float, work:
     agent_cpu = sum(cpu_pct(samples[k]) for k in agent_labels) / n
     agent_rss = sum(sum(x.rss_mib for x in samples[k]) / len(samples[k]) for k in agent_labels) / n
     row = dict(n=n, per_process=per_process, rate_hz=rate, load=load, startup_s=started - t0,
-               wall_s=stats["wall_s"], sim_s=steps * dt, realtime=steps * dt / max(stats["wall_s"], 1e-9),
+               hold_s=float(stats.get("start_hold_s", 0.0)), wall_s=stats["wall_s"], sim_s=steps * dt,
+               realtime=steps * dt / max(stats["wall_s"], 1e-9),  # the start hold counts: the clock stood
                missed_pct=100.0 * missed / max(steps * n, 1), agent_cpu=agent_cpu, agent_rss_mib=agent_rss,
                sim_cpu=cpu_pct(samples.get("sim_node", [])), total_cpu=sum(cpu_pct(s) for s in samples.values()),
                converged=converged, overlap=bool(metrics.overlap), min_clearance=float(metrics.min_clearance),
@@ -440,6 +442,7 @@ def median_row(runs: list) -> dict:
     row.update(runs=len(runs), realtime_range=(ordered[0]["realtime"], ordered[-1]["realtime"]),
                missed_range=(min(r["missed_pct"] for r in runs), max(r["missed_pct"] for r in runs)),
                startup_s=float(np.median([r["startup_s"] for r in runs])),
+               hold_s=float(np.median([r["hold_s"] for r in runs])),
                overlap=any(r["overlap"] for r in runs), converged_min=min(r["converged"] for r in runs),
                crashed={k: v for r in runs for k, v in r["crashed"].items()})
     return row
@@ -452,19 +455,19 @@ def _row_text(r: dict) -> str:
         mlo, mhi = r["missed_range"]
         return (f"| {r['n']} | {mode} | {r['rate_hz']:g} | "
                 f"{100 * r['realtime']:.0f} % ({100 * lo:.0f}-{100 * hi:.0f}) | "
-                f"{r['missed_pct']:.2f} % ({mlo:.2f}-{mhi:.2f}) | {r['startup_s']:.0f} | "
+                f"{r['missed_pct']:.2f} % ({mlo:.2f}-{mhi:.2f}) | {r['startup_s']:.0f} + {r['hold_s']:.1f} | "
                 f"{r['agent_cpu']:.1f} | {r['agent_rss_mib']:.0f} | {r['sim_cpu']:.0f} | {r['total_cpu']:.0f} | "
                 f"{r['converged']}/{r['n']} (min {r['converged_min']}) | {'yes' if r['overlap'] else 'no'} | "
                 f"{r['min_clearance']:.2f} | {r['load']:.2f} |" + (f" crashed: {r['crashed']}" if r["crashed"] else ""))
     return (f"| {r['n']} | {mode} | {r['rate_hz']:g} | {100 * r['realtime']:.0f} % | {r['missed_pct']:.2f} % | "
-            f"{r['startup_s']:.0f} | "
+            f"{r['startup_s']:.0f} + {r['hold_s']:.1f} | "
             f"{r['agent_cpu']:.1f} | {r['agent_rss_mib']:.0f} | {r['sim_cpu']:.0f} | {r['total_cpu']:.0f} | "
             f"{r['converged']}/{r['n']} | {'yes' if r['overlap'] else 'no'} | {r['min_clearance']:.2f} | "
             f"{r['load']:.2f} |" + (f" crashed: {r['crashed']}" if r["crashed"] else ""))
 
 
 TABLE_HEADER = ("| N | agents | Hz | realtime (sim / wall), median (range) | missed deadlines, median (range) | "
-                "up (s) | "
+                "up + start hold (s) | "
                 "CPU % per agent | RSS MB per agent | simulator CPU % | all CPU % | converged | overlap | "
                 "min clearance (m) | load before |\n"
                 "| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: |")

@@ -171,6 +171,20 @@ def test_realtime_watchdog():
     assert not r.odometry_stale(0.5, 0.5) and r.odometry_stale(0.6, 0.5)
 
 
+def test_a_state_sent_again_feeds_the_watchdog_and_is_not_answered_again():
+    """A simulator holding its clock at state 0 until every agent answered sends it again every tick:
+    the odometry is alive, so the agent does not stop on it; the state stays answered."""
+    r = Responder(lockstep=False, period_s=0.05)
+    r.own_state(0, 0.0, [0.0, 0.0, 0.0])
+    r.answered(0.01)
+    for k in range(1, 40):
+        assert r.classify(0, [0.0, 0.0, 0.0]) == Responder.REPEAT
+        r.repeated(0.05 * k)
+        assert not r.odometry_stale(0.05 * k + 0.01, 0.5)
+    assert r.pending_ns is None
+    assert r.odometry_stale(1.95 + 0.6, 0.5)  # and once they stop, the watchdog fires as before
+
+
 def test_realtime_force_answers_without_waiting_and_only_a_pending_state():
     r = Responder(lockstep=False, period_s=0.05)
     peers = _table({"b": 0})

@@ -59,6 +59,22 @@ def test_latency_clock_scales_the_age_by_the_simulated_time_rate():
     assert clock.rate == 1.0
 
 
+def test_a_state_sent_again_is_no_rate():
+    """A simulator holding its clock (its start hold, or a lockstep state sent again) sends the same
+    stamp again and again: the wait is not the simulated time's rate (measured over it, the rate fell
+    to 0 and every age to 0: no answer was compensated or stopped as too late after the hold)."""
+    clock = LatencyClock()
+    for k in range(41):  # held 2 s at state 0, sent again every 0.05 s
+        clock.observe(stamp_ns=0, source_ns=k * NS // 20)
+    assert clock.rate == 1.0
+    for k in range(1, 30):  # then realtime
+        clock.observe(stamp_ns=k * NS // 20, source_ns=2 * NS + k * NS // 20)
+    assert clock.rate == pytest.approx(1.0)
+    for k in range(30, 90):  # then half realtime: still measured
+        clock.observe(stamp_ns=29 * NS // 20 + (k - 29) * NS // 40, source_ns=2 * NS + k * NS // 20)
+    assert clock.rate == pytest.approx(0.5)
+
+
 def test_command_history_integrates_the_commands_in_effect():
     hist = CommandHistory(keep_s=1.0)
     hist.sent(0, [1.0, 0.0, 0.0])          # in effect from 0 s

@@ -45,7 +45,10 @@ class LatencyClock:
 
     def observe(self, stamp_ns: int, source_ns: int) -> None:
         """An own state of ``stamp_ns`` published at ``source_ns`` (ns, system clock)."""
-        if self._ref is None or stamp_ns < self._ref[0] or source_ns < self._ref[1]:
+        if (self._ref is None or stamp_ns < self._ref[0] or source_ns < self._ref[1]
+                or stamp_ns == self._last[0]):
+            # (the same stamp again: a simulator holding its clock, at its start or waiting for an
+            # answer, sends the state again; the wait is no rate: the measurement starts over from here)
             self._ref = self._last = (stamp_ns, source_ns)
             return
         ds, dw = stamp_ns - self._ref[0], source_ns - self._ref[1]

@@ -76,6 +76,12 @@ class Responder:
             return self.REPEAT if same else self.REWIND
         return self.REWIND if (last - stamp_ns) / NS_PER_S > self.period_s else self.OLD
 
+    def repeated(self, now_s: float) -> None:
+        """The state answered last came again (:data:`REPEAT`): the odometry is alive (a simulator
+        holding its clock sends its state again, e.g. state 0 until every agent answered it), so the
+        watchdog (:meth:`odometry_stale`) counts it; it is not answered again."""
+        self.last_own_s = now_s
+
     def own_state(self, stamp_ns: int, now_s: float, pose=None) -> bool:
         """A new own odometry; returns True if it became the pending state (False: already answered)."""
         self.last_own_s = now_s

@@ -76,6 +76,7 @@ class AgentInputs:
             last = self.responder.last_answered_ns
             self._restart(stamp, f"its clock went back from {last / 1e9:.3f} s to {stamp / 1e9:.3f} s")
         elif kind == Responder.REPEAT:
+            self.responder.repeated(self._now_s())
             self._repeat_answer()
             return
         elif kind == Responder.OLD:

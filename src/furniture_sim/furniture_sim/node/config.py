@@ -52,6 +52,10 @@ SIM_PARAMETERS: tuple[Spec, ...] = (
     Spec("cmd_timeout_s", "float", 0.25, "s", "realtime: a command older than this counts as zero", gt=0.0),
     Spec("startup_timeout_s", "float", 60.0, "s", "wait at most this long for every agent to appear; 0: forever",
          ge=0.0),
+    Spec("start_hold_s", "float", 10.0, "s", "realtime: once every agent is up, hold the clock at state 0 (sent "
+         "again every dt, recorded once) until every controlled agent has answered it, at most this long: the "
+         "agents' first answers (cold caches, every neighbour described) are paid before anything moves; "
+         "0: no hold", ge=0.0),
     Spec("stop_when_still", "bool", True, "-", "lockstep: end when every body is exactly at rest (a fixed point), "
          "as furniture-simulate does", read_only=True),
     Spec("marker_every", "int", 4, "-", "publish /markers every this many steps (4: 5 Hz at 20 Hz, enough to watch; "
@@ -104,6 +108,7 @@ class SimConfig:
     ward_state: bool = True
     source_timeout_s: float = 3.0
     end_drain_s: float = 5.0
+    start_hold_s: float = 10.0
 
     @property
     def lockstep(self) -> bool:
@@ -188,5 +193,5 @@ def sim_config(values: Mapping[str, Any]) -> SimConfig:
                                                DEFAULT_ANGULAR_ACCELERATION),
         allow_teleop=_operators(values), ward_state=_value(values, "ward_state"),
         source_timeout_s=_value(values, "source_timeout_s"),
-        end_drain_s=_value(values, "end_drain_s"),
+        end_drain_s=_value(values, "end_drain_s"), start_hold_s=_value(values, "start_hold_s"),
     )

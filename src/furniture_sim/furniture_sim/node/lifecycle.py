@@ -94,7 +94,39 @@ class SimLifecycle:
         self._say_run(RUNNING)
         self._publish_state()
         if not self.config.lockstep:
+            if self.config.start_hold_s > 0.0:
+                self._hold_until_s = self.started_s + self.config.start_hold_s
             self._tick_timer = self.create_timer(self.config.scenario.dt, self._on_tick)
+
+    def holding(self) -> bool:
+        """Realtime: the clock is held at state 0 until every agent answered it (``start_hold_s``)."""
+        return self._hold_until_s is not None
+
+    def _hold(self, now_s: float) -> bool:
+        """Realtime, before the first step: True while the clock is held at state 0 (sent again now).
+
+        Every agent's first answer is its dearest (cold caches, every neighbour described and laid out,
+        the middleware's first deliveries): at 200 beds on two cores the first seconds' states were
+        answered 1.3-3.4 s late, with the commands applied open-loop meanwhile, and one run overlapped
+        there (docs/scale.md). Held, nothing moves until every agent has answered once; state 0 goes
+        out again every tick (its odometry keeps the agents' watchdogs fed; an agent answers a state
+        once, docs/latency.md), not recorded again. Released when every controlled agent answered, or
+        after ``start_hold_s`` (said, naming who did not)."""
+        if self._hold_until_s is None:
+            return False
+        waiting = self.run.waiting_for()
+        if waiting and now_s < self._hold_until_s:
+            self._republish_state()
+            return True
+        self._hold_until_s = None
+        self.start_hold_s = now_s - self.started_s
+        if waiting:
+            self.get_logger().warning(f"{len(waiting)} agent(s) did not answer state 0 within "
+                                      f"{self.config.start_hold_s:g} s: the clock runs without their answers "
+                                      f"({', '.join(waiting[:10])}{' ...' if len(waiting) > 10 else ''})")
+        else:
+            self.get_logger().info(f"every agent answered state 0 ({self.start_hold_s:.2f} s): the clock runs")
+        return False
 
     def _watch(self) -> None:
         now = time.monotonic()
@@ -113,10 +145,7 @@ class SimLifecycle:
             # an agent that (re)started after the state went out never saw it, or an answer was lost
             # (sent before this node matched its publisher): send the state again; an agent that
             # answered it answers again with the same command (counted as a duplicate); not recorded twice
-            if self.config.ward_state:
-                self._ward_pub.publish(self._state_ward)
-            for name, data in zip(self.run.names, self._state_odoms):
-                self._odom_pub[name].publish(data)
+            self._republish_state()
             if now - self._last_warning_s > STALL_WARN_S:
                 self.get_logger().warning(f"step {self.run.step_index}: still waiting for "
                                           f"{', '.join(self.run.waiting_for())}")

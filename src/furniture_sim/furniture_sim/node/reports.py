@@ -110,14 +110,22 @@ class SimReports:
         interventions = {k: sum(getattr(s, k) for s in st) for k in ("clipped_speed", "non_finite",
                                                                        "clipped_acceleration")}
         status = self.health.report(time.monotonic(), step_index=self.run.step_index,
-                                    started=self.started_s is not None, done=self.done,
-                                    waiting_for=self.not_ready() if self.started_s is None else [],
+                                    started=self.started_s is not None and not self.holding(), done=self.done,
+                                    waiting_for=self._waiting_for(),
                                     interventions=interventions, foreign_publishers=self.graph.foreign_publishers,
                                     ignored_commands=self.ignored_commands,
                                     outside_descriptions=self.outside_descriptions, ghosts=sorted(self.ghosts),
                                     rejected=sum(self.rejected.values()))
         self._diagnostics_pub.publish(diagnostic_array([status], self.get_clock().now().nanoseconds))
         self.published["diagnostics"] += 1
+
+    def _waiting_for(self) -> list[str]:
+        """What the run waits for before it steps: agents not up, or (the start hold) not answered yet."""
+        if self.started_s is None:
+            return self.not_ready()
+        if self.holding():
+            return [f"{n} (no answer to state 0 yet)" for n in self.run.waiting_for()]
+        return []
 
     def wall_s(self) -> float:
         """Wall time since the start (s; 0 before it), up to the end once ended."""
@@ -151,6 +159,8 @@ class SimReports:
             "steps": self.run.step_index,
             "ended_by": self.done,
             "wall_s": self.wall_s(),
+            # realtime: of wall_s, how long the clock was held at state 0 for the agents' first answers
+            "start_hold_s": self.start_hold_s,
             "tick_period_ms_mean": float(ticks.mean() * 1e3) if ticks.size else None,
             "tick_period_ms_max": float(ticks.max() * 1e3) if ticks.size else None,
             # the first period holds the start (the first states, the bag's first writes: 0.3-0.5 s here),

@@ -186,6 +186,10 @@ class SimNode(SimLifecycle, SimStepping, SimClaims, SimReports, Node):
         self._state_ward: bytes = b""
         self._tick_timer = None
         self._tick_times: list[float] = []
+        #: Realtime: the clock is held at state 0 until this (monotonic s) or every answer (lifecycle._hold);
+        #: how long it was held (s of wall time).
+        self._hold_until_s: Optional[float] = None
+        self.start_hold_s = 0.0
         self._throttle = WarningThrottle(WARNING_PERIOD_S)
         # the topic list is scanned again only when the graph may have changed (graph.TopicList)
         self.graph = GraphWatcher(self, rc.DESCRIPTION_TYPE, TopicList(rescan_s=GRAPH_RESCAN_S), self.names)

@@ -75,6 +75,13 @@ class SimStepping:
         self._record(self.names.topic(TF_TOPIC), tf, stamp)
         self.run.published(time.monotonic(), sent_s)
 
+    def _republish_state(self) -> None:
+        """Send the current state again (the ward state and every odometry, as published; not recorded)."""
+        if self.config.ward_state:
+            self._ward_pub.publish(self._state_ward)
+        for name, data in zip(self.run.names, self._state_odoms):
+            self._odom_pub[name].publish(data)
+
     def _odometry_writer(self, names) -> OdometryWriter:
         """The odometries' writer of these bodies (``map`` -> ``<name>/base_link``), laid out once per run's names."""
         names = tuple(names)
@@ -112,9 +119,11 @@ class SimStepping:
 
     def _on_tick(self) -> None:
         now = time.monotonic()
-        self._tick_times.append(now)
         if self.done is None:
             self._take_commands()
+            if self._hold(now):  # the start: the clock waits for every agent's first answer
+                return
+            self._tick_times.append(now)
             self._advance(now)
 
     def _take_commands(self) -> int:
