@@ -325,6 +325,31 @@ def test_stale_neighbour_is_avoided_with_a_grown_margin_and_the_watchdog_stops_a
     assert not _zero(probe.cmds["bed1"][-1][1])
 
 
+def test_the_watchdog_takes_the_odometry_waiting_in_its_queue_before_it_stops(ros):
+    """An executor busy for longer than odom_timeout_s runs its timers before the messages queued
+    meanwhile: the watchdog must count the odometry that waits, not stop the bed on it (188 of 200
+    agents did at a 200-bed start whose odometry came every tick, docs/scale.md)."""
+    agent = _agent(ros, "bed1", **BED, goal=[6.0, 0.0, 0.0], discovery_period_s=0.1, odom_timeout_s=0.3)
+    probe = Probe(ros, cmd=["bed1"])
+    odom1, odom2, _ = _bed1_and_bed2(probe)
+    assert ros.spin_until(lambda: agent.peers.get("bed2") is not None and agent.peers.get("bed2").footprint
+                          is not None and odom2.get_subscription_count() > 0 and odom1.get_subscription_count() > 0)
+    odom2.publish(rc.odometry_msg("bed2", 0, [4.0, 0.0, 0.0], [0.0] * 3))
+    odom1.publish(rc.odometry_msg("bed1", 0, [0.0, 0.0, 0.0], [0.0] * 3))
+    assert ros.spin_until(lambda: agent.stats["answers"] == 1, 10.0)
+    # the executor is busy (nobody spins) for 0.5 s while the states keep coming
+    for k in range(1, 6):
+        time.sleep(0.1)
+        odom2.publish(rc.odometry_msg("bed2", k * 100_000_000, [4.0, 0.0, 0.0], [0.0] * 3))
+        odom1.publish(rc.odometry_msg("bed1", k * 100_000_000, [0.0, 0.0, 0.0], [0.0] * 3))
+    time.sleep(0.05)  # delivered to the subscription while nobody spins
+    agent._on_watchdog()  # the timer, first when the executor gets back
+    assert agent.stats["watchdog_stops"] == 0
+    assert agent.stats["last_stamp_ns"] == 5 * 100_000_000  # the waiting states were taken
+    # and with no odometry at all, it still stops
+    assert ros.spin_until(lambda: agent.stats["watchdog_stops"] == 1, 5.0)
+
+
 def test_an_agent_that_reads_its_odometry_late_compensates_then_stops(ros):
     """An overloaded machine (docs/latency.md): the executor reaches the own odometry late. Within
     max_latency_s the agent predicts and still drives; beyond it, it commands zero and says so."""

@@ -171,12 +171,22 @@ class AgentAnswering:
             self._try_answer()
         elif self.responder.deferred:
             self._try_answer()
-        elif not self._stopped and self.responder.odometry_stale(now, self.config.odom_timeout_s):
+        elif not self._stopped and self._odometry_stale(now):
             self._publish_command(np.zeros(3))
             self.sent.sent(time.time_ns(), np.zeros(3))
             self.stats["watchdog_stops"] += 1
             self._stopped = True
             self.get_logger().warning(f"no odometry for {self.config.odom_timeout_s:g} s: stopping")
+
+    def _odometry_stale(self, now_s: float) -> bool:
+        """Realtime: no own odometry for ``odom_timeout_s``, counting what waits in the subscription's
+        queue. An executor busy for longer than the timeout (a container's agents' first answers at 200
+        beds) runs its timers before the messages it queued meanwhile: judged on what it had taken,
+        188 of 200 agents stopped in a start whose odometry came every tick (docs/scale.md)."""
+        if not self.responder.odometry_stale(now_s, self.config.odom_timeout_s):
+            return False
+        self._own_odom.deliver_waiting()  # (may answer the state it brings, as its callback would)
+        return self.responder.odometry_stale(self._now_s(), self.config.odom_timeout_s)
 
     def drain_peers(self) -> int:
         """Realtime: record every neighbour odometry waiting in the inbox (e.g. before the counters

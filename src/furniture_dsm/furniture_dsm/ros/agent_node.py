@@ -264,7 +264,8 @@ class AgentNode(AgentTrust, AgentInputs, AgentWalls, AgentAnswering, AgentReport
         #: The GID of this agent's cmd_vel publisher, announced in its description.
         self.cmd_vel_gid = publisher_gid(self._cmd_pub)
         # odometry arrives raw with its publisher and is read by an OdometryReader (N x N per step)
-        self._identify(Odometry, self.names.agent_topic(n, "odom"), self._on_own_odom, source_time=True)
+        self._own_odom = self._identify(Odometry, self.names.agent_topic(n, "odom"), self._on_own_odom,
+                                        source_time=True)
         self.create_subscription(PoseStamped, self.names.agent_topic(n, "goal"), self._on_goal, STATE_QOS, raw=True)
         self._identify(String, self.names.run, self._on_run, LATCHED_SUBSCRIPTION_QOS)
         self._wire_walls()
