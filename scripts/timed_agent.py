@@ -55,7 +55,7 @@ TIMED = (
     ("furniture_dsm.agent.responder", "Responder", "answered", "answering: responder"),
     ("rclpy.publisher", "Publisher", "get_subscription_count", "answering: subscription count"),
     # the ward state's parts
-    ("furniture_dsm.ros.identity", "IdentifiedSubscription", "take_data", "taking messages (rcl_take)"),
+    ("furniture_dsm.ros.identity", "IdentifiedSubscription", "take_all", "taking messages (rcl_take)"),
     ("furniture_dsm.agent.neighbours", "PeerTable", "observe_ward", "ward state: the table's update"),
     ("furniture_dsm.ros.agent_inputs", None, "shared_ward_state", "ward state: parse (once per container)"),
     ("furniture_dsm.ros.agent_node", "AgentNode", "_from_state_source", "ward state and odometry: publisher check"),

@@ -79,3 +79,45 @@ def test_every_message_carries_its_publishers_gid(ros_domain, executor):
     outsider_gid = next(iter(by_speed[5.0]))
     assert own[1.0][:P] == own[2.0][:P] == readers[0][:P] and own[1.0] != own[2.0]
     assert outsider_gid[:P] != own[1.0][:P]
+
+
+@pytest.mark.parametrize("executor", [SingleThreadedExecutor, EventsExecutor], ids=["single", "events"])
+def test_messages_are_delivered_in_arrival_order_when_a_timer_also_delivers_them(ros_domain, executor):
+    """The EventsExecutor takes a waitable's messages when they arrive and delivers them later, as a task
+    behind the events queued meanwhile: a timer among those that delivered what waited (the agent's
+    watchdog, the simulator's step) got the newer messages first, and the older ones came after (agents
+    at 200 beds saw their clock go back). Both executors: every message once, in the order sent."""
+    import threading
+    import time
+
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Int32
+
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)  # nothing dropped
+    with RosHarness(ros_domain) as ros:
+        ros.executor.shutdown()
+        ros.executor = executor(context=ros.context)
+        node, src = ros.node("reader"), ros.node("writer")
+        got = []
+
+        def slow(data, gid):
+            got.append(deserialize_message(data, Int32).data)
+            time.sleep(0.004)  # a busy node: messages pile up behind each callback
+
+        sub = IdentifiedSubscription(node, Int32, "/counter", qos, slow)
+        node.create_timer(0.003, sub.deliver_waiting)
+        pub = src.create_publisher(Int32, "/counter", qos)
+        assert ros.spin_until(lambda: sub.get_publisher_count() == 1 and pub.get_subscription_count() == 1, 10.0)
+
+        def send():
+            for k in range(300):
+                pub.publish(Int32(data=k))
+                time.sleep(0.001)
+
+        writer = threading.Thread(target=send)
+        writer.start()
+        try:
+            assert ros.spin_until(lambda: len(got) >= 300, 30.0), len(got)
+        finally:
+            writer.join()
+    assert got == list(range(300))

@@ -284,8 +284,8 @@ def test_a_containers_agents_take_the_descriptions_once_per_period(ros, monkeypa
     node = ros.node("probe")
     a, b = peers.PeerInbox("/bed1", node.context), peers.PeerInbox("/bed2", node.context)
     sub = a._shared.subs["descriptions"]
-    takes, taken = [], sub.take_data
-    monkeypatch.setattr(sub, "take_data", lambda: takes.append(1) or taken())
+    takes, taken = [], sub.take_all
+    monkeypatch.setattr(sub, "take_all", lambda: takes.append(1) or taken())
     read = {"a": [], "b": []}
     pub = node.create_publisher(AgentDescription, "/ward/descriptions", ward_descriptions_qos())
     assert ros.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import ctypes
 import threading
+from collections import deque
 from typing import Callable, Optional
 
 import rclpy
@@ -164,6 +165,8 @@ class IdentifiedSubscription(Waitable):
         self._take = self._lib.rcl.rcl_take_serialized_message
         self._index = None
         self._destroyed = False
+        #: Taken and not delivered yet, oldest first (:meth:`take_data`).
+        self._pending: deque = deque()
         node.add_waitable(self)
 
     # -- Waitable ----------------------------------------------------------------------------
@@ -183,8 +186,9 @@ class IdentifiedSubscription(Waitable):
     def is_ready(self, wait_set) -> bool:
         return self._index is not None and wait_set.is_ready("subscription", self._index)
 
-    def take_data(self) -> list:
-        """Every waiting message: ``[(data, gid, source_ns), ...]``."""
+    def take_all(self) -> list:
+        """Every waiting message, taken from the middleware now: ``[(data, gid, source_ns), ...]`` (for a
+        subscription no executor runs, e.g. :class:`~furniture_dsm.ros.peers.PeerInbox`'s)."""
         out = []
         if self._destroyed:
             return out
@@ -198,23 +202,37 @@ class IdentifiedSubscription(Waitable):
         # anything else: RCL_RET_SUBSCRIPTION_TAKE_FAILED, nothing (more) to take
         return out
 
-    async def execute(self, taken_data) -> None:
-        self._deliver(taken_data)
+    def take_data(self) -> int:
+        """The executor's take: every waiting message joins the queue that :meth:`execute` delivers.
 
-    def _deliver(self, taken_data) -> None:
-        if self.source_time:
-            for data, gid, source_ns in taken_data:
-                self.callback(data, gid, source_ns)
-        else:
-            for data, gid, _ in taken_data:
-                self.callback(data, gid)
+        The EventsExecutor takes when the message arrives and runs ``execute`` later, as a task behind
+        the events already queued (a timer among them): a :meth:`deliver_waiting` from that timer took
+        the newer messages and delivered them first, and the older ones came after (at 200 beds, agents
+        saw their clock go back and started over, docs/scale.md). One queue, delivered oldest first by
+        whoever comes first, keeps the arrival order."""
+        self._pending.extend(self.take_all())
+        return len(self._pending)
+
+    async def execute(self, taken_data) -> None:  # noqa: ARG002 - the queue holds what was taken
+        self._deliver_pending()
+
+    def _deliver_pending(self) -> int:
+        pending, n = self._pending, 0
+        while pending:  # (a callback that delivers again takes the next one: the order holds)
+            item = pending.popleft()
+            n += 1
+            if self.source_time:
+                self.callback(*item)
+            else:
+                self.callback(item[0], item[1])
+        return n
 
     def deliver_waiting(self) -> int:
-        """Take every waiting message and call the callback with each now, as the executor would; returns
-        how many (for a node that must act on what arrived before it goes on, not after)."""
-        taken = self.take_data()
-        self._deliver(taken)
-        return len(taken)
+        """Take every waiting message and call the callback with each now, after any the executor took
+        and has not delivered yet, as the executor would; returns how many (for a node that must act on
+        what arrived before it goes on, not after)."""
+        self._pending.extend(self.take_all())
+        return self._deliver_pending()
 
     # -- the rest ------------------------------------------------------------------------------
 

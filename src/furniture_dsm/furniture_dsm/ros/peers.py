@@ -86,7 +86,7 @@ class _SharedInbox:
         """``handle(data, gid)`` for every message of ``kind`` that ``user`` has not read, oldest first."""
         log = self.log[kind]
         if kind == _WARD or self._descriptions_due():
-            for data, gid, _ in self.subs[kind].take_data():
+            for data, gid, _ in self.subs[kind].take_all():
                 log.append((data, gid))
         end = self.first[kind] + len(log)
         cursor = max(self.cursors[user][kind], self.first[kind])
