@@ -580,3 +580,23 @@ def test_a_priority_change_keeps_the_footprints_and_gives_the_snapshot_a_fresh_b
         fresh.observe(n, 0, [float(i), 1.0, 0.0], [0.1, 0.0, 0.0])
     np.testing.assert_array_equal(bodies.packed, fresh.bodies(0)[1].packed)
     np.testing.assert_array_equal(bodies.priority, [1.0, 3.5, 1.0])
+
+
+def test_undescribed_lists_the_bodies_that_send_states_without_a_description():
+    """A body the ward state holds but nobody described: unknown shape, so the agent holds still
+    (ros/agent_answer); a described one, or one that sends no states (a stranger's description), is not."""
+    from furniture_dsm.law import Circle
+
+    t = PeerTable()
+    assert t.undescribed() == ()
+    t.expect_states("b", True)
+    t.expect_states("a", True)
+    assert t.undescribed() == ("a", "b")
+    t.describe("a", Circle(0.3, 0.5), 1.0)
+    assert t.undescribed() == ("b",)
+    t.expect_states("b", False)  # not in the ward state (any more)
+    assert t.undescribed() == ()
+    t.expect_states("b", True)
+    assert t.undescribed() == ("b",)
+    t.forget("b")
+    assert t.undescribed() == ()

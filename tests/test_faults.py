@@ -350,6 +350,37 @@ def test_the_watchdog_takes_the_odometry_waiting_in_its_queue_before_it_stops(ro
     assert ros.spin_until(lambda: agent.stats["watchdog_stops"] == 1, 5.0)
 
 
+def test_a_body_of_the_ward_state_not_described_yet_keeps_the_agent_still(ros):
+    """The ward state holds a body whose description has not come (discovery of its latched publisher
+    is late): its shape is unknown, so the law cannot avoid it, and a realtime answer is forced after a
+    period anyway. The agent commands zero until it is described, then drives (a 30-bed start in
+    containers overlapped by 0.57 m when an agent drove before knowing 22 of its neighbours)."""
+    from ros_helpers import FakeWard
+
+    agent = _agent(ros, "bed1", **BED, goal=[6.0, 0.0, 0.0], discovery_period_s=0.1)
+    probe = Probe(ros, cmd=["bed1"])
+    odom1 = probe.node.create_publisher(Odometry, "/bed1/odom", STATE_QOS)
+    ward = FakeWard(probe.node)
+    assert ros.spin_until(lambda: ward.get_subscription_count() > 0 and odom1.get_subscription_count() > 0)
+    for k in range(6):  # bed2 is 3 m ahead, in the ward state, undescribed
+        n = len(probe.cmds["bed1"])
+        ward.publish(k * 50_000_000, {"bed1": ([0.0, 0.0, 0.0], [0.0] * 3), "bed2": ([3.0, 0.0, 0.0], [0.0] * 3)})
+        odom1.publish(rc.odometry_msg("bed1", k * 50_000_000, [0.0, 0.0, 0.0], [0.0] * 3))
+        assert ros.spin_until(lambda n=n: len(probe.cmds["bed1"]) > n, 10.0)
+        assert _zero(probe.cmds["bed1"][-1][1]), k
+    assert agent.peers.undescribed() == ("bed2",) and agent.stats["undescribed_stops"] >= 6
+    desc = probe.node.create_publisher(AgentDescription, rc.WARD_DESCRIPTIONS_TOPIC, LATCHED_QOS)
+    own = probe.node.create_publisher(AgentDescription, "/bed2/description", LATCHED_QOS)
+    for pub in (own, desc):
+        pub.publish(rc.description_msg("bed2", Rectangle(2.0, 1.0, 0.9), 1.0))
+    assert ros.spin_until(lambda: agent.peers.undescribed() == (), 10.0)
+    n = len(probe.cmds["bed1"])
+    ward.publish(6 * 50_000_000, {"bed1": ([0.0, 0.0, 0.0], [0.0] * 3), "bed2": ([3.0, 0.0, 0.0], [0.0] * 3)})
+    odom1.publish(rc.odometry_msg("bed1", 6 * 50_000_000, [0.0, 0.0, 0.0], [0.0] * 3))
+    assert ros.spin_until(lambda: len(probe.cmds["bed1"]) > n and not _zero(probe.cmds["bed1"][-1][1]), 10.0)
+    assert agent.last_decision.neighbours == ("bed2",)  # described: avoided, and it moves
+
+
 def test_an_agent_that_reads_its_odometry_late_compensates_then_stops(ros):
     """An overloaded machine (docs/latency.md): the executor reaches the own odometry late. Within
     max_latency_s the agent predicts and still drives; beyond it, it commands zero and says so."""

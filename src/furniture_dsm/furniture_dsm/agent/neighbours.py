@@ -183,6 +183,7 @@ class PeerTable:
         # observe_ward's last ward: (its names, the table's membership version) -> (ward rows, slots)
         self._version = 0
         self._ward_map: Optional[tuple] = None
+        self._undescribed: tuple = (-1, ())  # (version, names): undescribed()
 
     def __contains__(self, name: str) -> bool:
         return name in self._peers
@@ -255,6 +256,16 @@ class PeerTable:
             self._priorities_changed = True
         return changed
 
+    def undescribed(self) -> tuple[str, ...]:
+        """Bodies known to send states (the ward state holds them) that are not described yet, sorted:
+        their shape is unknown, so the law cannot avoid them (remembered while no peer, description or
+        flag changes: asked at every answer)."""
+        if self._undescribed[0] != self._version:
+            names = sorted(self._slot_names[i]
+                           for i in np.flatnonzero(self._used & self._sends & ~self._described).tolist())
+            self._undescribed = (self._version, tuple(names))
+        return self._undescribed[1]
+
     def stateless(self) -> list[str]:
         """Described peers that have not sent a state yet (sorted)."""
         return sorted(self._slot_names[i] for i in np.flatnonzero(self._used & self._described & ~self._has).tolist())
@@ -266,7 +277,7 @@ class PeerTable:
         peer = self._peer(name)
         if self._sends[peer.slot] != bool(sends):
             self._sends[peer.slot] = bool(sends)
-            self._lag_dirty = True
+            self._changed()
 
     def observe(self, name: str, stamp_ns: int, pose, twist_map) -> bool:
         """Record a peer's odometry: pose [x, y, yaw] and map-frame twist [vx, vy, omega].

@@ -19,10 +19,13 @@ import numpy as np
 import rclpy.duration
 
 from ..agent.config import DESCRIPTION_MIN_PERIOD_S
-from ..agent.decision import decide, latency_compensated, too_late
+from ..agent.decision import Decision, decide, latency_compensated, too_late
 from .cdr import twist_cdr
 
 __all__ = ["AgentAnswering"]
+
+#: The answer while a body of the ward state is not described (:meth:`AgentAnswering._unknown_neighbours`).
+_STANDING_STILL = Decision(np.zeros(3), np.zeros(3), False, False, float("inf"), False, ())
 
 
 class AgentAnswering:
@@ -71,8 +74,11 @@ class AgentAnswering:
                 predicted = self.sent.predict(self._pose, self._own_source_ns, now_ns, self.latency.rate,
                                               self.config.max_latency_s)
             goal = self.operator.goal(self._pose, self._goal, self.config.params, self._now_s())
-            decision = decide(self.config, self._pose, goal, self.peers, self._own, stamp, horizon, predicted,
-                              self.walls)
+            if self._unknown_neighbours():
+                decision = _STANDING_STILL
+            else:
+                decision = decide(self.config, self._pose, goal, self.peers, self._own, stamp, horizon, predicted,
+                                  self.walls)
             twist = decision.twist_body
             if decision.bad_input:  # never a silent stop: every door checks the same bounds first
                 self.stats["bad_input"] += 1
@@ -108,6 +114,26 @@ class AgentAnswering:
             self.stats["stale_answers"] += 1
         self.urgency.update(stamp, self._pose, self._goal)
         self.last_decision = decision
+
+    def _unknown_neighbours(self) -> bool:
+        """True while the ward state holds a body not described yet: the answer is then zero.
+
+        Its shape is unknown, so the law cannot avoid it, and a realtime answer is forced after a period
+        even while the responder waits for it (the simulator does not wait): at a start of 30 beds in
+        containers, an agent that had 22 of its 29 neighbours' descriptions 2 s into the run drove into
+        one of the others (-0.57 m, docs/scale.md). Said when it begins and when it ends (INFO: a start
+        whose descriptions come late is no fault), counted as ``undescribed_stops``."""
+        unknown = self.peers.undescribed()
+        if unknown != self._unknown_said:
+            if unknown:
+                self.get_logger().info(f"standing still: {len(unknown)} bodies of the ward state not described "
+                                       f"yet ({', '.join(unknown[:5])}{' ...' if len(unknown) > 5 else ''})")
+            else:
+                self.get_logger().info("every body of the ward state is described: moving")
+            self._unknown_said = unknown
+        if unknown:
+            self.stats["undescribed_stops"] += 1
+        return bool(unknown)
 
     def _ready_to_answer(self) -> bool:
         """A state is pending and everything its answer needs is here: (lockstep) its ward state, the own

@@ -219,6 +219,7 @@ class AgentNode(AgentTrust, AgentInputs, AgentWalls, AgentAnswering, AgentReport
         #: Per neighbour, the last valid description of every publisher heard, and the one taken.
         self.descriptions = Claimants()
         self._stopped = False
+        self._unknown_said: tuple = ()  # the undescribed bodies of the ward state last said (agent_answer)
         #: Why the simulator ended the run (its /furniture_sim/run), None while it runs.
         self._run_ended: Optional[str] = None
         #: The neighbours followed: present in the graph (a /<x>/description with a publisher) or still sending

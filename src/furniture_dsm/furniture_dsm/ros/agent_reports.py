@@ -31,7 +31,7 @@ def new_stats() -> dict:
             "last_stamp_ns": -1, "horizon_max_s": 0.0, "compensated": 0,
             "horizon_sum_s": 0.0, "too_late": 0, "run_commands": 0, "unverified": 0,
             "bad_input": 0, "operator_commands": 0, "ward_states": 0, "description_repeats": 0,
-            "walls": 0}
+            "walls": 0, "undescribed_stops": 0}
 
 
 class AgentReports:
