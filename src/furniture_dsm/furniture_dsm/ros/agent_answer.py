@@ -121,8 +121,9 @@ class AgentAnswering:
         Its shape is unknown, so the law cannot avoid it, and a realtime answer is forced after a period
         even while the responder waits for it (the simulator does not wait): at a start of 30 beds in
         containers, an agent that had 7 of its 29 neighbours' descriptions when the run started (the
-        other 22 came 2 s later) drove into one of them (-0.57 m, docs/scale.md). Said when it begins and when it ends (INFO: a start
-        whose descriptions come late is no fault), counted as ``undescribed_stops``."""
+        other 22 came 2 s later) drove into one of them (-0.57 m, docs/scale.md). Said when it begins
+        and when it ends (INFO: a start whose descriptions come late is no fault), counted as
+        ``undescribed_stops``."""
         unknown = self.peers.undescribed()
         if unknown != self._unknown_said:
             if unknown:
