@@ -13,15 +13,13 @@ import time
 import numpy as np
 import pytest
 import yaml
-from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from furniture_msgs.msg import WardState
 
 from furniture_dsm.ros import convert as rc
 from furniture_dsm.ros.agent_node import AgentNode
-from furniture_dsm.ros.identity import publisher_gid
-from furniture_dsm.ros.qos import COMMAND_QOS, STATE_QOS
+from furniture_dsm.ros.qos import STATE_QOS
 from furniture_sim.bag import read_bag
 from furniture_sim.node.sim_node import SimNode
 
@@ -47,9 +45,9 @@ def _ward(ros, tmp_path, bag=None, **sim_params):
     agent = ros.add(AgentNode("bed1", context=ros.context,
                               parameter_overrides=agent_overrides(sim.config.scenario, "bed1", False)))
     fake = ros.agent_node("bed2")
-    cmd = fake.create_publisher(Twist, "/bed2/cmd_vel", COMMAND_QOS)
-    Describer(fake, "bed2").publish(rc.description_msg("bed2", sim.config.scenario.agent("bed2").footprint, 1.0,
-                                                       cmd_vel_gid=publisher_gid(cmd)))
+    desc = Describer(fake, "bed2")  # (as /bed2/agent: it announces its own /bed2/cmd_vel publisher)
+    desc.publish(rc.description_msg("bed2", sim.config.scenario.agent("bed2").footprint, 1.0))
+    cmd = desc.cmd_vel
     odoms = []
     fake.create_subscription(Odometry, "/bed2/odom", lambda m: odoms.append(rc.odometry_state(m)[0]), STATE_QOS)
     fake.create_subscription(WardState, "/ward/state", lambda m: None, STATE_QOS)
